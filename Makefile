@@ -1,0 +1,31 @@
+# Fluid Fish: `make demo` sets up and runs the main job, `make test` sets up and runs the tests.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export VENV := $(abspath $(VENV))
+
+.PHONY: setup test test-fast demo bench experiment clean clean-venv
+
+setup:
+	@bash tools/setup.sh
+
+test: setup
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+test-fast: setup
+	$(PY) -m pytest -q -m "not ros" $(PYTEST_ARGS)
+
+demo: setup
+	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2 --bag runs/demo --figures runs/demo-figures
+
+bench: setup
+	$(PY) -m evolution_node.bench
+
+experiment: setup
+	$(VENV)/bin/fluidfish experiment --out runs/experiment
+
+clean:
+	rm -rf build .pytest_cache
+
+clean-venv: clean
+	rm -rf $(VENV)

@@ -1,0 +1,5 @@
+# Result of one batched episode: fish k of the batch has fitness[k] and distance[k].
+uint32 episode_id
+uint32 steps               # simulator steps actually taken
+float64[] fitness          # paper eq. 11: sum over t of x(t), m
+float64[] distance         # m, x at the last step
