@@ -1,0 +1,181 @@
+"""Fluid forces on rigid boxes: buoyancy (paper eq. 1) and quadratic drag (paper eq. 2).
+
+Pure numpy, no engine: every function takes arrays over a batch of B bodies.
+
+Drag models
+-----------
+``paper``
+    One force per body at its centre of mass, opposite to the body's velocity v:
+    F_D = -1/2 C_D rho S |v| v, with S the box's area projected on the plane normal to the flow,
+    S = A_x|u_x| + A_y|u_y| + A_z|u_z| (u = v/|v| in body axes, A_a the face area normal to a).
+``faces``
+    Each face is cut into k x k patches; a patch with outward normal n, area a and centre
+    velocity u = v + w x r (r from the centre of mass) that moves into the fluid (u.n > 0) feels
+    F = -1/2 C_D rho a (u.n) u at its centre. For pure translation the sum equals the paper
+    force exactly (the leading faces' a|u_a| add up to S), while rotation is damped too.
+
+Integration (why not simply F(v))
+---------------------------------
+Applied explicitly, quadratic drag reverses a light body's velocity in one step once
+(k/m)|v| dt > 1, which a 1 cm plate in water passes below 1 m/s at dt = 1/60 s. Here drag acts
+as a damping c(v) >= 0 evaluated at the velocity v the step starts with, and is integrated
+implicitly together with the step's known acceleration a (gravity + buoyancy):
+
+    m v' = m (v + a dt) - c(v) v' dt,   i.e.   v' = (v + a dt) / (1 + c(v) dt / m).
+
+Coasting (a = 0) this is v / (1 + (k/m)|v| dt): the *exact* solution of dv/dt = -(k/m)|v| v
+over the step. At a terminal velocity (v' = v) it gives c(v) v = m a, i.e. exactly
+v_t = sqrt(m a / k). Both hold at any step size. Drag only scales the step's velocity down by
+1/(1 + c dt/m): it never flips or grows it, and the kinetic energy never increases (an SPD mass
+and a PSD damping: |x'|_M <= |x + a dt|_M). For the faces model c is the 6x6 sum of the patch
+dampings and the solve is over linear and angular velocity together.
+
+This beats the three schemes DESIGN.md weighs: exact decay then gravity (terminal velocity
+6.8 % fast), fully implicit Euler with c(v') (coasting 13-19 % too slow to decay) and symmetric
+splitting (coasting exact, terminal velocity sqrt(v_t^2 + (a dt/2)^2): 0.2 % off for a heavy
+plate, but 5 % for a plate of half the fluid's density, which rises with a = g).
+The engine is given the force that makes its step end at v': F = m (v' - (v + a dt)) / dt; it
+adds gravity, buoyancy and the joint constraints itself.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "box_face_areas", "projected_area", "face_patches", "drag_force_paper", "drag_wrench_faces",
+    "DragIntegrator", "quat_to_matrix",
+]
+
+
+def box_face_areas(size) -> np.ndarray:
+    """Areas (A_x, A_y, A_z) in m^2 of the faces normal to x, y, z of a box of full extents size."""
+    sx, sy, sz = (float(s) for s in size)
+    return np.array([sy * sz, sx * sz, sx * sy])
+
+
+def projected_area(size, u_body: np.ndarray) -> np.ndarray:
+    """Area in m^2 of a box projected on the plane normal to the unit flow direction u (body axes).
+
+    u_body has shape (..., 3); returns shape (...).
+    """
+    return np.abs(np.asarray(u_body, dtype=float)) @ box_face_areas(size)
+
+
+def face_patches(size, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Patch centres (P,3), outward normals (P,3) and areas (P,) of a box's faces, body axes.
+
+    Each of the 6 faces is cut into k x k equal patches, P = 6 k^2.
+    """
+    half = np.asarray(size, dtype=float) / 2.0
+    # Patch centre offsets in (-1, 1) along the face's two in-plane axes.
+    grid = (np.arange(k) + 0.5) / k * 2.0 - 1.0
+    centres, normals, areas = [], [], []
+    for axis in range(3):
+        a, b = [i for i in range(3) if i != axis]
+        area = 4.0 * half[a] * half[b] / (k * k)
+        for sign in (1.0, -1.0):
+            for ga in grid:
+                for gb in grid:
+                    c = np.zeros(3)
+                    c[axis] = sign * half[axis]
+                    c[a] = ga * half[a]
+                    c[b] = gb * half[b]
+                    n = np.zeros(3)
+                    n[axis] = sign
+                    centres.append(c)
+                    normals.append(n)
+                    areas.append(area)
+    return np.array(centres), np.array(normals), np.array(areas)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (...,3,3) from quaternions (...,4) in PyBullet's (x, y, z, w) order."""
+    q = np.asarray(q, dtype=float)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - z * w)
+    R[..., 0, 2] = 2 * (x * z + y * w)
+    R[..., 1, 0] = 2 * (x * y + z * w)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - x * w)
+    R[..., 2, 0] = 2 * (x * z - y * w)
+    R[..., 2, 1] = 2 * (y * z + x * w)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def drag_force_paper(v_world: np.ndarray, R: np.ndarray, size, rho: float, cd: float) -> np.ndarray:
+    """Instantaneous paper-model drag force (B,3) in N for COM velocities v (B,3), rotations R (B,3,3)."""
+    v_body = np.einsum("bji,bj->bi", R, v_world)
+    s_times_speed = np.abs(v_body) @ box_face_areas(size)      # S |v|
+    return -0.5 * cd * rho * s_times_speed[:, None] * v_world
+
+
+def drag_wrench_faces(v_world: np.ndarray, w_world: np.ndarray, R: np.ndarray, size, k: int,
+                      rho: float, cd: float) -> tuple[np.ndarray, np.ndarray]:
+    """Instantaneous faces-model drag force (B,3) in N and torque about the COM (B,3) in N m."""
+    r, n, a = face_patches(size, k)
+    v_b = np.einsum("bji,bj->bi", R, v_world)
+    w_b = np.einsum("bji,bj->bi", R, w_world)
+    u = v_b[:, None, :] + np.cross(w_b[:, None, :], r[None])          # (B,P,3)
+    un = np.maximum(np.einsum("bpi,pi->bp", u, n), 0.0)
+    f = -0.5 * cd * rho * (a * un)[..., None] * u                     # (B,P,3)
+    F_b = f.sum(axis=1)
+    T_b = np.cross(r[None], f).sum(axis=1)
+    return np.einsum("bij,bj->bi", R, F_b), np.einsum("bij,bj->bi", R, T_b)
+
+
+class DragIntegrator:
+    """Turns the bodies' state into the drag force (and torque) the engine must apply this step.
+
+    All bodies are equal boxes of full extents `size`, mass `mass` (kg) and principal inertia
+    `inertia` (kg m^2, body axes). See the module docstring for the scheme.
+    """
+
+    def __init__(self, size, mass: float, inertia, rho: float, cd: float, dt: float,
+                 model: str = "paper", face_patches_per_edge: int = 2) -> None:
+        self.size = tuple(float(s) for s in size)
+        self.mass = float(mass)
+        self.inertia = np.asarray(inertia, dtype=float)
+        self.rho, self.cd, self.dt, self.model = float(rho), float(cd), float(dt), model
+        self.areas = box_face_areas(self.size)
+        if model == "faces":
+            r, n, a = face_patches(self.size, face_patches_per_edge)
+            self._r, self._n, self._a = r, n, a
+            # u_p = G_p x with x = (v, w) and G_p = [I, -[r_p]x]; H_p = G_p^T G_p (6x6).
+            G = np.zeros((len(a), 3, 6))
+            G[:, :, :3] = np.eye(3)
+            for p, (rx, ry, rz) in enumerate(r):
+                G[p, :, 3:] = -np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
+            self._H = np.einsum("pki,pkj->pij", G, G)
+            self._M = np.diag(np.concatenate([np.full(3, self.mass), self.inertia]))
+        elif model != "paper":
+            raise ValueError(f"unknown drag model {model!r}")
+
+    def forces(self, R: np.ndarray, v: np.ndarray, w: np.ndarray, accel: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Drag force (B,3) and torque (B,3) or None (paper model), world frame, for this step.
+
+        R: (B,3,3) body rotations; v, w: (B,3) COM linear and angular velocities, world frame;
+        accel: (B,3) the known acceleration the engine will add this step (gravity + buoyancy).
+        """
+        dt, m = self.dt, self.mass
+        v_pre = v + dt * accel            # where the engine would end without drag
+        v_b = np.einsum("bji,bj->bi", R, v)
+        if self.model == "paper":
+            c = 0.5 * self.cd * self.rho * (np.abs(v_b) @ self.areas)   # N s/m, = k(u) |v|
+            # m (v' - v_pre) / dt with v' = v_pre m / (m + c dt).
+            return -(c / (m + c * dt))[:, None] * m * v_pre, None
+        w_b = np.einsum("bji,bj->bi", R, w)
+        u = v_b[:, None, :] + np.cross(w_b[:, None, :], self._r[None])
+        un = np.maximum(np.einsum("bpi,pi->bp", u, self._n), 0.0)
+        c = 0.5 * self.cd * self.rho * self._a * un                      # (B,P)
+        D = np.einsum("bp,pij->bij", c, self._H)
+        x_h = np.concatenate([np.einsum("bji,bj->bi", R, v_pre), w_b], axis=1)
+        Mx = x_h @ self._M                                                # M symmetric
+        x_d = np.linalg.solve(self._M[None] + dt * D, Mx[..., None])[..., 0]
+        impulse_b = (x_d - x_h) @ self._M                                 # body-frame impulse
+        F = np.einsum("bij,bj->bi", R, impulse_b[:, :3]) / dt
+        T = np.einsum("bij,bj->bi", R, impulse_b[:, 3:]) / dt
+        return F, T

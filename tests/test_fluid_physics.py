@@ -1,0 +1,254 @@
+"""The fluid core against physics worked out by hand (never against the code's own output).
+
+Reference fish: 3 boxes of 0.1 x 0.1 x 0.01 m (0.3 m long), C_D = 1.5, g = 9.807, dt = 1/60 s.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fluid_sim_node import PAPER_DENSITIES, FishWorld, SimConfig
+from fluid_sim_node.fluid import (DragIntegrator, drag_force_paper, drag_wrench_faces,
+                                  projected_area, quat_to_matrix)
+
+DT = 1.0 / 60.0
+G = 9.807
+CD = 1.5
+L, W, T = 0.30, 0.10, 0.01
+MODELS = ("paper", "faces")
+
+
+def world(**kw) -> FishWorld:
+    return FishWorld(SimConfig(**kw))
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("rho", PAPER_DENSITIES)
+def test_neutral_fish_at_rest_stays_at_rest(rho, model):
+    with world(fluid_density=rho, drag_model=model) as w:
+        start = w.body_positions()
+        for _ in range(300):
+            w.step(np.zeros((1, 2)))
+        drift = np.abs(w.body_positions() - start).max()
+    assert drift < 1e-9
+
+
+def test_drag_force_by_hand():
+    # 1 m/s along the body axis in water: F = 1/2 * 1.5 * 998.2 * (0.1 * 0.01) * 1^2 = 0.74865 N.
+    R = np.eye(3)[None]
+    F = drag_force_paper(np.array([[1.0, 0, 0]]), R, (0.1, 0.1, 0.01), 998.2, 1.5)
+    assert F[0] == pytest.approx([-0.74865, 0, 0], rel=1e-12)
+    # 2 m/s flat-on (z): 1/2 * 1.5 * 998.2 * 0.01 * 4 = 29.946 N.
+    F = drag_force_paper(np.array([[0, 0, -2.0]]), R, (0.1, 0.1, 0.01), 998.2, 1.5)
+    assert F[0] == pytest.approx([0, 0, 29.946], rel=1e-12)
+    # Projected area at 45 deg between x and z: (0.001 + 0.01) / sqrt(2).
+    u = np.array([1.0, 0.0, 1.0]) / math.sqrt(2)
+    assert projected_area((0.1, 0.1, 0.01), u) == pytest.approx(0.011 / math.sqrt(2), rel=1e-12)
+
+
+def test_paper_and_faces_same_force_for_pure_translation():
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(200, 3)) * rng.uniform(0.01, 10, size=(200, 1))
+    q = rng.normal(size=(200, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    R = quat_to_matrix(q)
+    size = (0.1, 0.1, 0.01)
+    Fp = drag_force_paper(v, R, size, 998.2, CD)
+    for k in (1, 2, 3):
+        Ff, _ = drag_wrench_faces(v, np.zeros_like(v), R, size, k, 998.2, CD)
+        np.testing.assert_allclose(Ff, Fp, rtol=1e-10, atol=1e-14)
+
+
+def test_faces_model_damps_rotation():
+    # A plate spinning about its own y axis: the paper model feels nothing, faces opposes the spin.
+    _, Tq = drag_wrench_faces(np.zeros((1, 3)), np.array([[0.0, 3.0, 0.0]]), np.eye(3)[None],
+                              (0.1, 0.1, 0.01), 4, 998.2, CD)
+    assert Tq[0, 1] < 0 and abs(Tq[0, 0]) < 1e-15 and abs(Tq[0, 2]) < 1e-15
+
+
+def terminal_velocity(rho_b, rho_f):
+    V = L * W * T
+    S = L * W                       # falling flat: the plate's face
+    return math.sqrt(2 * abs(rho_b - rho_f) * V * G / (rho_f * CD * S))
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("rho_f, ratio, approach_tol", [
+    (998.2, 1.2, 0.01), (998.2, 0.8, 0.01), (1.2, 1.5, 0.01), (600.0, 1.1, 0.01),
+    # Half the fluid's density rises with a = g and reaches v_t within tau = v_t/a = 1.6 steps:
+    # no one-step scheme follows a transient shorter than its step; the terminal velocity is
+    # still exact, the first step overshoots the curve by 7.5 % of v_t.
+    (400.0, 0.5, 0.08)])
+def test_sinking_and_rising_follow_the_analytic_curve(model, rho_f, ratio, approach_tol):
+    rho_b = ratio * rho_f
+    vt = terminal_velocity(rho_b, rho_f)
+    a = G * abs(rho_b - rho_f) / rho_b          # net acceleration at rest, m/s^2
+    sign = -1.0 if rho_b > rho_f else 1.0
+    with world(fluid_density=rho_f, body_density=rho_b, drag_model=model) as w:
+        vz = []
+        for _ in range(300):
+            w.step(np.zeros((1, 2)))
+            vz.append(w.com_velocity()[0, 2])
+    vz = sign * np.array(vz)
+    t = DT * np.arange(1, 301)
+    analytic = vt * np.tanh(t * a / vt)         # m dv/dt = (rho_b - rho_f) V g - k v^2, from rest
+    assert vz[-1] == pytest.approx(vt, rel=0.01)
+    # The approach (time constant v_t/a, >= 5 steps for the 1 % cases) within tol of v_t at every
+    # step; the one-step scheme is first order in that transient, so relative to v(t) the first
+    # steps are off by up to ~2 %, and within 1 % after 6 time constants.
+    assert np.abs(vz - analytic).max() < approach_tol * vt
+    settled = t > 6 * vt / a
+    np.testing.assert_array_less(np.abs(vz - analytic)[settled], 0.01 * analytic[settled])
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("v0, axis", [(0.5, 2), (5.0, 2), (2.0, 0), (10.0, 0), (0.5, 1)])
+def test_coasting_decays_as_the_exact_solution(model, v0, axis):
+    # Neutral body, so only drag acts: m dv/dt = -k v^2, v(t) = v0 / (1 + k v0 t / m), per box.
+    rho = 998.2
+    lb = L / 3
+    area = [W * T, lb * T, lb * W][axis]
+    k_over_m = 0.5 * CD * rho * area / (rho * lb * W * T)
+    vel = np.zeros(3)
+    vel[axis] = v0
+    with world(fluid_density=rho, drag_model=model) as w:
+        w.set_velocity(vel)
+        v = []
+        for _ in range(300):
+            w.step(np.zeros((1, 2)))
+            v.append(w.com_velocity()[0, axis])
+    t = DT * np.arange(1, 301)
+    exact = v0 / (1 + k_over_m * v0 * t)
+    np.testing.assert_allclose(v, exact, rtol=0.01)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_drag_never_reverses_or_grows_a_velocity(model):
+    # Gravity off: any change of a lone box's velocity in a step is drag's alone.
+    rng = np.random.default_rng(0)
+    speeds = np.geomspace(0.01, 10.0, 25)
+    dirs = rng.normal(size=(25, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    q = rng.normal(size=(25, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    R = quat_to_matrix(q)
+    v = speeds[:, None] * dirs
+    w = rng.normal(size=(25, 3)) * 5
+    integ = DragIntegrator((0.1, 0.1, 0.01), 0.0998, [8.4e-5, 8.4e-5, 1.66e-4], 998.2, CD, DT, model)
+    F, Tq = integ.forces(R, v, w, np.zeros((25, 3)))
+    v_new = v + F / 0.0998 * DT
+    assert np.all(np.einsum("bi,bi->b", v_new, v) >= 0), "drag reversed a velocity"
+    if model == "paper":   # force strictly along -v: the speed must shrink
+        assert np.all(np.linalg.norm(v_new, axis=1) < np.linalg.norm(v, axis=1))
+    # And in the engine: a whole fish coasting from 0.01 to 10 m/s, passive joints.
+    for speed in speeds[::4]:
+        with world(gravity=0.0, drag_model=model) as wd:
+            wd.set_velocity(speed * dirs[0])
+            prev = wd.body_velocities()
+            for _ in range(60):
+                wd.step(passive=True)
+                cur = wd.body_velocities()
+                assert np.all(np.einsum("nbi,nbi->nb", cur, prev) >= 0), f"reversed at {speed} m/s"
+                assert np.linalg.norm(cur) <= np.linalg.norm(prev) * (1 + 1e-12), f"grew at {speed} m/s"
+                prev = cur
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("rho", [1.2, 998.2])
+def test_kinetic_energy_never_increases_without_gravity(model, rho):
+    rng = np.random.default_rng(7)
+    with world(gravity=0.0, fluid_density=rho, drag_model=model, joints=3) as w:
+        w.set_velocity(rng.normal(size=3), rng.normal(size=3) * 3, rng.normal(size=3) * 4)
+        energy = [w.kinetic_energy()[0]]
+        for _ in range(300):
+            w.step(passive=True)
+            energy.append(w.kinetic_energy()[0])
+    energy = np.array(energy)
+    assert energy[-1] < 0.5 * energy[0]
+    assert np.all(np.diff(energy) <= 1e-12 * energy[0]), "kinetic energy rose"
+
+
+def open_loop(n_fish, n_joints, steps, seed):
+    """Distinct sinusoidal targets per fish: (steps, n_fish, n_joints), rad."""
+    rng = np.random.default_rng(seed)
+    freq = rng.uniform(0.5, 4, size=(n_fish, 1))
+    phase = rng.uniform(0, 2 * np.pi, size=(n_fish, n_joints))
+    t = DT * np.arange(steps)[:, None, None]
+    return 0.5 * np.sin(2 * np.pi * freq[None] * t + phase[None])
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fish_in_a_batch_moves_exactly_as_alone(model):
+    targets = open_loop(30, 2, 300, seed=5)
+    with world(batch_size=30, drag_model=model) as wb:
+        batch = []
+        for s in range(300):
+            wb.step(targets[s])
+            batch.append(wb.body_positions())
+    batch = np.array(batch)
+    for k in (0, 17, 29):
+        with world(batch_size=1, drag_model=model) as w1:
+            alone = []
+            for s in range(300):
+                w1.step(targets[s, k:k + 1])
+                alone.append(w1.body_positions())
+        assert np.array_equal(np.array(alone)[:, 0], batch[:, k])
+    assert np.abs(batch[-1, :, :, 0] - batch[-1, 0, :, 0]).max() > 1e-4   # the fish did differ
+
+
+def test_two_runs_are_bit_identical():
+    targets = open_loop(4, 3, 200, seed=9)
+    runs = []
+    for _ in range(2):
+        with world(batch_size=4, joints=3, drag_model="faces") as w:
+            for s in range(200):
+                w.step(targets[s])
+            runs.append((w.body_positions(), w.body_velocities(), w.joint_angles()))
+    for a, b in zip(*runs):
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("joints", [2, 3, 5])
+def test_same_motion_in_every_fluid_when_torque_scales_with_density(joints):
+    # Body density = fluid density: mass, drag, buoyancy and weight all scale with rho, so with
+    # the torque limit scaled too the equations of motion are the same in every fluid.
+    targets = open_loop(1, joints, 120, seed=joints)
+    paths = []
+    for rho in PAPER_DENSITIES:
+        with world(fluid_density=rho, joints=joints, scale_torque_with_density=True,
+                   max_torque=0.05) as w:
+            path = []
+            for s in range(120):
+                w.step(targets[s])
+                path.append(w.body_positions())
+            paths.append(np.array(path))
+    for path in paths[1:]:
+        np.testing.assert_allclose(path, paths[0], rtol=0, atol=1e-9)
+    assert np.abs(paths[0] - paths[0][0]).max() > 1e-3
+
+
+def test_fixed_torque_limit_binds_in_water_not_in_air():
+    # The documented default: the same command makes the joints reach a larger speed in air.
+    targets = open_loop(1, 2, 120, seed=1) * 0 + np.radians(30)
+    peak = {}
+    for rho in (1.2, 998.2):
+        with world(fluid_density=rho) as w:
+            speeds = []
+            for s in range(30):
+                w.step(targets[s] * (-1) ** (s // 10))
+                speeds.append(np.abs(w.joint_velocities()).max())
+            peak[rho] = max(speeds)
+    assert peak[1.2] > 1.3 * peak[998.2]
+
+
+@pytest.mark.parametrize("joints", [2, 3, 5])
+def test_fish_geometry_keeps_total_length_and_neutral_mass(joints):
+    with world(joints=joints) as w:
+        pos = w.body_positions()[0]
+        box = L / (joints + 1)
+        np.testing.assert_allclose(np.diff(pos[:, 0]), -box, rtol=1e-12)
+        assert pos[0, 0] - pos[-1, 0] + box == pytest.approx(L)
+        assert w.box_mass * (joints + 1) == pytest.approx(998.2 * L * W * T)
+        assert np.abs(w.com_position()).max() < 1e-15
