@@ -1,1 +1,5 @@
-"""placeholder"""
+"""Fluid Fish controller core: the genome layout and the batched ANN (no ROS here)."""
+from .genome import GenomeError, GenomeLayout, load_genome_file, save_genome_file
+from .network import Network, transfer
+
+__all__ = ["GenomeLayout", "GenomeError", "Network", "transfer", "load_genome_file", "save_genome_file"]

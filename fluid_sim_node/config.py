@@ -39,9 +39,9 @@ class SimConfig:
     body_length: float = 0.30                 # m, total length of the fish
     body_width: float = 0.10                  # m
     body_thickness: float = 0.01              # m
-    max_torque: float = 0.005                 # N m, per joint: binds in water, not in air
+    max_torque: float = 0.01                  # N m, per joint: binds in water, not in air
     scale_torque_with_density: bool = False   # torque limit x body_density/998.2 (invariance tests)
-    max_joint_speed: float = 10.0             # rad/s, commanded joint speed limit
+    max_joint_speed: float = 12.0             # rad/s, commanded joint speed limit
     position_gain: float = 30.0               # 1/s, P gain: commanded speed = gain x angle error
     target_limit_deg: float = 30.0            # deg, joint targets are clipped to +-this (paper)
     batch_size: int = 1                       # fish in one world, evaluated side by side

@@ -16,8 +16,26 @@ from __future__ import annotations
 
 import math
 
+import os
+
 import numpy as np
-import pybullet as pb
+
+
+def _import_pybullet():
+    """Import pybullet without its "pybullet build time" banner on stderr (it would break the
+    one-line error messages of the CLI and pollute node logs)."""
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return pybullet
+
+
+pb = _import_pybullet()
 
 from .config import SimConfig
 from .fluid import DragIntegrator, quat_to_matrix

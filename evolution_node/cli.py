@@ -1,0 +1,146 @@
+"""`fluidfish`: what users do beside `ros2 run` (episode, evolve, experiment, analyze, replay, bench).
+
+Every user error ends in one line on stderr, `fluidfish <command>: error: <reason>`, and exit 2;
+tracebacks are for bugs.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "UserError"]
+
+
+class UserError(Exception):
+    """A mistake of the user's, reported as one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, no usage dump
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]:
+    """Turn --genome zeros | random[:SEED] | FILE.json into (joints, genome, description)."""
+    from controller_node import GenomeError, GenomeLayout, load_genome_file
+
+    if spec == "zeros":
+        n = joints or 2
+        return n, GenomeLayout(n).zeros(), "zeros"
+    if spec == "random" or spec.startswith("random:"):
+        seed_text = spec.partition(":")[2] or "0"
+        try:
+            seed = int(seed_text)
+        except ValueError:
+            raise UserError(f"--genome random:SEED needs an integer seed, got {seed_text!r}") from None
+        n = joints or 2
+        return n, GenomeLayout(n).random(np.random.default_rng(seed)), f"random:{seed}"
+    try:
+        file_joints, genome = load_genome_file(spec)
+    except GenomeError as exc:
+        raise UserError(str(exc)) from None
+    if joints is not None and joints != file_joints:
+        raise UserError(f"--joints {joints} but genome file {spec} is for a {file_joints}-joint fish")
+    return file_joints, genome, spec
+
+
+def cmd_episode(args) -> int:
+    """Run one episode in-process; write its trajectory CSV; print one JSON line."""
+    from evolution_node.evaluator import Evaluator
+    from fluid_sim_node import ConfigError, SimConfig
+
+    joints, genome, desc = resolve_genome(args.genome, args.joints)
+    try:
+        sim = SimConfig(fluid_density=args.fluid_density, body_density=args.body_density,
+                        joints=joints, drag_model=args.drag_model, batch_size=1)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+    if args.out is not None:
+        out_dir = Path(args.out).resolve().parent
+        if not out_dir.is_dir():
+            raise UserError(f"--out {args.out}: folder {out_dir} does not exist")
+    with Evaluator(sim, steps=args.steps) as ev:
+        outcome = ev.evaluate(genome[None], record=True)
+    tr = outcome.trajectory
+    if args.out is not None:
+        header = ["t", "x", "y", "z", "vx", "vy", "vz"]
+        header += [f"{k}_{i + 1}" for i in range(joints) for k in ("theta", "omega")]
+        try:
+            with open(args.out, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(header)
+                for s in range(tr.t.size):
+                    row = [tr.t[s], *tr.com[s, 0], *tr.com_velocity[s, 0]]
+                    for i in range(joints):
+                        row += [tr.theta[s, 0, i], tr.omega[s, 0, i]]
+                    w.writerow([repr(float(v)) for v in row])
+        except OSError as exc:
+            raise UserError(f"cannot write --out {args.out}: {exc.strerror}") from None
+    print(json.dumps({"fitness": float(outcome.fitness[0]), "distance": float(outcome.distance[0]),
+                      "steps": args.steps, "joints": joints, "genome": desc,
+                      "fluid_density": sim.fluid_density, "body_density": sim.rho_body,
+                      "drag_model": sim.drag_model, "out": args.out}))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fluidfish", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    ep = sub.add_parser("episode", help="run one episode in-process and dump its trajectory")
+    ep.add_argument("--fluid-density", type=_positive_float, default=998.2, help="kg/m^3 (default water, 998.2)")
+    ep.add_argument("--body-density", type=_positive_float, default=None, help="kg/m^3 (default: the fluid's)")
+    ep.add_argument("--joints", type=_positive_int, default=None, help="hinge actuators (default 2, or the genome file's)")
+    ep.add_argument("--steps", type=_positive_int, default=300, help="steps of 1/60 s (default 300)")
+    ep.add_argument("--drag-model", choices=["paper", "faces"], default="paper")
+    ep.add_argument("--genome", default="zeros", help="zeros | random[:SEED] | FILE.json")
+    ep.add_argument("--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)")
+    ep.set_defaults(func=cmd_episode)
+
+    from evolution_node import commands  # the ROS-facing and analysis commands
+    commands.register(sub, _positive_int, _positive_float)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `fluidfish` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        print(f"fluidfish {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fluidfish {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,259 @@
+"""Optimisers behind one ask/tell interface: the paper's real-coded GA and a CMA-ES baseline.
+
+The optimiser never calls the objective (pycma's `ask()` / `tell()` style), so the same loop runs
+in-process or over ROS. Fitness is maximised (paper eq. 11); a NaN fitness scores worst.
+
+RCGA operators (not in the paper; standard real-coded choices, all parameters):
+
+- elitism: the `elite` best individuals pass unchanged into the next generation, so with a
+  deterministic evaluation the best fitness never decreases;
+- selection: tournaments of `tournament_size`, without replacement inside a tournament;
+- crossover: with probability `crossover_prob` per pair (paper 0.05), BLX-alpha
+  (`blx_alpha` = 0.5): each child gene is uniform in [min - a d, max + a d], d = |p1 - p2|;
+- mutation: with probability `mutation_prob` per child (paper 0.85), each gene independently with
+  probability `gene_mutation_rate` gets Gaussian noise of `mutation_sigma` x the gene's range;
+- genes are clipped to the genome bounds.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = ["GAConfig", "RCGA", "CMAES", "make_optimizer", "OptimizerError"]
+
+
+class OptimizerError(RuntimeError):
+    """ask/tell called in the wrong order or with the wrong number of fitnesses."""
+
+
+@dataclass(frozen=True)
+class GAConfig:
+    """Settings of the evolutionary search (paper Table 2 where it says)."""
+
+    population: int = 30
+    generations: int = 250
+    crossover_prob: float = 0.05
+    mutation_prob: float = 0.85
+    elite: int = 2
+    tournament_size: int = 3
+    blx_alpha: float = 0.5
+    gene_mutation_rate: float = 0.2
+    mutation_sigma: float = 0.1
+    cma_sigma0: float = 0.3          # CMA-ES initial step, fraction of the gene ranges' mean
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("population", 2, 100000), ("generations", 1, 10 ** 7),
+                                ("elite", 0, 100000), ("tournament_size", 1, 1000)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {v!r}")
+        if self.elite >= self.population:
+            raise ValueError(f"elite ({self.elite}) must be smaller than population ({self.population})")
+        for name in ("crossover_prob", "mutation_prob", "gene_mutation_rate"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {v!r}")
+        for name in ("blx_alpha", "mutation_sigma", "cma_sigma0"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _clean(fitness, count: int) -> np.ndarray:
+    f = np.asarray(fitness, dtype=float).reshape(-1)
+    if f.size != count:
+        raise OptimizerError(f"tell() got {f.size} fitnesses for {count} asked genomes")
+    return np.where(np.isnan(f), -np.inf, f)
+
+
+def tournament(rng: np.random.Generator, fitness: np.ndarray, size: int, count: int) -> np.ndarray:
+    """Indices of `count` tournament winners (highest fitness of `size` drawn without replacement)."""
+    size = min(size, fitness.size)
+    winners = np.empty(count, dtype=int)
+    for k in range(count):
+        entrants = rng.choice(fitness.size, size=size, replace=False)
+        winners[k] = entrants[np.argmax(fitness[entrants])]
+    return winners
+
+
+def blx_crossover(rng, p1: np.ndarray, p2: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """Two BLX-alpha children of parents p1, p2."""
+    lo, hi = np.minimum(p1, p2), np.maximum(p1, p2)
+    d = hi - lo
+    return (rng.uniform(lo - alpha * d, hi + alpha * d), rng.uniform(lo - alpha * d, hi + alpha * d))
+
+
+def gaussian_mutation(rng, x: np.ndarray, rate: float, sigma: np.ndarray) -> np.ndarray:
+    """x with each gene perturbed by N(0, sigma) with probability `rate`."""
+    mask = rng.random(x.size) < rate
+    return x + mask * rng.normal(0.0, 1.0, x.size) * sigma
+
+
+class RCGA:
+    """Real-coded GA, ask/tell. `state()` after any `tell()`; `RCGA.from_state()` continues identically."""
+
+    algorithm = "rcga"
+
+    def __init__(self, low, high, config: GAConfig, seed: int, init_low=None, init_high=None) -> None:
+        self.low, self.high = np.asarray(low, float), np.asarray(high, float)
+        self.config = config
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        il = self.low if init_low is None else np.asarray(init_low, float)
+        ih = self.high if init_high is None else np.asarray(init_high, float)
+        self.population = self.rng.uniform(il, ih, size=(config.population, self.low.size))
+        self.fitness: np.ndarray | None = None
+        self.generation = 0           # generations told so far
+        self.evaluations = 0
+        self.best_genome: np.ndarray | None = None
+        self.best_fitness = -np.inf
+        self._asked = False
+
+    def ask(self) -> np.ndarray:
+        """The genomes (population, dim) to evaluate next."""
+        if self._asked:
+            raise OptimizerError("ask() called twice without tell()")
+        self._asked = True
+        return self.population.copy()
+
+    def tell(self, fitness) -> None:
+        """Fitnesses of the asked genomes (higher is better); breeds the next population."""
+        if not self._asked:
+            raise OptimizerError("tell() called before ask()")
+        f = _clean(fitness, self.config.population)
+        self._asked = False
+        self.fitness = f
+        self.generation += 1
+        self.evaluations += f.size
+        i = int(np.argmax(f))
+        if f[i] > self.best_fitness or self.best_genome is None:
+            self.best_fitness, self.best_genome = float(f[i]), self.population[i].copy()
+        self.population = self._breed(self.population, f)
+
+    def _breed(self, pop: np.ndarray, f: np.ndarray) -> np.ndarray:
+        c, rng = self.config, self.rng
+        order = np.argsort(-f, kind="stable")
+        children = [pop[i].copy() for i in order[:c.elite]]
+        sigma = c.mutation_sigma * (self.high - self.low)
+        while len(children) < c.population:
+            a, b = (pop[i] for i in tournament(rng, f, c.tournament_size, 2))
+            if rng.random() < c.crossover_prob:
+                a, b = blx_crossover(rng, a, b, c.blx_alpha)
+            else:
+                a, b = a.copy(), b.copy()
+            for child in (a, b):
+                if len(children) == c.population:
+                    break
+                if rng.random() < c.mutation_prob:
+                    child = gaussian_mutation(rng, child, c.gene_mutation_rate, sigma)
+                children.append(np.clip(child, self.low, self.high))
+        return np.array(children)
+
+    def stop(self) -> dict:
+        """Reasons to stop (empty while the run should go on)."""
+        return {"generations": self.config.generations} if self.generation >= self.config.generations else {}
+
+    def state(self) -> dict:
+        """Everything needed to continue the run identically (JSON-serialisable)."""
+        if self._asked:
+            raise OptimizerError("state() between ask() and tell(): save after tell()")
+        return {
+            "algorithm": self.algorithm, "config": self.config.to_dict(), "seed": self.seed,
+            "low": self.low.tolist(), "high": self.high.tolist(),
+            "population": self.population.tolist(),
+            "fitness": None if self.fitness is None else [float(x) for x in self.fitness],
+            "generation": self.generation, "evaluations": self.evaluations,
+            "best_genome": None if self.best_genome is None else self.best_genome.tolist(),
+            "best_fitness": self.best_fitness,
+            "rng": copy.deepcopy(self.rng.bit_generator.state),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> "RCGA":
+        """Rebuild an RCGA saved with `state()`."""
+        if state.get("algorithm") != cls.algorithm:
+            raise ValueError(f"state is of algorithm {state.get('algorithm')!r}, not {cls.algorithm!r}")
+        self = cls.__new__(cls)
+        self.low, self.high = np.array(state["low"]), np.array(state["high"])
+        self.config = GAConfig(**state["config"])
+        self.seed = state["seed"]
+        self.rng = np.random.default_rng()
+        self.rng.bit_generator.state = copy.deepcopy(state["rng"])
+        self.population = np.array(state["population"], dtype=float)
+        self.fitness = None if state["fitness"] is None else np.array(state["fitness"])
+        self.generation, self.evaluations = state["generation"], state["evaluations"]
+        self.best_genome = None if state["best_genome"] is None else np.array(state["best_genome"])
+        self.best_fitness = state["best_fitness"]
+        self._asked = False
+        return self
+
+
+class CMAES:
+    """CMA-ES (pycma) baseline behind the same ask/tell interface and budget as the RCGA.
+
+    Same population size and number of generations, hence the same number of evaluations.
+    Starts from the centre of the initial distribution with sigma0 = cma_sigma0 x the mean
+    initial range; bounds are the genome bounds. pycma minimises: fitness is negated inside.
+    """
+
+    algorithm = "cmaes"
+
+    def __init__(self, low, high, config: GAConfig, seed: int, init_low=None, init_high=None) -> None:
+        import cma  # optional heavy import only when the baseline is used
+
+        self.low, self.high = np.asarray(low, float), np.asarray(high, float)
+        self.config = config
+        self.seed = int(seed)
+        il = self.low if init_low is None else np.asarray(init_low, float)
+        ih = self.high if init_high is None else np.asarray(init_high, float)
+        x0 = (il + ih) / 2
+        sigma0 = config.cma_sigma0 * float(np.mean(ih - il))
+        opts = {"popsize": config.population, "seed": self.seed + 1,  # pycma: seed 0 = random
+                "bounds": [self.low.tolist(), self.high.tolist()], "verbose": -9,
+                "maxiter": config.generations, "CMA_elitist": False}
+        self.es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
+        self.generation = 0
+        self.evaluations = 0
+        self.best_genome: np.ndarray | None = None
+        self.best_fitness = -np.inf
+        self.fitness: np.ndarray | None = None
+        self._asked: list | None = None
+
+    def ask(self) -> np.ndarray:
+        if self._asked is not None:
+            raise OptimizerError("ask() called twice without tell()")
+        self._asked = self.es.ask()
+        return np.array(self._asked)
+
+    def tell(self, fitness) -> None:
+        if self._asked is None:
+            raise OptimizerError("tell() called before ask()")
+        f = _clean(fitness, len(self._asked))
+        self.fitness = f
+        self.es.tell(self._asked, [float(-x) if np.isfinite(x) else 1e300 for x in f])
+        i = int(np.argmax(f))
+        if f[i] > self.best_fitness or self.best_genome is None:
+            self.best_fitness, self.best_genome = float(f[i]), np.array(self._asked[i])
+        self._asked = None
+        self.generation += 1
+        self.evaluations += f.size
+
+    def stop(self) -> dict:
+        return {"generations": self.config.generations} if self.generation >= self.config.generations else {}
+
+
+def make_optimizer(algorithm: str, layout, config: GAConfig, seed: int):
+    """An RCGA or CMA-ES over the genome box of `layout` (a controller_node GenomeLayout)."""
+    low, high = layout.bounds()
+    il, ih = layout.init_bounds()
+    if algorithm == "rcga":
+        return RCGA(low, high, config, seed, il, ih)
+    if algorithm == "cmaes":
+        return CMAES(low, high, config, seed, il, ih)
+    raise ValueError(f"algorithm must be 'rcga' or 'cmaes', got {algorithm!r}")

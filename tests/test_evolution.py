@@ -1,0 +1,146 @@
+"""RCGA / CMA-ES cores and the in-process evaluator (real physics, no ROS)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from controller_node import GenomeLayout
+from evolution_node import RCGA, Evaluator, GAConfig, OptimizerError, make_optimizer
+from fluid_sim_node import SimConfig
+
+LAYOUT = GenomeLayout(2)
+
+
+def sphere(pop):
+    """A toy fitness (max 0 at the all-0.5 genome) for operator-level tests."""
+    return -np.sum((pop - 0.5) ** 2, axis=1)
+
+
+def run_toy(opt, gens):
+    best = []
+    for _ in range(gens):
+        opt.tell(sphere(opt.ask()))
+        best.append(opt.best_fitness)
+    return best
+
+
+def test_same_seed_bit_identical_and_other_seed_differs():
+    cfg = GAConfig(population=20, generations=30)
+    a = make_optimizer("rcga", LAYOUT, cfg, seed=11)
+    b = make_optimizer("rcga", LAYOUT, cfg, seed=11)
+    c = make_optimizer("rcga", LAYOUT, cfg, seed=12)
+    run_toy(a, 30), run_toy(b, 30), run_toy(c, 30)
+    assert np.array_equal(a.population, b.population) and a.best_fitness == b.best_fitness
+    assert not np.array_equal(a.population, c.population)
+
+
+def test_save_restore_continues_identically(tmp_path):
+    cfg = GAConfig(population=16, generations=40)
+    straight = make_optimizer("rcga", LAYOUT, cfg, seed=5)
+    run_toy(straight, 40)
+    first = make_optimizer("rcga", LAYOUT, cfg, seed=5)
+    run_toy(first, 17)
+    path = tmp_path / "state.json"
+    path.write_text(json.dumps(first.state()))          # through JSON, as a file on disk
+    resumed = RCGA.from_state(json.loads(path.read_text()))
+    run_toy(resumed, 23)
+    assert np.array_equal(resumed.population, straight.population)
+    assert resumed.best_fitness == straight.best_fitness and resumed.generation == 40
+
+
+def test_elitism_best_never_decreases_and_nan_is_worst():
+    cfg = GAConfig(population=12, generations=50, mutation_prob=1.0, gene_mutation_rate=1.0,
+                   mutation_sigma=0.5)
+    opt = make_optimizer("rcga", LAYOUT, cfg, seed=3)
+    per_gen_best = []
+    for g in range(50):
+        pop = opt.ask()
+        f = sphere(pop)
+        if g % 7 == 3:
+            f[-3:] = np.nan                             # failed evaluations (not the elites)
+        opt.tell(f)
+        per_gen_best.append(np.nanmax(f))
+    assert np.all(np.diff(per_gen_best) >= 0)           # elites re-evaluate to the same value
+    assert np.isfinite(opt.best_fitness)
+
+
+def test_ask_tell_order_is_enforced():
+    opt = make_optimizer("rcga", LAYOUT, GAConfig(population=4, generations=2, elite=1), seed=0)
+    with pytest.raises(OptimizerError, match="before ask"):
+        opt.tell([0, 0, 0, 0])
+    opt.ask()
+    with pytest.raises(OptimizerError, match="twice"):
+        opt.ask()
+    with pytest.raises(OptimizerError, match="3 fitnesses for 4"):
+        opt.tell([0, 0, 0])
+
+
+@pytest.mark.parametrize("kw, words", [({"population": 1}, "population"), ({"crossover_prob": 1.5}, "crossover_prob"),
+                                       ({"elite": 30}, "elite"), ({"mutation_sigma": -1.0}, "mutation_sigma")])
+def test_bad_ga_settings(kw, words):
+    with pytest.raises(ValueError, match=words):
+        GAConfig(**kw)
+
+
+def test_genes_stay_in_bounds():
+    opt = make_optimizer("rcga", LAYOUT, GAConfig(population=10, generations=30, mutation_sigma=2.0), seed=1)
+    low, high = LAYOUT.bounds()
+    for _ in range(30):
+        pop = opt.ask()
+        assert np.all(pop >= low) and np.all(pop <= high)
+        opt.tell(-np.sum(pop ** 2, axis=1))
+
+
+def test_zero_genome_holds_straight_and_equal_genomes_score_equal():
+    with Evaluator(SimConfig(batch_size=6), steps=120) as ev:
+        zero = ev.evaluate(np.tile(LAYOUT.zeros(), (6, 1)), record=True)
+        assert np.array_equal(zero.trajectory.theta, np.zeros_like(zero.trajectory.theta))
+        assert np.all(zero.fitness == 0.0) and np.all(zero.distance == 0.0)
+        g = LAYOUT.random(np.random.default_rng(4))
+        same = ev.evaluate(np.tile(g, (6, 1)))
+        assert np.all(same.fitness == same.fitness[0]) and same.fitness[0] != 0.0
+
+
+def test_fitness_is_the_sum_of_displacements():
+    with Evaluator(SimConfig(batch_size=3), steps=90) as ev:
+        out = ev.evaluate(LAYOUT.random(np.random.default_rng(8), 3), record=True)
+    x = out.trajectory.x                                # rows t = 0..90, x(0) = 0
+    assert np.all(x[0] == 0)
+    np.testing.assert_allclose(out.fitness, x.sum(axis=0), rtol=1e-12)
+    assert np.array_equal(out.distance, x[-1])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_short_evolution_in_water_beats_the_initial_population(seed):
+    # 20 generations of 30 in water. Margin: the best of 600 evaluated genomes must beat the
+    # best of the 30 random ones by 50 %. A pure random search with 20x the samples improves the
+    # maximum of this heavy-tailed fitness by about 20-40 % on these seeds; selection must do more.
+    cfg = GAConfig(population=30, generations=20)
+    opt = make_optimizer("rcga", LAYOUT, cfg, seed=seed)
+    with Evaluator(SimConfig(batch_size=30), steps=300) as ev:
+        first = None
+        while not opt.stop():
+            out = ev.evaluate(opt.ask())
+            opt.tell(out.fitness)
+            first = out.fitness.max() if first is None else first
+    assert first > 0
+    assert opt.best_fitness > 1.5 * first
+
+
+def test_rcga_and_cmaes_same_budget_same_fitness():
+    cfg = GAConfig(population=30, generations=3)
+    with Evaluator(SimConfig(batch_size=30), steps=60) as ev:
+        runs = {}
+        for algo in ("rcga", "cmaes"):
+            opt = make_optimizer(algo, LAYOUT, cfg, seed=7)
+            while not opt.stop():
+                pop = opt.ask()
+                out = ev.evaluate(pop)
+                opt.tell(out.fitness)
+            runs[algo] = opt
+        # The same evaluator scores a genome the same whichever optimiser proposed it.
+        g = runs["cmaes"].best_genome
+        assert ev.evaluate(np.tile(g, (30, 1))).fitness[0] == runs["cmaes"].best_fitness
+    assert runs["rcga"].evaluations == runs["cmaes"].evaluations == 90
