@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import MISSING, asdict, dataclass, field, fields, replace
+from typing import Any
 
-__all__ = ["SimConfig", "ConfigError", "PAPER_DENSITIES", "DRAG_MODELS", "WATER_DENSITY"]
+__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "ParamSpec", "param_specs", "PAPER_DENSITIES",
+           "DRAG_MODELS", "WATER_DENSITY"]
 
 #: The paper's six fluids (Table 3), kg/m^3: air ... water.
 PAPER_DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
@@ -14,6 +16,38 @@ DRAG_MODELS = ("paper", "faces")
 
 class ConfigError(ValueError):
     """A parameter value the simulator cannot work with; the message names it."""
+
+
+def _f(default, description: str, bounds: tuple[float, float] | None = None, choices=None):
+    """A dataclass field carrying what its ROS parameter declares (description, range, choices)."""
+    return field(default=default, metadata={"description": description, "range": bounds,
+                                            "choices": choices})
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What a node declares for one config field (pure data; node.py turns it into a descriptor)."""
+
+    name: str
+    default: Any
+    description: str
+    range: tuple[float, float] | None
+    choices: tuple[str, ...] | None
+
+
+def param_specs(cls) -> list[ParamSpec]:
+    """The ROS parameters mirroring the fields of config dataclass `cls`, in field order.
+
+    An optional float field (default None) becomes a float parameter whose 0 means "unset".
+    """
+    specs = []
+    for f in fields(cls):
+        default = f.default if f.default is not MISSING else f.default_factory()
+        if default is None:
+            default = 0.0
+        specs.append(ParamSpec(f.name, default, f.metadata.get("description", f.name),
+                               f.metadata.get("range"), f.metadata.get("choices")))
+    return specs
 
 
 @dataclass(frozen=True)
@@ -28,23 +62,24 @@ class SimConfig:
     speed limit of a fast real servo.
     """
 
-    fluid_density: float = WATER_DENSITY      # kg/m^3
-    body_density: float | None = None         # kg/m^3; None = equal to the fluid (neutral)
-    drag_coefficient: float = 1.5             # C_D of a box (paper)
-    drag_model: str = "paper"                 # "paper": per body at the COM; "faces": per face patch
-    face_patches: int = 2                     # faces model: patches per face edge (k x k per face)
-    gravity: float = 9.807                    # m/s^2 (paper)
-    time_step: float = 1.0 / 60.0             # s (paper)
-    joints: int = 2                           # hinge actuators n (paper: 2; variants 3 and 5)
-    body_length: float = 0.30                 # m, total length of the fish
-    body_width: float = 0.10                  # m
-    body_thickness: float = 0.01              # m
-    max_torque: float = 0.01                  # N m, per joint: binds in water, not in air
-    scale_torque_with_density: bool = False   # torque limit x body_density/998.2 (invariance tests)
-    max_joint_speed: float = 12.0             # rad/s, commanded joint speed limit
-    position_gain: float = 30.0               # 1/s, P gain: commanded speed = gain x angle error
-    target_limit_deg: float = 30.0            # deg, joint targets are clipped to +-this (paper)
-    batch_size: int = 1                       # fish in one world, evaluated side by side
+    fluid_density: float = _f(WATER_DENSITY, "fluid density rho, kg/m^3 (paper: 1.2 ... 998.2)", (1e-6, 1e5))
+    body_density: float | None = _f(None, "body density, kg/m^3; 0 or unset = the fluid's (neutral)", (0.0, 1e5))
+    drag_coefficient: float = _f(1.5, "drag coefficient C_D of a box (paper 1.5)", (1e-6, 100.0))
+    drag_model: str = _f("paper", "drag model: paper (per body at the COM) or faces (per face patch)",
+                         choices=DRAG_MODELS)
+    face_patches: int = _f(2, "faces model: patches per face edge (k x k per face)", (1, 8))
+    gravity: float = _f(9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0))
+    time_step: float = _f(1.0 / 60.0, "physics time step, s (paper 1/60)", (1e-5, 0.1))
+    joints: int = _f(2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20))
+    body_length: float = _f(0.30, "total length of the fish, m", (1e-3, 100.0))
+    body_width: float = _f(0.10, "width of the fish, m", (1e-3, 100.0))
+    body_thickness: float = _f(0.01, "thickness of the fish, m", (1e-4, 100.0))
+    max_torque: float = _f(0.01, "joint torque limit, N m (binds in water, not in air)", (0.0, 1e4))
+    scale_torque_with_density: bool = _f(False, "multiply the torque limit by body_density/998.2")
+    max_joint_speed: float = _f(12.0, "commanded joint speed limit, rad/s", (1e-3, 1000.0))
+    position_gain: float = _f(30.0, "servo P gain, 1/s: commanded speed = gain x angle error", (1e-3, 1e4))
+    target_limit_deg: float = _f(30.0, "joint targets are clipped to +-this, deg (paper 30)", (1e-3, 90.0))
+    batch_size: int = _f(1, "fish in one world, evaluated side by side", (1, 10000))
 
     def __post_init__(self) -> None:
         self.validate()
@@ -98,6 +133,16 @@ class SimConfig:
         """Full extents (x, y, z) of one box in m."""
         return (self.body_length / (self.joints + 1), self.body_width, self.body_thickness)
 
+    @classmethod
+    def from_params(cls, values: dict) -> "SimConfig":
+        """Build from ROS parameter values (0 for an optional field means unset); validated."""
+        values = dict(values)
+        for f in fields(cls):
+            if f.default is None and values.get(f.name) == 0.0:
+                values[f.name] = None
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in known})
+
     def with_(self, **changes) -> "SimConfig":
         """A copy with some fields changed (validated)."""
         return replace(self, **changes)
@@ -110,3 +155,20 @@ class SimConfig:
     def field_names(cls) -> list[str]:
         """Names of all fields, in declaration order."""
         return [f.name for f in fields(cls)]
+
+
+@dataclass(frozen=True)
+class SimNodeConfig(SimConfig):
+    """The `fluid_sim` node's parameters: the simulator's plus how the node runs episodes."""
+
+    steps: int = _f(300, "steps per episode when a goal asks for 0 (paper 300)", (1, 10 ** 7))
+    step_timeout: float = _f(5.0, "s to wait for the controller's command of a step before aborting",
+                             (1e-3, 3600.0))
+    stream_every: int = _f(1, "publish poses, fluid forces and markers every k-th step (when watched)",
+                           (1, 10 ** 6))
+    marker_lane_spacing: float = _f(0.15, "m between fish lanes in the markers (display only: all fish "
+                                    "share the start pose)", (0.0, 100.0))
+
+    def sim_config(self) -> SimConfig:
+        """The physics part."""
+        return SimConfig(**{f.name: getattr(self, f.name) for f in fields(SimConfig)})

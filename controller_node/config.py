@@ -1,0 +1,27 @@
+"""Parameters of the `ann_controller` node (mirrored 1:1 to its ROS parameters)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from fluid_sim_node.config import ConfigError, _f
+
+__all__ = ["ControllerConfig"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """What the controller needs besides its genomes (which come through set_genomes)."""
+
+    joints: int = _f(2, "hinge actuators n of the fish the genomes drive", (1, 20))
+    target_limit_deg: float = _f(30.0, "output scale: targets in +-this, deg (paper 30)", (1e-3, 90.0))
+
+    def __post_init__(self) -> None:
+        if isinstance(self.joints, bool) or not isinstance(self.joints, int) or not 1 <= self.joints <= 20:
+            raise ConfigError(f"joints must be an integer in [1, 20], got {self.joints!r}")
+        if not isinstance(self.target_limit_deg, (int, float)) or not 0 < self.target_limit_deg <= 90:
+            raise ConfigError(f"target_limit_deg must be in (0, 90], got {self.target_limit_deg!r}")
+
+    @classmethod
+    def from_params(cls, values: dict) -> "ControllerConfig":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in known})

@@ -1,0 +1,75 @@
+"""Parameters of the `evolution` node (mirrored 1:1 to its ROS parameters)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from fluid_sim_node.config import DRAG_MODELS, WATER_DENSITY, ConfigError, SimConfig, _f
+
+from .optim import GAConfig
+
+__all__ = ["EvolutionConfig", "ALGORITHMS"]
+
+ALGORITHMS = ("rcga", "cmaes")
+
+
+@dataclass(frozen=True)
+class EvolutionConfig:
+    """The paper's GA settings, the run's seed, the body and fluid it passes on, the workers."""
+
+    algorithm: str = _f("rcga", "optimiser: rcga (the paper's) or cmaes (baseline)", choices=ALGORITHMS)
+    population: int = _f(30, "genomes per generation (paper 30)", (2, 100000))
+    generations: int = _f(250, "generations (paper 250)", (1, 10 ** 7))
+    crossover_prob: float = _f(0.05, "RCGA crossover probability per pair (paper 0.05)", (0.0, 1.0))
+    mutation_prob: float = _f(0.85, "RCGA mutation probability per child (paper 0.85)", (0.0, 1.0))
+    elite: int = _f(2, "RCGA individuals copied unchanged", (0, 100000))
+    tournament_size: int = _f(3, "RCGA tournament size", (1, 1000))
+    blx_alpha: float = _f(0.5, "RCGA BLX-alpha crossover spread", (0.0, 10.0))
+    gene_mutation_rate: float = _f(0.2, "RCGA per-gene mutation rate in a mutated child", (0.0, 1.0))
+    mutation_sigma: float = _f(0.1, "RCGA Gaussian mutation sigma, fraction of the gene range", (0.0, 10.0))
+    cma_sigma0: float = _f(0.3, "CMA-ES initial sigma, fraction of the initial range", (0.0, 10.0))
+    seed: int = _f(1, "seed of the run's random generator", (0, 2 ** 31 - 1))
+    steps: int = _f(300, "steps of 1/60 s per episode (paper 300)", (1, 10 ** 7))
+    fluid_density: float = _f(WATER_DENSITY, "fluid density passed on to the simulator, kg/m^3", (1e-6, 1e5))
+    body_density: float = _f(0.0, "body density passed on, kg/m^3 (0 = the fluid's)", (0.0, 1e5))
+    joints: int = _f(2, "hinge actuators passed on to the simulator and the controller", (1, 20))
+    drag_model: str = _f("paper", "drag model passed on to the simulator", choices=DRAG_MODELS)
+    workers: str = _f("", "comma-separated namespaces of sim/controller pairs ('' = this node's own)")
+    episode_timeout: float = _f(120.0, "s to wait for one episode's result", (0.1, 1e6))
+    server_wait: float = _f(30.0, "s to wait for the simulator and controller to appear", (0.1, 1e6))
+    bag: str = _f("", "folder of the rosbag2 bag to record the run into ('' = no recording)")
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ConfigError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
+        if self.drag_model not in DRAG_MODELS:
+            raise ConfigError(f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}")
+        if len(self.worker_namespaces) > self.population:
+            raise ConfigError(f"{len(self.worker_namespaces)} workers for a population of {self.population}")
+        self.ga_config()   # validates the GA fields
+        self.sim_config()  # validates the fluid and body fields
+
+    @classmethod
+    def from_params(cls, values: dict) -> "EvolutionConfig":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in known})
+
+    @property
+    def worker_namespaces(self) -> list[str]:
+        """The workers' namespaces ('' = relative names, this node's namespace)."""
+        names = [w.strip() for w in self.workers.split(",")] if self.workers.strip() else [""]
+        return names
+
+    def ga_config(self) -> GAConfig:
+        return GAConfig(**{f.name: getattr(self, f.name) for f in fields(GAConfig)})
+
+    def sim_config(self, batch_size: int | None = None) -> SimConfig:
+        """The simulator settings this run passes on (batch = whole population unless given)."""
+        return SimConfig(fluid_density=self.fluid_density, body_density=self.body_density or None,
+                         joints=self.joints, drag_model=self.drag_model,
+                         batch_size=batch_size or self.population)
+
+    def chunks(self) -> list[tuple[int, int]]:
+        """[start, stop) of the population slice each worker evaluates."""
+        k = len(self.worker_namespaces)
+        edges = [round(i * self.population / k) for i in range(k + 1)]
+        return list(zip(edges[:-1], edges[1:]))

@@ -1,0 +1,214 @@
+"""The `evolution` node: runs the RCGA (or CMA-ES) with episodes on one or more sim/controller pairs.
+
+Per generation: ask the optimiser, send each worker's slice of genomes to its controller
+(`set_genomes`), run one lockstep episode on each simulator (`run_episode` action, in parallel),
+collect the fitnesses, tell the optimiser, publish the statistics.
+
+=======================  =====================================  ==================================
+name                     type                                   what
+=======================  =====================================  ==================================
+generation_stats         msgs_spec/GenerationStats              every generation, in order
+                                                                (reliable, transient local)
+best_genome              msgs_spec/Genome                       best so far (transient local)
+=======================  =====================================  ==================================
+
+Before the first generation it sets the fluid and body parameters of every simulator
+(`fluid_density`, `body_density`, `joints`, `drag_model`, `batch_size`, `steps`) and the
+controllers' `joints`, so the run is configured in one place. Any failure (a server missing,
+a refused parameter or genome, an episode that times out) is logged in one line and ends the
+node with exit code 1; a finished run exits 0.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from msgs_spec.action import RunEpisode
+from msgs_spec.msg import GenerationStats, Genome
+from msgs_spec.srv import SetGenomes
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.action import ActionClient
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from controller_node.genome import GenomeLayout
+from fluid_sim_node.node import declare_config, read_config, run_node
+
+from .config import EvolutionConfig
+from .optim import make_optimizer
+
+__all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
+
+STATS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+BEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class RunFailed(RuntimeError):
+    """The run cannot go on; the message is the one line the user sees."""
+
+
+def _param(name: str, value) -> Parameter:
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    else:
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, str(value)
+    return Parameter(name=name, value=v)
+
+
+class EvolutionNode(Node):
+    """Orchestrates the run in a thread of its own; the executor serves the ROS traffic."""
+
+    def __init__(self) -> None:
+        super().__init__("evolution")
+        declare_config(self, EvolutionConfig)
+        self.config: EvolutionConfig = read_config(self, EvolutionConfig)
+        self.layout = GenomeLayout(self.config.joints)
+        self.exit_code = 0
+        self._group = ReentrantCallbackGroup()
+        self.stats_pub = self.create_publisher(GenerationStats, "generation_stats", STATS_QOS)
+        self.best_pub = self.create_publisher(Genome, "best_genome", BEST_QOS)
+        self.workers = []
+        for ns in self.config.worker_namespaces:
+            prefix = (ns.rstrip("/") + "/") if ns else ""
+            self.workers.append({
+                "ns": ns or self.get_namespace(),
+                "sim_params": self.create_client(SetParameters, prefix + "fluid_sim/set_parameters", callback_group=self._group),
+                "ctl_params": self.create_client(SetParameters, prefix + "ann_controller/set_parameters", callback_group=self._group),
+                "genomes": self.create_client(SetGenomes, prefix + "set_genomes", callback_group=self._group),
+                "episode": ActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
+            })
+        self.recorder = None
+        self._thread = threading.Thread(target=self._run_guarded, name="evolution", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------ waiting on futures from this thread
+    def _wait(self, future, timeout: float, what: str):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(timeout):
+            raise RunFailed(f"timeout after {timeout} s waiting for {what}")
+        if future.exception() is not None:
+            raise RunFailed(f"{what} failed: {future.exception()}")
+        return future.result()
+
+    def _set_parameters(self, client, node_name: str, values: dict) -> None:
+        req = SetParameters.Request(parameters=[_param(k, v) for k, v in values.items()])
+        res = self._wait(client.call_async(req), 10.0, f"{client.srv_name}")
+        for (name, _), r in zip(values.items(), res.results):
+            if not r.successful:
+                raise RunFailed(f"{node_name} refused parameter {name}={values[name]!r}: {r.reason}")
+
+    # ------------------------------------------------------------ the run
+    def _run_guarded(self) -> None:
+        try:
+            self._run()
+        except RunFailed as exc:
+            self.get_logger().error(str(exc))
+            self.exit_code = 1
+        except Exception as exc:  # a bug: say it in one line, keep the traceback in the log
+            self.get_logger().error(f"evolution crashed: {type(exc).__name__}: {exc}")
+            import traceback
+            traceback.print_exc()
+            self.exit_code = 1
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+            rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
+
+    def _connect(self) -> None:
+        deadline = time.monotonic() + self.config.server_wait
+        for w in self.workers:
+            for key in ("sim_params", "ctl_params", "genomes"):
+                client = w[key]
+                while not client.wait_for_service(timeout_sec=0.2):
+                    if time.monotonic() > deadline:
+                        raise RunFailed(f"no {client.srv_name} service after {self.config.server_wait} s "
+                                        f"(start fluid_sim_node and controller_node in namespace {w['ns']})")
+            while not w["episode"].wait_for_server(timeout_sec=0.2):
+                if time.monotonic() > deadline:
+                    raise RunFailed(f"no run_episode action server in {w['ns']} after {self.config.server_wait} s")
+
+    def _configure(self) -> None:
+        c = self.config
+        for w, (a, b) in zip(self.workers, c.chunks()):
+            self._set_parameters(w["sim_params"], "fluid_sim", {
+                "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
+                "joints": c.joints, "drag_model": c.drag_model, "batch_size": b - a, "steps": c.steps})
+            self._set_parameters(w["ctl_params"], "ann_controller", {"joints": c.joints})
+
+    def _evaluate(self, genomes: np.ndarray, generation: int) -> tuple[np.ndarray, np.ndarray]:
+        c = self.config
+        for w, (a, b) in zip(self.workers, c.chunks()):
+            req = SetGenomes.Request(genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes[a:b]])
+            res = self._wait(w["genomes"].call_async(req), 10.0, f"{w['genomes'].srv_name}")
+            if not res.success:
+                raise RunFailed(f"controller in {w['ns']} refused the genomes: {res.message}")
+        handles = []
+        for w in self.workers:
+            goal = RunEpisode.Goal(episode_id=generation, steps=c.steps)
+            handle = self._wait(w["episode"].send_goal_async(goal), 10.0, f"episode goal in {w['ns']}")
+            if not handle.accepted:
+                raise RunFailed(f"simulator in {w['ns']} refused episode {generation} (another one running?)")
+            handles.append((w, handle.get_result_async()))
+        fitness, distance = [], []
+        for w, fut in handles:
+            res = self._wait(fut, c.episode_timeout, f"episode {generation} in {w['ns']}").result
+            if not res.success:
+                raise RunFailed(f"episode {generation} in {w['ns']} failed: {res.message}")
+            fitness.extend(res.result.fitness)
+            distance.extend(res.result.distance)
+        return np.array(fitness), np.array(distance)
+
+    def _run(self) -> None:
+        c = self.config
+        self._connect()
+        self._configure()
+        opt = make_optimizer(c.algorithm, self.layout, c.ga_config(), c.seed)
+        self.get_logger().info(f"evolving: {c.algorithm}, population {c.population}, {c.generations} generations, "
+                               f"seed {c.seed}, rho = {c.fluid_density} kg/m^3, {c.joints} joints, "
+                               f"{len(self.workers)} worker(s)")
+        start = time.monotonic()
+        for gen in range(c.generations):
+            genomes = opt.ask()
+            fitness, distance = self._evaluate(genomes, gen)
+            opt.tell(fitness)
+            self._publish(gen, opt, genomes, fitness, distance)
+            elapsed = time.monotonic() - start
+            left = elapsed / (gen + 1) * (c.generations - gen - 1)
+            self.get_logger().info(
+                f"generation {gen + 1}/{c.generations}: best {np.nanmax(fitness):.6g}  mean {np.nanmean(fitness):.6g}  "
+                f"best so far {opt.best_fitness:.6g}  ({elapsed / (gen + 1):.2f} s/gen, {left:.0f} s left)")
+        self.get_logger().info(f"done: best fitness {opt.best_fitness:.6g} after {opt.evaluations} evaluations")
+
+    def _publish(self, gen, opt, genomes, fitness, distance) -> None:
+        f = np.where(np.isnan(fitness), -np.inf, fitness)
+        i = int(np.argmax(f))
+        msg = GenerationStats()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.generation, msg.evaluations = gen, opt.evaluations
+        msg.best_fitness, msg.mean_fitness = float(fitness[i]), float(np.nanmean(fitness))
+        msg.worst_fitness = float(np.nanmin(fitness))
+        msg.best_distance, msg.best_fitness_so_far = float(distance[i]), float(opt.best_fitness)
+        msg.best_genome = Genome(joints=self.config.joints, values=genomes[i].tolist())
+        self.stats_pub.publish(msg)
+        self.best_pub.publish(Genome(joints=self.config.joints, values=opt.best_genome.tolist()))
+        if self.recorder is not None:
+            self.recorder.generation(msg, genomes, fitness, distance)
+
+
+def main(args=None) -> int:
+    """`ros2 run evolution_node evolution_node`."""
+    return run_node(EvolutionNode, args, threads=2)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,356 @@
+"""The `fluid_sim` node: the physics core behind ROS 2 topics, a service and an action.
+
+Graph (names relative, so `--ros-args -r __ns:=/w0` moves a whole worker):
+
+=======================  =====================================  ==================================
+name                     type                                   what
+=======================  =====================================  ==================================
+/clock                   rosgraph_msgs/Clock                    sim time, every step
+joint_states             sensor_msgs/JointState                 every step; "fish{k}/joint{i}"
+joint_commands (sub)     std_msgs/Float64MultiArray             targets, rad, fish-major (N x n)
+fish_poses               geometry_msgs/PoseArray                every body of every fish (COM)
+fluid_forces             msgs_spec/FluidForces                  buoyancy, drag, drag torque/body
+markers                  visualization_msgs/MarkerArray         boxes for RViz / Foxglove
+reset_episode (srv)      msgs_spec/srv/ResetEpisode             start pose, t = 0
+run_episode (action)     msgs_spec/action/RunEpisode            reset + one lockstep episode
+=======================  =====================================  ==================================
+
+Lockstep: during an episode the node publishes the state of step t and advances to t + 1 only
+when one valid command has arrived after it; a command outside an episode, of the wrong length
+or with NaN/inf is refused with a warning and changes nothing. No command within
+`step_timeout` s aborts the episode with a clear error. Poses, forces and markers are built
+only when someone subscribes (every `stream_every` steps): they cost more than the physics.
+"""
+from __future__ import annotations
+
+import array
+import threading
+import time
+from dataclasses import fields
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
+from msgs_spec.action import RunEpisode
+from msgs_spec.msg import EpisodeResult, FluidForces
+from msgs_spec.srv import ResetEpisode
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .config import ConfigError, SimNodeConfig, param_specs
+from .world import FishWorld, PhysicsError
+
+__all__ = ["FluidSimNode", "main", "declare_config", "read_config", "LOCKSTEP_QOS", "run_node"]
+
+#: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
+LOCKSTEP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+# ---------------------------------------------------------------- shared parameter plumbing
+def declare_config(node: Node, cls) -> None:
+    """Declare one ROS parameter per field of config dataclass `cls`, with descriptor and range."""
+    for spec in param_specs(cls):
+        desc = ParameterDescriptor(description=spec.description)
+        if spec.choices:
+            desc.additional_constraints = "one of: " + ", ".join(spec.choices)
+        if spec.range is not None and not isinstance(spec.default, (bool, str)):
+            if isinstance(spec.default, int):
+                desc.integer_range = [IntegerRange(from_value=int(spec.range[0]), to_value=int(spec.range[1]), step=1)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(spec.range[0]),
+                                                                to_value=float(spec.range[1]), step=0.0)]
+        node.declare_parameter(spec.name, spec.default, desc)
+
+
+def read_config(node: Node, cls, overrides: dict | None = None):
+    """Build `cls` from the node's parameters (with `overrides` by name); raises ConfigError/ValueError."""
+    values = {s.name: node.get_parameter(s.name).value for s in param_specs(cls)}
+    values.update(overrides or {})
+    return cls.from_params(values)
+
+
+def check_choices(cls, params) -> str | None:
+    """The reason a parameter change breaks a field's choices, or None."""
+    choices = {s.name: s.choices for s in param_specs(cls) if s.choices}
+    for p in params:
+        if p.name in choices and p.value not in choices[p.name]:
+            return f"{p.name} must be one of {', '.join(choices[p.name])}, got {p.value!r}"
+    return None
+
+
+def run_node(factory, args=None, threads: int = 1) -> int:
+    """init, build the node (one-line error for bad parameters), spin, shut down cleanly."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = factory()
+        except (InvalidParameterValueException, InvalidParameterTypeException, ConfigError, ValueError) as exc:
+            print(f"error: bad parameter: {exc}".replace("\n", " "), flush=True)
+            return 2
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        return getattr(node, "exit_code", 0)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+
+
+# ---------------------------------------------------------------- the node
+class FluidSimNode(Node):
+    """Wraps FishWorld; see the module docstring for the graph."""
+
+    def __init__(self) -> None:
+        super().__init__("fluid_sim")
+        declare_config(self, SimNodeConfig)
+        self.config: SimNodeConfig = read_config(self, SimNodeConfig)
+        self.world = FishWorld(self.config.sim_config())
+        self._lock = threading.Lock()
+        self._running = False
+        self._episode: dict | None = None
+
+        self.clock_pub = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
+        self.state_pub = self.create_publisher(JointState, "joint_states", LOCKSTEP_QOS)
+        self.pose_pub = self.create_publisher(PoseArray, "fish_poses", 10)
+        self.force_pub = self.create_publisher(FluidForces, "fluid_forces", 10)
+        self.marker_pub = self.create_publisher(MarkerArray, "markers", 10)
+        self.create_subscription(Float64MultiArray, "joint_commands", self._on_command, LOCKSTEP_QOS)
+        self.create_service(ResetEpisode, "reset_episode", self._on_reset)
+        self._action = ActionServer(self, RunEpisode, "run_episode", execute_callback=self._execute,
+                                    goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT)
+        self.create_timer(0.05, self._watchdog)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._prepare_messages()
+        self.get_logger().info(
+            f"fluid_sim ready: {self.config.batch_size} fish x {self.config.joints} joints, "
+            f"rho = {self.config.fluid_density} kg/m^3, drag model {self.config.drag_model}")
+
+    # ------------------------------------------------------------ parameters
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        reason = check_choices(SimNodeConfig, params)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
+        with self._lock:
+            if self._running:
+                return SetParametersResult(successful=False, reason="an episode is running; change parameters between episodes")
+            try:
+                new = read_config(self, SimNodeConfig, {p.name: p.value for p in params})
+            except (ConfigError, ValueError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if new.sim_config() != self.config.sim_config():
+                try:
+                    world = FishWorld(new.sim_config())
+                except Exception as exc:  # engine refused the model: keep the old world
+                    return SetParametersResult(successful=False, reason=f"cannot build the world: {exc}")
+                self.world.close()
+                self.world = world
+            self.config = new
+            self._prepare_messages()
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------ messages
+    def _prepare_messages(self) -> None:
+        N, n, B = self.world.N, self.world.n, self.world.B
+        self._joint_names = [f"fish{k}/joint{i}" for k in range(N) for i in range(n)]
+        self._body_names = [f"fish{k}/body{j}" for k in range(N) for j in range(B)]
+        self._sim_time = 0.0
+
+    def _stamp(self) -> Time:
+        ns = int(round(self._sim_time * 1e9))
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def _publish_state(self, step: int, final: bool = False) -> None:
+        """Publish the state of `step`. The final state goes to /clock and the streams only: a
+        joint_states message asks the controller for a command, and none is due after the last."""
+        stamp = self._stamp()
+        self.clock_pub.publish(Clock(clock=stamp))
+        if final:
+            self._publish_streams(stamp)
+            return
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.header.frame_id = f"step:{step}"
+        msg.name = self._joint_names
+        msg.position = array.array("d", self.world.joint_angles().ravel().tobytes())
+        msg.velocity = array.array("d", self.world.joint_velocities().ravel().tobytes())
+        self.state_pub.publish(msg)
+        if step % self.config.stream_every == 0:
+            self._publish_streams(stamp)
+
+    def _publish_streams(self, stamp: Time) -> None:
+        want_poses = self.pose_pub.get_subscription_count() > 0
+        want_forces = self.force_pub.get_subscription_count() > 0
+        want_markers = self.marker_pub.get_subscription_count() > 0
+        if not (want_poses or want_forces or want_markers):
+            return
+        pos = self.world.body_positions().reshape(-1, 3).tolist()
+        quat = self.world.body_orientations().reshape(-1, 4).tolist()
+        if want_poses:
+            msg = PoseArray()
+            msg.header.stamp, msg.header.frame_id = stamp, "world"
+            msg.poses = [Pose(position=Point(x=p[0], y=p[1], z=p[2]),
+                              orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])) for p, q in zip(pos, quat)]
+            self.pose_pub.publish(msg)
+        if want_forces:
+            buoy, drag, torque = (a.reshape(-1, 3).tolist() for a in self.world.fluid_forces())
+            msg = FluidForces()
+            msg.header.stamp, msg.header.frame_id = stamp, "world"
+            msg.body_names = self._body_names
+            msg.buoyancy = [Vector3(x=v[0], y=v[1], z=v[2]) for v in buoy]
+            msg.drag = [Vector3(x=v[0], y=v[1], z=v[2]) for v in drag]
+            msg.drag_torque = [Vector3(x=v[0], y=v[1], z=v[2]) for v in torque]
+            self.force_pub.publish(msg)
+        if want_markers:
+            self.marker_pub.publish(self._markers(stamp, pos, quat))
+
+    def _markers(self, stamp: Time, pos, quat) -> MarkerArray:
+        sx, sy, sz = self.config.box_size
+        B = self.world.B
+        out = MarkerArray()
+        for i, (p, q) in enumerate(zip(pos, quat)):
+            fish = i // B
+            m = Marker()
+            m.header.stamp, m.header.frame_id = stamp, "world"
+            m.ns, m.id, m.type, m.action = f"fish{fish}", i % B, Marker.CUBE, Marker.ADD
+            lane = fish * self.config.marker_lane_spacing
+            m.pose = Pose(position=Point(x=p[0], y=p[1] + lane, z=p[2]),
+                          orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+            m.scale = Vector3(x=sx, y=sy, z=sz)
+            m.color.r, m.color.g, m.color.b, m.color.a = (0.9, 0.4, 0.1, 1.0) if i % B == 0 else (0.2, 0.5, 0.9, 1.0)
+            out.markers.append(m)
+        return out
+
+    # ------------------------------------------------------------ commands (the per-step path)
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) else np.asarray(msg.data, float)
+        expected = self.world.N * self.world.n
+        if data.size != expected:
+            self.get_logger().warning(
+                f"refused joint command: {data.size} values, expected {expected} "
+                f"({self.world.N} fish x {self.world.n} joints)", throttle_duration_sec=1.0)
+            return
+        if not np.all(np.isfinite(data)):
+            self.get_logger().warning("refused joint command: NaN or inf values", throttle_duration_sec=1.0)
+            return
+        ep = self._episode
+        if ep is None or not ep["awaiting"] or ep["done"].done():
+            self.get_logger().warning("ignored joint command: no episode step is waiting for one",
+                                      throttle_duration_sec=1.0)
+            return
+        ep["awaiting"] = False
+        try:
+            self.world.step(data.reshape(self.world.N, self.world.n))
+        except PhysicsError as exc:
+            ep["error"] = f"physics failed: {exc}"
+            ep["done"].set_result(True)
+            return
+        ep["step"] += 1
+        self._sim_time = ep["step"] * self.config.time_step
+        x = self.world.forward_displacement()
+        ep["fitness"] += x
+        ep["last_command"] = time.monotonic()
+        if ep["step"] >= ep["steps"]:
+            ep["distance"] = x
+            self._publish_state(ep["step"], final=True)
+            ep["done"].set_result(True)
+            return
+        ep["awaiting"] = True
+        self._publish_state(ep["step"])
+
+    # ------------------------------------------------------------ service and action
+    def _on_reset(self, request, response):
+        with self._lock:
+            if self._running:
+                response.success, response.message = False, "an episode is running; wait for it or cancel it"
+                return response
+            self.world.reset()
+            self._sim_time = 0.0
+        response.success, response.message = True, f"reset: {self.world.N} fish at the start pose"
+        return response
+
+    def _on_goal(self, goal) -> GoalResponse:
+        with self._lock:
+            if self._running:
+                self.get_logger().warning(f"refused episode {goal.episode_id}: another episode is running")
+                return GoalResponse.REJECT
+            self._running = True
+        return GoalResponse.ACCEPT
+
+    async def _execute(self, handle):
+        """Run one episode. A coroutine on the single-threaded executor: it awaits a future that
+        the command callback (the per-step path) or the watchdog timer completes."""
+        goal = handle.request
+        result = RunEpisode.Result()
+        steps = goal.steps or self.config.steps
+        try:
+            self.world.reset()
+            self._sim_time = 0.0
+            done = Future()
+            self._episode = ep = {"id": goal.episode_id, "step": 0, "steps": steps, "awaiting": True,
+                                  "error": None, "fitness": np.zeros(self.world.N), "distance": None,
+                                  "last_command": time.monotonic(), "done": done, "handle": handle,
+                                  "last_feedback": 0, "canceled": False}
+            self._publish_state(0)
+            await done
+            if ep["canceled"]:
+                handle.canceled()
+                result.success, result.message = False, f"episode {goal.episode_id} canceled at step {ep['step']}"
+                return result
+            if ep["error"]:
+                self.get_logger().error(ep["error"])
+                handle.abort()
+                result.success, result.message = False, ep["error"]
+                return result
+            handle.succeed()
+            result.success, result.message = True, f"episode {goal.episode_id}: {ep['step']} steps"
+            result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep["step"],
+                                          fitness=ep["fitness"].tolist(), distance=ep["distance"].tolist())
+            return result
+        finally:
+            self._episode = None
+            with self._lock:
+                self._running = False
+
+    def _watchdog(self) -> None:
+        """Timer: abort an episode whose controller went silent; honour cancel requests; feedback."""
+        ep = self._episode
+        if ep is None or ep["done"].done():
+            return
+        if ep["handle"].is_cancel_requested:
+            ep["canceled"] = True
+            ep["done"].set_result(True)
+        elif time.monotonic() - ep["last_command"] > self.config.step_timeout:
+            ep["error"] = (f"episode {ep['id']}: timeout, no joint command for step {ep['step']} within "
+                           f"{self.config.step_timeout} s (is the controller running and subscribed to "
+                           f"{self.resolve_topic_name('joint_states')}?)")
+            ep["done"].set_result(True)
+        elif ep["step"] - ep["last_feedback"] >= 30:
+            ep["last_feedback"] = ep["step"]
+            ep["handle"].publish_feedback(RunEpisode.Feedback(
+                step=ep["step"], best_x=float(self.world.forward_displacement().max())))
+
+
+def main(args=None) -> int:
+    """`ros2 run fluid_sim_node fluid_sim_node`."""
+    return run_node(FluidSimNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
