@@ -16,7 +16,8 @@ test-fast: setup
 	$(PY) -m pytest -q -m "not ros" $(PYTEST_ARGS)
 
 demo: setup
-	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2 --bag runs/demo --figures runs/demo-figures
+	@rm -rf runs/demo
+	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2 --out runs/demo
 
 bench: setup
 	$(PY) -m evolution_node.bench

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import asdict
 
 import numpy as np
 import rclpy
@@ -40,6 +41,7 @@ from fluid_sim_node.node import declare_config, read_config, run_node
 
 from .config import EvolutionConfig
 from .optim import make_optimizer
+from .results import ResultsError, ResultsWriter
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
 
@@ -86,7 +88,10 @@ class EvolutionNode(Node):
                 "genomes": self.create_client(SetGenomes, prefix + "set_genomes", callback_group=self._group),
                 "episode": ActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
             })
-        self.recorder = None
+        self.results = None
+        if self.config.out_dir:
+            self.results = ResultsWriter(self.config.out_dir, self.config.joints,
+                                         {"node": "evolution", **asdict(self.config)})
         self._thread = threading.Thread(target=self._run_guarded, name="evolution", daemon=True)
         self._thread.start()
 
@@ -120,8 +125,8 @@ class EvolutionNode(Node):
             traceback.print_exc()
             self.exit_code = 1
         finally:
-            if self.recorder is not None:
-                self.recorder.close()
+            if self.results is not None:
+                self.results.close()
             rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
 
     def _connect(self) -> None:
@@ -201,8 +206,12 @@ class EvolutionNode(Node):
         msg.best_genome = Genome(joints=self.config.joints, values=genomes[i].tolist())
         self.stats_pub.publish(msg)
         self.best_pub.publish(Genome(joints=self.config.joints, values=opt.best_genome.tolist()))
-        if self.recorder is not None:
-            self.recorder.generation(msg, genomes, fitness, distance)
+        if self.results is not None:
+            self.results.generation({
+                "generation": gen, "evaluations": opt.evaluations, "best_fitness": msg.best_fitness,
+                "mean_fitness": msg.mean_fitness, "worst_fitness": msg.worst_fitness,
+                "best_distance": msg.best_distance, "best_fitness_so_far": msg.best_fitness_so_far},
+                opt.best_genome, float(opt.best_fitness))
 
 
 def main(args=None) -> int:

@@ -24,6 +24,7 @@ only when someone subscribes (every `stream_every` steps): they cost more than t
 from __future__ import annotations
 
 import array
+import sys
 import threading
 import time
 from dataclasses import fields
@@ -97,7 +98,10 @@ def run_node(factory, args=None, threads: int = 1) -> int:
         try:
             node = factory()
         except (InvalidParameterValueException, InvalidParameterTypeException, ConfigError, ValueError) as exc:
-            print(f"error: bad parameter: {exc}".replace("\n", " "), flush=True)
+            print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
+            return 2
+        except RuntimeError as exc:   # e.g. a results folder that cannot be used
+            print(f"error: {exc}", file=sys.stderr, flush=True)
             return 2
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else rclpy.executors.SingleThreadedExecutor()
         executor.add_node(node)
