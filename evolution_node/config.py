@@ -36,6 +36,8 @@ class EvolutionConfig:
     workers: str = _f("", "comma-separated namespaces of sim/controller pairs ('' = this node's own)")
     episode_timeout: float = _f(120.0, "s to wait for one episode's result", (0.1, 1e6))
     server_wait: float = _f(30.0, "s to wait for the simulator and controller to appear", (0.1, 1e6))
+    wait_for_watchers: int = _f(0, "before the first generation, wait (up to server_wait) for this many "
+                                "generation_stats subscribers, e.g. a recorder", (0, 1000))
     out_dir: str = _f("", "folder for generations.csv, best_genome.json, config.json ('' = none); "
                       "must not exist or be empty")
 

@@ -33,6 +33,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -127,6 +128,9 @@ class EvolutionNode(Node):
         finally:
             if self.results is not None:
                 self.results.close()
+            # Let every subscriber receive the last statistics before the process goes away.
+            for pub in (self.stats_pub, self.best_pub):
+                pub.wait_for_all_acked(Duration(seconds=5))
             rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
 
     def _connect(self) -> None:
@@ -141,6 +145,13 @@ class EvolutionNode(Node):
             while not w["episode"].wait_for_server(timeout_sec=0.2):
                 if time.monotonic() > deadline:
                     raise RunFailed(f"no run_episode action server in {w['ns']} after {self.config.server_wait} s")
+
+        while self.stats_pub.get_subscription_count() < self.config.wait_for_watchers:
+            if time.monotonic() > deadline:
+                raise RunFailed(f"only {self.stats_pub.get_subscription_count()} of "
+                                f"{self.config.wait_for_watchers} generation_stats watchers after "
+                                f"{self.config.server_wait} s")
+            time.sleep(0.05)
 
     def _configure(self) -> None:
         c = self.config

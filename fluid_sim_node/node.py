@@ -54,6 +54,7 @@ __all__ = ["FluidSimNode", "main", "declare_config", "read_config", "LOCKSTEP_QO
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
 LOCKSTEP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 
 
 # ---------------------------------------------------------------- shared parameter plumbing
@@ -135,7 +136,10 @@ class FluidSimNode(Node):
         self.pose_pub = self.create_publisher(PoseArray, "fish_poses", 10)
         self.force_pub = self.create_publisher(FluidForces, "fluid_forces", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "markers", 10)
-        self.create_subscription(Float64MultiArray, "joint_commands", self._on_command, LOCKSTEP_QOS)
+        # Depth 10, not 1: with depth 1 a malformed command from any other publisher evicts the
+        # controller's valid one before it is read, and the episode stalls. Lockstep needs no
+        # depth 1 here: exactly one command per published state is consumed, extras are refused.
+        self.create_subscription(Float64MultiArray, "joint_commands", self._on_command, COMMAND_QOS)
         self.create_service(ResetEpisode, "reset_episode", self._on_reset)
         self._action = ActionServer(self, RunEpisode, "run_episode", execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT)

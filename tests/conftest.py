@@ -9,3 +9,51 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 # Each test session gets its own DDS domain and stays on this machine.
 os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+import threading  # noqa: E402
+
+import pytest  # noqa: E402
+
+from tests.rosutil import Procs  # noqa: E402
+
+
+@pytest.fixture
+def procs(tmp_path):
+    """Start node processes; every one is stopped when the test ends, passed or failed."""
+    p = Procs(tmp_path)
+    try:
+        yield p
+    finally:
+        p.stop()
+
+
+@pytest.fixture(scope="session")
+def ros():
+    """One rclpy context and test node for the session, spun by one executor in a thread."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    rclpy.init()
+    node = rclpy.create_node("fluidfish_test_client")
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        # Keep spinning whatever one callback raises: a dead spin thread would silently
+        # starve every later test of its messages.
+        while not stop.is_set():
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001
+                pass
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    yield node
+    stop.set()
+    thread.join(5)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()

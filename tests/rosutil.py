@@ -1,0 +1,67 @@
+"""Helpers for tests that start real node processes and talk to them over real ROS."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+BIN = Path(sys.prefix) / "bin"
+
+
+class Procs:
+    """Node processes started by one test; all are stopped at teardown, also on failure."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.items: list[tuple[subprocess.Popen, Path]] = []
+
+    def start(self, exe: str, *ros_args: str, name: str | None = None) -> subprocess.Popen:
+        log = self.tmp / f"{name or exe}-{len(self.items)}.log"
+        argv = [str(BIN / exe)] + (["--ros-args", *ros_args] if ros_args else [])
+        p = subprocess.Popen(argv, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+        p.log = log
+        self.items.append((p, log))
+        return p
+
+    def stop(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGKILL):
+            for p, _ in self.items:
+                if p.poll() is None:
+                    try:
+                        os.killpg(p.pid, sig)
+                    except ProcessLookupError:
+                        pass
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and any(p.poll() is None for p, _ in self.items):
+                time.sleep(0.05)
+
+
+def log_of(p) -> str:
+    return Path(p.log).read_text()
+
+
+def wait_for(predicate, timeout: float, what: str, extra=None):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timeout after {timeout} s waiting for {what}" + (f" ({extra()})" if extra else ""))
+
+
+def wait_future(future, timeout: float = 10.0):
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    if not done.wait(timeout):
+        raise AssertionError(f"no answer within {timeout} s")
+    return future.result()
+
+
+def call(client, request, timeout: float = 10.0):
+    assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
+    return wait_future(client.call_async(request), timeout)

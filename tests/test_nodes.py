@@ -1,0 +1,261 @@
+"""The three nodes as real processes, driven and watched over real ROS 2 from this process."""
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from msgs_spec.action import RunEpisode
+from msgs_spec.msg import GenerationStats, Genome
+from msgs_spec.srv import ResetEpisode, SetGenomes
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.action import ActionClient
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from controller_node import GenomeLayout
+from evolution_node import Evaluator, GAConfig, make_optimizer
+from evolution_node.node import STATS_QOS
+from fluid_sim_node import SimConfig
+from fluid_sim_node.node import LOCKSTEP_QOS
+from tests.rosutil import call, log_of, wait_for, wait_future
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
+_ns = itertools.count()
+LAYOUT = GenomeLayout(2)
+
+
+def namespace() -> str:
+    """A fresh namespace per test, so tests never hear each other's nodes."""
+    return f"/t{next(_ns)}_{int(time.time() * 1000) % 100000}"
+
+
+def start_pair(procs, ns, *sim_args):
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", *sim_args, name="sim")
+    procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
+
+
+def dbl(name, v):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v))
+
+
+def intp(name, v):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v))
+
+
+def strp(name, v):
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v))
+
+
+class Driver:
+    """Plays the evolution node's part from the test: set params, genomes, run episodes."""
+
+    def __init__(self, ros, ns):
+        self.ros, self.ns = ros, ns
+        self.sim_params = ros.create_client(SetParameters, f"{ns}/fluid_sim/set_parameters")
+        self.sim_get = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
+        self.ctl_params = ros.create_client(SetParameters, f"{ns}/ann_controller/set_parameters")
+        self.genomes = ros.create_client(SetGenomes, f"{ns}/set_genomes")
+        self.reset = ros.create_client(ResetEpisode, f"{ns}/reset_episode")
+        self.action = ActionClient(ros, RunEpisode, f"{ns}/run_episode")
+        self.states = []
+        self.clocks = 0
+        self._lock = threading.Lock()
+        self.sub_states = ros.create_subscription(JointState, f"{ns}/joint_states", self._on_state, LOCKSTEP_QOS)
+        self.cmd_pub = ros.create_publisher(Float64MultiArray, f"{ns}/joint_commands", LOCKSTEP_QOS)
+
+    def _on_state(self, msg):
+        with self._lock:
+            self.states.append(msg)
+
+    def set_sim(self, *params):
+        return call(self.sim_params, SetParameters.Request(parameters=list(params))).results
+
+    def set_genomes(self, genomes):
+        return call(self.genomes, SetGenomes.Request(genomes=[Genome(joints=2, values=list(map(float, g)))
+                                                              for g in genomes]))
+
+    def run(self, steps=0, episode_id=0, wait=True):
+        assert self.action.wait_for_server(timeout_sec=10)
+        handle = wait_future(self.action.send_goal_async(RunEpisode.Goal(episode_id=episode_id, steps=steps)))
+        if not wait:
+            return handle
+        assert handle.accepted
+        return wait_future(handle.get_result_async(), 60).result
+
+
+def in_process(genomes, steps=300, **sim):
+    with Evaluator(SimConfig(batch_size=len(genomes), **sim), steps=steps) as ev:
+        return ev.evaluate(np.asarray(genomes))
+
+
+@pytest.fixture
+def pair(procs, ros):  # entities stay: destroying them under a spinning executor races
+    ns = namespace()
+    start_pair(procs, ns)
+    d = Driver(ros, ns)
+    assert d.genomes.wait_for_service(timeout_sec=20)
+    assert d.sim_params.wait_for_service(timeout_sec=20)
+    return d
+
+
+def test_episode_through_ros_equals_in_process_bit_for_bit(pair):
+    genomes = LAYOUT.random(np.random.default_rng(21), 8)
+    assert all(r.successful for r in pair.set_sim(intp("batch_size", 8)))
+    assert pair.set_genomes(genomes).success
+    res = pair.run(steps=240)
+    assert res.success, res.message
+    ref = in_process(genomes, steps=240)
+    assert res.result.steps == 240
+    assert np.array_equal(np.array(res.result.fitness), ref.fitness)
+    assert np.array_equal(np.array(res.result.distance), ref.distance)
+    # A watcher (keep-last 1, like the lockstep ends) may miss states, never see one twice or
+    # out of order; the last state asking for a command is step 239. Skipped or doubled steps
+    # would also have changed the fitness above.
+    time.sleep(0.3)
+    seen = [int(m.header.frame_id.split(":")[1]) for m in pair.states]
+    assert seen and seen == sorted(set(seen)) and seen[-1] == 239
+    assert len(pair.states[0].name) == 16 and pair.states[0].name[3] == "fish1/joint1"
+
+
+def test_genome_swap_takes_effect_from_the_first_step(pair):
+    rng = np.random.default_rng(5)
+    g1, g2 = LAYOUT.random(rng, 4), LAYOUT.random(rng, 4)
+    pair.set_sim(intp("batch_size", 4))
+    assert pair.set_genomes(g1).success
+    first = pair.run(steps=120)
+    assert pair.set_genomes(g2).success
+    second = pair.run(steps=120)
+    assert np.array_equal(np.array(first.result.fitness), in_process(g1, steps=120).fitness)
+    assert np.array_equal(np.array(second.result.fitness), in_process(g2, steps=120).fitness)
+
+
+def test_bad_input_is_refused_and_nothing_changes(pair, procs):
+    pair.set_sim(intp("batch_size", 3))
+    genomes = LAYOUT.random(np.random.default_rng(9), 3)
+    assert pair.set_genomes(genomes).success
+    # Parameters: out of range, wrong type, unknown choice, inconsistent.
+    for param, words in ((dbl("fluid_density", -1.0), "fluid_density"),
+                         (strp("fluid_density", "water"), "type"),
+                         (strp("drag_model", "magic"), "drag_model"),
+                         (intp("joints", 0), "joints")):
+        (r,) = pair.set_sim(param)
+        assert not r.successful and r.reason, param.name
+    # Genomes: wrong length, NaN, alpha <= 0: refused with a reason, previous genomes kept.
+    bad_len = SetGenomes.Request(genomes=[Genome(joints=2, values=[0.0] * 36)] * 3)
+    nan = genomes.copy()
+    nan[1, 4] = math.nan
+    zero_alpha = genomes.copy()
+    zero_alpha[2, LAYOUT.alpha_index] = 0.0
+    for req in (bad_len, SetGenomes.Request(genomes=[Genome(joints=2, values=list(g)) for g in nan]),
+                SetGenomes.Request(genomes=[Genome(joints=2, values=list(g)) for g in zero_alpha])):
+        res = call(pair.genomes, req)
+        assert not res.success and "refused" in res.message
+    # Commands of the wrong length or with NaN/inf, outside and during an episode.
+    for data in ([0.0] * 5, [math.nan] * 6, [math.inf] * 6, [0.1] * 6):
+        pair.cmd_pub.publish(Float64MultiArray(data=data))
+    time.sleep(0.3)
+    # An episode while one is running is refused; the running one finishes unharmed.
+    running = pair.run(steps=600, wait=False)
+    assert running.accepted
+    second = pair.run(steps=10, wait=False)
+    assert not second.accepted
+    for data in ([0.0] * 5, [math.nan] * 6):
+        pair.cmd_pub.publish(Float64MultiArray(data=data))
+    (r,) = pair.set_sim(dbl("fluid_density", 500.0))
+    assert not r.successful and "episode is running" in r.reason
+    result = wait_future(running.get_result_async(), 60).result
+    assert result.success
+    assert np.array_equal(np.array(result.result.fitness), in_process(genomes, steps=600).fitness)
+    # Everything still alive and answering, with the old parameters.
+    assert call(pair.reset, ResetEpisode.Request()).success
+    got = call(pair.sim_get, GetParameters.Request(names=["fluid_density", "drag_model", "joints"])).values
+    assert (got[0].double_value, got[1].string_value, got[2].integer_value) == (998.2, "paper", 2)
+    assert all(p.poll() is None for p, _ in procs.items)
+    assert "refused joint command" in log_of(procs.items[0][0])
+
+
+def test_bad_start_parameter_exits_with_one_line(procs):
+    p = procs.start("fluid_sim_node", "-p", "fluid_density:=-5.0", name="badsim")
+    assert p.wait(30) == 2
+    lines = log_of(p).strip().splitlines()
+    assert len(lines) == 1 and "fluid_density" in lines[0] and "Traceback" not in lines[0]
+    p = procs.start("fluid_sim_node", "-p", "drag_model:=magic", name="badsim2")
+    assert p.wait(30) == 2 and "drag_model" in log_of(p)
+
+
+def test_params_file_and_dash_p_at_start(procs, ros, tmp_path):
+    ns = namespace()
+    yaml = tmp_path / "params.yaml"
+    yaml.write_text("/**:\n  ros__parameters:\n    fluid_density: 400.0\n    drag_model: faces\n    joints: 3\n")
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "--params-file", str(yaml), "-p", "batch_size:=7")
+    client = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
+    got = call(client, GetParameters.Request(names=["fluid_density", "drag_model", "joints", "batch_size"]), 20).values
+    assert (got[0].double_value, got[1].string_value, got[2].integer_value, got[3].integer_value) == (400.0, "faces", 3, 7)
+
+
+def test_evolution_publishes_every_generation_in_order_and_matches_in_process(procs, ros, tmp_path):
+    ns = namespace()
+    start_pair(procs, ns)
+    got = []
+    sub = ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
+    out = tmp_path / "run"
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=4", "-p", "population:=10",
+                      "-p", "seed:=3", "-p", "steps:=150", "-p", "wait_for_watchers:=1", "-p", f"out_dir:={out}", name="evo")
+    assert evo.wait(120) == 0, log_of(evo)
+    wait_for(lambda: len(got) == 4, 10, "4 generation statistics", lambda: f"got {len(got)}")
+    assert [m.generation for m in got] == [0, 1, 2, 3]
+    # The same run in-process: same optimiser, seed and fitness, bit for bit.
+    opt = make_optimizer("rcga", LAYOUT, GAConfig(population=10, generations=4), 3)
+    with Evaluator(SimConfig(batch_size=10), steps=150) as ev:
+        for m in got:
+            pop = opt.ask()
+            f = ev.evaluate(pop).fitness
+            opt.tell(f)
+            assert m.best_fitness == f.max() and m.best_fitness_so_far == opt.best_fitness
+            assert np.array_equal(np.array(m.best_genome.values), pop[np.argmax(f)])
+    rows = list(csv.DictReader(open(out / "generations.csv")))
+    assert [float(r["best_fitness"]) for r in rows] == [m.best_fitness for m in got]
+
+
+def test_killed_controller_makes_evolution_report_a_timeout(procs, ros):
+    ns = namespace()
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "-p", "step_timeout:=1.0", name="sim")
+    ctl = procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
+    got = []
+    sub = ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=1000", "-p", "population:=6",
+                      "-p", "steps:=300", name="evo")
+    wait_for(lambda: len(got) >= 1, 60, "a first generation")
+    ctl.kill()
+    assert evo.wait(30) == 1
+    log = log_of(evo)
+    assert "timeout" in log and "controller" in log
+
+
+def test_missing_servers_are_an_error_not_a_hang(procs):
+    evo = procs.start("evolution_node", "-r", f"__ns:={namespace()}", "-p", "server_wait:=1.0", name="evo")
+    assert evo.wait(30) == 1
+    assert "no " in log_of(evo) and "service" in log_of(evo)
+
+
+def test_two_workers_serve_one_evolution(procs, ros, tmp_path):
+    base = namespace()
+    for w in ("w0", "w1"):
+        start_pair(procs, f"{base}/{w}")
+    got = []
+    sub = ros.create_subscription(GenerationStats, f"{base}/generation_stats", got.append, STATS_QOS)
+    evo = procs.start("evolution_node", "-r", f"__ns:={base}", "-p", "generations:=2", "-p", "population:=9",
+                      "-p", "steps:=100", "-p", f"workers:={base}/w0,{base}/w1", "-p", "wait_for_watchers:=1", name="evo")
+    assert evo.wait(120) == 0, log_of(evo)
+    wait_for(lambda: len(got) == 2, 10, "2 generation statistics")
+    opt = make_optimizer("rcga", LAYOUT, GAConfig(population=9, generations=2), 1)
+    with Evaluator(SimConfig(batch_size=9), steps=100) as ev:
+        f = ev.evaluate(opt.ask()).fitness
+    assert got[0].best_fitness == f.max() and got[0].mean_fitness == np.mean(f)
