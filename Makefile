@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup test test-fast demo bench experiment clean clean-venv
+.PHONY: setup test test-fast demo bench clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -20,10 +20,7 @@ demo: setup
 	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2 --out runs/demo
 
 bench: setup
-	$(PY) -m evolution_node.bench
-
-experiment: setup
-	$(VENV)/bin/fluidfish experiment --out runs/experiment
+	$(VENV)/bin/fluidfish bench
 
 clean:
 	rm -rf build .pytest_cache

@@ -155,10 +155,11 @@ class FishWorld:
                 pb.resetJointState(body, j, self._q[k, j], qd[k, j], physicsClientId=cid)
         self._read_state()
 
-    def step(self, targets: np.ndarray | None = None, passive: bool = False) -> None:
+    def step(self, targets: np.ndarray | None = None, passive: bool = False, fluid: bool = True) -> None:
         """Advance one time step with joint angle targets (N, n) in rad (clipped to the limit).
 
-        passive=True switches the motors off (free joints) for this step.
+        passive=True switches the motors off (free joints) for this step; fluid=False leaves out
+        buoyancy and drag (bare engine with motors, for the benchmark's baseline).
         """
         c, cid = self.config, self._client
         if targets is not None:
@@ -171,6 +172,15 @@ class FishWorld:
         speed = np.clip(c.position_gain * (self._targets - self._q), -c.max_joint_speed, c.max_joint_speed)
         torque = 0.0 if passive else c.torque_limit
         forces = [torque] * self.n
+        if not fluid:
+            for k, body in enumerate(self._bodies):
+                pb.setJointMotorControlArray(body, self._joint_ids, pb.VELOCITY_CONTROL,
+                                             targetVelocities=speed[k].tolist(), forces=forces,
+                                             physicsClientId=cid)
+            pb.stepSimulation(physicsClientId=cid)
+            self.steps_taken += 1
+            self._read_state()
+            return
         # Fluid forces from the state at the start of the step.
         shape = (self.N * self.B, 3)
         F, T = self._drag.forces(self._R.reshape(-1, 3, 3), self._v.reshape(shape),
