@@ -16,8 +16,7 @@ test-fast: setup
 	$(PY) -m pytest -q -m "not ros" $(PYTEST_ARGS)
 
 demo: setup
-	@rm -rf runs/demo
-	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2 --out runs/demo
+	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2
 
 bench: setup
 	$(VENV)/bin/fluidfish bench
