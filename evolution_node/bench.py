@@ -113,6 +113,23 @@ def through_ros(generations: int) -> float | None:
     return float(found[-1]) if found else None
 
 
+def ping_pong(count: int) -> float | None:
+    """Median round trip (s) of a bare rclpy ping-pong of lockstep-sized messages, two processes."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 50), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    mod = [sys.executable, "-m", "evolution_node.pingpong.node"]
+    echo = subprocess.Popen(mod + ["echo"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        p = subprocess.run(mod + ["ping", str(count), "30", "2"], env=env, capture_output=True, text=True, timeout=300)
+        lines = p.stdout.strip().splitlines()
+        try:
+            return float(lines[-1])
+        except (IndexError, ValueError):
+            return None
+    finally:
+        echo.terminate()
+        echo.wait(10)
+
+
 def main(quick: bool = False) -> int:
     repeats = 2 if quick else 3
     print("fluidfish bench: ratios are measured side by side in this run; absolute rates drift.\n")
@@ -134,6 +151,12 @@ def main(quick: bool = False) -> int:
     else:
         print(f"\n3. one generation through the three nodes: {ros:.3f} s vs in-process {ev['gen_s']:.3f} s "
               f"= {ros / ev['gen_s']:.2f}x (goal <= 2.0x)")
+        rt = ping_pong(1000 if quick else 3000)
+        if rt is not None:
+            # The protocol's cost per step: what a step through ROS adds over computing it in-process.
+            step = (ros - ev["gen_s"]) / 300
+            print(f"   lockstep cost per step {step * 1e3:.3f} ms vs bare rclpy ping-pong (30 x 2 joints) "
+                  f"{rt * 1e3:.3f} ms = {step / rt:.2f}x (goal <= 1.2x)")
     return 0
 
 
