@@ -15,8 +15,11 @@ test: setup
 test-fast: setup
 	$(PY) -m pytest -q -m "not ros" $(PYTEST_ARGS)
 
+DEMO := runs/demo-$(shell date -u +%Y%m%dT%H%M%SZ)
 demo: setup
-	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2
+	$(VENV)/bin/fluidfish evolve --generations 5 --population 30 --seed 1 --fluid-density 998.2 --out $(DEMO) --bag $(DEMO)/bag
+	$(VENV)/bin/fluidfish analyze $(DEMO)/bag --out $(DEMO)/figures
+	@echo "demo: results in $(DEMO): generations.csv, best_genome.json, bag/ (rosbag2, MCAP), figures/ (PNG, GIF, summary.md)"
 
 bench: setup
 	$(VENV)/bin/fluidfish bench

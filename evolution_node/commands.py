@@ -67,6 +67,13 @@ def cmd_evolve(args) -> int:
            "-p", f"joints:={args.joints}", "-p", f"algorithm:={args.algorithm}",
            "-p", f"drag_model:={args.drag_model}", "-p", f"steps:={args.steps}",
            "-p", f"out_dir:={out.resolve()}"]
+    bag = None
+    if args.bag is not None:
+        bag = Path(args.bag)
+        if bag.exists():
+            raise UserError(f"--bag {bag} already exists; choose another path (bags are never overwritten)")
+        evo += ["-p", f"bag:={bag.resolve()}", "-p", f"bag_storage:={args.bag_storage}",
+                "-p", f"record_every:={args.record_every}"]
     common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
     env = dict(os.environ)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
@@ -99,7 +106,7 @@ def cmd_evolve(args) -> int:
               file=sys.stderr)
         return 1
     print(f"fluidfish evolve: done. Results: {out}/generations.csv (one row per generation), "
-          f"{out}/best_genome.json. Watch the best swim: "
+          f"{out}/best_genome.json" + (f", bag {bag}" if bag else "") + ". Watch the best swim: "
           f"fluidfish episode --genome {out}/best_genome.json --out best.csv", flush=True)
     return 0
 
@@ -121,9 +128,125 @@ def register(sub, positive_int, positive_float) -> None:
     ev.add_argument("--drag-model", choices=["paper", "faces"], default="paper")
     ev.add_argument("--steps", type=positive_int, default=300, help="steps of 1/60 s per episode")
     ev.add_argument("--out", default=None, help="results folder (default runs/evolve-<UTC time>)")
+    ev.add_argument("--bag", default=None, help="record the run into this new rosbag2 bag")
+    ev.add_argument("--bag-storage", choices=["mcap", "sqlite3"], default="mcap")
+    ev.add_argument("--record-every", type=positive_int, default=1,
+                    help="record the best individual's episode every k-th generation (default 1)")
     ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest)")
     ev.set_defaults(func=cmd_evolve)
 
     be = sub.add_parser("bench", help="benchmarks: ratios measured side by side in one run")
     be.add_argument("--quick", action="store_true", help="fewer repetitions")
     be.set_defaults(func=cmd_bench)
+    register_bag_commands(sub, positive_float)
+
+
+def _read(path, raw=False):
+    from evolution_node.bagread import BagReadError, read_bag
+    from evolution_node.cli import UserError
+
+    try:
+        bag = read_bag(path, raw=raw)
+    except BagReadError as exc:
+        raise UserError(str(exc)) from None
+    for p in bag.problems:
+        print(f"fluidfish: warning: {bag.path}: {p}", file=sys.stderr)
+    return bag
+
+
+def cmd_analyze(args) -> int:
+    """Bags -> figures, tables, GIFs."""
+    from evolution_node.analysis import analyze
+    from evolution_node.cli import UserError
+
+    bags = [_read(p) for p in args.bags]
+    empty = [str(b.path) for b in bags if not b.messages.get("/generation_stats")]
+    if empty:
+        raise UserError(f"no finished generation in {', '.join(empty)}")
+    out = Path(args.out)
+    try:
+        analyze(bags, out, gif=not args.no_gif)
+    except OSError as exc:
+        raise UserError(f"cannot write into --out {out}: {exc.strerror}") from None
+    print(f"fluidfish analyze: figures, tables (summary.md, *.csv) and GIFs in {out}")
+    return 0
+
+
+def resimulate(bag) -> dict:
+    """Re-run every recorded episode of a decoded bag; the largest deviation from the recording."""
+    import numpy as np
+    from evolution_node.recording import episode_messages
+    from fluid_sim_node import SimConfig
+
+    run = bag.run
+    sim = SimConfig(**run["sim"])
+    window = run["window_ns"]
+    stats = {m.generation: m for m in bag.stats()}
+    worst, count = 0.0, 0
+    prefix = "/population/" if run.get("record_all") else "/best/"
+    pops = {t // window: m for t, m in bag.messages.get("/population/genomes", [])}
+    for gen, ep in bag.episodes(prefix).items():
+        if prefix == "/best/":
+            genomes = np.array([stats[gen].best_genome.values])
+        else:
+            genomes = np.array([g.values for g in pops[gen].genomes])
+        msgs, _, _ = episode_messages(sim, genomes, run["steps"], gen * window, prefix)
+        from evolution_node.bagread import RunBag
+        fresh = RunBag(bag.path, bag.metadata, run, {}, [])
+        store = __import__("fluid_sim_node.streams", fromlist=["typestore"]).typestore()
+        for topic, typename, t, data in msgs:
+            fresh.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))
+        new = fresh.episodes(prefix)[gen]
+        for key in ("theta", "omega", "positions", "orientations"):
+            if new[key].shape != ep[key].shape:
+                raise ValueError(f"generation {gen}: recorded {key} has shape {ep[key].shape}, re-run {new[key].shape}")
+            worst = max(worst, float(np.max(np.abs(new[key] - ep[key]))))
+        count += 1
+    return {"episodes": count, "max_deviation": worst}
+
+
+def cmd_replay(args) -> int:
+    """Publish a bag onto ROS topics, or re-simulate it."""
+    import json
+
+    from evolution_node.cli import UserError
+
+    if args.rate <= 0:
+        raise UserError(f"--rate must be > 0, got {args.rate}")
+    if args.resimulate:
+        bag = _read(args.bag)
+        if not bag.run:
+            raise UserError(f"{args.bag} holds no run metadata to re-simulate with")
+        result = resimulate(bag)
+        print(json.dumps(result))
+        if result["episodes"] == 0:
+            raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
+        return 0 if result["max_deviation"] <= 1e-9 else 1
+    bag = _read(args.bag, raw=True)
+    if args.topics:
+        unknown = sorted(set(args.topics) - set(bag.messages))
+        if unknown:
+            raise UserError(f"--topics: {', '.join(unknown)} not in the bag (it has {', '.join(sorted(bag.messages))})")
+    from evolution_node.replay.node import replay
+    n = replay(bag, rate=args.rate, loop=args.loop, topics=args.topics, wait_subscribers=args.wait_subscribers)
+    print(f"fluidfish replay: published {n} messages")
+    return 0
+
+
+def register_bag_commands(sub, positive_float) -> None:
+    an = sub.add_parser("analyze", help="bags -> the paper's figures, tables and a GIF (no ROS needed)")
+    an.add_argument("bags", nargs="+", help="bag folders (one per condition)")
+    an.add_argument("--out", required=True, help="folder for the figures and tables")
+    an.add_argument("--no-gif", action="store_true", help="skip the animations")
+    an.set_defaults(func=cmd_analyze)
+
+    rp = sub.add_parser("replay", help="publish a bag onto ROS topics (or --resimulate it)")
+    rp.add_argument("bag")
+    rp.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: recorded timing)")
+    rp.add_argument("--loop", action="store_true")
+    rp.add_argument("--topics", nargs="+", default=None)
+    rp.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                    help="wait up to S s for a subscriber on every topic before starting")
+    rp.add_argument("--resimulate", action="store_true",
+                    help="re-run the recorded genomes; print the largest deviation from the recording")
+    rp.set_defaults(func=cmd_replay)

@@ -38,6 +38,10 @@ class EvolutionConfig:
     server_wait: float = _f(30.0, "s to wait for the simulator and controller to appear", (0.1, 1e6))
     wait_for_watchers: int = _f(0, "before the first generation, wait (up to server_wait) for this many "
                                 "generation_stats subscribers, e.g. a recorder", (0, 1000))
+    bag: str = _f("", "rosbag2 bag to record the run into ('' = none); must not exist")
+    bag_storage: str = _f("mcap", "bag storage: mcap (the Jazzy default) or sqlite3", choices=("mcap", "sqlite3"))
+    record_every: int = _f(1, "record the best individual's episode streams every k-th generation", (1, 10 ** 7))
+    record_all: bool = _f(False, "record every individual's episode streams (x population in size)")
     out_dir: str = _f("", "folder for generations.csv, best_genome.json, config.json ('' = none); "
                       "must not exist or be empty")
 
@@ -46,6 +50,8 @@ class EvolutionConfig:
             raise ConfigError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
         if self.drag_model not in DRAG_MODELS:
             raise ConfigError(f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}")
+        if self.bag_storage not in ("mcap", "sqlite3"):
+            raise ConfigError(f"bag_storage must be mcap or sqlite3, got {self.bag_storage!r}")
         if len(self.worker_namespaces) > self.population:
             raise ConfigError(f"{len(self.worker_namespaces)} workers for a population of {self.population}")
         self.ga_config()   # validates the GA fields

@@ -20,9 +20,12 @@ node with exit code 1; a finished run exits 0.
 """
 from __future__ import annotations
 
+import importlib
+import sys
 import threading
 import time
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -30,24 +33,31 @@ from msgs_spec.action import RunEpisode
 from msgs_spec.msg import GenerationStats, Genome
 from msgs_spec.srv import SetGenomes
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import parameter_value_to_python
+from rclpy.serialization import serialize_message
 from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
+from fluid_sim_node.config import SimNodeConfig, param_specs
 from fluid_sim_node.node import declare_config, read_config, run_node
 
 from .config import EvolutionConfig
 from .optim import make_optimizer
-from .results import ResultsError, ResultsWriter
+from .recording import TOPIC_TYPES, BagError, BagRecorder, package_versions
+from .results import ResultsWriter
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
 
 STATS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 BEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The recorded episode streams go out in one burst per generation: a deep, reliable queue.
+RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class RunFailed(RuntimeError):
@@ -88,7 +98,13 @@ class EvolutionNode(Node):
                 "ctl_params": self.create_client(SetParameters, prefix + "ann_controller/set_parameters", callback_group=self._group),
                 "genomes": self.create_client(SetGenomes, prefix + "set_genomes", callback_group=self._group),
                 "episode": ActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
+                "sim_get": self.create_client(GetParameters, prefix + "fluid_sim/get_parameters", callback_group=self._group),
+                "ctl_get": self.create_client(GetParameters, prefix + "ann_controller/get_parameters", callback_group=self._group),
             })
+        self.recorder = None
+        self._record_pubs = {}
+        if self.config.bag and Path(self.config.bag).exists():
+            raise BagError(f"bag {self.config.bag} already exists; choose another path (bags are never overwritten)")
         self.results = None
         if self.config.out_dir:
             self.results = ResultsWriter(self.config.out_dir, self.config.joints,
@@ -129,7 +145,7 @@ class EvolutionNode(Node):
             if self.results is not None:
                 self.results.close()
             # Let every subscriber receive the last statistics before the process goes away.
-            for pub in (self.stats_pub, self.best_pub):
+            for pub in (self.stats_pub, self.best_pub, *self._record_pubs.values()):
                 pub.wait_for_all_acked(Duration(seconds=5))
             rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
 
@@ -146,11 +162,16 @@ class EvolutionNode(Node):
                 if time.monotonic() > deadline:
                     raise RunFailed(f"no run_episode action server in {w['ns']} after {self.config.server_wait} s")
 
-        while self.stats_pub.get_subscription_count() < self.config.wait_for_watchers:
+
+    def _wait_for_watchers(self) -> None:
+        """Wait for `wait_for_watchers` subscribers on the statistics and every recorded stream."""
+        need = self.config.wait_for_watchers
+        deadline = time.monotonic() + self.config.server_wait
+        pubs = [self.stats_pub, *self._record_pubs.values()]
+        while need and any(p.get_subscription_count() < need for p in pubs):
             if time.monotonic() > deadline:
-                raise RunFailed(f"only {self.stats_pub.get_subscription_count()} of "
-                                f"{self.config.wait_for_watchers} generation_stats watchers after "
-                                f"{self.config.server_wait} s")
+                short = [p.topic_name for p in pubs if p.get_subscription_count() < need]
+                raise RunFailed(f"fewer than {need} watcher(s) on {', '.join(short)} after {self.config.server_wait} s")
             time.sleep(0.05)
 
     def _configure(self) -> None:
@@ -160,6 +181,39 @@ class EvolutionNode(Node):
                 "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
                 "joints": c.joints, "drag_model": c.drag_model, "batch_size": b - a, "steps": c.steps})
             self._set_parameters(w["ctl_params"], "ann_controller", {"joints": c.joints})
+        if c.bag:
+            self._start_recording()
+
+    def _get_parameters(self, client, cls) -> dict:
+        names = [s.name for s in param_specs(cls)]
+        res = self._wait(client.call_async(GetParameters.Request(names=names)), 10.0, client.srv_name)
+        return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
+
+    def _start_recording(self) -> None:
+        """Read every parameter of every node (the physics to re-simulate with), open the bag."""
+        c = self.config
+        w = self.workers[0]
+        sim_params = self._get_parameters(w["sim_get"], SimNodeConfig)
+        ctl_params = self._get_parameters(w["ctl_get"], ControllerConfig)
+        sim = SimNodeConfig.from_params(sim_params)
+        meta = {"seed": c.seed, "command_line": sys.argv, "versions": package_versions(),
+                "parameters": {"evolution": asdict(c), "fluid_sim": sim_params, "ann_controller": ctl_params}}
+        self.recorder = BagRecorder(c.bag, sim=sim.sim_config().with_(batch_size=1), steps=c.steps,
+                                    run_metadata=meta, storage=c.bag_storage, record_every=c.record_every,
+                                    record_all=c.record_all, lane_spacing=sim.marker_lane_spacing)
+        prefix = "/population/" if c.record_all else "/best/"
+        for stream in ("joint_states", "joint_commands", "fish_poses", "fluid_forces", "markers"):
+            self._record_publisher(prefix + stream, TOPIC_TYPES[stream])
+        self.get_logger().info(f"recording into bag {c.bag} ({c.bag_storage})")
+
+    def _record_publisher(self, topic: str, typename: str):
+        pub = self._record_pubs.get(topic)
+        if pub is None:
+            pkg, kind, name = typename.split("/")
+            msg_type = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+            # Relative names (no leading /): a namespaced run publishes under its namespace.
+            pub = self._record_pubs[topic] = self.create_publisher(msg_type, topic.lstrip("/"), RECORD_QOS)
+        return pub
 
     def _evaluate(self, genomes: np.ndarray, generation: int) -> tuple[np.ndarray, np.ndarray]:
         c = self.config
@@ -188,6 +242,7 @@ class EvolutionNode(Node):
         c = self.config
         self._connect()
         self._configure()
+        self._wait_for_watchers()
         opt = make_optimizer(c.algorithm, self.layout, c.ga_config(), c.seed)
         self.get_logger().info(f"evolving: {c.algorithm}, population {c.population}, {c.generations} generations, "
                                f"seed {c.seed}, rho = {c.fluid_density} kg/m^3, {c.joints} joints, "
@@ -205,6 +260,18 @@ class EvolutionNode(Node):
                 f"best so far {opt.best_fitness:.6g}  ({elapsed / (gen + 1):.2f} s/gen, {left:.0f} s left)")
         self.get_logger().info(f"done: best fitness {opt.best_fitness:.6g} after {opt.evaluations} evaluations")
 
+    def _record(self, gen, stats, best, genomes, fitness) -> None:
+        """Write the generation into the bag and publish its recorded streams (same bytes) live."""
+        msgs, deviation = self.recorder.generation(gen, serialize_message(stats), serialize_message(best),
+                                                   genomes, fitness)
+        if deviation is not None and deviation != 0.0:
+            self.get_logger().warning(f"generation {gen}: the recorded re-simulation differs from the run by "
+                                      f"{deviation:.3g} in fitness (were the simulator's parameters changed?)")
+        for topic, typename, _, data in msgs:
+            if topic in ("/clock", "/generation_stats", "/best_genome"):
+                continue   # /clock is the sim's; the other two were published above
+            self._record_publisher(topic, typename).publish(data)
+
     def _publish(self, gen, opt, genomes, fitness, distance) -> None:
         f = np.where(np.isnan(fitness), -np.inf, fitness)
         i = int(np.argmax(f))
@@ -215,8 +282,11 @@ class EvolutionNode(Node):
         msg.worst_fitness = float(np.nanmin(fitness))
         msg.best_distance, msg.best_fitness_so_far = float(distance[i]), float(opt.best_fitness)
         msg.best_genome = Genome(joints=self.config.joints, values=genomes[i].tolist())
+        best = Genome(joints=self.config.joints, values=opt.best_genome.tolist())
+        if self.recorder is not None:   # into the bag first: whatever was published is recorded
+            self._record(gen, msg, best, genomes, fitness)
         self.stats_pub.publish(msg)
-        self.best_pub.publish(Genome(joints=self.config.joints, values=opt.best_genome.tolist()))
+        self.best_pub.publish(best)
         if self.results is not None:
             self.results.generation({
                 "generation": gen, "evaluations": opt.evaluations, "best_fitness": msg.best_fitness,

@@ -32,7 +32,7 @@ from dataclasses import fields
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Pose, PoseArray, Quaternion, Vector3
+from geometry_msgs.msg import PoseArray
 from msgs_spec.action import RunEpisode
 from msgs_spec.msg import EpisodeResult, FluidForces
 from msgs_spec.srv import ResetEpisode
@@ -45,8 +45,9 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
+from . import streams
 from .config import ConfigError, SimNodeConfig, param_specs
 from .world import FishWorld, PhysicsError
 
@@ -176,8 +177,8 @@ class FluidSimNode(Node):
     # ------------------------------------------------------------ messages
     def _prepare_messages(self) -> None:
         N, n, B = self.world.N, self.world.n, self.world.B
-        self._joint_names = [f"fish{k}/joint{i}" for k in range(N) for i in range(n)]
-        self._body_names = [f"fish{k}/body{j}" for k in range(N) for j in range(B)]
+        self._joint_names = streams.joint_names(N, n)
+        self._body_names = streams.body_names(N, B)
         self._sim_time = 0.0
 
     def _stamp(self) -> Time:
@@ -203,47 +204,22 @@ class FluidSimNode(Node):
             self._publish_streams(stamp)
 
     def _publish_streams(self, stamp: Time) -> None:
+        """Poses, fluid forces and markers, built (by `streams`, shared with the recorder) only
+        for the streams someone subscribes to."""
         want_poses = self.pose_pub.get_subscription_count() > 0
         want_forces = self.force_pub.get_subscription_count() > 0
         want_markers = self.marker_pub.get_subscription_count() > 0
         if not (want_poses or want_forces or want_markers):
             return
-        pos = self.world.body_positions().reshape(-1, 3).tolist()
-        quat = self.world.body_orientations().reshape(-1, 4).tolist()
+        t_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        pos, quat = self.world.body_positions(), self.world.body_orientations()
         if want_poses:
-            msg = PoseArray()
-            msg.header.stamp, msg.header.frame_id = stamp, "world"
-            msg.poses = [Pose(position=Point(x=p[0], y=p[1], z=p[2]),
-                              orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])) for p, q in zip(pos, quat)]
-            self.pose_pub.publish(msg)
+            self.pose_pub.publish(streams.pose_array(t_ns, pos, quat))
         if want_forces:
-            buoy, drag, torque = (a.reshape(-1, 3).tolist() for a in self.world.fluid_forces())
-            msg = FluidForces()
-            msg.header.stamp, msg.header.frame_id = stamp, "world"
-            msg.body_names = self._body_names
-            msg.buoyancy = [Vector3(x=v[0], y=v[1], z=v[2]) for v in buoy]
-            msg.drag = [Vector3(x=v[0], y=v[1], z=v[2]) for v in drag]
-            msg.drag_torque = [Vector3(x=v[0], y=v[1], z=v[2]) for v in torque]
-            self.force_pub.publish(msg)
+            self.force_pub.publish(streams.fluid_forces(t_ns, self._body_names, *self.world.fluid_forces()))
         if want_markers:
-            self.marker_pub.publish(self._markers(stamp, pos, quat))
-
-    def _markers(self, stamp: Time, pos, quat) -> MarkerArray:
-        sx, sy, sz = self.config.box_size
-        B = self.world.B
-        out = MarkerArray()
-        for i, (p, q) in enumerate(zip(pos, quat)):
-            fish = i // B
-            m = Marker()
-            m.header.stamp, m.header.frame_id = stamp, "world"
-            m.ns, m.id, m.type, m.action = f"fish{fish}", i % B, Marker.CUBE, Marker.ADD
-            lane = fish * self.config.marker_lane_spacing
-            m.pose = Pose(position=Point(x=p[0], y=p[1] + lane, z=p[2]),
-                          orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
-            m.scale = Vector3(x=sx, y=sy, z=sz)
-            m.color.r, m.color.g, m.color.b, m.color.a = (0.9, 0.4, 0.1, 1.0) if i % B == 0 else (0.2, 0.5, 0.9, 1.0)
-            out.markers.append(m)
-        return out
+            self.marker_pub.publish(streams.markers(t_ns, pos, quat, self.config.box_size,
+                                                    self.config.marker_lane_spacing))
 
     # ------------------------------------------------------------ commands (the per-step path)
     def _on_command(self, msg: Float64MultiArray) -> None:

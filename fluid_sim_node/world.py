@@ -10,7 +10,8 @@ origin, its head (box 0) towards +x, so forward displacement is x(t) = (c(t) - c
 c the whole fish's centre of mass. All fish of a batch share that start (collisions off): a fish
 in a batch then follows bit for bit the trajectory it follows alone (a start elsewhere would
 round its positions differently). Joint i (0 = behind the head) joins box i and box i+1 about the
-body's y axis; a positive angle bends the part behind it downward (right-hand rule about +y).
+body's y axis; a positive angle bends the part behind it upward (+z; right-hand rule about +y
+turns -x towards +z).
 """
 from __future__ import annotations
 

@@ -1,0 +1,161 @@
+"""Read Fluid Fish bags without ROS: every listed storage file on its own, so that a damaged
+one costs only itself. MCAP files are read with the `mcap` library, sqlite3 files with Python's
+sqlite3; messages are decoded with rosbags' typestore (msgs_spec types registered).
+"""
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from fluid_sim_node import streams
+
+__all__ = ["BagReadError", "RunBag", "read_bag"]
+
+
+class BagReadError(RuntimeError):
+    """The path is not a readable Fluid Fish bag; the message says why."""
+
+
+@dataclass
+class RunBag:
+    """What a bag holds, decoded: metadata, statistics, and the recorded episodes."""
+
+    path: Path
+    metadata: dict
+    run: dict                                   # custom_data "fluidfish.run"
+    messages: dict = field(default_factory=dict)  # topic -> list of (bag time ns, message)
+    problems: list = field(default_factory=list)  # what could not be read, one line each
+    types: dict = field(default_factory=dict)     # topic -> message type name
+
+    @property
+    def label(self) -> str:
+        sim = self.run.get("sim", {})
+        return f"rho={sim.get('fluid_density')}, {sim.get('joints')} joints, seed {self.run.get('seed')}"
+
+    def stats(self) -> list:
+        """GenerationStats messages in generation order."""
+        return sorted((m for _, m in self.messages.get("/generation_stats", [])), key=lambda m: m.generation)
+
+    def episodes(self, prefix: str = "/best/") -> dict:
+        """Recorded episodes by generation: {gen: {"t", "theta", "omega", "positions", "orientations"}}."""
+        window = self.run.get("window_ns")
+        if not window:
+            return {}
+        out: dict = {}
+        for t_ns, m in self.messages.get(prefix + "joint_states", []):
+            e = out.setdefault(t_ns // window, {"js": [], "poses": []})
+            e["js"].append((t_ns, m))
+        for t_ns, m in self.messages.get(prefix + "fish_poses", []):
+            out.setdefault(t_ns // window, {"js": [], "poses": []})["poses"].append((t_ns, m))
+        episodes = {}
+        for gen, e in sorted(out.items()):
+            js = sorted(e["js"], key=lambda x: x[0])
+            poses = sorted(e["poses"], key=lambda x: x[0])
+            if not js or not poses:
+                continue
+            t0 = gen * window
+            episodes[gen] = {
+                "t": np.array([(t - t0) / 1e9 for t, _ in poses]),
+                "t_joints": np.array([(t - t0) / 1e9 for t, _ in js]),
+                "theta": np.array([np.asarray(m.position) for _, m in js]),
+                "omega": np.array([np.asarray(m.velocity) for _, m in js]),
+                "positions": np.array([[[p.position.x, p.position.y, p.position.z] for p in m.poses] for _, m in poses]),
+                "orientations": np.array([[[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
+                                           for p in m.poses] for _, m in poses]),
+            }
+        return episodes
+
+
+def _decode(store, data: bytes, typename: str):
+    return data if store is None else store.deserialize_cdr(data, typename)
+
+
+def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
+    """Read records front to back (no summary needed), so a torn file yields all before the tear."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas, channels, count = {}, {}, 0
+    try:
+        with open(path, "rb") as fh:
+            for record in StreamReader(fh, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = (record.topic, schemas[record.schema_id])
+                elif isinstance(record, Message):
+                    topic, typename = channels[record.channel_id]
+                    out.setdefault(topic, []).append((record.log_time, _decode(store, record.data, typename)))
+                    out.setdefault("__types__", {})[topic] = typename
+                    count += 1
+    except Exception as exc:  # a torn or damaged file: keep what was read, say what was not
+        problems.append(f"{path.name}: damaged after {count} messages ({type(exc).__name__}); the rest skipped")
+
+
+def _read_db3(path: Path, out: dict, problems: list, store) -> None:
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        topics = {tid: (name, typ) for tid, name, typ in con.execute("SELECT id, name, type FROM topics")}
+        for tid, ts, data in con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"):
+            name, typ = topics[tid]
+            out.setdefault(name, []).append((ts, _decode(store, data, typ)))
+            out.setdefault("__types__", {})[name] = typ
+        con.close()
+    except sqlite3.Error as exc:
+        problems.append(f"{path.name}: not a readable sqlite3 bag file ({exc}); skipped")
+
+
+def read_bag(path: str | Path, raw: bool = False) -> RunBag:
+    """Read a bag folder written by a Fluid Fish run; raise BagReadError if it is none.
+
+    raw=True keeps each message as its CDR bytes (for replay) instead of decoding it.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagReadError(f"{path} does not exist")
+    if not path.is_dir():
+        raise BagReadError(f"{path} is not a rosbag2 bag (a bag is a folder with metadata.yaml)")
+    problems = []
+    meta_file = path / "metadata.yaml"
+    if meta_file.is_file():
+        try:
+            meta = yaml.safe_load(meta_file.read_text())["rosbag2_bagfile_information"]
+        except (yaml.YAMLError, KeyError, TypeError) as exc:
+            raise BagReadError(f"{meta_file} is not rosbag2 metadata ({exc})") from None
+        files = [path / f for f in meta.get("relative_file_paths", [])]
+    else:
+        meta = {}
+        files = sorted(list(path.glob("*.mcap")) + list(path.glob("*.db3")))
+        if not files:
+            raise BagReadError(f"{path} is not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 files)")
+        problems.append("no metadata.yaml (the run stopped before its first generation finished?); "
+                        "read the storage files found instead")
+    for torn in sorted(path.glob(".gen-*")):
+        problems.append(f"{torn.name}: the generation being written when the run stopped; not readable, skipped")
+    try:
+        run = json.loads((meta.get("custom_data") or {}).get("fluidfish.run", "{}"))
+    except json.JSONDecodeError:
+        run = {}
+    if meta and not run:
+        raise BagReadError(f"{path} is a rosbag2 bag but not one recorded by a Fluid Fish run "
+                           "(no fluidfish.run metadata)")
+    store = None if raw else streams.typestore()
+    messages: dict = {}
+    for f in files:
+        if not f.is_file():
+            problems.append(f"{f.name}: listed in metadata.yaml but missing; skipped")
+        elif f.suffix == ".mcap":
+            _read_mcap(f, messages, problems, store)
+        elif f.suffix == ".db3":
+            _read_db3(f, messages, problems, store)
+        else:
+            problems.append(f"{f.name}: unknown storage file; skipped")
+    types = messages.pop("__types__", {})
+    for msgs in messages.values():
+        msgs.sort(key=lambda x: x[0])
+    return RunBag(path, meta, run, messages, problems, types)

@@ -1,0 +1,235 @@
+"""Runs recorded as rosbag2 bags (written with rosbags), durable as the run goes.
+
+Layout: BAG/metadata.yaml plus one storage file per finished generation (BAG/BAG_000012.mcap,
+or .db3 for sqlite3), exactly as rosbag2's file splitting makes them, so `ros2 bag info/play`,
+Foxglove and PlotJuggler open the bag as it is. Each generation is written into a folder of its
+own first (BAG/.gen-000012/), closed, moved into place, and only then is metadata.yaml replaced
+(atomically) to list it: a run killed with SIGKILL leaves a bag that opens and holds every
+generation finished before the kill; the torn folder of the one being written is ignored.
+
+Topics (bag time is a timeline of generation windows, T = (steps + 60) x dt each, so a replay
+shows every recorded generation's best episode in real time; stamps follow the same timeline):
+
+======================  ============================  =========================================
+/generation_stats       msgs_spec/GenerationStats     every generation, at the end of its window
+/best_genome            msgs_spec/Genome              best so far, every generation
+/best/joint_states      sensor_msgs/JointState        the episode of that generation's best fish,
+/best/joint_commands    std_msgs/Float64MultiArray    every `record_every`-th generation (all
+/best/fish_poses        geometry_msgs/PoseArray       fish, under /population/..., with
+/best/fluid_forces      msgs_spec/FluidForces         `record_all`), re-simulated in-process:
+/best/markers           visualization_msgs/MarkerArray  bit-identical to the run through ROS
+/clock                  rosgraph_msgs/Clock           the episode's sim time
+/population/genomes     msgs_spec/Population          with `record_all`: every genome of it
+======================  ============================  =========================================
+
+Size: about 0.53 MB per recorded best episode of a 2-joint fish (300 steps; the markers are
+most of it), so 130 MB for the paper's 250 generations with `record_every` = 1 and 13 MB with 10;
+`record_all` multiplies the episode part by the population (x30: 16 MB per generation).
+Run metadata (seed, every parameter of every node, package versions, the command line) is in
+metadata.yaml's custom_data under "fluidfish.run" (JSON).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from controller_node import Network
+from fluid_sim_node import FishWorld, SimConfig
+from fluid_sim_node import streams
+
+__all__ = ["BagRecorder", "BagError", "STORAGES", "episode_messages", "TOPIC_TYPES", "package_versions"]
+
+
+def package_versions() -> dict:
+    """Versions of the packages a run's results depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("fluidfish", "pybullet", "numpy", "rosbags", "ros-rclpy", "cma"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = None
+    return out
+
+STORAGES = ("mcap", "sqlite3")
+TOPIC_TYPES = {
+    "/generation_stats": "msgs_spec/msg/GenerationStats",
+    "/best_genome": "msgs_spec/msg/Genome",
+    "joint_states": "sensor_msgs/msg/JointState",
+    "joint_commands": "std_msgs/msg/Float64MultiArray",
+    "fish_poses": "geometry_msgs/msg/PoseArray",
+    "fluid_forces": "msgs_spec/msg/FluidForces",
+    "markers": "visualization_msgs/msg/MarkerArray",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be written (exists already, bad storage, not writable)."""
+
+
+def _ns(seconds: float) -> int:
+    return int(round(seconds * 1e9))
+
+
+def episode_messages(sim: SimConfig, genomes: np.ndarray, steps: int, t0_ns: int, prefix: str,
+                     lane_spacing: float = 0.15, first_fish: int = 0):
+    """Re-simulate one episode of `genomes` in-process; return (messages, fitness, distance).
+
+    messages: list of (topic, typename, bag time ns, CDR bytes) in time order, the same streams
+    the fluid_sim node publishes (joint_states for t = 0..steps-1, the rest for t = 0..steps).
+    """
+    world = FishWorld(sim.with_(batch_size=len(genomes)))
+    try:
+        net = Network(sim.joints, genomes, sim.target_limit_deg)
+        world.reset()
+        N, n, B = world.N, world.n, world.B
+        jnames = streams.joint_names(N, n, first_fish)
+        bnames = streams.body_names(N, B, first_fish)
+        out = []
+        fitness = np.zeros(N)
+        for t in range(steps + 1):
+            t_ns = t0_ns + _ns(t * sim.time_step)
+            pos, quat = world.body_positions(), world.body_orientations()
+            out.append(("/clock", TOPIC_TYPES["/clock"], t_ns, streams.clock(t_ns)))
+            if t < steps:
+                theta, omega = world.joint_angles(), world.joint_velocities()
+                targets = net.targets(theta, omega)
+                out.append((prefix + "joint_states", TOPIC_TYPES["joint_states"], t_ns,
+                            streams.joint_state(t_ns, t, jnames, theta, omega)))
+                out.append((prefix + "joint_commands", TOPIC_TYPES["joint_commands"], t_ns,
+                            streams.joint_command(targets)))
+            out.append((prefix + "fish_poses", TOPIC_TYPES["fish_poses"], t_ns, streams.pose_array(t_ns, pos, quat)))
+            out.append((prefix + "fluid_forces", TOPIC_TYPES["fluid_forces"], t_ns,
+                        streams.fluid_forces(t_ns, bnames, *world.fluid_forces())))
+            out.append((prefix + "markers", TOPIC_TYPES["markers"], t_ns,
+                        streams.markers(t_ns, pos, quat, sim.box_size, lane_spacing, first_fish)))
+            if t < steps:
+                world.step(targets)
+                fitness += world.forward_displacement()
+        return out, fitness, world.forward_displacement()
+    finally:
+        world.close()
+
+
+class BagRecorder:
+    """Records one run; call `generation()` after each finished generation, `close()` at the end."""
+
+    def __init__(self, path: str | Path, *, sim: SimConfig, steps: int, run_metadata: dict,
+                 storage: str = "mcap", record_every: int = 1, record_all: bool = False,
+                 lane_spacing: float = 0.15) -> None:
+        from rosbags.rosbag2 import StoragePlugin
+
+        self.path = Path(path)
+        if storage not in STORAGES:
+            raise BagError(f"bag storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+        if self.path.exists():
+            raise BagError(f"bag {self.path} already exists; choose another path (bags are never overwritten)")
+        if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+            raise BagError(f"record_every must be a positive integer, got {record_every!r}")
+        try:
+            self.path.mkdir(parents=True)
+        except OSError as exc:
+            raise BagError(f"cannot create bag {self.path}: {exc.strerror}") from None
+        self.plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+        self.ext = ".mcap" if storage == "mcap" else ".db3"
+        self.storage = storage
+        self.sim, self.steps = sim, steps
+        self.record_every, self.record_all = record_every, record_all
+        self.lane_spacing = lane_spacing
+        self.window_ns = _ns((steps + 60) * sim.time_step)
+        self.run_metadata = dict(run_metadata, storage=storage, record_every=record_every,
+                                 record_all=record_all, window_ns=self.window_ns, steps=steps,
+                                 sim=sim.to_dict())
+        self._meta: dict | None = None
+
+    def generation(self, gen: int, stats: bytes, best_genome: bytes, genomes: np.ndarray,
+                   fitness: np.ndarray) -> tuple[list, float | None]:
+        """Write generation `gen`; return (its messages, largest |fitness| deviation of the re-run).
+
+        stats and best_genome are the CDR bytes of the messages the node published.
+        """
+        t0 = gen * self.window_ns
+        msgs = []
+        deviation = None
+        if gen % self.record_every == 0:
+            if self.record_all:
+                idx = np.arange(len(genomes))
+                prefix = "/population/"
+            else:
+                f = np.where(np.isnan(fitness), -np.inf, fitness)
+                idx = np.array([int(np.argmax(f))])
+                prefix = "/best/"
+            msgs, fit, _ = episode_messages(self.sim, genomes[idx], self.steps, t0, prefix, self.lane_spacing)
+            if self.record_all:   # what --resimulate needs to re-run every fish
+                pop = streams.make("msgs_spec/msg/Population", generation=gen, genomes=[
+                    streams.make("msgs_spec/msg/Genome", joints=self.sim.joints, values=np.asarray(g, float))
+                    for g in genomes])
+                msgs.insert(0, ("/population/genomes", "msgs_spec/msg/Population", t0, streams.serialize(pop)))
+            deviation = float(np.max(np.abs(fit - np.asarray(fitness)[idx])))
+        t_end = t0 + self.window_ns - 1_000_000
+        msgs.append(("/generation_stats", TOPIC_TYPES["/generation_stats"], t_end, stats))
+        msgs.append(("/best_genome", TOPIC_TYPES["/best_genome"], t_end, best_genome))
+        self._write_chunk(gen, msgs)
+        return msgs, deviation
+
+    def _write_chunk(self, gen: int, msgs: list) -> None:
+        from rosbags.rosbag2 import Writer
+
+        tmp = self.path / f".gen-{gen:06d}"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        store = streams.typestore()
+        with Writer(tmp, version=9, storage_plugin=self.plugin) as w:
+            conns = {}
+            for topic, typename, t_ns, data in sorted(msgs, key=lambda m: m[2]):
+                if topic not in conns:
+                    conns[topic] = w.add_connection(topic, typename, typestore=store)
+                w.write(conns[topic], t_ns, data)
+        chunk_meta = yaml.safe_load((tmp / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        (src,) = chunk_meta["relative_file_paths"]
+        name = f"{self.path.name}_{gen:06d}{self.ext}"
+        os.replace(tmp / src, self.path / name)
+        shutil.rmtree(tmp)
+        self._merge(chunk_meta, name)
+
+    def _merge(self, chunk: dict, name: str) -> None:
+        if self._meta is None:
+            meta = dict(chunk)
+            meta["relative_file_paths"] = []
+            meta["files"] = []
+            meta["topics_with_message_count"] = []
+            meta["message_count"] = 0
+            meta["custom_data"] = {"fluidfish.run": json.dumps(self.run_metadata, sort_keys=True)}
+            meta["ros_distro"] = "jazzy"
+            self._meta = meta
+        meta = self._meta
+        meta["relative_file_paths"].append(name)
+        for f in chunk.get("files", []):
+            meta["files"].append(dict(f, path=name))
+        topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+        for t in chunk["topics_with_message_count"]:
+            tname = t["topic_metadata"]["name"]
+            if tname in topics:
+                topics[tname]["message_count"] += t["message_count"]
+            else:
+                meta["topics_with_message_count"].append(dict(t))
+        meta["message_count"] += chunk["message_count"]
+        starts = [f["starting_time"]["nanoseconds_since_epoch"] for f in meta["files"]]
+        ends = [f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"] for f in meta["files"]]
+        meta["starting_time"] = {"nanoseconds_since_epoch": min(starts)}
+        meta["duration"] = {"nanoseconds": max(ends) - min(starts)}
+        tmp = self.path / ".metadata.yaml.tmp"
+        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": meta}, sort_keys=False))
+        os.replace(tmp, self.path / "metadata.yaml")
+
+    def close(self) -> None:
+        """Nothing is left open between generations; kept for symmetry with writers."""
+        return None

@@ -1,0 +1,169 @@
+"""The simulator's ROS messages as CDR bytes, built without rclpy (rosbags' type system).
+
+One builder per stream, used by the node (it publishes the bytes) and by the recorder (it writes
+the same bytes into bags), so a recorded stream and a live one cannot drift apart. The custom
+types come from the msgs_spec .msg files installed in the environment (their only source).
+"""
+from __future__ import annotations
+
+import os
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["typestore", "make", "serialize", "stamp", "joint_state", "joint_command", "pose_array",
+           "fluid_forces", "markers", "clock", "msgs_spec_dir"]
+
+
+def msgs_spec_dir() -> Path:
+    """The installed msgs_spec/msg folder (<prefix>/share/msgs_spec/msg)."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p] + [sys.prefix]
+    for prefix in prefixes:
+        d = Path(prefix) / "share" / "msgs_spec" / "msg"
+        if d.is_dir():
+            return d
+    raise FileNotFoundError("msgs_spec is not installed (no share/msgs_spec/msg under AMENT_PREFIX_PATH "
+                            "or the venv); run `make setup`")
+
+
+@lru_cache(maxsize=1)
+def typestore():
+    """The ROS 2 Jazzy typestore with msgs_spec's messages registered."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for f in sorted(msgs_spec_dir().glob("*.msg")):
+        types.update(get_types_from_msg(f.read_text(), f"msgs_spec/msg/{f.stem}"))
+    store.register(types)
+    return store
+
+
+def _default(store, node):
+    kind, spec = node
+    if kind == 1:       # base
+        name = spec[0]
+        if name == "string":
+            return ""
+        if name == "bool":
+            return False
+        return 0.0 if name.startswith("float") else 0
+    if kind == 2:       # nested message
+        return make(spec)
+    if kind == 3:       # fixed array
+        sub, length = spec
+        if sub[0] == 1 and sub[1][0] not in ("string", "bool"):
+            return np.zeros(length, dtype=_np_type(sub[1][0]))
+        return [_default(store, sub) for _ in range(length)]
+    sub = spec[0]       # sequence
+    if sub[0] == 1 and sub[1][0] not in ("string", "bool"):
+        return np.zeros(0, dtype=_np_type(sub[1][0]))
+    return []
+
+
+def _np_type(name: str):
+    return {"float64": np.float64, "float32": np.float32, "uint8": np.uint8, "int8": np.int8,
+            "byte": np.uint8, "char": np.uint8, "uint16": np.uint16, "int16": np.int16,
+            "uint32": np.uint32, "int32": np.int32, "uint64": np.uint64, "int64": np.int64}[name]
+
+
+def make(typename: str, **values):
+    """A message of `typename` with the given fields and defaults for the rest."""
+    store = typestore()
+    fields = store.fielddefs[typename][1]
+    for name, node in fields:
+        if name not in values:
+            values[name] = _default(store, node)
+    return store.types[typename](**values)
+
+
+def serialize(msg) -> bytes:
+    """CDR bytes of a rosbags message (equal to rclpy's serialization)."""
+    return bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
+
+
+def stamp(t_ns: int):
+    """builtin_interfaces/Time from nanoseconds."""
+    return make("builtin_interfaces/msg/Time", sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+
+
+def _header(t_ns: int, frame_id: str):
+    return make("std_msgs/msg/Header", stamp=stamp(t_ns), frame_id=frame_id)
+
+
+def joint_names(fish: int, joints: int, first: int = 0) -> list[str]:
+    """Joint names "fish{k}/joint{i}" (fish-major)."""
+    return [f"fish{k}/joint{i}" for k in range(first, first + fish) for i in range(joints)]
+
+
+def body_names(fish: int, bodies: int, first: int = 0) -> list[str]:
+    """Body names "fish{k}/body{j}" (fish-major; body 0 is the head)."""
+    return [f"fish{k}/body{j}" for k in range(first, first + fish) for j in range(bodies)]
+
+
+def clock(t_ns: int) -> bytes:
+    return serialize(make("rosgraph_msgs/msg/Clock", clock=stamp(t_ns)))
+
+
+def joint_state(t_ns: int, step: int, names, theta: np.ndarray, omega: np.ndarray) -> bytes:
+    """sensor_msgs/JointState; frame_id "step:t" marks the lockstep step."""
+    return serialize(make("sensor_msgs/msg/JointState", header=_header(t_ns, f"step:{step}"), name=list(names),
+                          position=np.ascontiguousarray(theta, dtype=np.float64).ravel(),
+                          velocity=np.ascontiguousarray(omega, dtype=np.float64).ravel()))
+
+
+def joint_command(targets: np.ndarray) -> bytes:
+    """std_msgs/Float64MultiArray of targets (N, n), fish-major, as the controller sends them."""
+    N, n = targets.shape
+    dims = [make("std_msgs/msg/MultiArrayDimension", label="fish", size=N, stride=N * n),
+            make("std_msgs/msg/MultiArrayDimension", label="joint", size=n, stride=n)]
+    return serialize(make("std_msgs/msg/Float64MultiArray",
+                          layout=make("std_msgs/msg/MultiArrayLayout", dim=dims, data_offset=0),
+                          data=np.ascontiguousarray(targets, dtype=np.float64).ravel()))
+
+
+def _pose(p, q):
+    return make("geometry_msgs/msg/Pose", position=make("geometry_msgs/msg/Point", x=p[0], y=p[1], z=p[2]),
+                orientation=make("geometry_msgs/msg/Quaternion", x=q[0], y=q[1], z=q[2], w=q[3]))
+
+
+def _vec(v):
+    return make("geometry_msgs/msg/Vector3", x=v[0], y=v[1], z=v[2])
+
+
+def pose_array(t_ns: int, positions: np.ndarray, orientations: np.ndarray) -> bytes:
+    """geometry_msgs/PoseArray of every body's centre of mass (frame "world")."""
+    pos, quat = positions.reshape(-1, 3).tolist(), orientations.reshape(-1, 4).tolist()
+    return serialize(make("geometry_msgs/msg/PoseArray", header=_header(t_ns, "world"),
+                          poses=[_pose(p, q) for p, q in zip(pos, quat)]))
+
+
+def fluid_forces(t_ns: int, names, buoyancy, drag, torque) -> bytes:
+    """msgs_spec/FluidForces: the force terms on every body (N, N, N m; world frame)."""
+    return serialize(make("msgs_spec/msg/FluidForces", header=_header(t_ns, "world"), body_names=list(names),
+                          buoyancy=[_vec(v) for v in buoyancy.reshape(-1, 3).tolist()],
+                          drag=[_vec(v) for v in drag.reshape(-1, 3).tolist()],
+                          drag_torque=[_vec(v) for v in torque.reshape(-1, 3).tolist()]))
+
+
+def markers(t_ns: int, positions: np.ndarray, orientations: np.ndarray, box_size, lane_spacing: float,
+            first_fish: int = 0) -> bytes:
+    """visualization_msgs/MarkerArray: one CUBE per body (head orange), fish k drawn k lanes along +y.
+
+    All fish share the start pose in the simulation; the lanes only keep them apart on screen.
+    """
+    N, B = positions.shape[:2]
+    sx, sy, sz = box_size
+    out = []
+    for k in range(N):
+        for j in range(B):
+            p, q = positions[k, j].tolist(), orientations[k, j].tolist()
+            p[1] += (first_fish + k) * lane_spacing
+            color = (0.9, 0.4, 0.1, 1.0) if j == 0 else (0.2, 0.5, 0.9, 1.0)
+            out.append(make("visualization_msgs/msg/Marker", header=_header(t_ns, "world"),
+                            ns=f"fish{first_fish + k}", id=j, type=1, action=0, pose=_pose(p, q),
+                            scale=_vec((sx, sy, sz)),
+                            color=make("std_msgs/msg/ColorRGBA", r=color[0], g=color[1], b=color[2], a=color[3])))
+    return serialize(make("visualization_msgs/msg/MarkerArray", markers=out))

@@ -1,0 +1,272 @@
+"""Bags of real runs, read back by independent readers (rosbags, mcap); replay; analysis."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader
+
+from msgs_spec.msg import GenerationStats
+from evolution_node.node import STATS_QOS
+from tests.rosutil import log_of, wait_for
+from tests.test_nodes import namespace, start_pair
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
+BIN = Path(sys.prefix) / "bin"
+DEEP = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+STEPS, POP, GENS = 60, 6, 3
+
+
+def run_meta(bag: Path) -> dict:
+    """The run metadata as `ros2 bag info` users find it: metadata.yaml's custom_data."""
+    import yaml
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return json.loads(info["custom_data"]["fluidfish.run"])
+
+
+def import_type(typename):
+    import importlib
+    pkg, kind, name = typename.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+TOPICS = {"/generation_stats": "msgs_spec/msg/GenerationStats", "/best_genome": "msgs_spec/msg/Genome",
+          "/best/joint_states": "sensor_msgs/msg/JointState", "/best/joint_commands": "std_msgs/msg/Float64MultiArray",
+          "/best/fish_poses": "geometry_msgs/msg/PoseArray", "/best/fluid_forces": "msgs_spec/msg/FluidForces",
+          "/best/markers": "visualization_msgs/msg/MarkerArray"}
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, ros):
+    """One real run through the three nodes, recorded; the test process counts what it published."""
+    from tests.rosutil import Procs
+    tmp = tmp_path_factory.mktemp("rec")
+    procs = Procs(tmp)
+    ns = namespace()
+    counts = {t: 0 for t in TOPICS}
+    subs = []
+    for topic, typename in TOPICS.items():
+        qos = STATS_QOS if topic in ("/generation_stats", "/best_genome") else DEEP
+
+        def cb(_, topic=topic):
+            counts[topic] += 1
+        subs.append(ros.create_subscription(import_type(typename), ns + topic, cb, qos))
+    try:
+        start_pair(procs, ns)
+        bag = tmp / "bag"
+        evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", f"generations:={GENS}", "-p", f"population:={POP}",
+                          "-p", f"steps:={STEPS}", "-p", f"bag:={bag}", "-p", "wait_for_watchers:=1",
+                          "-p", "seed:=4", name="evo")
+        assert evo.wait(120) == 0, log_of(evo)
+        wait_for(lambda: counts["/best/markers"] >= GENS * (STEPS + 1), 10, "the recorded streams")
+        time.sleep(0.5)
+        yield bag, dict(counts), ns
+    finally:
+        procs.stop()
+
+
+def test_bag_opens_with_rosbags_and_counts_match_what_was_published(recorded):
+    bag, counts, ns = recorded
+    with Reader(bag) as r:
+        got = {c.topic: c.msgcount for c in r.connections}
+        n = sum(1 for _ in r.messages())
+    meta = run_meta(bag)
+    # The run published its topics under its namespace; the bag keeps the graph-independent names.
+    for topic, published in counts.items():
+        assert got[topic] == published, topic
+    assert got["/generation_stats"] == GENS and got["/best/joint_states"] == GENS * STEPS
+    assert got["/clock"] == GENS * (STEPS + 1)
+    assert n == sum(got.values())
+    assert meta["seed"] == 4 and meta["parameters"]["evolution"]["population"] == POP
+    assert meta["parameters"]["fluid_sim"]["max_torque"] == 0.01 and "command_line" in meta
+    assert meta["versions"]["pybullet"] == "3.2.7"
+
+
+def test_bag_decodes_with_its_own_definitions_and_the_mcap_reader(recorded):
+    bag, _, _ = recorded
+    with AnyReader([bag]) as r:           # no typestore given: only the definitions in the bag
+        decoded = 0
+        for conn, _, raw in r.messages():
+            msg = r.deserialize(raw, conn.msgtype)
+            decoded += 1
+            if conn.topic == "/generation_stats":
+                assert len(msg.best_genome.values) == 37
+        assert decoded == sum(c.msgcount for c in r.connections)
+    from mcap.reader import make_reader
+    files = sorted(bag.glob("*.mcap"))
+    assert len(files) == GENS
+    total = 0
+    for f in files:
+        with open(f, "rb") as fh:
+            reader = make_reader(fh)
+            schemas = {s.name for s in reader.get_summary().schemas.values()}
+            assert "msgs_spec/msg/GenerationStats" in schemas
+            total += sum(1 for _ in reader.iter_messages())
+    assert total == decoded
+
+
+def test_resimulate_reproduces_the_recorded_trajectories(recorded):
+    bag, _, _ = recorded
+    p = subprocess.run([str(BIN / "fluidfish"), "replay", str(bag), "--resimulate"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    result = json.loads(p.stdout.strip().splitlines()[-1])
+    assert result["episodes"] == GENS and result["max_deviation"] <= 1e-9
+
+
+def test_never_overwrite_a_bag(recorded, procs):
+    bag, _, _ = recorded
+    before = sorted(os.listdir(bag))
+    evo = procs.start("evolution_node", "-p", f"bag:={bag}", name="evo2")
+    assert evo.wait(30) == 2 and "already exists" in log_of(evo)
+    p = subprocess.run([str(BIN / "fluidfish"), "evolve", "--generations", "1", "--bag", str(bag)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "already exists" in p.stderr
+    assert sorted(os.listdir(bag)) == before
+
+
+def test_replay_publishes_everything_in_order_with_scaled_spacing(recorded, ros):
+    bag, _, _ = recorded
+    rate = 4.0
+    received = []
+    topic = "/best/joint_states"
+    ros.create_subscription(import_type(TOPICS[topic]), topic,
+                            lambda m: received.append((time.monotonic(), m)), DEEP)
+    p = subprocess.run([str(BIN / "fluidfish"), "replay", str(bag), "--rate", str(rate), "--topics", topic,
+                        "--wait-subscribers", "20"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    wait_for(lambda: len(received) == GENS * STEPS, 10, "every replayed message", lambda: f"got {len(received)}")
+    with Reader(bag) as r:
+        recorded_t = [t for c, t, _ in r.messages() if c.topic == topic]
+    stamps = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for _, m in received]
+    assert stamps == sorted(recorded_t)                       # all, in recorded order
+    arrival = np.array([t for t, _ in received]) - received[0][0]
+    expected = (np.array(stamps) - stamps[0]) / 1e9 / rate
+    # Tolerance 50 ms: the sleep-then-publish loop and the DDS hop each cost well under a
+    # millisecond, but this 2-core machine runs the test client, the replay and DDS together
+    # and a busy scheduler delays a wake-up by tens of ms. The expected spans are 0.0042 s
+    # between steps and 0.25 s between generations, and the whole replay lasts 1.25 s.
+    assert np.max(np.abs(arrival - expected)) < 0.05
+    assert expected[-1] > 1.0
+
+
+def test_sigkill_leaves_a_bag_with_every_finished_generation(procs, ros, tmp_path):
+    ns = namespace()
+    start_pair(procs, ns)
+    got = []
+    ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
+    bag = tmp_path / "killed"
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=1000", "-p", f"population:={POP}",
+                      "-p", "steps:=120", "-p", f"bag:={bag}", name="evo")
+    wait_for(lambda: len(got) >= 3, 60, "three generations")
+    os.killpg(evo.pid, signal.SIGKILL)
+    evo.wait(10)
+    finished = {m.generation for m in got}
+    with Reader(bag) as r:
+        gens = [m for c, _, raw in r.messages() if c.topic == "/generation_stats" for m in [raw]]
+        count = {c.topic: c.msgcount for c in r.connections}["/generation_stats"]
+    assert count == len(gens) >= len(finished) >= 3
+    from evolution_node.bagread import read_bag
+    run = read_bag(bag)
+    in_bag = [m.generation for m in run.stats()]
+    assert in_bag == list(range(len(in_bag))) and finished <= set(in_bag)
+    from mcap.reader import make_reader
+    for f in sorted(bag.glob("*.mcap")):           # every listed file is complete
+        with open(f, "rb") as fh:
+            assert make_reader(fh).get_summary() is not None
+
+
+def test_sqlite3_storage_on_request(procs, tmp_path):
+    ns = namespace()
+    start_pair(procs, ns)
+    bag = tmp_path / "sq"
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=2", "-p", "population:=4",
+                      "-p", "steps:=30", "-p", f"bag:={bag}", "-p", "bag_storage:=sqlite3", name="evo")
+    assert evo.wait(120) == 0, log_of(evo)
+    assert len(list(bag.glob("*.db3"))) == 2
+    with Reader(bag) as r:
+        assert {c.topic: c.msgcount for c in r.connections}["/best/joint_states"] == 60
+
+
+def test_analyze_plots_the_bags_data(recorded, tmp_path):
+    bag, _, _ = recorded
+    out = tmp_path / "fig"
+    p = subprocess.run([str(BIN / "fluidfish"), "analyze", str(bag), "--out", str(out)], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    for name in ("fig09_position.png", "fig10_15_joint_angles.png", "fig16_bend_unbend.png",
+                 "fig18_20_fitness.png", "fig23_topology.png", "summary.md", "summary.csv", "bag_best.gif"):
+        assert (out / name).stat().st_size > 1000 or name.endswith((".md", ".csv")), name
+    # Independent read of the bag (rosbags AnyReader, the bag's own definitions).
+    stats, js, poses = [], [], []
+    with AnyReader([bag]) as r:
+        for c, t, raw in r.messages():
+            m = r.deserialize(raw, c.msgtype)
+            if c.topic == "/generation_stats":
+                stats.append(m)
+            elif c.topic == "/best/joint_states":
+                js.append((t, m))
+            elif c.topic == "/best/fish_poses":
+                poses.append((t, m))
+    rows = list(csv.DictReader(open(out / "fig18_20_fitness.csv")))
+    assert [float(r["best_fitness"]) for r in rows] == [m.best_fitness for m in stats]
+    assert [float(r["mean_fitness"]) for r in rows] == [m.mean_fitness for m in stats]
+    # The plotted episode is the generation with the highest best fitness.
+    window = run_meta(bag)["window_ns"]
+    gen = int(np.argmax([m.best_fitness for m in stats]))
+    ep_js = [m for t, m in js if t // window == gen]
+    ep_poses = [m for t, m in poses if t // window == gen]
+    theta = np.array([list(m.position) for m in ep_js])
+    omega = np.array([list(m.velocity) for m in ep_js])
+    com_x = np.array([np.mean([p.position.x for p in m.poses]) for m in ep_poses])
+    rows = list(csv.DictReader(open(out / "fig09_position.csv")))
+    np.testing.assert_array_equal([float(r["x"]) for r in rows], com_x - com_x[0])
+    rows = list(csv.DictReader(open(out / "fig10_15_joint_angles.csv")))
+    np.testing.assert_allclose([float(r["theta_deg"]) for r in rows if r["joint"] == "2"],
+                               np.degrees(theta[:, 1]), rtol=0, atol=1e-12)
+    bend = [np.abs(omega[theta[:, i] * omega[:, i] > 0, i]).mean() for i in range(2)]
+    unbend = [np.abs(omega[theta[:, i] * omega[:, i] < 0, i]).mean() for i in range(2)]
+    rows = list(csv.DictReader(open(out / "fig16_bend_unbend.csv")))
+    np.testing.assert_allclose([float(r["bend_speed"]) for r in rows], bend, rtol=1e-12)
+    np.testing.assert_allclose([float(r["unbend_speed"]) for r in rows], unbend, rtol=1e-12)
+    rows = list(csv.DictReader(open(out / "fig23_topology.csv")))
+    assert rows[0]["joints"] == "2" and float(rows[0]["mean_distance"]) == pytest.approx(com_x[-1] - com_x[0])
+
+
+def test_analyze_errors_and_a_truncated_bag(recorded, tmp_path):
+    bag, _, _ = recorded
+    fl = str(BIN / "fluidfish")
+    p = subprocess.run([fl, "analyze", str(tmp_path / "none"), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert p.returncode == 2 and "does not exist" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    # A rosbag2 bag of another kind (written by rosbags, no Fluid Fish metadata).
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    other = tmp_path / "other"
+    with Writer(other, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=ts)
+        w.write(c, 1, ts.serialize_cdr(ts.types["std_msgs/msg/String"](data="hi"), "std_msgs/msg/String"))
+    p = subprocess.run([fl, "analyze", str(other), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert p.returncode == 2 and "not one recorded by a Fluid Fish run" in p.stderr
+    # Truncate the last storage file: the rest is used, and the damage is named.
+    import shutil
+    cut = tmp_path / "cut"
+    shutil.copytree(bag, cut)
+    last = sorted(cut.glob("*.mcap"))[-1]
+    data = last.read_bytes()
+    last.write_bytes(data[: len(data) // 2])
+    p = subprocess.run([fl, "analyze", str(cut), "--out", str(tmp_path / "o2"), "--no-gif"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert last.name in p.stderr and "damaged" in p.stderr
+    rows = list(csv.DictReader(open(tmp_path / "o2" / "fig18_20_fitness.csv")))
+    assert [int(r["generation"]) for r in rows] == list(range(GENS - 1))
