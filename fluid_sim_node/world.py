@@ -125,6 +125,7 @@ class FishWorld:
             self._bodies.append(body)
         self.box_inertia = np.array(pb.getDynamicsInfo(self._bodies[0], -1, physicsClientId=cid)[2])
         self._joint_ids = list(range(n))
+        self._links = [(body, j - 1) for body in self._bodies for j in range(self.B)]   # -1 = head
         self._start_state = pb.saveState(physicsClientId=cid)
 
     # ----------------------------------------------------------------- episode
@@ -180,7 +181,7 @@ class FishWorld:
                                              physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
             self.steps_taken += 1
-            self._read_state()
+            self._read_state(after_step=True)
             return
         # Fluid forces from the state at the start of the step.
         shape = (self.N * self.B, 3)
@@ -189,53 +190,98 @@ class FishWorld:
         total = F + self._buoyancy_force
         self._last_drag = F.reshape(self.N, self.B, 3)
         self._last_drag_torque = (np.zeros(shape) if T is None else T).reshape(self.N, self.B, 3)
-        pos = self._pos.reshape(shape)
-        world = pb.WORLD_FRAME
-        if T is not None:
-            couple_points, couple_forces = _couples(T)
-        total_l = total.tolist()
-        pos_l = pos.tolist()
-        for k, body in enumerate(self._bodies):
-            pb.setJointMotorControlArray(body, self._joint_ids, pb.VELOCITY_CONTROL,
-                                         targetVelocities=speed[k].tolist(), forces=forces,
+        pos = self._apply_at.reshape(shape)
+        world, apply = pb.WORLD_FRAME, pb.applyExternalForce
+        ids, mode = self._joint_ids, pb.VELOCITY_CONTROL
+        for body, target in zip(self._bodies, speed.tolist()):
+            pb.setJointMotorControlArray(body, ids, mode, targetVelocities=target, forces=forces,
                                          physicsClientId=cid)
-            for j in range(self.B):
-                i = k * self.B + j
-                link = j - 1
-                if T is None:
-                    pb.applyExternalForce(body, link, total_l[i], pos_l[i], world, physicsClientId=cid)
-                else:
-                    half = total[i] * 0.5
-                    d, f = couple_points[i], couple_forces[i]
-                    pb.applyExternalForce(body, link, (half + f).tolist(), (pos[i] + d).tolist(), world,
-                                          physicsClientId=cid)
-                    pb.applyExternalForce(body, link, (half - f).tolist(), (pos[i] - d).tolist(), world,
-                                          physicsClientId=cid)
+        if T is None:
+            for (body, link), f, p in zip(self._links, total.tolist(), pos.tolist()):
+                apply(body, link, f, p, world, physicsClientId=cid)
+        else:   # a force at the COM plus a couple for the drag torque: two forces per box
+            d, f = _couples(T)
+            half = 0.5 * total
+            plus_f, minus_f = (half + f).tolist(), (half - f).tolist()
+            plus_p, minus_p = (pos + d).tolist(), (pos - d).tolist()
+            for (body, link), f1, p1, f2, p2 in zip(self._links, plus_f, plus_p, minus_f, minus_p):
+                apply(body, link, f1, p1, world, physicsClientId=cid)
+                apply(body, link, f2, p2, world, physicsClientId=cid)
         pb.stepSimulation(physicsClientId=cid)
         self.steps_taken += 1
-        self._read_state()
+        self._read_state(after_step=True)
         if not (np.all(np.isfinite(self._v)) and np.all(np.isfinite(self._pos))):
             raise PhysicsError(f"non-finite state after step {self.steps_taken}")
 
-    def _read_state(self) -> None:
-        cid, N, B, n = self._client, self.N, self.B, self.n
-        pos = np.empty((N, B, 3))
-        quat = np.empty((N, B, 4))
-        v = np.empty((N, B, 3))
-        w = np.empty((N, B, 3))
-        q = np.empty((N, n))
-        qd = np.empty((N, n))
-        for k, body in enumerate(self._bodies):
-            p0, o0 = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
-            v0, w0 = pb.getBaseVelocity(body, physicsClientId=cid)
-            pos[k, 0], quat[k, 0], v[k, 0], w[k, 0] = p0, o0, v0, w0
-            for j, s in enumerate(pb.getLinkStates(body, self._joint_ids, computeLinkVelocity=1,
-                                                   physicsClientId=cid), start=1):
-                pos[k, j], quat[k, j], v[k, j], w[k, j] = s[0], s[1], s[6], s[7]
-            for j, s in enumerate(pb.getJointStates(body, self._joint_ids, physicsClientId=cid)):
-                q[k, j], qd[k, j] = s[0], s[1]
+    def _read_state(self, after_step: bool = False) -> None:
+        """Read each fish's base pose, base twist and joint states (3 engine calls a fish) and
+        derive every box's pose and velocity by forward kinematics, vectorised over the batch.
+
+        Why not getLinkStates: the engine calls and the per-element copies cost more than the
+        physics step itself; the chain's kinematics are exact and cheap (all hinges share the
+        base's y axis). `test_world_state_matches_the_engine` checks them against PyBullet's.
+        """
+        cid, N, n = self._client, self.N, self.n
+        base, twist, joints = [], [], []
+        ids = self._joint_ids
+        for body in self._bodies:
+            base.append(pb.getBasePositionAndOrientation(body, physicsClientId=cid))
+            twist.append(pb.getBaseVelocity(body, physicsClientId=cid))
+            joints.append([js[:2] for js in pb.getJointStates(body, ids, physicsClientId=cid)])
+        p0 = np.array([b[0] for b in base])
+        q0 = np.array([b[1] for b in base])
+        v0 = np.array([t[0] for t in twist])
+        w0 = np.array([t[1] for t in twist])
+        js = np.array(joints).reshape(N, n, 2)
+        q, qd = js[:, :, 0].copy(), js[:, :, 1].copy()
+        R0 = quat_to_matrix(q0)
+        ex, ey, ez = R0[:, :, 0], R0[:, :, 1], R0[:, :, 2]
+        phi = np.cumsum(q, axis=1)                     # each box's pitch relative to the head
+        phid = np.cumsum(qd, axis=1)
+        c, s = np.cos(phi), np.sin(phi)
+        half_c, half_s = np.cos(phi / 2), np.sin(phi / 2)
+        box = self.config.box_size[0]
+        pos = np.empty((N, self.B, 3))
+        quat = np.empty((N, self.B, 4))
+        v = np.empty((N, self.B, 3))
+        w = np.empty((N, self.B, 3))
+        R = np.empty((N, self.B, 3, 3))
+        pos[:, 0], quat[:, 0], v[:, 0], w[:, 0], R[:, 0] = p0, q0, v0, w0, R0
+        hinge = p0 - 0.5 * box * ex
+        arms = []                                      # hinge -> base COM offsets, for velocities
+        x1, y1, z1, w1 = q0[:, 0], q0[:, 1], q0[:, 2], q0[:, 3]
+        for j in range(n):
+            axis_x = c[:, j, None] * ex - s[:, j, None] * ez       # box j+1's axes, world
+            axis_z = s[:, j, None] * ex + c[:, j, None] * ez
+            com = hinge - 0.5 * box * axis_x
+            arms.append(hinge)
+            hc, hs = half_c[:, j], half_s[:, j]                    # q0 * (0, sin, 0, cos)
+            quat[:, j + 1, 0] = x1 * hc - z1 * hs
+            quat[:, j + 1, 1] = w1 * hs + y1 * hc
+            quat[:, j + 1, 2] = x1 * hs + z1 * hc
+            quat[:, j + 1, 3] = w1 * hc - y1 * hs
+            # v = v0 + w0 x (com - p0) + sum_i qd_i ey x (com - hinge_i)
+            vel = v0 + _cross(w0, com - p0)
+            for i in range(j + 1):
+                vel = vel + qd[:, i, None] * _cross(ey, com - arms[i])
+            pos[:, j + 1], v[:, j + 1] = com, vel
+            w[:, j + 1] = w0 + phid[:, j, None] * ey
+            R[:, j + 1, :, 0], R[:, j + 1, :, 1], R[:, j + 1, :, 2] = axis_x, ey, axis_z
+            hinge = hinge - box * axis_x
+        # Where the engine believes each box's centre of mass is. applyExternalForce on a link
+        # takes the torque arm from the link's cached transform, which stepSimulation leaves at
+        # the pose *before* the step (measured: equal to the previous state to 1e-16); a force
+        # applied at the true COM would then add a spurious torque. So link forces are applied
+        # at the cached point (the previous state), the head's at its current one (not cached).
+        if after_step:
+            self._apply_at = self._pos.copy()
+            self._apply_at[:, 0] = pos[:, 0]
+        else:   # after a reset the cache is refreshed: it equals the current state
+            for body in self._bodies:
+                pb.getLinkStates(body, ids, computeForwardKinematics=1, physicsClientId=cid)
+            self._apply_at = pos.copy()
         self._pos, self._quat, self._v, self._w, self._q, self._qd = pos, quat, v, w, q, qd
-        self._R = quat_to_matrix(quat)
+        self._R = R
 
     # ----------------------------------------------------------------- observation
     def joint_angles(self) -> np.ndarray:
@@ -302,6 +348,15 @@ class FishWorld:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N,3) arrays (np.cross costs ~40 us a call in its axis handling)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 def _couples(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

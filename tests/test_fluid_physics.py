@@ -252,3 +252,23 @@ def test_fish_geometry_keeps_total_length_and_neutral_mass(joints):
         assert pos[0, 0] - pos[-1, 0] + box == pytest.approx(L)
         assert w.box_mass * (joints + 1) == pytest.approx(998.2 * L * W * T)
         assert np.abs(w.com_position()).max() < 1e-15
+
+
+@pytest.mark.parametrize("joints", [2, 5])
+def test_world_state_matches_the_engine(joints):
+    # The world derives the boxes' states by kinematics; PyBullet's own link states must agree.
+    from fluid_sim_node.world import pb
+    targets = open_loop(3, joints, 90, seed=joints)
+    with world(batch_size=3, joints=joints, drag_model="faces") as w:
+        w.set_velocity([0.1, 0.05, -0.2], [0.3, -0.2, 0.5])
+        for s in range(90):
+            w.step(targets[s])
+        pos, quat, v, om = w.body_positions(), w.body_orientations(), w.body_velocities(), w.body_angular_velocities()
+        for k, body in enumerate(w._bodies):
+            for j, st in enumerate(pb.getLinkStates(body, list(range(joints)), computeLinkVelocity=1, computeForwardKinematics=1,
+                                                    physicsClientId=w._client), start=1):
+                np.testing.assert_allclose(pos[k, j], st[0], atol=1e-12)
+                assert abs(abs(np.dot(quat[k, j], st[1])) - 1) < 1e-12
+                np.testing.assert_allclose(v[k, j], st[6], atol=1e-9)
+                np.testing.assert_allclose(om[k, j], st[7], atol=1e-9)
+        assert np.abs(pos[:, :, 1]).max() > 1e-3      # left the plane: a 3D check
