@@ -15,10 +15,13 @@ with a warning (no command: the simulator then times out with a clear message).
 from __future__ import annotations
 
 import array
+import threading
 
 import numpy as np
+import rclpy
 from msgs_spec.srv import SetGenomes
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -40,12 +43,34 @@ class ControllerNode(Node):
         declare_config(self, ControllerConfig)
         self.config: ControllerConfig = read_config(self, ControllerConfig)
         self.network: Network | None = None
-        self.cmd_pub = self.create_publisher(Float64MultiArray, "joint_commands", LOCKSTEP_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_state, LOCKSTEP_QOS)
+        # The per-step path (joint_states in, joint_commands out) runs on a helper node spun by
+        # a private executor on its own thread: a wake-up of the main node (parameter services,
+        # set_genomes, QoS event handlers) costs rclpy ~0.25 ms, a fifth of a lockstep step.
+        self._hot = rclpy.create_node("ann_controller_lockstep", namespace=self.get_namespace(),
+                                      context=self.context, start_parameter_services=False)
+        self.cmd_pub = self._hot.create_publisher(Float64MultiArray, "joint_commands", LOCKSTEP_QOS)
+        self._hot.create_subscription(JointState, "joint_states", self._on_state, LOCKSTEP_QOS)
+        self._hot_executor = SingleThreadedExecutor(context=self.context)
+        self._hot_executor.add_node(self._hot)
+        self._hot_thread = threading.Thread(target=self._spin_hot, name="lockstep", daemon=True)
+        self._hot_thread.start()
         self.create_service(SetGenomes, "set_genomes", self._on_set_genomes)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cmd = Float64MultiArray()
         self.get_logger().info(f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes")
+
+    def _spin_hot(self) -> None:
+        while self.context.ok():
+            try:
+                self._hot_executor.spin_once(timeout_sec=0.1)
+            except (ExternalShutdownException, RuntimeError):
+                break
+
+    def destroy_node(self) -> None:
+        self._hot_executor.shutdown()
+        self._hot_thread.join(2.0)
+        self._hot.destroy_node()
+        super().destroy_node()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         try:

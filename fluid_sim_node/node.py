@@ -38,10 +38,10 @@ from msgs_spec.msg import EpisodeResult, FluidForces
 from msgs_spec.srv import ResetEpisode
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -105,7 +105,7 @@ def run_node(factory, args=None, threads: int = 1) -> int:
         except RuntimeError as exc:   # e.g. a results folder that cannot be used
             print(f"error: {exc}", file=sys.stderr, flush=True)
             return 2
-        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else rclpy.executors.SingleThreadedExecutor()
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         try:
             executor.spin()
@@ -140,11 +140,20 @@ class FluidSimNode(Node):
         # Depth 10, not 1: with depth 1 a malformed command from any other publisher evicts the
         # controller's valid one before it is read, and the episode stalls. Lockstep needs no
         # depth 1 here: exactly one command per published state is consumed, extras are refused.
-        self.create_subscription(Float64MultiArray, "joint_commands", self._on_command, COMMAND_QOS)
+        # The per-step path lives on a helper node with a private executor holding nothing but
+        # this subscription: spinning the main node (parameter services, action server, QoS
+        # event handlers) costs ~0.8 ms a wake-up in rclpy, more than the physics step.
+        self._lockstep_node = rclpy.create_node("fluid_sim_lockstep", namespace=self.get_namespace(),
+                                                context=self.context, start_parameter_services=False)
+        self._lockstep_node.create_subscription(Float64MultiArray, "joint_commands", self._on_command, COMMAND_QOS)
+        self._lockstep = SingleThreadedExecutor(context=self.context)
+        self._lockstep.add_node(self._lockstep_node)
+        self._lockstep_lock = threading.Lock()   # held by whoever spins the private executor
         self.create_service(ResetEpisode, "reset_episode", self._on_reset)
         self._action = ActionServer(self, RunEpisode, "run_episode", execute_callback=self._execute,
-                                    goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT)
-        self.create_timer(0.05, self._watchdog)
+                                    goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
+                                    callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_timer(0.1, self._drain_idle)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._prepare_messages()
         self.get_logger().info(
@@ -179,6 +188,7 @@ class FluidSimNode(Node):
         N, n, B = self.world.N, self.world.n, self.world.B
         self._joint_names = streams.joint_names(N, n)
         self._body_names = streams.body_names(N, B)
+        self._state_msg = JointState(name=self._joint_names)
         self._sim_time = 0.0
 
     def _stamp(self) -> Time:
@@ -193,10 +203,9 @@ class FluidSimNode(Node):
         if final:
             self._publish_streams(stamp)
             return
-        msg = JointState()
+        msg = self._state_msg           # reused: setting 60 names costs more than the rest
         msg.header.stamp = stamp
         msg.header.frame_id = f"step:{step}"
-        msg.name = self._joint_names
         msg.position = array.array("d", self.world.joint_angles().ravel().tobytes())
         msg.velocity = array.array("d", self.world.joint_velocities().ravel().tobytes())
         self.state_pub.publish(msg)
@@ -234,7 +243,7 @@ class FluidSimNode(Node):
             self.get_logger().warning("refused joint command: NaN or inf values", throttle_duration_sec=1.0)
             return
         ep = self._episode
-        if ep is None or not ep["awaiting"] or ep["done"].done():
+        if ep is None or not ep["awaiting"] or ep["done"]:
             self.get_logger().warning("ignored joint command: no episode step is waiting for one",
                                       throttle_duration_sec=1.0)
             return
@@ -243,7 +252,7 @@ class FluidSimNode(Node):
             self.world.step(data.reshape(self.world.N, self.world.n))
         except PhysicsError as exc:
             ep["error"] = f"physics failed: {exc}"
-            ep["done"].set_result(True)
+            ep["done"] = True
             return
         ep["step"] += 1
         self._sim_time = ep["step"] * self.config.time_step
@@ -253,7 +262,7 @@ class FluidSimNode(Node):
         if ep["step"] >= ep["steps"]:
             ep["distance"] = x
             self._publish_state(ep["step"], final=True)
-            ep["done"].set_result(True)
+            ep["done"] = True
             return
         ep["awaiting"] = True
         self._publish_state(ep["step"])
@@ -277,63 +286,72 @@ class FluidSimNode(Node):
             self._running = True
         return GoalResponse.ACCEPT
 
-    async def _execute(self, handle):
-        """Run one episode. A coroutine on the single-threaded executor: it awaits a future that
-        the command callback (the per-step path) or the watchdog timer completes."""
+    def _drain_idle(self) -> None:
+        """Timer: between episodes, take (and refuse) commands nobody asked for."""
+        if self._lockstep_lock.acquire(blocking=False):
+            try:
+                self._lockstep.spin_once(timeout_sec=0)
+            finally:
+                self._lockstep_lock.release()
+
+    def _execute(self, handle):
+        """Run one episode on this thread, spinning the private lockstep executor until the last
+        step (or a timeout, a cancel, a physics failure). Services and parameters stay served by
+        the main executor's other threads meanwhile (and refuse changes while this runs)."""
         goal = handle.request
         result = RunEpisode.Result()
         steps = goal.steps or self.config.steps
-        try:
-            self.world.reset()
-            self._sim_time = 0.0
-            done = Future()
-            self._episode = ep = {"id": goal.episode_id, "step": 0, "steps": steps, "awaiting": True,
-                                  "error": None, "fitness": np.zeros(self.world.N), "distance": None,
-                                  "last_command": time.monotonic(), "done": done, "handle": handle,
-                                  "last_feedback": 0, "canceled": False}
-            self._publish_state(0)
-            await done
-            if ep["canceled"]:
-                handle.canceled()
-                result.success, result.message = False, f"episode {goal.episode_id} canceled at step {ep['step']}"
+        with self._lockstep_lock:
+            try:
+                for _ in range(2 * COMMAND_QOS.depth):   # stale commands: refused before step 0
+                    self._lockstep.spin_once(timeout_sec=0)
+                self.world.reset()
+                self._sim_time = 0.0
+                self._episode = ep = {"id": goal.episode_id, "step": 0, "steps": steps, "awaiting": True,
+                                      "error": None, "fitness": np.zeros(self.world.N), "distance": None,
+                                      "last_command": time.monotonic(), "done": False, "last_feedback": 0}
+                self._publish_state(0)
+                while not ep["done"]:
+                    self._lockstep.spin_once(timeout_sec=0.05)
+                    if ep["done"]:
+                        break
+                    if handle.is_cancel_requested:
+                        handle.canceled()
+                        result.success, result.message = False, f"episode {goal.episode_id} canceled at step {ep['step']}"
+                        return result
+                    if time.monotonic() - ep["last_command"] > self.config.step_timeout:
+                        ep["error"] = (f"episode {ep['id']}: timeout, no joint command for step {ep['step']} within "
+                                       f"{self.config.step_timeout} s (is the controller running and subscribed to "
+                                       f"{self.resolve_topic_name('joint_states')}?)")
+                        break
+                    if ep["step"] - ep["last_feedback"] >= 30:
+                        ep["last_feedback"] = ep["step"]
+                        handle.publish_feedback(RunEpisode.Feedback(
+                            step=ep["step"], best_x=float(self.world.forward_displacement().max())))
+                if ep["error"]:
+                    self.get_logger().error(ep["error"])
+                    handle.abort()
+                    result.success, result.message = False, ep["error"]
+                    return result
+                handle.succeed()
+                result.success, result.message = True, f"episode {goal.episode_id}: {ep['step']} steps"
+                result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep["step"],
+                                              fitness=ep["fitness"].tolist(), distance=ep["distance"].tolist())
                 return result
-            if ep["error"]:
-                self.get_logger().error(ep["error"])
-                handle.abort()
-                result.success, result.message = False, ep["error"]
-                return result
-            handle.succeed()
-            result.success, result.message = True, f"episode {goal.episode_id}: {ep['step']} steps"
-            result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep["step"],
-                                          fitness=ep["fitness"].tolist(), distance=ep["distance"].tolist())
-            return result
-        finally:
-            self._episode = None
-            with self._lock:
-                self._running = False
+            finally:
+                self._episode = None
+                with self._lock:
+                    self._running = False
 
-    def _watchdog(self) -> None:
-        """Timer: abort an episode whose controller went silent; honour cancel requests; feedback."""
-        ep = self._episode
-        if ep is None or ep["done"].done():
-            return
-        if ep["handle"].is_cancel_requested:
-            ep["canceled"] = True
-            ep["done"].set_result(True)
-        elif time.monotonic() - ep["last_command"] > self.config.step_timeout:
-            ep["error"] = (f"episode {ep['id']}: timeout, no joint command for step {ep['step']} within "
-                           f"{self.config.step_timeout} s (is the controller running and subscribed to "
-                           f"{self.resolve_topic_name('joint_states')}?)")
-            ep["done"].set_result(True)
-        elif ep["step"] - ep["last_feedback"] >= 30:
-            ep["last_feedback"] = ep["step"]
-            ep["handle"].publish_feedback(RunEpisode.Feedback(
-                step=ep["step"], best_x=float(self.world.forward_displacement().max())))
+    def destroy_node(self) -> None:
+        self._lockstep.shutdown()
+        self._lockstep_node.destroy_node()
+        super().destroy_node()
 
 
 def main(args=None) -> int:
     """`ros2 run fluid_sim_node fluid_sim_node`."""
-    return run_node(FluidSimNode, args)
+    return run_node(FluidSimNode, args, threads=2)
 
 
 if __name__ == "__main__":
