@@ -1,4 +1,4 @@
-"""Subcommands of `fluidfish` beyond `episode`: `evolve` (the three nodes) and `bench`."""
+"""Subcommands of `fluidfish` beyond `episode`: evolve (the three nodes), analyze, replay, bench."""
 from __future__ import annotations
 
 import os
@@ -173,34 +173,35 @@ def cmd_analyze(args) -> int:
 
 
 def resimulate(bag) -> dict:
-    """Re-run every recorded episode of a decoded bag; the largest deviation from the recording."""
+    """Re-run every recorded episode of a decoded bag; the largest deviation from the recording.
+
+    Compares joint angles and speeds, and every box's position and orientation, step by step.
+    """
     import numpy as np
+
+    from evolution_node.bagread import RunBag
     from evolution_node.recording import episode_messages
-    from fluid_sim_node import SimConfig
+    from fluid_sim_node import SimConfig, streams
 
     run = bag.run
-    sim = SimConfig(**run["sim"])
-    window = run["window_ns"]
-    stats = {m.generation: m for m in bag.stats()}
-    worst, count = 0.0, 0
+    sim, window, store = SimConfig(**run["sim"]), run["window_ns"], streams.typestore()
     prefix = "/population/" if run.get("record_all") else "/best/"
+    best = {m.generation: m.best_genome.values for m in bag.stats()}
     pops = {t // window: m for t, m in bag.messages.get("/population/genomes", [])}
-    for gen, ep in bag.episodes(prefix).items():
-        if prefix == "/best/":
-            genomes = np.array([stats[gen].best_genome.values])
-        else:
-            genomes = np.array([g.values for g in pops[gen].genomes])
+    worst, count = 0.0, 0
+    for gen, recorded in bag.episodes(prefix).items():
+        genomes = (np.array([g.values for g in pops[gen].genomes]) if prefix == "/population/"
+                   else np.array([best[gen]]))
         msgs, _, _ = episode_messages(sim, genomes, run["steps"], gen * window, prefix)
-        from evolution_node.bagread import RunBag
-        fresh = RunBag(bag.path, bag.metadata, run, {}, [])
-        store = __import__("fluid_sim_node.streams", fromlist=["typestore"]).typestore()
+        again = RunBag(bag.path, bag.metadata, run)
         for topic, typename, t, data in msgs:
-            fresh.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))
-        new = fresh.episodes(prefix)[gen]
+            again.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))
+        rerun = again.episodes(prefix)[gen]
         for key in ("theta", "omega", "positions", "orientations"):
-            if new[key].shape != ep[key].shape:
-                raise ValueError(f"generation {gen}: recorded {key} has shape {ep[key].shape}, re-run {new[key].shape}")
-            worst = max(worst, float(np.max(np.abs(new[key] - ep[key]))))
+            if rerun[key].shape != recorded[key].shape:
+                raise ValueError(f"generation {gen}: recorded {key} has shape {recorded[key].shape}, "
+                                 f"the re-run {rerun[key].shape}")
+            worst = max(worst, float(np.max(np.abs(rerun[key] - recorded[key]))))
         count += 1
     return {"episodes": count, "max_deviation": worst}
 
@@ -221,7 +222,13 @@ def cmd_replay(args) -> int:
         print(json.dumps(result))
         if result["episodes"] == 0:
             raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
-        return 0 if result["max_deviation"] <= 1e-9 else 1
+        if result["max_deviation"] > 1e-9:
+            recorded_with = bag.run.get("versions", {}).get("fluidfish")
+            print(f"fluidfish replay: the re-simulation deviates from the recording by "
+                  f"{result['max_deviation']:.3g} (recorded with fluidfish {recorded_with}: other physics "
+                  "code or parameters?)", file=sys.stderr)
+            return 1
+        return 0
     bag = _read(args.bag, raw=True)
     if args.topics:
         unknown = sorted(set(args.topics) - set(bag.messages))
