@@ -22,7 +22,6 @@ alpha > 0 and beta (f(0) = 0): the body is held straight.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -62,7 +62,6 @@ def evaluator_profile(repeats: int) -> dict:
     from controller_node import GenomeLayout, Network
     from evolution_node import Evaluator
     from fluid_sim_node import SimConfig
-    from fluid_sim_node import world as world_mod
 
     layout = GenomeLayout(2)
     genomes = layout.random(np.random.default_rng(0), 30)

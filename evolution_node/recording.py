@@ -31,7 +31,6 @@ metadata.yaml's custom_data under "fluidfish.run" (JSON).
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 from pathlib import Path

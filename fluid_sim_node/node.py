@@ -16,7 +16,9 @@ run_episode (action)     msgs_spec/action/RunEpisode            reset + one lock
 =======================  =====================================  ==================================
 
 Lockstep: during an episode the node publishes the state of step t and advances to t + 1 only
-when one valid command has arrived after it; a command outside an episode, of the wrong length
+when one valid command has arrived after it. The episode runs on an action-server thread that
+spins a private executor holding only the command subscription (helper node
+`fluid_sim_lockstep`); services and parameters stay served by the main executor meanwhile; a command outside an episode, of the wrong length
 or with NaN/inf is refused with a warning and changes nothing. No command within
 `step_timeout` s aborts the episode with a clear error. Poses, forces and markers are built
 only when someone subscribes (every `stream_every` steps): they cost more than the physics.
@@ -27,7 +29,6 @@ import array
 import sys
 import threading
 import time
-from dataclasses import fields
 
 import numpy as np
 import rclpy

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_prefix, get_packages_with_prefixes
 
-from tests.rosutil import log_of, wait_for
+from tests.rosutil import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = [("fluid_sim_node", "fluid_sim_node", "fluid_sim"),

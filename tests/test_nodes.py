@@ -15,7 +15,6 @@ from msgs_spec.srv import ResetEpisode, SetGenomes
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -204,7 +203,7 @@ def test_evolution_publishes_every_generation_in_order_and_matches_in_process(pr
     ns = namespace()
     start_pair(procs, ns)
     got = []
-    sub = ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
+    ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
     out = tmp_path / "run"
     evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=4", "-p", "population:=10",
                       "-p", "seed:=3", "-p", "steps:=150", "-p", "wait_for_watchers:=1", "-p", f"out_dir:={out}", name="evo")
@@ -229,7 +228,7 @@ def test_killed_controller_makes_evolution_report_a_timeout(procs, ros):
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "-p", "step_timeout:=1.0", name="sim")
     ctl = procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
     got = []
-    sub = ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
+    ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
     evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=1000", "-p", "population:=6",
                       "-p", "steps:=300", name="evo")
     wait_for(lambda: len(got) >= 1, 60, "a first generation")
@@ -250,7 +249,7 @@ def test_two_workers_serve_one_evolution(procs, ros, tmp_path):
     for w in ("w0", "w1"):
         start_pair(procs, f"{base}/{w}")
     got = []
-    sub = ros.create_subscription(GenerationStats, f"{base}/generation_stats", got.append, STATS_QOS)
+    ros.create_subscription(GenerationStats, f"{base}/generation_stats", got.append, STATS_QOS)
     evo = procs.start("evolution_node", "-r", f"__ns:={base}", "-p", "generations:=2", "-p", "population:=9",
                       "-p", "steps:=100", "-p", f"workers:={base}/w0,{base}/w1", "-p", "wait_for_watchers:=1", name="evo")
     assert evo.wait(120) == 0, log_of(evo)
