@@ -1,0 +1,78 @@
+"""`fluidfish episode` as a user runs it: the CSV, the JSON line, the one-line errors."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller_node import GenomeLayout, save_genome_file
+from evolution_node import Evaluator
+from fluid_sim_node import SimConfig
+
+FLUIDFISH = str(Path(sys.prefix) / "bin" / "fluidfish")
+
+
+def run(*args):
+    return subprocess.run([FLUIDFISH, *args], capture_output=True, text=True, timeout=120)
+
+
+def test_episode_writes_the_trajectory_and_prints_fitness(tmp_path):
+    out = tmp_path / "ep.csv"
+    p = run("episode", "--genome", "random:3", "--joints", "3", "--steps", "90", "--fluid-density", "400",
+            "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    result = json.loads(p.stdout)
+    rows = list(csv.DictReader(open(out)))
+    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "theta_1", "omega_1", "theta_2", "omega_2",
+                             "theta_3", "omega_3"]
+    assert len(rows) == 91 and float(rows[-1]["t"]) == pytest.approx(1.5)
+    x = np.array([float(r["x"]) for r in rows])
+    # Eq. 11 by hand from the CSV: the sum over t of the displacement from the start.
+    assert result["fitness"] == pytest.approx(np.sum(x - x[0]), rel=1e-9, abs=1e-15)
+    assert result["distance"] == pytest.approx(x[-1] - x[0], rel=1e-9, abs=1e-15)
+    # The same as the evaluator's, for the same genome.
+    g = GenomeLayout(3).random(np.random.default_rng(3))
+    with Evaluator(SimConfig(joints=3, fluid_density=400.0), steps=90) as ev:
+        assert ev.evaluate(g[None]).fitness[0] == result["fitness"]
+
+
+def test_episode_reads_a_genome_file_and_zeros_hold_straight(tmp_path):
+    g = GenomeLayout(2).random(np.random.default_rng(8))
+    f = tmp_path / "g.json"
+    save_genome_file(f, 2, g)
+    p = run("episode", "--genome", str(f), "--steps", "30")
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["joints"] == 2 and json.loads(p.stdout)["genome"] == str(f)
+    out = tmp_path / "z.csv"
+    p = run("episode", "--genome", "zeros", "--steps", "30", "--out", str(out))
+    rows = list(csv.DictReader(open(out)))
+    assert json.loads(p.stdout)["fitness"] == 0.0 and all(float(r["theta_1"]) == 0.0 for r in rows)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--fluid-density", "-1"], "--fluid-density"),
+    (["--body-density", "abc"], "not a number"),
+    (["--joints", "0"], "--joints"),
+    (["--steps", "0"], "--steps"),
+    (["--drag-model", "magic"], "--drag-model"),
+    (["--genome", "/nonexistent.json"], "does not exist"),
+    (["--genome", "random:x"], "integer seed"),
+    (["--out", "/nonexistent/dir/x.csv"], "does not exist"),
+])
+def test_bad_flags_exit_with_one_line(args, words):
+    p = run("episode", *args)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in p.stderr
+
+
+def test_genome_for_another_body_is_refused(tmp_path):
+    f = tmp_path / "g.json"
+    save_genome_file(f, 2, GenomeLayout(2).zeros())
+    p = run("episode", "--genome", str(f), "--joints", "3")
+    assert p.returncode == 2 and "2-joint" in p.stderr
