@@ -181,7 +181,7 @@ def resimulate(bag) -> dict:
 
     from evolution_node.bagread import RunBag
     from evolution_node.recording import episode_messages
-    from fluid_sim_node import SimConfig, streams
+    from fluid_sim_node import FishWorld, SimConfig, streams
 
     run = bag.run
     sim, window, store = SimConfig(**run["sim"]), run["window_ns"], streams.typestore()
@@ -192,7 +192,8 @@ def resimulate(bag) -> dict:
     for gen, recorded in bag.episodes(prefix).items():
         genomes = (np.array([g.values for g in pops[gen].genomes]) if prefix == "/population/"
                    else np.array([best[gen]]))
-        msgs, _, _ = episode_messages(sim, genomes, run["steps"], gen * window, prefix)
+        with FishWorld(sim.with_(batch_size=len(genomes))) as world:
+            msgs, _, _ = episode_messages(world, genomes, run["steps"], gen * window, prefix)
         again = RunBag(bag.path, bag.metadata, run)
         for topic, typename, t, data in msgs:
             again.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))

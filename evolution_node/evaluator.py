@@ -30,6 +30,9 @@ class Trajectory:
     body_positions: np.ndarray    # (T, N, B, 3) m
     body_orientations: np.ndarray  # (T, N, B, 4)
     x: np.ndarray                 # (T, N) m, forward displacement
+    buoyancy: np.ndarray          # (T, N, B, 3) N, of the step that led to t (0 at t = 0)
+    drag: np.ndarray              # (T, N, B, 3) N
+    drag_torque: np.ndarray       # (T, N, B, 3) N m
 
 
 @dataclass
@@ -96,6 +99,8 @@ def run_episode(world: FishWorld, controller, steps: int, record: bool = False) 
 
 
 def _snapshot(world: FishWorld, theta, omega, targets) -> dict:
+    buoyancy, drag, torque = world.fluid_forces()
     return {"com": world.com_position(), "com_velocity": world.com_velocity(), "theta": theta,
             "omega": omega, "targets": targets, "body_positions": world.body_positions(),
-            "body_orientations": world.body_orientations(), "x": world.forward_displacement()}
+            "body_orientations": world.body_orientations(), "x": world.forward_displacement(),
+            "buoyancy": buoyancy, "drag": drag, "drag_torque": torque}

@@ -42,6 +42,8 @@ from controller_node import Network
 from fluid_sim_node import FishWorld, SimConfig
 from fluid_sim_node import streams
 
+from .evaluator import run_episode
+
 __all__ = ["BagRecorder", "BagError", "STORAGES", "episode_messages", "TOPIC_TYPES", "package_versions"]
 
 
@@ -78,48 +80,41 @@ def _ns(seconds: float) -> int:
     return int(round(seconds * 1e9))
 
 
-def episode_messages(sim: SimConfig, genomes: np.ndarray, steps: int, t0_ns: int, prefix: str,
-                     lane_spacing: float = 0.15, first_fish: int = 0):
-    """Re-simulate one episode of `genomes` in-process; return (messages, fitness, distance).
+def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, t0_ns: int, prefix: str,
+                     lane_spacing: float = 0.15):
+    """Re-simulate one episode of `genomes` in `world` (batch = len(genomes)) with the evaluator's
+    own loop; return (messages, fitness, distance).
 
     messages: list of (topic, typename, bag time ns, CDR bytes) in time order, the same streams
-    the fluid_sim node publishes (joint_states for t = 0..steps-1, the rest for t = 0..steps).
+    the fluid_sim node publishes (joint_states and joint_commands for t = 0..steps-1, the rest
+    for t = 0..steps).
     """
-    world = FishWorld(sim.with_(batch_size=len(genomes)))
-    try:
-        net = Network(sim.joints, genomes, sim.target_limit_deg)
-        world.reset()
-        N, n, B = world.N, world.n, world.B
-        jnames = streams.joint_names(N, n, first_fish)
-        bnames = streams.body_names(N, B, first_fish)
-        out = []
-        fitness = np.zeros(N)
-        for t in range(steps + 1):
-            t_ns = t0_ns + _ns(t * sim.time_step)
-            pos, quat = world.body_positions(), world.body_orientations()
-            out.append(("/clock", TOPIC_TYPES["/clock"], t_ns, streams.clock(t_ns)))
-            if t < steps:
-                theta, omega = world.joint_angles(), world.joint_velocities()
-                targets = net.targets(theta, omega)
-                out.append((prefix + "joint_states", TOPIC_TYPES["joint_states"], t_ns,
-                            streams.joint_state(t_ns, t, jnames, theta, omega)))
-                out.append((prefix + "joint_commands", TOPIC_TYPES["joint_commands"], t_ns,
-                            streams.joint_command(targets)))
-            out.append((prefix + "fish_poses", TOPIC_TYPES["fish_poses"], t_ns, streams.pose_array(t_ns, pos, quat)))
-            out.append((prefix + "fluid_forces", TOPIC_TYPES["fluid_forces"], t_ns,
-                        streams.fluid_forces(t_ns, bnames, *world.fluid_forces())))
-            out.append((prefix + "markers", TOPIC_TYPES["markers"], t_ns,
-                        streams.markers(t_ns, pos, quat, sim.box_size, lane_spacing, first_fish)))
-            if t < steps:
-                world.step(targets)
-                fitness += world.forward_displacement()
-        return out, fitness, world.forward_displacement()
-    finally:
-        world.close()
+    sim = world.config
+    out = run_episode(world, Network(sim.joints, genomes, sim.target_limit_deg), steps, record=True)
+    tr = out.trajectory
+    N, n, B = world.N, world.n, world.B
+    jnames, bnames = streams.joint_names(N, n), streams.body_names(N, B)
+    msgs = []
+    for t in range(steps + 1):
+        t_ns = t0_ns + _ns(t * sim.time_step)
+        pos, quat = tr.body_positions[t], tr.body_orientations[t]
+        msgs.append(("/clock", TOPIC_TYPES["/clock"], t_ns, streams.clock(t_ns)))
+        if t < steps:
+            msgs.append((prefix + "joint_states", TOPIC_TYPES["joint_states"], t_ns,
+                         streams.joint_state(t_ns, t, jnames, tr.theta[t], tr.omega[t])))
+            msgs.append((prefix + "joint_commands", TOPIC_TYPES["joint_commands"], t_ns,
+                         streams.joint_command(tr.targets[t])))
+        msgs.append((prefix + "fish_poses", TOPIC_TYPES["fish_poses"], t_ns, streams.pose_array(t_ns, pos, quat)))
+        msgs.append((prefix + "fluid_forces", TOPIC_TYPES["fluid_forces"], t_ns,
+                     streams.fluid_forces(t_ns, bnames, tr.buoyancy[t], tr.drag[t], tr.drag_torque[t])))
+        msgs.append((prefix + "markers", TOPIC_TYPES["markers"], t_ns,
+                     streams.markers(t_ns, pos, quat, sim.box_size, lane_spacing)))
+    return msgs, out.fitness, out.distance
 
 
 class BagRecorder:
-    """Records one run; call `generation()` after each finished generation, `close()` at the end."""
+    """Records one run; call `generation()` after each finished generation (nothing stays open
+    between generations, so there is nothing to close)."""
 
     def __init__(self, path: str | Path, *, sim: SimConfig, steps: int, run_metadata: dict,
                  storage: str = "mcap", record_every: int = 1, record_all: bool = False,
@@ -148,6 +143,7 @@ class BagRecorder:
                                  record_all=record_all, window_ns=self.window_ns, steps=steps,
                                  sim=sim.to_dict())
         self._meta: dict | None = None
+        self._worlds: dict[int, FishWorld] = {}   # re-simulation worlds by batch size, reused
 
     def generation(self, gen: int, stats: bytes, best_genome: bytes, genomes: np.ndarray,
                    fitness: np.ndarray) -> tuple[list, float | None]:
@@ -166,7 +162,10 @@ class BagRecorder:
                 f = np.where(np.isnan(fitness), -np.inf, fitness)
                 idx = np.array([int(np.argmax(f))])
                 prefix = "/best/"
-            msgs, fit, _ = episode_messages(self.sim, genomes[idx], self.steps, t0, prefix, self.lane_spacing)
+            world = self._worlds.get(idx.size)
+            if world is None:
+                world = self._worlds[idx.size] = FishWorld(self.sim.with_(batch_size=idx.size))
+            msgs, fit, _ = episode_messages(world, genomes[idx], self.steps, t0, prefix, self.lane_spacing)
             if self.record_all:   # what --resimulate needs to re-run every fish
                 pop = streams.make("msgs_spec/msg/Population", generation=gen, genomes=[
                     streams.make("msgs_spec/msg/Genome", joints=self.sim.joints, values=np.asarray(g, float))
@@ -228,7 +227,3 @@ class BagRecorder:
         tmp = self.path / ".metadata.yaml.tmp"
         tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": meta}, sort_keys=False))
         os.replace(tmp, self.path / "metadata.yaml")
-
-    def close(self) -> None:
-        """Nothing is left open between generations; kept for symmetry with writers."""
-        return None

@@ -93,14 +93,14 @@ def _header(t_ns: int, frame_id: str):
     return make("std_msgs/msg/Header", stamp=stamp(t_ns), frame_id=frame_id)
 
 
-def joint_names(fish: int, joints: int, first: int = 0) -> list[str]:
+def joint_names(fish: int, joints: int) -> list[str]:
     """Joint names "fish{k}/joint{i}" (fish-major)."""
-    return [f"fish{k}/joint{i}" for k in range(first, first + fish) for i in range(joints)]
+    return [f"fish{k}/joint{i}" for k in range(fish) for i in range(joints)]
 
 
-def body_names(fish: int, bodies: int, first: int = 0) -> list[str]:
+def body_names(fish: int, bodies: int) -> list[str]:
     """Body names "fish{k}/body{j}" (fish-major; body 0 is the head)."""
-    return [f"fish{k}/body{j}" for k in range(first, first + fish) for j in range(bodies)]
+    return [f"fish{k}/body{j}" for k in range(fish) for j in range(bodies)]
 
 
 def clock(t_ns: int) -> bytes:
@@ -148,8 +148,7 @@ def fluid_forces(t_ns: int, names, buoyancy, drag, torque) -> bytes:
                           drag_torque=[_vec(v) for v in torque.reshape(-1, 3).tolist()]))
 
 
-def markers(t_ns: int, positions: np.ndarray, orientations: np.ndarray, box_size, lane_spacing: float,
-            first_fish: int = 0) -> bytes:
+def markers(t_ns: int, positions: np.ndarray, orientations: np.ndarray, box_size, lane_spacing: float) -> bytes:
     """visualization_msgs/MarkerArray: one CUBE per body (head orange), fish k drawn k lanes along +y.
 
     All fish share the start pose in the simulation; the lanes only keep them apart on screen.
@@ -160,10 +159,10 @@ def markers(t_ns: int, positions: np.ndarray, orientations: np.ndarray, box_size
     for k in range(N):
         for j in range(B):
             p, q = positions[k, j].tolist(), orientations[k, j].tolist()
-            p[1] += (first_fish + k) * lane_spacing
+            p[1] += k * lane_spacing
             color = (0.9, 0.4, 0.1, 1.0) if j == 0 else (0.2, 0.5, 0.9, 1.0)
             out.append(make("visualization_msgs/msg/Marker", header=_header(t_ns, "world"),
-                            ns=f"fish{first_fish + k}", id=j, type=1, action=0, pose=_pose(p, q),
+                            ns=f"fish{k}", id=j, type=1, action=0, pose=_pose(p, q),
                             scale=_vec((sx, sy, sz)),
                             color=make("std_msgs/msg/ColorRGBA", r=color[0], g=color[1], b=color[2], a=color[3])))
     return serialize(make("visualization_msgs/msg/MarkerArray", markers=out))

@@ -174,16 +174,21 @@ class FishWorld:
         speed = np.clip(c.position_gain * (self._targets - self._q), -c.max_joint_speed, c.max_joint_speed)
         torque = 0.0 if passive else c.torque_limit
         forces = [torque] * self.n
-        if not fluid:
-            for k, body in enumerate(self._bodies):
-                pb.setJointMotorControlArray(body, self._joint_ids, pb.VELOCITY_CONTROL,
-                                             targetVelocities=speed[k].tolist(), forces=forces,
-                                             physicsClientId=cid)
-            pb.stepSimulation(physicsClientId=cid)
-            self.steps_taken += 1
-            self._read_state(after_step=True)
-            return
-        # Fluid forces from the state at the start of the step.
+        ids, mode = self._joint_ids, pb.VELOCITY_CONTROL
+        for body, target in zip(self._bodies, speed.tolist()):
+            pb.setJointMotorControlArray(body, ids, mode, targetVelocities=target, forces=forces,
+                                         physicsClientId=cid)
+        if fluid:
+            self._apply_fluid_forces()
+        pb.stepSimulation(physicsClientId=cid)
+        self.steps_taken += 1
+        self._read_state(after_step=True)
+        if not (np.all(np.isfinite(self._v)) and np.all(np.isfinite(self._pos))):
+            raise PhysicsError(f"non-finite state after step {self.steps_taken}")
+
+    def _apply_fluid_forces(self) -> None:
+        """Buoyancy and drag for this step, from the state at its start, handed to the engine."""
+        cid = self._client
         shape = (self.N * self.B, 3)
         F, T = self._drag.forces(self._R.reshape(-1, 3, 3), self._v.reshape(shape),
                                  self._w.reshape(shape), np.broadcast_to(self._accel, shape))
@@ -192,10 +197,6 @@ class FishWorld:
         self._last_drag_torque = (np.zeros(shape) if T is None else T).reshape(self.N, self.B, 3)
         pos = self._apply_at.reshape(shape)
         world, apply = pb.WORLD_FRAME, pb.applyExternalForce
-        ids, mode = self._joint_ids, pb.VELOCITY_CONTROL
-        for body, target in zip(self._bodies, speed.tolist()):
-            pb.setJointMotorControlArray(body, ids, mode, targetVelocities=target, forces=forces,
-                                         physicsClientId=cid)
         if T is None:
             for (body, link), f, p in zip(self._links, total.tolist(), pos.tolist()):
                 apply(body, link, f, p, world, physicsClientId=cid)
@@ -207,11 +208,6 @@ class FishWorld:
             for (body, link), f1, p1, f2, p2 in zip(self._links, plus_f, plus_p, minus_f, minus_p):
                 apply(body, link, f1, p1, world, physicsClientId=cid)
                 apply(body, link, f2, p2, world, physicsClientId=cid)
-        pb.stepSimulation(physicsClientId=cid)
-        self.steps_taken += 1
-        self._read_state(after_step=True)
-        if not (np.all(np.isfinite(self._v)) and np.all(np.isfinite(self._pos))):
-            raise PhysicsError(f"non-finite state after step {self.steps_taken}")
 
     def _read_state(self, after_step: bool = False) -> None:
         """Read each fish's base pose, base twist and joint states (3 engine calls a fish) and
