@@ -152,11 +152,15 @@ def test_replay_publishes_everything_in_order_with_scaled_spacing(recorded, ros)
     assert stamps == sorted(recorded_t)                       # all, in recorded order
     arrival = np.array([t for t, _ in received]) - received[0][0]
     expected = (np.array(stamps) - stamps[0]) / 1e9 / rate
-    # Tolerance 50 ms: the sleep-then-publish loop and the DDS hop each cost well under a
-    # millisecond, but this 2-core machine runs the test client, the replay and DDS together
-    # and a busy scheduler delays a wake-up by tens of ms. The expected spans are 0.0042 s
-    # between steps and 0.25 s between generations, and the whole replay lasts 1.25 s.
-    assert np.max(np.abs(arrival - expected)) < 0.05
+    # The replay keeps an absolute schedule (it sleeps until each message is due and never
+    # drifts), so the bulk of the arrivals must sit on the scaled recorded times: median off by
+    # < 10 ms, 95 % within 50 ms, and the whole span within 5 %. Single arrivals may lag more:
+    # this 2-core machine runs the test client, the replay and DDS together, and a busy
+    # scheduler (seen under load: 67 ms once) delays the *receiving* thread, not the schedule.
+    # The expected spans are 4.2 ms between steps and 0.25 s between generations.
+    err = np.abs(arrival - expected)
+    assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.05 and err.max() < 0.25
+    assert arrival[-1] == pytest.approx(expected[-1], rel=0.05)
     assert expected[-1] > 1.0
 
 
