@@ -92,32 +92,43 @@ def check_choices(cls, params) -> str | None:
 
 
 def run_node(factory, args=None, threads: int = 1) -> int:
-    """init, build the node (one-line error for bad parameters), spin, shut down cleanly."""
+    """init, build the node (one-line error for bad parameters), spin, shut down cleanly.
+
+    Ctrl-C (SIGINT) or SIGTERM at any moment, while the node is still being built (it joins
+    the ROS graph early in `Node.__init__`), while it spins or while it is torn down, ends it
+    with exit code 0 and no traceback.
+    """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-    rclpy.init(args=args)
     node = None
     try:
+        rclpy.init(args=args)
         try:
             node = factory()
         except (InvalidParameterValueException, InvalidParameterTypeException, ConfigError, ValueError) as exc:
+            if not rclpy.ok():          # SIGTERM shut the context down mid-build
+                return 0
             print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
             return 2
         except RuntimeError as exc:   # e.g. a results folder that cannot be used
+            if not rclpy.ok():
+                return 0
             print(f"error: {exc}", file=sys.stderr, flush=True)
             return 2
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        executor.spin()
+        return getattr(node, "exit_code", 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
         return getattr(node, "exit_code", 0)
     finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.destroy_node()
+            if rclpy.ok():
+                rclpy.try_shutdown()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass   # a second Ctrl-C during teardown: the process is ending anyway
 
 
 # ---------------------------------------------------------------- the node

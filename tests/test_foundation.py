@@ -50,6 +50,29 @@ def test_ros2_run_resolves_and_starts_each_node(package, executable, node_name, 
 
 
 @pytest.mark.ros
+@pytest.mark.parametrize("sig", [2, 15])
+def test_signal_while_the_node_is_still_building_exits_cleanly(sig, ros, tmp_path):
+    """The node joins the graph in Node.__init__, long before it spins: a world of 3000 fish
+    takes seconds to build after that, so the signal lands mid-build every time (the race a
+    fresh clone's cold start hit)."""
+    path = ros2_run_path("fluid_sim_node", "fluid_sim_node")
+    ns = f"/build_{sig}_{os.getpid()}"
+    log = tmp_path / "log"
+    p = subprocess.Popen([str(path), "--ros-args", "-r", f"__ns:={ns}", "-p", "batch_size:=3000"],
+                         stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_for(lambda: ("fluid_sim", ns) in ros.get_node_names_and_namespaces(), 30,
+                 f"node {ns}/fluid_sim in the ROS graph")
+        p.send_signal(sig)
+        assert p.wait(30) == 0
+        text = log.read_text()
+        assert "Traceback" not in text and "ready" not in text, text   # stopped before it was built
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
+@pytest.mark.ros
 def test_msgs_spec_message_crosses_processes_intact(ros, procs, tmp_path):
     from msgs_spec.msg import GenerationStats
     from evolution_node.node import STATS_QOS
