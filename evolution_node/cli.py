@@ -72,21 +72,34 @@ def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]
 
 def cmd_episode(args) -> int:
     """Run one episode in-process; write its trajectory CSV; print one JSON line."""
-    from evolution_node.evaluator import Evaluator
-    from fluid_sim_node import ConfigError, SimConfig
+    from controller_node import GaitError, Network, parse_gait
+    from evolution_node.evaluator import run_episode
+    from evolution_node.rhythm import joint_rhythm
+    from fluid_sim_node import ConfigError, FishWorld, SimConfig
 
-    joints, genome, desc = resolve_genome(args.genome, args.joints)
+    if args.gait is not None and args.genome is not None:
+        raise UserError("--gait and --genome are alternatives: give one")
+    joints, genome, desc = resolve_genome(args.genome or "zeros", args.joints)
     try:
         sim = SimConfig(fluid_density=args.fluid_density, body_density=args.body_density,
-                        joints=joints, drag_model=args.drag_model, batch_size=1)
+                        joints=joints, drag_model=args.drag_model, substeps=args.substeps,
+                        max_torque=args.max_torque, batch_size=1)
     except ConfigError as exc:
         raise UserError(str(exc)) from None
+    if args.gait is not None:
+        try:
+            controller = parse_gait(args.gait, joints, sim.time_step)
+        except GaitError as exc:
+            raise UserError(str(exc)) from None
+        desc = None
+    else:
+        controller = Network(joints, genome[None], sim.target_limit_deg)
     if args.out is not None:
         out_dir = Path(args.out).resolve().parent
         if not out_dir.is_dir():
             raise UserError(f"--out {args.out}: folder {out_dir} does not exist")
-    with Evaluator(sim, steps=args.steps) as ev:
-        outcome = ev.evaluate(genome[None], record=True)
+    with FishWorld(sim) as world:
+        outcome = run_episode(world, controller, args.steps, record=True)
     tr = outcome.trajectory
     if args.out is not None:
         header = ["t", "x", "y", "z", "vx", "vy", "vz"]
@@ -102,10 +115,14 @@ def cmd_episode(args) -> int:
                     w.writerow([repr(float(v)) for v in row])
         except OSError as exc:
             raise UserError(f"cannot write --out {args.out}: {exc.strerror}") from None
+    freq, amp = joint_rhythm(tr.theta[:, 0], sim.time_step)
     print(json.dumps({"fitness": float(outcome.fitness[0]), "distance": float(outcome.distance[0]),
                       "steps": args.steps, "joints": joints, "genome": desc,
+                      "gait": controller.spec if args.gait is not None else None,
                       "fluid_density": sim.fluid_density, "body_density": sim.rho_body,
-                      "drag_model": sim.drag_model, "out": args.out}))
+                      "drag_model": sim.drag_model, "substeps": sim.substeps, "max_torque": sim.max_torque,
+                      "joint_frequency_hz": [round(float(f), 4) for f in freq],
+                      "joint_amplitude_deg": [round(float(a), 3) for a in amp], "out": args.out}))
     return 0
 
 
@@ -118,12 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--body-density", type=_positive_float, default=None, help="kg/m^3 (default: the fluid's)")
     ep.add_argument("--joints", type=_positive_int, default=None, help="hinge actuators (default 2, or the genome file's)")
     ep.add_argument("--steps", type=_positive_int, default=300, help="steps of 1/60 s (default 300)")
-    ep.add_argument("--drag-model", choices=["paper", "faces"], default="paper")
-    ep.add_argument("--genome", default="zeros", help="zeros | random[:SEED] | FILE.json")
+    ep.add_argument("--genome", default=None, help="zeros | random[:SEED] | FILE.json (default zeros)")
+    ep.add_argument("--gait", default=None, help="open loop instead of a network: sine:FREQ:PHASE_DEG[:AMP_DEG] "
+                    "(joint j: AMP sin(2 pi FREQ t - j PHASE)) or stroke:FREQ:RATIO[:AMP_DEG] (last joint; "
+                    "RATIO = bend time / unbend time)")
     ep.add_argument("--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)")
-    ep.set_defaults(func=cmd_episode)
-
     from evolution_node import commands  # the ROS-facing and analysis commands
+    commands.add_physics_flags(ep, _positive_int, _positive_float)
+    ep.set_defaults(func=cmd_episode)
     commands.register(sub, _positive_int, _positive_float)
     return parser
 

@@ -66,6 +66,7 @@ def cmd_evolve(args) -> int:
            "-p", f"seed:={args.seed}", "-p", f"fluid_density:={float(args.fluid_density)}",
            "-p", f"joints:={args.joints}", "-p", f"algorithm:={args.algorithm}",
            "-p", f"drag_model:={args.drag_model}", "-p", f"steps:={args.steps}",
+           "-p", f"substeps:={args.substeps}", "-p", f"max_torque:={float(args.max_torque)}",
            "-p", f"out_dir:={out.resolve()}"]
     bag = None
     if args.bag is not None:
@@ -116,6 +117,19 @@ def cmd_bench(args) -> int:
     return bench.main(args.quick)
 
 
+def add_physics_flags(parser, positive_int, positive_float) -> None:
+    """--drag-model, --substeps, --max-torque: the physics choices of `episode` and `evolve`,
+    with the simulator's defaults."""
+    from fluid_sim_node import DRAG_MODELS, SimConfig
+
+    parser.add_argument("--drag-model", choices=DRAG_MODELS, default=SimConfig.drag_model,
+                        help=f"default {SimConfig.drag_model}; paper = eq. 2 literally (the control)")
+    parser.add_argument("--substeps", type=positive_int, default=SimConfig.substeps,
+                        help=f"engine steps per 1/60 s control step (default {SimConfig.substeps})")
+    parser.add_argument("--max-torque", type=float, default=SimConfig.max_torque,
+                        help=f"joint torque limit, N m (default {SimConfig.max_torque})")
+
+
 def register(sub, positive_int, positive_float) -> None:
     """Add this module's subcommands to the `fluidfish` subparsers."""
     ev = sub.add_parser("evolve", help="run the three ROS 2 nodes together and evolve a fish")
@@ -125,7 +139,7 @@ def register(sub, positive_int, positive_float) -> None:
     ev.add_argument("--fluid-density", type=positive_float, default=998.2, help="kg/m^3 (default water)")
     ev.add_argument("--joints", type=positive_int, default=2)
     ev.add_argument("--algorithm", choices=["rcga", "cmaes"], default="rcga")
-    ev.add_argument("--drag-model", choices=["paper", "faces"], default="paper")
+    add_physics_flags(ev, positive_int, positive_float)
     ev.add_argument("--steps", type=positive_int, default=300, help="steps of 1/60 s per episode")
     ev.add_argument("--out", default=None, help="results folder (default runs/evolve-<UTC time>)")
     ev.add_argument("--bag", default=None, help="record the run into this new rosbag2 bag")

@@ -32,7 +32,9 @@ class EvolutionConfig:
     fluid_density: float = _f(WATER_DENSITY, "fluid density passed on to the simulator, kg/m^3", (1e-6, 1e5))
     body_density: float = _f(0.0, "body density passed on, kg/m^3 (0 = the fluid's)", (0.0, 1e5))
     joints: int = _f(2, "hinge actuators passed on to the simulator and the controller", (1, 20))
-    drag_model: str = _f("paper", "drag model passed on to the simulator", choices=DRAG_MODELS)
+    drag_model: str = _f(SimConfig.drag_model, "drag model passed on to the simulator", choices=DRAG_MODELS)
+    substeps: int = _f(SimConfig.substeps, "engine steps per control step, passed on to the simulator", (1, 64))
+    max_torque: float = _f(SimConfig.max_torque, "joint torque limit passed on to the simulator, N m", (0.0, 1e4))
     workers: str = _f("", "comma-separated namespaces of sim/controller pairs ('' = this node's own)")
     episode_timeout: float = _f(120.0, "s to wait for one episode's result", (0.1, 1e6))
     server_wait: float = _f(30.0, "s to wait for the simulator and controller to appear", (0.1, 1e6))
@@ -74,8 +76,8 @@ class EvolutionConfig:
     def sim_config(self, batch_size: int | None = None) -> SimConfig:
         """The simulator settings this run passes on (batch = whole population unless given)."""
         return SimConfig(fluid_density=self.fluid_density, body_density=self.body_density or None,
-                         joints=self.joints, drag_model=self.drag_model,
-                         batch_size=batch_size or self.population)
+                         joints=self.joints, drag_model=self.drag_model, substeps=self.substeps,
+                         max_torque=self.max_torque, batch_size=batch_size or self.population)
 
     def chunks(self) -> list[tuple[int, int]]:
         """[start, stop) of the population slice each worker evaluates."""

@@ -75,8 +75,11 @@ class Evaluator:
 
 
 def run_episode(world: FishWorld, controller, steps: int, record: bool = False) -> EpisodeOutcome:
-    """Reset `world` and run `steps` steps with `controller.targets(theta, omega)` (a Network)."""
+    """Reset `world` and run `steps` steps with `controller.targets(theta, omega)` (a Network,
+    or an open-loop Gait, which is reset to t = 0 with the world)."""
     world.reset()
+    if hasattr(controller, "reset"):
+        controller.reset()
     N = world.N
     fitness = np.zeros(N)
     rows = [] if record else None

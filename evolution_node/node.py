@@ -179,7 +179,8 @@ class EvolutionNode(Node):
         for w, (a, b) in zip(self.workers, c.chunks()):
             self._set_parameters(w["sim_params"], "fluid_sim", {
                 "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
-                "joints": c.joints, "drag_model": c.drag_model, "batch_size": b - a, "steps": c.steps})
+                "joints": c.joints, "drag_model": c.drag_model, "substeps": c.substeps,
+                "max_torque": float(c.max_torque), "batch_size": b - a, "steps": c.steps})
             self._set_parameters(w["ctl_params"], "ann_controller", {"joints": c.joints})
         if c.bag:
             self._start_recording()

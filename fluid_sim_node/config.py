@@ -11,7 +11,7 @@ __all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "ParamSpec", "param_spec
 #: The paper's six fluids (Table 3), kg/m^3: air ... water.
 PAPER_DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
 WATER_DENSITY = 998.2
-DRAG_MODELS = ("paper", "faces")
+DRAG_MODELS = ("pressure", "paper")
 
 
 class ConfigError(ValueError):
@@ -65,11 +65,17 @@ class SimConfig:
     fluid_density: float = _f(WATER_DENSITY, "fluid density rho, kg/m^3 (paper: 1.2 ... 998.2)", (1e-6, 1e5))
     body_density: float | None = _f(None, "body density, kg/m^3; 0 or unset = the fluid's (neutral)", (0.0, 1e5))
     drag_coefficient: float = _f(1.5, "drag coefficient C_D of a box (paper 1.5)", (1e-6, 100.0))
-    drag_model: str = _f("paper", "drag model: paper (per body at the COM) or faces (per face patch)",
+    drag_model: str = _f("pressure", "drag model: pressure (normal pressure per face patch) or paper "
+                         "(eq. 2 literally, along -v at each COM: the control, it cannot propel)",
                          choices=DRAG_MODELS)
-    face_patches: int = _f(2, "faces model: patches per face edge (k x k per face)", (1, 8))
+    face_patches: int = _f(2, "pressure model: patches per face edge (k x k per face)", (1, 8))
+    skin_friction: float = _f(0.0, "pressure model: tangential skin-friction coefficient C_f (0 = off)",
+                              (0.0, 10.0))
     gravity: float = _f(9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0))
-    time_step: float = _f(1.0 / 60.0, "physics time step, s (paper 1/60)", (1e-5, 0.1))
+    time_step: float = _f(1.0 / 60.0, "control step, s (paper 1/60): control, fitness and records", (1e-5, 0.1))
+    substeps: int = _f(1, "engine steps per control step (fluid forces and servo recomputed each)", (1, 64))
+    com_correction: bool = _f(True, "keep the whole fish's centre of mass on Newton's law each engine step "
+                              "(removes the joint-coordinate integrator's drift)")
     joints: int = _f(2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20))
     body_length: float = _f(0.30, "total length of the fish, m", (1e-3, 100.0))
     body_width: float = _f(0.10, "width of the fish, m", (1e-3, 100.0))
@@ -97,13 +103,14 @@ class SimConfig:
             positive(name)
         if self.body_density is not None:
             positive("body_density")
-        for name in ("gravity", "max_torque"):
+        for name in ("gravity", "max_torque", "skin_friction"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
         if self.drag_model not in DRAG_MODELS:
             raise ConfigError(f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}")
-        for name, low, high in (("joints", 1, 20), ("batch_size", 1, 10000), ("face_patches", 1, 8)):
+        for name, low, high in (("joints", 1, 20), ("batch_size", 1, 10000), ("face_patches", 1, 8),
+                                ("substeps", 1, 64)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
@@ -111,10 +118,15 @@ class SimConfig:
             raise ConfigError(f"target_limit_deg must be <= 90, got {self.target_limit_deg!r}")
         if self.time_step > 0.1:
             raise ConfigError(f"time_step must be <= 0.1 s, got {self.time_step!r}")
-        if self.position_gain * self.time_step > 1.0:
+        if self.position_gain * self.engine_step > 1.0:
             raise ConfigError(
-                f"position_gain x time_step must be <= 1 (else the servo overshoots every step), "
-                f"got {self.position_gain!r} x {self.time_step!r}")
+                f"position_gain x time_step / substeps must be <= 1 (else the servo overshoots every "
+                f"engine step), got {self.position_gain!r} x {self.engine_step!r}")
+
+    @property
+    def engine_step(self) -> float:
+        """The engine's time step in s: the control step over the substeps."""
+        return self.time_step / self.substeps
 
     @property
     def rho_body(self) -> float:

@@ -4,15 +4,26 @@ Pure numpy, no engine: every function takes arrays over a batch of B bodies.
 
 Drag models
 -----------
+``pressure`` (the default)
+    The physical reading of "the area projected perpendicular to the flow", face by face (as
+    Sims 1994 and MuJoCo's inertia-box model do). Each face is cut into k x k patches; a patch of
+    area a and outward normal n whose centre moves with u = v + w x r (r from the centre of mass)
+    *into* the fluid (u.n > 0) feels a pressure force along its normal,
+
+        F = -1/2 C_D rho a (u.n)^2 n            at the patch centre.
+
+    A plate moving across itself feels the full force, one sliding along itself none: that
+    anisotropy is what lets undulation push a body forward. For translation along a face
+    normal the sum is eq. 2 exactly (S = the leading face's area). An optional tangential skin
+    friction, F_t = -1/2 C_f rho a |u_t| u_t on every patch (both sides of a plate are wetted),
+    has its own coefficient `skin_friction`, default 0.
 ``paper``
-    One force per body at its centre of mass, opposite to the body's velocity v:
-    F_D = -1/2 C_D rho S |v| v, with S the box's area projected on the plane normal to the flow,
-    S = A_x|u_x| + A_y|u_y| + A_z|u_z| (u = v/|v| in body axes, A_a the face area normal to a).
-``faces``
-    Each face is cut into k x k patches; a patch with outward normal n, area a and centre
-    velocity u = v + w x r (r from the centre of mass) that moves into the fluid (u.n > 0) feels
-    F = -1/2 C_D rho a (u.n) u at its centre. For pure translation the sum equals the paper
-    force exactly (the leading faces' a|u_a| add up to S), while rotation is damped too.
+    Eq. 2 literally, one force per body at its centre of mass, opposite to the body's velocity:
+    F_D = -1/2 C_D rho S |v| v, S = A_x|u_x| + A_y|u_y| + A_z|u_z| (u = v/|v| in body axes).
+    Kept as the paper's control. It cannot propel a free, neutrally buoyant chain: a force
+    always along -v brakes a plate sliding along its surface exactly as hard as one moving
+    across it, so no stroke of the body makes a net forward force (measured in PyBullet and
+    MuJoCo alike: a travelling wave moves about -3 mm in 5 s).
 
 Integration (why not simply F(v))
 ---------------------------------
@@ -27,8 +38,10 @@ Coasting (a = 0) this is v / (1 + (k/m)|v| dt): the *exact* solution of dv/dt = 
 over the step. At a terminal velocity (v' = v) it gives c(v) v = m a, i.e. exactly
 v_t = sqrt(m a / k). Both hold at any step size. Drag only scales the step's velocity down by
 1/(1 + c dt/m): it never flips or grows it, and the kinetic energy never increases (an SPD mass
-and a PSD damping: |x'|_M <= |x + a dt|_M). For the faces model c is the 6x6 sum of the patch
-dampings and the solve is over linear and angular velocity together.
+and a PSD damping: |x'|_M <= |x + a dt|_M). For the pressure model the damping of a patch acts
+along its normal only, c_p n n^T (plus c_f (I - n n^T) for skin friction), mapped to the body's
+twist x = (v, w) by u_p = G_p x: the 6x6 damping D = sum_p G_p^T c_p n n^T G_p is positive
+semi-definite, and the solve is over linear and angular velocity together.
 
 This beats the three schemes DESIGN.md weighs: exact decay then gravity (terminal velocity
 6.8 % fast), fully implicit Euler with c(v') (coasting 13-19 % too slow to decay) and symmetric
@@ -42,7 +55,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "box_face_areas", "projected_area", "face_patches", "drag_force_paper", "drag_wrench_faces",
+    "box_face_areas", "projected_area", "face_patches", "drag_force_paper", "drag_wrench_pressure",
     "DragIntegrator", "quat_to_matrix",
 ]
 
@@ -112,15 +125,22 @@ def drag_force_paper(v_world: np.ndarray, R: np.ndarray, size, rho: float, cd: f
     return -0.5 * cd * rho * s_times_speed[:, None] * v_world
 
 
-def drag_wrench_faces(v_world: np.ndarray, w_world: np.ndarray, R: np.ndarray, size, k: int,
-                      rho: float, cd: float) -> tuple[np.ndarray, np.ndarray]:
-    """Instantaneous faces-model drag force (B,3) in N and torque about the COM (B,3) in N m."""
+def drag_wrench_pressure(v_world: np.ndarray, w_world: np.ndarray, R: np.ndarray, size, k: int,
+                         rho: float, cd: float, cf: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Instantaneous pressure-model drag force (B,3) in N and torque about the COM (B,3) in N m.
+
+    v_world, w_world: (B,3) COM velocity and angular velocity; R: (B,3,3) body rotations;
+    cf: skin-friction coefficient of the optional tangential term.
+    """
     r, n, a = face_patches(size, k)
     v_b = np.einsum("bji,bj->bi", R, v_world)
     w_b = np.einsum("bji,bj->bi", R, w_world)
     u = v_b[:, None, :] + np.cross(w_b[:, None, :], r[None])          # (B,P,3)
-    un = np.maximum(np.einsum("bpi,pi->bp", u, n), 0.0)
-    f = -0.5 * cd * rho * (a * un)[..., None] * u                     # (B,P,3)
+    un = np.einsum("bpi,pi->bp", u, n)
+    f = -0.5 * cd * rho * (a * np.maximum(un, 0.0) ** 2)[..., None] * n[None]   # (B,P,3)
+    if cf:
+        ut = u - un[..., None] * n[None]
+        f = f - 0.5 * cf * rho * (a * np.linalg.norm(ut, axis=-1))[..., None] * ut
     F_b = f.sum(axis=1)
     T_b = np.cross(r[None], f).sum(axis=1)
     return np.einsum("bij,bj->bi", R, F_b), np.einsum("bij,bj->bi", R, T_b)
@@ -130,25 +150,39 @@ class DragIntegrator:
     """Turns the bodies' state into the drag force (and torque) the engine must apply this step.
 
     All bodies are equal boxes of full extents `size`, mass `mass` (kg) and principal inertia
-    `inertia` (kg m^2, body axes). See the module docstring for the scheme.
+    `inertia` (kg m^2, body axes); `dt` is the engine step the forces are held over. See the
+    module docstring for the scheme.
     """
 
     def __init__(self, size, mass: float, inertia, rho: float, cd: float, dt: float,
-                 model: str = "paper", face_patches_per_edge: int = 2) -> None:
+                 model: str = "pressure", face_patches_per_edge: int = 2, cf: float = 0.0) -> None:
         self.size = tuple(float(s) for s in size)
         self.mass = float(mass)
         self.inertia = np.asarray(inertia, dtype=float)
-        self.rho, self.cd, self.dt, self.model = float(rho), float(cd), float(dt), model
+        self.rho, self.cd, self.cf, self.dt, self.model = float(rho), float(cd), float(cf), float(dt), model
         self.areas = box_face_areas(self.size)
-        if model == "faces":
+        if model == "pressure":
             r, n, a = face_patches(self.size, face_patches_per_edge)
-            self._r, self._n, self._a = r, n, a
-            # u_p = G_p x with x = (v, w) and G_p = [I, -[r_p]x]; H_p = G_p^T G_p (6x6).
-            G = np.zeros((len(a), 3, 6))
-            G[:, :, :3] = np.eye(3)
-            for p, (rx, ry, rz) in enumerate(r):
-                G[p, :, 3:] = -np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
-            self._H = np.einsum("pki,pkj->pij", G, G)
+            # Opposite faces share their patch centres' in-plane offsets and a patch feels a
+            # force only when it leads (u.n > 0), so the pair (+n, -n) of each position folds
+            # into one signed normal component un = u.n of the + face: its damping is
+            # c = 1/2 C_D rho a |un| along n whichever side leads. Halves the work.
+            plus = n.sum(axis=1) > 0
+            n_plus, self._a_pair = n[plus], a[plus]
+            # Normal velocity of a patch: un = n.(v + w x r) = g . x with x = (v, w) in body
+            # axes and g = (n, r x n). The two patches of a pair differ by a face offset along
+            # n, which adds nothing to r x n: one g per pair, and un- = -un+.
+            self._g = np.concatenate([n_plus, np.cross(r[plus], n_plus)], axis=1)          # (Q,6)
+            self._gg = np.einsum("qi,qj->qij", self._g, self._g)                            # (Q,6,6)
+            if cf:
+                # u_p = G_p x, G_p = [I, -[r_p]x]; tangential damping G_p^T (I - n n^T) G_p.
+                G = np.zeros((len(a), 3, 6))
+                G[:, :, :3] = np.eye(3)
+                for p, (rx, ry, rz) in enumerate(r):
+                    G[p, :, 3:] = -np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
+                tang = np.eye(3)[None] - np.einsum("pi,pj->pij", n, n)
+                self._G, self._n_all, self._a_all = G, n, a
+                self._Ht = np.einsum("pki,pkl,plj->pij", G, tang, G)
             self._M = np.diag(np.concatenate([np.full(3, self.mass), self.inertia]))
         elif model != "paper":
             raise ValueError(f"unknown drag model {model!r}")
@@ -168,10 +202,16 @@ class DragIntegrator:
             # m (v' - v_pre) / dt with v' = v_pre m / (m + c dt).
             return -(c / (m + c * dt))[:, None] * m * v_pre, None
         w_b = np.einsum("bji,bj->bi", R, w)
-        u = v_b[:, None, :] + np.cross(w_b[:, None, :], self._r[None])
-        un = np.maximum(np.einsum("bpi,pi->bp", u, self._n), 0.0)
-        c = 0.5 * self.cd * self.rho * self._a * un                      # (B,P)
-        D = np.einsum("bp,pij->bij", c, self._H)
+        x = np.concatenate([v_b, w_b], axis=1)                           # (B,6) twist, body axes
+        # un of each + patch; its opposite - patch has -un, and whichever leads pushes along n.
+        un = x @ self._g.T                                               # (B,Q)
+        c = 0.5 * self.cd * self.rho * self._a_pair * np.abs(un)         # (B,Q) N s/m
+        D = np.einsum("bq,qij->bij", c, self._gg)
+        if self.cf:   # skin friction: damping c_f |u_t| on the tangential part, every patch
+            u = np.einsum("pij,bj->bpi", self._G, x)                      # (B,P,3)
+            ut = u - np.einsum("bpi,pi->bp", u, self._n_all)[..., None] * self._n_all
+            cf = 0.5 * self.cf * self.rho * self._a_all * np.linalg.norm(ut, axis=-1)
+            D = D + np.einsum("bp,pij->bij", cf, self._Ht)
         x_h = np.concatenate([np.einsum("bji,bj->bi", R, v_pre), w_b], axis=1)
         Mx = x_h @ self._M                                                # M symmetric
         x_d = np.linalg.solve(self._M[None] + dt * D, Mx[..., None])[..., 0]

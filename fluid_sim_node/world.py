@@ -81,7 +81,8 @@ class FishWorld:
         self._build()
         self._drag = DragIntegrator(config.box_size, self.box_mass, self.box_inertia,
                                     config.fluid_density, config.drag_coefficient,
-                                    config.time_step, config.drag_model, config.face_patches)
+                                    config.engine_step, config.drag_model, config.face_patches,
+                                    config.skin_friction)
         # Known acceleration of each body during a step: gravity plus buoyancy (paper eq. 1).
         self._buoyancy_force = np.array([0.0, 0.0, config.fluid_density * self.box_volume * config.gravity])
         self._accel = np.array([0.0, 0.0, -config.gravity]) + self._buoyancy_force / self.box_mass
@@ -92,7 +93,7 @@ class FishWorld:
         c, cid = self.config, self._client
         pb.resetSimulation(physicsClientId=cid)
         pb.setGravity(0, 0, -c.gravity, physicsClientId=cid)
-        pb.setPhysicsEngineParameter(fixedTimeStep=c.time_step, numSubSteps=0,
+        pb.setPhysicsEngineParameter(fixedTimeStep=c.engine_step, numSubSteps=0,
                                      deterministicOverlappingPairs=1, physicsClientId=cid)
         sx, sy, sz = c.box_size
         half = [sx / 2, sy / 2, sz / 2]
@@ -158,18 +159,29 @@ class FishWorld:
         self._read_state()
 
     def step(self, targets: np.ndarray | None = None, passive: bool = False, fluid: bool = True) -> None:
-        """Advance one time step with joint angle targets (N, n) in rad (clipped to the limit).
+        """Advance one control step with joint angle targets (N, n) in rad (clipped to the limit).
 
-        passive=True switches the motors off (free joints) for this step; fluid=False leaves out
-        buoyancy and drag (bare engine with motors, for the benchmark's baseline).
+        The engine takes `substeps` steps of time_step / substeps; the servo law and the fluid
+        forces are recomputed from the state at the start of each. passive=True switches the
+        motors off (free joints) for this step; fluid=False leaves out buoyancy and drag (bare
+        engine with motors, for the benchmark's baseline).
         """
-        c, cid = self.config, self._client
+        c = self.config
         if targets is not None:
             targets = np.asarray(targets, dtype=float).reshape(self.N, self.n)
             if not np.all(np.isfinite(targets)):
                 raise ValueError("joint targets must be finite")
             limit = math.radians(c.target_limit_deg)
             self._targets = np.clip(targets, -limit, limit)
+        for _ in range(c.substeps):
+            self._engine_step(passive, fluid)
+        self.steps_taken += 1
+        if not (np.all(np.isfinite(self._v)) and np.all(np.isfinite(self._pos))):
+            raise PhysicsError(f"non-finite state after step {self.steps_taken}")
+
+    def _engine_step(self, passive: bool, fluid: bool) -> None:
+        """One engine step: servo, fluid forces, stepSimulation, state, centre-of-mass law."""
+        c, cid = self.config, self._client
         # The servo: commanded speed = gain x angle error, capped, tracked under a torque limit.
         speed = np.clip(c.position_gain * (self._targets - self._q), -c.max_joint_speed, c.max_joint_speed)
         torque = 0.0 if passive else c.torque_limit
@@ -178,16 +190,48 @@ class FishWorld:
         for body, target in zip(self._bodies, speed.tolist()):
             pb.setJointMotorControlArray(body, ids, mode, targetVelocities=target, forces=forces,
                                          physicsClientId=cid)
-        if fluid:
-            self._apply_fluid_forces()
+        external = self._apply_fluid_forces() if fluid else None
+        if c.com_correction:
+            com0, vcom0 = self.com_position(), self.com_velocity()
         pb.stepSimulation(physicsClientId=cid)
-        self.steps_taken += 1
         self._read_state(after_step=True)
-        if not (np.all(np.isfinite(self._v)) and np.all(np.isfinite(self._pos))):
-            raise PhysicsError(f"non-finite state after step {self.steps_taken}")
+        if c.com_correction:
+            self._correct_com(com0, vcom0, external)
 
-    def _apply_fluid_forces(self) -> None:
-        """Buoyancy and drag for this step, from the state at its start, handed to the engine."""
+    def _correct_com(self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None) -> None:
+        """Put each fish's centre of mass where Newton's second law takes it over the step.
+
+        Integrating in joint coordinates (PyBullet's Featherstone; MuJoCo's too) moves the centre
+        of mass of a body that only changes its shape, first order in the step: a 2 Hz flapping
+        fish in vacuum drifts ~40 mm in 5 s at 1/60 s, as far as it swims. The whole fish's
+        centre of mass obeys M dv_c/dt = sum of the external forces (buoyancy, drag, gravity;
+        the motors are internal) exactly, so it is integrated here with the engine's own
+        semi-implicit Euler, v_c' = v_c + dt F/M, c' = c + dt v_c', and the base is shifted
+        (position and linear velocity) by the difference. A uniform shift changes neither the
+        shape, the orientation nor the angular momentum about the centre of mass.
+        """
+        dt, cid = self.config.engine_step, self._client
+        accel = np.array([0.0, 0.0, -self.config.gravity])
+        if external is not None:
+            accel = accel + external.sum(axis=1) / (self.B * self.box_mass)
+        v_target = vcom0 + dt * accel
+        dv = v_target - self.com_velocity()
+        dc = com0 + dt * v_target - self.com_position()
+        self._pos += dc[:, None, :]
+        self._v += dv[:, None, :]
+        base_pos, base_v = self._pos[:, 0].tolist(), self._v[:, 0].tolist()
+        quat, w = self._quat[:, 0].tolist(), self._w[:, 0].tolist()
+        for k, body in enumerate(self._bodies):
+            pb.resetBasePositionAndOrientation(body, base_pos[k], quat[k], physicsClientId=cid)
+            pb.resetBaseVelocity(body, base_v[k], w[k], physicsClientId=cid)
+        # resetBasePositionAndOrientation refreshes the links' cached transforms (measured: with
+        # the pre-step points the straight coasting fish starts to bend), so the next step's
+        # link forces go at the current centres of mass.
+        self._apply_at = self._pos.copy()
+
+    def _apply_fluid_forces(self) -> np.ndarray:
+        """Buoyancy and drag for this engine step, from the state at its start, handed to the
+        engine; returns the external force on every body (N, B, 3), N."""
         cid = self._client
         shape = (self.N * self.B, 3)
         F, T = self._drag.forces(self._R.reshape(-1, 3, 3), self._v.reshape(shape),
@@ -208,6 +252,7 @@ class FishWorld:
             for (body, link), f1, p1, f2, p2 in zip(self._links, plus_f, plus_p, minus_f, minus_p):
                 apply(body, link, f1, p1, world, physicsClientId=cid)
                 apply(body, link, f2, p2, world, physicsClientId=cid)
+        return total.reshape(self.N, self.B, 3)
 
     def _read_state(self, after_step: bool = False) -> None:
         """Read each fish's base pose, base twist and joint states (3 engine calls a fish) and

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 from fluid_sim_node import PAPER_DENSITIES, FishWorld, SimConfig
-from fluid_sim_node.fluid import (DragIntegrator, drag_force_paper, drag_wrench_faces,
+from fluid_sim_node.fluid import (DragIntegrator, drag_force_paper, drag_wrench_pressure,
                                   projected_area, quat_to_matrix)
 
 DT = 1.0 / 60.0
 G = 9.807
 CD = 1.5
 L, W, T = 0.30, 0.10, 0.01
-MODELS = ("paper", "faces")
+MODELS = ("paper", "pressure")
 
 
 def world(**kw) -> FishWorld:
@@ -48,24 +48,56 @@ def test_drag_force_by_hand():
     assert projected_area((0.1, 0.1, 0.01), u) == pytest.approx(0.011 / math.sqrt(2), rel=1e-12)
 
 
-def test_paper_and_faces_same_force_for_pure_translation():
+def test_pressure_equals_eq2_along_a_face_normal():
+    # Translation along a face normal, any box orientation: pressure = eq. 2 = 1/2 C_D rho A v^2.
     rng = np.random.default_rng(3)
-    v = rng.normal(size=(200, 3)) * rng.uniform(0.01, 10, size=(200, 1))
-    q = rng.normal(size=(200, 4))
+    q = rng.normal(size=(60, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     R = quat_to_matrix(q)
     size = (0.1, 0.1, 0.01)
+    axis = np.arange(60) % 3
+    speed = rng.uniform(0.01, 10, size=60) * np.where(np.arange(60) % 2, 1, -1)
+    v = R[np.arange(60), :, axis] * speed[:, None]           # along body axis `axis`, world frame
     Fp = drag_force_paper(v, R, size, 998.2, CD)
     for k in (1, 2, 3):
-        Ff, _ = drag_wrench_faces(v, np.zeros_like(v), R, size, k, 998.2, CD)
+        Ff, Tf = drag_wrench_pressure(v, np.zeros_like(v), R, size, k, 998.2, CD)
         np.testing.assert_allclose(Ff, Fp, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(Tf, 0.0, atol=1e-14)
 
 
-def test_faces_model_damps_rotation():
-    # A plate spinning about its own y axis: the paper model feels nothing, faces opposes the spin.
-    _, Tq = drag_wrench_faces(np.zeros((1, 3)), np.array([[0.0, 3.0, 0.0]]), np.eye(3)[None],
-                              (0.1, 0.1, 0.01), 4, 998.2, CD)
-    assert Tq[0, 1] < 0 and abs(Tq[0, 0]) < 1e-15 and abs(Tq[0, 2]) < 1e-15
+def test_pressure_force_by_hand_oblique_and_sliding():
+    # Body axes = world. v = (1, 0, -2) m/s in water on a 0.1 x 0.1 x 0.01 box: each leading face
+    # pushes along its own normal, F = -1/2 C_D rho (A_x vx|vx|, 0, A_z vz|vz|)
+    # = -748.65 * (0.001 * 1, 0, 0.01 * -4) = (-0.74865, 0, 29.946) N; eq. 2 would instead give
+    # -1/2 C_D rho S |v| v with S = (0.001 + 2 * 0.01) / sqrt(5), |v| = sqrt(5): along -v,
+    # -748.65 * 0.021 * (1, 0, -2) = (-15.72, 0, 31.44) N.
+    R = np.eye(3)[None]
+    F, T = drag_wrench_pressure(np.array([[1.0, 0, -2.0]]), np.zeros((1, 3)), R, (0.1, 0.1, 0.01), 2, 998.2, CD)
+    assert F[0] == pytest.approx([-0.74865, 0, 29.946], rel=1e-12)
+    assert np.abs(T).max() < 1e-14
+    Fp = drag_force_paper(np.array([[1.0, 0, -2.0]]), R, (0.1, 0.1, 0.01), 998.2, CD)
+    assert Fp[0] == pytest.approx([-748.65 * 0.021, 0, 748.65 * 0.021 * 2], rel=1e-12)
+    # A plate sliding along its own surface (x) at 1 m/s feels only its 1 cm edge:
+    # 748.65 * 0.001 = 0.74865 N; sliding plus skin friction C_f = 0.01 on both 0.01 m^2 faces and
+    # the 4 edge faces' tangential part: + 1/2 * 0.01 * 998.2 * (0.01 + 0.01 + 0.001 + 0.001) * 1.
+    F, _ = drag_wrench_pressure(np.array([[1.0, 0, 0]]), np.zeros((1, 3)), R, (0.1, 0.1, 0.01), 2, 998.2, CD, cf=0.01)
+    assert F[0] == pytest.approx([-0.74865 - 0.5 * 0.01 * 998.2 * 0.022, 0, 0], rel=1e-12)
+
+
+def test_pressure_model_damps_rotation_by_hand():
+    # A plate of 0.1 x 0.1 x 0.01 m spinning at w_y = 3 rad/s: a point r moves with
+    # u = w x r = (3 z, 0, -3 x). With k = 1 every patch sits at its face's centre, where u has no
+    # normal part: no torque. With k = 2, the z faces (patches 0.05 x 0.05 = 0.0025 m^2 at
+    # x = +-0.025) each lead with 2 patches at |un| = 3 * 0.025 = 0.075 m/s, torque arm 0.025 m; the
+    # x faces (patches 0.05 x 0.005 = 0.00025 m^2 at z = +-0.0025) each lead with 2 patches at
+    # |un| = 0.0075 m/s, arm 0.0025 m. Every term opposes the spin (1/2 C_D rho = 748.65).
+    w = np.array([[0.0, 3.0, 0.0]])
+    _, T1 = drag_wrench_pressure(np.zeros((1, 3)), w, np.eye(3)[None], (0.1, 0.1, 0.01), 1, 998.2, CD)
+    assert np.abs(T1).max() < 1e-15
+    _, T2 = drag_wrench_pressure(np.zeros((1, 3)), w, np.eye(3)[None], (0.1, 0.1, 0.01), 2, 998.2, CD)
+    expect = -(4 * 748.65 * 0.0025 * 0.075 ** 2 * 0.025 + 4 * 748.65 * 0.00025 * 0.0075 ** 2 * 0.0025)
+    assert T2[0, 1] == pytest.approx(expect, rel=1e-12)
+    assert abs(T2[0, 0]) < 1e-15 and abs(T2[0, 2]) < 1e-15
 
 
 def terminal_velocity(rho_b, rho_f):
@@ -202,7 +234,7 @@ def test_two_runs_are_bit_identical():
     targets = open_loop(4, 3, 200, seed=9)
     runs = []
     for _ in range(2):
-        with world(batch_size=4, joints=3, drag_model="faces") as w:
+        with world(batch_size=4, joints=3, drag_model="pressure") as w:
             for s in range(200):
                 w.step(targets[s])
             runs.append((w.body_positions(), w.body_velocities(), w.joint_angles()))
@@ -259,7 +291,7 @@ def test_world_state_matches_the_engine(joints):
     # The world derives the boxes' states by kinematics; PyBullet's own link states must agree.
     from fluid_sim_node.world import pb
     targets = open_loop(3, joints, 90, seed=joints)
-    with world(batch_size=3, joints=joints, drag_model="faces") as w:
+    with world(batch_size=3, joints=joints, drag_model="pressure") as w:
         w.set_velocity([0.1, 0.05, -0.2], [0.3, -0.2, 0.5])
         for s in range(90):
             w.step(targets[s])
