@@ -7,6 +7,14 @@
    the time spent in the network, the fluid forces and PyBullet.
 3. Through ROS: one generation (30 fish, 300 steps) through the three node processes next to
    the in-process evaluator.
+4. The same fish in MuJoCo with its own fluid model, at the time step whose vacuum drift is
+   within 2 % of what the fish swims: simulated fish-seconds per wall-second per core, side by
+   side with ours at the default substeps; and the projected wall time of the paper's grid.
+
+`fluidfish bench --substeps-table` prints instead the table the default substeps were chosen
+from: for the best sine gait of each of the paper's fluids, the swimming distance, the
+vacuum drift of the same gait and the cost, against the substeps, with and without the
+centre-of-mass law.
 """
 from __future__ import annotations
 
@@ -129,21 +137,161 @@ def ping_pong(count: int) -> float | None:
         echo.wait(10)
 
 
+SWEEP = [(f, p) for f in (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0) for p in (0, 45, 90, 135, 180)]
+
+
+def _sweep_gaits(joints: int, dt: float):
+    """A controller playing every sine gait of SWEEP, one per fish."""
+    from controller_node import Gait
+
+    gaits = [Gait("sine", f, p, 30.0, joints, dt) for f, p in SWEEP]
+
+    class Sweep:
+        def reset(self):
+            for g in gaits:
+                g.reset()
+
+        def targets(self, theta, omega):
+            return np.concatenate([g.targets() for g in gaits])
+    return Sweep()
+
+
+def best_sine_gaits(sim, steps: int = 300) -> np.ndarray:
+    """Distance (m) of every gait of SWEEP under `sim`'s fish and fluid (one batched episode)."""
+    from evolution_node.evaluator import run_episode
+    from fluid_sim_node import FishWorld
+
+    with FishWorld(sim.with_(batch_size=len(SWEEP))) as w:
+        return run_episode(w, _sweep_gaits(sim.joints, sim.time_step), steps).distance
+
+
+def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
+    """Print, per fluid of Table 3: its best sine gait's distance, that gait's vacuum drift and
+    the cost per control step, against substeps, with and without the centre-of-mass law."""
+    from controller_node import Gait
+    from evolution_node.evaluator import run_episode
+    from fluid_sim_node import PAPER_DENSITIES, FishWorld, SimConfig
+
+    print("fluidfish bench --substeps-table: 2-joint fish, default limits, 300 steps of 1/60 s; the best "
+          "sine gait of each fluid (sweep of 7 frequencies x 5 phases at 16 substeps). drift = the centre "
+          "of mass's largest excursion under the same gait in vacuum (fluid 1e-6 kg/m^3, no gravity).\n")
+    rows = []
+    for rho in PAPER_DENSITIES:
+        ref = SimConfig(fluid_density=rho, substeps=16)
+        d = best_sine_gaits(ref)
+        k = int(np.argmax(d))
+        rows.append((rho, SWEEP[k], float(d[k])))
+    print("  fluid kg/m^3 | best gait (Hz, phase) | distance at 16 substeps")
+    for rho, (f, p), d in rows:
+        print(f"  {rho:>12g} | sine:{f:g}:{p:g}            | {d * 1000:.1f} mm")
+    print("\n  correction substeps | worst drift / distance | worst |distance - distance@16| / distance@16 | "
+          "s per control step (30 fish)")
+    base_cost = None
+    for corr in (False, True):
+        for S in substeps:
+            worst_drift = worst_err = 0.0
+            for rho, (f, p), d16 in rows:
+                cfg = SimConfig(fluid_density=rho, substeps=S, com_correction=corr)
+                with FishWorld(cfg) as w:
+                    dist = float(run_episode(w, Gait("sine", f, p, 30.0, 2, cfg.time_step), 300).distance[0])
+                vac = cfg.with_(fluid_density=1e-6, body_density=rho, gravity=0.0)
+                gait = Gait("sine", f, p, 30.0, 2, cfg.time_step)
+                with FishWorld(vac) as w:
+                    c0, drift = w.com_position()[0].copy(), 0.0
+                    for _ in range(300):
+                        w.step(gait.targets())
+                        drift = max(drift, float(np.linalg.norm(w.com_position()[0] - c0)))
+                worst_drift = max(worst_drift, drift / abs(d16))
+                worst_err = max(worst_err, abs(dist - d16) / abs(d16))
+            with FishWorld(SimConfig(substeps=S, com_correction=corr, batch_size=30)) as w:
+                tg = np.tile([[0.3, -0.3]], (30, 1))
+                cost = 1.0 / _rate(lambda: w.step(tg), 60, 2)
+            base_cost = base_cost or cost
+            print(f"  {'on ' if corr else 'off'}        {S:>8} | {worst_drift:>20.2%} | {worst_err:>44.2%} | "
+                  f"{cost * 1e3:.2f} ms ({cost / base_cost:.1f}x)")
+    return 0
+
+
+def mujoco_peer(repeats: int) -> dict | None:
+    """Fish-seconds per wall-second: ours (default substeps, batch 30) and the same fish in MuJoCo
+    with its built-in fluid, at the step whose vacuum drift is <= 2 % of the fish's distance."""
+    try:
+        from fluid_sim_node.referee import MujocoFish
+    except ImportError:
+        return None
+    from controller_node import Gait
+    from fluid_sim_node import FishWorld, SimConfig
+
+    sim = SimConfig()
+    gait = Gait("sine", 2.0, 90.0, 30.0, 2, sim.time_step)
+    targets = np.array([gait.targets()[0] for _ in range(300)])
+    with FishWorld(sim) as w:
+        for row in targets:
+            w.step(row[None])
+        swim = abs(float(w.forward_displacement()[0]))
+    chosen = None
+    for per_step in (1, 2, 4, 8, 16, 32, 64):
+        vac = MujocoFish(sim, sim.time_step / per_step, fluid="none")
+        com = vac.run(targets)
+        drift = float(np.linalg.norm(com - com[0], axis=1).max())
+        if drift <= 0.02 * swim:
+            chosen = (per_step, drift)
+            break
+    if chosen is None:
+        return None
+    fish = MujocoFish(sim, sim.time_step / chosen[0], fluid="mujoco", kv=0.1)
+    t_mj = min(_timed(lambda: fish.run(targets)) for _ in range(repeats))
+    with FishWorld(sim.with_(batch_size=30)) as w:
+        tg = np.tile([[0.3, -0.3]], (30, 1))
+        ours_rate = _rate(lambda: w.step(tg), 100, repeats) * 30 * sim.time_step   # fish-s per s
+    return {"per_step": chosen[0], "drift": chosen[1], "swim": swim, "mujoco": 300 * sim.time_step / t_mj,
+            "ours": ours_rate}
+
+
+def grid_projection(repeats: int) -> dict:
+    """Seconds per generation (30 fish, 300 steps) for 2, 3, 5 joints; the paper's grid on 2 cores."""
+    from controller_node import GenomeLayout
+    from evolution_node import Evaluator
+    from fluid_sim_node import SimConfig
+
+    gen_s = {}
+    for n in (2, 3, 5):
+        genomes = GenomeLayout(n).random(np.random.default_rng(0), 30)
+        with Evaluator(SimConfig(joints=n, batch_size=30), steps=300) as ev:
+            gen_s[n] = min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
+    total = 250 * 30 * (6 * gen_s[2] + gen_s[3] + gen_s[5])
+    return {"gen_s": gen_s, "grid_h_2cores": total / 2 / 3600}
+
+
 def main(quick: bool = False) -> int:
     repeats = 2 if quick else 3
     print("fluidfish bench: ratios are measured side by side in this run; absolute rates drift.\n")
     ph = physics(repeats)
-    print("1. physics (paper drag model, motors on), fish-steps per second per core:")
+    from fluid_sim_node import SimConfig
+    print(f"1. physics ({SimConfig.drag_model} drag, {SimConfig.substeps} substeps, motors on), "
+          "fish-steps (of 1/60 s) per second per core:")
     for N in (1, 30, 100):
         print(f"   batch {N:>3}: with fluid {ph[(N, True)]:>9.0f}   bare PyBullet + motors {ph[(N, False)]:>9.0f}"
               f"   fluid overhead {ph[(N, False)] / ph[(N, True)]:.2f}x (goal <= 1.5x)")
     if ph["mujoco"]:
-        print(f"   MuJoCo Swimmer raw mj_step: {ph['mujoco']:.0f} steps/s; "
-              f"our batch-30 rate / MuJoCo = {ph[(30, True)] / ph['mujoco']:.2f}x (goal >= 1.0x)")
+        print(f"   MuJoCo Swimmer raw mj_step (its own 0.01 s step): {ph['mujoco']:.0f} steps/s; "
+              f"our batch-30 rate / MuJoCo = {ph[(30, True)] / ph['mujoco']:.2f}x")
     ev = evaluator_profile(repeats)
     print(f"\n2. in-process evaluator (30 fish, 300 steps): {ev['gen_per_s']:.2f} generations/s "
           f"({ev['gen_s']:.3f} s/gen); time shares: network {ev['net']:.0%}, fluid forces {ev['fluid']:.0%}, "
           f"PyBullet and state I/O {ev['engine']:.0%}")
+    peer = mujoco_peer(repeats)
+    if peer is None:
+        print("\n   (MuJoCo fish peer not measured: MuJoCo missing, or no step met the drift bound)")
+    else:
+        print(f"\n   the same fish in MuJoCo (built-in fluid), {peer['per_step']} steps per 1/60 s (vacuum drift "
+              f"{peer['drift'] * 1e3:.1f} mm <= 2 % of {peer['swim'] * 1e3:.0f} mm): {peer['mujoco']:.1f} "
+              f"fish-s per s; ours {peer['ours']:.1f} fish-s per s = {peer['ours'] / peer['mujoco']:.2f}x "
+              "(goal >= 1.0x)")
+    grid = grid_projection(repeats)
+    print(f"   paper's grid (6 densities x 30 trials + 3 and 5 joints x 30 trials, 250 x 30 x 300): "
+          f"s/gen {grid['gen_s'][2]:.2f} / {grid['gen_s'][3]:.2f} / {grid['gen_s'][5]:.2f} (2/3/5 joints) -> "
+          f"{grid['grid_h_2cores']:.1f} h on 2 cores at perfect scaling (goal < 2 h)")
     ros = through_ros(3 if quick else 5)
     if ros is None:
         print("\n3. through ROS: the run failed; see `fluidfish evolve` for the error")
@@ -160,4 +308,4 @@ def main(quick: bool = False) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main("--quick" in sys.argv))
+    sys.exit(substeps_table() if "--substeps-table" in sys.argv else main("--quick" in sys.argv))

@@ -114,7 +114,7 @@ def cmd_evolve(args) -> int:
 
 def cmd_bench(args) -> int:
     from evolution_node import bench
-    return bench.main(args.quick)
+    return bench.substeps_table() if args.substeps_table else bench.main(args.quick)
 
 
 def add_physics_flags(parser, positive_int, positive_float) -> None:
@@ -151,6 +151,8 @@ def register(sub, positive_int, positive_float) -> None:
 
     be = sub.add_parser("bench", help="benchmarks: ratios measured side by side in one run")
     be.add_argument("--quick", action="store_true", help="fewer repetitions")
+    be.add_argument("--substeps-table", action="store_true",
+                    help="the table the default substeps were chosen from (drift, accuracy, cost)")
     be.set_defaults(func=cmd_bench)
     register_bag_commands(sub, positive_float)
 
@@ -233,6 +235,12 @@ def cmd_replay(args) -> int:
         bag = _read(args.bag)
         if not bag.run:
             raise UserError(f"{args.bag} holds no run metadata to re-simulate with")
+        from fluid_sim_node import PHYSICS_VERSION
+        recorded = bag.run.get("physics_version", 1)
+        if recorded != PHYSICS_VERSION:
+            raise UserError(f"{args.bag} was recorded under physics version {recorded} "
+                            f"(drag model {bag.run.get('sim', {}).get('drag_model', '?')}); this is version "
+                            f"{PHYSICS_VERSION}, so a re-simulation cannot reproduce it")
         result = resimulate(bag)
         print(json.dumps(result))
         if result["episodes"] == 0:

@@ -44,7 +44,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
-from fluid_sim_node.config import SimNodeConfig, param_specs
+from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig, param_specs
 from fluid_sim_node.node import declare_config, read_config, run_node
 
 from .config import EvolutionConfig
@@ -108,7 +108,8 @@ class EvolutionNode(Node):
         self.results = None
         if self.config.out_dir:
             self.results = ResultsWriter(self.config.out_dir, self.config.joints,
-                                         {"node": "evolution", **asdict(self.config)})
+                                         {"node": "evolution", "physics_version": PHYSICS_VERSION,
+                                          **asdict(self.config)})
         self._thread = threading.Thread(target=self._run_guarded, name="evolution", daemon=True)
         self._thread.start()
 
@@ -124,7 +125,7 @@ class EvolutionNode(Node):
 
     def _set_parameters(self, client, node_name: str, values: dict) -> None:
         req = SetParameters.Request(parameters=[_param(k, v) for k, v in values.items()])
-        res = self._wait(client.call_async(req), 10.0, f"{client.srv_name}")
+        res = self._wait(client.call_async(req), 30.0, f"{client.srv_name}")
         for (name, _), r in zip(values.items(), res.results):
             if not r.successful:
                 raise RunFailed(f"{node_name} refused parameter {name}={values[name]!r}: {r.reason}")

@@ -39,7 +39,7 @@ import numpy as np
 import yaml
 
 from controller_node import Network
-from fluid_sim_node import FishWorld, SimConfig
+from fluid_sim_node import PHYSICS_VERSION, FishWorld, SimConfig
 from fluid_sim_node import streams
 
 from .evaluator import run_episode
@@ -141,7 +141,7 @@ class BagRecorder:
         self.window_ns = _ns((steps + 60) * sim.time_step)
         self.run_metadata = dict(run_metadata, storage=storage, record_every=record_every,
                                  record_all=record_all, window_ns=self.window_ns, steps=steps,
-                                 sim=sim.to_dict())
+                                 sim=sim.to_dict(), physics_version=PHYSICS_VERSION)
         self._meta: dict | None = None
         self._worlds: dict[int, FishWorld] = {}   # re-simulation worlds by batch size, reused
 

@@ -6,7 +6,12 @@ from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from typing import Any
 
 __all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "ParamSpec", "param_specs", "PAPER_DENSITIES",
-           "DRAG_MODELS", "WATER_DENSITY"]
+           "DRAG_MODELS", "WATER_DENSITY", "PHYSICS_VERSION"]
+
+#: The physics a trajectory was made with; bags and results record it, and a re-simulation under
+#: another version says so instead of reporting a deviation. 1: paper/faces drag, one engine step
+#: per control step. 2: pressure law (default), substeps, centre of mass on Newton's law.
+PHYSICS_VERSION = 2
 
 #: The paper's six fluids (Table 3), kg/m^3: air ... water.
 PAPER_DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
@@ -73,7 +78,7 @@ class SimConfig:
                               (0.0, 10.0))
     gravity: float = _f(9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0))
     time_step: float = _f(1.0 / 60.0, "control step, s (paper 1/60): control, fitness and records", (1e-5, 0.1))
-    substeps: int = _f(1, "engine steps per control step (fluid forces and servo recomputed each)", (1, 64))
+    substeps: int = _f(4, "engine steps per control step (fluid forces and servo recomputed each)", (1, 64))
     com_correction: bool = _f(True, "keep the whole fish's centre of mass on Newton's law each engine step "
                               "(removes the joint-coordinate integrator's drift)")
     joints: int = _f(2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20))

@@ -9,7 +9,8 @@ torque limit) through MuJoCo's own velocity actuators. Its fluid is either
   independently (a loop over faces and patches, applied explicitly through `mj_applyFT` at a
   small time step, so no linearly implicit integration is shared with the code under test); or
 - ``"mujoco"``: MuJoCo's built-in inertia-box fluid model (`<option density=...>`), used by the
-  benchmark as the peer that costs nothing in Python.
+  benchmark as the peer that costs nothing in Python; or
+- ``"none"``: vacuum, to measure the integrator's drift of the centre of mass.
 
 Gravity and buoyancy cancel for a neutrally buoyant fish; the referee leaves both out, so it
 needs body density = fluid density.
@@ -61,7 +62,7 @@ class MujocoFish:
         ratio = config.time_step / dt
         if abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(f"referee time step {dt} s does not divide the control step {config.time_step} s")
-        if fluid not in ("pressure", "mujoco"):
+        if fluid not in ("pressure", "mujoco", "none"):
             raise ValueError(f"unknown referee fluid {fluid!r}")
         self.mj = mujoco
         self.config, self.fluid, self.substeps = config, fluid, int(round(ratio))

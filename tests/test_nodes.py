@@ -175,7 +175,7 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
     # Everything still alive and answering, with the old parameters.
     assert call(pair.reset, ResetEpisode.Request()).success
     got = call(pair.sim_get, GetParameters.Request(names=["fluid_density", "drag_model", "joints"])).values
-    assert (got[0].double_value, got[1].string_value, got[2].integer_value) == (998.2, "paper", 2)
+    assert (got[0].double_value, got[1].string_value, got[2].integer_value) == (998.2, "pressure", 2)
     assert all(p.poll() is None for p, _ in procs.items)
     assert "refused joint command" in log_of(procs.items[0][0])
 
@@ -192,11 +192,11 @@ def test_bad_start_parameter_exits_with_one_line(procs):
 def test_params_file_and_dash_p_at_start(procs, ros, tmp_path):
     ns = namespace()
     yaml = tmp_path / "params.yaml"
-    yaml.write_text("/**:\n  ros__parameters:\n    fluid_density: 400.0\n    drag_model: faces\n    joints: 3\n")
+    yaml.write_text("/**:\n  ros__parameters:\n    fluid_density: 400.0\n    drag_model: paper\n    joints: 3\n")
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "--params-file", str(yaml), "-p", "batch_size:=7")
     client = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
     got = call(client, GetParameters.Request(names=["fluid_density", "drag_model", "joints", "batch_size"]), 20).values
-    assert (got[0].double_value, got[1].string_value, got[2].integer_value, got[3].integer_value) == (400.0, "faces", 3, 7)
+    assert (got[0].double_value, got[1].string_value, got[2].integer_value, got[3].integer_value) == (400.0, "paper", 3, 7)
 
 
 def test_evolution_publishes_every_generation_in_order_and_matches_in_process(procs, ros, tmp_path):
