@@ -404,11 +404,15 @@ def _couples(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For torques T (B,3), offsets d and forces f with (+f at +d) and (-f at -d) making torque T.
 
     2 d x f = T with d perpendicular to T; |d| = 5 cm (any length works). Zero torque gives zero.
+    Row-wise arithmetic throughout: np.cross and np.linalg.norm cost more than the fluid itself.
     """
-    axis = np.where(np.abs(T[:, :1]) < 0.9 * np.linalg.norm(T, axis=1, keepdims=True),
-                    np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    d = np.cross(T, axis)
-    norm = np.linalg.norm(d, axis=1, keepdims=True)
-    d = np.divide(d, norm, out=np.zeros_like(d), where=norm > 0) * 0.05
-    f = np.cross(T, d) / (2 * 0.05 ** 2)
-    return d, f
+    t2 = (T * T).sum(axis=1)
+    along_x = T[:, 0] * T[:, 0] >= 0.81 * t2            # T within ~26 deg of x: use y instead
+    axis = np.zeros_like(T)
+    axis[:, 0] = ~along_x
+    axis[:, 1] = along_x
+    d = _cross(T, axis)
+    norm = np.sqrt((d * d).sum(axis=1))
+    scale = np.divide(0.05, norm, out=np.zeros_like(norm), where=norm > 0)
+    d *= scale[:, None]
+    return d, _cross(T, d) / (2 * 0.05 ** 2)

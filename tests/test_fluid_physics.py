@@ -78,8 +78,9 @@ def test_pressure_force_by_hand_oblique_and_sliding():
     Fp = drag_force_paper(np.array([[1.0, 0, -2.0]]), R, (0.1, 0.1, 0.01), 998.2, CD)
     assert Fp[0] == pytest.approx([-748.65 * 0.021, 0, 748.65 * 0.021 * 2], rel=1e-12)
     # A plate sliding along its own surface (x) at 1 m/s feels only its 1 cm edge:
-    # 748.65 * 0.001 = 0.74865 N; sliding plus skin friction C_f = 0.01 on both 0.01 m^2 faces and
-X * 0.01 * 998.2 * (0.01 + 0.01 + 0.001 + 0.001) * 1.
+    # 748.65 * 0.001 = 0.74865 N. Skin friction C_f = 0.01 adds 1/2 C_f rho a |u_t| u_t on every
+    # face the flow slides along: both 0.01 m^2 plate faces and both 0.001 m^2 side faces (the
+    # x faces move along their normal): 1/2 * 0.01 * 998.2 * 0.022 * 1^2.
     F, _ = drag_wrench_pressure(np.array([[1.0, 0, 0]]), np.zeros((1, 3)), R, (0.1, 0.1, 0.01), 2, 998.2, CD, cf=0.01)
     assert F[0] == pytest.approx([-0.74865 - 0.5 * 0.01 * 998.2 * 0.022, 0, 0], rel=1e-12)
 

@@ -108,8 +108,7 @@ CASES = [("sine:1:90", 2), ("sine:1:-90", 2), ("sine:2:90", 2), ("sine:1.5:60", 
 
 @pytest.mark.parametrize("spec, joints", CASES)
 def test_distances_agree_with_mujoco(spec, joints):
-    pytest.importorskip("mujoco", reason="MuJoCo is in the test extra; `make test` installs it")
-    from fluid_sim_node.referee import MujocoFish
+    from fluid_sim_node.referee import MujocoFish     # MuJoCo is in the test extra
 
     cfg = SimConfig(joints=joints, max_torque=1.0)
     gait = parse_gait(spec, joints, cfg.time_step)
