@@ -24,7 +24,7 @@ from fluid_sim_node.fluid import quat_to_matrix
 
 from .bagread import RunBag
 
-__all__ = ["analyze", "bag_series"]
+__all__ = ["analyze", "bag_series", "bend_unbend_speeds", "wave_lag"]
 
 
 def bag_series(bag: RunBag) -> dict:
@@ -46,19 +46,25 @@ def bag_series(bag: RunBag) -> dict:
                    theta_deg=np.degrees(e["theta"]), omega=e["omega"], positions=e["positions"],
                    orientations=e["orientations"])
         th, om = e["theta"], e["omega"]
-        bending = th * om > 0            # moving away from straight
-        unbending = th * om < 0
-        out["bend_speed"] = np.array([np.abs(om[bending[:, i], i]).mean() if bending[:, i].any() else np.nan
-                                      for i in range(th.shape[1])])
-        out["unbend_speed"] = np.array([np.abs(om[unbending[:, i], i]).mean() if unbending[:, i].any() else np.nan
-                                        for i in range(th.shape[1])])
+        out["bend_speed"], out["unbend_speed"] = bend_unbend_speeds(th, om)
         out["amplitude_deg"] = np.degrees(th.std(axis=0))
-        out["tail_lag_s"] = _lag(th[:, 0], th[:, -1], float(np.diff(e["t_joints"][:2])[0]))
+        out["tail_lag_s"] = wave_lag(th[:, 0], th[:, -1], float(np.diff(e["t_joints"][:2])[0]))
         out["distance"] = float(out["x"][-1])
     return out
 
 
-def _lag(front: np.ndarray, back: np.ndarray, dt: float) -> float:
+def bend_unbend_speeds(theta: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean |omega| (n,) in rad/s while each joint bends (moves away from straight, theta omega > 0)
+    and while it unbends (theta omega < 0): paper eq. 9 / Fig. 16. NaN where it never does."""
+    bending, unbending = theta * omega > 0, theta * omega < 0
+    n = theta.shape[1]
+    bend = np.array([np.abs(omega[bending[:, i], i]).mean() if bending[:, i].any() else np.nan for i in range(n)])
+    unbend = np.array([np.abs(omega[unbending[:, i], i]).mean() if unbending[:, i].any() else np.nan
+                       for i in range(n)])
+    return bend, unbend
+
+
+def wave_lag(front: np.ndarray, back: np.ndarray, dt: float) -> float:
     """Delay (s) of `back` behind `front` at the cross-correlation peak (+ = wave runs front to back)."""
     a, b = front - front.mean(), back - back.mean()
     if not a.any() or not b.any():

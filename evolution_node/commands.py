@@ -112,6 +112,43 @@ def cmd_evolve(args) -> int:
     return 0
 
 
+def cmd_experiment(args) -> int:
+    """The paper's grid as trials on disk; statistics per claim into OUT/summary.md."""
+    from evolution_node.cli import UserError
+    from evolution_node.experiment import ExperimentError, conditions, gait_baseline, plan, run_experiment
+    from evolution_node.replication import write_summary
+
+    if args.via_ros:
+        raise UserError("--via-ros is not built yet: trials run in-process (the nodes' run equals it; "
+                        "tests/test_nodes.py checks the fitness)")
+    out = Path(args.out) if args.out else Path("runs") / datetime.now(timezone.utc).strftime(
+        f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
+    try:
+        specs = plan(out, args.kind, args.trials, args.generations, args.population, args.seed,
+                     args.algorithm, args.drag_model, args.baselines, args.resume)
+    except ExperimentError as exc:
+        raise UserError(str(exc)) from None
+    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines)
+    total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
+    print(f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of {args.generations} "
+          f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} process(es); "
+          f"results in {out}", flush=True)
+    for c in conds:
+        g = gait_baseline(out, c)
+        print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
+    try:
+        run_experiment(specs, args.jobs, total)
+    except KeyboardInterrupt:
+        write_summary(out)
+        print(f"fluidfish experiment: interrupted; finished generations are saved. Continue with "
+              f"--resume --out {out}", file=sys.stderr)
+        return 130
+    write_summary(out)
+    print(f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under {out}/<condition>/",
+          flush=True)
+    return 0
+
+
 def cmd_bench(args) -> int:
     from evolution_node import bench
     return bench.substeps_table() if args.substeps_table else bench.main(args.quick)
@@ -148,6 +185,25 @@ def register(sub, positive_int, positive_float) -> None:
                     help="record the best individual's episode every k-th generation (default 1)")
     ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest)")
     ev.set_defaults(func=cmd_evolve)
+
+    from evolution_node.experiment import KINDS
+    xp = sub.add_parser("experiment", help="the paper's experiments: trials, statistics per claim")
+    xp.add_argument("kind", choices=KINDS, help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all")
+    xp.add_argument("--trials", type=positive_int, default=30, help="trials per condition (paper 30)")
+    xp.add_argument("--generations", type=positive_int, default=250, help="default 250 (paper)")
+    xp.add_argument("--population", type=positive_int, default=30, help="default 30 (paper)")
+    xp.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                    help="parallel trial processes (default: all cores)")
+    xp.add_argument("--algorithm", choices=["rcga", "cmaes"], default="rcga")
+    from fluid_sim_node import DRAG_MODELS, SimConfig
+    xp.add_argument("--drag-model", choices=DRAG_MODELS, default=SimConfig.drag_model)
+    xp.add_argument("--baselines", action="store_true",
+                    help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints")
+    xp.add_argument("--seed", type=int, default=1)
+    xp.add_argument("--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)")
+    xp.add_argument("--resume", action="store_true", help="continue the experiment in --out")
+    xp.add_argument("--via-ros", action="store_true", help="run trials through the three nodes")
+    xp.set_defaults(func=cmd_experiment)
 
     be = sub.add_parser("bench", help="benchmarks: ratios measured side by side in one run")
     be.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -1,0 +1,355 @@
+"""The paper's experiments as trials on disk: run, resume, and the numbers behind each claim.
+
+Layout of an experiment folder OUT:
+
+    OUT/experiment.json                 what was asked (kind, scale, seed, physics); --resume checks it
+    OUT/<condition>/trial-<k>/state.json     GA state after the last finished generation (atomic)
+    OUT/<condition>/trial-<k>/generations.csv, best_genome.json, bag/   written when the trial ends
+    OUT/<condition>/trial-<k>/result.json    the trial's final numbers: it marks the trial done
+    OUT/<condition>/gaits.json          the best hand-designed sine gait of the condition (sweep)
+
+A condition is (fluid density, joints, algorithm, drag model), named e.g. `rho998.2-j2`,
+`rho998.2-j2-cmaes`, `rho998.2-j2-paper`. Trial k of every condition is seeded from the
+experiment seed and k alone (common random numbers across conditions). A finished trial is
+never run again; an interrupted RCGA trial continues from state.json and ends exactly as an
+uninterrupted one (the RCGA's state, its generator included, is plain JSON). CMA-ES trials
+restart from generation 0 on resume (pycma's state is not plain data; the rerun is identical).
+
+Trials run in-process (the evaluator the nodes' run is checked against), in parallel processes.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fluid_sim_node.config import PAPER_DENSITIES, PHYSICS_VERSION, WATER_DENSITY
+
+__all__ = ["Condition", "conditions", "trial_seed", "TrialSpec", "run_trial", "ExperimentError",
+           "plan", "KINDS"]
+
+KINDS = ("density", "topology", "all")
+
+
+class ExperimentError(RuntimeError):
+    """An experiment folder or request that cannot be used; the message says why."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One cell of the grid."""
+
+    fluid_density: float
+    joints: int
+    algorithm: str = "rcga"
+    drag_model: str = "pressure"
+
+    @property
+    def name(self) -> str:
+        extra = "" if self.algorithm == "rcga" else f"-{self.algorithm}"
+        extra += "" if self.drag_model == "pressure" else f"-{self.drag_model}"
+        return f"rho{self.fluid_density:g}-j{self.joints}{extra}"
+
+
+def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
+               baselines: bool = False) -> list[Condition]:
+    """The grid of `kind`: density (Table 3, 2 joints), topology (2, 3, 5 joints in water) or
+    all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the grid runs
+    CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints."""
+    if kind not in KINDS:
+        raise ExperimentError(f"experiment must be one of {', '.join(KINDS)}, got {kind!r}")
+    water = WATER_DENSITY
+    out = []
+    if kind in ("density", "all"):
+        out += [Condition(rho, 2, algorithm, drag_model) for rho in PAPER_DENSITIES]
+    if kind in ("topology", "all"):
+        out += [Condition(water, n, algorithm, drag_model) for n in (2, 3, 5)]
+    if baselines:
+        other = "cmaes" if algorithm == "rcga" else "rcga"
+        out += [Condition(water, 2, other, drag_model),
+                Condition(water, 2, algorithm, "paper" if drag_model != "paper" else "pressure")]
+    seen, unique = set(), []
+    for c in out:
+        if c not in seen:
+            seen.add(c)
+            unique.append(c)
+    return unique
+
+
+def trial_seed(experiment_seed: int, index: int) -> int:
+    """The seed of trial `index`: from the experiment seed and the index only."""
+    return int(np.random.SeedSequence([int(experiment_seed), int(index)]).generate_state(1)[0] % (2 ** 31 - 1))
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Everything a worker process needs to run (or continue) one trial."""
+
+    folder: str
+    condition: Condition
+    index: int
+    seed: int
+    generations: int
+    population: int
+    steps: int = 300
+
+
+def _atomic_json(path: Path, data) -> None:
+    tmp = path.with_name("." + path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def run_trial(spec: TrialSpec, progress=None) -> dict:
+    """Run trial `spec` to its end (or continue it); return its result (also in result.json).
+
+    progress(spec, generation) is called after every finished generation.
+    """
+    from controller_node import GenomeLayout
+    from controller_node.genome import save_genome_file
+
+    from .config import EvolutionConfig
+    from .evaluator import Evaluator
+    from .optim import RCGA, make_optimizer
+
+    folder = Path(spec.folder)
+    done = folder / "result.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    folder.mkdir(parents=True, exist_ok=True)
+    c = spec.condition
+    config = EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
+                             seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
+                             drag_model=c.drag_model)
+    layout = GenomeLayout(c.joints)
+    state_path = folder / "state.json"
+    records: list[dict] = []
+    opt = None
+    if state_path.exists() and c.algorithm == "rcga":
+        saved = json.loads(state_path.read_text())
+        opt = RCGA.from_state(saved["optimizer"])
+        records = saved["records"]
+    if opt is None:
+        opt = make_optimizer(c.algorithm, layout, config.ga_config(), spec.seed)
+        records = []
+    with Evaluator(config.sim_config(), steps=spec.steps) as ev:
+        for gen in range(len(records), spec.generations):
+            genomes = opt.ask()
+            out = ev.evaluate(genomes)
+            opt.tell(out.fitness)
+            f = np.where(np.isnan(out.fitness), -np.inf, out.fitness)
+            i = int(np.argmax(f))
+            records.append({"generation": gen, "evaluations": opt.evaluations,
+                            "best_fitness": float(out.fitness[i]), "mean_fitness": float(np.nanmean(out.fitness)),
+                            "worst_fitness": float(np.nanmin(out.fitness)), "best_distance": float(out.distance[i]),
+                            "best_fitness_so_far": float(opt.best_fitness), "best_genome": genomes[i].tolist()})
+            if c.algorithm == "rcga":
+                _atomic_json(state_path, {"optimizer": opt.state(), "records": records})
+            if progress is not None:
+                progress(spec, gen)
+    best = np.asarray(opt.best_genome, dtype=float)
+    sim = config.sim_config(batch_size=1)
+    result = {"condition": asdict(c), "name": c.name, "trial": spec.index, "seed": spec.seed,
+              "generations": spec.generations, "population": spec.population,
+              "best_fitness": float(opt.best_fitness), **episode_measures(sim, best, spec.steps),
+              "best_so_far": [r["best_fitness_so_far"] for r in records],
+              "evaluations": [r["evaluations"] for r in records], "physics_version": PHYSICS_VERSION}
+    with open(folder / "generations.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        cols = ["generation", "evaluations", "best_fitness", "mean_fitness", "worst_fitness", "best_distance",
+                "best_fitness_so_far"]
+        w.writerow(cols)
+        for r in records:
+            w.writerow([repr(r[k]) if isinstance(r[k], float) else r[k] for k in cols])
+    save_genome_file(folder / "best_genome.json", c.joints, best, fitness=float(opt.best_fitness),
+                     generation=spec.generations - 1)
+    write_trial_bag(folder / "bag", sim, spec, records, best)
+    _atomic_json(done, result)
+    return result
+
+
+def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
+    """The final best fish's numbers behind claims 1-3: distance, the wave's front-to-back lag,
+    the tail/front amplitude ratio, unbend/bend speed per joint, its frequency."""
+    from controller_node import Network
+    from fluid_sim_node import FishWorld
+
+    from .analysis import bend_unbend_speeds, wave_lag
+    from .evaluator import run_episode
+    from .rhythm import joint_rhythm
+
+    with FishWorld(sim) as w:
+        out = run_episode(w, Network(sim.joints, genome[None], sim.target_limit_deg), steps, record=True)
+    th, om = out.trajectory.theta[:, 0], out.trajectory.omega[:, 0]
+    freq, amp = joint_rhythm(th, sim.time_step)
+    bend, unbend = bend_unbend_speeds(th, om)
+    return {"distance": float(out.distance[0]), "fitness": float(out.fitness[0]),
+            "lag_s": wave_lag(th[:, 0], th[:, -1], sim.time_step),
+            "amplitude_deg": amp.tolist(), "frequency_hz": freq.tolist(),
+            "amplitude_ratio": float(amp[-1] / amp[0]) if amp[0] > 0 else math.nan,
+            "bend_speed": bend.tolist(), "unbend_speed": unbend.tolist(),
+            "unbend_over_bend": (unbend / bend).tolist()}
+
+
+def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best: np.ndarray) -> None:
+    """A one-file rosbag2 bag: every generation's statistics and best-so-far genome, and the final
+    best episode's streams (in the last generation's window), written aside and moved in."""
+    import yaml
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from fluid_sim_node import FishWorld, streams
+
+    from .recording import TOPIC_TYPES, _ns, episode_messages
+
+    window = _ns((spec.steps + 60) * sim.time_step)
+    msgs = []
+    for r in records:
+        t_end = r["generation"] * window + window - 1_000_000
+        genome = streams.make("msgs_spec/msg/Genome", joints=sim.joints, values=np.asarray(r["best_genome"], float))
+        stats = streams.make("msgs_spec/msg/GenerationStats", header=streams._header(t_end, "world"),
+                             generation=r["generation"], evaluations=r["evaluations"],
+                             best_fitness=r["best_fitness"], mean_fitness=r["mean_fitness"],
+                             worst_fitness=r["worst_fitness"], best_distance=r["best_distance"],
+                             best_fitness_so_far=r["best_fitness_so_far"], best_genome=genome)
+        msgs.append(("/generation_stats", TOPIC_TYPES["/generation_stats"], t_end, streams.serialize(stats)))
+    last = spec.generations - 1
+    with FishWorld(sim) as world:
+        ep, _, _ = episode_messages(world, best[None], spec.steps, last * window, "/best/")
+    msgs += ep
+    aside = path.with_name(".bag-writing")     # a killed trial leaves at most this, ignored
+    if aside.exists():
+        shutil.rmtree(aside)
+    if path.exists():          # a trial killed after its bag but before result.json: write again
+        shutil.rmtree(path)
+    aside.mkdir()
+    tmp = aside / path.name    # rosbags names the storage file after its folder
+    store = streams.typestore()
+    run = {"seed": spec.seed, "sim": sim.to_dict(), "window_ns": window, "steps": spec.steps,
+           "record_all": False, "physics_version": PHYSICS_VERSION,
+           "experiment": {"condition": spec.condition.name, "trial": spec.index}}
+    with Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {}
+        for topic, typename, t_ns, data in sorted(msgs, key=lambda m: m[2]):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, typename, typestore=store)
+            w.write(conns[topic], t_ns, data)
+    meta_path = tmp / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    meta["rosbag2_bagfile_information"]["custom_data"] = {"fluidfish.run": json.dumps(run, sort_keys=True)}
+    meta["rosbag2_bagfile_information"]["ros_distro"] = "jazzy"
+    meta_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    os.replace(tmp, path)
+    aside.rmdir()
+
+
+def plan(out: Path, kind: str, trials: int, generations: int, population: int, seed: int,
+         algorithm: str, drag_model: str, baselines: bool, resume: bool) -> list[TrialSpec]:
+    """Check or create OUT/experiment.json; the trials still to run (finished ones left out)."""
+    request = {"kind": kind, "trials": trials, "generations": generations, "population": population,
+               "seed": seed, "algorithm": algorithm, "drag_model": drag_model, "baselines": baselines,
+               "physics_version": PHYSICS_VERSION}
+    meta = out / "experiment.json"
+    if meta.exists():
+        if not resume:
+            raise ExperimentError(f"{out} already holds an experiment; add --resume to continue it, "
+                                  "or choose another --out (results are never overwritten)")
+        saved = json.loads(meta.read_text())
+        fixed = ("kind", "generations", "population", "seed", "algorithm", "drag_model", "baselines",
+                 "physics_version")
+        differ = [f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]]
+        if differ:
+            raise ExperimentError(f"--resume of {out} with other settings ({'; '.join(differ)}); only "
+                                  "--trials may grow")
+        if trials < saved["trials"]:
+            request["trials"] = saved["trials"]
+    elif out.exists() and any(out.iterdir()):
+        raise ExperimentError(f"{out} exists and is not an experiment folder; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic_json(meta, request)
+    specs = []
+    for c in conditions(kind, algorithm, drag_model, baselines):
+        for k in range(request["trials"]):
+            folder = out / c.name / f"trial-{k:02d}"
+            if (folder / "result.json").exists():
+                continue
+            specs.append(TrialSpec(str(folder), c, k, trial_seed(seed, k), generations, population))
+    return specs
+
+
+def _worker(spec: TrialSpec, queue) -> dict:
+    """Process-pool entry: run one trial, reporting each finished generation on `queue`."""
+    return run_trial(spec, progress=lambda _spec, _gen: queue.put(1))
+
+
+def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=None) -> list[dict]:
+    """Run `specs` on `jobs` processes with progress bars (trials done/total, generations/s, time
+    left); return their results. Ctrl-C stops every worker; finished generations stay on disk."""
+    import multiprocessing as mp
+    import queue as queue_mod
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from tqdm import tqdm
+
+    ctx = mp.get_context("spawn")     # each worker builds its own engine; nothing inherited
+    gens_left = 0
+    for s in specs:
+        state = Path(s.folder) / "state.json"
+        done_gens = len(json.loads(state.read_text())["records"]) if state.exists() and s.condition.algorithm == "rcga" else 0
+        gens_left += s.generations - done_gens
+    results = []
+    with ctx.Manager() as manager:
+        q = manager.Queue()
+        with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx) as pool, \
+                tqdm(total=total_trials, initial=total_trials - len(specs), desc="trials", unit="trial",
+                     file=out, position=0) as tbar, \
+                tqdm(total=gens_left, desc="generations", unit="gen", file=out, position=1) as gbar:
+            pending = {pool.submit(_worker, s, q) for s in specs}
+            try:
+                while pending:
+                    done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                    n = 0
+                    while True:
+                        try:
+                            n += q.get_nowait()
+                        except queue_mod.Empty:
+                            break
+                    if n:
+                        gbar.update(n)
+                    for f in done:
+                        results.append(f.result())
+                        tbar.update(1)
+            except BaseException:
+                for f in pending:
+                    f.cancel()
+                raise
+    return results
+
+
+def gait_baseline(out: Path, condition: Condition, steps: int = 300) -> dict:
+    """The best sine gait of the sweep (bench.SWEEP) for `condition`, saved as gaits.json once."""
+    from fluid_sim_node import SimConfig
+
+    from .bench import SWEEP, best_sine_gaits
+
+    path = Path(out) / condition.name / "gaits.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    sim = SimConfig(fluid_density=condition.fluid_density, joints=condition.joints,
+                    drag_model=condition.drag_model)
+    d = best_sine_gaits(sim, steps)
+    k = int(np.argmax(d))
+    f, p = SWEEP[k]
+    result = {"gait": f"sine:{f:g}:{p:g}", "distance": float(d[k]),
+              "sweep": [{"gait": f"sine:{a:g}:{b:g}", "distance": float(x)} for (a, b), x in zip(SWEEP, d)]}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_json(path, result)
+    return result

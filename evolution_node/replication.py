@@ -1,0 +1,175 @@
+"""Statistics of an experiment folder, claim by claim (DESIGN.md section 8), with scipy.
+
+Reads every finished trial's result.json (and each condition's gaits.json, the sine-gait
+baseline) and returns plain numbers; `write_summary` also writes them as summary.json and
+summary.md. Nothing here runs physics.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["load_results", "describe", "summarize", "write_summary", "holm"]
+
+
+def load_results(out: Path) -> dict[str, list[dict]]:
+    """{condition name: [trial results, by trial index]} of the finished trials in `out`."""
+    by: dict[str, list[dict]] = {}
+    for path in sorted(Path(out).glob("*/trial-*/result.json")):
+        r = json.loads(path.read_text())
+        by.setdefault(r["name"], []).append(r)
+    for rs in by.values():
+        rs.sort(key=lambda r: r["trial"])
+    return by
+
+
+def describe(values) -> dict:
+    """n, median, quartiles, mean and sample SD of `values` (NaNs left out)."""
+    x = np.asarray([v for v in values if v is not None and not math.isnan(v)], dtype=float)
+    if x.size == 0:
+        return {"n": 0}
+    q1, med, q3 = np.percentile(x, [25, 50, 75])
+    return {"n": int(x.size), "median": float(med), "q1": float(q1), "q3": float(q3),
+            "mean": float(x.mean()), "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0}
+
+
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm-Bonferroni adjusted p-values, in the input order."""
+    m = len(pvalues)
+    order = sorted(range(m), key=lambda i: pvalues[i])
+    adjusted, running = [0.0] * m, 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * pvalues[i]))
+        adjusted[i] = running
+    return adjusted
+
+
+def _cond(results: dict, rho: float, joints: int, suffix: str = "") -> list[dict]:
+    return results.get(f"rho{rho:g}-j{joints}{suffix}", [])
+
+
+def summarize(out: Path) -> dict:
+    """Every number REPLICATION.md reports, from the trials finished so far."""
+    from scipy import stats
+
+    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
+
+    results = load_results(out)
+    summary: dict = {"conditions": {}, "claims": {}}
+    for name, rs in results.items():
+        entry = {"trials": len(rs), "distance": describe([r["distance"] for r in rs]),
+                 "fitness": describe([r["best_fitness"] for r in rs]),
+                 "lag_s": describe([r["lag_s"] for r in rs]),
+                 "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
+                 "unbend_over_bend": [describe([r["unbend_over_bend"][j] for r in rs])
+                                      for j in range(len(rs[0]["unbend_over_bend"]))]}
+        gaits = Path(out) / name / "gaits.json"
+        if gaits.exists():
+            entry["best_sine_gait"] = json.loads(gaits.read_text())
+        summary["conditions"][name] = entry
+
+    # Claim 1: the lower the density, the farther (Spearman over every trial of Table 3).
+    rho, dist = [], []
+    for d in PAPER_DENSITIES:
+        for r in _cond(results, d, 2):
+            rho.append(d)
+            dist.append(r["distance"])
+    if len(set(rho)) >= 2:
+        res = stats.spearmanr(rho, dist)
+        summary["claims"]["1"] = {"spearman_rho": float(res.statistic), "p": float(res.pvalue), "n": len(rho)}
+
+    # Claims 2-3: front-to-back lag > 0, tail amplitude > front, unbend faster than bend.
+    water2 = _cond(results, WATER_DENSITY, 2)
+    pooled = [r for d in PAPER_DENSITIES for r in _cond(results, d, 2)]
+    if pooled:
+        summary["claims"]["2"] = {
+            "lag_s": describe([r["lag_s"] for r in pooled]),
+            "share_front_to_back": float(np.mean([r["lag_s"] > 0 for r in pooled])),
+            "amplitude_ratio": describe([r["amplitude_ratio"] for r in pooled]),
+            "share_tail_larger": float(np.mean([r["amplitude_ratio"] > 1 for r in pooled]))}
+        n = len(pooled[0]["unbend_over_bend"])
+        summary["claims"]["3"] = {
+            "unbend_over_bend": [describe([r["unbend_over_bend"][j] for r in pooled]) for j in range(n)],
+            "share_unbend_faster": [float(np.mean([r["unbend_over_bend"][j] > 1 for r in pooled]))
+                                    for j in range(n)]}
+
+    # Claim 4: best-so-far rises: median curve and IQR band per condition; first vs last.
+    curves = {}
+    for name, rs in results.items():
+        c = np.array([r["best_so_far"] for r in rs])
+        q1, med, q3 = np.percentile(c, [25, 50, 75], axis=0)
+        curves[name] = {"median": med.tolist(), "q1": q1.tolist(), "q3": q3.tolist(),
+                        "evaluations": rs[0]["evaluations"],
+                        "share_rising": float(np.mean(c[:, -1] > c[:, 0]))}
+    summary["curves"] = curves
+    if curves:
+        summary["claims"]["4"] = {name: {"first": v["median"][0], "last": v["median"][-1],
+                                         "share_rising": v["share_rising"]} for name, v in curves.items()}
+
+    # Claim 5: in water, 3 joints farther than 2, 5 less far than 2 (Mann-Whitney, Holm).
+    topo = {n: [r["distance"] for r in _cond(results, WATER_DENSITY, n)] for n in (2, 3, 5)}
+    pairs = [(a, b) for a, b in ((3, 2), (2, 5), (3, 5)) if len(topo[a]) >= 2 and len(topo[b]) >= 2]
+    if pairs:
+        tests = []
+        for a, b in pairs:
+            res = stats.mannwhitneyu(topo[a], topo[b], alternative="two-sided")
+            effect = 2 * res.statistic / (len(topo[a]) * len(topo[b])) - 1     # rank-biserial, + = a farther
+            tests.append({"a": a, "b": b, "U": float(res.statistic), "p": float(res.pvalue),
+                          "rank_biserial": float(effect),
+                          "median_a": float(np.median(topo[a])), "median_b": float(np.median(topo[b]))})
+        for t, p in zip(tests, holm([t["p"] for t in tests])):
+            t["p_holm"] = p
+        summary["claims"]["5"] = tests
+    summary["water_2_joint_trials"] = len(water2)
+    return summary
+
+
+def _fmt(d: dict, scale: float = 1.0, unit: str = "") -> str:
+    if not d or d.get("n", 0) == 0:
+        return "–"
+    return (f"{d['median'] * scale:.3g}{unit} [{d['q1'] * scale:.3g}, {d['q3'] * scale:.3g}], "
+            f"mean {d['mean'] * scale:.3g} ± {d['sd'] * scale:.3g} (n={d['n']})")
+
+
+def write_summary(out: Path) -> dict:
+    """summarize(out) into OUT/summary.json and OUT/summary.md; returns it."""
+    s = summarize(out)
+    Path(out, "summary.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
+    lines = ["# Experiment summary", "",
+             "Per condition: median [quartiles], mean ± SD over the finished trials.", "",
+             "| condition | trials | best distance [m] | best fitness | lag front→tail [s] | tail/front amplitude |"
+             " unbend/bend speed per joint | best sine gait [m] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, c in sorted(s["conditions"].items()):
+        gait = c.get("best_sine_gait")
+        gait_cell = f"{gait['distance']:.3f} ({gait['gait']})" if gait else "–"
+        unbend = "; ".join(_fmt(u) for u in c["unbend_over_bend"])
+        lines.append(f"| {name} | {c['trials']} | {_fmt(c['distance'])} | {_fmt(c['fitness'])} | {_fmt(c['lag_s'])} | "
+                     f"{_fmt(c['amplitude_ratio'])} | {unbend} | {gait_cell} |")
+    cl = s["claims"]
+    lines += ["", "## Claims", ""]
+    if "1" in cl:
+        lines.append(f"1. Spearman ρ(density, distance) = {cl['1']['spearman_rho']:.3f}, p = {cl['1']['p']:.3g} "
+                     f"(n = {cl['1']['n']}); the paper: negative.")
+    if "2" in cl:
+        lines.append(f"2. lag front→tail {_fmt(cl['2']['lag_s'])} s, front-to-back in "
+                     f"{cl['2']['share_front_to_back']:.0%} of trials; tail/front amplitude "
+                     f"{_fmt(cl['2']['amplitude_ratio'])}, tail larger in {cl['2']['share_tail_larger']:.0%}.")
+    if "3" in cl:
+        lines.append("3. ω_unbend/ω_bend per joint: " + "; ".join(
+            f"joint {j + 1}: {_fmt(d)}, > 1 in {sh:.0%}"
+            for j, (d, sh) in enumerate(zip(cl["3"]["unbend_over_bend"], cl["3"]["share_unbend_faster"]))) + ".")
+    if "4" in cl:
+        lines.append("4. median best-so-far fitness, first → last generation: " + "; ".join(
+            f"{k}: {v['first']:.3g} → {v['last']:.3g} (rises in {v['share_rising']:.0%})"
+            for k, v in sorted(cl["4"].items())) + ".")
+    if "5" in cl:
+        lines.append("5. water, Mann–Whitney (two-sided, Holm-corrected): " + "; ".join(
+            f"{t['a']} vs {t['b']} joints: medians {t['median_a']:.3f} / {t['median_b']:.3f} m, U = {t['U']:.0f}, "
+            f"p = {t['p']:.3g} (Holm {t['p_holm']:.3g}), rank-biserial {t['rank_biserial']:+.2f}"
+            for t in cl["5"]) + ".")
+    Path(out, "summary.md").write_text("\n".join(lines) + "\n")
+    return s
