@@ -125,10 +125,10 @@ def cmd_experiment(args) -> int:
         f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
     try:
         specs = plan(out, args.kind, args.trials, args.generations, args.population, args.seed,
-                     args.algorithm, args.drag_model, args.baselines, args.resume)
+                     args.algorithm, args.drag_model, args.baselines, args.resume, args.densities)
     except ExperimentError as exc:
         raise UserError(str(exc)) from None
-    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines)
+    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities)
     total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
     print(f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of {args.generations} "
           f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} process(es); "
@@ -152,6 +152,19 @@ def cmd_experiment(args) -> int:
 def cmd_bench(args) -> int:
     from evolution_node import bench
     return bench.substeps_table() if args.substeps_table else bench.main(args.quick)
+
+
+def _densities(text: str) -> list[float]:
+    import argparse
+    import math
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not values or any(not math.isfinite(v) or v <= 0 for v in values) or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"densities must be distinct positive numbers, got {text!r}")
+    return values
 
 
 def add_physics_flags(parser, positive_int, positive_float) -> None:
@@ -199,6 +212,8 @@ def register(sub, positive_int, positive_float) -> None:
     xp.add_argument("--drag-model", choices=DRAG_MODELS, default=SimConfig.drag_model)
     xp.add_argument("--baselines", action="store_true",
                     help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints")
+    xp.add_argument("--densities", type=_densities, default=None,
+                    help="comma-separated fluid densities, kg/m^3, for the density grid (default Table 3's six)")
     xp.add_argument("--seed", type=int, default=1)
     xp.add_argument("--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)")
     xp.add_argument("--resume", action="store_true", help="continue the experiment in --out")

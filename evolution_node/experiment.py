@@ -58,16 +58,16 @@ class Condition:
 
 
 def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
-               baselines: bool = False) -> list[Condition]:
-    """The grid of `kind`: density (Table 3, 2 joints), topology (2, 3, 5 joints in water) or
-    all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the grid runs
-    CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints."""
+               baselines: bool = False, densities=None) -> list[Condition]:
+    """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
+    in water) or all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the
+    grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints."""
     if kind not in KINDS:
         raise ExperimentError(f"experiment must be one of {', '.join(KINDS)}, got {kind!r}")
     water = WATER_DENSITY
     out = []
     if kind in ("density", "all"):
-        out += [Condition(rho, 2, algorithm, drag_model) for rho in PAPER_DENSITIES]
+        out += [Condition(float(rho), 2, algorithm, drag_model) for rho in (densities or PAPER_DENSITIES)]
     if kind in ("topology", "all"):
         out += [Condition(water, n, algorithm, drag_model) for n in (2, 3, 5)]
     if baselines:
@@ -252,11 +252,11 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
 
 
 def plan(out: Path, kind: str, trials: int, generations: int, population: int, seed: int,
-         algorithm: str, drag_model: str, baselines: bool, resume: bool) -> list[TrialSpec]:
+         algorithm: str, drag_model: str, baselines: bool, resume: bool, densities=None) -> list[TrialSpec]:
     """Check or create OUT/experiment.json; the trials still to run (finished ones left out)."""
     request = {"kind": kind, "trials": trials, "generations": generations, "population": population,
                "seed": seed, "algorithm": algorithm, "drag_model": drag_model, "baselines": baselines,
-               "physics_version": PHYSICS_VERSION}
+               "densities": list(densities) if densities else None, "physics_version": PHYSICS_VERSION}
     meta = out / "experiment.json"
     if meta.exists():
         if not resume:
@@ -264,7 +264,7 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
                                   "or choose another --out (results are never overwritten)")
         saved = json.loads(meta.read_text())
         fixed = ("kind", "generations", "population", "seed", "algorithm", "drag_model", "baselines",
-                 "physics_version")
+                 "densities", "physics_version")
         differ = [f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]]
         if differ:
             raise ExperimentError(f"--resume of {out} with other settings ({'; '.join(differ)}); only "
@@ -276,7 +276,7 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
     out.mkdir(parents=True, exist_ok=True)
     _atomic_json(meta, request)
     specs = []
-    for c in conditions(kind, algorithm, drag_model, baselines):
+    for c in conditions(kind, algorithm, drag_model, baselines, densities):
         for k in range(request["trials"]):
             folder = out / c.name / f"trial-{k:02d}"
             if (folder / "result.json").exists():

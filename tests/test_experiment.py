@@ -1,0 +1,120 @@
+"""`fluidfish experiment` end to end: trials, SIGKILL and --resume, statistics checked by hand."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from evolution_node.experiment import ExperimentError, conditions, plan, trial_seed
+
+FLUIDFISH = Path(sys.prefix) / "bin" / "fluidfish"
+SMALL = ["experiment", "density", "--densities", "1.2,998.2", "--trials", "2", "--generations", "3",
+         "--population", "6", "--jobs", "2"]
+
+
+def run(out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([str(FLUIDFISH), *SMALL, "--out", str(out), *extra], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("xp") / "a"
+    p = run(out)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def trial_files(out: Path) -> dict:
+    return {str(f.relative_to(out)): f.read_text() for f in sorted(out.glob("*/trial-*/generations.csv"))}
+
+
+def test_sigkill_then_resume_gives_identical_results(uninterrupted, tmp_path):
+    out = tmp_path / "b"
+    p = subprocess.Popen([str(FLUIDFISH), *SMALL, "--out", str(out)], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        # Kill the whole run (workers too) once a trial is half-way: its state saved, not finished.
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            mid = [s for s in out.glob("*/trial-*/state.json")
+                   if not (s.parent / "result.json").exists()
+                   and 0 < len(json.loads(s.read_text() or "{}").get("records", [])) < 3]
+            if mid:
+                break
+            time.sleep(0.01)
+        else:
+            pytest.fail("no trial was caught half-way")
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait(30)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert not (out / "summary.json").exists()
+    again = run(out, "--resume")
+    assert again.returncode == 0, again.stderr
+    assert trial_files(out) == trial_files(uninterrupted) and len(trial_files(out)) == 4
+    assert json.loads((out / "summary.json").read_text()) == json.loads((uninterrupted / "summary.json").read_text())
+    for name in ("rho1.2-j2", "rho998.2-j2"):
+        for k in range(2):
+            a = json.loads((out / name / f"trial-{k:02d}" / "result.json").read_text())
+            b = json.loads((uninterrupted / name / f"trial-{k:02d}" / "result.json").read_text())
+            assert a == b
+
+
+def test_statistics_match_a_hand_computation(uninterrupted):
+    s = json.loads((uninterrupted / "summary.json").read_text())
+    d = {name: [json.loads((uninterrupted / name / f"trial-{k:02d}" / "result.json").read_text())["distance"]
+                for k in range(2)] for name in ("rho1.2-j2", "rho998.2-j2")}
+    for name, (a, b) in d.items():
+        lo, hi = min(a, b), max(a, b)
+        got = s["conditions"][name]["distance"]
+        # Two values: median = their mean, quartiles at 1/4 and 3/4 of the way (linear), SD = |a-b|/sqrt 2.
+        assert got["median"] == pytest.approx((a + b) / 2, rel=1e-12)
+        assert got["q1"] == pytest.approx(lo + 0.25 * (hi - lo), rel=1e-12)
+        assert got["q3"] == pytest.approx(lo + 0.75 * (hi - lo), rel=1e-12)
+        assert got["sd"] == pytest.approx(abs(a - b) / np.sqrt(2), rel=1e-12)
+    # Spearman over the 4 trials: density ranks (1.5, 1.5, 3.5, 3.5), distance ranks by sorting;
+    # rho = Pearson correlation of the ranks.
+    x = [1.2, 1.2, 998.2, 998.2]
+    y = d["rho1.2-j2"] + d["rho998.2-j2"]
+    rx = np.array([1.5, 1.5, 3.5, 3.5])
+    ry = np.empty(4)
+    ry[np.argsort(y)] = np.arange(1, 5)
+    rho = np.corrcoef(rx, ry)[0, 1]
+    assert s["claims"]["1"]["spearman_rho"] == pytest.approx(rho, abs=1e-12)
+    assert s["claims"]["1"]["n"] == 4 and x
+
+
+def test_trial_bag_reads_back_with_rosbags(uninterrupted):
+    from rosbags.highlevel import AnyReader
+
+    bag = uninterrupted / "rho998.2-j2" / "trial-00" / "bag"
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        stats = [reader.deserialize(raw, c.msgtype) for c, _, raw in
+                 reader.messages(connections=[c for c in reader.connections if c.topic == "/generation_stats"])]
+    assert counts["/generation_stats"] == 3 and counts["/best/joint_states"] == 300
+    assert [m.generation for m in stats] == [0, 1, 2]
+    result = json.loads((bag.parent / "result.json").read_text())
+    assert stats[-1].best_fitness_so_far == result["best_fitness"]
+
+
+def test_seeds_depend_on_experiment_seed_and_index_only():
+    assert trial_seed(1, 0) == trial_seed(1, 0) != trial_seed(1, 1) != trial_seed(2, 1)
+    names = [c.name for c in conditions("all", baselines=True)]
+    assert len(names) == len(set(names)) == 10 and names.count("rho998.2-j2") == 1
+
+
+def test_resume_with_other_settings_is_refused(uninterrupted):
+    with pytest.raises(ExperimentError, match="generations 3 -> 4"):
+        plan(uninterrupted, "density", 2, 4, 6, 1, "rcga", "pressure", False, True, [1.2, 998.2])
+    p = run(uninterrupted)     # no --resume: the folder is never overwritten
+    assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
