@@ -242,10 +242,22 @@ def _read(path, raw=False):
 
 
 def cmd_analyze(args) -> int:
-    """Bags -> figures, tables, GIFs."""
+    """Bags -> figures, tables, GIFs; or an experiment folder -> the replication figures."""
     from evolution_node.analysis import analyze
     from evolution_node.cli import UserError
 
+    if len(args.bags) == 1 and (Path(args.bags[0]) / "experiment.json").is_file():
+        from evolution_node.replication import write_summary
+        from evolution_node.replication_figures import experiment_figures
+
+        try:
+            made = experiment_figures(Path(args.bags[0]), Path(args.out))
+        except OSError as exc:
+            raise UserError(f"cannot write into --out {args.out}: {exc.strerror}") from None
+        write_summary(Path(args.bags[0]))
+        print(f"fluidfish analyze: {len(made)} experiment figures (and their CSVs) in {args.out}; "
+              f"statistics in {Path(args.bags[0]) / 'summary.md'}")
+        return 0
     bags = [_read(p) for p in args.bags]
     empty = [str(b.path) for b in bags if not b.messages.get("/generation_stats")]
     if empty:
@@ -336,7 +348,7 @@ def cmd_replay(args) -> int:
 
 def register_bag_commands(sub, positive_float) -> None:
     an = sub.add_parser("analyze", help="bags -> the paper's figures, tables and a GIF (no ROS needed)")
-    an.add_argument("bags", nargs="+", help="bag folders (one per condition)")
+    an.add_argument("bags", nargs="+", help="bag folders (one per condition), or one experiment folder")
     an.add_argument("--out", required=True, help="folder for the figures and tables")
     an.add_argument("--no-gif", action="store_true", help="skip the animations")
     an.set_defaults(func=cmd_analyze)

@@ -118,3 +118,20 @@ def test_resume_with_other_settings_is_refused(uninterrupted):
         plan(uninterrupted, "density", 2, 4, 6, 1, "rcga", "pressure", False, True, [1.2, 998.2])
     p = run(uninterrupted)     # no --resume: the folder is never overwritten
     assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_analyze_draws_the_experiment_from_its_bags(uninterrupted, tmp_path):
+    import csv
+
+    p = subprocess.run([str(FLUIDFISH), "analyze", str(uninterrupted), "--out", str(tmp_path / "fig")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    rows = list(csv.DictReader(open(tmp_path / "fig" / "fig09_position.csv")))
+    for name in ("rho1.2-j2", "rho998.2-j2"):
+        final = [float(r["x_median_trial_m"]) for r in rows if r["condition"] == name][-1]
+        dists = sorted(json.loads((uninterrupted / name / f"trial-{k:02d}" / "result.json").read_text())["distance"]
+                       for k in range(2))
+        # The bag's recorded episode ends where the in-process re-run of the best genome ended.
+        assert final == pytest.approx(dists[0], abs=1e-12)
+    for fig in ("fig09_position", "fig10_15_joint_angles", "fig16_bend_unbend", "fig18_20_fitness"):
+        assert (tmp_path / "fig" / f"{fig}.png").stat().st_size > 10_000

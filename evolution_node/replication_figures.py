@@ -1,0 +1,224 @@
+"""Figures like the paper's, drawn from an experiment folder's trial bags (no ROS, no physics).
+
+`experiment_figures(OUT, FIGDIR)` reads every finished trial's bag (the final best episode and
+every generation's statistics) and draws, per condition, the median trial and the spread over
+trials:
+
+=========================  =======================================================================
+fig09_position.png         x(t) of the final best fish, every density of Table 3: the median trial
+                           (by distance) as a line, the interquartile band of x(t) over the trials
+fig10_15_joint_angles.png  joint angles of each density's median trial
+fig16_bend_unbend.png      mean |omega| while bending and while unbending, per joint and density:
+                           median over trials, interquartile bars
+fig18_20_fitness.png       best-so-far fitness against generations, air and water: median, IQR band
+fig23_25_topology.png      water: distance by joint count (every trial), and the median trials' x(t)
+fig_baselines.png          RCGA against CMA-ES (best-so-far against evaluations) and the paper's
+                           literal drag law, against the best sine gait of each condition
+=========================  =======================================================================
+Each figure has a CSV of the numbers drawn.
+"""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .bagread import read_bag
+
+__all__ = ["experiment_figures"]
+
+
+def _trials(out: Path) -> dict[str, list[dict]]:
+    """{condition: [{result, x, t, theta, t_joints, omega, generation, best_so_far}]} from the bags."""
+    by: dict[str, list[dict]] = {}
+    for res_path in sorted(Path(out).glob("*/trial-*/result.json")):
+        result = json.loads(res_path.read_text())
+        bag = read_bag(res_path.parent / "bag")
+        episodes = bag.episodes()
+        (gen, e), = episodes.items()
+        com = e["positions"].mean(axis=1)
+        stats = bag.stats()
+        by.setdefault(result["name"], []).append({
+            "result": result, "t": e["t"], "x": com[:, 0] - com[0, 0], "t_joints": e["t_joints"],
+            "theta": e["theta"], "omega": e["omega"],
+            "generation": np.array([m.generation for m in stats]),
+            "evaluations": np.array([m.evaluations for m in stats]),
+            "best_so_far": np.array([m.best_fitness_so_far for m in stats])})
+    return by
+
+
+def _median_trial(trials: list[dict]) -> dict:
+    order = sorted(trials, key=lambda t: t["result"]["distance"])
+    return order[(len(order) - 1) // 2]
+
+
+def _csv(path: Path, header: list[str], rows) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def experiment_figures(out: Path, figdir: Path) -> list[Path]:
+    """Draw every figure of the module docstring for experiment folder `out` into `figdir`."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
+
+    figdir = Path(figdir)
+    figdir.mkdir(parents=True, exist_ok=True)
+    by = _trials(out)
+    made = []
+    densities = [f"rho{d:g}-j2" for d in PAPER_DENSITIES if f"rho{d:g}-j2" in by]
+
+    # Fig. 9
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    rows = []
+    for k, name in enumerate(densities):
+        trials = by[name]
+        xs = np.array([t["x"] for t in trials])
+        q1, q3 = np.percentile(xs, [25, 75], axis=0)
+        med = _median_trial(trials)
+        color = plt.cm.viridis(k / max(1, len(densities) - 1))
+        ax.fill_between(med["t"], q1, q3, color=color, alpha=0.2)
+        ax.plot(med["t"], med["x"], color=color, label=f"{name} (n={len(trials)})")
+        rows += [[name, f"{t:.6f}", repr(float(x)), repr(float(a)), repr(float(b))]
+                 for t, x, a, b in zip(med["t"], med["x"], q1, q3)]
+    ax.set(xlabel="time [s]", ylabel="forward displacement x [m]",
+           title="Final best fish, median trial and IQR over trials (paper Fig. 9)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    made.append(figdir / "fig09_position.png")
+    fig.savefig(made[-1], dpi=120)
+    plt.close(fig)
+    _csv(figdir / "fig09_position.csv", ["condition", "t_s", "x_median_trial_m", "x_q1_m", "x_q3_m"], rows)
+
+    # Fig. 10-15
+    n = max(1, len(densities))
+    fig, axes = plt.subplots(n, 1, figsize=(7.5, 1.9 * n + 0.6), squeeze=False, sharex=True)
+    rows = []
+    for ax, name in zip(axes[:, 0], densities):
+        med = _median_trial(by[name])
+        th = np.degrees(med["theta"])
+        for i in range(th.shape[1]):
+            ax.plot(med["t_joints"], th[:, i], label=f"theta_{i + 1}")
+        ax.set(ylabel="deg", title=f"{name}, median trial ({med['result']['distance']:.3f} m)", ylim=(-50, 50))
+        ax.title.set_fontsize(8)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6, ncol=5, loc="upper right")
+        rows += [[name, f"{t:.6f}", *[repr(float(v)) for v in r]] for t, r in zip(med["t_joints"], th)]
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.suptitle("Joint angles of each density's median trial (paper Fig. 10-15)")
+    fig.tight_layout()
+    made.append(figdir / "fig10_15_joint_angles.png")
+    fig.savefig(made[-1], dpi=120)
+    plt.close(fig)
+    _csv(figdir / "fig10_15_joint_angles.csv", ["condition", "t_s", "theta_1_deg", "theta_2_deg"], rows)
+
+    # Fig. 16
+    fig, ax = plt.subplots(figsize=(8, 4))
+    rows, ticks, pos = [], [], 0.0
+    for name in densities:
+        res = [t["result"] for t in by[name]]
+        for j in range(len(res[0]["bend_speed"])):
+            b = np.array([r["bend_speed"][j] for r in res], dtype=float)
+            u = np.array([r["unbend_speed"][j] for r in res], dtype=float)
+            for off, vals, color, label in ((0, b, "tab:blue", "bending"), (0.8, u, "tab:orange", "unbending")):
+                q1, med, q3 = np.nanpercentile(vals, [25, 50, 75])
+                ax.bar(pos + off, med, yerr=[[med - q1], [q3 - med]], color=color, capsize=2,
+                       label=label if pos == 0 else None)
+            rows.append([name, j + 1, *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))]])
+            ticks.append((pos + 0.4, f"{name.split('-')[0]}\nj{j + 1}"))
+            pos += 2
+        pos += 1
+    ax.set_xticks([t for t, _ in ticks], [l for _, l in ticks], fontsize=6)
+    ax.set(ylabel="mean |omega| [rad/s]", title="Bending vs unbending speed, median and IQR over trials (paper Fig. 16)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    made.append(figdir / "fig16_bend_unbend.png")
+    fig.savefig(made[-1], dpi=120)
+    plt.close(fig)
+    _csv(figdir / "fig16_bend_unbend.csv", ["condition", "joint", "median_bend_rad_s", "median_unbend_rad_s"], rows)
+
+    # Fig. 18 / 20
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
+    rows = []
+    for ax, name, title in zip(axes, ("rho1.2-j2", f"rho{WATER_DENSITY:g}-j2"), ("air (Fig. 18)", "water (Fig. 20)")):
+        if name not in by:
+            ax.set_visible(False)
+            continue
+        curves = np.array([t["best_so_far"] for t in by[name]])
+        gen = by[name][0]["generation"]
+        q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
+        ax.fill_between(gen, q1, q3, alpha=0.25)
+        ax.plot(gen, med, label=f"median best so far (n={len(curves)})")
+        for c in curves:
+            ax.plot(gen, c, color="grey", lw=0.4, alpha=0.5)
+        ax.set(xlabel="generation", ylabel="fitness (eq. 11) [m]", title=title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        rows += [[name, int(g), repr(float(a)), repr(float(m)), repr(float(b))] for g, a, m, b in zip(gen, q1, med, q3)]
+    fig.suptitle("Best-so-far fitness over generations, median and IQR over trials")
+    fig.tight_layout()
+    made.append(figdir / "fig18_20_fitness.png")
+    fig.savefig(made[-1], dpi=120)
+    plt.close(fig)
+    _csv(figdir / "fig18_20_fitness.csv", ["condition", "generation", "q1", "median", "q3"], rows)
+
+    # Fig. 23-25
+    topo = [(n, f"rho{WATER_DENSITY:g}-j{n}") for n in (2, 3, 5) if f"rho{WATER_DENSITY:g}-j{n}" in by]
+    if topo:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        dists = [[t["result"]["distance"] for t in by[name]] for _, name in topo]
+        axes[0].boxplot(dists, tick_labels=[str(n) for n, _ in topo])
+        for k, d in enumerate(dists, start=1):
+            axes[0].plot(np.full(len(d), k), d, "o", ms=3, alpha=0.6)
+        axes[0].set(xlabel="joints", ylabel="final best fish's distance [m]", title="Water: distance by topology (Fig. 23)")
+        for n, name in topo:
+            med = _median_trial(by[name])
+            axes[1].plot(med["t"], med["x"], label=f"{n} joints, median trial")
+        axes[1].set(xlabel="time [s]", ylabel="x [m]", title="Median trials' x(t) (Fig. 24-25)")
+        axes[1].grid(alpha=0.3)
+        axes[1].legend(fontsize=7)
+        fig.tight_layout()
+        made.append(figdir / "fig23_25_topology.png")
+        fig.savefig(made[-1], dpi=120)
+        plt.close(fig)
+        _csv(figdir / "fig23_25_topology.csv", ["joints", "trial", "distance_m"],
+             [[n, t["result"]["trial"], repr(float(t["result"]["distance"]))] for n, name in topo for t in by[name]])
+
+    # Baselines
+    water = f"rho{WATER_DENSITY:g}-j2"
+    if water in by and f"{water}-cmaes" in by:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        rows = []
+        for name, label in ((water, "RCGA"), (f"{water}-cmaes", "CMA-ES")):
+            curves = np.array([t["best_so_far"] for t in by[name]])
+            ev = by[name][0]["evaluations"]
+            q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
+            axes[0].fill_between(ev, q1, q3, alpha=0.25)
+            axes[0].plot(ev, med, label=f"{label} (n={len(curves)})")
+            rows += [[label, int(e), repr(float(a)), repr(float(m)), repr(float(b))] for e, a, m, b in zip(ev, q1, med, q3)]
+        axes[0].set(xlabel="evaluations", ylabel="best-so-far fitness [m]", title="RCGA vs CMA-ES, water, 2 joints")
+        axes[0].grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        names = [n for n in (water, f"{water}-cmaes", f"{water}-paper") if n in by]
+        dists = [[t["result"]["distance"] for t in by[n]] for n in names]
+        axes[1].boxplot(dists, tick_labels=[n.replace(water, "water") or "water" for n in names])
+        gait_file = Path(out) / water / "gaits.json"
+        if gait_file.exists():
+            g = json.loads(gait_file.read_text())
+            axes[1].axhline(g["distance"], color="k", ls="--", lw=0.8, label=f"best sine gait {g['gait']}")
+            axes[1].legend(fontsize=7)
+        axes[1].set(ylabel="final best fish's distance [m]", title="Baselines and the paper-law control")
+        fig.tight_layout()
+        made.append(figdir / "fig_baselines.png")
+        fig.savefig(made[-1], dpi=120)
+        plt.close(fig)
+        _csv(figdir / "fig_baselines.csv", ["algorithm", "evaluations", "q1", "median", "q3"], rows)
+    return made
