@@ -118,14 +118,12 @@ def cmd_experiment(args) -> int:
     from evolution_node.experiment import ExperimentError, conditions, gait_baseline, plan, run_experiment
     from evolution_node.replication import write_summary
 
-    if args.via_ros:
-        raise UserError("--via-ros is not built yet: trials run in-process (the nodes' run equals it; "
-                        "tests/test_nodes.py checks the fitness)")
     out = Path(args.out) if args.out else Path("runs") / datetime.now(timezone.utc).strftime(
         f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
     try:
         specs = plan(out, args.kind, args.trials, args.generations, args.population, args.seed,
-                     args.algorithm, args.drag_model, args.baselines, args.resume, args.densities)
+                     args.algorithm, args.drag_model, args.baselines, args.resume, args.densities,
+                     args.via_ros)
     except ExperimentError as exc:
         raise UserError(str(exc)) from None
     conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities)
@@ -138,6 +136,9 @@ def cmd_experiment(args) -> int:
         print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
     try:
         run_experiment(specs, args.jobs, total)
+    except ExperimentError as exc:
+        write_summary(out)
+        raise UserError(str(exc)) from None
     except KeyboardInterrupt:
         write_summary(out)
         print(f"fluidfish experiment: interrupted; finished generations are saved. Continue with "
@@ -217,7 +218,7 @@ def register(sub, positive_int, positive_float) -> None:
     xp.add_argument("--seed", type=int, default=1)
     xp.add_argument("--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)")
     xp.add_argument("--resume", action="store_true", help="continue the experiment in --out")
-    xp.add_argument("--via-ros", action="store_true", help="run trials through the three nodes")
+    xp.add_argument("--via-ros", action="store_true", help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)")
     xp.set_defaults(func=cmd_experiment)
 
     be = sub.add_parser("bench", help="benchmarks: ratios measured side by side in one run")

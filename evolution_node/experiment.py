@@ -98,6 +98,7 @@ class TrialSpec:
     generations: int
     population: int
     steps: int = 300
+    via_ros: bool = False
 
 
 def _atomic_json(path: Path, data) -> None:
@@ -126,6 +127,8 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     if done.exists():
         return json.loads(done.read_text())
     folder.mkdir(parents=True, exist_ok=True)
+    if spec.via_ros:
+        return _run_trial_via_ros(spec, progress)
     c = spec.condition
     config = EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
                              seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
@@ -175,6 +178,78 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     write_trial_bag(folder / "bag", sim, spec, records, best)
     _atomic_json(done, result)
     return result
+
+
+def _free_domain(first: int = 110, count: int = 100):
+    """A ROS_DOMAIN_ID no other trial of this machine holds: (id, lock file kept open)."""
+    import fcntl
+    import tempfile
+
+    for domain in range(first, first + count):
+        fh = open(Path(tempfile.gettempdir()) / f"fluidfish-domain-{domain}.lock", "w")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return domain, fh
+        except OSError:
+            fh.close()
+    raise ExperimentError(f"no free ROS domain in {first}..{first + count - 1} for a trial")
+
+
+def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
+    """The trial through the three nodes (`fluidfish evolve`, in a ROS domain of its own),
+    recorded as a bag holding every generation's statistics and the last generation's best
+    episode. An interrupted trial starts again from generation 0 (the rerun is identical)."""
+    import subprocess
+    import sys
+
+    from .bagread import read_bag
+
+    folder, c = Path(spec.folder), spec.condition
+    for leftover in ("ros", "bag"):
+        if (folder / leftover).exists():
+            shutil.rmtree(folder / leftover)
+    domain, lock = _free_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    cmd = [str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(spec.generations),
+           "--population", str(spec.population), "--seed", str(spec.seed),
+           "--fluid-density", repr(float(c.fluid_density)), "--joints", str(c.joints), "--algorithm", c.algorithm,
+           "--drag-model", c.drag_model, "--steps", str(spec.steps), "--out", str(folder / "ros"),
+           "--bag", str(folder / "bag"), "--record-every", str(spec.generations)]
+    try:
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    finally:
+        lock.close()
+    if p.returncode != 0:
+        tail = (p.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise ExperimentError(f"trial {c.name} #{spec.index} through ROS failed (exit {p.returncode}): {tail}")
+    stats = read_bag(folder / "bag").stats()
+    if progress is not None:
+        for m in stats:
+            progress(spec, m.generation)
+    shutil.copy(folder / "ros" / "generations.csv", folder / "generations.csv")
+    shutil.copy(folder / "ros" / "best_genome.json", folder / "best_genome.json")
+    from controller_node import load_genome_file
+
+    _, best = load_genome_file(folder / "best_genome.json")
+    sim = _sim_of(spec)
+    result = {"condition": asdict(c), "name": c.name, "trial": spec.index, "seed": spec.seed,
+              "generations": spec.generations, "population": spec.population,
+              "best_fitness": float(stats[-1].best_fitness_so_far), **episode_measures(sim, best, spec.steps),
+              "best_so_far": [float(m.best_fitness_so_far) for m in stats],
+              "evaluations": [int(m.evaluations) for m in stats], "physics_version": PHYSICS_VERSION,
+              "via_ros": True}
+    _atomic_json(folder / "result.json", result)
+    return result
+
+
+def _sim_of(spec: TrialSpec):
+    from .config import EvolutionConfig
+
+    c = spec.condition
+    return EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
+                           seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
+                           drag_model=c.drag_model).sim_config(batch_size=1)
 
 
 def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
@@ -252,7 +327,8 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
 
 
 def plan(out: Path, kind: str, trials: int, generations: int, population: int, seed: int,
-         algorithm: str, drag_model: str, baselines: bool, resume: bool, densities=None) -> list[TrialSpec]:
+         algorithm: str, drag_model: str, baselines: bool, resume: bool, densities=None,
+         via_ros: bool = False) -> list[TrialSpec]:
     """Check or create OUT/experiment.json; the trials still to run (finished ones left out)."""
     request = {"kind": kind, "trials": trials, "generations": generations, "population": population,
                "seed": seed, "algorithm": algorithm, "drag_model": drag_model, "baselines": baselines,
@@ -281,7 +357,8 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
             folder = out / c.name / f"trial-{k:02d}"
             if (folder / "result.json").exists():
                 continue
-            specs.append(TrialSpec(str(folder), c, k, trial_seed(seed, k), generations, population))
+            specs.append(TrialSpec(str(folder), c, k, trial_seed(seed, k), generations, population,
+                                   via_ros=via_ros))
     return specs
 
 

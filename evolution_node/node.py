@@ -202,6 +202,7 @@ class EvolutionNode(Node):
                 "parameters": {"evolution": asdict(c), "fluid_sim": sim_params, "ann_controller": ctl_params}}
         self.recorder = BagRecorder(c.bag, sim=sim.sim_config().with_(batch_size=1), steps=c.steps,
                                     run_metadata=meta, storage=c.bag_storage, record_every=c.record_every,
+                                    last_generation=c.generations - 1,
                                     record_all=c.record_all, lane_spacing=sim.marker_lane_spacing)
         prefix = "/population/" if c.record_all else "/best/"
         for stream in ("joint_states", "joint_commands", "fish_poses", "fluid_forces", "markers"):

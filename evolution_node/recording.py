@@ -14,7 +14,7 @@ shows every recorded generation's best episode in real time; stamps follow the s
 /generation_stats       msgs_spec/GenerationStats     every generation, at the end of its window
 /best_genome            msgs_spec/Genome              best so far, every generation
 /best/joint_states      sensor_msgs/JointState        the episode of that generation's best fish,
-/best/joint_commands    std_msgs/Float64MultiArray    every `record_every`-th generation (all
+/best/joint_commands    std_msgs/Float64MultiArray    every `record_every`-th and the last (all
 /best/fish_poses        geometry_msgs/PoseArray       fish, under /population/..., with
 /best/fluid_forces      msgs_spec/FluidForces         `record_all`), re-simulated in-process:
 /best/markers           visualization_msgs/MarkerArray  bit-identical to the run through ROS
@@ -118,7 +118,7 @@ class BagRecorder:
 
     def __init__(self, path: str | Path, *, sim: SimConfig, steps: int, run_metadata: dict,
                  storage: str = "mcap", record_every: int = 1, record_all: bool = False,
-                 lane_spacing: float = 0.15) -> None:
+                 lane_spacing: float = 0.15, last_generation: int | None = None) -> None:
         from rosbags.rosbag2 import StoragePlugin
 
         self.path = Path(path)
@@ -137,6 +137,7 @@ class BagRecorder:
         self.storage = storage
         self.sim, self.steps = sim, steps
         self.record_every, self.record_all = record_every, record_all
+        self.last_generation = last_generation      # recorded whatever record_every says
         self.lane_spacing = lane_spacing
         self.window_ns = _ns((steps + 60) * sim.time_step)
         self.run_metadata = dict(run_metadata, storage=storage, record_every=record_every,
@@ -154,7 +155,7 @@ class BagRecorder:
         t0 = gen * self.window_ns
         msgs = []
         deviation = None
-        if gen % self.record_every == 0:
+        if gen % self.record_every == 0 or gen == self.last_generation:
             if self.record_all:
                 idx = np.arange(len(genomes))
                 prefix = "/population/"

@@ -37,7 +37,7 @@ def _trials(out: Path) -> dict[str, list[dict]]:
         result = json.loads(res_path.read_text())
         bag = read_bag(res_path.parent / "bag")
         episodes = bag.episodes()
-        (gen, e), = episodes.items()
+        e = episodes[max(episodes)]           # the final best fish (a run through ROS records more)
         com = e["positions"].mean(axis=1)
         stats = bag.stats()
         by.setdefault(result["name"], []).append({

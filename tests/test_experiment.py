@@ -135,3 +135,18 @@ def test_analyze_draws_the_experiment_from_its_bags(uninterrupted, tmp_path):
         assert final == pytest.approx(dists[0], abs=1e-12)
     for fig in ("fig09_position", "fig10_15_joint_angles", "fig16_bend_unbend", "fig18_20_fitness"):
         assert (tmp_path / "fig" / f"{fig}.png").stat().st_size > 10_000
+
+
+@pytest.mark.ros
+def test_a_trial_through_ros_equals_the_in_process_trial(uninterrupted, tmp_path):
+    out = tmp_path / "ros"
+    p = subprocess.run([str(FLUIDFISH), "experiment", "density", "--densities", "998.2", "--trials", "1",
+                        "--generations", "3", "--population", "6", "--jobs", "1", "--via-ros", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    ros = json.loads((out / "rho998.2-j2" / "trial-00" / "result.json").read_text())
+    local = json.loads((uninterrupted / "rho998.2-j2" / "trial-00" / "result.json").read_text())
+    assert ros.pop("via_ros") is True
+    assert ros == local
+    assert (out / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:] == \
+        (uninterrupted / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:]
