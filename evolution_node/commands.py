@@ -20,6 +20,32 @@ def node_command(executable: str) -> list[str]:
     return [str(Path(sys.prefix) / "bin" / executable)]
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: ask Linux for SIGTERM when the parent dies (PR_SET_PDEATHSIG),
+    so no node outlives a `fluidfish` killed with SIGKILL."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass   # not Linux: the parent's stop() is all there is
+
+
+class Terminated(Exception):
+    """SIGTERM arrived (raised from the handler `fluidfish` installs)."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
+def _finished_generations(out: Path) -> int:
+    try:
+        return max(0, len((out / "generations.csv").read_text().splitlines()) - 1)
+    except OSError:
+        return 0
+
+
 class NodeProcesses:
     """Processes started together and stopped together (SIGINT, then SIGTERM, then SIGKILL)."""
 
@@ -27,7 +53,8 @@ class NodeProcesses:
         self.procs: list[tuple[str, subprocess.Popen]] = []
 
     def start(self, name: str, argv: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
-        proc = subprocess.Popen(argv, env=env, start_new_session=True, **kw)
+        """Start a child in a session of its own that also dies with this process (SIGKILL too)."""
+        proc = subprocess.Popen(argv, env=env, start_new_session=True, preexec_fn=_die_with_parent, **kw)
         self.procs.append((name, proc))
         return proc
 
@@ -81,11 +108,12 @@ def cmd_evolve(args) -> int:
     print(f"fluidfish evolve: {args.algorithm}, {args.generations} generations x {args.population}, "
           f"seed {args.seed}, rho = {args.fluid_density} kg/m^3, {args.joints} joints; results in {out}",
           flush=True)
-    with NodeProcesses() as procs:
-        sim = procs.start("fluid_sim", node_command("fluid_sim_node") + ["--ros-args"] + common, env)
-        ctl = procs.start("ann_controller", node_command("controller_node") + ["--ros-args"] + common, env)
-        evo_p = procs.start("evolution", node_command("evolution_node") + ["--ros-args"] + common + evo, env)
-        try:
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        with NodeProcesses() as procs:
+            sim = procs.start("fluid_sim", node_command("fluid_sim_node") + ["--ros-args"] + common, env)
+            ctl = procs.start("ann_controller", node_command("controller_node") + ["--ros-args"] + common, env)
+            evo_p = procs.start("evolution", node_command("evolution_node") + ["--ros-args"] + common + evo, env)
             while True:
                 rc = evo_p.poll()
                 if rc is not None:
@@ -97,11 +125,17 @@ def cmd_evolve(args) -> int:
                               file=sys.stderr)
                         return 1
                 time.sleep(0.1)
-        except KeyboardInterrupt:
-            procs.stop()
-            print("fluidfish evolve: interrupted; every node stopped. Finished generations are in "
-                  f"{out}", file=sys.stderr)
-            return 130
+    except (KeyboardInterrupt, Terminated) as exc:
+        code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        print(f"fluidfish evolve: interrupted after generation {_finished_generations(out)} of "
+              f"{args.generations}; every node stopped; the finished generations are in {out}", file=sys.stderr)
+        return code
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if rc in (130, 143, -2, -15):
+        print(f"fluidfish evolve: the evolution node was interrupted after generation "
+              f"{_finished_generations(out)} of {args.generations}; results in {out}", file=sys.stderr)
+        return 130 if rc in (130, -2) else 143
     if rc != 0:
         print(f"fluidfish evolve: error: the evolution node failed (exit code {rc}); see its log above",
               file=sys.stderr)

@@ -86,6 +86,9 @@ class EvolutionNode(Node):
         self.config: EvolutionConfig = read_config(self, EvolutionConfig)
         self.layout = GenomeLayout(self.config.joints)
         self.exit_code = 0
+        self.generations_done = 0
+        self._finished = False          # the run ended, completed or failed
+        self._interrupted = False
         self._group = ReentrantCallbackGroup()
         self.stats_pub = self.create_publisher(GenerationStats, "generation_stats", STATS_QOS)
         self.best_pub = self.create_publisher(Genome, "best_genome", BEST_QOS)
@@ -131,18 +134,37 @@ class EvolutionNode(Node):
                 raise RunFailed(f"{node_name} refused parameter {name}={values[name]!r}: {r.reason}")
 
     # ------------------------------------------------------------ the run
+    def on_interrupt(self, code: int) -> int:
+        """Ctrl-C (code 130) or SIGTERM (143): the exit code, and a line if the run was cut short.
+
+        The results folder and the bag already hold every finished generation (each is written
+        atomically), so nothing more is written here."""
+        if self._finished:
+            return self.exit_code
+        self._interrupted = True
+        print(f"evolution: interrupted after generation {self.generations_done} of {self.config.generations}; "
+              f"the results and bag hold the finished generations", file=sys.stderr, flush=True)
+        return code
+
+    def _cut_short(self) -> bool:
+        """A signal ended the run (Ctrl-C seen by main, or SIGTERM that shut the context down)."""
+        return self._interrupted or not self.context.ok()
+
     def _run_guarded(self) -> None:
         try:
             self._run()
         except RunFailed as exc:
-            self.get_logger().error(str(exc))
             self.exit_code = 1
+            if not self._cut_short():
+                self.get_logger().error(str(exc))
         except Exception as exc:  # a bug: say it in one line, keep the traceback in the log
-            self.get_logger().error(f"evolution crashed: {type(exc).__name__}: {exc}")
-            import traceback
-            traceback.print_exc()
             self.exit_code = 1
+            if not self._cut_short():
+                self.get_logger().error(f"evolution crashed: {type(exc).__name__}: {exc}")
+                import traceback
+                traceback.print_exc()
         finally:
+            self._finished = not self._cut_short()
             if self.results is not None:
                 self.results.close()
             # Let every subscriber receive the last statistics before the process goes away.
@@ -256,6 +278,7 @@ class EvolutionNode(Node):
             fitness, distance = self._evaluate(genomes, gen)
             opt.tell(fitness)
             self._publish(gen, opt, genomes, fitness, distance)
+            self.generations_done = gen + 1
             elapsed = time.monotonic() - start
             left = elapsed / (gen + 1) * (c.generations - gen - 1)
             self.get_logger().info(

@@ -96,7 +96,8 @@ def run_node(factory, args=None, threads: int = 1) -> int:
 
     Ctrl-C (SIGINT) or SIGTERM at any moment, while the node is still being built (it joins
     the ROS graph early in `Node.__init__`), while it spins or while it is torn down, ends it
-    with exit code 0 and no traceback.
+    without a traceback: exit code 0, or what the node's `on_interrupt(130 | 143)` says (the
+    evolution node: 130 / 143 when its run was cut short).
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
@@ -119,8 +120,9 @@ def run_node(factory, args=None, threads: int = 1) -> int:
         executor.add_node(node)
         executor.spin()
         return getattr(node, "exit_code", 0)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return getattr(node, "exit_code", 0)
+    except (KeyboardInterrupt, ExternalShutdownException) as exc:
+        code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        return node.on_interrupt(code) if hasattr(node, "on_interrupt") else getattr(node, "exit_code", 0)
     finally:
         try:
             if node is not None:
@@ -142,6 +144,7 @@ class FluidSimNode(Node):
         self.world = FishWorld(self.config.sim_config())
         self._lock = threading.Lock()
         self._running = False
+        self._stopping = False          # set by destroy_node: the episode thread leaves its loop
         self._episode: dict | None = None
 
         self.clock_pub = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
@@ -324,7 +327,21 @@ class FluidSimNode(Node):
                                       "last_command": time.monotonic(), "done": False, "last_feedback": 0}
                 self._publish_state(0)
                 while not ep["done"]:
-                    self._lockstep.spin_once(timeout_sec=0.05)
+                    try:
+                        self._lockstep.spin_once(timeout_sec=0.05)
+                    except Exception:  # noqa: BLE001
+                        # Ctrl-C / SIGTERM shut the context down under the spin or a publish
+                        # (ExternalShutdownException, RCLError "context is invalid"): stop quietly.
+                        if self.context.ok():
+                            raise
+                        self._stopping = True
+                    if self._stopping:     # the process is shutting down: no more publishing
+                        try:
+                            handle.abort()
+                        except Exception:  # noqa: BLE001 - the action server may be gone already
+                            pass
+                        result.success, result.message = False, "fluid_sim is shutting down"
+                        return result
                     if ep["done"]:
                         break
                     if handle.is_cancel_requested:
@@ -356,6 +373,10 @@ class FluidSimNode(Node):
                     self._running = False
 
     def destroy_node(self) -> None:
+        # Let a running episode leave its loop (<= one 50 ms spin) before its publishers go.
+        self._stopping = True
+        if self._lockstep_lock.acquire(timeout=5.0):
+            self._lockstep_lock.release()
         self._lockstep.shutdown()
         self._lockstep_node.destroy_node()
         super().destroy_node()

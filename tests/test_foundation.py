@@ -42,8 +42,11 @@ def test_ros2_run_resolves_and_starts_each_node(package, executable, node_name, 
         wait_for(lambda: (node_name, ns) in ros.get_node_names_and_namespaces(), 30,
                  f"node {ns}/{node_name} in the ROS graph")
         p.send_signal(2)   # Ctrl-C: a clean exit, no traceback
-        assert p.wait(15) == 0
+        # The evolution node had not started its run (no simulator): that is an interrupted run.
+        assert p.wait(15) == (130 if package == "evolution_node" else 0)
         assert "Traceback" not in log.read_text()
+        if package == "evolution_node":
+            assert "interrupted after generation 0 of 250" in log.read_text()
     finally:
         if p.poll() is None:
             p.kill()

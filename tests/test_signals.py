@@ -1,0 +1,105 @@
+"""Signals from real users: Ctrl-C and SIGTERM end a run with the right exit code and a line
+saying how far it got; no node outlives `fluidfish evolve`, even one killed with SIGKILL."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.rosutil import wait_for
+
+FLUIDFISH = Path(sys.prefix) / "bin" / "fluidfish"
+pytestmark = pytest.mark.ros
+
+
+def children_of(pid: int) -> list[int]:
+    """Direct children of `pid`, from /proc."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def start_evolve(out: Path) -> subprocess.Popen:
+    return subprocess.Popen([str(FLUIDFISH), "evolve", "--generations", "200", "--population", "4", "--steps", "60",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def generations_written(out: Path) -> int:
+    try:
+        return len((out / "generations.csv").read_text().splitlines()) - 1
+    except OSError:
+        return 0
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_signal_to_evolve_stops_every_node_and_says_how_far(sig, code, tmp_path):
+    out = tmp_path / "run"
+    p = start_evolve(out)
+    try:
+        wait_for(lambda: generations_written(out) >= 2, 120, "two finished generations")
+        kids = children_of(p.pid)
+        assert len(kids) == 3
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == code, err
+        done = generations_written(out)
+        assert f"interrupted after generation {done} of 200" in err and "Traceback" not in err
+        wait_for(lambda: not any(alive(k) for k in kids), 10, "every node to exit")
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+
+
+def test_nodes_die_with_a_sigkilled_evolve(tmp_path):
+    out = tmp_path / "run"
+    p = start_evolve(out)
+    kids = []
+    try:
+        wait_for(lambda: generations_written(out) >= 1, 120, "a finished generation")
+        kids = children_of(p.pid)
+        assert len(kids) == 3
+        p.kill()
+        p.wait(10)
+        wait_for(lambda: not any(alive(k) for k in kids), 20, "the orphaned nodes to exit",
+                 extra=lambda: [Path(f"/proc/{k}/cmdline").read_text().replace("\0", " ")[:80]
+                                for k in kids if alive(k)])
+    finally:
+        for k in kids:
+            if alive(k):
+                os.kill(k, signal.SIGKILL)
+
+
+def test_ctrl_c_to_the_evolution_node_reports_an_interrupted_run(procs, tmp_path):
+    ns = f"/sig_{os.getpid()}"
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}")
+    procs.start("controller_node", "-r", f"__ns:={ns}")
+    out = tmp_path / "evo"
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=200", "-p", "population:=4",
+                      "-p", "steps:=60", "-p", f"out_dir:={out}", name="evo")
+    wait_for(lambda: generations_written(out) >= 2, 120, "two finished generations")
+    evo.send_signal(signal.SIGINT)
+    assert evo.wait(30) == 130
+    log = Path(evo.log).read_text()
+    done = generations_written(out)
+    assert f"interrupted after generation {done} of 200" in log
+    assert "Traceback" not in log and "crashed" not in log and "done:" not in log
