@@ -39,6 +39,33 @@ def _raise_terminated(signum, frame):
     raise Terminated()
 
 
+def _effective_run(params_file: str | None, given: dict):
+    """The evolution node's settings as it will see them: its defaults, then the params file's
+    values for it (`/**`, `evolution` or `/evolution`), then the flags given."""
+    import yaml
+
+    from evolution_node.config import EvolutionConfig
+
+    values: dict = {}
+    if params_file:
+        try:
+            data = yaml.safe_load(Path(params_file).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            from evolution_node.cli import UserError
+            raise UserError(f"--params-file {params_file}: {exc}".splitlines()[0]) from None
+        for key in ("/**", "evolution", "/evolution"):
+            section = data.get(key) if isinstance(data, dict) else None
+            if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+                values.update(section["ros__parameters"])
+    values.update(given)
+    known = set(EvolutionConfig.__dataclass_fields__)
+    try:
+        return EvolutionConfig(**{k: v for k, v in values.items() if k in known})
+    except (ValueError, TypeError) as exc:
+        from evolution_node.cli import UserError
+        raise UserError(str(exc)) from None
+
+
 def _finished_generations(out: Path) -> int:
     try:
         return max(0, len((out / "generations.csv").read_text().splitlines()) - 1)
@@ -89,24 +116,25 @@ def cmd_evolve(args) -> int:
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UserError(f"--out {out} already exists and is not empty; choose another folder "
                         "(earlier results are never overwritten)")
-    evo = ["-p", f"generations:={args.generations}", "-p", f"population:={args.population}",
-           "-p", f"seed:={args.seed}", "-p", f"fluid_density:={float(args.fluid_density)}",
-           "-p", f"joints:={args.joints}", "-p", f"algorithm:={args.algorithm}",
-           "-p", f"drag_model:={args.drag_model}", "-p", f"steps:={args.steps}",
-           "-p", f"substeps:={args.substeps}", "-p", f"max_torque:={float(args.max_torque)}",
-           "-p", f"out_dir:={out.resolve()}"]
+    flags = {"generations": args.generations, "population": args.population, "seed": args.seed,
+             "fluid_density": None if args.fluid_density is None else float(args.fluid_density),
+             "joints": args.joints, "algorithm": args.algorithm, "drag_model": args.drag_model,
+             "steps": args.steps, "substeps": args.substeps,
+             "max_torque": None if args.max_torque is None else float(args.max_torque)}
     bag = None
     if args.bag is not None:
         bag = Path(args.bag)
         if bag.exists():
             raise UserError(f"--bag {bag} already exists; choose another path (bags are never overwritten)")
-        evo += ["-p", f"bag:={bag.resolve()}", "-p", f"bag_storage:={args.bag_storage}",
-                "-p", f"record_every:={args.record_every}"]
+        flags.update(bag=str(bag.resolve()), bag_storage=args.bag_storage, record_every=args.record_every)
+    given = {k: v for k, v in flags.items() if v is not None}
+    evo = [a for k, v in given.items() for a in ("-p", f"{k}:={v}")] + ["-p", f"out_dir:={out.resolve()}"]
+    run = _effective_run(args.params_file, given)
     common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
     env = dict(os.environ)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    print(f"fluidfish evolve: {args.algorithm}, {args.generations} generations x {args.population}, "
-          f"seed {args.seed}, rho = {args.fluid_density} kg/m^3, {args.joints} joints; results in {out}",
+    print(f"fluidfish evolve: {run.algorithm}, {run.generations} generations x {run.population}, "
+          f"seed {run.seed}, rho = {run.fluid_density} kg/m^3, {run.joints} joints; results in {out}",
           flush=True)
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
@@ -128,13 +156,13 @@ def cmd_evolve(args) -> int:
     except (KeyboardInterrupt, Terminated) as exc:
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143
         print(f"fluidfish evolve: interrupted after generation {_finished_generations(out)} of "
-              f"{args.generations}; every node stopped; the finished generations are in {out}", file=sys.stderr)
+              f"{run.generations}; every node stopped; the finished generations are in {out}", file=sys.stderr)
         return code
     finally:
         signal.signal(signal.SIGTERM, previous)
     if rc in (130, 143, -2, -15):
         print(f"fluidfish evolve: the evolution node was interrupted after generation "
-              f"{_finished_generations(out)} of {args.generations}; results in {out}", file=sys.stderr)
+              f"{_finished_generations(out)} of {run.generations}; results in {out}", file=sys.stderr)
         return 130 if rc in (130, -2) else 143
     if rc != 0:
         print(f"fluidfish evolve: error: the evolution node failed (exit code {rc}); see its log above",
@@ -202,34 +230,37 @@ def _densities(text: str) -> list[float]:
     return values
 
 
-def add_physics_flags(parser, positive_int, positive_float) -> None:
+def add_physics_flags(parser, positive_int, positive_float, with_defaults: bool = True) -> None:
     """--drag-model, --substeps, --max-torque: the physics choices of `episode` and `evolve`,
-    with the simulator's defaults."""
+    with the simulator's defaults (or None, to leave them to a params file)."""
     from fluid_sim_node import DRAG_MODELS, SimConfig
 
-    parser.add_argument("--drag-model", choices=DRAG_MODELS, default=SimConfig.drag_model,
+    d = (lambda v: v) if with_defaults else (lambda v: None)
+    parser.add_argument("--drag-model", choices=DRAG_MODELS, default=d(SimConfig.drag_model),
                         help=f"default {SimConfig.drag_model}; paper = eq. 2 literally (the control)")
-    parser.add_argument("--substeps", type=positive_int, default=SimConfig.substeps,
+    parser.add_argument("--substeps", type=positive_int, default=d(SimConfig.substeps),
                         help=f"engine steps per 1/60 s control step (default {SimConfig.substeps})")
-    parser.add_argument("--max-torque", type=float, default=SimConfig.max_torque,
+    parser.add_argument("--max-torque", type=float, default=d(SimConfig.max_torque),
                         help=f"joint torque limit, N m (default {SimConfig.max_torque})")
 
 
 def register(sub, positive_int, positive_float) -> None:
     """Add this module's subcommands to the `fluidfish` subparsers."""
     ev = sub.add_parser("evolve", help="run the three ROS 2 nodes together and evolve a fish")
-    ev.add_argument("--generations", type=positive_int, default=250, help="default 250 (paper)")
-    ev.add_argument("--population", type=positive_int, default=30, help="default 30 (paper)")
-    ev.add_argument("--seed", type=int, default=1)
-    ev.add_argument("--fluid-density", type=positive_float, default=998.2, help="kg/m^3 (default water)")
-    ev.add_argument("--joints", type=positive_int, default=2)
-    ev.add_argument("--algorithm", choices=["rcga", "cmaes"], default="rcga")
-    add_physics_flags(ev, positive_int, positive_float)
-    ev.add_argument("--steps", type=positive_int, default=300, help="steps of 1/60 s per episode")
+    # Defaults None: a flag not given leaves the value to --params-file, else the node's default
+    # (explicit flag > params file > default; tests/test_cli.py checks the order).
+    ev.add_argument("--generations", type=positive_int, default=None, help="default 250 (paper)")
+    ev.add_argument("--population", type=positive_int, default=None, help="default 30 (paper)")
+    ev.add_argument("--seed", type=int, default=None, help="default 1")
+    ev.add_argument("--fluid-density", type=positive_float, default=None, help="kg/m^3 (default water, 998.2)")
+    ev.add_argument("--joints", type=positive_int, default=None, help="default 2")
+    ev.add_argument("--algorithm", choices=["rcga", "cmaes"], default=None, help="default rcga")
+    add_physics_flags(ev, positive_int, positive_float, with_defaults=False)
+    ev.add_argument("--steps", type=positive_int, default=None, help="steps of 1/60 s per episode (default 300)")
     ev.add_argument("--out", default=None, help="results folder (default runs/evolve-<UTC time>)")
     ev.add_argument("--bag", default=None, help="record the run into this new rosbag2 bag")
-    ev.add_argument("--bag-storage", choices=["mcap", "sqlite3"], default="mcap")
-    ev.add_argument("--record-every", type=positive_int, default=1,
+    ev.add_argument("--bag-storage", choices=["mcap", "sqlite3"], default=None, help="default mcap")
+    ev.add_argument("--record-every", type=positive_int, default=None,
                     help="record the best individual's episode every k-th generation (default 1)")
     ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest)")
     ev.set_defaults(func=cmd_evolve)
@@ -302,7 +333,7 @@ def cmd_analyze(args) -> int:
         analyze(bags, out, gif=not args.no_gif)
     except OSError as exc:
         raise UserError(f"cannot write into --out {out}: {exc.strerror}") from None
-    print(f"fluidfish analyze: figures, tables (summary.md, *.csv) and GIFs in {out}")
+    print(f"fluidfish analyze: figures, tables (summary.md, *.csv){'' if args.no_gif else ' and GIFs'} in {out}")
     return 0
 
 

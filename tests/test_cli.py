@@ -76,3 +76,20 @@ def test_genome_for_another_body_is_refused(tmp_path):
     save_genome_file(f, 2, GenomeLayout(2).zeros())
     p = run("episode", "--genome", str(f), "--joints", "3")
     assert p.returncode == 2 and "2-joint" in p.stderr
+
+
+@pytest.mark.ros
+def test_evolve_precedence_flag_over_params_file_over_defaults(tmp_path):
+    params = tmp_path / "p.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    generations: 2\n    population: 4\n    fluid_density: 1.2\n"
+                      "    steps: 30\n")
+    out = tmp_path / "run"
+    p = subprocess.run([FLUIDFISH, "evolve", "--params-file", str(params), "--generations", "3", "--out", str(out)],
+                       capture_output=True, text=True, timeout=180)
+    assert p.returncode == 0, p.stderr
+    config = json.loads((out / "config.json").read_text())
+    assert config["generations"] == 3                    # the flag beats the file
+    assert config["population"] == 4 and config["fluid_density"] == 1.2 and config["steps"] == 30   # the file
+    assert config["joints"] == 2 and config["seed"] == 1   # neither: the node's defaults
+    assert len((out / "generations.csv").read_text().splitlines()) == 1 + 3
+    assert "3 generations x 4" in p.stdout and "rho = 1.2" in p.stdout

@@ -150,3 +150,28 @@ def test_a_trial_through_ros_equals_the_in_process_trial(uninterrupted, tmp_path
     assert ros == local
     assert (out / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:] == \
         (uninterrupted / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:]
+
+
+def test_resimulate_reproduces_a_trial_bag_and_refuses_other_physics(uninterrupted, tmp_path):
+    import shutil
+
+    import yaml
+
+    bag = uninterrupted / "rho1.2-j2" / "trial-01" / "bag"
+    p = subprocess.run([str(FLUIDFISH), "replay", str(bag), "--resimulate"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["max_deviation"] == 0.0
+    old = tmp_path / "old"
+    shutil.copytree(bag, old)
+    meta_path = old / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    run_meta = json.loads(meta["rosbag2_bagfile_information"]["custom_data"]["fluidfish.run"])
+    run_meta["physics_version"] = 1
+    run_meta["sim"]["drag_model"] = "faces"      # a model this version no longer has
+    meta["rosbag2_bagfile_information"]["custom_data"]["fluidfish.run"] = json.dumps(run_meta)
+    meta_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    p = subprocess.run([str(FLUIDFISH), "replay", str(old), "--resimulate"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and "physics version 1" in p.stderr and "faces" in p.stderr
