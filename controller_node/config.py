@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from fluid_sim_node.config import ConfigError, _f
+from fluid_sim_node.config import ConfigError, _f, check_fields
 
 __all__ = ["ControllerConfig"]
 
@@ -16,6 +16,7 @@ class ControllerConfig:
     target_limit_deg: float = _f(30.0, "output scale: targets in +-this, deg (paper 30)", (1e-3, 90.0))
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if isinstance(self.joints, bool) or not isinstance(self.joints, int) or not 1 <= self.joints <= 20:
             raise ConfigError(f"joints must be an integer in [1, 20], got {self.joints!r}")
         if not isinstance(self.target_limit_deg, (int, float)) or not 0 < self.target_limit_deg <= 90:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from fluid_sim_node.config import DRAG_MODELS, WATER_DENSITY, ConfigError, SimConfig, _f
+from fluid_sim_node.config import DRAG_MODELS, WATER_DENSITY, ConfigError, SimConfig, _f, check_fields
 
 from .optim import GAConfig
 
@@ -48,6 +48,7 @@ class EvolutionConfig:
                       "must not exist or be empty")
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.algorithm not in ALGORITHMS:
             raise ConfigError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
         if self.drag_model not in DRAG_MODELS:

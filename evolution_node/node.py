@@ -82,7 +82,8 @@ class EvolutionNode(Node):
 
     def __init__(self) -> None:
         super().__init__("evolution")
-        declare_config(self, EvolutionConfig)
+        # Read-only: a run's settings are fixed once it starts (a change would silently not apply).
+        declare_config(self, EvolutionConfig, read_only=True)
         self.config: EvolutionConfig = read_config(self, EvolutionConfig)
         self.layout = GenomeLayout(self.config.joints)
         self.exit_code = 0

@@ -5,7 +5,7 @@ import math
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from typing import Any
 
-__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "ParamSpec", "param_specs", "PAPER_DENSITIES",
+__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "ParamSpec", "param_specs", "check_fields", "coerce_params", "PAPER_DENSITIES",
            "DRAG_MODELS", "WATER_DENSITY", "PHYSICS_VERSION"]
 
 #: The physics a trajectory was made with; bags and results record it, and a re-simulation under
@@ -38,6 +38,44 @@ class ParamSpec:
     description: str
     range: tuple[float, float] | None
     choices: tuple[str, ...] | None
+
+
+def check_fields(obj) -> None:
+    """Check every field of config dataclass instance `obj` against what it declares: the type
+    of its default (an int is fine for a float), its range and its choices. Raises ConfigError
+    naming the first field that is wrong. One declaration (the field's metadata) serves this
+    check, the ROS descriptors and the CLI."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        default = f.default if f.default is not MISSING else f.default_factory()
+        if value is None and default is None:
+            continue
+        kind = type(default) if default is not None else float
+        if kind is bool:
+            ok = isinstance(value, bool)
+        elif kind is int:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif kind is float:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        else:
+            ok = isinstance(value, kind)
+        if not ok:
+            raise ConfigError(f"{f.name} must be {'a finite number' if kind is float else kind.__name__}, "
+                              f"got {value!r}")
+        bounds, choices = f.metadata.get("range"), f.metadata.get("choices")
+        if bounds is not None and kind in (int, float) and not bounds[0] <= value <= bounds[1]:
+            raise ConfigError(f"{f.name} must be in [{bounds[0]:g}, {bounds[1]:g}], got {value!r}")
+        if choices and value not in choices:
+            raise ConfigError(f"{f.name} must be one of {', '.join(choices)}, got {value!r}")
+
+
+def coerce_params(cls, values: dict) -> dict:
+    """ROS parameter values for `cls`, with integers given for float fields made floats (users
+    write `fluid_density:=1000`)."""
+    floats = {f.name for f in fields(cls)
+              if isinstance(f.default, float) or (f.default is None and f.metadata.get("range"))}
+    return {k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool) else v
+            for k, v in values.items()}
 
 
 def param_specs(cls) -> list[ParamSpec]:
@@ -97,6 +135,7 @@ class SimConfig:
 
     def validate(self) -> None:
         """Raise ConfigError naming the first value that is out of range."""
+        check_fields(self)
         def positive(name: str) -> None:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:

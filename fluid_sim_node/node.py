@@ -49,7 +49,7 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from . import streams
-from .config import ConfigError, SimNodeConfig, param_specs
+from .config import ConfigError, SimNodeConfig, coerce_params, param_specs
 from .world import FishWorld, PhysicsError
 
 __all__ = ["FluidSimNode", "main", "declare_config", "read_config", "LOCKSTEP_QOS", "run_node"]
@@ -60,10 +60,16 @@ COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, histo
 
 
 # ---------------------------------------------------------------- shared parameter plumbing
-def declare_config(node: Node, cls) -> None:
-    """Declare one ROS parameter per field of config dataclass `cls`, with descriptor and range."""
+def declare_config(node: Node, cls, read_only: bool = False) -> None:
+    """Declare one ROS parameter per field of config dataclass `cls`, with descriptor and range.
+
+    Float parameters are dynamically typed so that an integer (`fluid_density:=1000`) is
+    accepted; the config dataclass then checks type and range (rclpy checks the range only for
+    doubles). read_only: the values given at start (-p, --params-file) hold for the node's life.
+    """
     for spec in param_specs(cls):
-        desc = ParameterDescriptor(description=spec.description)
+        is_float = isinstance(spec.default, float)
+        desc = ParameterDescriptor(description=spec.description, read_only=read_only, dynamic_typing=is_float)
         if spec.choices:
             desc.additional_constraints = "one of: " + ", ".join(spec.choices)
         if spec.range is not None and not isinstance(spec.default, (bool, str)):
@@ -79,7 +85,7 @@ def read_config(node: Node, cls, overrides: dict | None = None):
     """Build `cls` from the node's parameters (with `overrides` by name); raises ConfigError/ValueError."""
     values = {s.name: node.get_parameter(s.name).value for s in param_specs(cls)}
     values.update(overrides or {})
-    return cls.from_params(values)
+    return cls.from_params(coerce_params(cls, values))
 
 
 def check_choices(cls, params) -> str | None:

@@ -258,3 +258,28 @@ def test_two_workers_serve_one_evolution(procs, ros, tmp_path):
     with Evaluator(SimConfig(batch_size=9), steps=100) as ev:
         f = ev.evaluate(opt.ask()).fitness
     assert got[0].best_fitness == f.max() and got[0].mean_fitness == np.mean(f)
+
+
+def test_integers_are_accepted_for_double_parameters(procs, ros):
+    ns = namespace()
+    p = procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "-p", "fluid_density:=1000", "-p", "max_torque:=1",
+                    name="intsim")
+    pair = Driver(ros, ns)
+    wait_for(lambda: "rho = 1000.0 kg/m^3" in log_of(p), 30, "the simulator to start with rho = 1000")
+    (r,) = pair.set_sim(intp("fluid_density", 500))
+    assert r.successful, r.reason
+    (r,) = pair.set_sim(intp("fluid_density", 10 ** 9))        # the declared range still holds
+    assert not r.successful and "fluid_density must be in" in r.reason
+    (r,) = pair.set_sim(strp("fluid_density", "water"))
+    assert not r.successful and "finite number" in r.reason
+
+
+def test_evolution_parameters_are_read_only(procs, ros):
+    ns = namespace()
+    procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "server_wait:=60.0", "-p", "generations:=7",
+                name="evo")
+    client = ros.create_client(SetParameters, f"{ns}/evolution/set_parameters")
+    (r,) = call(client, SetParameters.Request(parameters=[intp("generations", 3)]), 20).results
+    assert not r.successful and "read-only" in r.reason
+    get = ros.create_client(GetParameters, f"{ns}/evolution/get_parameters")
+    assert call(get, GetParameters.Request(names=["generations"])).values[0].integer_value == 7
