@@ -5,12 +5,17 @@
 by an editable install, and a data-file script keeps a `/usr/bin/env python3` shebang that
 finds the wrong interpreter, so the entries are written here instead: each executable is a
 two-line shell script that execs the console script pip made in <prefix>/bin (which carries
-the venv's interpreter). Idempotent.
+the venv's interpreter). Each package's package.xml goes to share/<package>/ (rosdep and
+`ros2 pkg xml` read it there), and evolution_node's launch/ and config/ folders too
+(`ros2 launch evolution_node evolve.launch.xml`). Idempotent.
 """
 from __future__ import annotations
 
+import shutil
 import sys
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
 
 NODES = {
     "fluid_sim_node": ["fluid_sim_node"],
@@ -28,6 +33,10 @@ def main() -> int:
         (index / package).write_text("")
         share = prefix / "share" / package
         share.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(ROOT / package / "package.xml", share / "package.xml")
+        for folder in ("launch", "config"):
+            if (ROOT / package / folder).is_dir():
+                shutil.copytree(ROOT / package / folder, share / folder, dirs_exist_ok=True)
         lib = prefix / "lib" / package
         lib.mkdir(parents=True, exist_ok=True)
         for exe in executables:

@@ -47,12 +47,13 @@ pip_hash="$(hash_of "$ROOT/pyproject.toml")"
 if [[ "$(cat "$VENV/.stamp-pip" 2>/dev/null)" != "$pip_hash" ]]; then
   echo "setup: installing the distribution and its pinned dependencies (pip)"
   "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[build,test,bench]"
-  "$VENV/bin/python" "$ROOT/tools/install_ament_entries.py"
   echo "$pip_hash" > "$VENV/.stamp-pip"
   rm -f "$VENV/.stamp-msgs"   # new wheels may have brought unrepaired CMake files
 else
   echo "setup: Python distribution up to date"
 fi
+# ros2 run entries, package manifests, launch files: cheap, so always (they follow the sources).
+"$VENV/bin/python" "$ROOT/tools/install_ament_entries.py"
 
 # --- msgs_spec: ament_cmake + rosidl, installed into the venv prefix ------------------------
 msgs_hash="$(cd "$ROOT" && hash_of msgs_spec/CMakeLists.txt msgs_spec/package.xml msgs_spec/msg/* msgs_spec/srv/* msgs_spec/action/*)"
