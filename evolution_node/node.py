@@ -21,6 +21,7 @@ node with exit code 1; a finished run exits 0.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 import threading
 import time
@@ -185,6 +186,26 @@ class EvolutionNode(Node):
             while not w["episode"].wait_for_server(timeout_sec=0.2):
                 if time.monotonic() > deadline:
                     raise RunFailed(f"no run_episode action server in {w['ns']} after {self.config.server_wait} s")
+        self._refuse_shared_graph()
+
+    def _refuse_shared_graph(self) -> None:
+        """Refuse to start where another run could interfere: a second evolution node in this
+        namespace, or two simulators or controllers answering one worker namespace (their
+        episodes and commands would mix silently)."""
+        time.sleep(0.5)     # discovery of nodes started at the same moment
+        names = self.get_node_names_and_namespaces()
+        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        own = sum(1 for n, ns in names if n == "evolution" and ns == self.get_namespace())
+        if own > 1:
+            raise RunFailed(f"another evolution node runs in namespace {self.get_namespace()} of ROS_DOMAIN_ID "
+                            f"{domain}; two runs would corrupt each other: stop it, or use another namespace "
+                            "or domain")
+        for w in self.workers:
+            for node in ("fluid_sim", "ann_controller"):
+                count = sum(1 for n, ns in names if n == node and ns == w["ns"])
+                if count > 1:
+                    raise RunFailed(f"{count} {node} nodes answer in namespace {w['ns']} of ROS_DOMAIN_ID "
+                                    f"{domain}; stop the extra ones (a worker pair must be alone in its namespace)")
 
 
     def _wait_for_watchers(self) -> None:

@@ -283,3 +283,27 @@ def test_evolution_parameters_are_read_only(procs, ros):
     assert not r.successful and "read-only" in r.reason
     get = ros.create_client(GetParameters, f"{ns}/evolution/get_parameters")
     assert call(get, GetParameters.Request(names=["generations"])).values[0].integer_value == 7
+
+
+def test_a_second_evolution_in_the_same_namespace_is_refused(procs, ros, tmp_path):
+    ns = namespace()
+    start_pair(procs, ns)
+    first = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=500", "-p", "population:=4",
+                        "-p", "steps:=30", "-p", f"out_dir:={tmp_path / 'a'}", name="evo_a")
+    wait_for(lambda: "generation 1/500" in log_of(first), 60, "the first run to start")
+    second = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=5", "-p", "population:=4",
+                         "-p", "steps:=30", "-p", f"out_dir:={tmp_path / 'b'}", name="evo_b")
+    assert second.wait(60) == 1
+    assert "another evolution node runs in namespace" in log_of(second)
+    assert first.poll() is None                                   # the first run goes on
+    assert len((tmp_path / "b" / "generations.csv").read_text().splitlines()) == 1   # header only
+
+
+def test_two_simulators_in_one_worker_namespace_are_refused(procs, ros):
+    ns = namespace()
+    start_pair(procs, ns)
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim2")
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=2", "-p", "population:=4",
+                      name="evo")
+    assert evo.wait(60) == 1
+    assert "2 fluid_sim nodes answer in namespace" in log_of(evo)
