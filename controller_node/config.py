@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from fluid_sim_node.config import ConfigError, _f, check_fields
+from fluidfish.params import ConfigError, check_fields, param_field
 
 __all__ = ["ControllerConfig"]
 
@@ -12,8 +12,8 @@ __all__ = ["ControllerConfig"]
 class ControllerConfig:
     """What the controller needs besides its genomes (which come through set_genomes)."""
 
-    joints: int = _f(2, "hinge actuators n of the fish the genomes drive", (1, 20))
-    target_limit_deg: float = _f(30.0, "output scale: targets in +-this, deg (paper 30)", (1e-3, 90.0))
+    joints: int = param_field(2, "hinge actuators n of the fish the genomes drive", (1, 20))
+    target_limit_deg: float = param_field(30.0, "output scale: targets in +-this, deg (paper 30)", (1e-3, 90.0))
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -26,7 +26,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from fluid_sim_node.node import LOCKSTEP_QOS, declare_config, read_config, run_node
+from fluidfish.node import LOCKSTEP_QOS, declare_config, read_config, run_node
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout

@@ -110,7 +110,10 @@ def _timed(fn) -> float:
 
 def through_ros(generations: int) -> float | None:
     """Seconds per generation through the three node processes (from the evolution node's log)."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    from fluidfish.domain import claim_domain
+
+    domain, lock = claim_domain(210, 20)   # held until this function returns
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     with tempfile.TemporaryDirectory() as tmp:
         p = subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(generations),
@@ -122,7 +125,10 @@ def through_ros(generations: int) -> float | None:
 
 def ping_pong(count: int) -> float | None:
     """Median round trip (s) of a bare rclpy ping-pong of lockstep-sized messages, two processes."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 50), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    from fluidfish.domain import claim_domain
+
+    domain, lock = claim_domain(210, 20)   # held until this function returns
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     mod = [sys.executable, "-m", "evolution_node.pingpong.node"]
     echo = subprocess.Popen(mod + ["echo"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from fluid_sim_node.config import DRAG_MODELS, WATER_DENSITY, ConfigError, SimConfig, _f, check_fields
+from fluid_sim_node.config import DRAG_MODELS, WATER_DENSITY, SimConfig
+from fluidfish.params import ConfigError, check_fields, param_field
 
 from .optim import GAConfig
 
@@ -16,35 +17,35 @@ ALGORITHMS = ("rcga", "cmaes")
 class EvolutionConfig:
     """The paper's GA settings, the run's seed, the body and fluid it passes on, the workers."""
 
-    algorithm: str = _f("rcga", "optimiser: rcga (the paper's) or cmaes (baseline)", choices=ALGORITHMS)
-    population: int = _f(30, "genomes per generation (paper 30)", (2, 100000))
-    generations: int = _f(250, "generations (paper 250)", (1, 10 ** 7))
-    crossover_prob: float = _f(0.05, "RCGA crossover probability per pair (paper 0.05)", (0.0, 1.0))
-    mutation_prob: float = _f(0.85, "RCGA mutation probability per child (paper 0.85)", (0.0, 1.0))
-    elite: int = _f(2, "RCGA individuals copied unchanged", (0, 100000))
-    tournament_size: int = _f(3, "RCGA tournament size", (1, 1000))
-    blx_alpha: float = _f(0.5, "RCGA BLX-alpha crossover spread", (0.0, 10.0))
-    gene_mutation_rate: float = _f(0.2, "RCGA per-gene mutation rate in a mutated child", (0.0, 1.0))
-    mutation_sigma: float = _f(0.1, "RCGA Gaussian mutation sigma, fraction of the gene range", (0.0, 10.0))
-    cma_sigma0: float = _f(0.3, "CMA-ES initial sigma, fraction of the initial range", (0.0, 10.0))
-    seed: int = _f(1, "seed of the run's random generator", (0, 2 ** 31 - 1))
-    steps: int = _f(300, "steps of 1/60 s per episode (paper 300)", (1, 10 ** 7))
-    fluid_density: float = _f(WATER_DENSITY, "fluid density passed on to the simulator, kg/m^3", (1e-6, 1e5))
-    body_density: float = _f(0.0, "body density passed on, kg/m^3 (0 = the fluid's)", (0.0, 1e5))
-    joints: int = _f(2, "hinge actuators passed on to the simulator and the controller", (1, 20))
-    drag_model: str = _f(SimConfig.drag_model, "drag model passed on to the simulator", choices=DRAG_MODELS)
-    substeps: int = _f(SimConfig.substeps, "engine steps per control step, passed on to the simulator", (1, 64))
-    max_torque: float = _f(SimConfig.max_torque, "joint torque limit passed on to the simulator, N m", (0.0, 1e4))
-    workers: str = _f("", "comma-separated namespaces of sim/controller pairs ('' = this node's own)")
-    episode_timeout: float = _f(120.0, "s to wait for one episode's result", (0.1, 1e6))
-    server_wait: float = _f(30.0, "s to wait for the simulator and controller to appear", (0.1, 1e6))
-    wait_for_watchers: int = _f(0, "before the first generation, wait (up to server_wait) for this many "
+    algorithm: str = param_field("rcga", "optimiser: rcga (the paper's) or cmaes (baseline)", choices=ALGORITHMS)
+    population: int = param_field(30, "genomes per generation (paper 30)", (2, 100000))
+    generations: int = param_field(250, "generations (paper 250)", (1, 10 ** 7))
+    crossover_prob: float = param_field(0.05, "RCGA crossover probability per pair (paper 0.05)", (0.0, 1.0))
+    mutation_prob: float = param_field(0.85, "RCGA mutation probability per child (paper 0.85)", (0.0, 1.0))
+    elite: int = param_field(2, "RCGA individuals copied unchanged", (0, 100000))
+    tournament_size: int = param_field(3, "RCGA tournament size", (1, 1000))
+    blx_alpha: float = param_field(0.5, "RCGA BLX-alpha crossover spread", (0.0, 10.0))
+    gene_mutation_rate: float = param_field(0.2, "RCGA per-gene mutation rate in a mutated child", (0.0, 1.0))
+    mutation_sigma: float = param_field(0.1, "RCGA Gaussian mutation sigma, fraction of the gene range", (0.0, 10.0))
+    cma_sigma0: float = param_field(0.3, "CMA-ES initial sigma, fraction of the initial range", (0.0, 10.0))
+    seed: int = param_field(1, "seed of the run's random generator", (0, 2 ** 31 - 1))
+    steps: int = param_field(300, "steps of 1/60 s per episode (paper 300)", (1, 10 ** 7))
+    fluid_density: float = param_field(WATER_DENSITY, "fluid density passed on to the simulator, kg/m^3", (1e-6, 1e5))
+    body_density: float = param_field(0.0, "body density passed on, kg/m^3 (0 = the fluid's)", (0.0, 1e5))
+    joints: int = param_field(2, "hinge actuators passed on to the simulator and the controller", (1, 20))
+    drag_model: str = param_field(SimConfig.drag_model, "drag model passed on to the simulator", choices=DRAG_MODELS)
+    substeps: int = param_field(SimConfig.substeps, "engine steps per control step, passed on to the simulator", (1, 64))
+    max_torque: float = param_field(SimConfig.max_torque, "joint torque limit passed on to the simulator, N m", (0.0, 1e4))
+    workers: str = param_field("", "comma-separated namespaces of sim/controller pairs ('' = this node's own)")
+    episode_timeout: float = param_field(120.0, "s to wait for one episode's result", (0.1, 1e6))
+    server_wait: float = param_field(30.0, "s to wait for the simulator and controller to appear", (0.1, 1e6))
+    wait_for_watchers: int = param_field(0, "before the first generation, wait (up to server_wait) for this many "
                                 "generation_stats subscribers, e.g. a recorder", (0, 1000))
-    bag: str = _f("", "rosbag2 bag to record the run into ('' = none); must not exist")
-    bag_storage: str = _f("mcap", "bag storage: mcap (the Jazzy default) or sqlite3", choices=("mcap", "sqlite3"))
-    record_every: int = _f(1, "record the best individual's episode streams every k-th generation", (1, 10 ** 7))
-    record_all: bool = _f(False, "record every individual's episode streams (x population in size)")
-    out_dir: str = _f("", "folder for generations.csv, best_genome.json, config.json ('' = none); "
+    bag: str = param_field("", "rosbag2 bag to record the run into ('' = none); must not exist")
+    bag_storage: str = param_field("mcap", "bag storage: mcap (the Jazzy default) or sqlite3", choices=("mcap", "sqlite3"))
+    record_every: int = param_field(1, "record the best individual's episode streams every k-th generation", (1, 10 ** 7))
+    record_all: bool = param_field(False, "record every individual's episode streams (x population in size)")
+    out_dir: str = param_field("", "folder for generations.csv, best_genome.json, config.json ('' = none); "
                       "must not exist or be empty")
 
     def __post_init__(self) -> None:

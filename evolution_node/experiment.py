@@ -180,21 +180,6 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     return result
 
 
-def _free_domain(first: int = 110, count: int = 100):
-    """A ROS_DOMAIN_ID no other trial of this machine holds: (id, lock file kept open)."""
-    import fcntl
-    import tempfile
-
-    for domain in range(first, first + count):
-        fh = open(Path(tempfile.gettempdir()) / f"fluidfish-domain-{domain}.lock", "w")
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return domain, fh
-        except OSError:
-            fh.close()
-    raise ExperimentError(f"no free ROS domain in {first}..{first + count - 1} for a trial")
-
-
 def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     """The trial through the three nodes (`fluidfish evolve`, in a ROS domain of its own),
     recorded as a bag holding every generation's statistics and the last generation's best
@@ -208,7 +193,12 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     for leftover in ("ros", "bag"):
         if (folder / leftover).exists():
             shutil.rmtree(folder / leftover)
-    domain, lock = _free_domain()
+    from fluidfish.domain import claim_domain
+
+    try:
+        domain, lock = claim_domain(110, 100)
+    except RuntimeError as exc:
+        raise ExperimentError(str(exc)) from None
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     cmd = [str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(spec.generations),

@@ -45,8 +45,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
-from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig, param_specs
-from fluid_sim_node.node import declare_config, read_config, run_node
+from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig
+from fluidfish.params import param_specs
+from fluidfish.node import declare_config, read_config, run_node
 
 from .config import EvolutionConfig
 from .optim import make_optimizer

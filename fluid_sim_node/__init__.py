@@ -1,6 +1,6 @@
 """Fluid Fish simulator core: fluid forces, the flat fish, a batched PyBullet world."""
-from .config import DRAG_MODELS, PHYSICS_VERSION, PAPER_DENSITIES, ConfigError, ParamSpec, SimConfig, SimNodeConfig, param_specs
+from .config import DRAG_MODELS, PAPER_DENSITIES, PHYSICS_VERSION, ConfigError, SimConfig, SimNodeConfig
 from .world import FishWorld, PhysicsError
 
-__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "ParamSpec", "param_specs", "FishWorld", "PhysicsError",
+__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "FishWorld", "PhysicsError",
            "PAPER_DENSITIES", "DRAG_MODELS", "PHYSICS_VERSION"]

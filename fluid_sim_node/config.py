@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, asdict, dataclass, field, fields, replace
-from typing import Any
+from dataclasses import asdict, dataclass, fields, replace
 
-__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "ParamSpec", "param_specs", "check_fields", "coerce_params", "PAPER_DENSITIES",
-           "DRAG_MODELS", "WATER_DENSITY", "PHYSICS_VERSION"]
+from fluidfish.params import ConfigError, check_fields, param_field
+
+__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "PAPER_DENSITIES", "DRAG_MODELS", "WATER_DENSITY",
+           "PHYSICS_VERSION"]
 
 #: The physics a trajectory was made with; bags and results record it, and a re-simulation under
 #: another version says so instead of reporting a deviation. 1: paper/faces drag, one engine step
@@ -17,80 +18,6 @@ PHYSICS_VERSION = 2
 PAPER_DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
 WATER_DENSITY = 998.2
 DRAG_MODELS = ("pressure", "paper")
-
-
-class ConfigError(ValueError):
-    """A parameter value the simulator cannot work with; the message names it."""
-
-
-def _f(default, description: str, bounds: tuple[float, float] | None = None, choices=None):
-    """A dataclass field carrying what its ROS parameter declares (description, range, choices)."""
-    return field(default=default, metadata={"description": description, "range": bounds,
-                                            "choices": choices})
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """What a node declares for one config field (pure data; node.py turns it into a descriptor)."""
-
-    name: str
-    default: Any
-    description: str
-    range: tuple[float, float] | None
-    choices: tuple[str, ...] | None
-
-
-def check_fields(obj) -> None:
-    """Check every field of config dataclass instance `obj` against what it declares: the type
-    of its default (an int is fine for a float), its range and its choices. Raises ConfigError
-    naming the first field that is wrong. One declaration (the field's metadata) serves this
-    check, the ROS descriptors and the CLI."""
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        default = f.default if f.default is not MISSING else f.default_factory()
-        if value is None and default is None:
-            continue
-        kind = type(default) if default is not None else float
-        if kind is bool:
-            ok = isinstance(value, bool)
-        elif kind is int:
-            ok = isinstance(value, int) and not isinstance(value, bool)
-        elif kind is float:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-        else:
-            ok = isinstance(value, kind)
-        if not ok:
-            raise ConfigError(f"{f.name} must be {'a finite number' if kind is float else kind.__name__}, "
-                              f"got {value!r}")
-        bounds, choices = f.metadata.get("range"), f.metadata.get("choices")
-        if bounds is not None and kind in (int, float) and not bounds[0] <= value <= bounds[1]:
-            raise ConfigError(f"{f.name} must be in [{bounds[0]:g}, {bounds[1]:g}], got {value!r}")
-        if choices and value not in choices:
-            raise ConfigError(f"{f.name} must be one of {', '.join(choices)}, got {value!r}")
-
-
-def coerce_params(cls, values: dict) -> dict:
-    """ROS parameter values for `cls`, with integers given for float fields made floats (users
-    write `fluid_density:=1000`)."""
-    floats = {f.name for f in fields(cls)
-              if isinstance(f.default, float) or (f.default is None and f.metadata.get("range"))}
-    return {k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool) else v
-            for k, v in values.items()}
-
-
-def param_specs(cls) -> list[ParamSpec]:
-    """The ROS parameters mirroring the fields of config dataclass `cls`, in field order.
-
-    An optional float field (default None) becomes a float parameter whose 0 means "unset".
-    """
-    specs = []
-    for f in fields(cls):
-        default = f.default if f.default is not MISSING else f.default_factory()
-        if default is None:
-            default = 0.0
-        specs.append(ParamSpec(f.name, default, f.metadata.get("description", f.name),
-                               f.metadata.get("range"), f.metadata.get("choices")))
-    return specs
 
 
 @dataclass(frozen=True)
@@ -105,30 +32,30 @@ class SimConfig:
     speed limit of a fast real servo.
     """
 
-    fluid_density: float = _f(WATER_DENSITY, "fluid density rho, kg/m^3 (paper: 1.2 ... 998.2)", (1e-6, 1e5))
-    body_density: float | None = _f(None, "body density, kg/m^3; 0 or unset = the fluid's (neutral)", (0.0, 1e5))
-    drag_coefficient: float = _f(1.5, "drag coefficient C_D of a box (paper 1.5)", (1e-6, 100.0))
-    drag_model: str = _f("pressure", "drag model: pressure (normal pressure per face patch) or paper "
+    fluid_density: float = param_field(WATER_DENSITY, "fluid density rho, kg/m^3 (paper: 1.2 ... 998.2)", (1e-6, 1e5))
+    body_density: float | None = param_field(None, "body density, kg/m^3; 0 or unset = the fluid's (neutral)", (0.0, 1e5))
+    drag_coefficient: float = param_field(1.5, "drag coefficient C_D of a box (paper 1.5)", (1e-6, 100.0))
+    drag_model: str = param_field("pressure", "drag model: pressure (normal pressure per face patch) or paper "
                          "(eq. 2 literally, along -v at each COM: the control, it cannot propel)",
                          choices=DRAG_MODELS)
-    face_patches: int = _f(2, "pressure model: patches per face edge (k x k per face)", (1, 8))
-    skin_friction: float = _f(0.0, "pressure model: tangential skin-friction coefficient C_f (0 = off)",
+    face_patches: int = param_field(2, "pressure model: patches per face edge (k x k per face)", (1, 8))
+    skin_friction: float = param_field(0.0, "pressure model: tangential skin-friction coefficient C_f (0 = off)",
                               (0.0, 10.0))
-    gravity: float = _f(9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0))
-    time_step: float = _f(1.0 / 60.0, "control step, s (paper 1/60): control, fitness and records", (1e-5, 0.1))
-    substeps: int = _f(4, "engine steps per control step (fluid forces and servo recomputed each)", (1, 64))
-    com_correction: bool = _f(True, "keep the whole fish's centre of mass on Newton's law each engine step "
+    gravity: float = param_field(9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0))
+    time_step: float = param_field(1.0 / 60.0, "control step, s (paper 1/60): control, fitness and records", (1e-5, 0.1))
+    substeps: int = param_field(4, "engine steps per control step (fluid forces and servo recomputed each)", (1, 64))
+    com_correction: bool = param_field(True, "keep the whole fish's centre of mass on Newton's law each engine step "
                               "(removes the joint-coordinate integrator's drift)")
-    joints: int = _f(2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20))
-    body_length: float = _f(0.30, "total length of the fish, m", (1e-3, 100.0))
-    body_width: float = _f(0.10, "width of the fish, m", (1e-3, 100.0))
-    body_thickness: float = _f(0.01, "thickness of the fish, m", (1e-4, 100.0))
-    max_torque: float = _f(0.01, "joint torque limit, N m (binds in water, not in air)", (0.0, 1e4))
-    scale_torque_with_density: bool = _f(False, "multiply the torque limit by body_density/998.2")
-    max_joint_speed: float = _f(12.0, "commanded joint speed limit, rad/s", (1e-3, 1000.0))
-    position_gain: float = _f(30.0, "servo P gain, 1/s: commanded speed = gain x angle error", (1e-3, 1e4))
-    target_limit_deg: float = _f(30.0, "joint targets are clipped to +-this, deg (paper 30)", (1e-3, 90.0))
-    batch_size: int = _f(1, "fish in one world, evaluated side by side", (1, 10000))
+    joints: int = param_field(2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20))
+    body_length: float = param_field(0.30, "total length of the fish, m", (1e-3, 100.0))
+    body_width: float = param_field(0.10, "width of the fish, m", (1e-3, 100.0))
+    body_thickness: float = param_field(0.01, "thickness of the fish, m", (1e-4, 100.0))
+    max_torque: float = param_field(0.01, "joint torque limit, N m (binds in water, not in air)", (0.0, 1e4))
+    scale_torque_with_density: bool = param_field(False, "multiply the torque limit by body_density/998.2")
+    max_joint_speed: float = param_field(12.0, "commanded joint speed limit, rad/s", (1e-3, 1000.0))
+    position_gain: float = param_field(30.0, "servo P gain, 1/s: commanded speed = gain x angle error", (1e-3, 1e4))
+    target_limit_deg: float = param_field(30.0, "joint targets are clipped to +-this, deg (paper 30)", (1e-3, 90.0))
+    batch_size: int = param_field(1, "fish in one world, evaluated side by side", (1, 10000))
 
     def __post_init__(self) -> None:
         self.validate()
@@ -217,12 +144,12 @@ class SimConfig:
 class SimNodeConfig(SimConfig):
     """The `fluid_sim` node's parameters: the simulator's plus how the node runs episodes."""
 
-    steps: int = _f(300, "steps per episode when a goal asks for 0 (paper 300)", (1, 10 ** 7))
-    step_timeout: float = _f(5.0, "s to wait for the controller's command of a step before aborting",
+    steps: int = param_field(300, "steps per episode when a goal asks for 0 (paper 300)", (1, 10 ** 7))
+    step_timeout: float = param_field(5.0, "s to wait for the controller's command of a step before aborting",
                              (1e-3, 3600.0))
-    stream_every: int = _f(1, "publish poses, fluid forces and markers every k-th step (when watched)",
+    stream_every: int = param_field(1, "publish poses, fluid forces and markers every k-th step (when watched)",
                            (1, 10 ** 6))
-    marker_lane_spacing: float = _f(0.15, "m between fish lanes in the markers (display only: all fish "
+    marker_lane_spacing: float = param_field(0.15, "m between fish lanes in the markers (display only: all fish "
                                     "share the start pose)", (0.0, 100.0))
 
     def sim_config(self) -> SimConfig:

@@ -6,8 +6,12 @@ import sys
 
 # ament_index_python raises until AMENT_PREFIX_PATH is set; the venv is the install prefix.
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-# Each test session gets its own DDS domain and stays on this machine.
-os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
+# Each test session gets its own DDS domain (claimed with a lock file, so parallel sessions
+# never collide; 110.. are the experiments') and stays on this machine.
+from fluidfish.domain import claim_domain  # noqa: E402
+
+_DOMAIN, _DOMAIN_LOCK = claim_domain(1, 100)
+os.environ["ROS_DOMAIN_ID"] = str(_DOMAIN)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 

@@ -1,6 +1,7 @@
 """Helpers for tests that start real node processes and talk to them over real ROS."""
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -65,3 +66,16 @@ def wait_future(future, timeout: float = 10.0):
 def call(client, request, timeout: float = 10.0):
     assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
     return wait_future(client.call_async(request), timeout)
+
+
+_ns = itertools.count()
+
+
+def namespace() -> str:
+    """A fresh namespace per test, so tests never hear each other's nodes."""
+    return f"/t{next(_ns)}_{int(time.time() * 1000) % 100000}"
+
+
+def start_pair(procs, ns, *sim_args):
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", *sim_args, name="sim")
+    procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import csv
-import itertools
 import math
 import threading
 import time
@@ -22,22 +21,11 @@ from controller_node import GenomeLayout
 from evolution_node import Evaluator, GAConfig, make_optimizer
 from evolution_node.node import STATS_QOS
 from fluid_sim_node import SimConfig
-from fluid_sim_node.node import LOCKSTEP_QOS
-from tests.rosutil import call, log_of, wait_for, wait_future
+from fluidfish.node import LOCKSTEP_QOS
+from tests.rosutil import call, log_of, namespace, start_pair, wait_for, wait_future
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
-_ns = itertools.count()
 LAYOUT = GenomeLayout(2)
-
-
-def namespace() -> str:
-    """A fresh namespace per test, so tests never hear each other's nodes."""
-    return f"/t{next(_ns)}_{int(time.time() * 1000) % 100000}"
-
-
-def start_pair(procs, ns, *sim_args):
-    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", *sim_args, name="sim")
-    procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
 
 
 def dbl(name, v):

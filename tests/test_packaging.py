@@ -15,7 +15,8 @@ from catkin_pkg.package import parse_package
 
 from controller_node.config import ControllerConfig
 from evolution_node.config import EvolutionConfig
-from fluid_sim_node.config import SimNodeConfig, param_specs
+from fluid_sim_node.config import SimNodeConfig
+from fluidfish.params import param_specs
 
 NODE_CONFIGS = {"fluid_sim": SimNodeConfig, "ann_controller": ControllerConfig, "evolution": EvolutionConfig}
 PACKAGES = ("fluid_sim_node", "controller_node", "evolution_node")

@@ -19,7 +19,7 @@ from rosbags.rosbag2 import Reader
 from msgs_spec.msg import GenerationStats
 from evolution_node.node import STATS_QOS
 from tests.rosutil import log_of, wait_for
-from tests.test_nodes import namespace, start_pair
+from tests.rosutil import namespace, start_pair
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 BIN = Path(sys.prefix) / "bin"

@@ -16,7 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fluid_sim_node.node import LOCKSTEP_QOS
+from fluidfish.node import LOCKSTEP_QOS
 
 
 def echo() -> None:

@@ -1,0 +1,2 @@
+"""Plumbing shared by the three node packages: parameter declaration (`params`, pure) and the
+ROS node shell (`node`: declaring, reading, running; the only rclpy here)."""

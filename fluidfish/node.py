@@ -1,0 +1,99 @@
+"""The ROS 2 shell every Fluid Fish node shares: declaring and reading its config dataclass as
+parameters, running it, and the lockstep QoS. The only module here that imports rclpy.
+"""
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .params import ConfigError, coerce_params, param_specs
+
+__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "declare_config", "read_config", "check_choices", "run_node"]
+
+#: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
+LOCKSTEP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+
+
+def declare_config(node: Node, cls, read_only: bool = False) -> None:
+    """Declare one ROS parameter per field of config dataclass `cls`, with descriptor and range.
+
+    Float parameters are dynamically typed so that an integer (`fluid_density:=1000`) is
+    accepted; the config dataclass then checks type and range (rclpy checks the range only for
+    doubles). read_only: the values given at start (-p, --params-file) hold for the node's life.
+    """
+    for spec in param_specs(cls):
+        is_float = isinstance(spec.default, float)
+        desc = ParameterDescriptor(description=spec.description, read_only=read_only, dynamic_typing=is_float)
+        if spec.choices:
+            desc.additional_constraints = "one of: " + ", ".join(spec.choices)
+        if spec.range is not None and not isinstance(spec.default, (bool, str)):
+            if isinstance(spec.default, int):
+                desc.integer_range = [IntegerRange(from_value=int(spec.range[0]), to_value=int(spec.range[1]), step=1)]
+            else:
+                desc.floating_point_range = [FloatingPointRange(from_value=float(spec.range[0]),
+                                                                to_value=float(spec.range[1]), step=0.0)]
+        node.declare_parameter(spec.name, spec.default, desc)
+
+
+def read_config(node: Node, cls, overrides: dict | None = None):
+    """Build `cls` from the node's parameters (with `overrides` by name); raises ConfigError/ValueError."""
+    values = {s.name: node.get_parameter(s.name).value for s in param_specs(cls)}
+    values.update(overrides or {})
+    return cls.from_params(coerce_params(cls, values))
+
+
+def check_choices(cls, params) -> str | None:
+    """The reason a parameter change breaks a field's choices, or None."""
+    choices = {s.name: s.choices for s in param_specs(cls) if s.choices}
+    for p in params:
+        if p.name in choices and p.value not in choices[p.name]:
+            return f"{p.name} must be one of {', '.join(choices[p.name])}, got {p.value!r}"
+    return None
+
+
+def run_node(factory, args=None, threads: int = 1) -> int:
+    """init, build the node (one-line error for bad parameters), spin, shut down cleanly.
+
+    Ctrl-C (SIGINT) or SIGTERM at any moment, while the node is still being built (it joins
+    the ROS graph early in `Node.__init__`), while it spins or while it is torn down, ends it
+    without a traceback: exit code 0, or what the node's `on_interrupt(130 | 143)` says (the
+    evolution node: 130 / 143 when its run was cut short).
+    """
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    node = None
+    try:
+        rclpy.init(args=args)
+        try:
+            node = factory()
+        except (InvalidParameterValueException, InvalidParameterTypeException, ConfigError, ValueError) as exc:
+            if not rclpy.ok():          # SIGTERM shut the context down mid-build
+                return 0
+            print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
+            return 2
+        except RuntimeError as exc:   # e.g. a results folder that cannot be used
+            if not rclpy.ok():
+                return 0
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+        return getattr(node, "exit_code", 0)
+    except (KeyboardInterrupt, ExternalShutdownException) as exc:
+        code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        return node.on_interrupt(code) if hasattr(node, "on_interrupt") else getattr(node, "exit_code", 0)
+    finally:
+        try:
+            if node is not None:
+                node.destroy_node()
+            if rclpy.ok():
+                rclpy.try_shutdown()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass   # a second Ctrl-C during teardown: the process is ending anyway

@@ -1,0 +1,88 @@
+"""How a node's parameters are declared: once, as dataclass fields, for every consumer.
+
+Pure Python (no rclpy): `param_field` puts a parameter's description, range and choices into
+the field's metadata; `check_fields` checks an instance against them, `param_specs` lists them
+for the ROS declarations (fluidfish/node.py), `coerce_params` turns ROS values into field values.
+The simulator, controller and evolution configs all declare their parameters this way.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import MISSING, dataclass, field, fields
+from typing import Any
+
+__all__ = ["ConfigError", "param_field", "ParamSpec", "param_specs", "check_fields", "coerce_params"]
+
+
+class ConfigError(ValueError):
+    """A parameter value the simulator cannot work with; the message names it."""
+
+
+def param_field(default, description: str, bounds: tuple[float, float] | None = None, choices=None):
+    """A dataclass field carrying what its ROS parameter declares (description, range, choices)."""
+    return field(default=default, metadata={"description": description, "range": bounds,
+                                            "choices": choices})
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What a node declares for one config field (pure data; node.py turns it into a descriptor)."""
+
+    name: str
+    default: Any
+    description: str
+    range: tuple[float, float] | None
+    choices: tuple[str, ...] | None
+
+
+def check_fields(obj) -> None:
+    """Check every field of config dataclass instance `obj` against what it declares: the type
+    of its default (an int is fine for a float), its range and its choices. Raises ConfigError
+    naming the first field that is wrong. One declaration (the field's metadata) serves this
+    check, the ROS descriptors and the CLI."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        default = f.default if f.default is not MISSING else f.default_factory()
+        if value is None and default is None:
+            continue
+        kind = type(default) if default is not None else float
+        if kind is bool:
+            ok = isinstance(value, bool)
+        elif kind is int:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif kind is float:
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        else:
+            ok = isinstance(value, kind)
+        if not ok:
+            raise ConfigError(f"{f.name} must be {'a finite number' if kind is float else kind.__name__}, "
+                              f"got {value!r}")
+        bounds, choices = f.metadata.get("range"), f.metadata.get("choices")
+        if bounds is not None and kind in (int, float) and not bounds[0] <= value <= bounds[1]:
+            raise ConfigError(f"{f.name} must be in [{bounds[0]:g}, {bounds[1]:g}], got {value!r}")
+        if choices and value not in choices:
+            raise ConfigError(f"{f.name} must be one of {', '.join(choices)}, got {value!r}")
+
+
+def coerce_params(cls, values: dict) -> dict:
+    """ROS parameter values for `cls`, with integers given for float fields made floats (users
+    write `fluid_density:=1000`)."""
+    floats = {f.name for f in fields(cls)
+              if isinstance(f.default, float) or (f.default is None and f.metadata.get("range"))}
+    return {k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool) else v
+            for k, v in values.items()}
+
+
+def param_specs(cls) -> list[ParamSpec]:
+    """The ROS parameters mirroring the fields of config dataclass `cls`, in field order.
+
+    An optional float field (default None) becomes a float parameter whose 0 means "unset".
+    """
+    specs = []
+    for f in fields(cls):
+        default = f.default if f.default is not MISSING else f.default_factory()
+        if default is None:
+            default = 0.0
+        specs.append(ParamSpec(f.name, default, f.metadata.get("description", f.name),
+                               f.metadata.get("range"), f.metadata.get("choices")))
+    return specs
