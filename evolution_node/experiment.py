@@ -269,18 +269,18 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
     """A one-file rosbag2 bag: every generation's statistics and best-so-far genome, and the final
     best episode's streams (in the last generation's window), written aside and moved in."""
     import yaml
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2 import StoragePlugin
 
     from fluid_sim_node import FishWorld, streams
 
-    from .recording import TOPIC_TYPES, _ns, episode_messages
+    from .recording import TOPIC_TYPES, episode_messages, ns_of, write_messages
 
-    window = _ns((spec.steps + 60) * sim.time_step)
+    window = ns_of((spec.steps + 60) * sim.time_step)
     msgs = []
     for r in records:
         t_end = r["generation"] * window + window - 1_000_000
         genome = streams.make("msgs_spec/msg/Genome", joints=sim.joints, values=np.asarray(r["best_genome"], float))
-        stats = streams.make("msgs_spec/msg/GenerationStats", header=streams._header(t_end, "world"),
+        stats = streams.make("msgs_spec/msg/GenerationStats", header=streams.header(t_end, "world"),
                              generation=r["generation"], evaluations=r["evaluations"],
                              best_fitness=r["best_fitness"], mean_fitness=r["mean_fitness"],
                              worst_fitness=r["worst_fitness"], best_distance=r["best_distance"],
@@ -297,16 +297,10 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
         shutil.rmtree(path)
     aside.mkdir()
     tmp = aside / path.name    # rosbags names the storage file after its folder
-    store = streams.typestore()
     run = {"seed": spec.seed, "sim": sim.to_dict(), "window_ns": window, "steps": spec.steps,
            "record_all": False, "physics_version": PHYSICS_VERSION,
            "experiment": {"condition": spec.condition.name, "trial": spec.index}}
-    with Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        conns = {}
-        for topic, typename, t_ns, data in sorted(msgs, key=lambda m: m[2]):
-            if topic not in conns:
-                conns[topic] = w.add_connection(topic, typename, typestore=store)
-            w.write(conns[topic], t_ns, data)
+    write_messages(tmp, msgs, StoragePlugin.MCAP)
     meta_path = tmp / "metadata.yaml"
     meta = yaml.safe_load(meta_path.read_text())
     meta["rosbag2_bagfile_information"]["custom_data"] = {"fluidfish.run": json.dumps(run, sort_keys=True)}

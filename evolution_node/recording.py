@@ -72,11 +72,26 @@ TOPIC_TYPES = {
 }
 
 
+def write_messages(path: Path, msgs: list, plugin) -> None:
+    """A new one-file rosbag2 bag at `path` holding `msgs` ((topic, type, time ns, CDR bytes),
+    any order), with the message definitions of every type."""
+    from rosbags.rosbag2 import Writer
+
+    store = streams.typestore()
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        conns = {}
+        for topic, typename, t_ns, data in sorted(msgs, key=lambda m: m[2]):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, typename, typestore=store)
+            w.write(conns[topic], t_ns, data)
+
+
 class BagError(RuntimeError):
     """A bag that cannot be written (exists already, bad storage, not writable)."""
 
 
-def _ns(seconds: float) -> int:
+def ns_of(seconds: float) -> int:
+    """Seconds to integer nanoseconds (bag time)."""
     return int(round(seconds * 1e9))
 
 
@@ -96,7 +111,7 @@ def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, t0_ns: i
     jnames, bnames = streams.joint_names(N, n), streams.body_names(N, B)
     msgs = []
     for t in range(steps + 1):
-        t_ns = t0_ns + _ns(t * sim.time_step)
+        t_ns = t0_ns + ns_of(t * sim.time_step)
         pos, quat = tr.body_positions[t], tr.body_orientations[t]
         msgs.append(("/clock", TOPIC_TYPES["/clock"], t_ns, streams.clock(t_ns)))
         if t < steps:
@@ -139,7 +154,7 @@ class BagRecorder:
         self.record_every, self.record_all = record_every, record_all
         self.last_generation = last_generation      # recorded whatever record_every says
         self.lane_spacing = lane_spacing
-        self.window_ns = _ns((steps + 60) * sim.time_step)
+        self.window_ns = ns_of((steps + 60) * sim.time_step)
         self.run_metadata = dict(run_metadata, storage=storage, record_every=record_every,
                                  record_all=record_all, window_ns=self.window_ns, steps=steps,
                                  sim=sim.to_dict(), physics_version=PHYSICS_VERSION)
@@ -180,18 +195,10 @@ class BagRecorder:
         return msgs, deviation
 
     def _write_chunk(self, gen: int, msgs: list) -> None:
-        from rosbags.rosbag2 import Writer
-
         tmp = self.path / f".gen-{gen:06d}"
         if tmp.exists():
             shutil.rmtree(tmp)
-        store = streams.typestore()
-        with Writer(tmp, version=9, storage_plugin=self.plugin) as w:
-            conns = {}
-            for topic, typename, t_ns, data in sorted(msgs, key=lambda m: m[2]):
-                if topic not in conns:
-                    conns[topic] = w.add_connection(topic, typename, typestore=store)
-                w.write(conns[topic], t_ns, data)
+        write_messages(tmp, msgs, self.plugin)
         chunk_meta = yaml.safe_load((tmp / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         (src,) = chunk_meta["relative_file_paths"]
         name = f"{self.path.name}_{gen:06d}{self.ext}"

@@ -89,7 +89,8 @@ def stamp(t_ns: int):
     return make("builtin_interfaces/msg/Time", sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
 
 
-def _header(t_ns: int, frame_id: str):
+def header(t_ns: int, frame_id: str):
+    """std_msgs/Header at bag time t_ns in frame `frame_id`."""
     return make("std_msgs/msg/Header", stamp=stamp(t_ns), frame_id=frame_id)
 
 
@@ -109,7 +110,7 @@ def clock(t_ns: int) -> bytes:
 
 def joint_state(t_ns: int, step: int, names, theta: np.ndarray, omega: np.ndarray) -> bytes:
     """sensor_msgs/JointState; frame_id "step:t" marks the lockstep step."""
-    return serialize(make("sensor_msgs/msg/JointState", header=_header(t_ns, f"step:{step}"), name=list(names),
+    return serialize(make("sensor_msgs/msg/JointState", header=header(t_ns, f"step:{step}"), name=list(names),
                           position=np.ascontiguousarray(theta, dtype=np.float64).ravel(),
                           velocity=np.ascontiguousarray(omega, dtype=np.float64).ravel()))
 
@@ -136,13 +137,13 @@ def _vec(v):
 def pose_array(t_ns: int, positions: np.ndarray, orientations: np.ndarray) -> bytes:
     """geometry_msgs/PoseArray of every body's centre of mass (frame "world")."""
     pos, quat = positions.reshape(-1, 3).tolist(), orientations.reshape(-1, 4).tolist()
-    return serialize(make("geometry_msgs/msg/PoseArray", header=_header(t_ns, "world"),
+    return serialize(make("geometry_msgs/msg/PoseArray", header=header(t_ns, "world"),
                           poses=[_pose(p, q) for p, q in zip(pos, quat)]))
 
 
 def fluid_forces(t_ns: int, names, buoyancy, drag, torque) -> bytes:
     """msgs_spec/FluidForces: the force terms on every body (N, N, N m; world frame)."""
-    return serialize(make("msgs_spec/msg/FluidForces", header=_header(t_ns, "world"), body_names=list(names),
+    return serialize(make("msgs_spec/msg/FluidForces", header=header(t_ns, "world"), body_names=list(names),
                           buoyancy=[_vec(v) for v in buoyancy.reshape(-1, 3).tolist()],
                           drag=[_vec(v) for v in drag.reshape(-1, 3).tolist()],
                           drag_torque=[_vec(v) for v in torque.reshape(-1, 3).tolist()]))
@@ -161,7 +162,7 @@ def markers(t_ns: int, positions: np.ndarray, orientations: np.ndarray, box_size
             p, q = positions[k, j].tolist(), orientations[k, j].tolist()
             p[1] += k * lane_spacing
             color = (0.9, 0.4, 0.1, 1.0) if j == 0 else (0.2, 0.5, 0.9, 1.0)
-            out.append(make("visualization_msgs/msg/Marker", header=_header(t_ns, "world"),
+            out.append(make("visualization_msgs/msg/Marker", header=header(t_ns, "world"),
                             ns=f"fish{k}", id=j, type=1, action=0, pose=_pose(p, q),
                             scale=_vec((sx, sy, sz)),
                             color=make("std_msgs/msg/ColorRGBA", r=color[0], g=color[1], b=color[2], a=color[3])))
