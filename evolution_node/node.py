@@ -222,6 +222,8 @@ class EvolutionNode(Node):
 
     def _configure(self) -> None:
         c = self.config
+        time_step = self._get_parameters(self.workers[0]["sim_get"], SimNodeConfig)["time_step"]
+        self._window_ns = int(round((c.steps + 60) * time_step * 1e9))
         for w, (a, b) in zip(self.workers, c.chunks()):
             self._set_parameters(w["sim_params"], "fluid_sim", {
                 "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
@@ -325,7 +327,10 @@ class EvolutionNode(Node):
         f = np.where(np.isnan(fitness), -np.inf, fitness)
         i = int(np.argmax(f))
         msg = GenerationStats()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        # On the run's sim timeline: the end of generation gen's window, as in the bag.
+        t_ns = gen * self._window_ns + self._window_ns - 1_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+        msg.header.frame_id = "world"
         msg.generation, msg.evaluations = gen, opt.evaluations
         msg.best_fitness, msg.mean_fitness = float(fitness[i]), float(np.nanmean(fitness))
         msg.worst_fitness = float(np.nanmin(fitness))

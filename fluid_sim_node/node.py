@@ -69,7 +69,9 @@ class FluidSimNode(Node):
         self._stopping = False          # set by destroy_node: the episode thread leaves its loop
         self._episode: dict | None = None
 
-        self.clock_pub = self.create_publisher(Clock, "/clock", LOCKSTEP_QOS)
+        # Relative: /clock in the root namespace, /w0/clock for a worker in /w0 (remap
+        # /clock:=/w0/clock for its use_sim_time nodes), so workers never share one clock.
+        self.clock_pub = self.create_publisher(Clock, "clock", LOCKSTEP_QOS)
         self.state_pub = self.create_publisher(JointState, "joint_states", LOCKSTEP_QOS)
         self.pose_pub = self.create_publisher(PoseArray, "fish_poses", 10)
         self.force_pub = self.create_publisher(FluidForces, "fluid_forces", 10)
@@ -127,9 +129,13 @@ class FluidSimNode(Node):
         self._body_names = streams.body_names(N, B)
         self._state_msg = JointState(name=self._joint_names)
         self._sim_time = 0.0
+        self._t0_ns = 0
 
     def _stamp(self) -> Time:
-        ns = int(round(self._sim_time * 1e9))
+        """Sim time of the current step on the run's timeline: episode k starts at
+        k x (steps + 60) x dt, the window a recorded bag gives generation k (so /clock rises
+        over a whole run, and live stamps equal the bag's)."""
+        ns = self._t0_ns + int(round(self._sim_time * 1e9))
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def _publish_state(self, step: int, final: bool = False) -> None:
@@ -244,6 +250,7 @@ class FluidSimNode(Node):
                     self._lockstep.spin_once(timeout_sec=0)
                 self.world.reset()
                 self._sim_time = 0.0
+                self._t0_ns = goal.episode_id * int(round((steps + 60) * self.config.time_step * 1e9))
                 self._episode = ep = {"id": goal.episode_id, "step": 0, "steps": steps, "awaiting": True,
                                       "error": None, "fitness": np.zeros(self.world.N), "distance": None,
                                       "last_command": time.monotonic(), "done": False, "last_feedback": 0}

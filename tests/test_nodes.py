@@ -15,6 +15,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from controller_node import GenomeLayout
@@ -190,14 +191,26 @@ def test_params_file_and_dash_p_at_start(procs, ros, tmp_path):
 def test_evolution_publishes_every_generation_in_order_and_matches_in_process(procs, ros, tmp_path):
     ns = namespace()
     start_pair(procs, ns)
-    got = []
+    got, clock = [], []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
+    ros.create_subscription(Clock, f"{ns}/clock", lambda m: clock.append(m.clock.sec * 10 ** 9 + m.clock.nanosec),
+                            100)
     out = tmp_path / "run"
     evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=4", "-p", "population:=10",
                       "-p", "seed:=3", "-p", "steps:=150", "-p", "wait_for_watchers:=1", "-p", f"out_dir:={out}", name="evo")
     assert evo.wait(120) == 0, log_of(evo)
     wait_for(lambda: len(got) == 4, 10, "4 generation statistics", lambda: f"got {len(got)}")
     assert [m.generation for m in got] == [0, 1, 2, 3]
+    # One sim timeline for the run: the worker's clock (in its namespace) never goes back, each
+    # generation's episode starts at gen x (steps + 60) x dt, and the statistics are stamped at
+    # the end of their generation's window, as the bag stamps them.
+    # (/clock is keep-last 1, so a slow subscriber may miss some ticks; none may be out of place.)
+    window = round((150 + 60) / 60 * 1e9)
+    assert clock == sorted(clock) and len(clock) > 300
+    on_grid = {g * window + round(k / 60 * 1e9) for g in range(4) for k in range(151)}
+    assert set(clock) <= on_grid and max(clock) == 3 * window + round(150 / 60 * 1e9)
+    assert [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in got] == \
+        [g * window + window - 1_000_000 for g in range(4)]
     # The same run in-process: same optimiser, seed and fitness, bit for bit.
     opt = make_optimizer("rcga", LAYOUT, GAConfig(population=10, generations=4), 3)
     with Evaluator(SimConfig(batch_size=10), steps=150) as ev:
