@@ -269,6 +269,21 @@ def grid_projection(repeats: int) -> dict:
     return {"gen_s": gen_s, "grid_h_2cores": total / 2 / 3600}
 
 
+def experiment_scaling(trials: int = 4, generations: int = 5) -> dict:
+    """Wall time of the same small experiment (water, 2 joints) with --jobs 1 and --jobs 2."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for jobs in (1, 2):
+            t = time.perf_counter()
+            p = subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "experiment", "density", "--densities",
+                                "998.2", "--trials", str(trials), "--generations", str(generations), "--jobs",
+                                str(jobs), "--out", f"{tmp}/j{jobs}"], capture_output=True, text=True, timeout=1800)
+            if p.returncode != 0:
+                return {}
+            out[jobs] = time.perf_counter() - t
+    return out
+
+
 def main(quick: bool = False) -> int:
     repeats = 2 if quick else 3
     print("fluidfish bench: ratios are measured side by side in this run; absolute rates drift.\n")
@@ -298,6 +313,10 @@ def main(quick: bool = False) -> int:
     print(f"   paper's grid (6 densities x 30 trials + 3 and 5 joints x 30 trials, 250 x 30 x 300): "
           f"s/gen {grid['gen_s'][2]:.2f} / {grid['gen_s'][3]:.2f} / {grid['gen_s'][5]:.2f} (2/3/5 joints) -> "
           f"{grid['grid_h_2cores']:.1f} h on 2 cores at perfect scaling (goal < 2 h)")
+    sc = experiment_scaling(4, 3 if quick else 5)
+    if sc:
+        print(f"   experiment trials, 2 jobs vs 1 (4 trials, water): {sc[1]:.1f} s / {sc[2]:.1f} s = "
+              f"{sc[1] / sc[2]:.2f}x (goal >= 1.8x; includes the gait sweep and process start-up)")
     ros = through_ros(3 if quick else 5)
     if ros is None:
         print("\n3. through ROS: the run failed; see `fluidfish evolve` for the error")
