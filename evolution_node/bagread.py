@@ -32,6 +32,17 @@ class RunBag:
     problems: list = field(default_factory=list)  # what could not be read, one line each
     types: dict = field(default_factory=dict)     # topic -> message type name
 
+    def offered_qos(self, topic: str) -> dict | None:
+        """The first QoS profile recorded for `topic` in metadata.yaml (rosbag2's keys), or None."""
+        for t in self.metadata.get("topics_with_message_count", []):
+            meta = t.get("topic_metadata", {})
+            if meta.get("name") == topic:
+                profiles = meta.get("offered_qos_profiles") or []
+                if isinstance(profiles, str):          # rosbag2 before Jazzy: a YAML string
+                    profiles = yaml.safe_load(profiles) or []
+                return profiles[0] if profiles else None
+        return None
+
     @property
     def label(self) -> str:
         sim = self.run.get("sim", {})

@@ -72,9 +72,32 @@ TOPIC_TYPES = {
 }
 
 
+#: The QoS each recorded topic is offered with live (evolution node, simulator), as rosbag2
+#: records it: `ros2 bag play` and `fluidfish replay` publish with it, so the transient-local
+#: subscribers of /generation_stats and /best_genome get the bag's history too.
+TOPIC_QOS = {  # topic (or stream name under /best/ and /population/): (history depth, durability)
+    "/generation_stats": (1000, "transient_local"),
+    "/best_genome": (1, "transient_local"),
+    "/population/genomes": (1, "transient_local"),
+    "/clock": (1, "volatile"),
+}
+STREAM_QOS = (2000, "volatile")      # the evolution node's RECORD_QOS for the recorded streams
+
+
+def offered_qos(topic: str):
+    """The rosbags Qos a topic of a Fluid Fish bag is recorded with (reliable, keep-last)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    depth, durability = TOPIC_QOS.get(topic, STREAM_QOS)
+    infinite = QosTime(9223372036, 854775807)      # rosbag2's "no deadline / lifespan / lease"
+    return Qos(QosHistory.KEEP_LAST, depth, QosReliability.RELIABLE,
+               QosDurability.TRANSIENT_LOCAL if durability == "transient_local" else QosDurability.VOLATILE,
+               infinite, infinite, QosLiveliness.AUTOMATIC, infinite, False)
+
+
 def write_messages(path: Path, msgs: list, plugin) -> None:
     """A new one-file rosbag2 bag at `path` holding `msgs` ((topic, type, time ns, CDR bytes),
-    any order), with the message definitions of every type."""
+    any order), with the message definitions of every type and each topic's offered QoS."""
     from rosbags.rosbag2 import Writer
 
     store = streams.typestore()
@@ -82,7 +105,8 @@ def write_messages(path: Path, msgs: list, plugin) -> None:
         conns = {}
         for topic, typename, t_ns, data in sorted(msgs, key=lambda m: m[2]):
             if topic not in conns:
-                conns[topic] = w.add_connection(topic, typename, typestore=store)
+                conns[topic] = w.add_connection(topic, typename, typestore=store,
+                                                offered_qos_profiles=[offered_qos(topic)])
             w.write(conns[topic], t_ns, data)
 
 

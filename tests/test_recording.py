@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
@@ -274,3 +275,27 @@ def test_analyze_errors_and_a_truncated_bag(recorded, tmp_path):
     assert last.name in p.stderr and "damaged" in p.stderr
     rows = list(csv.DictReader(open(tmp_path / "o2" / "fig18_20_fitness.csv")))
     assert [int(r["generation"]) for r in rows] == list(range(GENS - 1))
+
+
+def test_bags_carry_the_offered_qos_and_replay_honours_it(recorded, ros):
+    bag, _, _ = recorded
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in meta["topics_with_message_count"]}
+    # As rosbag2 writes them (a list of profiles with its keys), for every topic.
+    assert set(qos) == set(TOPICS) | {"/clock"} and all(len(v) == 1 for v in qos.values())
+    stats = qos["/generation_stats"][0]
+    assert (stats["reliability"], stats["durability"], stats["history"], stats["depth"]) == \
+        ("reliable", "transient_local", "keep_last", 1000)
+    assert qos["/best/joint_states"][0]["durability"] == "volatile"
+    from mcap.reader import make_reader
+    with open(sorted(bag.glob("*.mcap"))[0], "rb") as fh:
+        channels = {c.topic: c.metadata for c in make_reader(fh).get_summary().channels.values()}
+    assert "transient_local" in yaml.safe_load(channels["/generation_stats"]["offered_qos_profiles"])[0]["durability"]
+    # The README's transient-local subscriber gets every replayed generation.
+    got = []
+    ros.create_subscription(import_type(TOPICS["/generation_stats"]), "/generation_stats", got.append, STATS_QOS)
+    p = subprocess.run([str(BIN / "fluidfish"), "replay", str(bag), "--rate", "50", "--topics", "/generation_stats",
+                        "--wait-subscribers", "20"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    wait_for(lambda: len(got) == GENS, 10, "every replayed generation", lambda: f"got {len(got)}")
