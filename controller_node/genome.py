@@ -132,9 +132,9 @@ class GenomeLayout:
                                   f"{self.size} ({self.n_w1} + {self.n_w2} weights, alpha, beta)")
             bad = np.flatnonzero(~np.isfinite(g))
             if bad.size:
-                raise GenomeError(f"{where} has a non-finite value ({g[bad[0]]}) at index {bad[0]}")
+                raise GenomeError(f"{where} has a non-finite value ({float(g[bad[0]])}) at index {bad[0]}")
             if g[self.alpha_index] <= 0:
-                raise GenomeError(f"{where} has alpha = {g[self.alpha_index]!r} at index "
+                raise GenomeError(f"{where} has alpha = {float(g[self.alpha_index])!r} at index "
                                   f"{self.alpha_index}; alpha must be > 0 (it divides x in eq. 10)")
         return arr
 
@@ -165,7 +165,20 @@ def load_genome_file(path: str | Path) -> tuple[int, np.ndarray]:
     joints = data["joints"]
     if isinstance(joints, bool) or not isinstance(joints, int) or joints < 1:
         raise GenomeError(f"genome file {path}: 'joints' must be a positive integer, got {joints!r}")
-    genome = GenomeLayout(joints).validate(data["genome"])[0]
+    values = data["genome"]
+    if not isinstance(values, list):
+        raise GenomeError(f"genome file {path}: 'genome' must be a list of numbers")
+    for k, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise GenomeError(f"genome file {path}: value {k} is {v!r}, not a number")
+    layout = GenomeLayout(joints)
+    genome = layout.validate(values)[0]
+    low, high = layout.bounds()
+    outside = np.flatnonzero((genome < low) | (genome > high))
+    if outside.size:
+        k = int(outside[0])
+        raise GenomeError(f"genome file {path}: value {k} = {float(genome[k])!r} is outside its bounds "
+                          f"[{float(low[k])}, {float(high[k])}]")
     return joints, genome
 
 

@@ -118,3 +118,28 @@ def test_genome_file_errors(tmp_path):
     p.write_text(json.dumps({"genome": [0.0] * 37}))
     with pytest.raises(GenomeError, match="'joints'"):
         load_genome_file(p)
+
+
+@pytest.mark.parametrize("value, words", [("0.5", "not a number"), (True, "not a number"), (1e308, "outside its bounds"),
+                                          (-5.5, "outside its bounds")])
+def test_genome_files_are_plain_numbers_within_bounds(tmp_path, value, words):
+    from controller_node import GenomeError, GenomeLayout, load_genome_file
+
+    genome = GenomeLayout(2).zeros().tolist()
+    genome[3] = value
+    p = tmp_path / "g.json"
+    p.write_text(json.dumps({"joints": 2, "genome": genome}))
+    with pytest.raises(GenomeError, match=words) as err:
+        load_genome_file(p)
+    assert "\n" not in str(err.value) and "np." not in str(err.value)
+
+
+def test_genome_messages_show_plain_numbers():
+    from controller_node import GenomeError, GenomeLayout
+
+    layout = GenomeLayout(2)
+    g = layout.zeros(alpha=1.0)
+    g[layout.alpha_index] = 0.0
+    with pytest.raises(GenomeError, match=r"alpha = 0\.0 at") as err:
+        layout.validate(g)
+    assert "np.float64" not in str(err.value)
