@@ -122,15 +122,24 @@ def _read_db3(path: Path, out: dict, problems: list, store) -> None:
 
 
 def read_bag(path: str | Path, raw: bool = False) -> RunBag:
-    """Read a bag folder written by a Fluid Fish run; raise BagReadError if it is none.
+    """Read a bag folder written by a Fluid Fish run (or one storage file of it); raise
+    BagReadError if it is none.
 
     raw=True keeps each message as its CDR bytes (for replay) instead of decoding it.
     """
     path = Path(path)
     if not path.exists():
         raise BagReadError(f"{path} does not exist")
-    if not path.is_dir():
-        raise BagReadError(f"{path} is not a rosbag2 bag (a bag is a folder with metadata.yaml)")
+    only = None
+    if path.is_file() and path.suffix in (".mcap", ".db3"):
+        # One storage file of a bag (e.g. one generation): its folder's metadata, that file alone.
+        if not (path.parent / "metadata.yaml").is_file():
+            raise BagReadError(f"{path} is a storage file without its bag's metadata.yaml next to it; "
+                               "give the bag folder")
+        path, only = path.parent, path
+    elif not path.is_dir():
+        raise BagReadError(f"{path} is not a rosbag2 bag (a bag is a folder with metadata.yaml, "
+                           "or one of its .mcap/.db3 files)")
     problems = []
     meta_file = path / "metadata.yaml"
     if meta_file.is_file():
@@ -155,6 +164,8 @@ def read_bag(path: str | Path, raw: bool = False) -> RunBag:
     if meta and not run:
         raise BagReadError(f"{path} is a rosbag2 bag but not one recorded by a Fluid Fish run "
                            "(no fluidfish.run metadata)")
+    if only is not None:
+        files = [only]
     store = None if raw else streams.typestore()
     messages: dict = {}
     for f in files:

@@ -299,3 +299,19 @@ def test_bags_carry_the_offered_qos_and_replay_honours_it(recorded, ros):
                         "--wait-subscribers", "20"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     wait_for(lambda: len(got) == GENS, 10, "every replayed generation", lambda: f"got {len(got)}")
+
+
+def test_analyze_reads_one_storage_file_of_a_bag(recorded, tmp_path):
+    bag, _, _ = recorded
+    one = sorted(bag.glob("*.mcap"))[1]                       # generation 1 alone
+    p = subprocess.run([str(BIN / "fluidfish"), "analyze", str(one), "--out", str(tmp_path / "f"), "--no-gif"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "GIFs" not in p.stdout
+    rows = list(csv.DictReader(open(tmp_path / "f" / "fig18_20_fitness.csv")))
+    assert [int(float(r["generation"])) for r in rows] == [1]
+    lone = tmp_path / "lone.mcap"
+    lone.write_bytes(one.read_bytes())
+    p = subprocess.run([str(BIN / "fluidfish"), "analyze", str(lone), "--out", str(tmp_path / "g")],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "without its bag's metadata.yaml" in p.stderr
