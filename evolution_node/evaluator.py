@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller_node import GenomeLayout, Network
-from fluid_sim_node import FishWorld, SimConfig
+from fluid_sim_node import FishWorld, SimConfig, SwimTask
 
 __all__ = ["Evaluator", "EpisodeOutcome", "Trajectory"]
 
@@ -75,22 +75,18 @@ class Evaluator:
 
 
 def run_episode(world: FishWorld, controller, steps: int, record: bool = False) -> EpisodeOutcome:
-    """Reset `world` and run `steps` steps with `controller.targets(theta, omega)` (a Network,
-    or an open-loop Gait, which is reset to t = 0 with the world)."""
-    world.reset()
+    """Reset `world` and run `steps` steps of the swim task with `controller.targets(theta, omega)`
+    (a Network, or an open-loop Gait, which is reset to t = 0 with the world)."""
+    task = SwimTask(world, steps)
     if hasattr(controller, "reset"):
         controller.reset()
-    N = world.N
-    fitness = np.zeros(N)
     rows = [] if record else None
-    for _ in range(steps):
+    while not task.done:
         theta, omega = world.joint_angles(), world.joint_velocities()
         targets = controller.targets(theta, omega)
         if record:
             rows.append(_snapshot(world, theta, omega, targets))
-        world.step(targets)
-        fitness += world.forward_displacement()
-    distance = world.forward_displacement()
+        task.step(targets)
     traj = None
     if record:
         theta, omega = world.joint_angles(), world.joint_velocities()
@@ -98,7 +94,7 @@ def run_episode(world: FishWorld, controller, steps: int, record: bool = False) 
         traj = Trajectory(
             t=np.arange(steps + 1) * world.config.time_step,
             **{k: np.array([r[k] for r in rows]) for k in rows[0]})
-    return EpisodeOutcome(fitness, distance, traj)
+    return EpisodeOutcome(task.fitness, task.distance, traj)
 
 
 def _snapshot(world: FishWorld, theta, omega, targets) -> dict:

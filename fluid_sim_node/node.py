@@ -50,6 +50,7 @@ from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, check_choices, declare_con
 
 from . import streams
 from .config import ConfigError, SimNodeConfig
+from .task import SwimTask
 from .world import FishWorld, PhysicsError
 
 __all__ = ["FluidSimNode", "main"]
@@ -191,20 +192,18 @@ class FluidSimNode(Node):
                                       throttle_duration_sec=1.0)
             return
         ep["awaiting"] = False
+        task = ep["task"]
         try:
-            self.world.step(data.reshape(self.world.N, self.world.n))
+            task.step(data.reshape(self.world.N, self.world.n))
         except PhysicsError as exc:
             ep["error"] = f"physics failed: {exc}"
             ep["done"] = True
             return
-        ep["step"] += 1
-        self._sim_time = ep["step"] * self.config.time_step
-        x = self.world.forward_displacement()
-        ep["fitness"] += x
+        ep["step"] = task.t
+        self._sim_time = task.t * self.config.time_step
         ep["last_command"] = time.monotonic()
-        if ep["step"] >= ep["steps"]:
-            ep["distance"] = x
-            self._publish_state(ep["step"], final=True)
+        if task.done:
+            self._publish_state(task.t, final=True)
             ep["done"] = True
             return
         ep["awaiting"] = True
@@ -248,12 +247,12 @@ class FluidSimNode(Node):
             try:
                 for _ in range(2 * COMMAND_QOS.depth):   # stale commands: refused before step 0
                     self._lockstep.spin_once(timeout_sec=0)
-                self.world.reset()
+                task = SwimTask(self.world, steps)      # resets the world: eq. 11 from t = 0
                 self._sim_time = 0.0
                 self._t0_ns = goal.episode_id * int(round((steps + 60) * self.config.time_step * 1e9))
-                self._episode = ep = {"id": goal.episode_id, "step": 0, "steps": steps, "awaiting": True,
-                                      "error": None, "fitness": np.zeros(self.world.N), "distance": None,
-                                      "last_command": time.monotonic(), "done": False, "last_feedback": 0}
+                self._episode = ep = {"id": goal.episode_id, "step": 0, "task": task, "awaiting": True,
+                                      "error": None, "last_command": time.monotonic(), "done": False,
+                                      "last_feedback": 0}
                 self._publish_state(0)
                 while not ep["done"]:
                     try:
@@ -294,7 +293,7 @@ class FluidSimNode(Node):
                 handle.succeed()
                 result.success, result.message = True, f"episode {goal.episode_id}: {ep['step']} steps"
                 result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep["step"],
-                                              fitness=ep["fitness"].tolist(), distance=ep["distance"].tolist())
+                                              fitness=task.fitness.tolist(), distance=task.distance.tolist())
                 return result
             finally:
                 self._episode = None

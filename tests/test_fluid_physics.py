@@ -305,3 +305,23 @@ def test_world_state_matches_the_engine(joints):
                 np.testing.assert_allclose(v[k, j], st[6], atol=1e-9)
                 np.testing.assert_allclose(om[k, j], st[7], atol=1e-9)
         assert np.abs(pos[:, :, 1]).max() > 1e-3      # left the plane: a 3D check
+
+
+def test_swim_task_is_eq_11_by_hand_and_ends():
+    # A fish coasting at 0.2 m/s in a fluid of 1e-6 kg/m^3, no gravity: the centre of mass moves
+    # exactly v0 dt per control step (semi-implicit Euler with no force), so x(t) = v0 t dt and
+    # F = sum_{t=1}^{T} x(t) = v0 dt T (T + 1) / 2.
+    from fluid_sim_node import SwimTask, TaskError
+
+    v0, T = 0.2, 30
+    with world(fluid_density=1e-6, body_density=998.2, gravity=0.0) as w:
+        task = SwimTask(w, T)
+        w.set_velocity((v0, 0.0, 0.0))
+        while not task.done:
+            task.step(np.zeros((1, 2)))
+        assert task.fitness[0] == pytest.approx(v0 * DT * T * (T + 1) / 2, rel=1e-9)
+        assert task.distance[0] == pytest.approx(v0 * DT * T, rel=1e-9)
+        with pytest.raises(TaskError, match="ended after 30 steps"):
+            task.step(np.zeros((1, 2)))
+        task.reset()
+        assert task.t == 0 and task.fitness[0] == 0 and abs(task.distance[0]) < 1e-15
