@@ -66,10 +66,12 @@ class GAConfig:
 
 
 def _clean(fitness, count: int) -> np.ndarray:
+    """Fitnesses as floats, a failed evaluation (NaN, or an infinity, which no episode can
+    score) made the worst: never the best of a generation or of the run."""
     f = np.asarray(fitness, dtype=float).reshape(-1)
     if f.size != count:
         raise OptimizerError(f"tell() got {f.size} fitnesses for {count} asked genomes")
-    return np.where(np.isnan(f), -np.inf, f)
+    return np.where(np.isfinite(f), f, -np.inf)
 
 
 def tournament(rng: np.random.Generator, fitness: np.ndarray, size: int, count: int) -> np.ndarray:

@@ -144,3 +144,14 @@ def test_rcga_and_cmaes_same_budget_same_fitness():
         g = runs["cmaes"].best_genome
         assert ev.evaluate(np.tile(g, (30, 1))).fitness[0] == runs["cmaes"].best_fitness
     assert runs["rcga"].evaluations == runs["cmaes"].evaluations == 90
+
+
+@pytest.mark.parametrize("algorithm", ["rcga", "cmaes"])
+def test_an_infinite_or_nan_fitness_is_never_the_best(algorithm):
+    from controller_node import GenomeLayout
+    from evolution_node import GAConfig, make_optimizer
+
+    opt = make_optimizer(algorithm, GenomeLayout(2), GAConfig(population=6, generations=3), 1)
+    pop = opt.ask()
+    opt.tell([1.0, np.inf, np.nan, 2.0, -np.inf, 0.5])
+    assert opt.best_fitness == 2.0 and np.array_equal(opt.best_genome, pop[3])
