@@ -140,7 +140,7 @@ def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, t0_ns: i
         msgs.append(("/clock", TOPIC_TYPES["/clock"], t_ns, streams.clock(t_ns)))
         if t < steps:
             msgs.append((prefix + "joint_states", TOPIC_TYPES["joint_states"], t_ns,
-                         streams.joint_state(t_ns, t, jnames, tr.theta[t], tr.omega[t])))
+                         streams.joint_state(t_ns, jnames, tr.theta[t], tr.omega[t])))
             msgs.append((prefix + "joint_commands", TOPIC_TYPES["joint_commands"], t_ns,
                          streams.joint_command(tr.targets[t])))
         msgs.append((prefix + "fish_poses", TOPIC_TYPES["fish_poses"], t_ns, streams.pose_array(t_ns, pos, quat)))

@@ -128,7 +128,9 @@ class FluidSimNode(Node):
         N, n, B = self.world.N, self.world.n, self.world.B
         self._joint_names = streams.joint_names(N, n)
         self._body_names = streams.body_names(N, B)
+        # frame "world"; the step is the stamp on the run's timeline (t0 + step x dt), not a label.
         self._state_msg = JointState(name=self._joint_names)
+        self._state_msg.header.frame_id = "world"
         self._sim_time = 0.0
         self._t0_ns = 0
 
@@ -149,7 +151,6 @@ class FluidSimNode(Node):
             return
         msg = self._state_msg           # reused: setting 60 names costs more than the rest
         msg.header.stamp = stamp
-        msg.header.frame_id = f"step:{step}"
         msg.position = array.array("d", self.world.joint_angles().ravel().tobytes())
         msg.velocity = array.array("d", self.world.joint_velocities().ravel().tobytes())
         self.state_pub.publish(msg)

@@ -108,9 +108,9 @@ def clock(t_ns: int) -> bytes:
     return serialize(make("rosgraph_msgs/msg/Clock", clock=stamp(t_ns)))
 
 
-def joint_state(t_ns: int, step: int, names, theta: np.ndarray, omega: np.ndarray) -> bytes:
-    """sensor_msgs/JointState; frame_id "step:t" marks the lockstep step."""
-    return serialize(make("sensor_msgs/msg/JointState", header=header(t_ns, f"step:{step}"), name=list(names),
+def joint_state(t_ns: int, names, theta: np.ndarray, omega: np.ndarray) -> bytes:
+    """sensor_msgs/JointState in frame "world"; its step is its stamp's (t0 + step x dt)."""
+    return serialize(make("sensor_msgs/msg/JointState", header=header(t_ns, "world"), name=list(names),
                           position=np.ascontiguousarray(theta, dtype=np.float64).ravel(),
                           velocity=np.ascontiguousarray(omega, dtype=np.float64).ravel()))
 

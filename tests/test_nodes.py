@@ -107,7 +107,11 @@ def test_episode_through_ros_equals_in_process_bit_for_bit(pair):
     # out of order; the last state asking for a command is step 239. Skipped or doubled steps
     # would also have changed the fitness above.
     time.sleep(0.3)
-    seen = [int(m.header.frame_id.split(":")[1]) for m in pair.states]
+    # The step is the stamp's: episode k starts at k x (steps + 60) x dt on the run's timeline.
+    window = round((240 + 60) / 60 * 1e9)
+    seen = [round(((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec) % window) * 60 / 1e9)
+            for m in pair.states]
+    assert {m.header.frame_id for m in pair.states} == {"world"}
     assert seen and seen == sorted(set(seen)) and seen[-1] == 239
     assert len(pair.states[0].name) == 16 and pair.states[0].name[3] == "fish1/joint1"
 

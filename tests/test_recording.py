@@ -315,3 +315,15 @@ def test_analyze_reads_one_storage_file_of_a_bag(recorded, tmp_path):
     p = subprocess.run([str(BIN / "fluidfish"), "analyze", str(lone), "--out", str(tmp_path / "g")],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "without its bag's metadata.yaml" in p.stderr
+
+
+def test_joint_states_are_in_the_world_frame_and_stamped_on_the_step(recorded):
+    bag, _, _ = recorded
+    with AnyReader([bag]) as r:
+        conns = [c for c in r.connections if c.topic == "/best/joint_states"]
+        msgs = [(t, r.deserialize(raw, c.msgtype)) for c, t, raw in r.messages(connections=conns)]
+    assert {m.header.frame_id for _, m in msgs} == {"world"}
+    window = round((STEPS + 60) / 60 * 1e9)
+    for k, (t, m) in enumerate(msgs[:STEPS]):          # generation 0: step k at k dt
+        assert m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec == t == round(k / 60 * 1e9)
+    assert msgs[STEPS][0] == window                    # generation 1 starts its window
