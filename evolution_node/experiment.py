@@ -115,12 +115,10 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
 
     progress(spec, generation) is called after every finished generation.
     """
-    from controller_node import GenomeLayout
     from controller_node.genome import save_genome_file
 
-    from .config import EvolutionConfig
-    from .evaluator import Evaluator
-    from .optim import RCGA, make_optimizer
+    from .inprocess import GenerationRecord, evolve
+    from .optim import RCGA
 
     folder = Path(spec.folder)
     done = folder / "result.json"
@@ -130,40 +128,30 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     if spec.via_ros:
         return _run_trial_via_ros(spec, progress)
     c = spec.condition
-    config = EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
-                             seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
-                             drag_model=c.drag_model)
-    layout = GenomeLayout(c.joints)
+    config = _config_of(spec)
     state_path = folder / "state.json"
-    records: list[dict] = []
-    opt = None
+    opt, saved = None, []
     if state_path.exists() and c.algorithm == "rcga":
-        saved = json.loads(state_path.read_text())
-        opt = RCGA.from_state(saved["optimizer"])
-        records = saved["records"]
-    if opt is None:
-        opt = make_optimizer(c.algorithm, layout, config.ga_config(), spec.seed)
-        records = []
-    with Evaluator(config.sim_config(), steps=spec.steps) as ev:
-        for gen in range(len(records), spec.generations):
-            genomes = opt.ask()
-            out = ev.evaluate(genomes)
-            opt.tell(out.fitness)
-            f = np.where(np.isnan(out.fitness), -np.inf, out.fitness)
-            i = int(np.argmax(f))
-            records.append({"generation": gen, "evaluations": opt.evaluations,
-                            "best_fitness": float(out.fitness[i]), "mean_fitness": float(np.nanmean(out.fitness)),
-                            "worst_fitness": float(np.nanmin(out.fitness)), "best_distance": float(out.distance[i]),
-                            "best_fitness_so_far": float(opt.best_fitness), "best_genome": genomes[i].tolist()})
-            if c.algorithm == "rcga":
-                _atomic_json(state_path, {"optimizer": opt.state(), "records": records})
-            if progress is not None:
-                progress(spec, gen)
-    best = np.asarray(opt.best_genome, dtype=float)
+        state = json.loads(state_path.read_text())
+        opt = RCGA.from_state(state["optimizer"])
+        saved = [GenerationRecord(**dict(r, best_genome=tuple(r["best_genome"]))) for r in state["records"]]
+
+    def after(rec, optimizer):
+        if c.algorithm == "rcga":     # CMA-ES trials restart instead (see the module docstring)
+            _atomic_json(state_path, {"optimizer": optimizer.state(),
+                                      "records": [r.to_dict() for r in run_so_far + [rec]]})
+        run_so_far.append(rec)
+        if progress is not None:
+            progress(spec, rec.generation)
+
+    run_so_far = list(saved)
+    outcome = evolve(config, after, optimizer=opt, done=saved)
+    records = [r.to_dict() for r in outcome.generations]
+    best = outcome.best_genome
     sim = config.sim_config(batch_size=1)
     result = {"condition": asdict(c), "name": c.name, "trial": spec.index, "seed": spec.seed,
               "generations": spec.generations, "population": spec.population,
-              "best_fitness": float(opt.best_fitness), **episode_measures(sim, best, spec.steps),
+              "best_fitness": outcome.best_fitness, **episode_measures(sim, best, spec.steps),
               "best_so_far": [r["best_fitness_so_far"] for r in records],
               "evaluations": [r["evaluations"] for r in records], "physics_version": PHYSICS_VERSION}
     with open(folder / "generations.csv", "w", newline="") as fh:
@@ -173,7 +161,7 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
         w.writerow(cols)
         for r in records:
             w.writerow([repr(r[k]) if isinstance(r[k], float) else r[k] for k in cols])
-    save_genome_file(folder / "best_genome.json", c.joints, best, fitness=float(opt.best_fitness),
+    save_genome_file(folder / "best_genome.json", c.joints, best, fitness=outcome.best_fitness,
                      generation=spec.generations - 1)
     write_trial_bag(folder / "bag", sim, spec, records, best)
     _atomic_json(done, result)
@@ -222,7 +210,7 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     from controller_node import load_genome_file
 
     _, best = load_genome_file(folder / "best_genome.json")
-    sim = _sim_of(spec)
+    sim = _config_of(spec).sim_config(batch_size=1)
     result = {"condition": asdict(c), "name": c.name, "trial": spec.index, "seed": spec.seed,
               "generations": spec.generations, "population": spec.population,
               "best_fitness": float(stats[-1].best_fitness_so_far), **episode_measures(sim, best, spec.steps),
@@ -233,13 +221,14 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     return result
 
 
-def _sim_of(spec: TrialSpec):
+def _config_of(spec: TrialSpec):
+    """The evolution settings of a trial (the same for both ways of running it)."""
     from .config import EvolutionConfig
 
     c = spec.condition
     return EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
                            seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
-                           drag_model=c.drag_model).sim_config(batch_size=1)
+                           drag_model=c.drag_model)
 
 
 def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:

@@ -3,7 +3,7 @@ evaluator, for tests, sweeps and experiment trials. The same config and seed giv
 generations as a run through the three nodes (tests/test_nodes.py checks the fitness)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -18,14 +18,19 @@ __all__ = ["evolve", "GenerationRecord", "RunOutcome"]
 
 @dataclass(frozen=True)
 class GenerationRecord:
-    """One finished generation: the statistics a run publishes."""
+    """One finished generation: the statistics a run publishes (generations.csv's columns)."""
 
     generation: int
+    evaluations: int
     best_fitness: float
     mean_fitness: float
+    worst_fitness: float
     best_distance: float
     best_fitness_so_far: float
-    best_genome: np.ndarray          # this generation's best
+    best_genome: tuple                 # this generation's best
+
+    def to_dict(self) -> dict:
+        return dict(asdict(self), best_genome=list(self.best_genome))
 
 
 @dataclass
@@ -37,22 +42,25 @@ class RunOutcome:
     best_fitness: float = -np.inf
 
 
-def evolve(config: EvolutionConfig, on_generation=None) -> RunOutcome:
-    """Run `config.generations` generations in-process; `on_generation(record)` after each."""
-    layout = GenomeLayout(config.joints)
-    opt = make_optimizer(config.algorithm, layout, config.ga_config(), config.seed)
-    out = RunOutcome()
+def evolve(config: EvolutionConfig, on_generation=None, optimizer=None,
+           done: list[GenerationRecord] | None = None) -> RunOutcome:
+    """Run `config.generations` generations in-process; `on_generation(record, optimizer)` after
+    each. To continue a run, pass its restored `optimizer` and the records `done` so far."""
+    opt = optimizer or make_optimizer(config.algorithm, GenomeLayout(config.joints), config.ga_config(),
+                                      config.seed)
+    out = RunOutcome(generations=list(done or []))
     with Evaluator(config.sim_config(), steps=config.steps) as ev:
-        for gen in range(config.generations):
+        for gen in range(len(out.generations), config.generations):
             genomes = opt.ask()
             result = ev.evaluate(genomes)
             opt.tell(result.fitness)
             f = np.where(np.isnan(result.fitness), -np.inf, result.fitness)
             i = int(np.argmax(f))
-            rec = GenerationRecord(gen, float(result.fitness[i]), float(np.nanmean(result.fitness)),
-                                   float(result.distance[i]), float(opt.best_fitness), genomes[i].copy())
+            rec = GenerationRecord(gen, opt.evaluations, float(result.fitness[i]),
+                                   float(np.nanmean(result.fitness)), float(np.nanmin(result.fitness)),
+                                   float(result.distance[i]), float(opt.best_fitness), tuple(genomes[i].tolist()))
             out.generations.append(rec)
             if on_generation is not None:
-                on_generation(rec)
-    out.best_genome, out.best_fitness = opt.best_genome.copy(), float(opt.best_fitness)
+                on_generation(rec, opt)
+    out.best_genome, out.best_fitness = np.asarray(opt.best_genome, dtype=float).copy(), float(opt.best_fitness)
     return out
