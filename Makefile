@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup test test-fast demo bench replication clean clean-venv
+.PHONY: setup test test-fast demo bench replication replication-full replication-full-report clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -28,6 +28,17 @@ replication: setup
 	$(VENV)/bin/fluidfish experiment all --baselines $(REPLICATION_SCALE) --out runs/replication --resume
 	$(VENV)/bin/fluidfish analyze runs/replication --out docs/replication
 	cp runs/replication/summary.md runs/replication/summary.json docs/replication/
+
+# The paper's full scale: 8 conditions x 30 trials x 250 generations x 30 (about 11 h on 2 cores).
+# Trials run trial-major, so a partial run has equal trials per condition. Stop it at any time and
+# run it again to continue; replication-full-report draws whatever trials are finished.
+replication-full: setup
+	nice -n 19 $(VENV)/bin/fluidfish experiment all --trials 30 --generations 250 --population 30 --out runs/full --resume
+	$(MAKE) replication-full-report
+
+replication-full-report: setup
+	$(VENV)/bin/fluidfish analyze runs/full --out docs/replication/full
+	cp runs/full/summary.md runs/full/summary.json docs/replication/full/
 
 bench: setup
 	$(VENV)/bin/fluidfish bench

@@ -324,9 +324,10 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
         raise ExperimentError(f"{out} exists and is not an experiment folder; choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     _atomic_json(meta, request)
-    specs = []
-    for c in conditions(kind, algorithm, drag_model, baselines, densities):
-        for k in range(request["trials"]):
+    specs = []     # trial-major: a partial run has the same trials done in every condition
+    conds = conditions(kind, algorithm, drag_model, baselines, densities)
+    for k in range(request["trials"]):
+        for c in conds:
             folder = out / c.name / f"trial-{k:02d}"
             if (folder / "result.json").exists():
                 continue
