@@ -4,18 +4,32 @@
 name                     type                                   what
 =======================  =====================================  ==================================
 joint_states (sub)       sensor_msgs/JointState                 theta, omega of N fish x n joints
-joint_commands           std_msgs/Float64MultiArray             targets, rad, fish-major (N x n)
-set_genomes (srv)        msgs_spec/srv/SetGenomes               one genome per fish
+joint_commands           msgs_spec/JointCommands                targets, rad, fish-major (N x n),
+                                                                with the answered state's episode,
+                                                                step and stamp
+set_genomes (srv)        msgs_spec/srv/SetGenomes               one genome per fish, for an episode
 =======================  =====================================  ==================================
 
 Genomes are checked as a whole: one bad genome refuses the call with the reason and the
-previous genomes stay. A joint state whose size does not match the genomes held is refused
-with a warning (no command: the simulator then times out with a clear message).
+previous genomes stay. They are set for one episode (`episode_id`, `steps`): the commands carry
+that episode and the step of the state they answer (0 for the start pose, counted per state),
+so the simulator can refuse every other command. New genomes are refused while that episode
+runs (after its first state and before its last step), unless no state came for
+`IDLE_EPISODE_S` s (the episode was abandoned). A joint state whose size does not match the
+genomes held is refused with a warning (no command: the simulator then times out with a clear
+message).
+
+Threads: `set_genomes` runs on the main executor, the joint states on the lockstep thread. They
+share one reference, `_active` (network, episode, command message, answered count), which
+set_genomes replaces in one assignment: a state is answered wholly with the old genomes or
+wholly with the new ones, never a mix.
 """
 from __future__ import annotations
 
 import array
 import threading
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 import rclpy
@@ -24,7 +38,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from msgs_spec.msg import JointCommands
 
 from fluidfish.node import LOCKSTEP_QOS, declare_config, read_config, run_node
 
@@ -32,7 +46,26 @@ from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout
 from .network import Network
 
-__all__ = ["ControllerNode", "main"]
+__all__ = ["ControllerNode", "main", "IDLE_EPISODE_S"]
+
+#: s without a joint state after which a started episode counts as abandoned (new genomes accepted).
+IDLE_EPISODE_S = 2.0
+
+
+@dataclass
+class _Active:
+    """The genomes of one episode and what the lockstep thread has answered of it."""
+
+    network: Network
+    episode: int
+    steps: int                          # 0 = length not known
+    command: JointCommands
+    answered: int = 0                   # joint states answered (the next state's step)
+    last_state: float = field(default_factory=time.monotonic)
+
+    def running(self) -> bool:
+        return (self.steps > 0 and 0 < self.answered < self.steps
+                and time.monotonic() - self.last_state < IDLE_EPISODE_S)
 
 
 class ControllerNode(Node):
@@ -42,13 +75,13 @@ class ControllerNode(Node):
         super().__init__("ann_controller")
         declare_config(self, ControllerConfig)
         self.config: ControllerConfig = read_config(self, ControllerConfig)
-        self.network: Network | None = None
+        self._active: _Active | None = None
         # The per-step path (joint_states in, joint_commands out) runs on a helper node spun by
         # a private executor on its own thread: a wake-up of the main node (parameter services,
         # set_genomes, QoS event handlers) costs rclpy ~0.25 ms, a fifth of a lockstep step.
         self._hot = rclpy.create_node("ann_controller_lockstep", namespace=self.get_namespace(),
                                       context=self.context, start_parameter_services=False)
-        self.cmd_pub = self._hot.create_publisher(Float64MultiArray, "joint_commands", LOCKSTEP_QOS)
+        self.cmd_pub = self._hot.create_publisher(JointCommands, "joint_commands", LOCKSTEP_QOS)
         self._hot.create_subscription(JointState, "joint_states", self._on_state, LOCKSTEP_QOS)
         self._hot_executor = SingleThreadedExecutor(context=self.context)
         self._hot_executor.add_node(self._hot)
@@ -56,7 +89,6 @@ class ControllerNode(Node):
         self._hot_thread.start()
         self.create_service(SetGenomes, "set_genomes", self._on_set_genomes)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._cmd = Float64MultiArray()
         self.get_logger().info(f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes")
 
     def _spin_hot(self) -> None:
@@ -77,14 +109,22 @@ class ControllerNode(Node):
             new = read_config(self, ControllerConfig, {p.name: p.value for p in params})
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        if self.network is not None and new.joints != self.network.layout.joints:
-            self.network = None   # genomes of another body; new ones must come through set_genomes
+        active = self._active
+        if active is not None and new.joints != active.network.layout.joints:
+            self._active = None   # genomes of another body; new ones must come through set_genomes
             self.get_logger().info(f"joints changed to {new.joints}: genomes cleared")
         self.config = new
         return SetParametersResult(successful=True)
 
     def _on_set_genomes(self, request, response):
         n = self.config.joints
+        active = self._active
+        if active is not None and active.running():
+            response.success = False
+            response.message = (f"refused, previous genomes kept: episode {active.episode} is running "
+                                f"(step {active.answered} of {active.steps}); set genomes between episodes")
+            self.get_logger().warning(response.message, throttle_duration_sec=1.0)
+            return response
         if not request.genomes:
             response.success, response.message = False, "no genomes given"
             return response
@@ -103,21 +143,19 @@ class ControllerNode(Node):
             response.success, response.message = False, f"refused, previous genomes kept: {exc}"
             self.get_logger().warning(response.message)
             return response
-        self.network = network
-        self._prepare_command(network.count, n)
-        response.success, response.message = True, f"{network.count} genomes set"
+        command = JointCommands(episode=request.episode_id, fish=network.count, joints=n)
+        command.header.frame_id = "world"
+        self._active = _Active(network, request.episode_id, request.steps, command)   # one swap
+        response.success = True
+        response.message = f"{network.count} genomes set for episode {request.episode_id}"
         return response
 
-    def _prepare_command(self, fish: int, joints: int) -> None:
-        self._cmd = Float64MultiArray()
-        self._cmd.layout.dim = [MultiArrayDimension(label="fish", size=fish, stride=fish * joints),
-                                MultiArrayDimension(label="joint", size=joints, stride=joints)]
-
     def _on_state(self, msg: JointState) -> None:
-        net = self.network
-        if net is None:
+        active = self._active
+        if active is None:
             self.get_logger().warning("joint state received but no genomes set yet", throttle_duration_sec=2.0)
             return
+        net = active.network
         P, n = net.count, net.layout.joints
         pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(msg.position, array.array) else np.asarray(msg.position, float)
         vel = np.frombuffer(msg.velocity, dtype=np.float64) if isinstance(msg.velocity, array.array) else np.asarray(msg.velocity, float)
@@ -127,8 +165,13 @@ class ControllerNode(Node):
                 f"({P} genomes x {n} joints)", throttle_duration_sec=2.0)
             return
         targets = net.targets(pos.reshape(P, n), vel.reshape(P, n))
-        self._cmd.data = array.array("d", targets.ravel().tobytes())
-        self.cmd_pub.publish(self._cmd)
+        cmd = active.command
+        cmd.header.stamp = msg.header.stamp
+        cmd.step = active.answered
+        cmd.targets = array.array("d", targets.ravel().tobytes())
+        active.answered += 1
+        active.last_state = time.monotonic()
+        self.cmd_pub.publish(cmd)
 
 
 def main(args=None) -> int:

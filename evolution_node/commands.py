@@ -9,6 +9,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from fluidfish.process import die_with_parent
+
 __all__ = ["register", "NodeProcesses", "node_command"]
 
 NODES = (("fluid_sim_node", "fluid_sim_node"), ("controller_node", "controller_node"),
@@ -18,17 +20,6 @@ NODES = (("fluid_sim_node", "fluid_sim_node"), ("controller_node", "controller_n
 def node_command(executable: str) -> list[str]:
     """The command starting a node: the console script next to this interpreter."""
     return [str(Path(sys.prefix) / "bin" / executable)]
-
-
-def _die_with_parent() -> None:
-    """In the child, before exec: ask Linux for SIGTERM when the parent dies (PR_SET_PDEATHSIG),
-    so no node outlives a `fluidfish` killed with SIGKILL."""
-    import ctypes
-
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass   # not Linux: the parent's stop() is all there is
 
 
 class Terminated(Exception):
@@ -81,7 +72,7 @@ class NodeProcesses:
 
     def start(self, name: str, argv: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
         """Start a child in a session of its own that also dies with this process (SIGKILL too)."""
-        proc = subprocess.Popen(argv, env=env, start_new_session=True, preexec_fn=_die_with_parent, **kw)
+        proc = subprocess.Popen(argv, env=env, start_new_session=True, preexec_fn=die_with_parent, **kw)
         self.procs.append((name, proc))
         return proc
 
@@ -196,16 +187,20 @@ def cmd_experiment(args) -> int:
     for c in conds:
         g = gait_baseline(out, c)
         print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         run_experiment(specs, args.jobs, total)
     except ExperimentError as exc:
         write_summary(out)
         raise UserError(str(exc)) from None
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Terminated) as exc:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # a second signal must not cut the summary
         write_summary(out)
-        print(f"fluidfish experiment: interrupted; finished generations are saved. Continue with "
-              f"--resume --out {out}", file=sys.stderr)
-        return 130
+        print(f"fluidfish experiment: interrupted; every worker stopped, the finished generations are "
+              f"saved. Continue with --resume --out {out}", file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     write_summary(out)
     print(f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under {out}/<condition>/",
           flush=True)
@@ -358,7 +353,7 @@ def resimulate(bag) -> dict:
         genomes = (np.array([g.values for g in pops[gen].genomes]) if prefix == "/population/"
                    else np.array([best[gen]]))
         with FishWorld(sim.with_(batch_size=len(genomes))) as world:
-            msgs, _, _ = episode_messages(world, genomes, run["steps"], gen * window, prefix)
+            msgs, _, _ = episode_messages(world, genomes, run["steps"], gen, gen * window, prefix)
         again = RunBag(bag.path, bag.metadata, run)
         for topic, typename, t, data in msgs:
             again.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))

@@ -277,7 +277,7 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
         msgs.append(("/generation_stats", TOPIC_TYPES["/generation_stats"], t_end, streams.serialize(stats)))
     last = spec.generations - 1
     with FishWorld(sim) as world:
-        ep, _, _ = episode_messages(world, best[None], spec.steps, last * window, "/best/")
+        ep, _, _ = episode_messages(world, best[None], spec.steps, last, last * window, "/best/")
     msgs += ep
     aside = path.with_name(".bag-writing")     # a killed trial leaves at most this, ignored
     if aside.exists():
@@ -336,14 +336,12 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
     return specs
 
 
-def _worker(spec: TrialSpec, queue) -> dict:
-    """Process-pool entry: run one trial, reporting each finished generation on `queue`."""
-    return run_trial(spec, progress=lambda _spec, _gen: queue.put(1))
-
-
 def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=None) -> list[dict]:
     """Run `specs` on `jobs` processes with progress bars (trials done/total, generations/s, time
-    left); return their results. Ctrl-C stops every worker; finished generations stay on disk."""
+    left); return their results. Ctrl-C or SIGTERM (raised here as KeyboardInterrupt or the
+    caller's exception) kills every worker at once: each finished generation is already on disk
+    (state.json is replaced atomically), so nothing is lost. Workers die with this process even
+    when it is SIGKILLed (PR_SET_PDEATHSIG), and ignore Ctrl-C themselves: this process decides."""
     import multiprocessing as mp
     import queue as queue_mod
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -357,32 +355,53 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
         done_gens = len(json.loads(state.read_text())["records"]) if state.exists() and s.condition.algorithm == "rcga" else 0
         gens_left += s.generations - done_gens
     results = []
-    with ctx.Manager() as manager:
-        q = manager.Queue()
-        with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx) as pool, \
-                tqdm(total=total_trials, initial=total_trials - len(specs), desc="trials", unit="trial",
-                     file=out, position=0) as tbar, \
+    q = ctx.Queue()                   # generations finished, from the workers (given at spawn)
+    pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker, initargs=(q,))
+    try:
+        with tqdm(total=total_trials, initial=total_trials - len(specs), desc="trials", unit="trial",
+                  file=out, position=0) as tbar, \
                 tqdm(total=gens_left, desc="generations", unit="gen", file=out, position=1) as gbar:
-            pending = {pool.submit(_worker, s, q) for s in specs}
-            try:
-                while pending:
-                    done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                    n = 0
-                    while True:
-                        try:
-                            n += q.get_nowait()
-                        except queue_mod.Empty:
-                            break
-                    if n:
-                        gbar.update(n)
-                    for f in done:
-                        results.append(f.result())
-                        tbar.update(1)
-            except BaseException:
-                for f in pending:
-                    f.cancel()
-                raise
+            pending = {pool.submit(_worker, s) for s in specs}
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                n = 0
+                while True:
+                    try:
+                        n += q.get_nowait()
+                    except queue_mod.Empty:
+                        break
+                if n:
+                    gbar.update(n)
+                for f in done:
+                    results.append(f.result())
+                    tbar.update(1)
+    except BaseException:
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.kill()               # mid-generation work is redone from state.json on --resume
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     return results
+
+
+_progress_queue = None
+
+
+def _init_worker(q) -> None:
+    """Pool-worker start: keep the progress queue, die with the parent, leave Ctrl-C to it."""
+    import signal
+
+    from fluidfish.process import die_with_parent
+
+    global _progress_queue
+    _progress_queue = q
+    die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _worker(spec: TrialSpec) -> dict:
+    """Process-pool entry: run one trial, reporting each finished generation on the queue."""
+    return run_trial(spec, progress=lambda _spec, _gen: _progress_queue.put(1))
 
 
 def gait_baseline(out: Path, condition: Condition, steps: int = 300) -> dict:

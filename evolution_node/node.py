@@ -268,7 +268,8 @@ class EvolutionNode(Node):
     def _evaluate(self, genomes: np.ndarray, generation: int) -> tuple[np.ndarray, np.ndarray]:
         c = self.config
         for w, (a, b) in zip(self.workers, c.chunks()):
-            req = SetGenomes.Request(genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes[a:b]])
+            req = SetGenomes.Request(genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes[a:b]],
+                                     episode_id=generation, steps=c.steps)
             res = self._wait(w["genomes"].call_async(req), 10.0, f"{w['genomes'].srv_name}")
             if not res.success:
                 raise RunFailed(f"controller in {w['ns']} refused the genomes: {res.message}")

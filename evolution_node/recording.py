@@ -14,7 +14,7 @@ shows every recorded generation's best episode in real time; stamps follow the s
 /generation_stats       msgs_spec/GenerationStats     every generation, at the end of its window
 /best_genome            msgs_spec/Genome              best so far, every generation
 /best/joint_states      sensor_msgs/JointState        the episode of that generation's best fish,
-/best/joint_commands    std_msgs/Float64MultiArray    every `record_every`-th and the last (all
+/best/joint_commands    msgs_spec/JointCommands       every `record_every`-th and the last (all
 /best/fish_poses        geometry_msgs/PoseArray       fish, under /population/..., with
 /best/fluid_forces      msgs_spec/FluidForces         `record_all`), re-simulated in-process:
 /best/markers           visualization_msgs/MarkerArray  bit-identical to the run through ROS
@@ -64,7 +64,7 @@ TOPIC_TYPES = {
     "/generation_stats": "msgs_spec/msg/GenerationStats",
     "/best_genome": "msgs_spec/msg/Genome",
     "joint_states": "sensor_msgs/msg/JointState",
-    "joint_commands": "std_msgs/msg/Float64MultiArray",
+    "joint_commands": "msgs_spec/msg/JointCommands",
     "fish_poses": "geometry_msgs/msg/PoseArray",
     "fluid_forces": "msgs_spec/msg/FluidForces",
     "markers": "visualization_msgs/msg/MarkerArray",
@@ -119,9 +119,9 @@ def ns_of(seconds: float) -> int:
     return int(round(seconds * 1e9))
 
 
-def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, t0_ns: int, prefix: str,
+def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, episode: int, t0_ns: int, prefix: str,
                      lane_spacing: float = 0.15):
-    """Re-simulate one episode of `genomes` in `world` (batch = len(genomes)) with the evaluator's
+    """Re-simulate one episode (number `episode`, from t0_ns) of `genomes` in `world` (batch = len(genomes)) with the evaluator's
     own loop; return (messages, fitness, distance).
 
     messages: list of (topic, typename, bag time ns, CDR bytes) in time order, the same streams
@@ -142,7 +142,7 @@ def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, t0_ns: i
             msgs.append((prefix + "joint_states", TOPIC_TYPES["joint_states"], t_ns,
                          streams.joint_state(t_ns, jnames, tr.theta[t], tr.omega[t])))
             msgs.append((prefix + "joint_commands", TOPIC_TYPES["joint_commands"], t_ns,
-                         streams.joint_command(tr.targets[t])))
+                         streams.joint_command(t_ns, episode, t, tr.targets[t])))
         msgs.append((prefix + "fish_poses", TOPIC_TYPES["fish_poses"], t_ns, streams.pose_array(t_ns, pos, quat)))
         msgs.append((prefix + "fluid_forces", TOPIC_TYPES["fluid_forces"], t_ns,
                      streams.fluid_forces(t_ns, bnames, tr.buoyancy[t], tr.drag[t], tr.drag_torque[t])))
@@ -205,7 +205,7 @@ class BagRecorder:
             world = self._worlds.get(idx.size)
             if world is None:
                 world = self._worlds[idx.size] = FishWorld(self.sim.with_(batch_size=idx.size))
-            msgs, fit, _ = episode_messages(world, genomes[idx], self.steps, t0, prefix, self.lane_spacing)
+            msgs, fit, _ = episode_messages(world, genomes[idx], self.steps, gen, t0, prefix, self.lane_spacing)
             if self.record_all:   # what --resimulate needs to re-run every fish
                 pop = streams.make("msgs_spec/msg/Population", generation=gen, genomes=[
                     streams.make("msgs_spec/msg/Genome", joints=self.sim.joints, values=np.asarray(g, float))

@@ -7,7 +7,8 @@ name                     type                                   what
 =======================  =====================================  ==================================
 /clock                   rosgraph_msgs/Clock                    sim time, every step
 joint_states             sensor_msgs/JointState                 every step; "fish{k}/joint{i}"
-joint_commands (sub)     std_msgs/Float64MultiArray             targets, rad, fish-major (N x n)
+joint_commands (sub)     msgs_spec/JointCommands                targets, rad, fish-major (N x n),
+                                                                for one episode, step and stamp
 fish_poses               geometry_msgs/PoseArray                every body of every fish (COM)
 fluid_forces             msgs_spec/FluidForces                  buoyancy, drag, drag torque/body
 markers                  visualization_msgs/MarkerArray         boxes for RViz / Foxglove
@@ -16,7 +17,8 @@ run_episode (action)     msgs_spec/action/RunEpisode            reset + one lock
 =======================  =====================================  ==================================
 
 Lockstep: during an episode the node publishes the state of step t and advances to t + 1 only
-when one valid command has arrived after it. The episode runs on an action-server thread that
+when one valid command has arrived after it: one that answers that state (its episode, step
+and stamp), so a stale command or another publisher's is refused. The episode runs on an action-server thread that
 spins a private executor holding only the command subscription (helper node
 `fluid_sim_lockstep`); services and parameters stay served by the main executor meanwhile; a command outside an episode, of the wrong length
 or with NaN/inf is refused with a warning and changes nothing. No command within
@@ -34,7 +36,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray
 from msgs_spec.action import RunEpisode
-from msgs_spec.msg import EpisodeResult, FluidForces
+from msgs_spec.msg import EpisodeResult, FluidForces, JointCommands
 from msgs_spec.srv import ResetEpisode
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -43,7 +45,6 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, check_choices, declare_config, read_config, run_node
@@ -85,7 +86,7 @@ class FluidSimNode(Node):
         # event handlers) costs ~0.8 ms a wake-up in rclpy, more than the physics step.
         self._lockstep_node = rclpy.create_node("fluid_sim_lockstep", namespace=self.get_namespace(),
                                                 context=self.context, start_parameter_services=False)
-        self._lockstep_node.create_subscription(Float64MultiArray, "joint_commands", self._on_command, COMMAND_QOS)
+        self._lockstep_node.create_subscription(JointCommands, "joint_commands", self._on_command, COMMAND_QOS)
         self._lockstep = SingleThreadedExecutor(context=self.context)
         self._lockstep.add_node(self._lockstep_node)
         self._lockstep_lock = threading.Lock()   # held by whoever spins the private executor
@@ -146,6 +147,9 @@ class FluidSimNode(Node):
         joint_states message asks the controller for a command, and none is due after the last."""
         stamp = self._stamp()
         self.clock_pub.publish(Clock(clock=stamp))
+        ep = self._episode
+        if ep is not None:
+            ep["stamp"] = (stamp.sec, stamp.nanosec)   # what the answering command must carry
         if final:
             self._publish_streams(stamp)
             return
@@ -176,26 +180,33 @@ class FluidSimNode(Node):
                                                     self.config.marker_lane_spacing))
 
     # ------------------------------------------------------------ commands (the per-step path)
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) else np.asarray(msg.data, float)
-        expected = self.world.N * self.world.n
-        if data.size != expected:
+    def _on_command(self, msg: JointCommands) -> None:
+        data = np.frombuffer(msg.targets, dtype=np.float64) if isinstance(msg.targets, array.array) else np.asarray(msg.targets, float)
+        N, n = self.world.N, self.world.n
+        if data.size != N * n or (msg.fish, msg.joints) != (N, n):
             self.get_logger().warning(
-                f"refused joint command: {data.size} values, expected {expected} "
-                f"({self.world.N} fish x {self.world.n} joints)", throttle_duration_sec=1.0)
+                f"refused joint command: {data.size} values for {msg.fish} fish x {msg.joints} joints, expected "
+                f"{N * n} ({N} fish x {n} joints)", throttle_duration_sec=1.0)
             return
         if not np.all(np.isfinite(data)):
             self.get_logger().warning("refused joint command: NaN or inf values", throttle_duration_sec=1.0)
             return
         ep = self._episode
         if ep is None or not ep["awaiting"] or ep["done"]:
-            self.get_logger().warning("ignored joint command: no episode step is waiting for one",
+            self.get_logger().warning("refused joint command: no episode step is waiting for one",
                                       throttle_duration_sec=1.0)
+            return
+        stamp = msg.header.stamp
+        if (msg.episode, msg.step) != (ep["id"], ep["step"]) or (stamp.sec, stamp.nanosec) != ep["stamp"]:
+            self.get_logger().warning(
+                f"refused joint command for episode {msg.episode} step {msg.step} (stamp {stamp.sec}.{stamp.nanosec:09d}): "
+                f"waiting for episode {ep['id']} step {ep['step']} (stamp {ep['stamp'][0]}.{ep['stamp'][1]:09d}); "
+                "a stale command, or another publisher on this topic", throttle_duration_sec=1.0)
             return
         ep["awaiting"] = False
         task = ep["task"]
         try:
-            task.step(data.reshape(self.world.N, self.world.n))
+            task.step(data.reshape(N, n))
         except PhysicsError as exc:
             ep["error"] = f"physics failed: {exc}"
             ep["done"] = True
@@ -253,7 +264,7 @@ class FluidSimNode(Node):
                 self._t0_ns = goal.episode_id * int(round((steps + 60) * self.config.time_step * 1e9))
                 self._episode = ep = {"id": goal.episode_id, "step": 0, "task": task, "awaiting": True,
                                       "error": None, "last_command": time.monotonic(), "done": False,
-                                      "last_feedback": 0}
+                                      "last_feedback": 0, "stamp": (0, 0)}
                 self._publish_state(0)
                 while not ep["done"]:
                     try:

@@ -115,14 +115,13 @@ def joint_state(t_ns: int, names, theta: np.ndarray, omega: np.ndarray) -> bytes
                           velocity=np.ascontiguousarray(omega, dtype=np.float64).ravel()))
 
 
-def joint_command(targets: np.ndarray) -> bytes:
-    """std_msgs/Float64MultiArray of targets (N, n), fish-major, as the controller sends them."""
+def joint_command(t_ns: int, episode: int, step: int, targets: np.ndarray) -> bytes:
+    """msgs_spec/JointCommands of targets (N, n), fish-major, as the controller sends them in
+    answer to the state of `step` (stamp t_ns) of `episode`."""
     N, n = targets.shape
-    dims = [make("std_msgs/msg/MultiArrayDimension", label="fish", size=N, stride=N * n),
-            make("std_msgs/msg/MultiArrayDimension", label="joint", size=n, stride=n)]
-    return serialize(make("std_msgs/msg/Float64MultiArray",
-                          layout=make("std_msgs/msg/MultiArrayLayout", dim=dims, data_offset=0),
-                          data=np.ascontiguousarray(targets, dtype=np.float64).ravel()))
+    return serialize(make("msgs_spec/msg/JointCommands", header=header(t_ns, "world"), episode=int(episode),
+                          step=int(step), fish=int(N), joints=int(n),
+                          targets=np.ascontiguousarray(targets, dtype=np.float64).ravel()))
 
 
 def _pose(p, q):

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GenerationStats.msg"
   "msg/EpisodeResult.msg"
   "msg/FluidForces.msg"
+  "msg/JointCommands.msg"
   "srv/SetGenomes.srv"
   "srv/ResetEpisode.srv"
   "action/RunEpisode.action"

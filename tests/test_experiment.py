@@ -175,3 +175,69 @@ def test_resimulate_reproduces_a_trial_bag_and_refuses_other_physics(uninterrupt
                        timeout=120)
     assert p.returncode == 2
     assert len(p.stderr.strip().splitlines()) == 1 and "physics version 1" in p.stderr and "faces" in p.stderr
+
+
+def _descendants(pid: int) -> set[int]:
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            try:
+                kids = [int(k) for k in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            out.update(kids)
+            todo.extend(kids)
+    return out
+
+
+def _alive(pids) -> set[int]:
+    alive = set()
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.add(pid)
+    return alive
+
+
+def _start_and_catch_workers(out: Path) -> tuple[subprocess.Popen, set[int]]:
+    p = subprocess.Popen([str(FLUIDFISH), *SMALL, "--generations", "40", "--out", str(out)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if any(out.glob("*/trial-*/state.json")):
+            return p, _descendants(p.pid)
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)
+    pytest.fail("no trial started")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig):
+    """SIGTERM / Ctrl-C: exit 143 / 130 with one line, every worker stopped. SIGKILL of the
+    parent alone (not its group): the workers die with it (PR_SET_PDEATHSIG), no orphans."""
+    out = tmp_path / "x"
+    p, workers = _start_and_catch_workers(out)
+    try:
+        assert len(workers) >= 2      # the pool's processes (the queue's feeder is a thread)
+        os.kill(p.pid, sig)
+        p.wait(60)
+        deadline = time.monotonic() + 20
+        while _alive(workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _alive(workers), f"workers left after {sig.name}: {_alive(workers)}"
+        err = p.stderr.read()
+        if sig == signal.SIGKILL:
+            assert p.returncode == -signal.SIGKILL
+        else:
+            assert p.returncode == (143 if sig == signal.SIGTERM else 130), err
+            assert "interrupted" in err and "--resume" in err and "Traceback" not in err
+            assert (out / "summary.json").exists()
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+        for pid in _alive(workers):
+            os.kill(pid, signal.SIGKILL)

@@ -9,14 +9,13 @@ import time
 import numpy as np
 import pytest
 from msgs_spec.action import RunEpisode
-from msgs_spec.msg import GenerationStats, Genome
+from msgs_spec.msg import GenerationStats, Genome, JointCommands
 from msgs_spec.srv import ResetEpisode, SetGenomes
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
 
 from controller_node import GenomeLayout
 from evolution_node import Evaluator, GAConfig, make_optimizer
@@ -56,7 +55,7 @@ class Driver:
         self.clocks = 0
         self._lock = threading.Lock()
         self.sub_states = ros.create_subscription(JointState, f"{ns}/joint_states", self._on_state, LOCKSTEP_QOS)
-        self.cmd_pub = ros.create_publisher(Float64MultiArray, f"{ns}/joint_commands", LOCKSTEP_QOS)
+        self.cmd_pub = ros.create_publisher(JointCommands, f"{ns}/joint_commands", LOCKSTEP_QOS)
 
     def _on_state(self, msg):
         with self._lock:
@@ -65,9 +64,9 @@ class Driver:
     def set_sim(self, *params):
         return call(self.sim_params, SetParameters.Request(parameters=list(params))).results
 
-    def set_genomes(self, genomes):
+    def set_genomes(self, genomes, episode_id=0, steps=0):
         return call(self.genomes, SetGenomes.Request(genomes=[Genome(joints=2, values=list(map(float, g)))
-                                                              for g in genomes]))
+                                                              for g in genomes], episode_id=episode_id, steps=steps))
 
     def run(self, steps=0, episode_id=0, wait=True):
         assert self.action.wait_for_server(timeout_sec=10)
@@ -128,6 +127,30 @@ def test_genome_swap_takes_effect_from_the_first_step(pair):
     assert np.array_equal(np.array(second.result.fitness), in_process(g2, steps=120).fitness)
 
 
+def test_genomes_arriving_mid_episode_are_refused_and_the_episode_is_unharmed(pair):
+    rng = np.random.default_rng(8)
+    g1, g2 = LAYOUT.random(rng, 4), LAYOUT.random(rng, 4)
+    pair.set_sim(intp("batch_size", 4))
+    assert pair.set_genomes(g1, episode_id=3, steps=2400).success
+    running = pair.run(steps=2400, episode_id=3, wait=False)
+    assert running.accepted
+    wait_for(lambda: len(pair.states) > 20, 20, "the episode under way")
+    res = pair.set_genomes(g2, episode_id=4, steps=2400)
+    assert not res.success and "episode 3 is running" in res.message and "previous genomes kept" in res.message
+    result = wait_future(running.get_result_async(), 60).result
+    assert result.success, result.message
+    assert np.array_equal(np.array(result.result.fitness), in_process(g1, steps=2400).fitness)
+    # Once it has ended, the next episode's genomes are taken, and commands carry its number.
+    assert pair.set_genomes(g2, episode_id=4, steps=120).success
+    assert np.array_equal(np.array(pair.run(steps=120, episode_id=4).result.fitness),
+                          in_process(g2, steps=120).fitness)
+    # Genomes set for episode 4 cannot drive an episode numbered 5: its commands are refused.
+    assert pair.set_genomes(g2, episode_id=4, steps=120).success
+    pair.set_sim(dbl("step_timeout", 1.0))
+    wrong = pair.run(steps=120, episode_id=5)
+    assert not wrong.success and "timeout" in wrong.message
+
+
 def test_bad_input_is_refused_and_nothing_changes(pair, procs):
     pair.set_sim(intp("batch_size", 3))
     genomes = LAYOUT.random(np.random.default_rng(9), 3)
@@ -151,7 +174,7 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
         assert not res.success and "refused" in res.message
     # Commands of the wrong length or with NaN/inf, outside and during an episode.
     for data in ([0.0] * 5, [math.nan] * 6, [math.inf] * 6, [0.1] * 6):
-        pair.cmd_pub.publish(Float64MultiArray(data=data))
+        pair.cmd_pub.publish(JointCommands(fish=3, joints=2, targets=data))
     time.sleep(0.3)
     # An episode while one is running is refused; the running one finishes unharmed.
     running = pair.run(steps=600, wait=False)
@@ -159,7 +182,11 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
     second = pair.run(steps=10, wait=False)
     assert not second.accepted
     for data in ([0.0] * 5, [math.nan] * 6):
-        pair.cmd_pub.publish(Float64MultiArray(data=data))
+        pair.cmd_pub.publish(JointCommands(fish=3, joints=2, targets=data))
+    # Well-formed commands from another publisher: wrong episode, or the right episode at a
+    # step (and stamp) it does not answer. All refused: the fitness below stays exact.
+    for episode, step in ((7, 0), (0, 599), (0, 1)):   # stamp 0: not the stamp of step 1 either
+        pair.cmd_pub.publish(JointCommands(episode=episode, step=step, fish=3, joints=2, targets=[0.3] * 6))
     (r,) = pair.set_sim(dbl("fluid_density", 500.0))
     assert not r.successful and "episode is running" in r.reason
     result = wait_future(running.get_result_async(), 60).result

@@ -42,7 +42,7 @@ def import_type(typename):
 
 
 TOPICS = {"/generation_stats": "msgs_spec/msg/GenerationStats", "/best_genome": "msgs_spec/msg/Genome",
-          "/best/joint_states": "sensor_msgs/msg/JointState", "/best/joint_commands": "std_msgs/msg/Float64MultiArray",
+          "/best/joint_states": "sensor_msgs/msg/JointState", "/best/joint_commands": "msgs_spec/msg/JointCommands",
           "/best/fish_poses": "geometry_msgs/msg/PoseArray", "/best/fluid_forces": "msgs_spec/msg/FluidForces",
           "/best/markers": "visualization_msgs/msg/MarkerArray"}
 

@@ -1,7 +1,7 @@
 """Bare rclpy ping-pong (the transport baseline for the lockstep benchmark).
 
 `python -m evolution_node.pingpong.node echo` answers every JointState on `ping` with a
-Float64MultiArray on `pong`; `... ping N FISH JOINTS` sends N messages of the lockstep's sizes,
+JointCommands on `pong` (the lockstep's two message types); `... ping N FISH JOINTS` sends N messages of the lockstep's sizes,
 one at a time, and prints the median round trip in seconds. Same QoS as the lockstep streams.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from msgs_spec.msg import JointCommands
 
 from fluidfish.node import LOCKSTEP_QOS
 
@@ -22,11 +22,12 @@ from fluidfish.node import LOCKSTEP_QOS
 def echo() -> None:
     rclpy.init()
     node = rclpy.create_node("bench_echo")
-    pub = node.create_publisher(Float64MultiArray, "pong", LOCKSTEP_QOS)
-    reply = Float64MultiArray()
+    pub = node.create_publisher(JointCommands, "pong", LOCKSTEP_QOS)
+    reply = JointCommands()
 
     def on_ping(msg):
-        reply.data = msg.position
+        reply.header.stamp = msg.header.stamp
+        reply.targets = msg.position
         pub.publish(reply)
     node.create_subscription(JointState, "ping", on_ping, LOCKSTEP_QOS)
     try:
@@ -39,7 +40,7 @@ def ping(count: int, fish: int, joints: int) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_ping")
     got = threading.Event()
-    node.create_subscription(Float64MultiArray, "pong", lambda m: got.set(), LOCKSTEP_QOS)
+    node.create_subscription(JointCommands, "pong", lambda m: got.set(), LOCKSTEP_QOS)
     pub = node.create_publisher(JointState, "ping", LOCKSTEP_QOS)
     ex = SingleThreadedExecutor()
     ex.add_node(node)

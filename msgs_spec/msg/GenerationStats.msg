@@ -8,3 +8,5 @@ float64 worst_fitness
 float64 best_distance      # m, forward displacement of this generation's best fish at the end
 float64 best_fitness_so_far
 Genome best_genome         # this generation's best individual
+uint32 diverged            # fish whose physics diverged (non-finite or runaway): worst fitness, run goes on
+uint32 worker_faults       # episodes re-run on another worker because a worker died or hung
