@@ -37,11 +37,13 @@ class Trajectory:
 
 @dataclass
 class EpisodeOutcome:
-    """Fitness (N,) and distance (N,) of one episode, with its trajectory if recorded."""
+    """Fitness (N,) and distance (N,) of one episode (NaN for a fish whose physics diverged,
+    flagged in `diverged`), with its trajectory if recorded."""
 
     fitness: np.ndarray
     distance: np.ndarray
     trajectory: Trajectory | None = None
+    diverged: np.ndarray | None = None
 
 
 class Evaluator:
@@ -94,7 +96,7 @@ def run_episode(world: FishWorld, controller, steps: int, record: bool = False) 
         traj = Trajectory(
             t=np.arange(steps + 1) * world.config.time_step,
             **{k: np.array([r[k] for r in rows]) for k in rows[0]})
-    return EpisodeOutcome(task.fitness, task.distance, traj)
+    return EpisodeOutcome(task.fitness, task.distance, traj, task.diverged)
 
 
 def _snapshot(world: FishWorld, theta, omega, targets) -> dict:

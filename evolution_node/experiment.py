@@ -118,6 +118,7 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     from controller_node.genome import save_genome_file
 
     from .inprocess import GenerationRecord, evolve
+    from .results import COLUMNS
     from .optim import RCGA
 
     folder = Path(spec.folder)
@@ -156,11 +157,9 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
               "evaluations": [r["evaluations"] for r in records], "physics_version": PHYSICS_VERSION}
     with open(folder / "generations.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        cols = ["generation", "evaluations", "best_fitness", "mean_fitness", "worst_fitness", "best_distance",
-                "best_fitness_so_far"]
-        w.writerow(cols)
+        w.writerow(COLUMNS)
         for r in records:
-            w.writerow([repr(r[k]) if isinstance(r[k], float) else r[k] for k in cols])
+            w.writerow([repr(r[k]) if isinstance(r[k], float) else r[k] for k in COLUMNS])
     save_genome_file(folder / "best_genome.json", c.joints, best, fitness=outcome.best_fitness,
                      generation=spec.generations - 1)
     write_trial_bag(folder / "bag", sim, spec, records, best)

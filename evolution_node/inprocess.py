@@ -28,6 +28,8 @@ class GenerationRecord:
     best_distance: float
     best_fitness_so_far: float
     best_genome: tuple                 # this generation's best
+    diverged: int = 0                  # fish whose physics diverged (scored worst)
+    worker_faults: int = 0             # episodes re-run on another worker (through ROS only)
 
     def to_dict(self) -> dict:
         return dict(asdict(self), best_genome=list(self.best_genome))
@@ -58,7 +60,8 @@ def evolve(config: EvolutionConfig, on_generation=None, optimizer=None,
             i = int(np.argmax(f))
             rec = GenerationRecord(gen, opt.evaluations, float(result.fitness[i]),
                                    float(np.nanmean(result.fitness)), float(np.nanmin(result.fitness)),
-                                   float(result.distance[i]), float(opt.best_fitness), tuple(genomes[i].tolist()))
+                                   float(result.distance[i]), float(opt.best_fitness), tuple(genomes[i].tolist()),
+                                   int(result.diverged.sum()))
             out.generations.append(rec)
             if on_generation is not None:
                 on_generation(rec, opt)

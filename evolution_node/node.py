@@ -14,9 +14,18 @@ best_genome              msgs_spec/Genome                       best so far (tra
 
 Before the first generation it sets the fluid and body parameters of every simulator
 (`fluid_density`, `body_density`, `joints`, `drag_model`, `batch_size`, `steps`) and the
-controllers' `joints`, so the run is configured in one place. Any failure (a server missing,
-a refused parameter or genome, an episode that times out) is logged in one line and ends the
+controllers' `joints`, so the run is configured in one place. A failure that ends the run (a
+server missing at the start, a refused parameter or genome) is logged in one line and ends the
 node with exit code 1; a finished run exits 0.
+
+Worker faults: slice k of the population goes to worker k (so 1, 2 or N workers give the same
+numbers). A worker whose simulator or controller leaves the graph, whose episode fails or
+which gives no result within `episode_timeout` is dropped; its slice goes to the next free
+worker, which is resized (`batch_size`) as needed. Every slice is counted once, the event is
+logged and counted in `worker_faults` of the generation's statistics. A dropped worker whose
+nodes are back in the graph is configured again and used from the next generation on. With no
+worker left the run fails. A re-run slice reuses its generation's episode number, so that
+worker's clock goes back to the start of the generation's window once.
 """
 from __future__ import annotations
 
@@ -25,7 +34,8 @@ import os
 import sys
 import threading
 import time
-from dataclasses import asdict
+from collections import deque
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +76,29 @@ class RunFailed(RuntimeError):
     """The run cannot go on; the message is the one line the user sees."""
 
 
+class WorkerFault(RuntimeError):
+    """One worker failed an episode; its slice goes to another worker."""
+
+
+@dataclass
+class Worker:
+    """One sim/controller pair and the clients that drive it."""
+
+    ns: str
+    sim_params: object
+    ctl_params: object
+    genomes: object
+    episode: object
+    sim_get: object
+    ctl_get: object
+    batch: int = 0                  # the simulator's batch_size as last set
+    alive: bool = True
+
+    def present(self, names: set) -> bool:
+        """Both nodes of the pair are in the graph (`names`: (name, namespace) pairs)."""
+        return ("fluid_sim", self.ns) in names and ("ann_controller", self.ns) in names
+
+
 def _param(name: str, value) -> Parameter:
     v = ParameterValue()
     if isinstance(value, bool):
@@ -98,15 +131,14 @@ class EvolutionNode(Node):
         self.workers = []
         for ns in self.config.worker_namespaces:
             prefix = (ns.rstrip("/") + "/") if ns else ""
-            self.workers.append({
-                "ns": ns or self.get_namespace(),
-                "sim_params": self.create_client(SetParameters, prefix + "fluid_sim/set_parameters", callback_group=self._group),
-                "ctl_params": self.create_client(SetParameters, prefix + "ann_controller/set_parameters", callback_group=self._group),
-                "genomes": self.create_client(SetGenomes, prefix + "set_genomes", callback_group=self._group),
-                "episode": ActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
-                "sim_get": self.create_client(GetParameters, prefix + "fluid_sim/get_parameters", callback_group=self._group),
-                "ctl_get": self.create_client(GetParameters, prefix + "ann_controller/get_parameters", callback_group=self._group),
-            })
+            self.workers.append(Worker(
+                ns=self.get_namespace() if not ns else ("/" + ns.strip("/")),
+                sim_params=self.create_client(SetParameters, prefix + "fluid_sim/set_parameters", callback_group=self._group),
+                ctl_params=self.create_client(SetParameters, prefix + "ann_controller/set_parameters", callback_group=self._group),
+                genomes=self.create_client(SetGenomes, prefix + "set_genomes", callback_group=self._group),
+                episode=ActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
+                sim_get=self.create_client(GetParameters, prefix + "fluid_sim/get_parameters", callback_group=self._group),
+                ctl_get=self.create_client(GetParameters, prefix + "ann_controller/get_parameters", callback_group=self._group)))
         self.recorder = None
         self._record_pubs = {}
         if self.config.bag and Path(self.config.bag).exists():
@@ -178,15 +210,14 @@ class EvolutionNode(Node):
     def _connect(self) -> None:
         deadline = time.monotonic() + self.config.server_wait
         for w in self.workers:
-            for key in ("sim_params", "ctl_params", "genomes"):
-                client = w[key]
+            for client in (w.sim_params, w.ctl_params, w.genomes):
                 while not client.wait_for_service(timeout_sec=0.2):
                     if time.monotonic() > deadline:
                         raise RunFailed(f"no {client.srv_name} service after {self.config.server_wait} s "
-                                        f"(start fluid_sim_node and controller_node in namespace {w['ns']})")
-            while not w["episode"].wait_for_server(timeout_sec=0.2):
+                                        f"(start fluid_sim_node and controller_node in namespace {w.ns})")
+            while not w.episode.wait_for_server(timeout_sec=0.2):
                 if time.monotonic() > deadline:
-                    raise RunFailed(f"no run_episode action server in {w['ns']} after {self.config.server_wait} s")
+                    raise RunFailed(f"no run_episode action server in {w.ns} after {self.config.server_wait} s")
         self._refuse_shared_graph()
 
     def _refuse_shared_graph(self) -> None:
@@ -203,9 +234,9 @@ class EvolutionNode(Node):
                             "or domain")
         for w in self.workers:
             for node in ("fluid_sim", "ann_controller"):
-                count = sum(1 for n, ns in names if n == node and ns == w["ns"])
+                count = sum(1 for n, ns in names if n == node and ns == w.ns)
                 if count > 1:
-                    raise RunFailed(f"{count} {node} nodes answer in namespace {w['ns']} of ROS_DOMAIN_ID "
+                    raise RunFailed(f"{count} {node} nodes answer in namespace {w.ns} of ROS_DOMAIN_ID "
                                     f"{domain}; stop the extra ones (a worker pair must be alone in its namespace)")
 
 
@@ -222,16 +253,22 @@ class EvolutionNode(Node):
 
     def _configure(self) -> None:
         c = self.config
-        time_step = self._get_parameters(self.workers[0]["sim_get"], SimNodeConfig)["time_step"]
+        time_step = self._get_parameters(self.workers[0].sim_get, SimNodeConfig)["time_step"]
         self._window_ns = int(round((c.steps + 60) * time_step * 1e9))
         for w, (a, b) in zip(self.workers, c.chunks()):
-            self._set_parameters(w["sim_params"], "fluid_sim", {
-                "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
-                "joints": c.joints, "drag_model": c.drag_model, "substeps": c.substeps,
-                "max_torque": float(c.max_torque), "batch_size": b - a, "steps": c.steps})
-            self._set_parameters(w["ctl_params"], "ann_controller", {"joints": c.joints})
+            self._configure_worker(w, b - a)
         if c.bag:
             self._start_recording()
+
+    def _configure_worker(self, w: Worker, batch: int) -> None:
+        """Push the run's fluid, body and batch to one pair (RunFailed if it refuses)."""
+        c = self.config
+        self._set_parameters(w.sim_params, "fluid_sim", {
+            "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
+            "joints": c.joints, "drag_model": c.drag_model, "substeps": c.substeps,
+            "max_torque": float(c.max_torque), "batch_size": batch, "steps": c.steps})
+        self._set_parameters(w.ctl_params, "ann_controller", {"joints": c.joints})
+        w.batch = batch
 
     def _get_parameters(self, client, cls) -> dict:
         names = [s.name for s in param_specs(cls)]
@@ -242,8 +279,8 @@ class EvolutionNode(Node):
         """Read every parameter of every node (the physics to re-simulate with), open the bag."""
         c = self.config
         w = self.workers[0]
-        sim_params = self._get_parameters(w["sim_get"], SimNodeConfig)
-        ctl_params = self._get_parameters(w["ctl_get"], ControllerConfig)
+        sim_params = self._get_parameters(w.sim_get, SimNodeConfig)
+        ctl_params = self._get_parameters(w.ctl_get, ControllerConfig)
         sim = SimNodeConfig.from_params(sim_params)
         meta = {"seed": c.seed, "command_line": sys.argv, "versions": package_versions(),
                 "parameters": {"evolution": asdict(c), "fluid_sim": sim_params, "ann_controller": ctl_params}}
@@ -265,29 +302,115 @@ class EvolutionNode(Node):
             pub = self._record_pubs[topic] = self.create_publisher(msg_type, topic.lstrip("/"), RECORD_QOS)
         return pub
 
-    def _evaluate(self, genomes: np.ndarray, generation: int) -> tuple[np.ndarray, np.ndarray]:
+    def _evaluate(self, genomes: np.ndarray, generation: int):
+        """Fitness, distance, divergence flags (population order) and the worker faults of one
+        generation; each slice of the population is evaluated exactly once (see the docstring)."""
         c = self.config
-        for w, (a, b) in zip(self.workers, c.chunks()):
-            req = SetGenomes.Request(genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes[a:b]],
+        P = len(genomes)
+        fitness, distance = np.full(P, np.nan), np.full(P, np.nan)
+        diverged = np.zeros(P, dtype=bool)
+        self._revive(generation)
+        todo = deque(enumerate(c.chunks()))          # (slice index, (start, stop))
+        running: dict[int, tuple] = {}               # worker index -> (slice, start, stop, future, deadline)
+        faults = 0
+        while todo or running:
+            names = set(self.get_node_names_and_namespaces())
+            for k, w in enumerate(self.workers):     # hand out slices: own slice first, then any
+                if not todo or k in running or not w.alive:
+                    continue
+                # Its own slice, else one whose worker was dropped (a busy worker keeps its own).
+                item = next((t for t in todo if t[0] == k), None) or \
+                    next((t for t in todo if not self.workers[t[0]].alive), None)
+                if item is None:
+                    continue
+                todo.remove(item)
+                i, (a, b) = item
+                try:
+                    fut = self._start_episode(w, genomes[a:b], generation)
+                except WorkerFault as exc:
+                    faults += self._drop(w, generation, str(exc), b - a)
+                    todo.appendleft(item)
+                    continue
+                running[k] = (i, a, b, fut, time.monotonic() + c.episode_timeout)
+            if not self._alive():
+                raise RunFailed(f"generation {generation}: every worker failed (see the warnings above); "
+                                "start the sim/controller pairs again and rerun with --resume")
+            time.sleep(0.005)
+            for k, (i, a, b, fut, deadline) in list(running.items()):
+                w = self.workers[k]
+                reason = None
+                if fut.done():
+                    res = fut.result().result if fut.exception() is None else None
+                    if res is None:
+                        reason = f"its episode failed: {fut.exception()}"
+                    elif not res.success:
+                        reason = f"its episode failed: {res.message}"
+                    elif len(res.result.fitness) != b - a:
+                        reason = f"it returned {len(res.result.fitness)} fitnesses for {b - a} genomes"
+                    else:
+                        fitness[a:b], distance[a:b] = res.result.fitness, res.result.distance
+                        if len(res.result.diverged) == b - a:
+                            diverged[a:b] = res.result.diverged
+                        del running[k]
+                        continue
+                elif not w.present(names):
+                    reason = "its fluid_sim or ann_controller left the graph"
+                elif time.monotonic() > deadline:
+                    reason = f"no episode result within episode_timeout = {c.episode_timeout} s"
+                if reason is not None:
+                    del running[k]
+                    faults += self._drop(w, generation, reason, b - a)
+                    todo.appendleft((i, (a, b)))
+        return fitness, distance, diverged, faults
+
+    def _alive(self) -> list:
+        return [w for w in self.workers if w.alive]
+
+    def _start_episode(self, w: Worker, genomes: np.ndarray, generation: int):
+        """Genomes to w's controller, the episode goal to its simulator; the result future."""
+        c = self.config
+        try:
+            if w.batch != len(genomes):
+                self._set_parameters(w.sim_params, "fluid_sim", {"batch_size": len(genomes)})
+                w.batch = len(genomes)
+            req = SetGenomes.Request(genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes],
                                      episode_id=generation, steps=c.steps)
-            res = self._wait(w["genomes"].call_async(req), 10.0, f"{w['genomes'].srv_name}")
+            res = self._wait(w.genomes.call_async(req), 10.0, f"{w.genomes.srv_name}")
             if not res.success:
-                raise RunFailed(f"controller in {w['ns']} refused the genomes: {res.message}")
-        handles = []
-        for w in self.workers:
+                raise RunFailed(f"controller in {w.ns} refused the genomes: {res.message}")
             goal = RunEpisode.Goal(episode_id=generation, steps=c.steps)
-            handle = self._wait(w["episode"].send_goal_async(goal), 10.0, f"episode goal in {w['ns']}")
-            if not handle.accepted:
-                raise RunFailed(f"simulator in {w['ns']} refused episode {generation} (another one running?)")
-            handles.append((w, handle.get_result_async()))
-        fitness, distance = [], []
-        for w, fut in handles:
-            res = self._wait(fut, c.episode_timeout, f"episode {generation} in {w['ns']}").result
-            if not res.success:
-                raise RunFailed(f"episode {generation} in {w['ns']} failed: {res.message}")
-            fitness.extend(res.result.fitness)
-            distance.extend(res.result.distance)
-        return np.array(fitness), np.array(distance)
+            handle = self._wait(w.episode.send_goal_async(goal), 10.0, f"episode goal in {w.ns}")
+        except RunFailed as exc:
+            if "refused the genomes" in str(exc) and "is running" not in str(exc):
+                raise                        # a bad genome is the run's fault, not the worker's
+            raise WorkerFault(str(exc)) from None
+        if not handle.accepted:
+            raise WorkerFault(f"simulator in {w.ns} refused episode {generation} (another one running?)")
+        return handle.get_result_async()
+
+    def _drop(self, w: Worker, generation: int, reason: str, count: int) -> int:
+        """Mark w failed; log it; 1 (the fault counted in the generation's statistics)."""
+        w.alive = False
+        others = ", ".join(o.ns for o in self._alive()) or "no worker"
+        self.get_logger().warning(f"generation {generation}: worker {w.ns} dropped ({reason}); "
+                                  f"its {count} genomes go to {others}")
+        return 1
+
+    def _revive(self, generation: int) -> None:
+        """Dropped workers whose nodes are back: configure them again and use them."""
+        dead = [w for w in self.workers if not w.alive]
+        if not dead:
+            return
+        names = set(self.get_node_names_and_namespaces())
+        for w in dead:
+            if w.present(names) and w.episode.server_is_ready() and w.genomes.service_is_ready():
+                try:
+                    self._configure_worker(w, w.batch or 1)
+                except RunFailed as exc:
+                    self.get_logger().warning(f"worker {w.ns} is back but refused its configuration: {exc}")
+                    continue
+                w.alive = True
+                self.get_logger().info(f"generation {generation}: worker {w.ns} is back and takes part again")
 
     def _run(self) -> None:
         c = self.config
@@ -301,9 +424,12 @@ class EvolutionNode(Node):
         start = time.monotonic()
         for gen in range(c.generations):
             genomes = opt.ask()
-            fitness, distance = self._evaluate(genomes, gen)
+            fitness, distance, diverged, faults = self._evaluate(genomes, gen)
             opt.tell(fitness)
-            self._publish(gen, opt, genomes, fitness, distance)
+            if diverged.any():
+                self.get_logger().warning(f"generation {gen}: {int(diverged.sum())} fish diverged (genomes "
+                                          f"{np.flatnonzero(diverged).tolist()}); scored worst, the run goes on")
+            self._publish(gen, opt, genomes, fitness, distance, int(diverged.sum()), faults)
             self.generations_done = gen + 1
             elapsed = time.monotonic() - start
             left = elapsed / (gen + 1) * (c.generations - gen - 1)
@@ -324,7 +450,7 @@ class EvolutionNode(Node):
                 continue   # /clock is the sim's; the other two were published above
             self._record_publisher(topic, typename).publish(data)
 
-    def _publish(self, gen, opt, genomes, fitness, distance) -> None:
+    def _publish(self, gen, opt, genomes, fitness, distance, diverged: int = 0, faults: int = 0) -> None:
         f = np.where(np.isnan(fitness), -np.inf, fitness)
         i = int(np.argmax(f))
         msg = GenerationStats()
@@ -337,6 +463,8 @@ class EvolutionNode(Node):
         msg.worst_fitness = float(np.nanmin(fitness))
         msg.best_distance, msg.best_fitness_so_far = float(distance[i]), float(opt.best_fitness)
         msg.best_genome = Genome(joints=self.config.joints, values=genomes[i].tolist())
+        msg.diverged, msg.worker_faults = diverged, faults
+        msg.fitness, msg.distance = fitness.tolist(), distance.tolist()
         best = Genome(joints=self.config.joints, values=opt.best_genome.tolist())
         if self.recorder is not None:   # into the bag first: whatever was published is recorded
             self._record(gen, msg, best, genomes, fitness)
@@ -346,7 +474,8 @@ class EvolutionNode(Node):
             self.results.generation({
                 "generation": gen, "evaluations": opt.evaluations, "best_fitness": msg.best_fitness,
                 "mean_fitness": msg.mean_fitness, "worst_fitness": msg.worst_fitness,
-                "best_distance": msg.best_distance, "best_fitness_so_far": msg.best_fitness_so_far},
+                "best_distance": msg.best_distance, "best_fitness_so_far": msg.best_fitness_so_far,
+                "diverged": diverged, "worker_faults": faults},
                 opt.best_genome, float(opt.best_fitness))
 
 

@@ -18,7 +18,7 @@ from controller_node.genome import save_genome_file
 __all__ = ["ResultsWriter", "ResultsError"]
 
 COLUMNS = ["generation", "evaluations", "best_fitness", "mean_fitness", "worst_fitness",
-           "best_distance", "best_fitness_so_far"]
+           "best_distance", "best_fitness_so_far", "diverged", "worker_faults"]
 
 
 class ResultsError(RuntimeError):

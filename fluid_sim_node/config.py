@@ -56,6 +56,8 @@ class SimConfig:
     position_gain: float = param_field(30.0, "servo P gain, 1/s: commanded speed = gain x angle error", (1e-3, 1e4))
     target_limit_deg: float = param_field(30.0, "joint targets are clipped to +-this, deg (paper 30)", (1e-3, 90.0))
     batch_size: int = param_field(1, "fish in one world, evaluated side by side", (1, 10000))
+    runaway_speed: float = param_field(50.0, "a body faster than this (m/s), or a non-finite state, marks its fish "
+                              "diverged: worst fitness, flagged, the others go on", (1e-3, 1e9))
 
     def __post_init__(self) -> None:
         self.validate()

@@ -52,7 +52,7 @@ from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, check_choices, declare_con
 from . import streams
 from .config import ConfigError, SimNodeConfig
 from .task import SwimTask
-from .world import FishWorld, PhysicsError
+from .world import FishWorld
 
 __all__ = ["FluidSimNode", "main"]
 
@@ -205,12 +205,7 @@ class FluidSimNode(Node):
             return
         ep["awaiting"] = False
         task = ep["task"]
-        try:
-            task.step(data.reshape(N, n))
-        except PhysicsError as exc:
-            ep["error"] = f"physics failed: {exc}"
-            ep["done"] = True
-            return
+        task.step(data.reshape(N, n))      # a diverging fish is flagged in the task, not raised
         ep["step"] = task.t
         self._sim_time = task.t * self.config.time_step
         ep["last_command"] = time.monotonic()
@@ -305,7 +300,8 @@ class FluidSimNode(Node):
                 handle.succeed()
                 result.success, result.message = True, f"episode {goal.episode_id}: {ep['step']} steps"
                 result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep["step"],
-                                              fitness=task.fitness.tolist(), distance=task.distance.tolist())
+                                              fitness=task.fitness.tolist(), distance=task.distance.tolist(),
+                                              diverged=task.diverged.tolist())
                 return result
             finally:
                 self._episode = None

@@ -9,8 +9,10 @@ reset()        every fish at the start pose, t = 0, fitness 0
 step(targets)  one control step with joint targets (N, n) rad; returns x(t) (N,) m
 t, steps       control steps taken and due
 done           t == steps
-fitness        F = sum_{t=0}^{t} x(t) so far (N,), m (x(0) = 0), paper eq. 11
-distance       x(t) (N,), m: the forward displacement now
+fitness        F = sum_{t=0}^{t} x(t) so far (N,), m (x(0) = 0), paper eq. 11; NaN for a
+               fish whose physics diverged (the optimisers score NaN worst)
+distance       x(t) (N,), m: the forward displacement now; NaN for a diverged fish
+diverged       (N,) bool: the world's divergence flags
 =============  ==================================================================
 """
 from __future__ import annotations
@@ -47,7 +49,11 @@ class SwimTask:
 
     @property
     def distance(self) -> np.ndarray:
-        return self.world.forward_displacement()
+        return np.where(self.world.diverged, np.nan, self.world.forward_displacement())
+
+    @property
+    def diverged(self) -> np.ndarray:
+        return self.world.diverged.copy()
 
     def step(self, targets) -> np.ndarray:
         """Advance one control step; add x(t + 1) to the fitness and return it."""
@@ -57,4 +63,5 @@ class SwimTask:
         self.t += 1
         x = self.world.forward_displacement()
         self.fitness += x
+        self.fitness[self.world.diverged] = np.nan
         return x

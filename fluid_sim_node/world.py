@@ -41,11 +41,7 @@ pb = _import_pybullet()
 from .config import SimConfig
 from .fluid import DragIntegrator, quat_to_matrix
 
-__all__ = ["FishWorld", "PhysicsError"]
-
-
-class PhysicsError(RuntimeError):
-    """The simulation produced a non-finite or runaway state."""
+__all__ = ["FishWorld"]
 
 
 class FishWorld:
@@ -63,6 +59,7 @@ class FishWorld:
     body_velocities()            (N, B, 3)       m/s, centre of mass, world
     body_angular_velocities()    (N, B, 3)       rad/s, world
     fluid_forces()               3 x (N, B, 3)   N / N / N m: buoyancy, drag, drag torque
+    diverged                     (N,)            bool: the fish's physics diverged this episode
     com_position(), com_velocity (N, 3)          m, m/s: whole fish
     forward_displacement()       (N,)            m, x(t) of paper eq. 11
     ===========================  ==============  ======================================
@@ -128,14 +125,18 @@ class FishWorld:
         self._joint_ids = list(range(n))
         self._links = [(body, j - 1) for body in self._bodies for j in range(self.B)]   # -1 = head
         self._start_state = pb.saveState(physicsClientId=cid)
+        self._start_pose = ([head_x, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
 
     # ----------------------------------------------------------------- episode
     def reset(self) -> None:
         """Every fish back at the start pose, straight, at rest; step counter to 0."""
         pb.restoreState(self._start_state, physicsClientId=self._client)
         self.steps_taken = 0
+        self.diverged = np.zeros(self.N, dtype=bool)
         self._targets = np.zeros((self.N, self.n))
         self._read_state()
+        # One fish at the start pose, at rest (every fish starts there): a diverged fish's state.
+        self._rest = [a[0].copy() for a in (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R)]
         self._last_drag = np.zeros((self.N, self.B, 3))
         self._last_drag_torque = np.zeros((self.N, self.B, 3))
         self._com0 = self.com_position().copy()
@@ -176,8 +177,34 @@ class FishWorld:
         for _ in range(c.substeps):
             self._engine_step(passive, fluid)
         self.steps_taken += 1
-        if not (np.all(np.isfinite(self._v)) and np.all(np.isfinite(self._pos))):
-            raise PhysicsError(f"non-finite state after step {self.steps_taken}")
+        self._check_divergence()
+
+    def _check_divergence(self) -> None:
+        """Mark fish whose state is non-finite or faster than `runaway_speed` as diverged, and
+        hold every diverged fish at the start pose, at rest: its bodies are independent of the
+        others' (no contacts), so the rest of the batch goes on unchanged."""
+        finite = np.isfinite(self._pos).all(axis=(1, 2)) & np.isfinite(self._v).all(axis=(1, 2)) \
+            & np.isfinite(self._w).all(axis=(1, 2)) & np.isfinite(self._q).all(axis=1) & np.isfinite(self._qd).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            fast = ~(np.linalg.norm(self._v, axis=2).max(axis=1) <= self.config.runaway_speed)
+        self.diverged |= ~finite | fast
+        if not self.diverged.any():
+            return
+        cid = self._client
+        start = self._start_pose
+        held = np.flatnonzero(self.diverged)
+        for k in held:
+            body = self._bodies[k]
+            pb.resetBasePositionAndOrientation(body, start[0], start[1], physicsClientId=cid)
+            pb.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+            for j in range(self.n):
+                pb.resetJointState(body, j, 0.0, 0.0, physicsClientId=cid)
+            pb.getLinkStates(body, self._joint_ids, computeForwardKinematics=1, physicsClientId=cid)
+        # Only the held fish's rows change: re-reading every fish would round the others' state
+        # differently from a world without the diverged fish (measured: 2e-16 m at the first step).
+        for arr, rest in zip((self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R), self._rest):
+            arr[held] = rest
+        self._apply_at[held] = self._rest[0]
 
     def _engine_step(self, passive: bool, fluid: bool) -> None:
         """One engine step: servo, fluid forces, stepSimulation, state, centre-of-mass law."""

@@ -325,3 +325,30 @@ def test_swim_task_is_eq_11_by_hand_and_ends():
             task.step(np.zeros((1, 2)))
         task.reset()
         assert task.t == 0 and task.fitness[0] == 0 and abs(task.distance[0]) < 1e-15
+
+
+def test_a_diverging_fish_is_flagged_and_the_others_go_on_unchanged():
+    """Fish 1 set off head-first at 80 m/s (quadratic drag, v0 / (1 + k v0 t), brings it to
+    7.3 m/s after the first control step, still past runaway_speed = 5 m/s here) and fish 2 at an infinite speed are flagged and held at
+    the start pose; fish 0 and 3 move exactly as in a world without them
+    (bodies without contacts are independent), and the task scores the flagged fish NaN."""
+    from fluid_sim_node import SwimTask
+
+    targets = open_loop(4, 2, 120, seed=3)
+    kick = np.zeros((4, 3))
+    kick[1, 0], kick[2, 2] = 80.0, math.inf
+    with world(batch_size=4, runaway_speed=5.0) as wb, world(batch_size=4, runaway_speed=5.0) as ref:
+        task = SwimTask(wb, 120)
+        wb.set_velocity(linear=kick)
+        ref.reset()
+        for s in range(120):
+            task.step(targets[s])
+            ref.step(targets[s])
+        assert wb.diverged.tolist() == [False, True, True, False]
+        for k in (0, 3):
+            assert np.array_equal(wb.body_positions()[k], ref.body_positions()[k])
+        assert np.all(np.isfinite(wb.body_positions()))          # the flagged fish are held, finite
+        assert np.isnan(task.fitness[[1, 2]]).all() and np.isfinite(task.fitness[[0, 3]]).all()
+        assert np.isnan(task.distance[[1, 2]]).all()
+        task.reset()                                               # a new episode clears the flags
+        assert not wb.diverged.any()

@@ -3,3 +3,4 @@ uint32 episode_id
 uint32 steps               # simulator steps actually taken
 float64[] fitness          # paper eq. 11: sum over t of x(t), m
 float64[] distance         # m, x at the last step
+bool[] diverged            # fish whose physics diverged (their fitness and distance are NaN)

@@ -10,3 +10,5 @@ float64 best_fitness_so_far
 Genome best_genome         # this generation's best individual
 uint32 diverged            # fish whose physics diverged (non-finite or runaway): worst fitness, run goes on
 uint32 worker_faults       # episodes re-run on another worker because a worker died or hung
+float64[] fitness          # every genome's fitness, in population order (empty in experiment trial bags)
+float64[] distance         # every genome's distance, m, in population order (idem)
