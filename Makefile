@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup test test-fast demo bench replication replication-full replication-full-report clean clean-venv
+.PHONY: setup test test-fast demo bench soak replication replication-full replication-full-report clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -42,6 +42,10 @@ replication-full-report: setup
 
 bench: setup
 	$(VENV)/bin/fluidfish bench
+
+# 300 paper-length episodes through the three nodes: memory per process, no process left after.
+soak: setup
+	$(VENV)/bin/fluidfish soak --episodes 300 --steps 300 --population 4
 
 clean:
 	rm -rf build .pytest_cache

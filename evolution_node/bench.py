@@ -108,8 +108,9 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def through_ros(generations: int) -> float | None:
-    """Seconds per generation through the three node processes (from the evolution node's log)."""
+def through_ros(generations: int, workers: int = 1) -> float | None:
+    """Seconds per generation through the node processes, `workers` sim/controller pairs (from
+    the evolution node's log)."""
     from fluidfish.domain import claim_domain
 
     domain, lock = claim_domain(210, 20)   # held until this function returns
@@ -117,7 +118,8 @@ def through_ros(generations: int) -> float | None:
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     with tempfile.TemporaryDirectory() as tmp:
         p = subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(generations),
-                            "--population", "30", "--out", f"{tmp}/run"], env=env, capture_output=True,
+                            "--population", "30", "--workers", str(workers), "--out", f"{tmp}/run"],
+                           env=env, capture_output=True,
                            text=True, timeout=600)
     found = re.findall(r"\(([\d.]+) s/gen", p.stdout + p.stderr)
     return float(found[-1]) if found else None
@@ -322,7 +324,11 @@ def main(quick: bool = False) -> int:
         print("\n3. through ROS: the run failed; see `fluidfish evolve` for the error")
     else:
         print(f"\n3. one generation through the three nodes: {ros:.3f} s vs in-process {ev['gen_s']:.3f} s "
-              f"= {ros / ev['gen_s']:.2f}x (goal <= 2.0x)")
+              f"= {ros / ev['gen_s']:.2f}x (goal <= 1.25x)")
+        two = through_ros(3 if quick else 5, workers=2)
+        if two is not None:
+            print(f"   2 worker pairs vs 1 (30 fish, 300 steps): {ros:.3f} s / {two:.3f} s per generation "
+                  f"= {ros / two:.2f}x (goal >= 1.7x on 2 cores)")
         rt = ping_pong(1000 if quick else 3000)
         if rt is not None:
             # The protocol's cost per step: what a step through ROS adds over computing it in-process.

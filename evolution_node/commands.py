@@ -97,16 +97,29 @@ class NodeProcesses:
         self.stop()
 
 
+def _discovery_env() -> dict:
+    """The environment the nodes are started in: the user's, with discovery kept on this
+    machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise."""
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
 def cmd_evolve(args) -> int:
-    """Start fluid_sim, ann_controller and evolution as three processes; wait for the run."""
+    """Start N fluid_sim/ann_controller pairs and the evolution node; wait for the run."""
     from evolution_node.cli import UserError
 
     if args.params_file is not None and not Path(args.params_file).is_file():
         raise UserError(f"--params-file {args.params_file} does not exist")
     out = Path(args.out) if args.out else Path("runs") / datetime.now(timezone.utc).strftime("evolve-%Y%m%dT%H%M%SZ")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+    if args.resume:
+        if args.out is None or not (out / "config.json").is_file():
+            raise UserError(f"--resume needs --out, the results folder of the run to continue "
+                            f"({out / 'config.json'} not found)")
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise UserError(f"--out {out} already exists and is not empty; choose another folder "
-                        "(earlier results are never overwritten)")
+                        "(earlier results are never overwritten), or continue it with --resume")
     flags = {"generations": args.generations, "population": args.population, "seed": args.seed,
              "fluid_density": None if args.fluid_density is None else float(args.fluid_density),
              "joints": args.joints, "algorithm": args.algorithm, "drag_model": args.drag_model,
@@ -115,39 +128,52 @@ def cmd_evolve(args) -> int:
     bag = None
     if args.bag is not None:
         bag = Path(args.bag)
-        if bag.exists():
+        if bag.exists() and not args.resume:
             raise UserError(f"--bag {bag} already exists; choose another path (bags are never overwritten)")
         flags.update(bag=str(bag.resolve()), bag_storage=args.bag_storage, record_every=args.record_every)
+    spaces = [f"/w{k}" for k in range(args.workers)] if args.workers > 1 else [""]
+    if args.workers > 1:
+        flags["workers"] = ",".join(spaces)
+    if args.resume:
+        flags["resume"] = "true"
     given = {k: v for k, v in flags.items() if v is not None}
     evo = [a for k, v in given.items() for a in ("-p", f"{k}:={v}")] + ["-p", f"out_dir:={out.resolve()}"]
-    run = _effective_run(args.params_file, given)
+    run = _effective_run(args.params_file, {k: v for k, v in given.items() if k != "resume"})
+    if args.workers > run.population:
+        raise UserError(f"--workers {args.workers} for a population of {run.population}: at most one worker a genome")
     common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
-    env = dict(os.environ)
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env = _discovery_env()
     print(f"fluidfish evolve: {run.algorithm}, {run.generations} generations x {run.population}, "
-          f"seed {run.seed}, rho = {run.fluid_density} kg/m^3, {run.joints} joints; results in {out}",
+          f"seed {run.seed}, rho = {run.fluid_density} kg/m^3, {run.joints} joints, {args.workers} worker(s); "
+          f"results in {out}" + (f" (resumed after generation {_finished_generations(out)})" if args.resume else ""),
           flush=True)
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         with NodeProcesses() as procs:
-            sim = procs.start("fluid_sim", node_command("fluid_sim_node") + ["--ros-args"] + common, env)
-            ctl = procs.start("ann_controller", node_command("controller_node") + ["--ros-args"] + common, env)
+            pairs = _start_pairs(procs, spaces, common, env)
             evo_p = procs.start("evolution", node_command("evolution_node") + ["--ros-args"] + common + evo, env)
+            lost: set = set()
             while True:
                 rc = evo_p.poll()
                 if rc is not None:
                     break
-                for name, p in (("fluid_sim", sim), ("ann_controller", ctl)):
-                    if p.poll() is not None:
-                        procs.stop()
-                        print(f"fluidfish evolve: error: {name} exited with code {p.returncode}; run stopped",
-                              file=sys.stderr)
-                        return 1
+                for name, p in pairs:
+                    if p.poll() is not None and name not in lost:
+                        lost.add(name)
+                        if len(spaces) == 1:
+                            procs.stop()
+                            print(f"fluidfish evolve: error: {name} exited with code {p.returncode}; run stopped",
+                                  file=sys.stderr)
+                            return 1
+                        # With several workers the evolution node hands the pair's share to the others.
+                        print(f"fluidfish evolve: warning: {name} exited with code {p.returncode}; its worker's "
+                              "genomes go to the others", file=sys.stderr, flush=True)
                 time.sleep(0.1)
     except (KeyboardInterrupt, Terminated) as exc:
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143
         print(f"fluidfish evolve: interrupted after generation {_finished_generations(out)} of "
-              f"{run.generations}; every node stopped; the finished generations are in {out}", file=sys.stderr)
+              f"{run.generations}; every node stopped; the finished generations are in {out} "
+              f"(continue with --resume --out {out})", file=sys.stderr)
         return code
     finally:
         signal.signal(signal.SIGTERM, previous)
@@ -163,6 +189,72 @@ def cmd_evolve(args) -> int:
           f"{out}/best_genome.json" + (f", bag {bag}" if bag else "") + ". Watch the best swim: "
           f"fluidfish episode --genome {out}/best_genome.json --out best.csv", flush=True)
     return 0
+
+
+def _start_pairs(procs, spaces: list[str], common: list[str], env: dict) -> list:
+    """A fluid_sim and an ann_controller in each namespace ('' = the root); [(name, process)]."""
+    pairs = []
+    for ns in spaces:
+        remap = ["-r", f"__ns:={ns}"] if ns else []
+        for exe, node in (("fluid_sim_node", "fluid_sim"), ("controller_node", "ann_controller")):
+            name = f"{ns}/{node}" if ns else node
+            pairs.append((name, procs.start(name, node_command(exe) + ["--ros-args"] + remap + common, env)))
+    return pairs
+
+
+def cmd_worker(args) -> int:
+    """One fluid_sim/ann_controller pair in a namespace, for an evolution node elsewhere."""
+    from evolution_node.cli import UserError
+
+    ns = "/" + args.namespace.strip("/")
+    if ns == "/" or not all(part.replace("_", "a").isalnum() and not part[0].isdigit()
+                            for part in ns.strip("/").split("/")):
+        raise UserError(f"--namespace {args.namespace!r} is not a ROS namespace (letters, digits and _, "
+                        "each part starting with a letter or _, e.g. w3)")
+    if args.params_file is not None and not Path(args.params_file).is_file():
+        raise UserError(f"--params-file {args.params_file} does not exist")
+    common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    domain = env.get("ROS_DOMAIN_ID", "0")
+    reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET (the Jazzy default)")
+    print(f"fluidfish worker: {ns}/fluid_sim and {ns}/ann_controller in ROS_DOMAIN_ID {domain}, discovery "
+          f"{reach}; add {ns} to the evolution node's workers. Ctrl-C stops them.", flush=True)
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        with NodeProcesses() as procs:
+            pairs = _start_pairs(procs, [ns], common, env)
+            while True:
+                for name, p in pairs:
+                    if p.poll() is not None:
+                        print(f"fluidfish worker: error: {name} exited with code {p.returncode}; worker stopped",
+                              file=sys.stderr)
+                        return 1
+                time.sleep(0.1)
+    except (KeyboardInterrupt, Terminated) as exc:
+        print(f"fluidfish worker: {ns} stopped", file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def cmd_soak(args) -> int:
+    """`fluidfish soak`: see evolution_node/soak.py."""
+    from evolution_node.soak import soak
+
+    print(f"fluidfish soak: {args.episodes} episodes of {args.steps} steps x {args.population} fish "
+          "through the three nodes", flush=True)
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        result = soak(args.episodes, args.steps, args.population,
+                      progress=lambda ep: print(f"  episode {ep}/{args.episodes}", flush=True))
+    except (KeyboardInterrupt, Terminated) as exc:
+        print("fluidfish soak: interrupted; every node stopped", file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    print(result.report(args.max_growth_mb), flush=True)
+    return 0 if result.ok(args.max_growth_mb) else 1
 
 
 def cmd_experiment(args) -> int:
@@ -257,8 +349,19 @@ def register(sub, positive_int, positive_float) -> None:
     ev.add_argument("--bag-storage", choices=["mcap", "sqlite3"], default=None, help="default mcap")
     ev.add_argument("--record-every", type=positive_int, default=None,
                     help="record the best individual's episode every k-th generation (default 1)")
-    ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest)")
+    ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest); "
+                    "with --workers > 1 the pairs are /w0/fluid_sim, ...: key them /**/fluid_sim or /**")
+    ev.add_argument("--workers", type=positive_int, default=1,
+                    help="sim/controller pairs (in /w0, /w1, ... when more than 1) sharing each generation")
+    ev.add_argument("--resume", action="store_true",
+                    help="continue the interrupted run in --out (and its --bag) with the same settings")
     ev.set_defaults(func=cmd_evolve)
+
+    wk = sub.add_parser("worker", help="one sim/controller pair in a namespace, for an evolution node "
+                        "on this or another host")
+    wk.add_argument("--namespace", required=True, help="e.g. w3: the pair is /w3/fluid_sim, /w3/ann_controller")
+    wk.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the two nodes")
+    wk.set_defaults(func=cmd_worker)
 
     from evolution_node.experiment import KINDS
     xp = sub.add_parser("experiment", help="the paper's experiments: trials, statistics per claim")
@@ -280,6 +383,14 @@ def register(sub, positive_int, positive_float) -> None:
     xp.add_argument("--resume", action="store_true", help="continue the experiment in --out")
     xp.add_argument("--via-ros", action="store_true", help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)")
     xp.set_defaults(func=cmd_experiment)
+
+    so = sub.add_parser("soak", help="many episodes through the three nodes, memory watched, no process left")
+    so.add_argument("--episodes", type=positive_int, default=300, help="episodes (one generation each; default 300)")
+    so.add_argument("--steps", type=positive_int, default=300, help="steps per episode (default 300)")
+    so.add_argument("--population", type=positive_int, default=4, help="fish per episode (default 4)")
+    so.add_argument("--max-growth-mb", type=positive_float, default=10.0,
+                    help="allowed resident-memory growth per process after the warm-up, MB per 100 episodes")
+    so.set_defaults(func=cmd_soak)
 
     be = sub.add_parser("bench", help="benchmarks: ratios measured side by side in one run")
     be.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -47,6 +47,8 @@ class EvolutionConfig:
     record_all: bool = param_field(False, "record every individual's episode streams (x population in size)")
     out_dir: str = param_field("", "folder for generations.csv, best_genome.json, config.json ('' = none); "
                       "must not exist or be empty")
+    resume: bool = param_field(False, "continue the interrupted run in out_dir (and its bag) after its last "
+                      "finished generation; its other settings must be the same")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -58,8 +60,11 @@ class EvolutionConfig:
             raise ConfigError(f"bag_storage must be mcap or sqlite3, got {self.bag_storage!r}")
         if len(self.worker_namespaces) > self.population:
             raise ConfigError(f"{len(self.worker_namespaces)} workers for a population of {self.population}")
+        if self.resume and not self.out_dir:
+            raise ConfigError("resume needs out_dir: the results folder of the run to continue")
         self.ga_config()   # validates the GA fields
-        self.sim_config()  # validates the fluid and body fields
+        # Validates the fluid and body fields, and the largest world a worker builds (its slice).
+        self.sim_config(batch_size=max(b - a for a, b in self.chunks()))
 
     @classmethod
     def from_params(cls, values: dict) -> "EvolutionConfig":

@@ -11,9 +11,10 @@ Layout of an experiment folder OUT:
 A condition is (fluid density, joints, algorithm, drag model), named e.g. `rho998.2-j2`,
 `rho998.2-j2-cmaes`, `rho998.2-j2-paper`. Trial k of every condition is seeded from the
 experiment seed and k alone (common random numbers across conditions). A finished trial is
-never run again; an interrupted RCGA trial continues from state.json and ends exactly as an
-uninterrupted one (the RCGA's state, its generator included, is plain JSON). CMA-ES trials
-restart from generation 0 on resume (pycma's state is not plain data; the rerun is identical).
+never run again; an interrupted trial continues from state.json and ends exactly as an
+uninterrupted one: the RCGA's state, its generator included, is plain JSON; a CMA-ES trial's
+state is the fitnesses told so far, replayed into a new optimiser of the same seed (pycma's
+state is not plain data, but it is a deterministic function of the seed and the fitnesses).
 
 Trials run in-process (the evaluator the nodes' run is checked against), in parallel processes.
 """
@@ -119,7 +120,9 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
 
     from .inprocess import GenerationRecord, evolve
     from .results import COLUMNS
-    from .optim import RCGA
+    from controller_node import GenomeLayout
+
+    from .optim import RCGA, make_optimizer
 
     folder = Path(spec.folder)
     done = folder / "result.json"
@@ -131,16 +134,26 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     c = spec.condition
     config = _config_of(spec)
     state_path = folder / "state.json"
-    opt, saved = None, []
-    if state_path.exists() and c.algorithm == "rcga":
+    opt, saved, told = None, [], []
+    if state_path.exists():
         state = json.loads(state_path.read_text())
-        opt = RCGA.from_state(state["optimizer"])
         saved = [GenerationRecord(**dict(r, best_genome=tuple(r["best_genome"]))) for r in state["records"]]
+        if c.algorithm == "rcga":
+            opt = RCGA.from_state(state["optimizer"])
+        else:                         # replay the told fitnesses (see the module docstring)
+            told = [list(map(float, f)) for f in state["fitness"]]
+            opt = make_optimizer(config.algorithm, GenomeLayout(config.joints), config.ga_config(), config.seed)
+            for f in told:
+                opt.ask()
+                opt.tell(np.array(f))
 
     def after(rec, optimizer):
-        if c.algorithm == "rcga":     # CMA-ES trials restart instead (see the module docstring)
-            _atomic_json(state_path, {"optimizer": optimizer.state(),
-                                      "records": [r.to_dict() for r in run_so_far + [rec]]})
+        records = [r.to_dict() for r in run_so_far + [rec]]
+        if c.algorithm == "rcga":
+            _atomic_json(state_path, {"optimizer": optimizer.state(), "records": records})
+        else:
+            told.append([float(x) for x in optimizer.fitness])
+            _atomic_json(state_path, {"fitness": told, "records": records})
         run_so_far.append(rec)
         if progress is not None:
             progress(spec, rec.generation)

@@ -43,7 +43,7 @@ import rclpy
 from msgs_spec.action import RunEpisode
 from msgs_spec.msg import GenerationStats, Genome
 from msgs_spec.srv import SetGenomes
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import serialize_message
@@ -62,7 +62,7 @@ from fluidfish.node import declare_config, read_config, run_node
 from .config import EvolutionConfig
 from .optim import make_optimizer
 from .recording import TOPIC_TYPES, BagError, BagRecorder, package_versions
-from .results import ResultsWriter
+from .results import ResultsError, ResultsWriter
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
 
@@ -74,6 +74,15 @@ RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
 class RunFailed(RuntimeError):
     """The run cannot go on; the message is the one line the user sees."""
+
+
+#: Worker parameters a run does not depend on (batch_size: the run resizes it itself, and a
+#: wrong size is caught as a worker fault; use_sim_time: only the stamps' clock).
+RUN_FREE_PARAMETERS = ("batch_size", "use_sim_time")
+_UNSET = object()
+
+#: s a worker's nodes may be missing from the graph before it counts as gone
+ABSENT_GRACE = 3.0
 
 
 class WorkerFault(RuntimeError):
@@ -93,10 +102,21 @@ class Worker:
     ctl_get: object
     batch: int = 0                  # the simulator's batch_size as last set
     alive: bool = True
+    absent_since: float | None = None   # monotonic time the pair was first missed from the graph
 
     def present(self, names: set) -> bool:
         """Both nodes of the pair are in the graph (`names`: (name, namespace) pairs)."""
         return ("fluid_sim", self.ns) in names and ("ann_controller", self.ns) in names
+
+    def gone(self, names: set, now: float) -> bool:
+        """Missing from the graph for ABSENT_GRACE s in a row (a graph that is still being
+        discovered, e.g. right after a start, can miss a live node for a moment)."""
+        if self.present(names):
+            self.absent_since = None
+            return False
+        if self.absent_since is None:
+            self.absent_since = now
+        return now - self.absent_since > ABSENT_GRACE
 
 
 def _param(name: str, value) -> Parameter:
@@ -139,15 +159,28 @@ class EvolutionNode(Node):
                 episode=ActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
                 sim_get=self.create_client(GetParameters, prefix + "fluid_sim/get_parameters", callback_group=self._group),
                 ctl_get=self.create_client(GetParameters, prefix + "ann_controller/get_parameters", callback_group=self._group)))
+        # Parameters of the workers' nodes changed by anyone but this run (from /parameter_events,
+        # where every ROS node announces its parameter changes): the run stops at the generation.
+        self._set_by_run: dict[tuple[str, str], object] = {}     # (node, name) -> the value this run set
+        self._foreign: list[str] = []
+        self._node_of = {}                # id(SetParameters client) -> the node's full name
+        for w in self.workers:
+            self._node_of[id(w.sim_params)] = w.ns.rstrip("/") + "/fluid_sim"
+            self._node_of[id(w.ctl_params)] = w.ns.rstrip("/") + "/ann_controller"
+        self._watched_nodes = set(self._node_of.values())
+        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event,
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+                                 callback_group=self._group)
         self.recorder = None
         self._record_pubs = {}
-        if self.config.bag and Path(self.config.bag).exists():
+        if self.config.bag and Path(self.config.bag).exists() and not self.config.resume:
             raise BagError(f"bag {self.config.bag} already exists; choose another path (bags are never overwritten)")
         self.results = None
         if self.config.out_dir:
             self.results = ResultsWriter(self.config.out_dir, self.config.joints,
                                          {"node": "evolution", "physics_version": PHYSICS_VERSION,
-                                          **asdict(self.config)})
+                                          **asdict(self.config)}, resume=self.config.resume)
+        self.resume_at = len(self.results.fitness) if self.results is not None else 0
         self._thread = threading.Thread(target=self._run_guarded, name="evolution", daemon=True)
         self._thread.start()
 
@@ -161,7 +194,24 @@ class EvolutionNode(Node):
             raise RunFailed(f"{what} failed: {future.exception()}")
         return future.result()
 
+    def _on_parameter_event(self, event: ParameterEvent) -> None:
+        if event.node not in self._watched_nodes:
+            return
+        # (New parameters are a node declaring them as it starts; a worker that comes back is
+        # configured again before it is used.)
+        for kind, params in (("changed", event.changed_parameters), ("deleted", event.deleted_parameters)):
+            for p in params:
+                if p.name in RUN_FREE_PARAMETERS:
+                    continue
+                value = parameter_value_to_python(p.value) if kind != "deleted" else None
+                mine = self._set_by_run.get((event.node, p.name), _UNSET)
+                if mine is _UNSET or value != mine:
+                    self._foreign.append(f"{event.node} parameter {p.name} {kind} to {value!r}")
+
     def _set_parameters(self, client, node_name: str, values: dict) -> None:
+        node = self._node_of[id(client)]
+        for k, v in values.items():       # before the call: its event may come before the answer
+            self._set_by_run[(node, k)] = v
         req = SetParameters.Request(parameters=[_param(k, v) for k, v in values.items()])
         res = self._wait(client.call_async(req), 30.0, f"{client.srv_name}")
         for (name, _), r in zip(values.items(), res.results):
@@ -188,7 +238,7 @@ class EvolutionNode(Node):
     def _run_guarded(self) -> None:
         try:
             self._run()
-        except RunFailed as exc:
+        except (RunFailed, BagError, ResultsError) as exc:
             self.exit_code = 1
             if not self._cut_short():
                 self.get_logger().error(str(exc))
@@ -202,9 +252,13 @@ class EvolutionNode(Node):
             self._finished = not self._cut_short()
             if self.results is not None:
                 self.results.close()
-            # Let every subscriber receive the last statistics before the process goes away.
-            for pub in (self.stats_pub, self.best_pub, *self._record_pubs.values()):
-                pub.wait_for_all_acked(Duration(seconds=5))
+            # Let every subscriber receive the last statistics before the process goes away
+            # (unless a signal is already tearing the node down: its publishers are gone).
+            try:
+                for pub in (self.stats_pub, self.best_pub, *self._record_pubs.values()):
+                    pub.wait_for_all_acked(Duration(seconds=5))
+            except Exception:  # noqa: BLE001 - InvalidHandle / RCLError once destroy_node has begun
+                pass
             rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
 
     def _connect(self) -> None:
@@ -287,6 +341,7 @@ class EvolutionNode(Node):
         self.recorder = BagRecorder(c.bag, sim=sim.sim_config().with_(batch_size=1), steps=c.steps,
                                     run_metadata=meta, storage=c.bag_storage, record_every=c.record_every,
                                     last_generation=c.generations - 1,
+                                    resume_at=self.resume_at if c.resume else None,
                                     record_all=c.record_all, lane_spacing=sim.marker_lane_spacing)
         prefix = "/population/" if c.record_all else "/best/"
         for stream in ("joint_states", "joint_commands", "fish_poses", "fluid_forces", "markers"):
@@ -314,6 +369,8 @@ class EvolutionNode(Node):
         running: dict[int, tuple] = {}               # worker index -> (slice, start, stop, future, deadline)
         faults = 0
         while todo or running:
+            if self._cut_short():
+                raise RunFailed(f"generation {generation} interrupted")
             names = set(self.get_node_names_and_namespaces())
             for k, w in enumerate(self.workers):     # hand out slices: own slice first, then any
                 if not todo or k in running or not w.alive:
@@ -353,8 +410,8 @@ class EvolutionNode(Node):
                             diverged[a:b] = res.result.diverged
                         del running[k]
                         continue
-                elif not w.present(names):
-                    reason = "its fluid_sim or ann_controller left the graph"
+                elif w.gone(names, time.monotonic()):
+                    reason = f"its fluid_sim or ann_controller left the graph ({ABSENT_GRACE:.0f} s)"
                 elif time.monotonic() > deadline:
                     reason = f"no episode result within episode_timeout = {c.episode_timeout} s"
                 if reason is not None:
@@ -375,7 +432,14 @@ class EvolutionNode(Node):
                 w.batch = len(genomes)
             req = SetGenomes.Request(genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes],
                                      episode_id=generation, steps=c.steps)
-            res = self._wait(w.genomes.call_async(req), 10.0, f"{w.genomes.srv_name}")
+            # An episode still running there (one a killed evolution started, before a resume)
+            # ends on its own within its steps: wait for it, up to episode_timeout.
+            deadline = time.monotonic() + c.episode_timeout
+            while True:
+                res = self._wait(w.genomes.call_async(req), 10.0, f"{w.genomes.srv_name}")
+                if res.success or "is running" not in res.message or time.monotonic() > deadline:
+                    break
+                time.sleep(0.1)
             if not res.success:
                 raise RunFailed(f"controller in {w.ns} refused the genomes: {res.message}")
             goal = RunEpisode.Goal(episode_id=generation, steps=c.steps)
@@ -409,7 +473,7 @@ class EvolutionNode(Node):
                 except RunFailed as exc:
                     self.get_logger().warning(f"worker {w.ns} is back but refused its configuration: {exc}")
                     continue
-                w.alive = True
+                w.alive, w.absent_since = True, None
                 self.get_logger().info(f"generation {generation}: worker {w.ns} is back and takes part again")
 
     def _run(self) -> None:
@@ -418,13 +482,24 @@ class EvolutionNode(Node):
         self._configure()
         self._wait_for_watchers()
         opt = make_optimizer(c.algorithm, self.layout, c.ga_config(), c.seed)
+        # Resume: both optimisers are deterministic in (seed, fitnesses told), so telling the saved
+        # fitnesses again restores the optimiser exactly; the results and bag keep those generations.
+        for f in self.results.fitness if self.results is not None else []:
+            opt.ask()
+            opt.tell(np.array(f))
+        first = self.generations_done = self.resume_at
         self.get_logger().info(f"evolving: {c.algorithm}, population {c.population}, {c.generations} generations, "
                                f"seed {c.seed}, rho = {c.fluid_density} kg/m^3, {c.joints} joints, "
-                               f"{len(self.workers)} worker(s)")
+                               f"{len(self.workers)} worker(s)"
+                               + (f"; resumed after generation {first}" if c.resume else ""))
         start = time.monotonic()
-        for gen in range(c.generations):
+        for gen in range(first, c.generations):
             genomes = opt.ask()
             fitness, distance, diverged, faults = self._evaluate(genomes, gen)
+            if self._foreign:
+                raise RunFailed(f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "
+                                f"client during the run (a run's fluid, body and controller are fixed); the "
+                                f"results hold generations 0..{gen - 1}. Undo the change and continue with resume")
             opt.tell(fitness)
             if diverged.any():
                 self.get_logger().warning(f"generation {gen}: {int(diverged.sum())} fish diverged (genomes "
@@ -432,10 +507,11 @@ class EvolutionNode(Node):
             self._publish(gen, opt, genomes, fitness, distance, int(diverged.sum()), faults)
             self.generations_done = gen + 1
             elapsed = time.monotonic() - start
-            left = elapsed / (gen + 1) * (c.generations - gen - 1)
+            per_gen = elapsed / (gen + 1 - first)
+            left = per_gen * (c.generations - gen - 1)
             self.get_logger().info(
                 f"generation {gen + 1}/{c.generations}: best {np.nanmax(fitness):.6g}  mean {np.nanmean(fitness):.6g}  "
-                f"best so far {opt.best_fitness:.6g}  ({elapsed / (gen + 1):.2f} s/gen, {left:.0f} s left)")
+                f"best so far {opt.best_fitness:.6g}  ({per_gen:.2f} s/gen, {left:.0f} s left)")
         self.get_logger().info(f"done: best fitness {opt.best_fitness:.6g} after {opt.evaluations} evaluations")
 
     def _record(self, gen, stats, best, genomes, fitness) -> None:
@@ -477,6 +553,7 @@ class EvolutionNode(Node):
                 "best_distance": msg.best_distance, "best_fitness_so_far": msg.best_fitness_so_far,
                 "diverged": diverged, "worker_faults": faults},
                 opt.best_genome, float(opt.best_fitness))
+            self.results.state(fitness)
 
 
 def main(args=None) -> int:

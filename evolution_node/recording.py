@@ -157,20 +157,24 @@ class BagRecorder:
 
     def __init__(self, path: str | Path, *, sim: SimConfig, steps: int, run_metadata: dict,
                  storage: str = "mcap", record_every: int = 1, record_all: bool = False,
-                 lane_spacing: float = 0.15, last_generation: int | None = None) -> None:
+                 lane_spacing: float = 0.15, last_generation: int | None = None,
+                 resume_at: int | None = None) -> None:
+        """resume_at = k: continue the bag of an interrupted run, keeping its generations 0..k-1
+        (a later one, written before the run's state was, is dropped and written again)."""
         from rosbags.rosbag2 import StoragePlugin
 
         self.path = Path(path)
         if storage not in STORAGES:
             raise BagError(f"bag storage must be one of {', '.join(STORAGES)}, got {storage!r}")
-        if self.path.exists():
+        if resume_at is None and self.path.exists():
             raise BagError(f"bag {self.path} already exists; choose another path (bags are never overwritten)")
         if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
             raise BagError(f"record_every must be a positive integer, got {record_every!r}")
-        try:
-            self.path.mkdir(parents=True)
-        except OSError as exc:
-            raise BagError(f"cannot create bag {self.path}: {exc.strerror}") from None
+        if resume_at is None:
+            try:
+                self.path.mkdir(parents=True)
+            except OSError as exc:
+                raise BagError(f"cannot create bag {self.path}: {exc.strerror}") from None
         self.plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         self.ext = ".mcap" if storage == "mcap" else ".db3"
         self.storage = storage
@@ -183,7 +187,50 @@ class BagRecorder:
                                  record_all=record_all, window_ns=self.window_ns, steps=steps,
                                  sim=sim.to_dict(), physics_version=PHYSICS_VERSION)
         self._meta: dict | None = None
+        self._chunks: dict[str, dict] = {}        # storage file -> {topic: message count}
         self._worlds: dict[int, FishWorld] = {}   # re-simulation worlds by batch size, reused
+        if resume_at is not None:
+            self._resume(resume_at)
+
+    def _resume(self, k: int) -> None:
+        """Keep the bag's generations before k; drop later ones and any torn chunk folder."""
+        try:
+            meta = yaml.safe_load((self.path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            custom = meta.get("custom_data") or {}
+            chunks = json.loads(custom["fluidfish.chunks"])
+        except FileNotFoundError:
+            if k == 0:                     # killed before its first generation was written
+                self.path.mkdir(parents=True, exist_ok=True)
+                for torn in self.path.glob(".gen-*"):
+                    shutil.rmtree(torn)
+                return
+            raise BagError(f"cannot resume bag {self.path}: no metadata.yaml (not a bag of a run)") from None
+        except (KeyError, TypeError, ValueError, yaml.YAMLError) as exc:
+            raise BagError(f"cannot resume bag {self.path}: not a bag written by an evolution run ({exc})") from None
+        if meta.get("storage_identifier") != self.storage:
+            raise BagError(f"cannot resume bag {self.path}: its storage is {meta.get('storage_identifier')}, "
+                           f"not {self.storage}")
+        names = list(meta["relative_file_paths"])
+        gens = [int(Path(n).stem.rsplit("_", 1)[-1]) for n in names]
+        if sorted(gens) != list(range(len(gens))) or len(gens) < k:
+            raise BagError(f"cannot resume bag {self.path}: it holds generations {gens[:3]}..., "
+                           f"the results {k} (was the bag of another run given?)")
+        try:
+            first = json.loads(custom["fluidfish.run"])
+        except (KeyError, ValueError):
+            first = {}
+        self.run_metadata = dict(first, resumed_at=first.get("resumed_at", []) + [k])
+        for torn in self.path.glob(".gen-*"):
+            shutil.rmtree(torn)
+        for name, gen in zip(names, gens):
+            if gen >= k:
+                (self.path / name).unlink(missing_ok=True)
+        for name, gen in sorted(zip(names, gens), key=lambda t: t[1])[:k]:
+            self._merge({"files": [f for f in meta["files"] if f["path"] == name],
+                         "counts": chunks[name], "template": meta}, name)
+        if k == 0:
+            (self.path / "metadata.yaml").unlink()
+
 
     def generation(self, gen: int, stats: bytes, best_genome: bytes, genomes: np.ndarray,
                    fitness: np.ndarray) -> tuple[list, float | None]:
@@ -219,20 +266,43 @@ class BagRecorder:
         return msgs, deviation
 
     def _write_chunk(self, gen: int, msgs: list) -> None:
+        """Write generation gen's storage file and list it; on a write failure (disk full, read-only)
+        BagError in one line, the bag left exactly as it was (its earlier generations)."""
         tmp = self.path / f".gen-{gen:06d}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        write_messages(tmp, msgs, self.plugin)
-        chunk_meta = yaml.safe_load((tmp / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-        (src,) = chunk_meta["relative_file_paths"]
         name = f"{self.path.name}_{gen:06d}{self.ext}"
-        os.replace(tmp / src, self.path / name)
-        shutil.rmtree(tmp)
-        self._merge(chunk_meta, name)
+        before = None if self._meta is None else yaml.safe_dump({"rosbag2_bagfile_information": self._meta},
+                                                                sort_keys=False)
+        try:
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            write_messages(tmp, msgs, self.plugin)
+            chunk_meta = yaml.safe_load((tmp / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            (src,) = chunk_meta["relative_file_paths"]
+            os.replace(tmp / src, self.path / name)
+            shutil.rmtree(tmp)
+            counts = {t["topic_metadata"]["name"]: t["message_count"] for t in chunk_meta["topics_with_message_count"]}
+            self._merge({"files": [dict(f, path=name) for f in chunk_meta.get("files", [])], "counts": counts,
+                         "template": chunk_meta}, name)
+        except Exception as exc:  # noqa: BLE001 - OSError, or the storage library's own error around one
+            shutil.rmtree(tmp, ignore_errors=True)
+            (self.path / name).unlink(missing_ok=True)
+            (self.path / ".metadata.yaml.tmp").unlink(missing_ok=True)
+            self._meta = None if before is None else yaml.safe_load(before)["rosbag2_bagfile_information"]
+            if self._meta is not None:
+                self._meta["relative_file_paths"] = [n for n in self._meta["relative_file_paths"] if n != name]
+                self._chunks.pop(name, None)
+            elif not any(self.path.iterdir()):
+                self.path.rmdir()              # nothing was recorded: leave no empty bag behind
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc).split("\n")[0]
+            raise BagError(f"cannot write generation {gen} into bag {self.path}: {reason}; the bag holds "
+                           f"generations 0..{gen - 1}" if gen else
+                           f"cannot write into bag {self.path}: {reason}") from None
 
     def _merge(self, chunk: dict, name: str) -> None:
+        """Add one storage file (its `files` entries, per-topic `counts`, and a metadata
+        `template` for the topic descriptions) to metadata.yaml, replaced atomically."""
         if self._meta is None:
-            meta = dict(chunk)
+            meta = dict(chunk["template"])
             meta["relative_file_paths"] = []
             meta["files"] = []
             meta["topics_with_message_count"] = []
@@ -242,16 +312,17 @@ class BagRecorder:
             self._meta = meta
         meta = self._meta
         meta["relative_file_paths"].append(name)
-        for f in chunk.get("files", []):
-            meta["files"].append(dict(f, path=name))
+        meta["files"].extend(chunk["files"])
         topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
-        for t in chunk["topics_with_message_count"]:
-            tname = t["topic_metadata"]["name"]
+        described = {t["topic_metadata"]["name"]: t for t in chunk["template"]["topics_with_message_count"]}
+        for tname, count in chunk["counts"].items():
             if tname in topics:
-                topics[tname]["message_count"] += t["message_count"]
+                topics[tname]["message_count"] += count
             else:
-                meta["topics_with_message_count"].append(dict(t))
-        meta["message_count"] += chunk["message_count"]
+                meta["topics_with_message_count"].append(dict(described[tname], message_count=count))
+        meta["message_count"] += sum(chunk["counts"].values())
+        self._chunks[name] = dict(chunk["counts"])
+        meta["custom_data"]["fluidfish.chunks"] = json.dumps(self._chunks, sort_keys=True)
         starts = [f["starting_time"]["nanoseconds_since_epoch"] for f in meta["files"]]
         ends = [f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"] for f in meta["files"]]
         meta["starting_time"] = {"nanoseconds_since_epoch": min(starts)}

@@ -3,12 +3,16 @@
 <out>/config.json        the run's parameters (written first)
 <out>/generations.csv    one row per finished generation (flushed at once)
 <out>/best_genome.json   best genome so far, replaced atomically; `fluidfish episode --genome` reads it
+<out>/state.json         every finished generation's per-genome fitness, replaced atomically after
+                         its row: what `resume` replays the optimiser with (RCGA and CMA-ES alike:
+                         both are deterministic functions of the seed and the fitnesses told)
 """
 from __future__ import annotations
 
 import csv
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +20,9 @@ import numpy as np
 from controller_node.genome import save_genome_file
 
 __all__ = ["ResultsWriter", "ResultsError"]
+
+#: Parameters that may differ between a run and its resumption (they do not change the numbers).
+RESUME_FREE = ("resume", "workers", "episode_timeout", "server_wait", "wait_for_watchers")
 
 COLUMNS = ["generation", "evaluations", "best_fitness", "mean_fitness", "worst_fitness",
            "best_distance", "best_fitness_so_far", "diverged", "worker_faults"]
@@ -28,31 +35,88 @@ class ResultsError(RuntimeError):
 class ResultsWriter:
     """Writes a run's results into a new (or empty) folder; never overwrites earlier results."""
 
-    def __init__(self, out: str | Path, joints: int, config: dict) -> None:
+    def __init__(self, out: str | Path, joints: int, config: dict, resume: bool = False) -> None:
         self.out = Path(out)
+        self.joints = joints
+        self.fitness: list[list[float]] = []     # per finished generation, population order
+        if resume:
+            self._resume(config)
+            return
         if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
             raise ResultsError(f"results folder {self.out} already exists and is not empty; "
-                               "choose another one (earlier results are never overwritten)")
+                               "choose another one (earlier results are never overwritten), or resume it")
+        created = not self.out.exists()
         try:
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
             self._fh = open(self.out / "generations.csv", "w", newline="")
         except OSError as exc:
+            if created:      # leave no partial folder behind
+                shutil.rmtree(self.out, ignore_errors=True)
             raise ResultsError(f"cannot write results into {self.out}: {exc.strerror}") from None
         self._csv = csv.writer(self._fh)
         self._csv.writerow(COLUMNS)
         self._fh.flush()
-        self.joints = joints
+
+    def _resume(self, config: dict) -> None:
+        """Continue the run in out: its settings must match; keep its finished generations."""
+        try:
+            old = json.loads((self.out / "config.json").read_text())
+            state = json.loads((self.out / "state.json").read_text()) if (self.out / "state.json").exists() \
+                else {"fitness": []}
+            rows = list(csv.reader(open(self.out / "generations.csv", newline="")))
+        except FileNotFoundError as exc:
+            raise ResultsError(f"cannot resume {self.out}: {Path(exc.filename).name} is missing "
+                               "(not the results folder of an evolution run)") from None
+        except (OSError, ValueError) as exc:
+            raise ResultsError(f"cannot resume {self.out}: {exc}") from None
+        differ = [f"{k} was {old.get(k)!r}, now {v!r}" for k, v in config.items()
+                  if k not in RESUME_FREE and old.get(k) != v]
+        if differ:
+            raise ResultsError(f"cannot resume {self.out} with other settings: {'; '.join(differ)}")
+        self.fitness = [list(map(float, f)) for f in state["fitness"]]
+        k = len(self.fitness)
+        if rows[:1] != [COLUMNS] or len(rows) < k + 1:
+            raise ResultsError(f"cannot resume {self.out}: generations.csv does not hold the {k} "
+                               "generations of state.json")
+        try:     # a row written after the last state (killed in between) is redone
+            tmp = self.out / ".generations.csv.tmp"
+            with open(tmp, "w", newline="") as fh:
+                csv.writer(fh).writerows(rows[:k + 1])
+            os.replace(tmp, self.out / "generations.csv")
+            self._fh = open(self.out / "generations.csv", "a", newline="")
+        except OSError as exc:
+            raise ResultsError(f"cannot write results into {self.out}: {exc.strerror}") from None
+        self._csv = csv.writer(self._fh)
 
     def generation(self, row: dict, best_genome: np.ndarray, best_fitness: float) -> None:
-        """Append one finished generation and replace best_genome.json."""
-        self._csv.writerow([repr(row[c]) if isinstance(row[c], float) else row[c] for c in COLUMNS])
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
-        tmp = self.out / ".best_genome.json.tmp"
-        save_genome_file(tmp, self.joints, best_genome, fitness=best_fitness,
-                         generation=row["generation"])
-        os.replace(tmp, self.out / "best_genome.json")
+        """Append one finished generation and replace best_genome.json (ResultsError in one
+        line if the disk refuses: full, read-only)."""
+        try:
+            self._csv.writerow([repr(row[c]) if isinstance(row[c], float) else row[c] for c in COLUMNS])
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            tmp = self.out / ".best_genome.json.tmp"
+            save_genome_file(tmp, self.joints, best_genome, fitness=best_fitness,
+                             generation=row["generation"])
+            os.replace(tmp, self.out / "best_genome.json")
+        except OSError as exc:
+            (self.out / ".best_genome.json.tmp").unlink(missing_ok=True)
+            raise ResultsError(f"cannot write generation {row['generation']} into results {self.out}: "
+                               f"{exc.strerror}") from None
+
+    def state(self, fitness) -> None:
+        """Record a finished generation's per-genome fitness (after its row), atomically."""
+        self.fitness.append([float(x) for x in fitness])
+        tmp = self.out / ".state.json.tmp"
+        try:
+            tmp.write_text(json.dumps({"fitness": self.fitness}))
+            os.replace(tmp, self.out / "state.json")
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            self.fitness.pop()
+            raise ResultsError(f"cannot write the state of generation {len(self.fitness)} into results "
+                               f"{self.out}: {exc.strerror}") from None
 
     def close(self) -> None:
         """Close the CSV file (idempotent)."""

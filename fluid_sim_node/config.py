@@ -20,6 +20,12 @@ WATER_DENSITY = 998.2
 DRAG_MODELS = ("pressure", "paper")
 
 
+#: Largest world one simulator builds: measured on a 2-core machine, 6 000 bodies (1 000 fish x
+#: 6 boxes) build in 4.4 s and 150 MB, and the cost grows faster than linearly (10 000 fish x 21
+#: boxes took minutes and 1.6 GB, uninterruptible inside PyBullet).
+MAX_BODIES = 10_000
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything the fluid simulator takes. Defaults: the paper where it says, ours elsewhere.
@@ -87,6 +93,11 @@ class SimConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        bodies = self.batch_size * (self.joints + 1)
+        if bodies > MAX_BODIES:
+            raise ConfigError(f"a world of {self.batch_size} fish x {self.joints + 1} boxes = {bodies} bodies is more "
+                              f"than one simulator takes ({MAX_BODIES}: building it would take minutes and GBs); "
+                              "lower batch_size or split the population over workers (workers:=/w0,/w1,...)")
         if self.target_limit_deg > 90:
             raise ConfigError(f"target_limit_deg must be <= 90, got {self.target_limit_deg!r}")
         if self.time_step > 0.1:

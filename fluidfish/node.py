@@ -69,7 +69,12 @@ def run_node(factory, args=None, threads: int = 1) -> int:
 
     node = None
     try:
-        rclpy.init(args=args)
+        try:
+            rclpy.init(args=args)
+        except RuntimeError as exc:   # rcl refuses the --ros-args (e.g. `-p name:=` without a value)
+            reason = str(exc).split(", at /")[0].replace("\n", " ")
+            print(f"error: bad command line: {reason}", file=sys.stderr, flush=True)
+            return 2
         try:
             node = factory()
         except (InvalidParameterValueException, InvalidParameterTypeException, ConfigError, ValueError) as exc:

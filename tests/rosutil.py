@@ -79,3 +79,20 @@ def namespace() -> str:
 def start_pair(procs, ns, *sim_args):
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}", *sim_args, name="sim")
     procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
+
+
+def in_process(population: int, generations: int, steps: int, seed: int = 1) -> list:
+    """Every generation's per-genome fitness of an RCGA run of 2-joint fish in water, computed
+    in-process: the reference a run through the nodes must equal bit for bit."""
+    from controller_node import GenomeLayout
+    from evolution_node import Evaluator, GAConfig, make_optimizer
+    from fluid_sim_node import SimConfig
+
+    opt = make_optimizer("rcga", GenomeLayout(2), GAConfig(population=population, generations=generations), seed)
+    out = []
+    with Evaluator(SimConfig(batch_size=population), steps=steps) as ev:
+        for _ in range(generations):
+            f = ev.evaluate(opt.ask()).fitness
+            opt.tell(f)
+            out.append(f)
+    return out

@@ -155,3 +155,28 @@ def test_an_infinite_or_nan_fitness_is_never_the_best(algorithm):
     pop = opt.ask()
     opt.tell([1.0, np.inf, np.nan, 2.0, -np.inf, 0.5])
     assert opt.best_fitness == 2.0 and np.array_equal(opt.best_genome, pop[3])
+
+
+def test_results_resume_keeps_finished_generations_and_refuses_other_settings(tmp_path):
+    from evolution_node.results import COLUMNS, ResultsError, ResultsWriter
+
+    cfg = {"seed": 1, "population": 3, "workers": "", "resume": False}
+    row = lambda g: {c: (g if c == "generation" else 0.5 * g) for c in COLUMNS}  # noqa: E731
+    w = ResultsWriter(tmp_path / "r", 2, cfg)
+    for g in range(3):
+        w.generation(row(g), np.ones(GenomeLayout(2).size), 1.0)
+        if g < 2:                  # killed after generation 2's row, before its state
+            w.state([g, g + 0.5, float("nan")])
+    w.close()
+    again = ResultsWriter(tmp_path / "r", 2, dict(cfg, workers="/w0,/w1", resume=True), resume=True)
+    assert len(again.fitness) == 2 and np.isnan(again.fitness[1][2]) and again.fitness[1][:2] == [1.0, 1.5]
+    again.close()
+    lines = (tmp_path / "r" / "generations.csv").read_text().splitlines()
+    assert len(lines) == 3 and lines[0] == ",".join(COLUMNS)          # generation 2 is redone
+    with pytest.raises(ResultsError, match="seed was 1, now 2"):
+        ResultsWriter(tmp_path / "r", 2, dict(cfg, seed=2), resume=True)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ResultsError, match="config.json is missing"):
+        ResultsWriter(tmp_path / "empty", 2, cfg, resume=True)
+    with pytest.raises(ResultsError, match="not empty"):
+        ResultsWriter(tmp_path / "r", 2, cfg)

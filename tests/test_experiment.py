@@ -241,3 +241,34 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig):
             os.killpg(p.pid, signal.SIGKILL)
         for pid in _alive(workers):
             os.kill(pid, signal.SIGKILL)
+
+
+def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_path):
+    """A CMA-ES trial stopped after generation 2 (state.json holds the told fitnesses) and run
+    again ends exactly as one run straight through: same generations.csv and best genome."""
+    from evolution_node.experiment import Condition, TrialSpec, run_trial
+
+    cond = Condition(998.2, 2, algorithm="cmaes")
+
+    def spec(name):
+        return TrialSpec(str(tmp_path / name), cond, 0, seed=7, generations=5, population=6, steps=60)
+
+    straight = run_trial(spec("straight"))
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_2(s, generation):
+        if generation == 2:
+            raise Stop()
+
+    with pytest.raises(Stop):
+        run_trial(spec("cut"), progress=stop_after_2)
+    assert len(json.loads((tmp_path / "cut" / "state.json").read_text())["fitness"]) == 3
+    seen = []
+    again = run_trial(spec("cut"), progress=lambda s, g: seen.append(g))
+    assert seen == [3, 4]                          # continued, not restarted
+    assert again["best_fitness"] == straight["best_fitness"] and again["best_so_far"] == straight["best_so_far"]
+    assert (tmp_path / "cut" / "generations.csv").read_text() == (tmp_path / "straight" / "generations.csv").read_text()
+    assert json.loads((tmp_path / "cut" / "best_genome.json").read_text()) == \
+        json.loads((tmp_path / "straight" / "best_genome.json").read_text())

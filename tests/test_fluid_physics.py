@@ -352,3 +352,15 @@ def test_a_diverging_fish_is_flagged_and_the_others_go_on_unchanged():
         assert np.isnan(task.distance[[1, 2]]).all()
         task.reset()                                               # a new episode clears the flags
         assert not wb.diverged.any()
+
+
+def test_a_world_too_large_to_build_is_refused_up_front():
+    from fluid_sim_node import ConfigError
+    from evolution_node.config import EvolutionConfig
+
+    with pytest.raises(ConfigError, match="10000 fish x 21 boxes = 210000 bodies"):
+        SimConfig(batch_size=10000, joints=20)
+    SimConfig(batch_size=476, joints=20)                 # 9 996 bodies: builds
+    with pytest.raises(ConfigError, match="split the population over workers"):
+        EvolutionConfig(population=6000, joints=2)
+    EvolutionConfig(population=6000, joints=2, workers="/w0,/w1")   # 3 000 fish (9 000 bodies) a worker
