@@ -36,7 +36,8 @@ class EvolutionConfig:
     drag_model: str = param_field(SimConfig.drag_model, "drag model passed on to the simulator", choices=DRAG_MODELS)
     substeps: int = param_field(SimConfig.substeps, "engine steps per control step, passed on to the simulator", (1, 64))
     max_torque: float = param_field(SimConfig.max_torque, "joint torque limit passed on to the simulator, N m", (0.0, 1e4))
-    workers: str = param_field("", "comma-separated namespaces of sim/controller pairs ('' = this node's own)")
+    workers: tuple = param_field((), "namespaces of the sim/controller pairs, a string array: [/w0, /w1] "
+                                 "(empty = the pair in this node's own namespace)")
     episode_timeout: float = param_field(120.0, "s to wait for one episode's result", (0.1, 1e6))
     server_wait: float = param_field(30.0, "s to wait for the simulator and controller to appear", (0.1, 1e6))
     wait_for_watchers: int = param_field(0, "before the first generation, wait (up to server_wait) for this many "
@@ -51,7 +52,10 @@ class EvolutionConfig:
                       "finished generation; its other settings must be the same")
 
     def __post_init__(self) -> None:
+        if isinstance(self.workers, list):           # as ROS hands a string array over
+            object.__setattr__(self, "workers", tuple(self.workers))
         check_fields(self)
+        self._check_workers()
         if self.algorithm not in ALGORITHMS:
             raise ConfigError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
         if self.drag_model not in DRAG_MODELS:
@@ -71,11 +75,23 @@ class EvolutionConfig:
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in values.items() if k in known})
 
+    def _check_workers(self) -> None:
+        seen = set()
+        for w in self.workers:
+            name = w.strip("/") if isinstance(w, str) else None
+            parts = name.split("/") if name else []
+            if not parts or not all(p and (p[0].isalpha() or p[0] == "_") and p.replace("_", "a").isalnum()
+                                    for p in parts):
+                raise ConfigError(f"workers: {w!r} is not a namespace (letters, digits and _, each part "
+                                  "starting with a letter or _, e.g. /w0)")
+            if "/" + name in seen:
+                raise ConfigError(f"workers: {w!r} is given twice (each pair is one worker)")
+            seen.add("/" + name)
+
     @property
     def worker_namespaces(self) -> list[str]:
-        """The workers' namespaces ('' = relative names, this node's namespace)."""
-        names = [w.strip() for w in self.workers.split(",")] if self.workers.strip() else [""]
-        return names
+        """The workers' namespaces, as "/w0" ('' = relative names: this node's namespace)."""
+        return ["/" + w.strip("/") for w in self.workers] or [""]
 
     def ga_config(self) -> GAConfig:
         return GAConfig(**{f.name: getattr(self, f.name) for f in fields(GAConfig)})

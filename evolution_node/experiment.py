@@ -187,7 +187,7 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     import subprocess
     import sys
 
-    from .bagread import read_bag
+    from .bags.reader import read_bag
 
     folder, c = Path(spec.folder), spec.condition
     for leftover in ("ros", "bag"):
@@ -249,9 +249,9 @@ def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
     from controller_node import Network
     from fluid_sim_node import FishWorld
 
-    from .analysis import bend_unbend_speeds, wave_lag
+    from .analysis.figures import bend_unbend_speeds, wave_lag
     from .evaluator import run_episode
-    from .rhythm import joint_rhythm
+    from .analysis.rhythm import joint_rhythm
 
     with FishWorld(sim) as w:
         out = run_episode(w, Network(sim.joints, genome[None], sim.target_limit_deg), steps, record=True)
@@ -274,7 +274,7 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
 
     from fluid_sim_node import FishWorld, streams
 
-    from .recording import TOPIC_TYPES, episode_messages, ns_of, write_messages
+    from .bags.writer import TOPIC_TYPES, episode_messages, ns_of, write_messages
 
     window = ns_of((spec.steps + 60) * sim.time_step)
     msgs = []
@@ -417,10 +417,10 @@ def _worker(spec: TrialSpec) -> dict:
 
 
 def gait_baseline(out: Path, condition: Condition, steps: int = 300) -> dict:
-    """The best sine gait of the sweep (bench.SWEEP) for `condition`, saved as gaits.json once."""
+    """The best sine gait of the sweep (analysis.gaits.SWEEP) for `condition`, saved as gaits.json once."""
     from fluid_sim_node import SimConfig
 
-    from .bench import SWEEP, best_sine_gaits
+    from .analysis.gaits import SWEEP, best_sine_gaits
 
     path = Path(out) / condition.name / "gaits.json"
     if path.exists():

@@ -61,7 +61,7 @@ from fluidfish.node import declare_config, read_config, run_node
 
 from .config import EvolutionConfig
 from .optim import make_optimizer
-from .recording import TOPIC_TYPES, BagError, BagRecorder, package_versions
+from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .results import ResultsError, ResultsWriter
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
@@ -558,7 +558,13 @@ class EvolutionNode(Node):
 
 def main(args=None) -> int:
     """`ros2 run evolution_node evolution_node`."""
-    return run_node(EvolutionNode, args, threads=2)
+    return run_node(EvolutionNode, args, threads=2, interrupted_while_starting=_interrupted_while_starting)
+
+
+def _interrupted_while_starting(code: int) -> int:
+    print("evolution: interrupted after generation 0, while starting; nothing was run or written",
+          file=sys.stderr, flush=True)
+    return code
 
 
 if __name__ == "__main__":

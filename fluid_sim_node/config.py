@@ -147,11 +147,6 @@ class SimConfig:
         """The fields as a plain dict (for metadata and ROS parameters)."""
         return asdict(self)
 
-    @classmethod
-    def field_names(cls) -> list[str]:
-        """Names of all fields, in declaration order."""
-        return [f.name for f in fields(cls)]
-
 
 @dataclass(frozen=True)
 class SimNodeConfig(SimConfig):

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import array
 import threading
+from dataclasses import dataclass, field
 import time
 
 import numpy as np
@@ -41,7 +42,7 @@ from msgs_spec.srv import ResetEpisode
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -57,6 +58,27 @@ from .world import FishWorld
 __all__ = ["FluidSimNode", "main"]
 
 
+class _ShuttingDown(Exception):
+    """The process is stopping under a running episode (see `_execute`)."""
+
+
+@dataclass
+class _Episode:
+    """The episode being run. Read and written on the lockstep thread only: the action's
+    execute thread, which also spins the private executor that delivers the commands
+    (`_on_command`) and publishes each state (`_publish_state`); so no lock guards it."""
+
+    episode: int                    # the goal's episode_id
+    task: SwimTask
+    step: int = 0                   # steps taken
+    awaiting: bool = True           # a state is out, waiting for the command that answers it
+    done: bool = False
+    error: str | None = None        # why the episode failed (timeout), or None
+    last_command: float = field(default_factory=time.monotonic)
+    last_feedback: int = 0          # the step of the last action feedback
+    stamp: tuple[int, int] = (0, 0)  # (sec, nanosec) of the state awaiting its command
+
+
 # ---------------------------------------------------------------- the node
 class FluidSimNode(Node):
     """Wraps FishWorld; see the module docstring for the graph."""
@@ -69,7 +91,7 @@ class FluidSimNode(Node):
         self._lock = threading.Lock()
         self._running = False
         self._stopping = False          # set by destroy_node: the episode thread leaves its loop
-        self._episode: dict | None = None
+        self._episode: _Episode | None = None
 
         # Relative: /clock in the root namespace, /w0/clock for a worker in /w0 (remap
         # /clock:=/w0/clock for its use_sim_time nodes), so workers never share one clock.
@@ -149,7 +171,7 @@ class FluidSimNode(Node):
         self.clock_pub.publish(Clock(clock=stamp))
         ep = self._episode
         if ep is not None:
-            ep["stamp"] = (stamp.sec, stamp.nanosec)   # what the answering command must carry
+            ep.stamp = (stamp.sec, stamp.nanosec)   # what the answering command must carry
         if final:
             self._publish_streams(stamp)
             return
@@ -192,29 +214,29 @@ class FluidSimNode(Node):
             self.get_logger().warning("refused joint command: NaN or inf values", throttle_duration_sec=1.0)
             return
         ep = self._episode
-        if ep is None or not ep["awaiting"] or ep["done"]:
+        if ep is None or not ep.awaiting or ep.done:
             self.get_logger().warning("refused joint command: no episode step is waiting for one",
                                       throttle_duration_sec=1.0)
             return
         stamp = msg.header.stamp
-        if (msg.episode, msg.step) != (ep["id"], ep["step"]) or (stamp.sec, stamp.nanosec) != ep["stamp"]:
+        if (msg.episode, msg.step) != (ep.episode, ep.step) or (stamp.sec, stamp.nanosec) != ep.stamp:
             self.get_logger().warning(
                 f"refused joint command for episode {msg.episode} step {msg.step} (stamp {stamp.sec}.{stamp.nanosec:09d}): "
-                f"waiting for episode {ep['id']} step {ep['step']} (stamp {ep['stamp'][0]}.{ep['stamp'][1]:09d}); "
+                f"waiting for episode {ep.episode} step {ep.step} (stamp {ep.stamp[0]}.{ep.stamp[1]:09d}); "
                 "a stale command, or another publisher on this topic", throttle_duration_sec=1.0)
             return
-        ep["awaiting"] = False
-        task = ep["task"]
+        ep.awaiting = False
+        task = ep.task
         task.step(data.reshape(N, n))      # a diverging fish is flagged in the task, not raised
-        ep["step"] = task.t
+        ep.step = task.t
         self._sim_time = task.t * self.config.time_step
-        ep["last_command"] = time.monotonic()
+        ep.last_command = time.monotonic()
         if task.done:
             self._publish_state(task.t, final=True)
-            ep["done"] = True
+            ep.done = True
             return
-        ep["awaiting"] = True
-        self._publish_state(ep["step"])
+        ep.awaiting = True
+        self._publish_state(ep.step)
 
     # ------------------------------------------------------------ service and action
     def _on_reset(self, request, response):
@@ -257,11 +279,9 @@ class FluidSimNode(Node):
                 task = SwimTask(self.world, steps)      # resets the world: eq. 11 from t = 0
                 self._sim_time = 0.0
                 self._t0_ns = goal.episode_id * int(round((steps + 60) * self.config.time_step * 1e9))
-                self._episode = ep = {"id": goal.episode_id, "step": 0, "task": task, "awaiting": True,
-                                      "error": None, "last_command": time.monotonic(), "done": False,
-                                      "last_feedback": 0, "stamp": (0, 0)}
+                self._episode = ep = _Episode(goal.episode_id, task)
                 self._publish_state(0)
-                while not ep["done"]:
+                while not ep.done:
                     try:
                         self._lockstep.spin_once(timeout_sec=0.05)
                     except Exception:  # noqa: BLE001
@@ -271,37 +291,43 @@ class FluidSimNode(Node):
                             raise
                         self._stopping = True
                     if self._stopping:     # the process is shutting down: no more publishing
-                        try:
-                            handle.abort()
-                        except Exception:  # noqa: BLE001 - the action server may be gone already
-                            pass
-                        result.success, result.message = False, "fluid_sim is shutting down"
-                        return result
-                    if ep["done"]:
+                        raise _ShuttingDown()
+                    if ep.done:
                         break
                     if handle.is_cancel_requested:
                         handle.canceled()
-                        result.success, result.message = False, f"episode {goal.episode_id} canceled at step {ep['step']}"
+                        result.success, result.message = False, f"episode {goal.episode_id} canceled at step {ep.step}"
                         return result
-                    if time.monotonic() - ep["last_command"] > self.config.step_timeout:
-                        ep["error"] = (f"episode {ep['id']}: timeout, no joint command for step {ep['step']} within "
+                    if time.monotonic() - ep.last_command > self.config.step_timeout:
+                        ep.error = (f"episode {ep.episode}: timeout, no joint command for step {ep.step} within "
                                        f"{self.config.step_timeout} s (is the controller running and subscribed to "
                                        f"{self.resolve_topic_name('joint_states')}?)")
                         break
-                    if ep["step"] - ep["last_feedback"] >= 30:
-                        ep["last_feedback"] = ep["step"]
+                    if ep.step - ep.last_feedback >= 30:
+                        ep.last_feedback = ep.step
                         handle.publish_feedback(RunEpisode.Feedback(
-                            step=ep["step"], best_x=float(self.world.forward_displacement().max())))
-                if ep["error"]:
-                    self.get_logger().error(ep["error"])
+                            step=ep.step, best_x=float(self.world.forward_displacement().max())))
+                if ep.error:
+                    self.get_logger().error(ep.error)
                     handle.abort()
-                    result.success, result.message = False, ep["error"]
+                    result.success, result.message = False, ep.error
                     return result
                 handle.succeed()
-                result.success, result.message = True, f"episode {goal.episode_id}: {ep['step']} steps"
-                result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep["step"],
+                result.success, result.message = True, f"episode {goal.episode_id}: {ep.step} steps"
+                result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep.step,
                                               fitness=task.fitness.tolist(), distance=task.distance.tolist(),
                                               diverged=task.diverged.tolist())
+                return result
+            except Exception:  # noqa: BLE001
+                # Ctrl-C / SIGTERM can shut the context down at any point of the episode (the
+                # stale-command drain, a publish, the feedback): end it quietly, no traceback.
+                if self.context.ok() and not self._stopping:
+                    raise
+                try:
+                    handle.abort()
+                except Exception:  # noqa: BLE001 - the action server may be gone already
+                    pass
+                result.success, result.message = False, "fluid_sim is shutting down"
                 return result
             finally:
                 self._episode = None

@@ -360,10 +360,6 @@ class FishWorld:
         """Joint angular velocities omega (N, n), rad/s."""
         return self._qd.copy()
 
-    def joint_targets(self) -> np.ndarray:
-        """The joint targets in force (N, n), rad, after clipping."""
-        return self._targets.copy()
-
     def body_positions(self) -> np.ndarray:
         """Centre of mass of every body (N, B, 3), m, world frame."""
         return self._pos.copy()

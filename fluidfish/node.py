@@ -8,9 +8,12 @@ import sys
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .entry import release_signals
 from .params import ConfigError, coerce_params, param_specs
 
 __all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "declare_config", "read_config", "check_choices", "run_node"]
@@ -38,12 +41,20 @@ def declare_config(node: Node, cls, read_only: bool = False) -> None:
             else:
                 desc.floating_point_range = [FloatingPointRange(from_value=float(spec.range[0]),
                                                                 to_value=float(spec.range[1]), step=0.0)]
-        node.declare_parameter(spec.name, spec.default, desc)
+        if isinstance(spec.default, tuple):   # a string array; rclpy cannot type an empty default
+            node.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, desc)
+        else:
+            node.declare_parameter(spec.name, spec.default, desc)
 
 
 def read_config(node: Node, cls, overrides: dict | None = None):
     """Build `cls` from the node's parameters (with `overrides` by name); raises ConfigError/ValueError."""
-    values = {s.name: node.get_parameter(s.name).value for s in param_specs(cls)}
+    values = {}
+    for spec in param_specs(cls):
+        try:
+            values[spec.name] = node.get_parameter(spec.name).value
+        except ParameterUninitializedException:      # a string array nobody set: its default
+            values[spec.name] = spec.default
     values.update(overrides or {})
     return cls.from_params(coerce_params(cls, values))
 
@@ -57,13 +68,14 @@ def check_choices(cls, params) -> str | None:
     return None
 
 
-def run_node(factory, args=None, threads: int = 1) -> int:
+def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=None) -> int:
     """init, build the node (one-line error for bad parameters), spin, shut down cleanly.
 
     Ctrl-C (SIGINT) or SIGTERM at any moment, while the node is still being built (it joins
     the ROS graph early in `Node.__init__`), while it spins or while it is torn down, ends it
     without a traceback: exit code 0, or what the node's `on_interrupt(130 | 143)` says (the
-    evolution node: 130 / 143 when its run was cut short).
+    evolution node: 130 / 143 when its run was cut short). A signal before the node is built
+    exits 0, or with `interrupted_while_starting(130 | 143)` when given (a node with a run).
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
@@ -75,24 +87,43 @@ def run_node(factory, args=None, threads: int = 1) -> int:
             reason = str(exc).split(", at /")[0].replace("\n", " ")
             print(f"error: bad command line: {reason}", file=sys.stderr, flush=True)
             return 2
+        # A Ctrl-C / SIGTERM held since the process started (fluidfish/entry.py) lands here, now
+        # that rclpy's handlers are in place: the build below stays interruptible.
+        release_signals()
         try:
             node = factory()
-        except (InvalidParameterValueException, InvalidParameterTypeException, ConfigError, ValueError) as exc:
-            if not rclpy.ok():          # SIGTERM shut the context down mid-build
-                return 0
-            print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
-            return 2
-        except RuntimeError as exc:   # e.g. a results folder that cannot be used
-            if not rclpy.ok():
-                return 0
-            print(f"error: {exc}", file=sys.stderr, flush=True)
-            return 2
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:
+            if not rclpy.ok():          # SIGTERM shut the context down mid-build (whatever it broke)
+                raise ExternalShutdownException() from None
+            if isinstance(exc, (InvalidParameterValueException, InvalidParameterTypeException, ConfigError,
+                                ValueError)):
+                print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
+                return 2
+            if isinstance(exc, RuntimeError):   # e.g. a results folder that cannot be used
+                print(f"error: {exc}", file=sys.stderr, flush=True)
+                return 2
+            raise
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        try:
+            if not rclpy.ok():     # SIGTERM, delivered at the release: rclpy shut the context down
+                raise ExternalShutdownException()
+            executor.spin()
+        except RuntimeError:       # RCLError: the context went away under the wait set
+            if rclpy.ok():
+                raise
+            raise ExternalShutdownException() from None
+        if hasattr(node, "on_interrupt"):
+            # spin() also returns (rather than raising) when SIGTERM shut the context down
+            # between two waits; the node says whether its run had finished.
+            return node.on_interrupt(143)
         return getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException) as exc:
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        if node is None:
+            return interrupted_while_starting(code) if interrupted_while_starting else 0
         return node.on_interrupt(code) if hasattr(node, "on_interrupt") else getattr(node, "exit_code", 0)
     finally:
         try:

@@ -52,10 +52,13 @@ def check_fields(obj) -> None:
             ok = isinstance(value, int) and not isinstance(value, bool)
         elif kind is float:
             ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        elif kind is tuple:      # a string array
+            ok = isinstance(value, tuple) and all(isinstance(v, str) for v in value)
         else:
             ok = isinstance(value, kind)
         if not ok:
-            raise ConfigError(f"{f.name} must be {'a finite number' if kind is float else kind.__name__}, "
+            what = {float: "a finite number", tuple: "an array of strings"}.get(kind, kind.__name__)
+            raise ConfigError(f"{f.name} must be {what}, "
                               f"got {value!r}")
         bounds, choices = f.metadata.get("range"), f.metadata.get("choices")
         if bounds is not None and kind in (int, float) and not bounds[0] <= value <= bounds[1]:
@@ -69,7 +72,9 @@ def coerce_params(cls, values: dict) -> dict:
     write `fluid_density:=1000`)."""
     floats = {f.name for f in fields(cls)
               if isinstance(f.default, float) or (f.default is None and f.metadata.get("range"))}
-    return {k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool) else v
+    arrays = {f.name for f in fields(cls) if isinstance(f.default, tuple)}
+    return {k: float(v) if k in floats and isinstance(v, int) and not isinstance(v, bool)
+            else tuple(v) if k in arrays and isinstance(v, list) else v
             for k, v in values.items()}
 
 

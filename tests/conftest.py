@@ -33,25 +33,27 @@ def procs(tmp_path):
 
 
 @pytest.fixture(scope="session")
-def ros():
-    """One rclpy context and test node for the session, spun by one executor in a thread."""
+def ros_session():
+    """One rclpy context and test node for the session, spun by one executor in a thread; the
+    exceptions its callbacks raise are collected in `node.callback_errors`."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     rclpy.init()
     node = rclpy.create_node("fluidfish_test_client")
+    node.callback_errors = []
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     stop = threading.Event()
 
     def spin():
-        # Keep spinning whatever one callback raises: a dead spin thread would silently
-        # starve every later test of its messages.
+        # Keep spinning whatever one callback raises (a dead spin thread would starve every
+        # later test of its messages), but keep what it raised: the test then fails with it.
         while not stop.is_set():
             try:
                 executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001
-                pass
+            except Exception as exc:  # noqa: BLE001
+                node.callback_errors.append(exc)
 
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
@@ -61,3 +63,12 @@ def ros():
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+@pytest.fixture
+def ros(ros_session):
+    """The session's test node; the test fails if one of its callbacks raised meanwhile."""
+    before = len(ros_session.callback_errors)
+    yield ros_session
+    raised = ros_session.callback_errors[before:]
+    assert not raised, f"{len(raised)} subscription/client callback(s) raised during the test: {raised[0]!r}"

@@ -129,7 +129,7 @@ def test_short_evolution_in_water_beats_the_initial_population(seed):
     assert opt.best_fitness > 1.5 * first
 
 
-def test_rcga_and_cmaes_same_budget_same_fitness():
+def test_rcga_and_cmaes_get_the_same_budget_and_their_best_rescores_identically():
     cfg = GAConfig(population=30, generations=3)
     with Evaluator(SimConfig(batch_size=30), steps=60) as ev:
         runs = {}
@@ -160,7 +160,7 @@ def test_an_infinite_or_nan_fitness_is_never_the_best(algorithm):
 def test_results_resume_keeps_finished_generations_and_refuses_other_settings(tmp_path):
     from evolution_node.results import COLUMNS, ResultsError, ResultsWriter
 
-    cfg = {"seed": 1, "population": 3, "workers": "", "resume": False}
+    cfg = {"seed": 1, "population": 3, "workers": [], "resume": False}
     row = lambda g: {c: (g if c == "generation" else 0.5 * g) for c in COLUMNS}  # noqa: E731
     w = ResultsWriter(tmp_path / "r", 2, cfg)
     for g in range(3):
@@ -168,7 +168,7 @@ def test_results_resume_keeps_finished_generations_and_refuses_other_settings(tm
         if g < 2:                  # killed after generation 2's row, before its state
             w.state([g, g + 0.5, float("nan")])
     w.close()
-    again = ResultsWriter(tmp_path / "r", 2, dict(cfg, workers="/w0,/w1", resume=True), resume=True)
+    again = ResultsWriter(tmp_path / "r", 2, dict(cfg, workers=["/w0", "/w1"], resume=True), resume=True)
     assert len(again.fitness) == 2 and np.isnan(again.fitness[1][2]) and again.fitness[1][:2] == [1.0, 1.5]
     again.close()
     lines = (tmp_path / "r" / "generations.csv").read_text().splitlines()

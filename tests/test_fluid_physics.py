@@ -363,4 +363,4 @@ def test_a_world_too_large_to_build_is_refused_up_front():
     SimConfig(batch_size=476, joints=20)                 # 9 996 bodies: builds
     with pytest.raises(ConfigError, match="split the population over workers"):
         EvolutionConfig(population=6000, joints=2)
-    EvolutionConfig(population=6000, joints=2, workers="/w0,/w1")   # 3 000 fish (9 000 bodies) a worker
+    EvolutionConfig(population=6000, joints=2, workers=("/w0", "/w1"))   # 3 000 fish (9 000 bodies) a worker

@@ -83,7 +83,7 @@ def test_one_generation_is_evaluated_across_two_network_namespaces(two_hosts, tm
         start(a, [FLUIDFISH, "worker", "--namespace", "w0"], "w0.log")
         before = rx_bytes(b, vb)
         out = tmp_path / "run"
-        evo = start(a, [EVOLUTION, "--ros-args", "-p", "workers:=/w0,/w1", "-p", "generations:=2", "-p",
+        evo = start(a, [EVOLUTION, "--ros-args", "-p", "workers:=[/w0,/w1]", "-p", "generations:=2", "-p",
                         "population:=6", "-p", "steps:=60", "-p", "server_wait:=60.0", "-p", f"out_dir:={out}"],
                     "evo.log")
         assert evo.wait(180) == 0, (tmp_path / "evo.log").read_text() + (tmp_path / "w1.log").read_text()

@@ -276,22 +276,6 @@ def test_missing_servers_are_an_error_not_a_hang(procs):
     assert "no " in log_of(evo) and "service" in log_of(evo)
 
 
-def test_two_workers_serve_one_evolution(procs, ros, tmp_path):
-    base = namespace()
-    for w in ("w0", "w1"):
-        start_pair(procs, f"{base}/{w}")
-    got = []
-    ros.create_subscription(GenerationStats, f"{base}/generation_stats", got.append, STATS_QOS)
-    evo = procs.start("evolution_node", "-r", f"__ns:={base}", "-p", "generations:=2", "-p", "population:=9",
-                      "-p", "steps:=100", "-p", f"workers:={base}/w0,{base}/w1", "-p", "wait_for_watchers:=1", name="evo")
-    assert evo.wait(120) == 0, log_of(evo)
-    wait_for(lambda: len(got) == 2, 10, "2 generation statistics")
-    opt = make_optimizer("rcga", LAYOUT, GAConfig(population=9, generations=2), 1)
-    with Evaluator(SimConfig(batch_size=9), steps=100) as ev:
-        f = ev.evaluate(opt.ask()).fitness
-    assert got[0].best_fitness == f.max() and got[0].mean_fitness == np.mean(f)
-
-
 def test_integers_are_accepted_for_double_parameters(procs, ros):
     ns = namespace()
     p = procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "-p", "fluid_density:=1000", "-p", "max_torque:=1",

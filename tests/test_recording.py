@@ -48,8 +48,9 @@ TOPICS = {"/generation_stats": "msgs_spec/msg/GenerationStats", "/best_genome": 
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory, ros):
+def recorded(tmp_path_factory, ros_session):
     """One real run through the three nodes, recorded; the test process counts what it published."""
+    ros = ros_session
     from tests.rosutil import Procs
     tmp = tmp_path_factory.mktemp("rec")
     procs = Procs(tmp)
@@ -71,6 +72,7 @@ def recorded(tmp_path_factory, ros):
         assert evo.wait(120) == 0, log_of(evo)
         wait_for(lambda: counts["/best/markers"] >= GENS * (STEPS + 1), 10, "the recorded streams")
         time.sleep(0.5)
+        assert not ros.callback_errors, f"a callback raised: {ros.callback_errors[0]!r}"
         yield bag, dict(counts), ns
     finally:
         procs.stop()
@@ -179,7 +181,7 @@ def test_sigkill_leaves_a_bag_with_every_finished_generation(procs, ros, tmp_pat
         gens = [m for c, _, raw in r.messages() if c.topic == "/generation_stats" for m in [raw]]
         count = {c.topic: c.msgcount for c in r.connections}["/generation_stats"]
     assert count == len(gens) >= len(finished) >= 3
-    from evolution_node.bagread import read_bag
+    from evolution_node.bags.reader import read_bag
     run = read_bag(bag)
     in_bag = [m.generation for m in run.stats()]
     assert in_bag == list(range(len(in_bag))) and finished <= set(in_bag)
@@ -336,13 +338,14 @@ def _tiny_disk(path: Path, size: str) -> bool:
 
 def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_generation(tmp_path):
     from controller_node import GenomeLayout
-    from evolution_node.recording import BagError, BagRecorder
+    from evolution_node.bags.writer import BagError, BagRecorder
     from evolution_node.results import ResultsError, ResultsWriter
     from fluid_sim_node import SimConfig, streams
 
     disk = tmp_path / "disk"
     if not _tiny_disk(disk, "400k"):
         pytest.skip("a full disk is simulated with a small tmpfs, which needs root (mount)")
+    res = None
     try:
         rec = BagRecorder(disk / "bag", sim=SimConfig(batch_size=1), steps=30, run_metadata={})
         res = ResultsWriter(disk / "run", 2, {"seed": 1})
@@ -372,4 +375,6 @@ def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_gen
         listed = yaml.safe_load((disk / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
         assert sorted(listed["relative_file_paths"]) == sorted(p.name for p in (disk / "bag").glob("bag_*"))
     finally:
-        subprocess.run(["umount", str(disk)], capture_output=True)
+        if res is not None:
+            res.close()                      # an open file keeps the mount busy
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)

@@ -103,3 +103,28 @@ def test_ctrl_c_to_the_evolution_node_reports_an_interrupted_run(procs, tmp_path
     done = generations_written(out)
     assert f"interrupted after generation {done} of 200" in log
     assert "Traceback" not in log and "crashed" not in log and "done:" not in log
+
+
+@pytest.mark.parametrize("exe", ["fluid_sim_node", "controller_node", "evolution_node"])
+def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
+    """Ctrl-C and SIGTERM at moments drawn from 0.05 to 2 s after the start (imports, rclpy's
+    start-up, the node's build, spinning): exit 0 for the simulator and controller, 130 / 143
+    for the evolution node (its run was cut short), never a traceback or an abort."""
+    import random
+
+    rng = random.Random(f"signals-{exe}")
+    for k in range(6):
+        sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
+        log = tmp_path / f"{k}.log"
+        p = subprocess.Popen([str(Path(sys.prefix) / "bin" / exe)], stdout=open(log, "w"),
+                             stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            time.sleep(rng.uniform(0.05, 2.0))
+            p.send_signal(sig)
+            rc = p.wait(20)
+        finally:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+        text = log.read_text()
+        want = 0 if exe != "evolution_node" else (130 if sig == signal.SIGINT else 143)
+        assert rc == want and "Traceback" not in text and "terminate called" not in text, (k, sig, rc, text)

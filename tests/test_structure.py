@@ -42,7 +42,9 @@ def test_import_rules(package, path):
         top = module.split(".")[0]
         if top == "rclpy":
             assert path.name == "node.py", f"{path.relative_to(ROOT)} imports rclpy outside a node module"
-        if top in PACKAGES and top != package:
+        # fluidfish/entry.py is the console scripts' launcher: it starts each node's main (after
+        # holding signals), the one place allowed to name another package's node module.
+        if top in PACKAGES and top != package and path != ROOT / "fluidfish" / "entry.py":
             assert not (module.endswith(".node") and top != "fluidfish"), \
                 f"{path.relative_to(ROOT)} imports another package's node module {module}"
             private = [n for n in names if n.startswith("_")]

@@ -21,7 +21,7 @@ pytestmark = pytest.mark.ros
 def run_evolution(procs, ros, ns: str, workers: list[str], *params: str, name: str = "evo", watchers: int = 1):
     got = []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
-    args = ["-r", f"__ns:={ns}", "-p", f"wait_for_watchers:={watchers}"] + (["-p", f"workers:={','.join(workers)}"] if workers else [])
+    args = ["-r", f"__ns:={ns}", "-p", f"wait_for_watchers:={watchers}"] + (["-p", f"workers:=[{','.join(workers)}]"] if workers else [])
     for p in params:
         args += ["-p", p]
     return procs.start("evolution_node", *args, name=name), got
@@ -88,7 +88,7 @@ def test_a_killed_evolution_resumes_to_the_same_run(procs, ros, tmp_path):
     assert 3 <= csv_rows() < 6, csv_rows()
     again, _ = run_evolution(procs, ros, ns, [], *params, "resume:=true", name="evo_b", watchers=0)
     assert again.wait(180) == 0, log_of(again)
-    assert f"resumed after generation" in log_of(again)
+    assert "resumed after generation" in log_of(again)
     ref = in_process(6, 6, 120, seed=4)
     rows = list(csv.DictReader(open(out / "generations.csv")))
     assert [int(r["generation"]) for r in rows] == list(range(6))
@@ -147,7 +147,7 @@ def test_a_short_soak_keeps_memory_flat_and_leaves_no_process():
     """150 short episodes through the three nodes (`make soak` runs 300 of the paper's length):
     resident memory after the warm-up grows < 10 MB per 100 episodes in every process, and no
     process is left after the stop."""
-    from evolution_node.soak import soak
+    from evolution_node.bench.soak import soak
 
     result = soak(episodes=150, steps=30, population=4)
     assert result.exit_code == 0 and result.leaked == []
@@ -182,3 +182,12 @@ def test_a_parameter_changed_by_another_client_stops_the_run_before_its_numbers_
     rows = list(csv.DictReader(open(out / "generations.csv")))
     ref = in_process(4, len(rows), 60)
     assert [float(r["best_fitness"]) for r in rows] == [float(f.max()) for f in ref]
+
+
+@pytest.mark.parametrize("value, words", [("[/w0,/w0]", "given twice"), ("[/w0,'']", "is not a namespace"),
+                                          ("[/w0,/9x]", "is not a namespace"), ("/w0,/w1", "STRING_ARRAY")])
+def test_workers_is_a_validated_string_array(procs, value, words):
+    evo = procs.start("evolution_node", "-r", f"__ns:={namespace()}", "-p", f"workers:={value}", name="evo")
+    assert evo.wait(30) == 2
+    log = log_of(evo)
+    assert words in log and "Traceback" not in log and len(log.strip().splitlines()) == 1, log

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from evolution_node.analysis.gaits import SWEEP, best_sine_gaits
+
 
 def _rate(fn, steps: int, repeats: int) -> float:
     """Best-of-`repeats` calls per second of fn() over `steps` calls."""
@@ -131,7 +133,7 @@ def ping_pong(count: int) -> float | None:
 
     domain, lock = claim_domain(210, 20)   # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    mod = [sys.executable, "-m", "evolution_node.pingpong.node"]
+    mod = [sys.executable, "-m", "evolution_node.bench.pingpong.node"]
     echo = subprocess.Popen(mod + ["echo"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         p = subprocess.run(mod + ["ping", str(count), "30", "2"], env=env, capture_output=True, text=True, timeout=300)
@@ -143,34 +145,6 @@ def ping_pong(count: int) -> float | None:
     finally:
         echo.terminate()
         echo.wait(10)
-
-
-SWEEP = [(f, p) for f in (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0) for p in (0, 45, 90, 135, 180)]
-
-
-def _sweep_gaits(joints: int, dt: float):
-    """A controller playing every sine gait of SWEEP, one per fish."""
-    from controller_node import Gait
-
-    gaits = [Gait("sine", f, p, 30.0, joints, dt) for f, p in SWEEP]
-
-    class Sweep:
-        def reset(self):
-            for g in gaits:
-                g.reset()
-
-        def targets(self, theta, omega):
-            return np.concatenate([g.targets() for g in gaits])
-    return Sweep()
-
-
-def best_sine_gaits(sim, steps: int = 300) -> np.ndarray:
-    """Distance (m) of every gait of SWEEP under `sim`'s fish and fluid (one batched episode)."""
-    from evolution_node.evaluator import run_episode
-    from fluid_sim_node import FishWorld
-
-    with FishWorld(sim.with_(batch_size=len(SWEEP))) as w:
-        return run_episode(w, _sweep_gaits(sim.joints, sim.time_step), steps).distance
 
 
 def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:

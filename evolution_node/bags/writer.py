@@ -42,7 +42,7 @@ from controller_node import Network
 from fluid_sim_node import PHYSICS_VERSION, FishWorld, SimConfig
 from fluid_sim_node import streams
 
-from .evaluator import run_episode
+from ..evaluator import run_episode
 
 __all__ = ["BagRecorder", "BagError", "STORAGES", "episode_messages", "TOPIC_TYPES", "package_versions"]
 

@@ -70,7 +70,7 @@ def soak(episodes: int = 300, steps: int = 300, population: int = 4, warmup: int
     """Run the soak (see the module docstring); progress(episode) after each sample."""
     from fluidfish.domain import claim_domain
 
-    from .commands import NodeProcesses, node_command
+    from fluidfish.process import NodeProcesses, node_command
 
     domain, lock = claim_domain(230, 20)        # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

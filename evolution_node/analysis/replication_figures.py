@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .bagread import read_bag
+from ..bags.reader import read_bag
 
 __all__ = ["experiment_figures"]
 

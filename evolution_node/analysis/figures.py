@@ -22,7 +22,7 @@ import numpy as np
 
 from fluid_sim_node.fluid import quat_to_matrix
 
-from .bagread import RunBag
+from ..bags.reader import RunBag
 
 __all__ = ["analyze", "bag_series", "bend_unbend_speeds", "wave_lag"]
 

@@ -1,49 +1,15 @@
-"""`fluidfish`: what users do beside `ros2 run` (episode, evolve, experiment, analyze, replay, bench).
-
-Every user error ends in one line on stderr, `fluidfish <command>: error: <reason>`, and exit 2;
-tracebacks are for bugs.
-"""
+"""`fluidfish episode`: one in-process episode, driven by a network genome or an open-loop gait."""
 from __future__ import annotations
 
-import argparse
 import csv
 import json
-import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["main", "UserError"]
+from .common import UserError, add_physics_flags, positive_float, positive_int
 
-
-class UserError(Exception):
-    """A mistake of the user's, reported as one line."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line, no usage dump
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
+__all__ = ["register", "resolve_genome", "cmd_episode"]
 
 
 def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]:
@@ -74,7 +40,7 @@ def cmd_episode(args) -> int:
     """Run one episode in-process; write its trajectory CSV; print one JSON line."""
     from controller_node import GaitError, Network, parse_gait
     from evolution_node.evaluator import run_episode
-    from evolution_node.rhythm import joint_rhythm
+    from evolution_node.analysis.rhythm import joint_rhythm
     from fluid_sim_node import ConfigError, FishWorld, SimConfig
 
     if args.gait is not None and args.genome is not None:
@@ -126,40 +92,17 @@ def cmd_episode(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fluidfish", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
+def register(sub) -> None:
+    """Add `episode` to the `fluidfish` subparsers."""
     ep = sub.add_parser("episode", help="run one episode in-process and dump its trajectory")
-    ep.add_argument("--fluid-density", type=_positive_float, default=998.2, help="kg/m^3 (default water, 998.2)")
-    ep.add_argument("--body-density", type=_positive_float, default=None, help="kg/m^3 (default: the fluid's)")
-    ep.add_argument("--joints", type=_positive_int, default=None, help="hinge actuators (default 2, or the genome file's)")
-    ep.add_argument("--steps", type=_positive_int, default=300, help="steps of 1/60 s (default 300)")
+    ep.add_argument("--fluid-density", type=positive_float, default=998.2, help="kg/m^3 (default water, 998.2)")
+    ep.add_argument("--body-density", type=positive_float, default=None, help="kg/m^3 (default: the fluid's)")
+    ep.add_argument("--joints", type=positive_int, default=None, help="hinge actuators (default 2, or the genome file's)")
+    ep.add_argument("--steps", type=positive_int, default=300, help="steps of 1/60 s (default 300)")
     ep.add_argument("--genome", default=None, help="zeros | random[:SEED] | FILE.json (default zeros)")
     ep.add_argument("--gait", default=None, help="open loop instead of a network: sine:FREQ:PHASE_DEG[:AMP_DEG] "
                     "(joint j: AMP sin(2 pi FREQ t - j PHASE)) or stroke:FREQ:RATIO[:AMP_DEG] (last joint; "
                     "RATIO = bend time / unbend time)")
     ep.add_argument("--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)")
-    from evolution_node import commands  # the ROS-facing and analysis commands
-    commands.add_physics_flags(ep, _positive_int, _positive_float)
+    add_physics_flags(ep)
     ep.set_defaults(func=cmd_episode)
-    commands.register(sub, _positive_int, _positive_float)
-    return parser
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the `fluidfish` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except UserError as exc:
-        print(f"fluidfish {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"fluidfish {args.command}: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """Bare rclpy ping-pong (the transport baseline for the lockstep benchmark).
 
-`python -m evolution_node.pingpong.node echo` answers every JointState on `ping` with a
+`python -m evolution_node.bench.pingpong.node echo` answers every JointState on `ping` with a
 JointCommands on `pong` (the lockstep's two message types); `... ping N FISH JOINTS` sends N messages of the lockstep's sizes,
 one at a time, and prints the median round trip in seconds. Same QoS as the lockstep streams.
 """

@@ -1,0 +1,1 @@
+"""Bags of runs: the writer (recording as the run goes), the reader, re-simulation and replay."""

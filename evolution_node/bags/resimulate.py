@@ -1,0 +1,40 @@
+"""Re-running a recorded bag's episodes through the simulator, to check it reproduces them."""
+from __future__ import annotations
+
+import numpy as np
+
+from fluid_sim_node import FishWorld, SimConfig, streams
+
+from .reader import RunBag
+from .writer import episode_messages
+
+__all__ = ["resimulate"]
+
+
+def resimulate(bag) -> dict:
+    """Re-run every recorded episode of a decoded bag; the largest deviation from the recording.
+
+    Compares joint angles and speeds, and every box's position and orientation, step by step.
+    """
+    run = bag.run
+    sim, window, store = SimConfig(**run["sim"]), run["window_ns"], streams.typestore()
+    prefix = "/population/" if run.get("record_all") else "/best/"
+    best = {m.generation: m.best_genome.values for m in bag.stats()}
+    pops = {t // window: m for t, m in bag.messages.get("/population/genomes", [])}
+    worst, count = 0.0, 0
+    for gen, recorded in bag.episodes(prefix).items():
+        genomes = (np.array([g.values for g in pops[gen].genomes]) if prefix == "/population/"
+                   else np.array([best[gen]]))
+        with FishWorld(sim.with_(batch_size=len(genomes))) as world:
+            msgs, _, _ = episode_messages(world, genomes, run["steps"], gen, gen * window, prefix)
+        again = RunBag(bag.path, bag.metadata, run)
+        for topic, typename, t, data in msgs:
+            again.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))
+        rerun = again.episodes(prefix)[gen]
+        for key in ("theta", "omega", "positions", "orientations"):
+            if rerun[key].shape != recorded[key].shape:
+                raise ValueError(f"generation {gen}: recorded {key} has shape {recorded[key].shape}, "
+                                 f"the re-run {rerun[key].shape}")
+            worst = max(worst, float(np.max(np.abs(rerun[key] - recorded[key]))))
+        count += 1
+    return {"episodes": count, "max_deviation": worst}

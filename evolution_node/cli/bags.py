@@ -1,0 +1,111 @@
+"""`fluidfish analyze` (bags or an experiment into figures) and `fluidfish replay` (a bag onto
+ROS topics, or re-simulated)."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import UserError
+
+__all__ = ["register", "cmd_analyze", "cmd_replay"]
+
+
+def _read(path, raw=False):
+    from evolution_node.bags.reader import BagReadError, read_bag
+
+    try:
+        bag = read_bag(path, raw=raw)
+    except BagReadError as exc:
+        raise UserError(str(exc)) from None
+    for p in bag.problems:
+        print(f"fluidfish: warning: {bag.path}: {p}", file=sys.stderr)
+    return bag
+
+
+def cmd_analyze(args) -> int:
+    """Bags -> figures, tables, GIFs; or an experiment folder -> the replication figures."""
+    from evolution_node.analysis.figures import analyze
+
+    if len(args.bags) == 1 and (Path(args.bags[0]) / "experiment.json").is_file():
+        from evolution_node.analysis.replication import write_summary
+        from evolution_node.analysis.replication_figures import experiment_figures
+
+        try:
+            made = experiment_figures(Path(args.bags[0]), Path(args.out))
+        except OSError as exc:
+            raise UserError(f"cannot write into --out {args.out}: {exc.strerror}") from None
+        write_summary(Path(args.bags[0]))
+        print(f"fluidfish analyze: {len(made)} experiment figures (and their CSVs) in {args.out}; "
+              f"statistics in {Path(args.bags[0]) / 'summary.md'}")
+        return 0
+    bags = [_read(p) for p in args.bags]
+    empty = [str(b.path) for b in bags if not b.messages.get("/generation_stats")]
+    if empty:
+        raise UserError(f"no finished generation in {', '.join(empty)}")
+    out = Path(args.out)
+    try:
+        analyze(bags, out, gif=not args.no_gif)
+    except OSError as exc:
+        raise UserError(f"cannot write into --out {out}: {exc.strerror}") from None
+    print(f"fluidfish analyze: figures, tables (summary.md, *.csv){'' if args.no_gif else ' and GIFs'} in {out}")
+    return 0
+
+
+def cmd_replay(args) -> int:
+    """Publish a bag onto ROS topics, or re-simulate it."""
+    import json
+
+
+    if args.rate <= 0:
+        raise UserError(f"--rate must be > 0, got {args.rate}")
+    if args.resimulate:
+        bag = _read(args.bag)
+        if not bag.run:
+            raise UserError(f"{args.bag} holds no run metadata to re-simulate with")
+        from fluid_sim_node import PHYSICS_VERSION
+        recorded = bag.run.get("physics_version", 1)
+        if recorded != PHYSICS_VERSION:
+            raise UserError(f"{args.bag} was recorded under physics version {recorded} "
+                            f"(drag model {bag.run.get('sim', {}).get('drag_model', '?')}); this is version "
+                            f"{PHYSICS_VERSION}, so a re-simulation cannot reproduce it")
+        from evolution_node.bags.resimulate import resimulate
+        result = resimulate(bag)
+        print(json.dumps(result))
+        if result["episodes"] == 0:
+            raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
+        if result["max_deviation"] > 1e-9:
+            recorded_with = bag.run.get("versions", {}).get("fluidfish")
+            print(f"fluidfish replay: the re-simulation deviates from the recording by "
+                  f"{result['max_deviation']:.3g} (recorded with fluidfish {recorded_with}: other physics "
+                  "code or parameters?)", file=sys.stderr)
+            return 1
+        return 0
+    bag = _read(args.bag, raw=True)
+    if args.topics:
+        unknown = sorted(set(args.topics) - set(bag.messages))
+        if unknown:
+            raise UserError(f"--topics: {', '.join(unknown)} not in the bag (it has {', '.join(sorted(bag.messages))})")
+    from evolution_node.bags.replay.node import replay
+    n = replay(bag, rate=args.rate, loop=args.loop, topics=args.topics, wait_subscribers=args.wait_subscribers)
+    print(f"fluidfish replay: published {n} messages")
+    return 0
+
+
+def register(sub) -> None:
+    """Add `analyze` and `replay` to the `fluidfish` subparsers."""
+    an = sub.add_parser("analyze", help="bags -> the paper's figures, tables and a GIF (no ROS needed)")
+    an.add_argument("bags", nargs="+", help="bag folders (one per condition), or one experiment folder")
+    an.add_argument("--out", required=True, help="folder for the figures and tables")
+    an.add_argument("--no-gif", action="store_true", help="skip the animations")
+    an.set_defaults(func=cmd_analyze)
+
+    rp = sub.add_parser("replay", help="publish a bag onto ROS topics (or --resimulate it)")
+    rp.add_argument("bag")
+    rp.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: recorded timing)")
+    rp.add_argument("--loop", action="store_true")
+    rp.add_argument("--topics", nargs="+", default=None)
+    rp.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                    help="wait up to S s for a subscriber on every topic before starting")
+    rp.add_argument("--resimulate", action="store_true",
+                    help="re-run the recorded genomes; print the largest deviation from the recording")
+    rp.set_defaults(func=cmd_replay)

@@ -1,0 +1,219 @@
+"""`fluidfish evolve` (sim/controller pairs and the evolution node as processes) and
+`fluidfish worker` (one pair in a namespace, for an evolution node elsewhere)."""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from fluidfish.process import NodeProcesses, node_command
+
+from .common import Terminated, UserError, add_physics_flags, positive_float, positive_int, raise_terminated
+
+__all__ = ["register", "cmd_evolve", "cmd_worker"]
+
+
+def effective_run(params_file: str | None, given: dict):
+    """The evolution node's settings as it will see them: its defaults, then the params file's
+    values for it (`/**`, `evolution` or `/evolution`), then the flags given."""
+    import yaml
+
+    from evolution_node.config import EvolutionConfig
+
+    values: dict = {}
+    if params_file:
+        try:
+            data = yaml.safe_load(Path(params_file).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise UserError(f"--params-file {params_file}: {exc}".splitlines()[0]) from None
+        for key in ("/**", "evolution", "/evolution"):
+            section = data.get(key) if isinstance(data, dict) else None
+            if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
+                values.update(section["ros__parameters"])
+    values.update(given)
+    known = set(EvolutionConfig.__dataclass_fields__)
+    try:
+        return EvolutionConfig(**{k: v for k, v in values.items() if k in known})
+    except (ValueError, TypeError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def finished_generations(out: Path) -> int:
+    try:
+        return max(0, len((out / "generations.csv").read_text().splitlines()) - 1)
+    except OSError:
+        return 0
+
+
+def _discovery_env() -> dict:
+    """The environment the nodes are started in: the user's, with discovery kept on this
+    machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise."""
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def cmd_evolve(args) -> int:
+    """Start N fluid_sim/ann_controller pairs and the evolution node; wait for the run."""
+    if args.params_file is not None and not Path(args.params_file).is_file():
+        raise UserError(f"--params-file {args.params_file} does not exist")
+    out = Path(args.out) if args.out else Path("runs") / datetime.now(timezone.utc).strftime("evolve-%Y%m%dT%H%M%SZ")
+    if args.resume:
+        if args.out is None or not (out / "config.json").is_file():
+            raise UserError(f"--resume needs --out, the results folder of the run to continue "
+                            f"({out / 'config.json'} not found)")
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise UserError(f"--out {out} already exists and is not empty; choose another folder "
+                        "(earlier results are never overwritten), or continue it with --resume")
+    flags = {"generations": args.generations, "population": args.population, "seed": args.seed,
+             "fluid_density": None if args.fluid_density is None else float(args.fluid_density),
+             "joints": args.joints, "algorithm": args.algorithm, "drag_model": args.drag_model,
+             "steps": args.steps, "substeps": args.substeps,
+             "max_torque": None if args.max_torque is None else float(args.max_torque)}
+    bag = None
+    if args.bag is not None:
+        bag = Path(args.bag)
+        if bag.exists() and not args.resume:
+            raise UserError(f"--bag {bag} already exists; choose another path (bags are never overwritten)")
+        flags.update(bag=str(bag.resolve()), bag_storage=args.bag_storage, record_every=args.record_every)
+    spaces = [f"/w{k}" for k in range(args.workers)] if args.workers > 1 else [""]
+    if args.workers > 1:
+        flags["workers"] = "[" + ",".join(spaces) + "]"
+    if args.resume:
+        flags["resume"] = "true"
+    given = {k: v for k, v in flags.items() if v is not None}
+    evo = [a for k, v in given.items() for a in ("-p", f"{k}:={v}")] + ["-p", f"out_dir:={out.resolve()}"]
+    run = effective_run(args.params_file, {k: (tuple(spaces) if k == "workers" else v)
+                                           for k, v in given.items() if k != "resume"})
+    if args.workers > run.population:
+        raise UserError(f"--workers {args.workers} for a population of {run.population}: at most one worker a genome")
+    common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
+    env = _discovery_env()
+    print(f"fluidfish evolve: {run.algorithm}, {run.generations} generations x {run.population}, "
+          f"seed {run.seed}, rho = {run.fluid_density} kg/m^3, {run.joints} joints, {args.workers} worker(s); "
+          f"results in {out}" + (f" (resumed after generation {finished_generations(out)})" if args.resume else ""),
+          flush=True)
+    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        with NodeProcesses() as procs:
+            pairs = _start_pairs(procs, spaces, common, env)
+            evo_p = procs.start("evolution", node_command("evolution_node") + ["--ros-args"] + common + evo, env)
+            lost: set = set()
+            while True:
+                rc = evo_p.poll()
+                if rc is not None:
+                    break
+                for name, p in pairs:
+                    if p.poll() is not None and name not in lost:
+                        lost.add(name)
+                        if len(spaces) == 1:
+                            procs.stop()
+                            print(f"fluidfish evolve: error: {name} exited with code {p.returncode}; run stopped",
+                                  file=sys.stderr)
+                            return 1
+                        # With several workers the evolution node hands the pair's share to the others.
+                        print(f"fluidfish evolve: warning: {name} exited with code {p.returncode}; its worker's "
+                              "genomes go to the others", file=sys.stderr, flush=True)
+                time.sleep(0.1)
+    except (KeyboardInterrupt, Terminated) as exc:
+        code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        print(f"fluidfish evolve: interrupted after generation {finished_generations(out)} of "
+              f"{run.generations}; every node stopped; the finished generations are in {out} "
+              f"(continue with --resume --out {out})", file=sys.stderr)
+        return code
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if rc in (130, 143, -2, -15):
+        print(f"fluidfish evolve: the evolution node was interrupted after generation "
+              f"{finished_generations(out)} of {run.generations}; results in {out}", file=sys.stderr)
+        return 130 if rc in (130, -2) else 143
+    if rc != 0:
+        print(f"fluidfish evolve: error: the evolution node failed (exit code {rc}); see its log above",
+              file=sys.stderr)
+        return 1
+    print(f"fluidfish evolve: done. Results: {out}/generations.csv (one row per generation), "
+          f"{out}/best_genome.json" + (f", bag {bag}" if bag else "") + ". Watch the best swim: "
+          f"fluidfish episode --genome {out}/best_genome.json --out best.csv", flush=True)
+    return 0
+
+
+def _start_pairs(procs, spaces: list[str], common: list[str], env: dict) -> list:
+    """A fluid_sim and an ann_controller in each namespace ('' = the root); [(name, process)]."""
+    pairs = []
+    for ns in spaces:
+        remap = ["-r", f"__ns:={ns}"] if ns else []
+        for exe, node in (("fluid_sim_node", "fluid_sim"), ("controller_node", "ann_controller")):
+            name = f"{ns}/{node}" if ns else node
+            pairs.append((name, procs.start(name, node_command(exe) + ["--ros-args"] + remap + common, env)))
+    return pairs
+
+
+def cmd_worker(args) -> int:
+    """One fluid_sim/ann_controller pair in a namespace, for an evolution node elsewhere."""
+    ns = "/" + args.namespace.strip("/")
+    if ns == "/" or not all(part.replace("_", "a").isalnum() and not part[0].isdigit()
+                            for part in ns.strip("/").split("/")):
+        raise UserError(f"--namespace {args.namespace!r} is not a ROS namespace (letters, digits and _, "
+                        "each part starting with a letter or _, e.g. w3)")
+    if args.params_file is not None and not Path(args.params_file).is_file():
+        raise UserError(f"--params-file {args.params_file} does not exist")
+    common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    domain = env.get("ROS_DOMAIN_ID", "0")
+    reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET (the Jazzy default)")
+    print(f"fluidfish worker: {ns}/fluid_sim and {ns}/ann_controller in ROS_DOMAIN_ID {domain}, discovery "
+          f"{reach}; add {ns} to the evolution node's workers. Ctrl-C stops them.", flush=True)
+    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        with NodeProcesses() as procs:
+            pairs = _start_pairs(procs, [ns], common, env)
+            while True:
+                for name, p in pairs:
+                    if p.poll() is not None:
+                        print(f"fluidfish worker: error: {name} exited with code {p.returncode}; worker stopped",
+                              file=sys.stderr)
+                        return 1
+                time.sleep(0.1)
+    except (KeyboardInterrupt, Terminated) as exc:
+        print(f"fluidfish worker: {ns} stopped", file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def register(sub) -> None:
+    """Add `evolve` and `worker` to the `fluidfish` subparsers."""
+    ev = sub.add_parser("evolve", help="run the three ROS 2 nodes together and evolve a fish")
+    # Defaults None: a flag not given leaves the value to --params-file, else the node's default
+    # (explicit flag > params file > default; tests/test_cli.py checks the order).
+    ev.add_argument("--generations", type=positive_int, default=None, help="default 250 (paper)")
+    ev.add_argument("--population", type=positive_int, default=None, help="default 30 (paper)")
+    ev.add_argument("--seed", type=int, default=None, help="default 1")
+    ev.add_argument("--fluid-density", type=positive_float, default=None, help="kg/m^3 (default water, 998.2)")
+    ev.add_argument("--joints", type=positive_int, default=None, help="default 2")
+    ev.add_argument("--algorithm", choices=["rcga", "cmaes"], default=None, help="default rcga")
+    add_physics_flags(ev, with_defaults=False)
+    ev.add_argument("--steps", type=positive_int, default=None, help="steps of 1/60 s per episode (default 300)")
+    ev.add_argument("--out", default=None, help="results folder (default runs/evolve-<UTC time>)")
+    ev.add_argument("--bag", default=None, help="record the run into this new rosbag2 bag")
+    ev.add_argument("--bag-storage", choices=["mcap", "sqlite3"], default=None, help="default mcap")
+    ev.add_argument("--record-every", type=positive_int, default=None,
+                    help="record the best individual's episode every k-th generation (default 1)")
+    ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest); "
+                    "with --workers > 1 the pairs are /w0/fluid_sim, ...: key them /**/fluid_sim or /**")
+    ev.add_argument("--workers", type=positive_int, default=1,
+                    help="sim/controller pairs (in /w0, /w1, ... when more than 1) sharing each generation")
+    ev.add_argument("--resume", action="store_true",
+                    help="continue the interrupted run in --out (and its --bag) with the same settings")
+    ev.set_defaults(func=cmd_evolve)
+
+    wk = sub.add_parser("worker", help="one sim/controller pair in a namespace, for an evolution node "
+                        "on this or another host")
+    wk.add_argument("--namespace", required=True, help="e.g. w3: the pair is /w3/fluid_sim, /w3/ann_controller")
+    wk.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the two nodes")
+    wk.set_defaults(func=cmd_worker)

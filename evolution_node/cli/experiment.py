@@ -1,0 +1,90 @@
+"""`fluidfish experiment`: the paper's grid as trials on disk, statistics per claim."""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+from .common import Terminated, UserError, positive_int, raise_terminated
+
+__all__ = ["register", "cmd_experiment"]
+
+
+def cmd_experiment(args) -> int:
+    """The paper's grid as trials on disk; statistics per claim into OUT/summary.md."""
+    from evolution_node.experiment import ExperimentError, conditions, gait_baseline, plan, run_experiment
+    from evolution_node.analysis.replication import write_summary
+
+    out = Path(args.out) if args.out else Path("runs") / datetime.now(timezone.utc).strftime(
+        f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
+    try:
+        specs = plan(out, args.kind, args.trials, args.generations, args.population, args.seed,
+                     args.algorithm, args.drag_model, args.baselines, args.resume, args.densities,
+                     args.via_ros)
+    except ExperimentError as exc:
+        raise UserError(str(exc)) from None
+    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities)
+    total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
+    print(f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of {args.generations} "
+          f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} process(es); "
+          f"results in {out}", flush=True)
+    for c in conds:
+        g = gait_baseline(out, c)
+        print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
+    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        run_experiment(specs, args.jobs, total)
+    except ExperimentError as exc:
+        write_summary(out)
+        raise UserError(str(exc)) from None
+    except (KeyboardInterrupt, Terminated) as exc:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # a second signal must not cut the summary
+        write_summary(out)
+        print(f"fluidfish experiment: interrupted; every worker stopped, the finished generations are "
+              f"saved. Continue with --resume --out {out}", file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    write_summary(out)
+    print(f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under {out}/<condition>/",
+          flush=True)
+    return 0
+
+
+def densities_arg(text: str) -> list[float]:
+    import argparse
+    import math
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not values or any(not math.isfinite(v) or v <= 0 for v in values) or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"densities must be distinct positive numbers, got {text!r}")
+    return values
+
+
+def register(sub) -> None:
+    """Add `experiment` to the `fluidfish` subparsers."""
+    from evolution_node.experiment import KINDS
+    xp = sub.add_parser("experiment", help="the paper's experiments: trials, statistics per claim")
+    xp.add_argument("kind", choices=KINDS, help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all")
+    xp.add_argument("--trials", type=positive_int, default=30, help="trials per condition (paper 30)")
+    xp.add_argument("--generations", type=positive_int, default=250, help="default 250 (paper)")
+    xp.add_argument("--population", type=positive_int, default=30, help="default 30 (paper)")
+    xp.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
+                    help="parallel trial processes (default: all cores)")
+    xp.add_argument("--algorithm", choices=["rcga", "cmaes"], default="rcga")
+    from fluid_sim_node import DRAG_MODELS, SimConfig
+    xp.add_argument("--drag-model", choices=DRAG_MODELS, default=SimConfig.drag_model)
+    xp.add_argument("--baselines", action="store_true",
+                    help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints")
+    xp.add_argument("--densities", type=densities_arg, default=None,
+                    help="comma-separated fluid densities, kg/m^3, for the density grid (default Table 3's six)")
+    xp.add_argument("--seed", type=int, default=1)
+    xp.add_argument("--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)")
+    xp.add_argument("--resume", action="store_true", help="continue the experiment in --out")
+    xp.add_argument("--via-ros", action="store_true", help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)")
+    xp.set_defaults(func=cmd_experiment)
