@@ -36,6 +36,8 @@ class EvolutionConfig:
     drag_model: str = param_field(SimConfig.drag_model, "drag model passed on to the simulator", choices=DRAG_MODELS)
     substeps: int = param_field(SimConfig.substeps, "engine steps per control step, passed on to the simulator", (1, 64))
     max_torque: float = param_field(SimConfig.max_torque, "joint torque limit passed on to the simulator, N m", (0.0, 1e4))
+    target_limit_deg: float = param_field(SimConfig.target_limit_deg, "joint target limit, deg, passed on to the "
+                                          "simulator (its clip) and the controller (its output scale)", (1e-3, 90.0))
     workers: tuple = param_field((), "namespaces of the sim/controller pairs, a string array: [/w0, /w1] "
                                  "(empty = the pair in this node's own namespace)")
     episode_timeout: float = param_field(120.0, "s to wait for one episode's result", (0.1, 1e6))
@@ -100,7 +102,8 @@ class EvolutionConfig:
         """The simulator settings this run passes on (batch = whole population unless given)."""
         return SimConfig(fluid_density=self.fluid_density, body_density=self.body_density or None,
                          joints=self.joints, drag_model=self.drag_model, substeps=self.substeps,
-                         max_torque=self.max_torque, batch_size=batch_size or self.population)
+                         max_torque=self.max_torque, target_limit_deg=self.target_limit_deg,
+                         batch_size=batch_size or self.population)
 
     def chunks(self) -> list[tuple[int, int]]:
         """[start, stop) of the population slice each worker evaluates."""

@@ -157,8 +157,8 @@ class SimNodeConfig(SimConfig):
                              (1e-3, 3600.0))
     stream_every: int = param_field(1, "publish poses, fluid forces and markers every k-th step (when watched)",
                            (1, 10 ** 6))
-    marker_lane_spacing: float = param_field(0.15, "m between fish lanes in the markers (display only: all fish "
-                                    "share the start pose)", (0.0, 100.0))
+    marker_lane_spacing: float = param_field(0.0, "m between fish lanes in the markers (0: the markers sit on "
+                                    "fish_poses; > 0 draws the fish apart for the eye, off their poses)", (0.0, 100.0))
 
     def sim_config(self) -> SimConfig:
         """The physics part."""

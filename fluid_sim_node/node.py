@@ -173,7 +173,7 @@ class FluidSimNode(Node):
         if ep is not None:
             ep.stamp = (stamp.sec, stamp.nanosec)   # what the answering command must carry
         if final:
-            self._publish_streams(stamp)
+            self._publish_streams(stamp, step)
             return
         msg = self._state_msg           # reused: setting 60 names costs more than the rest
         msg.header.stamp = stamp
@@ -181,9 +181,9 @@ class FluidSimNode(Node):
         msg.velocity = array.array("d", self.world.joint_velocities().ravel().tobytes())
         self.state_pub.publish(msg)
         if step % self.config.stream_every == 0:
-            self._publish_streams(stamp)
+            self._publish_streams(stamp, step)
 
-    def _publish_streams(self, stamp: Time) -> None:
+    def _publish_streams(self, stamp: Time, step: int) -> None:
         """Poses, fluid forces and markers, built (by `streams`, shared with the recorder) only
         for the streams someone subscribes to."""
         want_poses = self.pose_pub.get_subscription_count() > 0
@@ -199,7 +199,7 @@ class FluidSimNode(Node):
             self.force_pub.publish(streams.fluid_forces(t_ns, self._body_names, *self.world.fluid_forces()))
         if want_markers:
             self.marker_pub.publish(streams.markers(t_ns, pos, quat, self.config.box_size,
-                                                    self.config.marker_lane_spacing))
+                                                    self.config.marker_lane_spacing, clear=step == 0))
 
     # ------------------------------------------------------------ commands (the per-step path)
     def _on_command(self, msg: JointCommands) -> None:

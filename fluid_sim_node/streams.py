@@ -148,14 +148,18 @@ def fluid_forces(t_ns: int, names, buoyancy, drag, torque) -> bytes:
                           drag_torque=[_vec(v) for v in torque.reshape(-1, 3).tolist()]))
 
 
-def markers(t_ns: int, positions: np.ndarray, orientations: np.ndarray, box_size, lane_spacing: float) -> bytes:
-    """visualization_msgs/MarkerArray: one CUBE per body (head orange), fish k drawn k lanes along +y.
-
-    All fish share the start pose in the simulation; the lanes only keep them apart on screen.
+def markers(t_ns: int, positions: np.ndarray, orientations: np.ndarray, box_size, lane_spacing: float = 0.0,
+            clear: bool = False) -> bytes:
+    """visualization_msgs/MarkerArray: one CUBE per body (head orange), at the poses of
+    `pose_array` (lane_spacing 0, the default), or fish k moved k x lane_spacing along +y for
+    the eye (all fish share the start pose), then no longer on the poses. clear: a DELETEALL
+    first (the first state of an episode), so no box of an earlier, larger batch stays.
     """
     N, B = positions.shape[:2]
     sx, sy, sz = box_size
     out = []
+    if clear:
+        out.append(make("visualization_msgs/msg/Marker", header=header(t_ns, "world"), action=3))   # DELETEALL
     for k in range(N):
         for j in range(B):
             p, q = positions[k, j].tolist(), orientations[k, j].tolist()

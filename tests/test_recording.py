@@ -378,3 +378,56 @@ def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_gen
         if res is not None:
             res.close()                      # an open file keeps the mount busy
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_markers_sit_on_the_poses_and_an_episode_starts_by_clearing_them():
+    """The recorded streams as a viewer reads them: every CUBE of /best/markers at the pose of
+    the same body in /best/fish_poses (the default draws no lanes), and the first markers of an
+    episode begin with a DELETEALL (action 3), the others not."""
+    from controller_node import GenomeLayout
+    from evolution_node.bags.writer import episode_messages
+    from fluid_sim_node import FishWorld, SimConfig, streams
+
+    low, high = GenomeLayout(2).init_bounds()
+    genomes = np.random.default_rng(1).uniform(low, high, size=(3, len(low)))
+    with FishWorld(SimConfig(batch_size=3)) as w:
+        msgs, _, _ = episode_messages(w, genomes, 20, 0, 0, "/best/")
+    store = streams.typestore()
+    poses = [store.deserialize_cdr(d, t) for topic, t, _, d in msgs if topic == "/best/fish_poses"]
+    marks = [store.deserialize_cdr(d, t) for topic, t, _, d in msgs if topic == "/best/markers"]
+    assert len(poses) == len(marks) == 21
+    for step, (pa, ma) in enumerate(zip(poses, marks)):
+        actions = [m.action for m in ma.markers]
+        cubes = [m for m in ma.markers if m.action == 0]
+        assert actions[:1] == ([3] if step == 0 else [0]) and actions.count(3) == (step == 0)
+        assert len(cubes) == len(pa.poses) == 9
+        for cube, pose in zip(cubes, pa.poses):
+            assert (cube.pose.position.x, cube.pose.position.y, cube.pose.position.z) == \
+                (pose.position.x, pose.position.y, pose.position.z)
+
+
+def test_a_sqlite3_bag_names_its_files_as_the_bag_does_inside_them_too(tmp_path):
+    """rosbag2 keeps a copy of the metadata inside each .db3: it names the file as metadata.yaml
+    does (not the writer's temporary `.gen-…` name) and says ros_distro jazzy."""
+    import sqlite3
+
+    from controller_node import GenomeLayout
+    from evolution_node.bags.writer import BagRecorder
+    from fluid_sim_node import SimConfig, streams
+
+    rec = BagRecorder(tmp_path / "bag", sim=SimConfig(batch_size=1), steps=5, run_metadata={}, storage="sqlite3")
+    low, high = GenomeLayout(2).init_bounds()
+    g = np.random.default_rng(0).uniform(low, high, size=(2, len(low)))
+    for gen in range(2):
+        rec.generation(gen, streams.serialize(streams.make("msgs_spec/msg/GenerationStats", generation=gen)),
+                       streams.serialize(streams.make("msgs_spec/msg/Genome", joints=2, values=g[0])), g, np.zeros(2))
+    listed = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert listed["relative_file_paths"] == ["bag_000000.db3", "bag_000001.db3"]
+    for name in listed["relative_file_paths"]:
+        (text,) = sqlite3.connect(tmp_path / "bag" / name).execute("SELECT metadata FROM metadata").fetchone()
+        inner = yaml.safe_load(text)
+        inner = inner.get("rosbag2_bagfile_information", inner)
+        assert inner["relative_file_paths"] == [name] and [f["path"] for f in inner["files"]] == [name]
+        assert inner["ros_distro"] == "jazzy"
+    with AnyReader([tmp_path / "bag"]) as r:            # still opens with an independent reader
+        assert sum(1 for c, _, _ in r.messages() if c.topic == "/generation_stats") == 2

@@ -191,3 +191,32 @@ def test_workers_is_a_validated_string_array(procs, value, words):
     assert evo.wait(30) == 2
     log = log_of(evo)
     assert words in log and "Traceback" not in log and len(log.strip().splitlines()) == 1, log
+
+
+def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught(procs, ros, tmp_path):
+    """A controller started with target_limit_deg 45 and a simulator with 30: the run's 20 is
+    pushed to both, and the run equals the in-process one at 20. Then a change of the
+    controller's limit from outside stops the run (the sim's clip and the controller's scale
+    would no longer agree)."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    from evolution_node.config import EvolutionConfig
+    from evolution_node.inprocess import evolve
+    from tests.rosutil import call
+
+    ns = namespace()
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim")
+    procs.start("controller_node", "-r", f"__ns:={ns}", "-p", "target_limit_deg:=45.0", name="ctl")
+    out = tmp_path / "run"
+    evo, got = run_evolution(procs, ros, ns, [], "generations:=300", "population:=4", "steps:=60",
+                             "target_limit_deg:=20.0", f"out_dir:={out}")
+    wait_for(lambda: len(got) >= 3, 120, "3 generations", lambda: log_of(evo))
+    ref = evolve(EvolutionConfig(generations=3, population=4, steps=60, target_limit_deg=20.0))
+    assert [m.best_fitness for m in got[:3]] == [r.best_fitness for r in ref.generations]
+    client = ros.create_client(SetParameters, f"{ns}/ann_controller/set_parameters")
+    wider = Parameter(name="target_limit_deg",
+                      value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=40.0))
+    assert call(client, SetParameters.Request(parameters=[wider])).results[0].successful
+    assert evo.wait(60) == 1
+    assert "ann_controller parameter target_limit_deg changed to 40.0 by another client" in log_of(evo)

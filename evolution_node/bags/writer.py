@@ -120,7 +120,7 @@ def ns_of(seconds: float) -> int:
 
 
 def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, episode: int, t0_ns: int, prefix: str,
-                     lane_spacing: float = 0.15):
+                     lane_spacing: float = 0.0):
     """Re-simulate one episode (number `episode`, from t0_ns) of `genomes` in `world` (batch = len(genomes)) with the evaluator's
     own loop; return (messages, fitness, distance).
 
@@ -147,8 +147,31 @@ def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, episode:
         msgs.append((prefix + "fluid_forces", TOPIC_TYPES["fluid_forces"], t_ns,
                      streams.fluid_forces(t_ns, bnames, tr.buoyancy[t], tr.drag[t], tr.drag_torque[t])))
         msgs.append((prefix + "markers", TOPIC_TYPES["markers"], t_ns,
-                     streams.markers(t_ns, pos, quat, sim.box_size, lane_spacing)))
+                     streams.markers(t_ns, pos, quat, sim.box_size, lane_spacing, clear=t == 0)))
     return msgs, out.fitness, out.distance
+
+
+def _fix_db3_metadata(db: Path, old_name: str, new_name: str) -> None:
+    """rosbag2's sqlite3 files carry their own copy of the metadata (table `metadata`): name the
+    file as it is named in the bag, and the distro as metadata.yaml does (rosbags writes its
+    temporary name and `ros_distro: rosbags`)."""
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    try:
+        rows = con.execute("SELECT id, metadata FROM metadata").fetchall()
+        for row_id, text in rows:
+            meta = yaml.safe_load(text)
+            info = meta.get("rosbag2_bagfile_information", meta)
+            info["relative_file_paths"] = [new_name if p == old_name else p for p in info.get("relative_file_paths", [])]
+            for f in info.get("files", []):
+                if f.get("path") == old_name:
+                    f["path"] = new_name
+            info["ros_distro"] = "jazzy"
+            con.execute("UPDATE metadata SET metadata = ? WHERE id = ?", (yaml.safe_dump(meta, sort_keys=False), row_id))
+        con.commit()
+    finally:
+        con.close()
 
 
 class BagRecorder:
@@ -157,7 +180,7 @@ class BagRecorder:
 
     def __init__(self, path: str | Path, *, sim: SimConfig, steps: int, run_metadata: dict,
                  storage: str = "mcap", record_every: int = 1, record_all: bool = False,
-                 lane_spacing: float = 0.15, last_generation: int | None = None,
+                 lane_spacing: float = 0.0, last_generation: int | None = None,
                  resume_at: int | None = None) -> None:
         """resume_at = k: continue the bag of an interrupted run, keeping its generations 0..k-1
         (a later one, written before the run's state was, is dropped and written again)."""
@@ -278,6 +301,8 @@ class BagRecorder:
             write_messages(tmp, msgs, self.plugin)
             chunk_meta = yaml.safe_load((tmp / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
             (src,) = chunk_meta["relative_file_paths"]
+            if self.storage == "sqlite3":
+                _fix_db3_metadata(tmp / src, src, name)
             os.replace(tmp / src, self.path / name)
             shutil.rmtree(tmp)
             counts = {t["topic_metadata"]["name"]: t["message_count"] for t in chunk_meta["topics_with_message_count"]}
