@@ -22,6 +22,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fluidfish.params import ConfigError
+
 __all__ = ["GAConfig", "RCGA", "CMAES", "make_optimizer", "OptimizerError"]
 
 
@@ -49,17 +51,17 @@ class GAConfig:
                                 ("elite", 0, 100000), ("tournament_size", 1, 1000)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {v!r}")
+                raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {v!r}")
         if self.elite >= self.population:
-            raise ValueError(f"elite ({self.elite}) must be smaller than population ({self.population})")
+            raise ConfigError(f"elite ({self.elite}) must be smaller than population ({self.population})")
         for name in ("crossover_prob", "mutation_prob", "gene_mutation_rate"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
-                raise ValueError(f"{name} must be a probability in [0, 1], got {v!r}")
+                raise ConfigError(f"{name} must be a probability in [0, 1], got {v!r}")
         for name in ("blx_alpha", "mutation_sigma", "cma_sigma0"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+                raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

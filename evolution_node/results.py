@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from controller_node.genome import save_genome_file
+from fluidfish.params import StartupError
 
 __all__ = ["ResultsWriter", "ResultsError"]
 
@@ -28,7 +29,7 @@ COLUMNS = ["generation", "evaluations", "best_fitness", "mean_fitness", "worst_f
            "best_distance", "best_fitness_so_far", "diverged", "worker_faults"]
 
 
-class ResultsError(RuntimeError):
+class ResultsError(StartupError):
     """The results folder cannot be used (exists and is not empty, or not writable)."""
 
 

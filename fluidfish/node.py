@@ -14,7 +14,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .entry import release_signals
-from .params import ConfigError, coerce_params, param_specs
+from .params import ConfigError, StartupError, coerce_params, param_specs
 
 __all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "declare_config", "read_config", "check_choices", "run_node"]
 
@@ -97,14 +97,13 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
         except Exception as exc:
             if not rclpy.ok():          # SIGTERM shut the context down mid-build (whatever it broke)
                 raise ExternalShutdownException() from None
-            if isinstance(exc, (InvalidParameterValueException, InvalidParameterTypeException, ConfigError,
-                                ValueError)):
+            if isinstance(exc, (InvalidParameterValueException, InvalidParameterTypeException, ConfigError)):
                 print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
                 return 2
-            if isinstance(exc, RuntimeError):   # e.g. a results folder that cannot be used
+            if isinstance(exc, StartupError):   # e.g. a results folder that cannot be used
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 return 2
-            raise
+            raise                             # anything else is a bug: its traceback says where
         executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         try:

@@ -11,11 +11,15 @@ import math
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
-__all__ = ["ConfigError", "param_field", "ParamSpec", "param_specs", "check_fields", "coerce_params"]
+__all__ = ["ConfigError", "StartupError", "param_field", "ParamSpec", "param_specs", "check_fields", "coerce_params"]
 
 
 class ConfigError(ValueError):
     """A parameter value the simulator cannot work with; the message names it."""
+
+
+class StartupError(RuntimeError):
+    """A file or folder a node was pointed at and cannot use (results folder, bag); one line."""
 
 
 def param_field(default, description: str, bounds: tuple[float, float] | None = None, choices=None):

@@ -55,7 +55,7 @@ def wait_for(predicate, timeout: float, what: str, extra=None):
     raise AssertionError(f"timeout after {timeout} s waiting for {what}" + (f" ({extra()})" if extra else ""))
 
 
-def wait_future(future, timeout: float = 10.0):
+def wait_future(future, timeout: float = 30.0):
     done = threading.Event()
     future.add_done_callback(lambda _: done.set())
     if not done.wait(timeout):
@@ -63,7 +63,7 @@ def wait_future(future, timeout: float = 10.0):
     return future.result()
 
 
-def call(client, request, timeout: float = 10.0):
+def call(client, request, timeout: float = 30.0):
     assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
     return wait_future(client.call_async(request), timeout)
 

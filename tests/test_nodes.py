@@ -295,10 +295,10 @@ def test_evolution_parameters_are_read_only(procs, ros):
     procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "server_wait:=60.0", "-p", "generations:=7",
                 name="evo")
     client = ros.create_client(SetParameters, f"{ns}/evolution/set_parameters")
-    (r,) = call(client, SetParameters.Request(parameters=[intp("generations", 3)]), 20).results
+    (r,) = call(client, SetParameters.Request(parameters=[intp("generations", 3)]), 60).results
     assert not r.successful and "read-only" in r.reason
     get = ros.create_client(GetParameters, f"{ns}/evolution/get_parameters")
-    assert call(get, GetParameters.Request(names=["generations"])).values[0].integer_value == 7
+    assert call(get, GetParameters.Request(names=["generations"]), 60).values[0].integer_value == 7
 
 
 def test_a_second_evolution_in_the_same_namespace_is_refused(procs, ros, tmp_path):

@@ -92,20 +92,29 @@ def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
     from mcap.stream_reader import StreamReader
 
     schemas, channels, count = {}, {}, 0
-    try:
-        with open(path, "rb") as fh:
-            for record in StreamReader(fh, skip_magic=False).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record.name
-                elif isinstance(record, Channel):
-                    channels[record.id] = (record.topic, schemas[record.schema_id])
-                elif isinstance(record, Message):
-                    topic, typename = channels[record.channel_id]
-                    out.setdefault(topic, []).append((record.log_time, _decode(store, record.data, typename)))
-                    out.setdefault("__types__", {})[topic] = typename
-                    count += 1
-    except Exception as exc:  # a torn or damaged file: keep what was read, say what was not
-        problems.append(f"{path.name}: damaged after {count} messages ({type(exc).__name__}); the rest skipped")
+    with open(path, "rb") as fh:
+        records = iter(StreamReader(fh, skip_magic=False).records)
+        while True:
+            # Only the reading of the file's records is guarded: a torn or damaged file keeps
+            # what was read and says what was not. A failure to decode a message that was read
+            # whole is not damage (it would be a bug here) and is raised.
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except Exception as exc:  # noqa: BLE001 - mcap raises several kinds on a torn file
+                problems.append(f"{path.name}: damaged after {count} messages ({type(exc).__name__}); "
+                                "the rest skipped")
+                break
+            if isinstance(record, Schema):
+                schemas[record.id] = record.name
+            elif isinstance(record, Channel):
+                channels[record.id] = (record.topic, schemas[record.schema_id])
+            elif isinstance(record, Message):
+                topic, typename = channels[record.channel_id]
+                out.setdefault(topic, []).append((record.log_time, _decode(store, record.data, typename)))
+                out.setdefault("__types__", {})[topic] = typename
+                count += 1
 
 
 def _read_db3(path: Path, out: dict, problems: list, store) -> None:

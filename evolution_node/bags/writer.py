@@ -36,6 +36,8 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+
+from fluidfish.params import StartupError
 import yaml
 
 from controller_node import Network
@@ -110,7 +112,7 @@ def write_messages(path: Path, msgs: list, plugin) -> None:
             w.write(conns[topic], t_ns, data)
 
 
-class BagError(RuntimeError):
+class BagError(StartupError):
     """A bag that cannot be written (exists already, bad storage, not writable)."""
 
 

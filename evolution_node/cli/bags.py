@@ -69,7 +69,10 @@ def cmd_replay(args) -> int:
                             f"(drag model {bag.run.get('sim', {}).get('drag_model', '?')}); this is version "
                             f"{PHYSICS_VERSION}, so a re-simulation cannot reproduce it")
         from evolution_node.bags.resimulate import resimulate
-        result = resimulate(bag)
+        try:
+            result = resimulate(bag)
+        except (ValueError, KeyError) as exc:   # a bag whose episodes do not fit its own metadata
+            raise UserError(f"{args.bag} cannot be re-simulated: {exc}") from None
         print(json.dumps(result))
         if result["episodes"] == 0:
             raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
