@@ -279,14 +279,21 @@ class EvolutionNode(Node):
         """Refuse to start where another run could interfere: a second evolution node in this
         namespace, or two simulators or controllers answering one worker namespace (their
         episodes and commands would mix silently)."""
-        time.sleep(0.5)     # discovery of nodes started at the same moment
-        names = self.get_node_names_and_namespaces()
         domain = os.environ.get("ROS_DOMAIN_ID", "0")
-        own = sum(1 for n, ns in names if n == "evolution" and ns == self.get_namespace())
-        if own > 1:
-            raise RunFailed(f"another evolution node runs in namespace {self.get_namespace()} of ROS_DOMAIN_ID "
-                            f"{domain}; two runs would corrupt each other: stop it, or use another namespace "
-                            "or domain")
+        # Discovery of the rest of the graph takes a moment (longer on a loaded machine): look
+        # for 1.5 s, for another evolution node by name or by a second publisher of this
+        # namespace's statistics, before the run touches a worker.
+        deadline = time.monotonic() + 1.5
+        while True:
+            names = self.get_node_names_and_namespaces()
+            own = sum(1 for n, ns in names if n == "evolution" and ns == self.get_namespace())
+            if own > 1 or self.count_publishers(self.stats_pub.topic_name) > 1:
+                raise RunFailed(f"another evolution node runs in namespace {self.get_namespace()} of ROS_DOMAIN_ID "
+                                f"{domain}; two runs would corrupt each other: stop it, or use another namespace "
+                                "or domain")
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
         for w in self.workers:
             for node in ("fluid_sim", "ann_controller"):
                 count = sum(1 for n, ns in names if n == node and ns == w.ns)

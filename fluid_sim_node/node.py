@@ -108,7 +108,8 @@ class FluidSimNode(Node):
         # event handlers) costs ~0.8 ms a wake-up in rclpy, more than the physics step.
         self._lockstep_node = rclpy.create_node("fluid_sim_lockstep", namespace=self.get_namespace(),
                                                 context=self.context, start_parameter_services=False)
-        self._lockstep_node.create_subscription(JointCommands, "joint_commands", self._on_command, COMMAND_QOS)
+        self._command_sub = self._lockstep_node.create_subscription(JointCommands, "joint_commands",
+                                                                    self._on_command, COMMAND_QOS)
         self._lockstep = SingleThreadedExecutor(context=self.context)
         self._lockstep.add_node(self._lockstep_node)
         self._lockstep_lock = threading.Lock()   # held by whoever spins the private executor
@@ -279,6 +280,14 @@ class FluidSimNode(Node):
                 task = SwimTask(self.world, steps)      # resets the world: eq. 11 from t = 0
                 self._sim_time = 0.0
                 self._t0_ns = goal.episode_id * int(round((steps + 60) * self.config.time_step * 1e9))
+                # The first state is published once: wait (up to step_timeout) until a controller
+                # is matched both ways, else a state sent before DDS has matched the two ends (a
+                # loaded machine, a pair just started) is lost and the episode times out. No
+                # episode is set yet, so a command arriving meanwhile is refused as stale.
+                deadline = time.monotonic() + self.config.step_timeout
+                while (self.state_pub.get_subscription_count() == 0 or self._command_sub.get_publisher_count() == 0) \
+                        and time.monotonic() < deadline and not self._stopping:
+                    self._lockstep.spin_once(timeout_sec=0.01)
                 self._episode = ep = _Episode(goal.episode_id, task)
                 self._publish_state(0)
                 while not ep.done:

@@ -64,8 +64,15 @@ def wait_future(future, timeout: float = 30.0):
 
 
 def call(client, request, timeout: float = 30.0):
+    """A service call answered within `timeout`. The request is sent again once, half-way: on a
+    loaded machine a server can answer before DDS has matched its reply writer to this client
+    (wait_for_service sees the request side only), and that answer is lost. Every service the
+    tests call twice this way is idempotent (parameters, genomes between episodes, reset)."""
     assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
-    return wait_future(client.call_async(request), timeout)
+    try:
+        return wait_future(client.call_async(request), timeout / 2)
+    except AssertionError:
+        return wait_future(client.call_async(request), timeout / 2)
 
 
 _ns = itertools.count()
