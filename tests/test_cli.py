@@ -93,3 +93,24 @@ def test_evolve_precedence_flag_over_params_file_over_defaults(tmp_path):
     assert config["joints"] == 2 and config["seed"] == 1   # neither: the node's defaults
     assert len((out / "generations.csv").read_text().splitlines()) == 1 + 3
     assert "3 generations x 4" in p.stdout and "rho = 1.2" in p.stdout
+
+
+@pytest.mark.parametrize("command, flag, cls, name", [
+    ("episode", "--substeps", "SimConfig", "substeps"), ("episode", "--max-torque", "SimConfig", "max_torque"),
+    ("evolve", "--generations", "EvolutionConfig", "generations"), ("evolve", "--record-every", "EvolutionConfig", "record_every"),
+])
+def test_flags_take_their_range_and_help_from_the_parameter_declaration(command, flag, cls, name):
+    """One declaration per parameter: the flag refuses what the node would, naming the same range,
+    and its help is the parameter's description."""
+    from evolution_node.cli import build_parser
+    from evolution_node.config import EvolutionConfig
+    from fluid_sim_node import SimConfig
+    from fluidfish.params import param_specs
+
+    (spec,) = [s for s in param_specs({"SimConfig": SimConfig, "EvolutionConfig": EvolutionConfig}[cls]) if s.name == name]
+    too_big = spec.range[1] * 10 + 1
+    p = run(command, flag, str(int(too_big)))
+    assert p.returncode == 2 and f"must be in [{spec.range[0]:g}, {spec.range[1]:g}]" in p.stderr, p.stderr
+    sub = build_parser()._subparsers._group_actions[0].choices[command]
+    (action,) = [a for a in sub._actions if flag in a.option_strings]
+    assert action.help.startswith(spec.description.split(" (")[0][:20])

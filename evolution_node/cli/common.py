@@ -6,7 +6,7 @@ import argparse
 import math
 
 __all__ = ["UserError", "Parser", "Terminated", "raise_terminated", "positive_float", "positive_int",
-           "add_physics_flags"]
+           "field_flag", "add_physics_flags"]
 
 
 class UserError(Exception):
@@ -46,15 +46,41 @@ def positive_int(text: str) -> int:
     return value
 
 
+def field_flag(parser, cls, name: str, with_default: bool = True, flag: str | None = None, help: str | None = None):
+    """A `--flag` for the parameter `name` of config dataclass `cls`, generated from its one
+    declaration (fluidfish/params.py): its type, its range or choices (checked here, with the
+    same words as the node), its description as help, its default (or None, to leave the
+    value to a params file and the node)."""
+    from fluidfish.params import param_specs
+
+    (spec,) = [s for s in param_specs(cls) if s.name == name]
+    flag = flag or "--" + name.replace("_", "-")
+    default = spec.default if with_default else None
+    text = (help or spec.description) + f" (default {spec.default})"
+    if spec.choices:
+        return parser.add_argument(flag, choices=spec.choices, default=default, help=text)
+    kind = type(spec.default)
+    low, high = spec.range if spec.range else (-math.inf, math.inf)
+
+    def check(value_text: str):
+        try:
+            value = kind(value_text) if kind is int else float(value_text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{value_text!r} is not {'an integer' if kind is int else 'a number'}") \
+                from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}], got {value_text}")
+        return value
+    check.__name__ = kind.__name__
+    return parser.add_argument(flag, type=check, default=default, help=text)
+
+
 def add_physics_flags(parser, with_defaults: bool = True) -> None:
     """--drag-model, --substeps, --max-torque: the physics choices of `episode` and `evolve`,
-    with the simulator's defaults (or None, to leave them to a params file)."""
-    from fluid_sim_node import DRAG_MODELS, SimConfig
+    from the simulator's declarations (defaults, or None to leave them to a params file)."""
+    from fluid_sim_node import SimConfig
 
-    d = (lambda v: v) if with_defaults else (lambda v: None)
-    parser.add_argument("--drag-model", choices=DRAG_MODELS, default=d(SimConfig.drag_model),
-                        help=f"default {SimConfig.drag_model}; paper = eq. 2 literally (the control)")
-    parser.add_argument("--substeps", type=positive_int, default=d(SimConfig.substeps),
-                        help=f"engine steps per 1/60 s control step (default {SimConfig.substeps})")
-    parser.add_argument("--max-torque", type=float, default=d(SimConfig.max_torque),
-                        help=f"joint torque limit, N m (default {SimConfig.max_torque})")
+    field_flag(parser, SimConfig, "drag_model", with_defaults,
+               help="drag law: pressure (per face) or paper (eq. 2 literally, the control)")
+    field_flag(parser, SimConfig, "substeps", with_defaults)
+    field_flag(parser, SimConfig, "max_torque", with_defaults)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from fluidfish.process import NodeProcesses, node_command
 
-from .common import Terminated, UserError, add_physics_flags, positive_float, positive_int, raise_terminated
+from .common import Terminated, UserError, add_physics_flags, field_flag, positive_int, raise_terminated
 
 __all__ = ["register", "cmd_evolve", "cmd_worker"]
 
@@ -191,19 +191,16 @@ def register(sub) -> None:
     ev = sub.add_parser("evolve", help="run the three ROS 2 nodes together and evolve a fish")
     # Defaults None: a flag not given leaves the value to --params-file, else the node's default
     # (explicit flag > params file > default; tests/test_cli.py checks the order).
-    ev.add_argument("--generations", type=positive_int, default=None, help="default 250 (paper)")
-    ev.add_argument("--population", type=positive_int, default=None, help="default 30 (paper)")
-    ev.add_argument("--seed", type=int, default=None, help="default 1")
-    ev.add_argument("--fluid-density", type=positive_float, default=None, help="kg/m^3 (default water, 998.2)")
-    ev.add_argument("--joints", type=positive_int, default=None, help="default 2")
-    ev.add_argument("--algorithm", choices=["rcga", "cmaes"], default=None, help="default rcga")
+    from evolution_node.config import EvolutionConfig
+
+    for name in ("generations", "population", "seed", "fluid_density", "joints", "algorithm"):
+        field_flag(ev, EvolutionConfig, name, with_default=False)
     add_physics_flags(ev, with_defaults=False)
-    ev.add_argument("--steps", type=positive_int, default=None, help="steps of 1/60 s per episode (default 300)")
+    field_flag(ev, EvolutionConfig, "steps", with_default=False)
     ev.add_argument("--out", default=None, help="results folder (default runs/evolve-<UTC time>)")
     ev.add_argument("--bag", default=None, help="record the run into this new rosbag2 bag")
-    ev.add_argument("--bag-storage", choices=["mcap", "sqlite3"], default=None, help="default mcap")
-    ev.add_argument("--record-every", type=positive_int, default=None,
-                    help="record the best individual's episode every k-th generation (default 1)")
+    field_flag(ev, EvolutionConfig, "bag_storage", with_default=False)
+    field_flag(ev, EvolutionConfig, "record_every", with_default=False)
     ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest); "
                     "with --workers > 1 the pairs are /w0/fluid_sim, ...: key them /**/fluid_sim or /**")
     ev.add_argument("--workers", type=positive_int, default=1,
