@@ -380,10 +380,12 @@ class EvolutionNode(Node):
         todo = deque(enumerate(c.chunks()))          # (slice index, (start, stop))
         running: dict[int, tuple] = {}               # worker index -> (slice, start, stop, future, deadline)
         faults = 0
+        names, seen_at = set(), -1.0
         while todo or running:
             if self._cut_short():
                 raise RunFailed(f"generation {generation} interrupted")
-            names = set(self.get_node_names_and_namespaces())
+            if time.monotonic() - seen_at > 0.25:    # the graph query is not free: 4 a second is plenty
+                names, seen_at = set(self.get_node_names_and_namespaces()), time.monotonic()
             for k, w in enumerate(self.workers):     # hand out slices: own slice first, then any
                 if not todo or k in running or not w.alive:
                     continue
