@@ -97,19 +97,24 @@ def test_evolve_precedence_flag_over_params_file_over_defaults(tmp_path):
 
 @pytest.mark.parametrize("command, flag, cls, name", [
     ("episode", "--substeps", "SimConfig", "substeps"), ("episode", "--max-torque", "SimConfig", "max_torque"),
+    ("episode", "--fluid-density", "SimConfig", "fluid_density"), ("episode", "--body-density", "SimConfig", "body_density"),
+    ("episode", "--joints", "SimConfig", "joints"), ("episode", "--steps", "EvolutionConfig", "steps"),
     ("evolve", "--generations", "EvolutionConfig", "generations"), ("evolve", "--record-every", "EvolutionConfig", "record_every"),
+    ("experiment", "--generations", "EvolutionConfig", "generations"), ("experiment", "--population", "EvolutionConfig", "population"),
+    ("experiment", "--seed", "EvolutionConfig", "seed"),
 ])
 def test_flags_take_their_range_and_help_from_the_parameter_declaration(command, flag, cls, name):
     """One declaration per parameter: the flag refuses what the node would, naming the same range,
     and its help is the parameter's description."""
     from evolution_node.cli import build_parser
     from evolution_node.config import EvolutionConfig
-    from fluid_sim_node import SimConfig
+    from fluid_sim_node import SimConfig, SimNodeConfig
     from fluidfish.params import param_specs
 
-    (spec,) = [s for s in param_specs({"SimConfig": SimConfig, "EvolutionConfig": EvolutionConfig}[cls]) if s.name == name]
+    classes = {"SimConfig": SimConfig, "SimNodeConfig": SimNodeConfig, "EvolutionConfig": EvolutionConfig}
+    (spec,) = [s for s in param_specs(classes[cls]) if s.name == name]
     too_big = spec.range[1] * 10 + 1
-    p = run(command, flag, str(int(too_big)))
+    p = run(command, *(["all"] if command == "experiment" else []), flag, str(int(too_big)))
     assert p.returncode == 2 and f"must be in [{spec.range[0]:g}, {spec.range[1]:g}]" in p.stderr, p.stderr
     sub = build_parser()._subparsers._group_actions[0].choices[command]
     (action,) = [a for a in sub._actions if flag in a.option_strings]

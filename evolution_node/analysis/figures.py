@@ -41,14 +41,13 @@ def bag_series(bag: RunBag) -> dict:
         fit = {m.generation: m.best_fitness for m in stats}
         gen = max(episodes, key=lambda g: fit.get(g, -math.inf))
         e = episodes[gen]
-        com = e["positions"].mean(axis=1)
-        out.update(episode_generation=gen, t=e["t"], x=com[:, 0] - com[0, 0], t_joints=e["t_joints"],
-                   theta_deg=np.degrees(e["theta"]), omega=e["omega"], positions=e["positions"],
-                   orientations=e["orientations"])
-        th, om = e["theta"], e["omega"]
+        out.update(episode_generation=gen, t=e.t, x=e.forward, t_joints=e.t_joints,
+                   theta_deg=np.degrees(e.theta), omega=e.omega, positions=e.positions,
+                   orientations=e.orientations)
+        th, om = e.theta, e.omega
         out["bend_speed"], out["unbend_speed"] = bend_unbend_speeds(th, om)
         out["amplitude_deg"] = np.degrees(th.std(axis=0))
-        out["tail_lag_s"] = wave_lag(th[:, 0], th[:, -1], float(np.diff(e["t_joints"][:2])[0]))
+        out["tail_lag_s"] = wave_lag(th[:, 0], th[:, -1], float(np.diff(e.t_joints[:2])[0]))
         out["distance"] = float(out["x"][-1])
     return out
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,27 +31,41 @@ from ..bags.reader import read_bag
 __all__ = ["experiment_figures"]
 
 
-def _trials(out: Path) -> dict[str, list[dict]]:
-    """{condition: [{result, x, t, theta, t_joints, omega, generation, best_so_far}]} from the bags."""
-    by: dict[str, list[dict]] = {}
+@dataclass(frozen=True)
+class TrialSeries:
+    """What the figures take from one trial: its result.json, its final best fish's episode
+    from the bag, and its statistics over the generations."""
+
+    result: dict                # result.json: name, trial, seed, distance, fitness, ...
+    t: np.ndarray               # (S,) s
+    x: np.ndarray               # (S,) forward displacement of the centre of mass, m
+    t_joints: np.ndarray        # (S',) s
+    theta: np.ndarray           # (S', J) rad
+    omega: np.ndarray           # (S', J) rad/s
+    generation: np.ndarray      # (G,)
+    evaluations: np.ndarray     # (G,)
+    best_so_far: np.ndarray     # (G,) best fitness so far
+
+
+def _trials(out: Path) -> dict[str, list[TrialSeries]]:
+    """Every finished trial's series, by condition name."""
+    by: dict[str, list[TrialSeries]] = {}
     for res_path in sorted(Path(out).glob("*/trial-*/result.json")):
         result = json.loads(res_path.read_text())
         bag = read_bag(res_path.parent / "bag")
         episodes = bag.episodes()
         e = episodes[max(episodes)]           # the final best fish (a run through ROS records more)
-        com = e["positions"].mean(axis=1)
         stats = bag.stats()
-        by.setdefault(result["name"], []).append({
-            "result": result, "t": e["t"], "x": com[:, 0] - com[0, 0], "t_joints": e["t_joints"],
-            "theta": e["theta"], "omega": e["omega"],
-            "generation": np.array([m.generation for m in stats]),
-            "evaluations": np.array([m.evaluations for m in stats]),
-            "best_so_far": np.array([m.best_fitness_so_far for m in stats])})
+        by.setdefault(result["name"], []).append(TrialSeries(
+            result=result, t=e.t, x=e.forward, t_joints=e.t_joints, theta=e.theta, omega=e.omega,
+            generation=np.array([m.generation for m in stats]),
+            evaluations=np.array([m.evaluations for m in stats]),
+            best_so_far=np.array([m.best_fitness_so_far for m in stats])))
     return by
 
 
-def _median_trial(trials: list[dict]) -> dict:
-    order = sorted(trials, key=lambda t: t["result"]["distance"])
+def _median_trial(trials: list[TrialSeries]) -> TrialSeries:
+    order = sorted(trials, key=lambda t: t.result["distance"])
     return order[(len(order) - 1) // 2]
 
 
@@ -80,14 +95,14 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     rows = []
     for k, name in enumerate(densities):
         trials = by[name]
-        xs = np.array([t["x"] for t in trials])
+        xs = np.array([t.x for t in trials])
         q1, q3 = np.percentile(xs, [25, 75], axis=0)
         med = _median_trial(trials)
         color = plt.cm.viridis(k / max(1, len(densities) - 1))
-        ax.fill_between(med["t"], q1, q3, color=color, alpha=0.2)
-        ax.plot(med["t"], med["x"], color=color, label=f"{name} (n={len(trials)})")
+        ax.fill_between(med.t, q1, q3, color=color, alpha=0.2)
+        ax.plot(med.t, med.x, color=color, label=f"{name} (n={len(trials)})")
         rows += [[name, f"{t:.6f}", repr(float(x)), repr(float(a)), repr(float(b))]
-                 for t, x, a, b in zip(med["t"], med["x"], q1, q3)]
+                 for t, x, a, b in zip(med.t, med.x, q1, q3)]
     ax.set(xlabel="time [s]", ylabel="forward displacement x [m]",
            title="Final best fish, median trial and IQR over trials (paper Fig. 9)")
     ax.grid(alpha=0.3)
@@ -104,14 +119,14 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     rows = []
     for ax, name in zip(axes[:, 0], densities):
         med = _median_trial(by[name])
-        th = np.degrees(med["theta"])
+        th = np.degrees(med.theta)
         for i in range(th.shape[1]):
-            ax.plot(med["t_joints"], th[:, i], label=f"theta_{i + 1}")
-        ax.set(ylabel="deg", title=f"{name}, median trial ({med['result']['distance']:.3f} m)", ylim=(-50, 50))
+            ax.plot(med.t_joints, th[:, i], label=f"theta_{i + 1}")
+        ax.set(ylabel="deg", title=f"{name}, median trial ({med.result['distance']:.3f} m)", ylim=(-50, 50))
         ax.title.set_fontsize(8)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, ncol=5, loc="upper right")
-        rows += [[name, f"{t:.6f}", *[repr(float(v)) for v in r]] for t, r in zip(med["t_joints"], th)]
+        rows += [[name, f"{t:.6f}", *[repr(float(v)) for v in r]] for t, r in zip(med.t_joints, th)]
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle("Joint angles of each density's median trial (paper Fig. 10-15)")
     fig.tight_layout()
@@ -124,7 +139,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(8, 4))
     rows, ticks, pos = [], [], 0.0
     for name in densities:
-        res = [t["result"] for t in by[name]]
+        res = [t.result for t in by[name]]
         for j in range(len(res[0]["bend_speed"])):
             b = np.array([r["bend_speed"][j] for r in res], dtype=float)
             u = np.array([r["unbend_speed"][j] for r in res], dtype=float)
@@ -152,8 +167,8 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         if name not in by:
             ax.set_visible(False)
             continue
-        curves = np.array([t["best_so_far"] for t in by[name]])
-        gen = by[name][0]["generation"]
+        curves = np.array([t.best_so_far for t in by[name]])
+        gen = by[name][0].generation
         q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
         ax.fill_between(gen, q1, q3, alpha=0.25)
         ax.plot(gen, med, label=f"median best so far (n={len(curves)})")
@@ -174,14 +189,14 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     topo = [(n, f"rho{WATER_DENSITY:g}-j{n}") for n in (2, 3, 5) if f"rho{WATER_DENSITY:g}-j{n}" in by]
     if topo:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-        dists = [[t["result"]["distance"] for t in by[name]] for _, name in topo]
+        dists = [[t.result["distance"] for t in by[name]] for _, name in topo]
         axes[0].boxplot(dists, tick_labels=[str(n) for n, _ in topo])
         for k, d in enumerate(dists, start=1):
             axes[0].plot(np.full(len(d), k), d, "o", ms=3, alpha=0.6)
         axes[0].set(xlabel="joints", ylabel="final best fish's distance [m]", title="Water: distance by topology (Fig. 23)")
         for n, name in topo:
             med = _median_trial(by[name])
-            axes[1].plot(med["t"], med["x"], label=f"{n} joints, median trial")
+            axes[1].plot(med.t, med.x, label=f"{n} joints, median trial")
         axes[1].set(xlabel="time [s]", ylabel="x [m]", title="Median trials' x(t) (Fig. 24-25)")
         axes[1].grid(alpha=0.3)
         axes[1].legend(fontsize=7)
@@ -190,7 +205,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         fig.savefig(made[-1], dpi=120)
         plt.close(fig)
         _csv(figdir / "fig23_25_topology.csv", ["joints", "trial", "distance_m"],
-             [[n, t["result"]["trial"], repr(float(t["result"]["distance"]))] for n, name in topo for t in by[name]])
+             [[n, t.result["trial"], repr(float(t.result["distance"]))] for n, name in topo for t in by[name]])
 
     # Baselines
     water = f"rho{WATER_DENSITY:g}-j2"
@@ -198,8 +213,8 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         rows = []
         for name, label in ((water, "RCGA"), (f"{water}-cmaes", "CMA-ES")):
-            curves = np.array([t["best_so_far"] for t in by[name]])
-            ev = by[name][0]["evaluations"]
+            curves = np.array([t.best_so_far for t in by[name]])
+            ev = by[name][0].evaluations
             q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
             axes[0].fill_between(ev, q1, q3, alpha=0.25)
             axes[0].plot(ev, med, label=f"{label} (n={len(curves)})")
@@ -208,7 +223,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         axes[0].grid(alpha=0.3)
         axes[0].legend(fontsize=7)
         names = [n for n in (water, f"{water}-cmaes", f"{water}-paper") if n in by]
-        dists = [[t["result"]["distance"] for t in by[n]] for n in names]
+        dists = [[t.result["distance"] for t in by[n]] for n in names]
         axes[1].boxplot(dists, tick_labels=[n.replace(water, "water") or "water" for n in names])
         gait_file = Path(out) / water / "gaits.json"
         if gait_file.exists():

@@ -14,11 +14,36 @@ import yaml
 
 from fluid_sim_node import streams
 
-__all__ = ["BagReadError", "RunBag", "read_bag"]
+__all__ = ["BagReadError", "RecordedEpisode", "RunBag", "read_bag"]
 
 
 class BagReadError(RuntimeError):
     """The path is not a readable Fluid Fish bag; the message says why."""
+
+
+@dataclass(frozen=True)
+class RecordedEpisode:
+    """One recorded episode of a bag (a generation's best fish, or every fish with record_all),
+    times in s from the episode's start."""
+
+    generation: int
+    t: np.ndarray              # (S,) times of the poses
+    positions: np.ndarray      # (S, B, 3) box centres, m, world frame
+    orientations: np.ndarray   # (S, B, 4) box quaternions (x, y, z, w)
+    t_joints: np.ndarray       # (S',) times of the joint states
+    theta: np.ndarray          # (S', J) joint angles, rad
+    omega: np.ndarray          # (S', J) joint speeds, rad/s
+
+    @property
+    def com(self) -> np.ndarray:
+        """(S, 3) the mean of the box centres (equal boxes: the centre of mass)."""
+        return self.positions.mean(axis=1)
+
+    @property
+    def forward(self) -> np.ndarray:
+        """(S,) x of the centre of mass from its start, m."""
+        com = self.com
+        return com[:, 0] - com[0, 0]
 
 
 @dataclass
@@ -52,8 +77,8 @@ class RunBag:
         """GenerationStats messages in generation order."""
         return sorted((m for _, m in self.messages.get("/generation_stats", [])), key=lambda m: m.generation)
 
-    def episodes(self, prefix: str = "/best/") -> dict:
-        """Recorded episodes by generation: {gen: {"t", "theta", "omega", "positions", "orientations"}}."""
+    def episodes(self, prefix: str = "/best/") -> dict[int, RecordedEpisode]:
+        """The recorded episodes by generation, in generation order."""
         window = self.run.get("window_ns")
         if not window:
             return {}
@@ -70,15 +95,16 @@ class RunBag:
             if not js or not poses:
                 continue
             t0 = gen * window
-            episodes[gen] = {
-                "t": np.array([(t - t0) / 1e9 for t, _ in poses]),
-                "t_joints": np.array([(t - t0) / 1e9 for t, _ in js]),
-                "theta": np.array([np.asarray(m.position) for _, m in js]),
-                "omega": np.array([np.asarray(m.velocity) for _, m in js]),
-                "positions": np.array([[[p.position.x, p.position.y, p.position.z] for p in m.poses] for _, m in poses]),
-                "orientations": np.array([[[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
-                                           for p in m.poses] for _, m in poses]),
-            }
+            episodes[gen] = RecordedEpisode(
+                generation=gen,
+                t=np.array([(t - t0) / 1e9 for t, _ in poses]),
+                t_joints=np.array([(t - t0) / 1e9 for t, _ in js]),
+                theta=np.array([np.asarray(m.position) for _, m in js]),
+                omega=np.array([np.asarray(m.velocity) for _, m in js]),
+                positions=np.array([[[p.position.x, p.position.y, p.position.z] for p in m.poses] for _, m in poses]),
+                orientations=np.array([[[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
+                                        for p in m.poses] for _, m in poses]),
+            )
         return episodes
 
 

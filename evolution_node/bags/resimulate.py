@@ -1,6 +1,8 @@
 """Re-running a recorded bag's episodes through the simulator, to check it reproduces them."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from fluid_sim_node import FishWorld, SimConfig, streams
@@ -8,10 +10,19 @@ from fluid_sim_node import FishWorld, SimConfig, streams
 from .reader import RunBag
 from .writer import episode_messages
 
-__all__ = ["resimulate"]
+__all__ = ["Resimulation", "resimulate"]
 
 
-def resimulate(bag) -> dict:
+@dataclass(frozen=True)
+class Resimulation:
+    """How a re-simulation went: episodes re-run, and the largest deviation from the recording
+    over joint angles, speeds, box positions and orientations (rad, rad/s, m, quaternion units)."""
+
+    episodes: int
+    max_deviation: float
+
+
+def resimulate(bag) -> Resimulation:
     """Re-run every recorded episode of a decoded bag; the largest deviation from the recording.
 
     Compares joint angles and speeds, and every box's position and orientation, step by step.
@@ -32,9 +43,9 @@ def resimulate(bag) -> dict:
             again.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))
         rerun = again.episodes(prefix)[gen]
         for key in ("theta", "omega", "positions", "orientations"):
-            if rerun[key].shape != recorded[key].shape:
-                raise ValueError(f"generation {gen}: recorded {key} has shape {recorded[key].shape}, "
-                                 f"the re-run {rerun[key].shape}")
-            worst = max(worst, float(np.max(np.abs(rerun[key] - recorded[key]))))
+            a, b = getattr(rerun, key), getattr(recorded, key)
+            if a.shape != b.shape:
+                raise ValueError(f"generation {gen}: recorded {key} has shape {b.shape}, the re-run {a.shape}")
+            worst = max(worst, float(np.max(np.abs(a - b))))
         count += 1
-    return {"episodes": count, "max_deviation": worst}
+    return Resimulation(episodes=count, max_deviation=worst)

@@ -54,7 +54,7 @@ def cmd_analyze(args) -> int:
 def cmd_replay(args) -> int:
     """Publish a bag onto ROS topics, or re-simulate it."""
     import json
-
+    from dataclasses import asdict
 
     if args.rate <= 0:
         raise UserError(f"--rate must be > 0, got {args.rate}")
@@ -73,13 +73,13 @@ def cmd_replay(args) -> int:
             result = resimulate(bag)
         except (ValueError, KeyError) as exc:   # a bag whose episodes do not fit its own metadata
             raise UserError(f"{args.bag} cannot be re-simulated: {exc}") from None
-        print(json.dumps(result))
-        if result["episodes"] == 0:
+        print(json.dumps(asdict(result)))
+        if result.episodes == 0:
             raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
-        if result["max_deviation"] > 1e-9:
+        if result.max_deviation > 1e-9:
             recorded_with = bag.run.get("versions", {}).get("fluidfish")
             print(f"fluidfish replay: the re-simulation deviates from the recording by "
-                  f"{result['max_deviation']:.3g} (recorded with fluidfish {recorded_with}: other physics "
+                  f"{result.max_deviation:.3g} (recorded with fluidfish {recorded_with}: other physics "
                   "code or parameters?)", file=sys.stderr)
             return 1
         return 0

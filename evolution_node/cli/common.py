@@ -46,17 +46,18 @@ def positive_int(text: str) -> int:
     return value
 
 
-def field_flag(parser, cls, name: str, with_default: bool = True, flag: str | None = None, help: str | None = None):
+def field_flag(parser, cls, name: str, with_default: bool = True, flag: str | None = None, help: str | None = None,
+               note: str = ""):
     """A `--flag` for the parameter `name` of config dataclass `cls`, generated from its one
     declaration (fluidfish/params.py): its type, its range or choices (checked here, with the
-    same words as the node), its description as help, its default (or None, to leave the
-    value to a params file and the node)."""
+    same words as the node), its description as help (plus `note`), its default (or None, to
+    leave the value to a params file and the node)."""
     from fluidfish.params import param_specs
 
     (spec,) = [s for s in param_specs(cls) if s.name == name]
     flag = flag or "--" + name.replace("_", "-")
     default = spec.default if with_default else None
-    text = (help or spec.description) + f" (default {spec.default})"
+    text = (help or spec.description) + note + f" (default {spec.default})"
     if spec.choices:
         return parser.add_argument(flag, choices=spec.choices, default=default, help=text)
     kind = type(spec.default)

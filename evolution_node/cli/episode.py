@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import UserError, add_physics_flags, positive_float, positive_int
+from .common import UserError, add_physics_flags, field_flag
 
 __all__ = ["register", "resolve_genome", "cmd_episode"]
 
@@ -47,7 +47,7 @@ def cmd_episode(args) -> int:
         raise UserError("--gait and --genome are alternatives: give one")
     joints, genome, desc = resolve_genome(args.genome or "zeros", args.joints)
     try:
-        sim = SimConfig(fluid_density=args.fluid_density, body_density=args.body_density,
+        sim = SimConfig(fluid_density=args.fluid_density, body_density=args.body_density or None,
                         joints=joints, drag_model=args.drag_model, substeps=args.substeps,
                         max_torque=args.max_torque, batch_size=1)
     except ConfigError as exc:
@@ -95,10 +95,14 @@ def cmd_episode(args) -> int:
 def register(sub) -> None:
     """Add `episode` to the `fluidfish` subparsers."""
     ep = sub.add_parser("episode", help="run one episode in-process and dump its trajectory")
-    ep.add_argument("--fluid-density", type=positive_float, default=998.2, help="kg/m^3 (default water, 998.2)")
-    ep.add_argument("--body-density", type=positive_float, default=None, help="kg/m^3 (default: the fluid's)")
-    ep.add_argument("--joints", type=positive_int, default=None, help="hinge actuators (default 2, or the genome file's)")
-    ep.add_argument("--steps", type=positive_int, default=300, help="steps of 1/60 s (default 300)")
+    from evolution_node.config import EvolutionConfig
+    from fluid_sim_node import SimConfig
+
+    field_flag(ep, SimConfig, "fluid_density")
+    field_flag(ep, SimConfig, "body_density")
+    field_flag(ep, SimConfig, "joints", with_default=False,
+               note="; a genome file's own when not given")
+    field_flag(ep, EvolutionConfig, "steps")
     ep.add_argument("--genome", default=None, help="zeros | random[:SEED] | FILE.json (default zeros)")
     ep.add_argument("--gait", default=None, help="open loop instead of a network: sine:FREQ:PHASE_DEG[:AMP_DEG] "
                     "(joint j: AMP sin(2 pi FREQ t - j PHASE)) or stroke:FREQ:RATIO[:AMP_DEG] (last joint; "

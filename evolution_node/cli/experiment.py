@@ -7,7 +7,7 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from .common import Terminated, UserError, positive_int, raise_terminated
+from .common import Terminated, UserError, field_flag, positive_int, raise_terminated
 
 __all__ = ["register", "cmd_experiment"]
 
@@ -72,18 +72,21 @@ def register(sub) -> None:
     xp = sub.add_parser("experiment", help="the paper's experiments: trials, statistics per claim")
     xp.add_argument("kind", choices=KINDS, help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all")
     xp.add_argument("--trials", type=positive_int, default=30, help="trials per condition (paper 30)")
-    xp.add_argument("--generations", type=positive_int, default=250, help="default 250 (paper)")
-    xp.add_argument("--population", type=positive_int, default=30, help="default 30 (paper)")
+    from evolution_node.config import EvolutionConfig
+    from fluid_sim_node import SimConfig
+
+    field_flag(xp, EvolutionConfig, "generations", note=", per trial")
+    field_flag(xp, EvolutionConfig, "population")
     xp.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
                     help="parallel trial processes (default: all cores)")
-    xp.add_argument("--algorithm", choices=["rcga", "cmaes"], default="rcga")
-    from fluid_sim_node import DRAG_MODELS, SimConfig
-    xp.add_argument("--drag-model", choices=DRAG_MODELS, default=SimConfig.drag_model)
+    field_flag(xp, EvolutionConfig, "algorithm")
+    field_flag(xp, SimConfig, "drag_model",
+               help="drag law: pressure (per face) or paper (eq. 2 literally, the control)")
     xp.add_argument("--baselines", action="store_true",
                     help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints")
     xp.add_argument("--densities", type=densities_arg, default=None,
                     help="comma-separated fluid densities, kg/m^3, for the density grid (default Table 3's six)")
-    xp.add_argument("--seed", type=int, default=1)
+    field_flag(xp, EvolutionConfig, "seed", note="; trial k is seeded from it and k")
     xp.add_argument("--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)")
     xp.add_argument("--resume", action="store_true", help="continue the experiment in --out")
     xp.add_argument("--via-ros", action="store_true", help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)")
