@@ -88,11 +88,7 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
     for s in with_ep:
         ax.plot(s["t"], s["x"], label=s["label"])
     ax.set(xlabel="time [s]", ylabel="forward displacement x [m]", title="Best individual's position (paper Fig. 9)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "fig09_position.png", dpi=120)
-    plt.close(fig)
+    _save(fig, ax, out / "fig09_position.png")
 
     n = max(1, len(with_ep))
     fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.5), squeeze=False)
@@ -130,11 +126,7 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
         ax.plot(s["generation"], s["best_fitness"], color=color, label=f"best, {s['label']}")
         ax.plot(s["generation"], s["mean_fitness"], color=color, ls="--", label=f"mean, {s['label']}")
     ax.set(xlabel="generation", ylabel="fitness (eq. 11) [m]", title="Fitness over generations (paper Fig. 18, 20)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "fig18_20_fitness.png", dpi=120)
-    plt.close(fig)
+    _save(fig, ax, out / "fig18_20_fitness.png")
 
     topo: dict = {}
     for s in with_ep:
@@ -239,4 +231,15 @@ def _gif(s: dict, path: Path) -> None:
         return lines
 
     FuncAnimation(fig, draw, frames=frames, blit=False).save(path, writer=PillowWriter(fps=20))
+    plt.close(fig)
+
+
+def _save(fig, ax, path: Path) -> None:
+    """Grid, legend, tight layout, save at 120 dpi, close: the end of a one-axes figure."""
+    import matplotlib.pyplot as plt
+
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
     plt.close(fig)
