@@ -48,6 +48,10 @@ class EvolutionConfig:
     bag_storage: str = param_field("mcap", "bag storage: mcap (the Jazzy default) or sqlite3", choices=("mcap", "sqlite3"))
     record_every: int = param_field(1, "record the best individual's episode streams every k-th generation", (1, 10 ** 7))
     record_all: bool = param_field(False, "record every individual's episode streams (x population in size)")
+    watch_rate: float = param_field(0.0, "pace the live recorded streams (best/*) at this x sim speed for people "
+                                    "watching (1 = as fast as the fish swims; the newest episode plays whole, "
+                                    "older waiting ones are skipped); 0 = each generation's episode in one burst. "
+                                    "The bag is not affected", (0.0, 1000.0))
     out_dir: str = param_field("", "folder for generations.csv, best_genome.json, config.json ('' = none); "
                       "must not exist or be empty")
     resume: bool = param_field(False, "continue the interrupted run in out_dir (and its bag) after its last "
@@ -68,6 +72,9 @@ class EvolutionConfig:
             raise ConfigError(f"{len(self.worker_namespaces)} workers for a population of {self.population}")
         if self.resume and not self.out_dir:
             raise ConfigError("resume needs out_dir: the results folder of the run to continue")
+        if self.watch_rate > 0 and not self.bag:
+            raise ConfigError("watch_rate paces the recorded episode streams (best/*), which a run without a "
+                              "bag does not make: set bag too")
         self.ga_config()   # validates the GA fields
         # Validates the fluid and body fields, and the largest world a worker builds (its slice).
         self.sim_config(batch_size=max(b - a for a, b in self.chunks()))

@@ -30,6 +30,7 @@ worker's clock goes back to the start of the generation's window once.
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import os
 import sys
@@ -64,6 +65,7 @@ from .config import EvolutionConfig
 from .optim import make_optimizer
 from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .results import ResultsError, ResultsWriter
+from .watch import Pacer
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
 
@@ -145,6 +147,7 @@ class EvolutionNode(Node):
         self.exit_code = 0
         self.generations_done = 0
         self._finished = False          # the run ended, completed or failed
+        self._window_ns = 0              # one episode window on the run's sim timeline (set in _configure)
         self._interrupted = False
         self._group = ReentrantCallbackGroup()
         self.stats_pub = self.create_publisher(GenerationStats, "generation_stats", STATS_QOS)
@@ -174,6 +177,7 @@ class EvolutionNode(Node):
                                  callback_group=self._group)
         self.recorder = None
         self._record_pubs = {}
+        self.pacer = Pacer(self.config.watch_rate) if self.config.watch_rate > 0 else None
         if self.config.bag and Path(self.config.bag).exists() and not self.config.resume:
             raise BagError(f"bag {self.config.bag} already exists; choose another path (bags are never overwritten)")
         self.results = None
@@ -253,6 +257,11 @@ class EvolutionNode(Node):
             self._finished = not self._cut_short()
             if self.results is not None:
                 self.results.close()
+            if self.pacer is not None:     # a finished run lets its watchers see the last episode whole
+                deadline = time.monotonic() + self._window_ns / 1e9 / self.pacer.rate + 5.0
+                while not self._cut_short() and not self.pacer.idle() and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                self.pacer.close()
             # Let every subscriber receive the last statistics before the process goes away
             # (unless a signal is already tearing the node down: its publishers are gone).
             try:
@@ -535,10 +544,15 @@ class EvolutionNode(Node):
         if deviation is not None and deviation != 0.0:
             self.get_logger().warning(f"generation {gen}: the recorded re-simulation differs from the run by "
                                       f"{deviation:.3g} in fitness (were the simulator's parameters changed?)")
-        for topic, typename, _, data in msgs:
-            if topic in ("/clock", "/generation_stats", "/best_genome"):
-                continue   # /clock is the sim's; the other two were published above
-            self._record_publisher(topic, typename).publish(data)
+        live = [(t, self._record_publisher(topic, typename), data) for topic, typename, t, data in msgs
+                if topic not in ("/clock", "/generation_stats", "/best_genome")]   # the sim's; published above
+        if self.pacer is None:
+            for _, pub, data in live:
+                pub.publish(data)
+            return
+        if self.pacer.error is not None:
+            raise RunFailed(f"the watch_rate pacer failed: {self.pacer.error!r}")
+        self.pacer.offer([(t, functools.partial(pub.publish, data)) for t, pub, data in live])
 
     def _publish(self, gen, opt, genomes, fitness, distance, diverged: int = 0, faults: int = 0) -> None:
         f = np.where(np.isnan(fitness), -np.inf, fitness)

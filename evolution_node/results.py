@@ -23,7 +23,7 @@ from fluidfish.params import StartupError
 __all__ = ["ResultsWriter", "ResultsError"]
 
 #: Parameters that may differ between a run and its resumption (they do not change the numbers).
-RESUME_FREE = ("resume", "workers", "episode_timeout", "server_wait", "wait_for_watchers")
+RESUME_FREE = ("resume", "workers", "episode_timeout", "server_wait", "wait_for_watchers", "watch_rate")
 
 COLUMNS = ["generation", "evaluations", "best_fitness", "mean_fitness", "worst_fitness",
            "best_distance", "best_fitness_so_far", "diverged", "worker_faults"]

@@ -431,3 +431,81 @@ def test_a_sqlite3_bag_names_its_files_as_the_bag_does_inside_them_too(tmp_path)
         assert inner["ros_distro"] == "jazzy"
     with AnyReader([tmp_path / "bag"]) as r:            # still opens with an independent reader
         assert sum(1 for c, _, _ in r.messages() if c.topic == "/generation_stats") == 2
+
+
+def test_watch_rate_paces_the_live_streams_at_sim_speed_and_the_bag_keeps_everything(procs, ros, tmp_path):
+    """watch_rate:=1: an episode of 60 steps of 1/60 s reaches a watcher over about 1 s (without
+    it, in one burst), the last generation's episode arrives whole, the bag has every episode."""
+    ns = namespace()
+    start_pair(procs, ns)
+    got = []
+    topic = "/best/joint_states"
+    ros.create_subscription(import_type(TOPICS[topic]), ns + topic, lambda m: got.append((time.monotonic(), m)), DEEP)
+    for other, typename in TOPICS.items():        # wait_for_watchers: a watcher on every stream
+        if other != topic:
+            ros.create_subscription(import_type(typename), ns + other, lambda m: None,
+                                    STATS_QOS if other in ("/generation_stats", "/best_genome") else DEEP)
+    bag = tmp_path / "watched"
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=3", "-p", "population:=4",
+                      "-p", f"steps:={STEPS}", "-p", f"bag:={bag}", "-p", "watch_rate:=1.0",
+                      "-p", "wait_for_watchers:=1", name="evo")
+    assert evo.wait(120) == 0, log_of(evo)
+    wait_for(lambda: len(got) >= STEPS, 10, "the last episode")
+    with Reader(bag) as r:
+        assert {c.topic: c.msgcount for c in r.connections}[topic] == 3 * STEPS
+    run = json.loads(yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+                     ["custom_data"]["fluidfish.run"])
+    window = run["window_ns"]
+
+    def stamp(m):
+        return m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
+
+    by_gen: dict = {}
+    for t, m in got:
+        by_gen.setdefault(stamp(m) // window, []).append((t, m))
+    last = by_gen[max(by_gen)]
+    assert max(by_gen) == 2 and len(last) == STEPS                      # the newest episode, whole
+    assert [stamp(m) for _, m in last] == sorted(stamp(m) for _, m in last)
+    for episode in by_gen.values():                                       # every one played is whole
+        assert len(episode) == STEPS
+        # Never faster than the fish swims: 59 steps of 1/60 s from first to last message.
+        assert episode[-1][0] - episode[0][0] >= (STEPS - 1) / 60.0 * 0.95
+
+
+def _layout_ids(node):
+    if isinstance(node, str):
+        return [node]
+    return _layout_ids(node["first"]) + _layout_ids(node["second"])
+
+
+def test_the_foxglove_layout_shows_what_a_bag_holds(recorded):
+    """Every panel of the shipped layout reads a topic the bag has, and every plotted message
+    path resolves, on the bag's own messages (read by rosbags), to a finite number."""
+    import math
+    import re
+    from ament_index_python.packages import get_package_share_directory
+
+    bag, _, _ = recorded
+    layout = json.loads((Path(get_package_share_directory("evolution_node")) / "config" / "foxglove_layout.json")
+                        .read_text())
+    assert sorted(_layout_ids(layout["layout"])) == sorted(layout["configById"])
+    with AnyReader([bag]) as r:
+        types = {c.topic: c.msgtype for c in r.connections}
+        first = {}
+        for c, _, raw in r.messages():
+            first.setdefault(c.topic, r.deserialize(raw, c.msgtype))
+    scene = layout["configById"]["3D!fish"]
+    assert scene["followTf"] == "world"
+    assert {t: types[t] for t in scene["topics"]} == {"/best/markers": "visualization_msgs/msg/MarkerArray",
+                                                      "/best/fish_poses": "geometry_msgs/msg/PoseArray"}
+    assert first["/best/markers"].markers[-1].header.frame_id == "world"
+    paths = [p["value"] for k, v in layout["configById"].items() if k.startswith("Plot!") for p in v["paths"]]
+    assert len(paths) >= 10
+    for path in paths:
+        topic, _, rest = path.partition(".")
+        value = first[topic]
+        for name, index in re.findall(r"(\w+)(?:\[(\d+)\])?", rest):
+            value = getattr(value, name)
+            if index:
+                value = value[int(index)]
+        assert isinstance(value, float) and math.isfinite(value), path

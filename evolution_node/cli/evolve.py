@@ -79,7 +79,10 @@ def cmd_evolve(args) -> int:
         bag = Path(args.bag)
         if bag.exists() and not args.resume:
             raise UserError(f"--bag {bag} already exists; choose another path (bags are never overwritten)")
-        flags.update(bag=str(bag.resolve()), bag_storage=args.bag_storage, record_every=args.record_every)
+        flags.update(bag=str(bag.resolve()), bag_storage=args.bag_storage, record_every=args.record_every,
+                     watch_rate=args.watch_rate)
+    elif args.watch_rate:
+        raise UserError("--watch-rate paces the recorded episode streams (best/*): it needs --bag")
     spaces = [f"/w{k}" for k in range(args.workers)] if args.workers > 1 else [""]
     if args.workers > 1:
         flags["workers"] = "[" + ",".join(spaces) + "]"
@@ -201,6 +204,7 @@ def register(sub) -> None:
     ev.add_argument("--bag", default=None, help="record the run into this new rosbag2 bag")
     field_flag(ev, EvolutionConfig, "bag_storage", with_default=False)
     field_flag(ev, EvolutionConfig, "record_every", with_default=False)
+    field_flag(ev, EvolutionConfig, "watch_rate", with_default=False)
     ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest); "
                     "with --workers > 1 the pairs are /w0/fluid_sim, ...: key them /**/fluid_sim or /**")
     ev.add_argument("--workers", type=positive_int, default=1,
