@@ -110,17 +110,21 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def through_ros(generations: int, workers: int = 1) -> float | None:
+def through_ros(generations: int, workers: int = 1, sim_time: bool = False) -> float | None:
     """Seconds per generation through the node processes, `workers` sim/controller pairs (from
-    the evolution node's log)."""
+    the evolution node's log); sim_time: every node with use_sim_time true (a params file)."""
     from fluidfish.domain import claim_domain
 
     domain, lock = claim_domain(210, 20)   # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     with tempfile.TemporaryDirectory() as tmp:
+        extra = []
+        if sim_time:
+            Path(tmp, "sim_time.yaml").write_text("/**:\n  ros__parameters:\n    use_sim_time: true\n")
+            extra = ["--params-file", f"{tmp}/sim_time.yaml"]
         p = subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(generations),
-                            "--population", "30", "--workers", str(workers), "--out", f"{tmp}/run"],
+                            "--population", "30", "--workers", str(workers), "--out", f"{tmp}/run", *extra],
                            env=env, capture_output=True,
                            text=True, timeout=600)
     found = re.findall(r"\(([\d.]+) s/gen", p.stdout + p.stderr)
@@ -303,6 +307,12 @@ def main(quick: bool = False) -> int:
         if two is not None:
             print(f"   2 worker pairs vs 1 (30 fish, 300 steps): {ros:.3f} s / {two:.3f} s per generation "
                   f"= {ros / two:.2f}x (goal >= 1.7x on 2 cores)")
+        pairs = [(through_ros(3, sim_time=False), through_ros(3, sim_time=True)) for _ in range(2 if quick else 3)]
+        pairs = [(a, b) for a, b in pairs if a and b]
+        if pairs:
+            ratios = sorted(b / a for a, b in pairs)
+            print(f"   use_sim_time true on every node vs false, {len(pairs)} alternating pairs of 3-generation runs: "
+                  f"median {ratios[len(ratios) // 2]:.2f}x (each: {', '.join(f'{r:.2f}' for r in ratios)}; goal <= 1.2x)")
         rt = ping_pong(1000 if quick else 3000)
         if rt is not None:
             # The protocol's cost per step: what a step through ROS adds over computing it in-process.
