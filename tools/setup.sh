@@ -14,16 +14,17 @@ die() { echo "setup: error: $*" >&2; exit 1; }
 # --- the machine: interpreter, headers, build tools -------------------------------------
 PY="${PYTHON:-}"
 if [[ -z "$PY" ]]; then
-  for cand in python3.11 python3.10; do
+  for cand in python3.11 python3.12 python3.10; do
     if command -v "$cand" >/dev/null 2>&1; then PY="$(command -v "$cand")"; break; fi
   done
 fi
-[[ -n "$PY" ]] || die "no python3.11 or python3.10 on PATH; install one (e.g. 'apt-get install python3.11 python3.11-venv python3.11-dev' or pyenv) or set PYTHON=/path/to/python3.11"
+[[ -n "$PY" ]] || die "no python3.11, python3.12 or python3.10 on PATH; install one (e.g. 'apt-get install python3.11 python3.11-venv python3.11-dev' or pyenv) or set PYTHON=/path/to/python3.11"
 command -v "$PY" >/dev/null 2>&1 || [[ -x "$PY" ]] || die "PYTHON=$PY is not an executable"
 ver="$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
 case "$ver" in
   3.10|3.11) ;;
-  *) die "$PY is Python $ver; the ROS 2 Jazzy wheels and pybullet need Python 3.10 or 3.11 (set PYTHON=/path/to/python3.11)";;
+  3.12) echo "setup: Python 3.12: pybullet has no wheel for it and compiles from source (measured 4-10 min on 2 cores)";;
+  *) die "$PY is Python $ver; the ROS 2 Jazzy wheels and pybullet need Python 3.10, 3.11 or 3.12 (set PYTHON=/path/to/python3.11)";;
 esac
 "$PY" -c 'import venv, ensurepip' 2>/dev/null || die "$PY lacks the venv/ensurepip modules; install python$ver-venv"
 pyh="$("$PY" -c 'import os, sysconfig; print(os.path.join(sysconfig.get_paths()["include"], "Python.h"))')"
