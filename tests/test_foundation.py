@@ -128,7 +128,7 @@ def test_second_setup_rebuilds_nothing():
 
 def fake_python(tmp_path: Path, version: str, include: str | None = None) -> Path:
     """A python that reports another version or include folder, else behaves as the real one."""
-    real = Path(sys.base_prefix) / "bin" / "python3.11"
+    real = Path(sys.base_prefix) / "bin" / f"python{sys.version_info[0]}.{sys.version_info[1]}"
     script = tmp_path / f"python{version}"
     inc = f'if echo "$*" | grep -q Python.h; then echo "{include}/Python.h"; exit 0; fi' if include else ""
     script.write_text(textwrap.dedent(f"""\
@@ -141,11 +141,21 @@ def fake_python(tmp_path: Path, version: str, include: str | None = None) -> Pat
     return script
 
 
-@pytest.mark.parametrize("version", ["3.12", "3.9"])
+@pytest.mark.parametrize("version", ["3.13", "3.9"])
 def test_setup_refuses_other_pythons(tmp_path, version):
     p = run_setup({"PYTHON": str(fake_python(tmp_path, version)), "VENV": str(tmp_path / "venv")})
     assert p.returncode != 0
-    assert f"Python {version}" in p.stderr and "3.10 or 3.11" in p.stderr
+    assert f"Python {version}" in p.stderr and "3.10, 3.11 or 3.12" in p.stderr
+    assert not (tmp_path / "venv").exists()
+
+
+def test_setup_takes_python_3_12_and_says_pybullet_compiles(tmp_path):
+    """3.12 (Ubuntu 24.04's, under a Jazzy install) passes the version check; the run is stopped
+    right after it by headers that are missing, before any venv is made."""
+    py = fake_python(tmp_path, "3.12", include="/nonexistent/include")
+    p = run_setup({"PYTHON": str(py), "VENV": str(tmp_path / "venv")})
+    assert "Python 3.12: pybullet has no wheel for it and compiles from source" in p.stdout
+    assert p.returncode != 0 and "Python.h not found" in p.stderr and "python3.12-dev" in p.stderr
     assert not (tmp_path / "venv").exists()
 
 
@@ -163,6 +173,7 @@ def test_setup_names_missing_cmake(tmp_path):
         found = shutil.which(tool)
         if found:
             (bin_dir / tool).symlink_to(found)
-    (bin_dir / "python3.11").symlink_to(Path(sys.base_prefix) / "bin" / "python3.11")
+    this = f"python{sys.version_info[0]}.{sys.version_info[1]}"
+    (bin_dir / this).symlink_to(Path(sys.base_prefix) / "bin" / this)
     p = run_setup({"VENV": str(tmp_path / "venv")}, path=str(bin_dir))
     assert p.returncode != 0 and "cmake not found" in p.stderr and "apt-get install cmake" in p.stderr
