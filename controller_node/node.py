@@ -40,7 +40,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
-from fluidfish.node import LOCKSTEP_QOS, declare_config, read_config, run_node
+from fluidfish.node import LOCKSTEP_QOS, NO_SIM_TIME, declare_config, read_config, run_node
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout
@@ -62,6 +62,7 @@ class _Active:
     command: JointCommands
     answered: int = 0                   # joint states answered (the next state's step)
     last_state: float = field(default_factory=time.monotonic)
+    last_stamp: tuple[int, int] | None = None   # (sec, nanosec) of the last state answered
 
     def running(self) -> bool:
         return (self.steps > 0 and 0 < self.answered < self.steps
@@ -80,7 +81,8 @@ class ControllerNode(Node):
         # a private executor on its own thread: a wake-up of the main node (parameter services,
         # set_genomes, QoS event handlers) costs rclpy ~0.25 ms, a fifth of a lockstep step.
         self._hot = rclpy.create_node("ann_controller_lockstep", namespace=self.get_namespace(),
-                                      context=self.context, start_parameter_services=False)
+                                      context=self.context, start_parameter_services=False,
+                                      parameter_overrides=[NO_SIM_TIME])
         self.cmd_pub = self._hot.create_publisher(JointCommands, "joint_commands", LOCKSTEP_QOS)
         self._hot.create_subscription(JointState, "joint_states", self._on_state, LOCKSTEP_QOS)
         self._hot_executor = SingleThreadedExecutor(context=self.context)
@@ -155,6 +157,12 @@ class ControllerNode(Node):
         if active is None:
             self.get_logger().warning("joint state received but no genomes set yet", throttle_duration_sec=2.0)
             return
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if stamp == active.last_stamp:
+            # The same state again (the simulator resends an unanswered first state, in case
+            # it was published before this subscription matched): the same answer again.
+            self.cmd_pub.publish(active.command)
+            return
         net = active.network
         P, n = net.count, net.layout.joints
         pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(msg.position, array.array) else np.asarray(msg.position, float)
@@ -171,6 +179,7 @@ class ControllerNode(Node):
         cmd.targets = array.array("d", targets.ravel().tobytes())
         active.answered += 1
         active.last_state = time.monotonic()
+        active.last_stamp = stamp
         self.cmd_pub.publish(cmd)
 
 

@@ -49,7 +49,6 @@ from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, Paramet
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import serialize_message
-from rclpy.action import ActionClient
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -59,7 +58,7 @@ from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
 from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig
 from fluidfish.params import param_specs
-from fluidfish.node import declare_config, read_config, run_node
+from fluidfish.node import LockedActionClient, declare_config, read_config, run_node
 
 from .config import EvolutionConfig
 from .optim import make_optimizer
@@ -160,7 +159,7 @@ class EvolutionNode(Node):
                 sim_params=self.create_client(SetParameters, prefix + "fluid_sim/set_parameters", callback_group=self._group),
                 ctl_params=self.create_client(SetParameters, prefix + "ann_controller/set_parameters", callback_group=self._group),
                 genomes=self.create_client(SetGenomes, prefix + "set_genomes", callback_group=self._group),
-                episode=ActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
+                episode=LockedActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
                 sim_get=self.create_client(GetParameters, prefix + "fluid_sim/get_parameters", callback_group=self._group),
                 ctl_get=self.create_client(GetParameters, prefix + "ann_controller/get_parameters", callback_group=self._group)))
         # Parameters of the workers' nodes changed by anyone but this run (from /parameter_events,

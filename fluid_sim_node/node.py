@@ -42,13 +42,15 @@ from msgs_spec.srv import ResetEpisode
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.time import Time as RosTime
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, check_choices, declare_config, read_config, run_node
+from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, check_choices, declare_config, read_config, run_node
 
 from . import streams
 from .config import ConfigError, SimNodeConfig
@@ -60,6 +62,10 @@ __all__ = ["FluidSimNode", "main"]
 
 class _ShuttingDown(Exception):
     """The process is stopping under a running episode (see `_execute`)."""
+
+
+#: s without an answer to the first state of an episode before it is sent again.
+RESEND_FIRST_STATE_S = 0.5
 
 
 @dataclass
@@ -96,6 +102,13 @@ class FluidSimNode(Node):
         # Relative: /clock in the root namespace, /w0/clock for a worker in /w0 (remap
         # /clock:=/w0/clock for its use_sim_time nodes), so workers never share one clock.
         self.clock_pub = self.create_publisher(Clock, "clock", LOCKSTEP_QOS)
+        # The simulator is the clock's source. With use_sim_time its own ROS clock follows the
+        # steps directly (set where /clock is published), not through a subscription to /clock:
+        # that woke the main executor every step, whose threads then took the GIL from the
+        # lockstep (measured on a quiet machine: a generation 3-12x slower, once > 120 s).
+        for sub in list(self.subscriptions):
+            if sub.msg_type is Clock:       # the TimeSource's (this node subscribes to no other)
+                self.destroy_subscription(sub)
         self.state_pub = self.create_publisher(JointState, "joint_states", LOCKSTEP_QOS)
         self.pose_pub = self.create_publisher(PoseArray, "fish_poses", 10)
         self.force_pub = self.create_publisher(FluidForces, "fluid_forces", 10)
@@ -107,7 +120,8 @@ class FluidSimNode(Node):
         # this subscription: spinning the main node (parameter services, action server, QoS
         # event handlers) costs ~0.8 ms a wake-up in rclpy, more than the physics step.
         self._lockstep_node = rclpy.create_node("fluid_sim_lockstep", namespace=self.get_namespace(),
-                                                context=self.context, start_parameter_services=False)
+                                                context=self.context, start_parameter_services=False,
+                                                parameter_overrides=[NO_SIM_TIME])
         self._command_sub = self._lockstep_node.create_subscription(JointCommands, "joint_commands",
                                                                     self._on_command, COMMAND_QOS)
         self._lockstep = SingleThreadedExecutor(context=self.context)
@@ -117,7 +131,10 @@ class FluidSimNode(Node):
         self._action = ActionServer(self, RunEpisode, "run_episode", execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_timer(0.1, self._drain_idle)
+        # Wall time (steady), not the node's ROS clock: it is about idle time between episodes,
+        # and with use_sim_time a ROS-time timer kept the main executor spinning hot, taking the
+        # GIL from the lockstep (measured: a generation 3.5x slower).
+        self.create_timer(0.1, self._drain_idle, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._prepare_messages()
         self.get_logger().info(
@@ -170,6 +187,9 @@ class FluidSimNode(Node):
         joint_states message asks the controller for a command, and none is due after the last."""
         stamp = self._stamp()
         self.clock_pub.publish(Clock(clock=stamp))
+        clock = self.get_clock()
+        if clock.ros_time_is_active:
+            clock.set_ros_time_override(RosTime(seconds=stamp.sec, nanoseconds=stamp.nanosec))
         ep = self._episode
         if ep is not None:
             ep.stamp = (stamp.sec, stamp.nanosec)   # what the answering command must carry
@@ -290,6 +310,7 @@ class FluidSimNode(Node):
                     self._lockstep.spin_once(timeout_sec=0.01)
                 self._episode = ep = _Episode(goal.episode_id, task)
                 self._publish_state(0)
+                resent = time.monotonic()
                 while not ep.done:
                     try:
                         self._lockstep.spin_once(timeout_sec=0.05)
@@ -307,6 +328,13 @@ class FluidSimNode(Node):
                         handle.canceled()
                         result.success, result.message = False, f"episode {goal.episode_id} canceled at step {ep.step}"
                         return result
+                    if ep.step == 0 and ep.awaiting and time.monotonic() - resent > RESEND_FIRST_STATE_S:
+                        # The match check above counts any subscriber (a `ros2 topic echo` too),
+                        # so the first state can still go out before the controller's
+                        # subscription matched and be lost. It is resent until answered; the
+                        # controller answers a repeated stamp with the same command.
+                        self.state_pub.publish(self._state_msg)
+                        resent = time.monotonic()
                     if time.monotonic() - ep.last_command > self.config.step_timeout:
                         ep.error = (f"episode {ep.episode}: timeout, no joint command for step {ep.step} within "
                                        f"{self.config.step_timeout} s (is the controller running and subscribed to "

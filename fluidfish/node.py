@@ -4,8 +4,10 @@ parameters, running it, and the lockstep QoS. The only module here that imports 
 from __future__ import annotations
 
 import sys
+import threading
 
 import rclpy
+from rclpy.action import ActionClient
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.exceptions import ParameterUninitializedException
@@ -16,11 +18,46 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from .entry import release_signals
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
-__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "declare_config", "read_config", "check_choices", "run_node"]
+__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "NO_SIM_TIME", "LockedActionClient", "declare_config", "read_config",
+           "check_choices", "run_node"]
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
 LOCKSTEP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+#: For the private lockstep helper nodes: a `/**: use_sim_time: true` params file reaches every
+#: node of the process, and a helper with sim time would take a /clock message on the per-step
+#: executor every step. The helpers read no clock.
+NO_SIM_TIME = Parameter("use_sim_time", Parameter.Type.BOOL, False)
+#: s, the GIL switch interval of a node process (see run_node).
+SWITCH_INTERVAL = 0.0005
+
+
+class LockedActionClient(ActionClient):
+    """rclpy 7.1's ActionClient sends a goal (result, cancel) request and only then registers
+    the future its response completes. When an executor thread takes the response in between,
+    it is dropped ("Ignoring unexpected goal response") and the future never completes: seen
+    as a 10 s goal timeout that dropped a healthy worker. Sending and registering happen here
+    under one lock that the response handling also takes."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        self._request_lock = threading.RLock()
+        super().__init__(*args, **kwargs)
+
+    def send_goal_async(self, *args, **kwargs):
+        with self._request_lock:
+            return super().send_goal_async(*args, **kwargs)
+
+    def _get_result_async(self, goal_handle):
+        with self._request_lock:
+            return super()._get_result_async(goal_handle)
+
+    def _cancel_goal_async(self, goal_handle):
+        with self._request_lock:
+            return super()._cancel_goal_async(goal_handle)
+
+    async def execute(self, taken_data):
+        with self._request_lock:
+            return await super().execute(taken_data)
 
 
 def declare_config(node: Node, cls, read_only: bool = False) -> None:
@@ -80,6 +117,13 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
     node = None
+    # Every node runs callbacks on more than one thread (its executor and the lockstep's, or an
+    # executor's pool). A thread woken by a message waits for the GIL until the running thread
+    # blocks or the switch interval ends: 5 ms by default, as long as a whole lockstep step.
+    # With use_sim_time every node takes a /clock message each step on its main executor, and
+    # at 5 ms a generation through the nodes took 1.39-1.45x the time without sim time; at
+    # 0.5 ms, 0.99-1.24x (2026-12-15, quiet machine, README Performance).
+    sys.setswitchinterval(SWITCH_INTERVAL)
     try:
         try:
             rclpy.init(args=args)

@@ -323,3 +323,57 @@ def test_two_simulators_in_one_worker_namespace_are_refused(procs, ros):
                       name="evo")
     assert evo.wait(60) == 1
     assert "2 fluid_sim nodes answer in namespace" in log_of(evo)
+
+
+def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subscribe(procs, ros, tmp_path):
+    """A `/**: use_sim_time: true` params file, as ROS users write it, on all three nodes (their
+    /clock remapped to the worker's, as the README says): the run equals the in-process one bit
+    for bit, and /clock has only the subscribers that use it: the controller and the evolution
+    node, not the simulator (the clock's source: its ROS clock follows its own steps) nor the
+    two private lockstep nodes (a /clock message on the per-step executor every step)."""
+    from tests.rosutil import in_process
+    ns = namespace()
+    params = tmp_path / "sim_time.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    use_sim_time: true\n")
+    common = ("--params-file", str(params), "-r", f"/clock:={ns}/clock", "-r", f"__ns:={ns}")
+    procs.start("fluid_sim_node", *common, name="sim")
+    procs.start("controller_node", *common, name="ctl")
+    got = []
+    ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
+    evo = procs.start("evolution_node", *common, "-p", "generations:=2", "-p", "population:=6", "-p", "steps:=60",
+                      "-p", "wait_for_watchers:=1", name="evo")
+    wait_for(lambda: len(got) >= 1, 60, "the first generation")
+    subscribers = sorted(f"{i.node_namespace}/{i.node_name}".replace("//", "/")
+                         for i in ros.get_subscriptions_info_by_topic(f"{ns}/clock"))
+    assert subscribers == sorted([f"{ns}/ann_controller", f"{ns}/evolution"]), subscribers
+    sim_get = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
+    assert call(sim_get, GetParameters.Request(names=["use_sim_time"])).values[0].bool_value is True
+    assert evo.wait(120) == 0, log_of(evo)
+    wait_for(lambda: len(got) == 2, 10, "2 generation statistics")
+    reference = in_process(population=6, generations=2, steps=60, seed=1)
+    for m, f in zip(got, reference):
+        assert np.array_equal(np.array(m.fitness), f)
+
+
+def test_a_first_state_sent_before_the_controller_matched_is_resent_and_the_episode_is_exact(procs, ros):
+    """Another subscriber on joint_states (here the test's; a `ros2 topic echo` alike) satisfies
+    the simulator's match check, so the first state can go out before the controller listens.
+    The episode starts with no controller at all; the controller comes 2+ s later, gets the
+    resent first state and answers it: the episode completes, bit for bit the in-process one."""
+    ns = namespace()
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "-p", "step_timeout:=60.0", "-p", "batch_size:=2", name="sim")
+    d = Driver(ros, ns)
+    assert d.sim_params.wait_for_service(timeout_sec=20)
+    wait_for(lambda: d.sub_states.get_publisher_count() > 0, 20, "the simulator's joint_states")
+    running = d.run(steps=60, wait=False)
+    assert running.accepted
+    wait_for(lambda: len(d.states) >= 1, 20, "the first state")
+    procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
+    assert d.genomes.wait_for_service(timeout_sec=20)
+    genomes = LAYOUT.random(np.random.default_rng(5), 2)
+    assert d.set_genomes(genomes, episode_id=0, steps=60).success
+    result = wait_future(running.get_result_async(), 90).result
+    assert result.success, result.message
+    assert np.array_equal(np.array(result.result.fitness), in_process(genomes, steps=60).fitness)
+    first = [m for m in d.states if (m.header.stamp.sec, m.header.stamp.nanosec) == (0, 0)]
+    assert len(first) >= 2          # it was sent again, and the episode then went on
