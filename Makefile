@@ -29,7 +29,8 @@ replication: setup
 	$(VENV)/bin/fluidfish analyze runs/replication --out docs/replication
 	cp runs/replication/summary.md runs/replication/summary.json docs/replication/
 
-# The paper's full scale: 8 conditions x 30 trials x 250 generations x 30 (about 11 h on 2 cores).
+# The paper's full scale: 8 conditions x 30 trials x 250 generations x 30 (about 11 h on 2 idle cores;
+# 30-45 h measured while the same cores ran test suites).
 # Trials run trial-major, so a partial run has equal trials per condition. Stop it at any time and
 # run it again to continue; replication-full-report draws whatever trials are finished.
 replication-full: setup
