@@ -105,7 +105,7 @@ class FluidSimNode(Node):
         # The simulator is the clock's source. With use_sim_time its own ROS clock follows the
         # steps directly (set where /clock is published), not through a subscription to /clock:
         # that woke the main executor every step, whose threads then took the GIL from the
-        # lockstep (measured on a quiet machine: a generation 3-12x slower, once > 120 s).
+        # lockstep (measured on a quiet machine: a generation 6-12x slower, once > 120 s).
         for sub in list(self.subscriptions):
             if sub.msg_type is Clock:       # the TimeSource's (this node subscribes to no other)
                 self.destroy_subscription(sub)
@@ -132,8 +132,7 @@ class FluidSimNode(Node):
                                     goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=MutuallyExclusiveCallbackGroup())
         # Wall time (steady), not the node's ROS clock: it is about idle time between episodes,
-        # and with use_sim_time a ROS-time timer kept the main executor spinning hot, taking the
-        # GIL from the lockstep (measured: a generation 3.5x slower).
+        # when sim time (which only moves with the steps) stands still.
         self.create_timer(0.1, self._drain_idle, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._prepare_messages()
