@@ -88,9 +88,12 @@ class ControllerNode(Node):
         self._hot_executor = SingleThreadedExecutor(context=self.context)
         self._hot_executor.add_node(self._hot)
         self._hot_thread = threading.Thread(target=self._spin_hot, name="lockstep", daemon=True)
-        self._hot_thread.start()
         self.create_service(SetGenomes, "set_genomes", self._on_set_genomes)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # Started last: a Ctrl-C during the build above leaves no thread spinning inside rclpy's
+        # C++ executor while the process exits (that aborted it: "terminate called without an
+        # active exception", 2-3 in 30 Ctrl-Cs 0.4 s after start).
+        self._hot_thread.start()
         self.get_logger().info(f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes")
 
     def _spin_hot(self) -> None:

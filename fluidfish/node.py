@@ -13,6 +13,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, Si
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import uninstall_signal_handlers
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .entry import release_signals
@@ -172,7 +173,12 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
         try:
             if node is not None:
                 node.destroy_node()
-            if rclpy.ok():
-                rclpy.try_shutdown()
+            rclpy.try_shutdown()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass   # a second Ctrl-C during teardown: the process is ending anyway
+        except RuntimeError:
+            pass   # RCLError "rcl_shutdown already called": a signal shut the context down first
+        finally:
+            # Always, also when a signal already shut the context down (rclpy's own handler
+            # does that, and try_shutdown then leaves the handlers installed).
+            uninstall_signal_handlers()

@@ -13,7 +13,6 @@ from msgs_spec.msg import GenerationStats, Genome, JointCommands
 from msgs_spec.srv import ResetEpisode, SetGenomes
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
-from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
 from rosgraph_msgs.msg import Clock
 
@@ -21,7 +20,7 @@ from controller_node import GenomeLayout
 from evolution_node import Evaluator, GAConfig, make_optimizer
 from evolution_node.node import STATS_QOS
 from fluid_sim_node import SimConfig
-from fluidfish.node import LOCKSTEP_QOS
+from fluidfish.node import LOCKSTEP_QOS, LockedActionClient
 from tests.rosutil import call, log_of, namespace, start_pair, wait_for, wait_future
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
@@ -50,7 +49,9 @@ class Driver:
         self.ctl_params = ros.create_client(SetParameters, f"{ns}/ann_controller/set_parameters")
         self.genomes = ros.create_client(SetGenomes, f"{ns}/set_genomes")
         self.reset = ros.create_client(ResetEpisode, f"{ns}/reset_episode")
-        self.action = ActionClient(ros, RunEpisode, f"{ns}/run_episode")
+        # rclpy 7.1's own ActionClient can drop a goal response that arrives before the goal's
+        # future is registered (the test's spin thread takes it): the lock closes that race.
+        self.action = LockedActionClient(ros, RunEpisode, f"{ns}/run_episode")
         self.states = []
         self.clocks = 0
         self._lock = threading.Lock()
