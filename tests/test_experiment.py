@@ -203,6 +203,22 @@ def _alive(pids) -> set[int]:
     return alive
 
 
+def _where(pid: int) -> str:
+    """What a process that does not end is doing: its threads' states and kernel wait channels
+    (seen twice, only in fresh clones: the parent outliving a SIGKILL by 60 s)."""
+    parts = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            wchan = (task / "wchan").read_text().strip() if (task / "wchan").exists() else "?"
+            comm = (task / "comm").read_text().strip()
+        except OSError:
+            continue
+        parts.append(f"{task.name} {comm} {state} {wchan}")
+    children = [c for c in _descendants(pid)]
+    return f"threads: {'; '.join(parts) or 'gone'}; descendants: {children}"
+
+
 def _start_and_catch_workers(out: Path) -> tuple[subprocess.Popen, set[int]]:
     p = subprocess.Popen([str(FLUIDFISH), *SMALL, "--generations", "40", "--out", str(out)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -224,7 +240,10 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig):
     try:
         assert len(workers) >= 2      # the pool's processes (the queue's feeder is a thread)
         os.kill(p.pid, sig)
-        p.wait(60)
+        try:
+            p.wait(60)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the experiment did not end within 60 s of {sig.name}: {_where(p.pid)}")
         deadline = time.monotonic() + 20
         while _alive(workers) and time.monotonic() < deadline:
             time.sleep(0.1)
