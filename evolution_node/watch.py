@@ -23,11 +23,10 @@ Episode = Sequence[tuple[int, Callable[[], None]]]
 class Pacer:
     """Plays offered episodes one after another at `rate` x their recorded timing."""
 
-    def __init__(self, rate: float, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, rate: float) -> None:
         if not rate > 0:
             raise ValueError(f"rate must be > 0, got {rate!r}")
         self.rate = rate
-        self._clock = clock
         self._cond = threading.Condition()
         self._waiting: Episode | None = None
         self._playing = False
@@ -72,11 +71,11 @@ class Pacer:
                     if self._closed:
                         return
                     episode, self._waiting, self._playing = self._waiting, None, True
-                t0_ns, start = episode[0][0], self._clock()
+                t0_ns, start = episode[0][0], time.monotonic()
                 for t_ns, publish in episode:
                     due = start + (t_ns - t0_ns) / 1e9 / self.rate
                     with self._cond:   # sleep until due, waking at once on close
-                        while not self._closed and (wait := due - self._clock()) > 0:
+                        while not self._closed and (wait := due - time.monotonic()) > 0:
                             self._cond.wait(wait)
                         if self._closed:
                             return

@@ -215,8 +215,7 @@ def _where(pid: int) -> str:
         except OSError:
             continue
         parts.append(f"{task.name} {comm} {state} {wchan}")
-    children = [c for c in _descendants(pid)]
-    return f"threads: {'; '.join(parts) or 'gone'}; descendants: {children}"
+    return f"threads: {'; '.join(parts) or 'gone'}; descendants: {sorted(_descendants(pid))}"
 
 
 def _start_and_catch_workers(out: Path) -> tuple[subprocess.Popen, set[int]]:
