@@ -35,12 +35,12 @@ import numpy as np
 import rclpy
 from msgs_spec.srv import SetGenomes
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
-from fluidfish.node import LOCKSTEP_QOS, NO_SIM_TIME, declare_config, read_config, run_node
+from fluidfish.node import LOCKSTEP_QOS, NO_SIM_TIME, SingleExecutor, declare_config, read_config, run_node
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout
@@ -85,7 +85,7 @@ class ControllerNode(Node):
                                       parameter_overrides=[NO_SIM_TIME])
         self.cmd_pub = self._hot.create_publisher(JointCommands, "joint_commands", LOCKSTEP_QOS)
         self._hot.create_subscription(JointState, "joint_states", self._on_state, LOCKSTEP_QOS)
-        self._hot_executor = SingleThreadedExecutor(context=self.context)
+        self._hot_executor = SingleExecutor(context=self.context)
         self._hot_executor.add_node(self._hot)
         self._hot_thread = threading.Thread(target=self._spin_hot, name="lockstep", daemon=True)
         self.create_service(SetGenomes, "set_genomes", self._on_set_genomes)

@@ -44,13 +44,12 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.time import Time as RosTime
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, check_choices, declare_config, read_config, run_node
+from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, SingleExecutor, check_choices, declare_config, read_config, run_node
 
 from . import streams
 from .config import ConfigError, SimNodeConfig
@@ -124,7 +123,7 @@ class FluidSimNode(Node):
                                                 parameter_overrides=[NO_SIM_TIME])
         self._command_sub = self._lockstep_node.create_subscription(JointCommands, "joint_commands",
                                                                     self._on_command, COMMAND_QOS)
-        self._lockstep = SingleThreadedExecutor(context=self.context)
+        self._lockstep = SingleExecutor(context=self.context)
         self._lockstep.add_node(self._lockstep_node)
         self._lockstep_lock = threading.Lock()   # held by whoever spins the private executor
         self.create_service(ResetEpisode, "reset_episode", self._on_reset)

@@ -3,6 +3,7 @@ parameters, running it, and the lockstep QoS. The only module here that imports 
 """
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 
@@ -19,8 +20,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from .entry import release_signals
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
-__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "NO_SIM_TIME", "LockedActionClient", "declare_config", "read_config",
-           "check_choices", "run_node"]
+__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "NO_SIM_TIME", "LockedActionClient", "SingleExecutor", "MultiExecutor",
+           "declare_config", "read_config", "check_choices", "run_node"]
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
 LOCKSTEP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -59,6 +60,21 @@ class LockedActionClient(ActionClient):
     async def execute(self, taken_data):
         with self._request_lock:
             return await super().execute(taken_data)
+
+
+class SingleExecutor(SingleThreadedExecutor):
+    """rclpy's SingleThreadedExecutor, safe to fail in its constructor. A Ctrl-C / SIGTERM
+    shuts the context down; an executor built just then fails in `__init__` ("failed to create
+    guard_condition") before it sets `_sigint_gc`, and its `__del__` then prints an
+    AttributeError traceback on the way out. The class default makes that `__del__` a no-op."""
+
+    _sigint_gc = None
+
+
+class MultiExecutor(MultiThreadedExecutor):
+    """rclpy's MultiThreadedExecutor with the same safe `__del__` (see SingleExecutor)."""
+
+    _sigint_gc = None
 
 
 def declare_config(node: Node, cls, read_only: bool = False) -> None:
@@ -125,6 +141,11 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     # at 5 ms a generation through the nodes took 1.39-1.45x the time without sim time; at
     # 0.5 ms, 0.99-1.24x (2026-12-15, quiet machine, README Performance).
     sys.setswitchinterval(SWITCH_INTERVAL)
+    # rclpy's own handlers shut the context down and then call these (the handlers installed
+    # before rclpy.init): the first signal names the exit code, whichever way the shutdown
+    # reaches the code below (a KeyboardInterrupt, or an RCLError of the invalid context).
+    received: list[int] = []
+    _record_signals(received)
     try:
         try:
             rclpy.init(args=args)
@@ -149,11 +170,14 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 return 2
             raise                             # anything else is a bug: its traceback says where
-        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
-        executor.add_node(node)
         try:
             if not rclpy.ok():     # SIGTERM, delivered at the release: rclpy shut the context down
                 raise ExternalShutdownException()
+            # Built here, inside the guard: a signal just after the node's build shuts the
+            # context down under the executor's constructor (RCLError, "failed to create
+            # guard_condition"), which is an interruption like any other.
+            executor = MultiExecutor(num_threads=threads) if threads > 1 else SingleExecutor()
+            executor.add_node(node)
             executor.spin()
         except RuntimeError:       # RCLError: the context went away under the wait set
             if rclpy.ok():
@@ -162,10 +186,10 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
         if hasattr(node, "on_interrupt"):
             # spin() also returns (rather than raising) when SIGTERM shut the context down
             # between two waits; the node says whether its run had finished.
-            return node.on_interrupt(143)
+            return node.on_interrupt(_interrupt_code(received, 143))
         return getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException) as exc:
-        code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        code = _interrupt_code(received, 130 if isinstance(exc, KeyboardInterrupt) else 143)
         if node is None:
             return interrupted_while_starting(code) if interrupted_while_starting else 0
         return node.on_interrupt(code) if hasattr(node, "on_interrupt") else getattr(node, "exit_code", 0)
@@ -182,3 +206,21 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
             # Always, also when a signal already shut the context down (rclpy's own handler
             # does that, and try_shutdown then leaves the handlers installed).
             uninstall_signal_handlers()
+
+
+def _record_signals(received: list[int]) -> None:
+    """Python handlers for Ctrl-C (records it, then raises KeyboardInterrupt as Python's own
+    does) and SIGTERM (records it; rclpy's handler, installed over it, shuts the context down)."""
+    def on_int(signum, frame):
+        received.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_int)
+    signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
+
+
+def _interrupt_code(received: list[int], fallback: int) -> int:
+    """130 when the first signal was Ctrl-C, 143 when SIGTERM, else `fallback`."""
+    if received:
+        return 130 if received[0] == signal.SIGINT else 143
+    return fallback

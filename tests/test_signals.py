@@ -109,17 +109,20 @@ def test_ctrl_c_to_the_evolution_node_reports_an_interrupted_run(procs, tmp_path
 def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
     """Ctrl-C and SIGTERM at moments drawn from 0.05 to 2 s after the start (imports, rclpy's
     start-up, the node's build, spinning): exit 0 for the simulator and controller, 130 / 143
-    for the evolution node (its run was cut short), never a traceback or an abort."""
+    for the evolution node (its run was cut short), never a traceback or an abort. Half of
+    the moments fall in 0.25-0.75 s, where the node's build ends and its executor is made
+    (a signal there left "failed to create guard_condition" tracebacks, 7 in 40 under load)."""
     import random
 
     rng = random.Random(f"signals-{exe}")
-    for k in range(6):
+    for k in range(12):
         sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
+        delay = rng.uniform(0.05, 2.0) if k < 6 else rng.uniform(0.25, 0.75)
         log = tmp_path / f"{k}.log"
         p = subprocess.Popen([str(Path(sys.prefix) / "bin" / exe)], stdout=open(log, "w"),
                              stderr=subprocess.STDOUT, start_new_session=True)
         try:
-            time.sleep(rng.uniform(0.05, 2.0))
+            time.sleep(delay)
             p.send_signal(sig)
             rc = p.wait(20)
         finally:
@@ -127,4 +130,4 @@ def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
                 os.killpg(p.pid, signal.SIGKILL)
         text = log.read_text()
         want = 0 if exe != "evolution_node" else (130 if sig == signal.SIGINT else 143)
-        assert rc == want and "Traceback" not in text and "terminate called" not in text, (k, sig, rc, text)
+        assert rc == want and "Traceback" not in text and "terminate called" not in text, (k, sig, delay, rc, text)
