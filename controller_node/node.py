@@ -40,7 +40,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
-from fluidfish.node import LOCKSTEP_QOS, NO_SIM_TIME, SingleExecutor, declare_config, read_config, run_node
+from fluidfish.node import LOCKSTEP_QOS, NO_SIM_TIME, MessageTaker, declare_config, read_config, run_node
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout
@@ -77,16 +77,18 @@ class ControllerNode(Node):
         declare_config(self, ControllerConfig)
         self.config: ControllerConfig = read_config(self, ControllerConfig)
         self._active: _Active | None = None
-        # The per-step path (joint_states in, joint_commands out) runs on a helper node spun by
-        # a private executor on its own thread: a wake-up of the main node (parameter services,
-        # set_genomes, QoS event handlers) costs rclpy ~0.25 ms, a fifth of a lockstep step.
+        # The per-step path (joint_states in, joint_commands out) runs on a helper node in no
+        # executor, its states taken directly on a thread of its own (MessageTaker): a wake-up
+        # of the main node (parameter services, set_genomes, QoS event handlers) costs rclpy
+        # ~0.25 ms, a fifth of a lockstep step, and even a private executor rebuilds its wait
+        # set at every wake-up.
         self._hot = rclpy.create_node("ann_controller_lockstep", namespace=self.get_namespace(),
                                       context=self.context, start_parameter_services=False,
                                       parameter_overrides=[NO_SIM_TIME])
         self.cmd_pub = self._hot.create_publisher(JointCommands, "joint_commands", LOCKSTEP_QOS)
-        self._hot.create_subscription(JointState, "joint_states", self._on_state, LOCKSTEP_QOS)
-        self._hot_executor = SingleExecutor(context=self.context)
-        self._hot_executor.add_node(self._hot)
+        self._states = MessageTaker(self._hot.create_subscription(JointState, "joint_states", self._on_state,
+                                                                  LOCKSTEP_QOS), self.context)
+        self._hot_stop = False
         self._hot_thread = threading.Thread(target=self._spin_hot, name="lockstep", daemon=True)
         self.create_service(SetGenomes, "set_genomes", self._on_set_genomes)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -97,15 +99,24 @@ class ControllerNode(Node):
         self.get_logger().info(f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes")
 
     def _spin_hot(self) -> None:
-        while self.context.ok():
+        while not self._hot_stop and self.context.ok():
             try:
-                self._hot_executor.spin_once(timeout_sec=0.1)
+                msg = self._states.take(0.1)
             except (ExternalShutdownException, RuntimeError):
-                break
+                break             # the context went away under the wait: the process is stopping
+            if msg is not None:
+                try:
+                    self._on_state(msg)
+                except RuntimeError:
+                    if self.context.ok():
+                        raise
+                    break         # a publish raced the shutdown
 
     def destroy_node(self) -> None:
-        self._hot_executor.shutdown()
+        self._hot_stop = True
         self._hot_thread.join(2.0)
+        if not self._hot_thread.is_alive():
+            self._states.destroy()
         self._hot.destroy_node()
         super().destroy_node()
 

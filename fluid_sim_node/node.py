@@ -19,8 +19,8 @@ run_episode (action)     msgs_spec/action/RunEpisode            reset + one lock
 Lockstep: during an episode the node publishes the state of step t and advances to t + 1 only
 when one valid command has arrived after it: one that answers that state (its episode, step
 and stamp), so a stale command or another publisher's is refused. The episode runs on an action-server thread that
-spins a private executor holding only the command subscription (helper node
-`fluid_sim_lockstep`); services and parameters stay served by the main executor meanwhile; a command outside an episode, of the wrong length
+takes the commands itself from the one subscription of a helper node in no executor
+(`fluid_sim_lockstep`, `fluidfish.node.MessageTaker`); services and parameters stay served by the main executor meanwhile; a command outside an episode, of the wrong length
 or with NaN/inf is refused with a warning and changes nothing. No command within
 `step_timeout` s aborts the episode with a clear error. Poses, forces and markers are built
 only when someone subscribes (every `stream_every` steps): they cost more than the physics.
@@ -49,7 +49,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, SingleExecutor, check_choices, declare_config, read_config, run_node
+from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, MessageTaker, check_choices, declare_config, read_config, run_node
 
 from . import streams
 from .config import ConfigError, SimNodeConfig
@@ -70,8 +70,7 @@ RESEND_FIRST_STATE_S = 0.5
 @dataclass
 class _Episode:
     """The episode being run. Read and written on the lockstep thread only: the action's
-    execute thread, which also spins the private executor that delivers the commands
-    (`_on_command`) and publishes each state (`_publish_state`); so no lock guards it."""
+    execute thread, which also takes the commands (`_on_command`) and publishes each state (`_publish_state`); so no lock guards it."""
 
     episode: int                    # the goal's episode_id
     task: SwimTask
@@ -115,17 +114,18 @@ class FluidSimNode(Node):
         # Depth 10, not 1: with depth 1 a malformed command from any other publisher evicts the
         # controller's valid one before it is read, and the episode stalls. Lockstep needs no
         # depth 1 here: exactly one command per published state is consumed, extras are refused.
-        # The per-step path lives on a helper node with a private executor holding nothing but
-        # this subscription: spinning the main node (parameter services, action server, QoS
-        # event handlers) costs ~0.8 ms a wake-up in rclpy, more than the physics step.
+        # The per-step path lives on a helper node in no executor: its one subscription is
+        # taken directly by the episode's thread (MessageTaker). Spinning the main node
+        # (parameter services, action server, QoS event handlers) costs ~0.8 ms a wake-up in
+        # rclpy, more than the physics step; even a private executor rebuilds its wait set at
+        # every wake-up (a ping-pong round trip: 0.45 ms through executors, 0.18 ms without).
         self._lockstep_node = rclpy.create_node("fluid_sim_lockstep", namespace=self.get_namespace(),
                                                 context=self.context, start_parameter_services=False,
                                                 parameter_overrides=[NO_SIM_TIME])
         self._command_sub = self._lockstep_node.create_subscription(JointCommands, "joint_commands",
                                                                     self._on_command, COMMAND_QOS)
-        self._lockstep = SingleExecutor(context=self.context)
-        self._lockstep.add_node(self._lockstep_node)
-        self._lockstep_lock = threading.Lock()   # held by whoever spins the private executor
+        self._commands = MessageTaker(self._command_sub, self.context)
+        self._lockstep_lock = threading.Lock()   # held by whoever takes commands
         self.create_service(ResetEpisode, "reset_episode", self._on_reset)
         self._action = ActionServer(self, RunEpisode, "run_episode", execute_callback=self._execute,
                                     goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
@@ -276,11 +276,19 @@ class FluidSimNode(Node):
             self._running = True
         return GoalResponse.ACCEPT
 
+    def _take_command(self, timeout_s: float) -> None:
+        """Take the next joint command (waiting up to timeout_s) and handle it, if one came."""
+        msg = self._commands.take(timeout_s)
+        if msg is not None:
+            self._on_command(msg)
+
     def _drain_idle(self) -> None:
         """Timer: between episodes, take (and refuse) commands nobody asked for."""
         if self._lockstep_lock.acquire(blocking=False):
             try:
-                self._lockstep.spin_once(timeout_sec=0)
+                self._take_command(0)
+            except RuntimeError:   # the context is going away: the process is stopping
+                pass
             finally:
                 self._lockstep_lock.release()
 
@@ -294,7 +302,7 @@ class FluidSimNode(Node):
         with self._lockstep_lock:
             try:
                 for _ in range(2 * COMMAND_QOS.depth):   # stale commands: refused before step 0
-                    self._lockstep.spin_once(timeout_sec=0)
+                    self._take_command(0)
                 task = SwimTask(self.world, steps)      # resets the world: eq. 11 from t = 0
                 self._sim_time = 0.0
                 self._t0_ns = goal.episode_id * int(round((steps + 60) * self.config.time_step * 1e9))
@@ -305,13 +313,13 @@ class FluidSimNode(Node):
                 deadline = time.monotonic() + self.config.step_timeout
                 while (self.state_pub.get_subscription_count() == 0 or self._command_sub.get_publisher_count() == 0) \
                         and time.monotonic() < deadline and not self._stopping:
-                    self._lockstep.spin_once(timeout_sec=0.01)
+                    self._take_command(0.01)
                 self._episode = ep = _Episode(goal.episode_id, task)
                 self._publish_state(0)
                 resent = time.monotonic()
                 while not ep.done:
                     try:
-                        self._lockstep.spin_once(timeout_sec=0.05)
+                        self._take_command(0.05)
                     except Exception:  # noqa: BLE001
                         # Ctrl-C / SIGTERM shut the context down under the spin or a publish
                         # (ExternalShutdownException, RCLError "context is invalid"): stop quietly.
@@ -374,7 +382,7 @@ class FluidSimNode(Node):
         self._stopping = True
         if self._lockstep_lock.acquire(timeout=5.0):
             self._lockstep_lock.release()
-        self._lockstep.shutdown()
+        self._commands.destroy()
         self._lockstep_node.destroy_node()
         super().destroy_node()
 

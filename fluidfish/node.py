@@ -11,6 +11,7 @@ import rclpy
 from rclpy.action import ActionClient
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -21,6 +22,7 @@ from .entry import release_signals
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
 __all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "NO_SIM_TIME", "LockedActionClient", "SingleExecutor", "MultiExecutor",
+           "MessageTaker",
            "declare_config", "read_config", "check_choices", "run_node"]
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
@@ -75,6 +77,45 @@ class MultiExecutor(MultiThreadedExecutor):
     """rclpy's MultiThreadedExecutor with the same safe `__del__` (see SingleExecutor)."""
 
     _sigint_gc = None
+
+
+class MessageTaker:
+    """The lockstep's receive path: wait for and take the next message of one subscription,
+    with a wait set built once, on the calling thread, without an executor.
+
+    An rclpy executor rebuilds its wait set from every entity of its nodes on each wake-up
+    and runs the message through its task machinery: measured on this machine, a ping-pong of
+    the lockstep's messages takes 0.45 ms a round trip through executors and 0.18 ms with
+    this (`make bench`). It is what rclpy's own `wait_for_message` does, kept for the
+    subscription's life. The subscription's callback is never called (its node must not be
+    in an executor, or both would take its messages), and nobody handles its QoS events.
+    Not thread safe: one thread takes.
+    """
+
+    def __init__(self, subscription, context) -> None:
+        self._sub, self._context = subscription, context
+        self._wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+
+    def take(self, timeout_s: float):
+        """The next message, or None when none came within timeout_s (0: only one waiting).
+        Raises RuntimeError once the context is shut down (before or during the wait)."""
+        sub, ws = self._sub, self._wait_set
+        if not self._context.ok():
+            raise RuntimeError("the ROS context is shut down")
+        with sub.handle:
+            ws.clear_entities()
+            ws.add_subscription(sub.handle)
+            ws.wait(int(timeout_s * 1e9))
+            if not ws.get_ready_entities("subscription"):
+                if not self._context.ok():
+                    raise RuntimeError("the ROS context is shut down")
+                return None
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        return None if taken is None else taken[0]
+
+    def destroy(self) -> None:
+        """Release the wait set (before the subscription's node is destroyed)."""
+        self._wait_set.destroy_when_not_in_use()
 
 
 def declare_config(node: Node, cls, read_only: bool = False) -> None:

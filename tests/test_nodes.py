@@ -378,3 +378,40 @@ def test_a_first_state_sent_before_the_controller_matched_is_resent_and_the_epis
     assert np.array_equal(np.array(result.result.fitness), in_process(genomes, steps=60).fitness)
     first = [m for m in d.states if (m.header.stamp.sec, m.header.stamp.nanosec) == (0, 0)]
     assert len(first) >= 2          # it was sent again, and the episode then went on
+
+
+def test_the_lockstep_taker_takes_in_order_never_calls_back_and_stops_with_its_context(ros):
+    """MessageTaker (the lockstep's receive path, no executor): nothing waiting is None after
+    the timeout; queued messages come one per take, oldest first; the subscription's callback
+    never runs; once its context is shut down a take raises instead of hanging."""
+    import rclpy
+    from rclpy.context import Context
+    from fluidfish.node import COMMAND_QOS, MessageTaker
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("taker_test", context=ctx, start_parameter_services=False)
+    called = []
+    topic = f"{namespace()}/commands"
+    taker = MessageTaker(node.create_subscription(JointCommands, topic, called.append, COMMAND_QOS), ctx)
+    pub = ros.create_publisher(JointCommands, topic, COMMAND_QOS)
+    try:
+        assert taker.take(0.05) is None
+        wait_for(lambda: pub.get_subscription_count() == 1, 20, "the taker's subscription to match")
+        for step in range(3):
+            pub.publish(JointCommands(episode=7, step=step))
+        got = []
+        deadline = time.monotonic() + 20
+        while len(got) < 3 and time.monotonic() < deadline:
+            msg = taker.take(0.5)
+            if msg is not None:
+                got.append((msg.episode, msg.step))
+        assert got == [(7, 0), (7, 1), (7, 2)]
+        assert taker.take(0.05) is None and called == []
+    finally:
+        ros.destroy_publisher(pub)
+        rclpy.shutdown(context=ctx)
+    with pytest.raises(RuntimeError):
+        taker.take(0.05)
+    taker.destroy()
+    node.destroy_node()

@@ -131,16 +131,17 @@ def through_ros(generations: int, workers: int = 1, sim_time: bool = False) -> f
     return float(found[-1]) if found else None
 
 
-def ping_pong(count: int) -> float | None:
-    """Median round trip (s) of a bare rclpy ping-pong of lockstep-sized messages, two processes."""
+def ping_pong(count: int, raw: bool = False) -> float | None:
+    """Median round trip (s) of a bare rclpy ping-pong of lockstep-sized messages, two processes;
+    raw: both ends take with a wait set and no executor, as the lockstep does."""
     from fluidfish.domain import claim_domain
 
     domain, lock = claim_domain(210, 20)   # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     mod = [sys.executable, "-m", "evolution_node.bench.pingpong.node"]
-    echo = subprocess.Popen(mod + ["echo"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    echo = subprocess.Popen(mod + ["echo-raw" if raw else "echo"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        p = subprocess.run(mod + ["ping", str(count), "30", "2"], env=env, capture_output=True, text=True, timeout=300)
+        p = subprocess.run(mod + ["ping-raw" if raw else "ping", str(count), "30", "2"], env=env, capture_output=True, text=True, timeout=300)
         lines = p.stdout.strip().splitlines()
         try:
             return float(lines[-1])
@@ -319,6 +320,10 @@ def main(quick: bool = False) -> int:
             step = (ros - ev["gen_s"]) / 300
             print(f"   lockstep cost per step {step * 1e3:.3f} ms vs bare rclpy ping-pong (30 x 2 joints) "
                   f"{rt * 1e3:.3f} ms = {step / rt:.2f}x (goal <= 1.2x)")
+            floor = ping_pong(1000 if quick else 3000, raw=True)
+            if floor is not None:
+                print(f"   (the same ping-pong with a wait set and no executor at both ends, as the lockstep "
+                      f"takes its messages: {floor * 1e3:.3f} ms, rclpy's transport floor here)")
     return 0
 
 

@@ -3,6 +3,9 @@
 `python -m evolution_node.bench.pingpong.node echo` answers every JointState on `ping` with a
 JointCommands on `pong` (the lockstep's two message types); `... ping N FISH JOINTS` sends N messages of the lockstep's sizes,
 one at a time, and prints the median round trip in seconds. Same QoS as the lockstep streams.
+Both ends use rclpy's executors (a spinning thread, `rclpy.spin`); `echo-raw` / `ping-raw` take
+the messages with `fluidfish.node.MessageTaker` instead, as the lockstep does: the transport's
+floor in rclpy (a wait set and a take, no executor).
 """
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
-from fluidfish.node import LOCKSTEP_QOS
+from fluidfish.node import LOCKSTEP_QOS, MessageTaker
 
 
 def echo() -> None:
@@ -36,6 +39,52 @@ def echo() -> None:
         pass
 
 
+def echo_raw() -> None:
+    rclpy.init()
+    node = rclpy.create_node("bench_echo")
+    pub = node.create_publisher(JointCommands, "pong", LOCKSTEP_QOS)
+    taker = MessageTaker(node.create_subscription(JointState, "ping", lambda m: None, LOCKSTEP_QOS), node.context)
+    reply = JointCommands()
+    try:
+        while rclpy.ok():
+            msg = taker.take(0.5)
+            if msg is not None:
+                reply.header.stamp = msg.header.stamp
+                reply.targets = msg.position
+                pub.publish(reply)
+    except (KeyboardInterrupt, RuntimeError):
+        pass
+
+
+def _lockstep_state(fish: int, joints: int) -> JointState:
+    msg = JointState()
+    msg.name = [f"fish{k}/joint{i}" for k in range(fish) for i in range(joints)]
+    msg.position = [0.0] * (fish * joints)
+    msg.velocity = [0.0] * (fish * joints)
+    return msg
+
+
+def ping_raw(count: int, fish: int, joints: int) -> None:
+    rclpy.init()
+    node = rclpy.create_node("bench_ping")
+    taker = MessageTaker(node.create_subscription(JointCommands, "pong", lambda m: None, LOCKSTEP_QOS), node.context)
+    pub = node.create_publisher(JointState, "ping", LOCKSTEP_QOS)
+    while pub.get_subscription_count() == 0:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    msg = _lockstep_state(fish, joints)
+    times = []
+    for _ in range(count):
+        t = time.perf_counter()
+        pub.publish(msg)
+        if taker.take(2.0) is not None:
+            times.append(time.perf_counter() - t)
+    print(float(np.median(times)), flush=True)
+    taker.destroy()
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def ping(count: int, fish: int, joints: int) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_ping")
@@ -48,10 +97,7 @@ def ping(count: int, fish: int, joints: int) -> None:
     while pub.get_subscription_count() == 0:
         time.sleep(0.05)
     time.sleep(0.5)
-    msg = JointState()
-    msg.name = [f"fish{k}/joint{i}" for k in range(fish) for i in range(joints)]
-    msg.position = [0.0] * (fish * joints)
-    msg.velocity = [0.0] * (fish * joints)
+    msg = _lockstep_state(fish, joints)
     times = []
     for _ in range(count):
         got.clear()
@@ -66,7 +112,8 @@ def ping(count: int, fish: int, joints: int) -> None:
 
 
 if __name__ == "__main__":
-    if sys.argv[1] == "echo":
-        echo()
+    mode = sys.argv[1]
+    if mode in ("echo", "echo-raw"):
+        (echo if mode == "echo" else echo_raw)()
     else:
-        ping(*(int(a) for a in sys.argv[2:5]))
+        (ping if mode == "ping" else ping_raw)(*(int(a) for a in sys.argv[2:5]))
