@@ -369,12 +369,21 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     results = []
     q = ctx.Queue()                   # generations finished, from the workers (given at spawn)
     pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker, initargs=(q,))
+    # Ctrl-C and SIGTERM are only recorded while the pool runs, and acted on between two waits:
+    # raised where they land, inside concurrent.futures, they could leave a future's lock held
+    # by this thread, and the pool's manager thread (which the interpreter joins at exit) then
+    # waited on it for ever (seen: a Ctrl-C'ed experiment still there 60 s later, every thread
+    # in a futex wait).
+    received: list[int] = []
+    held = _hold_signals(received)
     try:
         with tqdm(total=total_trials, initial=total_trials - len(specs), desc="trials", unit="trial",
                   file=out, position=0) as tbar, \
                 tqdm(total=gens_left, desc="generations", unit="gen", file=out, position=1) as gbar:
             pending = {pool.submit(_worker, s) for s in specs}
             while pending:
+                if received:
+                    raise _Signalled(received[0])
                 done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
                 n = 0
                 while True:
@@ -387,13 +396,50 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
                 for f in done:
                     results.append(f.result())
                     tbar.update(1)
-    except BaseException:
+    except BaseException as exc:
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
             proc.kill()               # mid-generation work is redone from state.json on --resume
         pool.shutdown(wait=False, cancel_futures=True)
+        previous = _release_signals(held)
+        if isinstance(exc, _Signalled):   # now delivered as the caller's handler would have
+            handler = previous.get(exc.signum)
+            if callable(handler):
+                handler(exc.signum, None)     # raises: KeyboardInterrupt, the CLI's Terminated
+            os.kill(os.getpid(), exc.signum)  # SIG_DFL: the default action, now
+            raise KeyboardInterrupt() from None
         raise
     pool.shutdown()
+    _release_signals(held)            # (a signal during the last wait: the run is complete anyway)
     return results
+
+
+class _Signalled(Exception):
+    """A Ctrl-C or SIGTERM recorded while the pool ran (see run_experiment)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _hold_signals(received: list[int]) -> dict:
+    """Record Ctrl-C and SIGTERM in `received` instead of raising; the previous handlers (an
+    empty dict off the main thread, where Python allows no handlers and nothing changes)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, lambda signum, frame: received.append(signum))
+            for sig in (signal.SIGINT, signal.SIGTERM) if signal.getsignal(sig) is not signal.SIG_IGN}
+
+
+def _release_signals(held: dict) -> dict:
+    """Put the handlers `_hold_signals` replaced back; returns them."""
+    import signal
+
+    for sig, handler in held.items():
+        signal.signal(sig, handler)
+    return held
 
 
 _progress_queue = None

@@ -261,6 +261,39 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig):
             os.kill(pid, signal.SIGKILL)
 
 
+def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(tmp_path, monkeypatch):
+    """A Ctrl-C delivered while run_experiment is inside concurrent.futures' wait() must not
+    raise there: raised half-way through taking the futures' locks, it left one held by the
+    main thread, the pool's manager thread blocked on it, and the interpreter's exit (which
+    joins that thread) hung for ever (seen in a fresh clone's `make test`). It is recorded and
+    raised at the loop's own check, and the pool's worker is gone afterwards."""
+    import concurrent.futures as cf
+    import io
+    import multiprocessing
+
+    from evolution_node.experiment import Condition, TrialSpec, run_experiment
+
+    spec = TrialSpec(str(tmp_path / "t"), Condition(998.2, 2), 0, seed=7, generations=3, population=6, steps=60)
+    real_wait, calls = cf.wait, []
+
+    def wait_hit_by_a_signal(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGINT)   # its handler runs here, inside the library call
+        return real_wait(*args, **kwargs)
+
+    monkeypatch.setattr(cf, "wait", wait_hit_by_a_signal)
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt) as info:
+        run_experiment([spec], jobs=1, total_trials=1, out=io.StringIO())
+    assert info.traceback[-1].name == "run_experiment", [e.name for e in info.traceback]
+    assert len(calls) >= 2 and signal.getsignal(signal.SIGINT) is before
+    deadline = time.monotonic() + 20
+    while multiprocessing.active_children() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [c for c in multiprocessing.active_children() if c.name.startswith("SpawnProcess")]
+
+
 def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_path):
     """A CMA-ES trial stopped after generation 2 (state.json holds the told fitnesses) and run
     again ends exactly as one run straight through: same generations.csv and best genome."""

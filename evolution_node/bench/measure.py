@@ -4,7 +4,8 @@
    the same without fluid forces (bare PyBullet with motors); MuJoCo's Swimmer (Gymnasium's
    swimmer.xml, raw mj_step) as the peer.
 2. The in-process evaluator: generations per second (population 30, 300 steps) and the share of
-   the time spent in the network, the fluid forces and PyBullet.
+   the time spent in the network, the fluid forces and PyBullet; what two processes can get
+   out of this machine's two cores at all (two evaluators at once against one alone).
 3. Through ROS: one generation (30 fish, 300 steps) through the three node processes next to
    the in-process evaluator.
 4. The same fish in MuJoCo with its own fluid model, at the time step whose vacuum drift is
@@ -250,6 +251,36 @@ def grid_projection(repeats: int) -> dict:
     return {"gen_s": gen_s, "grid_h_2cores": total / 2 / 3600}
 
 
+_GEN_LOOP = """
+import sys, time, numpy as np
+from controller_node import GenomeLayout
+from evolution_node import Evaluator
+from fluid_sim_node import SimConfig
+batch, gens = int(sys.argv[1]), int(sys.argv[2])
+g = GenomeLayout(2).random(np.random.default_rng(0), batch)
+with Evaluator(SimConfig(batch_size=batch), steps=300) as ev:
+    ev.evaluate(g)
+    t = time.perf_counter()
+    for _ in range(gens):
+        ev.evaluate(g)
+    print((time.perf_counter() - t) / gens)
+"""
+
+
+def two_core_ceiling(gens: int = 3) -> dict:
+    """The speed-up two processes can get on this machine at all: s/gen of the in-process
+    evaluator alone, and of each of two identical ones run at once (one per core); batch 30,
+    and batch 15 alone (what each of 2 worker pairs simulates)."""
+    def run(batch: int, copies: int) -> float:
+        procs = [subprocess.Popen([sys.executable, "-c", _GEN_LOOP, str(batch), str(gens)], stdout=subprocess.PIPE,
+                                  text=True) for _ in range(copies)]
+        return max(float(p.communicate(timeout=900)[0].strip().splitlines()[-1]) for p in procs)
+    alone = run(30, 1)
+    both = run(30, 2)
+    half = run(15, 1)
+    return {"alone": alone, "both": both, "half": half}
+
+
 def experiment_scaling(trials: int = 4, generations: int = 5) -> dict:
     """Wall time of the same small experiment (water, 2 joints) with --jobs 1 and --jobs 2."""
     out = {}
@@ -294,6 +325,11 @@ def main(quick: bool = False) -> int:
     print(f"   paper's grid (6 densities x 30 trials + 3 and 5 joints x 30 trials, 250 x 30 x 300): "
           f"s/gen {grid['gen_s'][2]:.2f} / {grid['gen_s'][3]:.2f} / {grid['gen_s'][5]:.2f} (2/3/5 joints) -> "
           f"{grid['grid_h_2cores']:.1f} h on 2 cores at perfect scaling (goal < 2 h)")
+    cz = two_core_ceiling(2 if quick else 3)
+    print(f"   two cores at all: one evaluator alone {cz['alone']:.3f} s/gen, each of two run at once "
+          f"{cz['both']:.3f} s/gen: 2 processes give at most {2 * cz['alone'] / cz['both']:.2f}x here; a batch of "
+          f"15 alone {cz['half']:.3f} s/gen, so 2 perfect worker pairs could give {cz['alone'] / cz['half']:.2f}x "
+          f"(at most {cz['alone'] / cz['half'] * cz['alone'] / cz['both']:.2f}x with both cores busy)")
     sc = experiment_scaling(4, 3 if quick else 5)
     if sc:
         print(f"   experiment trials, 2 jobs vs 1 (4 trials, water): {sc[1]:.1f} s / {sc[2]:.1f} s = "
