@@ -327,9 +327,9 @@ def main(quick: bool = False) -> int:
           f"{grid['grid_h_2cores']:.1f} h on 2 cores at perfect scaling (goal < 2 h)")
     cz = two_core_ceiling(2 if quick else 3)
     print(f"   two cores at all: one evaluator alone {cz['alone']:.3f} s/gen, each of two run at once "
-          f"{cz['both']:.3f} s/gen: 2 processes give at most {2 * cz['alone'] / cz['both']:.2f}x here; a batch of "
-          f"15 alone {cz['half']:.3f} s/gen, so 2 perfect worker pairs could give {cz['alone'] / cz['half']:.2f}x "
-          f"(at most {cz['alone'] / cz['half'] * cz['alone'] / cz['both']:.2f}x with both cores busy)")
+          f"{cz['both']:.3f} s/gen: two busy processes give at most {2 * cz['alone'] / cz['both']:.2f}x here. "
+          f"A batch of 15 alone {cz['half']:.3f} s/gen: a generation split between two sims gains at most "
+          f"{cz['alone'] / cz['half']:.2f}x even on two free cores")
     sc = experiment_scaling(4, 3 if quick else 5)
     if sc:
         print(f"   experiment trials, 2 jobs vs 1 (4 trials, water): {sc[1]:.1f} s / {sc[2]:.1f} s = "
