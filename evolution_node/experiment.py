@@ -25,6 +25,7 @@ import json
 import math
 import os
 import shutil
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -397,9 +398,7 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
                     results.append(f.result())
                     tbar.update(1)
     except BaseException as exc:
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
-            proc.kill()               # mid-generation work is redone from state.json on --resume
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop_pool(pool)
         previous = _release_signals(held)
         if isinstance(exc, _Signalled):   # now delivered as the caller's handler would have
             handler = previous.get(exc.signum)
@@ -411,6 +410,26 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     pool.shutdown()
     _release_signals(held)            # (a signal during the last wait: the run is complete anyway)
     return results
+
+
+def _stop_pool(pool, grace: float = 10.0) -> None:
+    """Kill the pool's workers (mid-generation work is redone from state.json on --resume), reap
+    them, and shut the pool down waiting for its manager thread, but never longer than `grace`:
+    `shutdown(wait=False)` left that thread for the interpreter's exit to join, and that join
+    can hang for ever (CPython issue 83386; seen: an experiment still there 60 s after its
+    Ctrl-C, every thread in a futex wait). `fluidfish experiment` then exits with os._exit."""
+    import threading
+
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        proc.kill()
+    deadline = time.monotonic() + grace
+    for proc in procs:
+        proc.join(max(0.0, deadline - time.monotonic()))
+    closer = threading.Thread(target=pool.shutdown, kwargs={"wait": True, "cancel_futures": True},
+                              name="pool-shutdown", daemon=True)
+    closer.start()
+    closer.join(max(0.0, deadline - time.monotonic()))
 
 
 class _Signalled(Exception):

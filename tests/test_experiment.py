@@ -242,7 +242,12 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig):
         try:
             p.wait(60)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"the experiment did not end within 60 s of {sig.name}: {_where(p.pid)}")
+            where = _where(p.pid)
+            os.kill(p.pid, signal.SIGUSR1)          # fluidfish prints every thread's stack
+            time.sleep(1.0)
+            p.kill()
+            stacks = p.communicate(timeout=10)[1][-6000:]
+            pytest.fail(f"the experiment did not end within 60 s of {sig.name}: {where}\n{stacks}")
         deadline = time.monotonic() + 20
         while _alive(workers) and time.monotonic() < deadline:
             time.sleep(0.1)
@@ -273,7 +278,8 @@ def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(t
 
     from evolution_node.experiment import Condition, TrialSpec, run_experiment
 
-    spec = TrialSpec(str(tmp_path / "t"), Condition(998.2, 2), 0, seed=7, generations=3, population=6, steps=60)
+    # Long enough (200 generations) that it cannot finish before the signal is acted on.
+    spec = TrialSpec(str(tmp_path / "t"), Condition(998.2, 2), 0, seed=7, generations=200, population=6, steps=60)
     real_wait, calls = cf.wait, []
 
     def wait_hit_by_a_signal(*args, **kwargs):

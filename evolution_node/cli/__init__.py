@@ -33,6 +33,10 @@ def main(argv: list[str] | None = None, release=None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    # `kill -USR1 <pid>` prints every thread's Python stack to stderr: for a run that seems stuck.
+    import faulthandler
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         signal.signal(signal.SIGTERM, raise_terminated)
         if release is not None:

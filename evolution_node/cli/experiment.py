@@ -44,7 +44,12 @@ def cmd_experiment(args) -> int:
         write_summary(out)
         print(f"fluidfish experiment: interrupted; every worker stopped, the finished generations are "
               f"saved. Continue with --resume --out {out}", file=sys.stderr)
-        return 130 if isinstance(exc, KeyboardInterrupt) else 143
+        # Out now, past the interpreter's exit hooks: concurrent.futures' one joins the process
+        # pool's manager thread, which can hang for ever once its workers were killed (CPython
+        # issue 83386). Everything of the run is on disk (atomic writes) and flushed here.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130 if isinstance(exc, KeyboardInterrupt) else 143)
     finally:
         signal.signal(signal.SIGTERM, previous)
     write_summary(out)
