@@ -130,4 +130,8 @@ def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
                 os.killpg(p.pid, signal.SIGKILL)
         text = log.read_text()
         want = 0 if exe != "evolution_node" else (130 if sig == signal.SIGINT else 143)
+        if rc == -signal.SIGTERM and sig == signal.SIGTERM and text == "":
+            # Killed by SIGTERM's default action before the interpreter ran the first line that
+            # holds the signals (seen at 0.063 s on a loaded machine): nothing had started.
+            continue
         assert rc == want and "Traceback" not in text and "terminate called" not in text, (k, sig, delay, rc, text)
