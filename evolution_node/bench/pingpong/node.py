@@ -64,22 +64,27 @@ def _lockstep_state(fish: int, joints: int) -> JointState:
     return msg
 
 
+def _round_trips(pub, msg, count: int, answered) -> None:
+    """Once the echo is matched: publish `msg` `count` times, each after the last was answered
+    (`answered()` waits for it), and print the median round trip in seconds."""
+    while pub.get_subscription_count() == 0:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    times = []
+    for _ in range(count):
+        t = time.perf_counter()
+        pub.publish(msg)
+        if answered():
+            times.append(time.perf_counter() - t)
+    print(float(np.median(times)), flush=True)
+
+
 def ping_raw(count: int, fish: int, joints: int) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_ping")
     taker = MessageTaker(node.create_subscription(JointCommands, "pong", lambda m: None, LOCKSTEP_QOS), node.context)
     pub = node.create_publisher(JointState, "ping", LOCKSTEP_QOS)
-    while pub.get_subscription_count() == 0:
-        time.sleep(0.05)
-    time.sleep(0.5)
-    msg = _lockstep_state(fish, joints)
-    times = []
-    for _ in range(count):
-        t = time.perf_counter()
-        pub.publish(msg)
-        if taker.take(2.0) is not None:
-            times.append(time.perf_counter() - t)
-    print(float(np.median(times)), flush=True)
+    _round_trips(pub, _lockstep_state(fish, joints), count, lambda: taker.take(2.0) is not None)
     taker.destroy()
     node.destroy_node()
     rclpy.try_shutdown()
@@ -94,18 +99,12 @@ def ping(count: int, fish: int, joints: int) -> None:
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     threading.Thread(target=ex.spin, daemon=True).start()
-    while pub.get_subscription_count() == 0:
-        time.sleep(0.05)
-    time.sleep(0.5)
-    msg = _lockstep_state(fish, joints)
-    times = []
-    for _ in range(count):
+
+    def answered() -> bool:
+        ok = got.wait(2.0)
         got.clear()
-        t = time.perf_counter()
-        pub.publish(msg)
-        if got.wait(2.0):
-            times.append(time.perf_counter() - t)
-    print(float(np.median(times)), flush=True)
+        return ok
+    _round_trips(pub, _lockstep_state(fish, joints), count, answered)
     ex.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
