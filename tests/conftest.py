@@ -15,7 +15,15 @@ os.environ["ROS_DOMAIN_ID"] = str(_DOMAIN)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
+import signal  # noqa: E402
 import threading  # noqa: E402
+
+# A suite started in the background of a non-interactive shell (`make test &`, nohup in a
+# script) inherits Ctrl-C ignored, and so would every process the tests start: the tests that
+# send SIGINT would then see it ignored, as it should be there (seen: an experiment running on
+# 60 s after its "Ctrl-C"). The tests are about Ctrl-C at a terminal: restore Python's default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import pytest  # noqa: E402
 
