@@ -89,7 +89,12 @@ class ControllerNode(Node):
         self._states = MessageTaker(self._hot.create_subscription(JointState, "joint_states", self._on_state,
                                                                   LOCKSTEP_QOS), self.context)
         self._hot_stop = False
-        self._hot_thread = threading.Thread(target=self._spin_hot, name="lockstep", daemon=True)
+        # Not a daemon: the interpreter's exit waits for it (it leaves within 0.1 s of the
+        # context's shutdown, which run_node always does). A daemon thread still inside the
+        # C++ wait when the interpreter finalised aborted the process ("terminate called
+        # without an active exception", exit -6): 2 in 30 Ctrl-Cs sent as the node joined the
+        # graph, 0 in 80 since.
+        self._hot_thread = threading.Thread(target=self._spin_hot, name="lockstep")
         self.create_service(SetGenomes, "set_genomes", self._on_set_genomes)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # Started last: a Ctrl-C during the build above leaves no thread spinning inside rclpy's
