@@ -371,10 +371,9 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     q = ctx.Queue()                   # generations finished, from the workers (given at spawn)
     pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker, initargs=(q,))
     # Ctrl-C and SIGTERM are only recorded while the pool runs, and acted on between two waits:
-    # raised where they land, inside concurrent.futures, they could leave a future's lock held
-    # by this thread, and the pool's manager thread (which the interpreter joins at exit) then
-    # waited on it for ever (seen: a Ctrl-C'ed experiment still there 60 s later, every thread
-    # in a futex wait).
+    # raised where they land, inside concurrent.futures (whose `with` blocks are not signal
+    # safe), they could leave a future's lock held by this thread, and the pool's manager
+    # thread, which the interpreter joins at exit, would wait on it for ever.
     received: list[int] = []
     held = _hold_signals(received)
     try:
@@ -416,8 +415,7 @@ def _stop_pool(pool, grace: float = 10.0) -> None:
     """Kill the pool's workers (mid-generation work is redone from state.json on --resume), reap
     them, and shut the pool down waiting for its manager thread, but never longer than `grace`:
     `shutdown(wait=False)` left that thread for the interpreter's exit to join, and that join
-    can hang for ever (CPython issue 83386; seen: an experiment still there 60 s after its
-    Ctrl-C, every thread in a futex wait). `fluidfish experiment` then exits with os._exit."""
+    can hang for ever (CPython issue 83386). `fluidfish experiment` then exits with os._exit."""
     import threading
 
     procs = list((getattr(pool, "_processes", None) or {}).values())

@@ -70,7 +70,8 @@ RESEND_FIRST_STATE_S = 0.5
 @dataclass
 class _Episode:
     """The episode being run. Read and written on the lockstep thread only: the action's
-    execute thread, which also takes the commands (`_on_command`) and publishes each state (`_publish_state`); so no lock guards it."""
+    execute thread, which also takes the commands (`_on_command`) and publishes each state
+    (`_publish_state`); so no lock guards it."""
 
     episode: int                    # the goal's episode_id
     task: SwimTask

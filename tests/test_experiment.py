@@ -268,10 +268,10 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig):
 
 def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(tmp_path, monkeypatch):
     """A Ctrl-C delivered while run_experiment is inside concurrent.futures' wait() must not
-    raise there: raised half-way through taking the futures' locks, it left one held by the
-    main thread, the pool's manager thread blocked on it, and the interpreter's exit (which
-    joins that thread) hung for ever (seen in a fresh clone's `make test`). It is recorded and
-    raised at the loop's own check, and the pool's worker is gone afterwards."""
+    raise there: raised half-way through taking the futures' locks, it would leave one held by
+    the main thread, the pool's manager thread would block on it, and the interpreter's exit
+    (which joins that thread) would hang. It is recorded and raised at the loop's own check,
+    and the pool's worker is gone afterwards."""
     import concurrent.futures as cf
     import io
     import multiprocessing
