@@ -236,49 +236,34 @@ def mujoco_peer(repeats: int) -> dict | None:
             "ours": ours_rate}
 
 
-def grid_projection(repeats: int) -> dict:
-    """Seconds per generation (30 fish, 300 steps) for 2, 3, 5 joints; the paper's grid on 2 cores."""
+def gen_seconds(joints: int, batch: int, repeats: int) -> float:
+    """Best of `repeats` s/gen of the in-process evaluator (batch fish, 300 steps)."""
     from controller_node import GenomeLayout
     from evolution_node import Evaluator
     from fluid_sim_node import SimConfig
 
-    gen_s = {}
-    for n in (2, 3, 5):
-        genomes = GenomeLayout(n).random(np.random.default_rng(0), 30)
-        with Evaluator(SimConfig(joints=n, batch_size=30), steps=300) as ev:
-            gen_s[n] = min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
+    genomes = GenomeLayout(joints).random(np.random.default_rng(0), batch)
+    with Evaluator(SimConfig(joints=joints, batch_size=batch), steps=300) as ev:
+        return min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
+
+
+def grid_projection(repeats: int) -> dict:
+    """Seconds per generation (30 fish, 300 steps) for 2, 3, 5 joints; the paper's grid on 2 cores."""
+    gen_s = {n: gen_seconds(n, 30, repeats) for n in (2, 3, 5)}
     total = 250 * 30 * (6 * gen_s[2] + gen_s[3] + gen_s[5])
     return {"gen_s": gen_s, "grid_h_2cores": total / 2 / 3600}
 
 
-_GEN_LOOP = """
-import sys, time, numpy as np
-from controller_node import GenomeLayout
-from evolution_node import Evaluator
-from fluid_sim_node import SimConfig
-batch, gens = int(sys.argv[1]), int(sys.argv[2])
-g = GenomeLayout(2).random(np.random.default_rng(0), batch)
-with Evaluator(SimConfig(batch_size=batch), steps=300) as ev:
-    ev.evaluate(g)
-    t = time.perf_counter()
-    for _ in range(gens):
-        ev.evaluate(g)
-    print((time.perf_counter() - t) / gens)
-"""
-
-
-def two_core_ceiling(gens: int = 3) -> dict:
+def two_core_ceiling(repeats: int = 3) -> dict:
     """The speed-up two processes can get on this machine at all: s/gen of the in-process
     evaluator alone, and of each of two identical ones run at once (one per core); batch 30,
     and batch 15 alone (what each of 2 worker pairs simulates)."""
     def run(batch: int, copies: int) -> float:
-        procs = [subprocess.Popen([sys.executable, "-c", _GEN_LOOP, str(batch), str(gens)], stdout=subprocess.PIPE,
-                                  text=True) for _ in range(copies)]
+        code = f"from evolution_node.bench.measure import gen_seconds; print(gen_seconds(2, {batch}, {repeats}))"
+        procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+                 for _ in range(copies)]
         return max(float(p.communicate(timeout=900)[0].strip().splitlines()[-1]) for p in procs)
-    alone = run(30, 1)
-    both = run(30, 2)
-    half = run(15, 1)
-    return {"alone": alone, "both": both, "half": half}
+    return {"alone": run(30, 1), "both": run(30, 2), "half": run(15, 1)}
 
 
 def experiment_scaling(trials: int = 4, generations: int = 5) -> dict:
