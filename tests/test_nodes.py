@@ -103,16 +103,22 @@ def test_episode_through_ros_equals_in_process_bit_for_bit(pair):
     assert res.result.steps == 240
     assert np.array_equal(np.array(res.result.fitness), ref.fitness)
     assert np.array_equal(np.array(res.result.distance), ref.distance)
-    # A watcher (keep-last 1, like the lockstep ends) may miss states, never see one twice or
-    # out of order; the last state asking for a command is step 239. Skipped or doubled steps
-    # would also have changed the fitness above.
+    # A watcher (keep-last 1, like the lockstep ends) may miss states, never see one out of
+    # order, and see none twice but the first: the simulator resends the first state, unchanged,
+    # every 0.5 s until a controller answers it (a loaded machine: CI once saw step 0 twice).
+    # The last state asking for a command is step 239. Skipped or doubled steps would also have
+    # changed the fitness above.
     time.sleep(0.3)
     # The step is the stamp's: episode k starts at k x (steps + 60) x dt on the run's timeline.
     window = round((240 + 60) / 60 * 1e9)
     seen = [round(((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec) % window) * 60 / 1e9)
             for m in pair.states]
     assert {m.header.frame_id for m in pair.states} == {"world"}
-    assert seen and seen == sorted(set(seen)) and seen[-1] == 239
+    leading = next((i for i, step in enumerate(seen) if step != 0), len(seen))
+    firsts = pair.states[:leading]
+    assert all(list(m.position) == list(firsts[0].position) for m in firsts)
+    once = seen[max(leading - 1, 0):]       # the resent first state counted once
+    assert once and once == sorted(set(once)) and once[-1] == 239
     assert len(pair.states[0].name) == 16 and pair.states[0].name[3] == "fish1/joint1"
 
 
