@@ -195,6 +195,7 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
         if (folder / leftover).exists():
             shutil.rmtree(folder / leftover)
     from fluidfish.domain import claim_domain
+    from fluidfish.process import default_signals_and_die_with_parent
 
     try:
         domain, lock = claim_domain(110, 100)
@@ -208,7 +209,8 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
            "--drag-model", c.drag_model, "--steps", str(spec.steps), "--out", str(folder / "ros"),
            "--bag", str(folder / "bag"), "--record-every", str(spec.generations)]
     try:
-        p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True,
+                           preexec_fn=default_signals_and_die_with_parent)
     finally:
         lock.close()
     if p.returncode != 0:
@@ -354,10 +356,12 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     left); return their results. Ctrl-C or SIGTERM (raised here as KeyboardInterrupt or the
     caller's exception) kills every worker at once: each finished generation is already on disk
     (state.json is replaced atomically), so nothing is lost. Workers die with this process even
-    when it is SIGKILLed (PR_SET_PDEATHSIG), and ignore Ctrl-C themselves: this process decides."""
+    when it is SIGKILLed (PR_SET_PDEATHSIG), and ignore Ctrl-C and SIGTERM themselves: this
+    process decides. A worker that dies otherwise ends the run with an ExperimentError."""
     import multiprocessing as mp
     import queue as queue_mod
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     from tqdm import tqdm
 
@@ -394,7 +398,18 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
                 if n:
                     gbar.update(n)
                 for f in done:
-                    results.append(f.result())
+                    try:
+                        results.append(f.result())
+                    except BrokenProcessPool:
+                        # A worker died. A signal to the whole process group (Ctrl-C in a
+                        # terminal, `kill -TERM -<pgid>`, a service manager) may have reached
+                        # it first: give ours a moment to land and stop as interrupted.
+                        time.sleep(0.5)
+                        if received:
+                            raise _Signalled(received[0]) from None
+                        raise ExperimentError(
+                            "a trial process died (killed from outside, or out of memory); every "
+                            "finished generation is saved: rerun with --resume") from None
                     tbar.update(1)
     except BaseException as exc:
         _stop_pool(pool)
@@ -463,15 +478,17 @@ _progress_queue = None
 
 
 def _init_worker(q) -> None:
-    """Pool-worker start: keep the progress queue, die with the parent, leave Ctrl-C to it."""
+    """Pool-worker start: keep the progress queue, die with the parent, leave Ctrl-C and SIGTERM
+    to it (a signal to the whole group reaches the workers too; the parent stops them)."""
     import signal
 
     from fluidfish.process import die_with_parent
 
     global _progress_queue
     _progress_queue = q
-    die_with_parent()
+    die_with_parent(signal.SIGKILL)        # SIGTERM is ignored here; state.json is atomic
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def _worker(spec: TrialSpec) -> dict:

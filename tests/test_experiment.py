@@ -230,15 +230,19 @@ def _start_and_catch_workers(out: Path) -> tuple[subprocess.Popen, set[int]]:
     pytest.fail("no trial started")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
-def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig):
-    """SIGTERM / Ctrl-C: exit 143 / 130 with one line, every worker stopped. SIGKILL of the
-    parent alone (not its group): the workers die with it (PR_SET_PDEATHSIG), no orphans."""
+@pytest.mark.parametrize("sig, group", [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGKILL, False),
+                                        (signal.SIGTERM, True), (signal.SIGINT, True)])
+def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig, group):
+    """SIGTERM / Ctrl-C: exit 143 / 130 with one line, every worker stopped, whether the signal
+    reaches the parent alone or its whole process group (a terminal's Ctrl-C, `kill -TERM
+    -<pgid>`, a service manager: the workers get it too, and once died of it, leaving a
+    BrokenProcessPool traceback). SIGKILL of the parent alone: the workers die with it
+    (PR_SET_PDEATHSIG), no orphans."""
     out = tmp_path / "x"
     p, workers = _start_and_catch_workers(out)
     try:
         assert len(workers) >= 2      # the pool's processes (the queue's feeder is a thread)
-        os.kill(p.pid, sig)
+        (os.killpg if group else os.kill)(p.pid, sig)
         try:
             p.wait(60)
         except subprocess.TimeoutExpired:
