@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from fluid_sim_node.config import DRAG_MODELS, WATER_DENSITY, SimConfig
+from fluid_sim_node.config import DRAG_MODELS, ENGINES, WATER_DENSITY, SimConfig
 from fluidfish.params import ConfigError, check_fields, param_field
 
 from .optim import GAConfig
@@ -35,6 +35,8 @@ class EvolutionConfig:
     joints: int = param_field(2, "hinge actuators passed on to the simulator and the controller", (1, 20))
     drag_model: str = param_field(SimConfig.drag_model, "drag model passed on to the simulator", choices=DRAG_MODELS)
     substeps: int = param_field(SimConfig.substeps, "engine steps per control step, passed on to the simulator", (1, 64))
+    engine: str = param_field(SimConfig.engine, "physics engine passed on to the simulator: pybullet or mujoco",
+                              choices=ENGINES)
     max_torque: float = param_field(SimConfig.max_torque, "joint torque limit passed on to the simulator, N m", (0.0, 1e4))
     target_limit_deg: float = param_field(SimConfig.target_limit_deg, "joint target limit, deg, passed on to the "
                                           "simulator (its clip) and the controller (its output scale)", (1e-3, 90.0))
@@ -108,7 +110,7 @@ class EvolutionConfig:
     def sim_config(self, batch_size: int | None = None) -> SimConfig:
         """The simulator settings this run passes on (batch = whole population unless given)."""
         return SimConfig(fluid_density=self.fluid_density, body_density=self.body_density or None,
-                         joints=self.joints, drag_model=self.drag_model, substeps=self.substeps,
+                         joints=self.joints, drag_model=self.drag_model, substeps=self.substeps, engine=self.engine,
                          max_torque=self.max_torque, target_limit_deg=self.target_limit_deg,
                          batch_size=batch_size or self.population)
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller_node import GenomeLayout, Network
-from fluid_sim_node import FishWorld, SimConfig, SwimTask
+from fluid_sim_node import BatchWorld, SimConfig, SwimTask, open_world
 
 __all__ = ["Evaluator", "EpisodeOutcome", "Trajectory"]
 
@@ -55,7 +55,7 @@ class Evaluator:
         self.sim = sim
         self.steps = steps
         self.layout = GenomeLayout(sim.joints)
-        self.world = FishWorld(sim)
+        self.world = open_world(sim)
 
     def evaluate(self, genomes, record: bool = False) -> EpisodeOutcome:
         """Run one episode with genomes (N, size), N = the world's batch size."""
@@ -76,7 +76,7 @@ class Evaluator:
         self.close()
 
 
-def run_episode(world: FishWorld, controller, steps: int, record: bool = False) -> EpisodeOutcome:
+def run_episode(world: BatchWorld, controller, steps: int, record: bool = False) -> EpisodeOutcome:
     """Reset `world` and run `steps` steps of the swim task with `controller.targets(theta, omega)`
     (a Network, or an open-loop Gait, which is reset to t = 0 with the world)."""
     task = SwimTask(world, steps)
@@ -99,7 +99,7 @@ def run_episode(world: FishWorld, controller, steps: int, record: bool = False) 
     return EpisodeOutcome(task.fitness, task.distance, traj, task.diverged)
 
 
-def _snapshot(world: FishWorld, theta, omega, targets) -> dict:
+def _snapshot(world: BatchWorld, theta, omega, targets) -> dict:
     buoyancy, drag, torque = world.fluid_forces()
     return {"com": world.com_position(), "com_velocity": world.com_velocity(), "theta": theta,
             "omega": omega, "targets": targets, "body_positions": world.body_positions(),

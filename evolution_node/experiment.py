@@ -51,6 +51,7 @@ class Condition:
     joints: int
     algorithm: str = "rcga"
     drag_model: str = "pressure"
+    engine: str = "pybullet"        # the experiment's, the same in every cell (not in the name)
 
     @property
     def name(self) -> str:
@@ -60,7 +61,7 @@ class Condition:
 
 
 def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
-               baselines: bool = False, densities=None) -> list[Condition]:
+               baselines: bool = False, densities=None, engine: str = "pybullet") -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
     in water) or all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the
     grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints."""
@@ -69,13 +70,13 @@ def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
     water = WATER_DENSITY
     out = []
     if kind in ("density", "all"):
-        out += [Condition(float(rho), 2, algorithm, drag_model) for rho in (densities or PAPER_DENSITIES)]
+        out += [Condition(float(rho), 2, algorithm, drag_model, engine) for rho in (densities or PAPER_DENSITIES)]
     if kind in ("topology", "all"):
-        out += [Condition(water, n, algorithm, drag_model) for n in (2, 3, 5)]
+        out += [Condition(water, n, algorithm, drag_model, engine) for n in (2, 3, 5)]
     if baselines:
         other = "cmaes" if algorithm == "rcga" else "rcga"
-        out += [Condition(water, 2, other, drag_model),
-                Condition(water, 2, algorithm, "paper" if drag_model != "paper" else "pressure")]
+        out += [Condition(water, 2, other, drag_model, engine),
+                Condition(water, 2, algorithm, "paper" if drag_model != "paper" else "pressure", engine)]
     seen, unique = set(), []
     for c in out:
         if c not in seen:
@@ -206,7 +207,7 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     cmd = [str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(spec.generations),
            "--population", str(spec.population), "--seed", str(spec.seed),
            "--fluid-density", repr(float(c.fluid_density)), "--joints", str(c.joints), "--algorithm", c.algorithm,
-           "--drag-model", c.drag_model, "--steps", str(spec.steps), "--out", str(folder / "ros"),
+           "--drag-model", c.drag_model, "--engine", c.engine, "--steps", str(spec.steps), "--out", str(folder / "ros"),
            "--bag", str(folder / "bag"), "--record-every", str(spec.generations)]
     try:
         p = subprocess.run(cmd, env=env, capture_output=True, text=True,
@@ -243,20 +244,20 @@ def _config_of(spec: TrialSpec):
     c = spec.condition
     return EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
                            seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
-                           drag_model=c.drag_model)
+                           drag_model=c.drag_model, engine=c.engine)
 
 
 def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
     """The final best fish's numbers behind claims 1-3: distance, the wave's front-to-back lag,
     the tail/front amplitude ratio, unbend/bend speed per joint, its frequency."""
     from controller_node import Network
-    from fluid_sim_node import FishWorld
+    from fluid_sim_node import open_world
 
     from .analysis.figures import bend_unbend_speeds, wave_lag
     from .evaluator import run_episode
     from .analysis.rhythm import joint_rhythm
 
-    with FishWorld(sim) as w:
+    with open_world(sim) as w:
         out = run_episode(w, Network(sim.joints, genome[None], sim.target_limit_deg), steps, record=True)
     th, om = out.trajectory.theta[:, 0], out.trajectory.omega[:, 0]
     freq, amp = joint_rhythm(th, sim.time_step)
@@ -275,7 +276,7 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
     import yaml
     from rosbags.rosbag2 import StoragePlugin
 
-    from fluid_sim_node import FishWorld, streams
+    from fluid_sim_node import open_world, streams
 
     from .bags.writer import TOPIC_TYPES, episode_messages, ns_of, write_messages
 
@@ -291,7 +292,7 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
                              best_fitness_so_far=r["best_fitness_so_far"], best_genome=genome)
         msgs.append(("/generation_stats", TOPIC_TYPES["/generation_stats"], t_end, streams.serialize(stats)))
     last = spec.generations - 1
-    with FishWorld(sim) as world:
+    with open_world(sim) as world:
         ep, _, _ = episode_messages(world, best[None], spec.steps, last, last * window, "/best/")
     msgs += ep
     aside = path.with_name(".bag-writing")     # a killed trial leaves at most this, ignored
@@ -316,11 +317,12 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
 
 def plan(out: Path, kind: str, trials: int, generations: int, population: int, seed: int,
          algorithm: str, drag_model: str, baselines: bool, resume: bool, densities=None,
-         via_ros: bool = False) -> list[TrialSpec]:
+         via_ros: bool = False, engine: str = "pybullet") -> list[TrialSpec]:
     """Check or create OUT/experiment.json; the trials still to run (finished ones left out)."""
     request = {"kind": kind, "trials": trials, "generations": generations, "population": population,
                "seed": seed, "algorithm": algorithm, "drag_model": drag_model, "baselines": baselines,
-               "densities": list(densities) if densities else None, "physics_version": PHYSICS_VERSION}
+               "densities": list(densities) if densities else None, "physics_version": PHYSICS_VERSION,
+               "engine": engine}
     meta = out / "experiment.json"
     if meta.exists():
         if not resume:
@@ -328,7 +330,8 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
                                   "or choose another --out (results are never overwritten)")
         saved = json.loads(meta.read_text())
         fixed = ("kind", "generations", "population", "seed", "algorithm", "drag_model", "baselines",
-                 "densities", "physics_version")
+                 "densities", "physics_version", "engine")
+        saved.setdefault("engine", "pybullet")       # experiments from before the engine choice
         differ = [f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]]
         if differ:
             raise ExperimentError(f"--resume of {out} with other settings ({'; '.join(differ)}); only "
@@ -340,7 +343,7 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
     out.mkdir(parents=True, exist_ok=True)
     _atomic_json(meta, request)
     specs = []     # trial-major: a partial run has the same trials done in every condition
-    conds = conditions(kind, algorithm, drag_model, baselines, densities)
+    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine)
     for k in range(request["trials"]):
         for c in conds:
             folder = out / c.name / f"trial-{k:02d}"
@@ -506,7 +509,7 @@ def gait_baseline(out: Path, condition: Condition, steps: int = 300) -> dict:
     if path.exists():
         return json.loads(path.read_text())
     sim = SimConfig(fluid_density=condition.fluid_density, joints=condition.joints,
-                    drag_model=condition.drag_model)
+                    drag_model=condition.drag_model, engine=condition.engine)
     d = best_sine_gaits(sim, steps)
     k = int(np.argmax(d))
     f, p = SWEEP[k]

@@ -13,7 +13,7 @@ best_genome              msgs_spec/Genome                       best so far (tra
 =======================  =====================================  ==================================
 
 Before the first generation it sets the fluid and body parameters of every simulator
-(`fluid_density`, `body_density`, `joints`, `drag_model`, `substeps`, `max_torque`,
+(`fluid_density`, `body_density`, `joints`, `drag_model`, `substeps`, `engine`, `max_torque`,
 `target_limit_deg`, `batch_size`, `steps`) and the controllers' `joints` and
 `target_limit_deg`, so the run is configured in one place. A failure that ends the run (a
 server missing at the start, a refused parameter or genome) is logged in one line and ends the
@@ -335,7 +335,7 @@ class EvolutionNode(Node):
         c = self.config
         self._set_parameters(w.sim_params, "fluid_sim", {
             "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
-            "joints": c.joints, "drag_model": c.drag_model, "substeps": c.substeps,
+            "joints": c.joints, "drag_model": c.drag_model, "substeps": c.substeps, "engine": c.engine,
             "max_torque": float(c.max_torque), "target_limit_deg": float(c.target_limit_deg),
             "batch_size": batch, "steps": c.steps})
         # What both ends must agree on: the body's joints and the target limit (the sim clips

@@ -1,7 +1,7 @@
-"""Fluid Fish simulator core: fluid forces, the flat fish, a batched PyBullet world."""
-from .config import DRAG_MODELS, PAPER_DENSITIES, PHYSICS_VERSION, ConfigError, SimConfig, SimNodeConfig
+"""Fluid Fish simulator core: fluid forces, the flat fish, a batched world in PyBullet or MuJoCo."""
+from .config import DRAG_MODELS, ENGINES, PAPER_DENSITIES, PHYSICS_VERSION, ConfigError, SimConfig, SimNodeConfig
 from .task import SwimTask, TaskError
-from .world import FishWorld
+from .world import BatchWorld, FishWorld, open_world
 
-__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "FishWorld", "SwimTask", "TaskError",
-           "PAPER_DENSITIES", "DRAG_MODELS", "PHYSICS_VERSION"]
+__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "FishWorld", "BatchWorld", "open_world", "SwimTask", "TaskError",
+           "PAPER_DENSITIES", "DRAG_MODELS", "ENGINES", "PHYSICS_VERSION"]

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from fluidfish.params import ConfigError, check_fields, param_field
 
-__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "PAPER_DENSITIES", "DRAG_MODELS", "WATER_DENSITY",
+__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "PAPER_DENSITIES", "DRAG_MODELS", "ENGINES", "WATER_DENSITY",
            "PHYSICS_VERSION"]
 
 #: The physics a trajectory was made with; bags and results record it, and a re-simulation under
@@ -18,6 +18,9 @@ PHYSICS_VERSION = 2
 PAPER_DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
 WATER_DENSITY = 998.2
 DRAG_MODELS = ("pressure", "paper")
+#: The physics engines a world can run on: the same fish, fluid law, servo law and centre-of-mass
+#: law (README "Two engines"); MuJoCo holds the batch in numpy arrays and runs several times faster.
+ENGINES = ("pybullet", "mujoco")
 
 
 #: Largest world one simulator builds: measured on a 2-core machine, 6 000 bodies (1 000 fish x
@@ -64,6 +67,8 @@ class SimConfig:
     batch_size: int = param_field(1, "fish in one world, evaluated side by side", (1, 10000))
     runaway_speed: float = param_field(50.0, "a body faster than this (m/s), or a non-finite state, marks its fish "
                               "diverged: worst fitness, flagged, the others go on", (1e-3, 1e9))
+    engine: str = param_field("pybullet", "physics engine: pybullet (default) or mujoco (the same model, "
+                     "several times faster; agrees to ~1 %)", choices=ENGINES)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -86,6 +91,8 @@ class SimConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.engine not in ENGINES:
+            raise ConfigError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         if self.drag_model not in DRAG_MODELS:
             raise ConfigError(f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}")
         for name, low, high in (("joints", 1, 20), ("batch_size", 1, 10000), ("face_patches", 1, 8),

@@ -54,7 +54,7 @@ from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, MessageTaker,
 from . import streams
 from .config import ConfigError, SimNodeConfig
 from .task import SwimTask
-from .world import FishWorld
+from .world import open_world
 
 __all__ = ["FluidSimNode", "main"]
 
@@ -86,13 +86,13 @@ class _Episode:
 
 # ---------------------------------------------------------------- the node
 class FluidSimNode(Node):
-    """Wraps FishWorld; see the module docstring for the graph."""
+    """Wraps a world (`open_world`, either engine); see the module docstring for the graph."""
 
     def __init__(self) -> None:
         super().__init__("fluid_sim")
         declare_config(self, SimNodeConfig)
         self.config: SimNodeConfig = read_config(self, SimNodeConfig)
-        self.world = FishWorld(self.config.sim_config())
+        self.world = open_world(self.config.sim_config())
         self._lock = threading.Lock()
         self._running = False
         self._stopping = False          # set by destroy_node: the episode thread leaves its loop
@@ -138,7 +138,7 @@ class FluidSimNode(Node):
         self._prepare_messages()
         self.get_logger().info(
             f"fluid_sim ready: {self.config.batch_size} fish x {self.config.joints} joints, "
-            f"rho = {self.config.fluid_density} kg/m^3, drag model {self.config.drag_model}")
+            f"rho = {self.config.fluid_density} kg/m^3, drag model {self.config.drag_model}, engine {self.config.engine}")
 
     # ------------------------------------------------------------ parameters
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -154,7 +154,7 @@ class FluidSimNode(Node):
                 return SetParametersResult(successful=False, reason=str(exc))
             if new.sim_config() != self.config.sim_config():
                 try:
-                    world = FishWorld(new.sim_config())
+                    world = open_world(new.sim_config())
                 except Exception as exc:  # engine refused the model: keep the old world
                     return SetParametersResult(successful=False, reason=f"cannot build the world: {exc}")
                 self.world.close()

@@ -1,4 +1,4 @@
-"""The swimming task over a FishWorld: one episode of paper eq. 11, the one loop every runner drives.
+"""The swimming task over a world (either engine): one episode of paper eq. 11, the one loop every runner drives.
 
 The sim node's lockstep, the in-process evaluator and the bags' re-simulation all step this
 object (dm_control's Task over its Physics), so "through ROS = in-process" rests on one piece
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .world import FishWorld
+from .world import BatchWorld
 
 __all__ = ["SwimTask", "TaskError"]
 
@@ -31,7 +31,7 @@ class TaskError(RuntimeError):
 class SwimTask:
     """One episode of `steps` control steps of `world` (all its fish at once)."""
 
-    def __init__(self, world: FishWorld, steps: int) -> None:
+    def __init__(self, world: BatchWorld, steps: int) -> None:
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
         self.world, self.steps = world, steps

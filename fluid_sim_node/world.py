@@ -41,11 +41,14 @@ pb = _import_pybullet()
 from .config import SimConfig
 from .fluid import DragIntegrator, quat_to_matrix
 
-__all__ = ["FishWorld"]
+__all__ = ["BatchWorld", "FishWorld", "open_world"]
 
 
-class FishWorld:
-    """A batch of `config.batch_size` fish of `config.joints` joints, stepped together.
+class BatchWorld:
+    """A batch of `config.batch_size` fish of `config.joints` joints, stepped together: what every
+    engine's world shares (the control step, divergence, the observations). An engine subclass
+    builds the fish and implements `_engine_step`, `_read_state`, `_hold_at_start`, `reset`,
+    `set_velocity` and `close`; `open_world(config)` picks the subclass of `config.engine`.
 
     Observation (after `reset()` and every `step()`), arrays over fish N, bodies B = n+1, joints n:
 
@@ -70,19 +73,169 @@ class FishWorld:
         self.n = config.joints
         self.N = config.batch_size
         self.B = self.n + 1
-        self._client = pb.connect(pb.DIRECT)
         self._closed = False
         sx, sy, sz = config.box_size
         self.box_volume = sx * sy * sz                    # m^3
         self.box_mass = config.rho_body * self.box_volume  # kg
-        self._build()
-        self._drag = DragIntegrator(config.box_size, self.box_mass, self.box_inertia,
-                                    config.fluid_density, config.drag_coefficient,
-                                    config.engine_step, config.drag_model, config.face_patches,
-                                    config.skin_friction)
+        # Principal inertia of a uniform box, body axes, kg m^2 (an engine may set its own).
+        self.box_inertia = self.box_mass / 12.0 * np.array([sy * sy + sz * sz, sx * sx + sz * sz, sx * sx + sy * sy])
         # Known acceleration of each body during a step: gravity plus buoyancy (paper eq. 1).
         self._buoyancy_force = np.array([0.0, 0.0, config.fluid_density * self.box_volume * config.gravity])
         self._accel = np.array([0.0, 0.0, -config.gravity]) + self._buoyancy_force / self.box_mass
+
+    def _make_drag(self) -> None:
+        """The fluid of the built fish (after the engine fixed `box_inertia`)."""
+        c = self.config
+        self._drag = DragIntegrator(c.box_size, self.box_mass, self.box_inertia, c.fluid_density,
+                                    c.drag_coefficient, c.engine_step, c.drag_model, c.face_patches,
+                                    c.skin_friction)
+
+    def _start_episode(self) -> None:
+        """The bookkeeping of reset(), after the engine put every fish at the start pose."""
+        self.steps_taken = 0
+        self.diverged = np.zeros(self.N, dtype=bool)
+        self._targets = np.zeros((self.N, self.n))
+        self._read_state()
+        # One fish at the start pose, at rest (every fish starts there): a diverged fish's state.
+        self._rest = [a[0].copy() for a in (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R)]
+        self._last_drag = np.zeros((self.N, self.B, 3))
+        self._last_drag_torque = np.zeros((self.N, self.B, 3))
+        self._com0 = self.com_position().copy()
+
+    def step(self, targets: np.ndarray | None = None, passive: bool = False, fluid: bool = True) -> None:
+        """Advance one control step with joint angle targets (N, n) in rad (clipped to the limit).
+
+        The engine takes `substeps` steps of time_step / substeps; the servo law and the fluid
+        forces are recomputed from the state at the start of each. passive=True switches the
+        motors off (free joints) for this step; fluid=False leaves out buoyancy and drag (bare
+        engine with motors, for the benchmark's baseline).
+        """
+        c = self.config
+        if targets is not None:
+            targets = np.asarray(targets, dtype=float).reshape(self.N, self.n)
+            if not np.all(np.isfinite(targets)):
+                raise ValueError("joint targets must be finite")
+            limit = math.radians(c.target_limit_deg)
+            self._targets = np.clip(targets, -limit, limit)
+        for _ in range(c.substeps):
+            self._engine_step(passive, fluid)
+        self.steps_taken += 1
+        self._check_divergence()
+
+    def _check_divergence(self) -> None:
+        """Mark fish whose state is non-finite or faster than `runaway_speed` as diverged, and
+        hold every diverged fish at the start pose, at rest: its bodies are independent of the
+        others' (no contacts), so the rest of the batch goes on unchanged."""
+        # The usual case first, in a few array operations: everything finite, nobody near the
+        # limit (a NaN anywhere fails both tests and takes the full check).
+        speed2 = np.einsum("nbi,nbi->nb", self._v, self._v)
+        if (not self.diverged.any() and speed2.max() < 0.98 * self.config.runaway_speed ** 2
+                and np.isfinite(self._pos.sum() + self._w.sum() + self._q.sum() + self._qd.sum())):
+            return
+        finite = np.isfinite(self._pos).all(axis=(1, 2)) & np.isfinite(self._v).all(axis=(1, 2)) \
+            & np.isfinite(self._w).all(axis=(1, 2)) & np.isfinite(self._q).all(axis=1) & np.isfinite(self._qd).all(axis=1)
+        with np.errstate(invalid="ignore"):
+            fast = ~(np.linalg.norm(self._v, axis=2).max(axis=1) <= self.config.runaway_speed)
+        self.diverged |= ~finite | fast
+        if not self.diverged.any():
+            return
+        held = np.flatnonzero(self.diverged)
+        self._hold_at_start(held)
+        # Only the held fish's rows change: re-reading every fish would round the others' state
+        # differently from a world without the diverged fish (measured: 2e-16 m at the first step).
+        for arr, rest in zip((self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R), self._rest):
+            arr[held] = rest
+
+    def _com_shift(self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Put each fish's centre of mass where Newton's second law takes it over the step.
+
+        Integrating in joint coordinates (PyBullet's Featherstone; MuJoCo's too) moves the centre
+        of mass of a body that only changes its shape, first order in the step: a 2 Hz flapping
+        fish in vacuum drifts ~40 mm in 5 s at 1/60 s, as far as it swims. The whole fish's
+        centre of mass obeys M dv_c/dt = sum of the external forces (buoyancy, drag, gravity;
+        the motors are internal) exactly, so it is integrated here with the engine's own
+        semi-implicit Euler, v_c' = v_c + dt F/M, c' = c + dt v_c', and every body is shifted
+        (position and linear velocity) by the difference (dc, dv), each (N, 3), returned for the
+        engine to shift its base by. A uniform shift changes neither the
+        shape, the orientation nor the angular momentum about the centre of mass.
+        """
+        dt = self.config.engine_step
+        accel = np.array([0.0, 0.0, -self.config.gravity])
+        if external is not None:
+            accel = accel + external.sum(axis=1) / (self.B * self.box_mass)
+        v_target = vcom0 + dt * accel
+        dv = v_target - self.com_velocity()
+        dc = com0 + dt * v_target - self.com_position()
+        self._pos += dc[:, None, :]
+        self._v += dv[:, None, :]
+        return dc, dv
+
+    # ----------------------------------------------------------------- observation
+    def joint_angles(self) -> np.ndarray:
+        """Relative joint angles theta (N, n), rad."""
+        return self._q.copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        """Joint angular velocities omega (N, n), rad/s."""
+        return self._qd.copy()
+
+    def body_positions(self) -> np.ndarray:
+        """Centre of mass of every body (N, B, 3), m, world frame."""
+        return self._pos.copy()
+
+    def body_orientations(self) -> np.ndarray:
+        """Orientation of every body (N, B, 4), quaternion (x, y, z, w)."""
+        return self._quat.copy()
+
+    def body_velocities(self) -> np.ndarray:
+        """Centre-of-mass velocity of every body (N, B, 3), m/s, world frame."""
+        return self._v.copy()
+
+    def body_angular_velocities(self) -> np.ndarray:
+        """Angular velocity of every body (N, B, 3), rad/s, world frame."""
+        return self._w.copy()
+
+    def fluid_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Buoyancy (N,B,3) N, drag (N,B,3) N, drag torque about the COM (N,B,3) N m, last step."""
+        buoy = np.broadcast_to(self._buoyancy_force, (self.N, self.B, 3)).copy()
+        return buoy, self._last_drag.copy(), self._last_drag_torque.copy()
+
+    def com_position(self) -> np.ndarray:
+        """Whole fish's centre of mass (N, 3), m (all boxes weigh the same)."""
+        return self._pos.sum(axis=1) / self.B       # = mean(axis=1) bit for bit, without its overhead
+
+    def com_velocity(self) -> np.ndarray:
+        """Whole fish's centre-of-mass velocity (N, 3), m/s."""
+        return self._v.sum(axis=1) / self.B
+
+    def forward_displacement(self) -> np.ndarray:
+        """x(t) of paper eq. 11 (N,), m: COM displacement along the head's initial direction (+x)."""
+        return self.com_position()[:, 0] - self._com0[:, 0]
+
+    def kinetic_energy(self) -> np.ndarray:
+        """Kinetic energy of each fish (N,), J: translation plus rotation of every box."""
+        m = self.box_mass
+        lin = 0.5 * m * np.einsum("nbi,nbi->n", self._v, self._v)
+        w_body = np.einsum("nbji,nbj->nbi", self._R, self._w)
+        rot = 0.5 * np.einsum("nbi,i,nbi->n", w_body, self.box_inertia, w_body)
+        return lin + rot
+
+    def __enter__(self) -> "BatchWorld":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class FishWorld(BatchWorld):
+    """The PyBullet world (`engine` = pybullet, the default). See `BatchWorld`."""
+
+    def __init__(self, config: SimConfig) -> None:
+        super().__init__(config)
+        self._client = pb.connect(pb.DIRECT)
+        self._build()
+        self._make_drag()
         self.reset()
 
     # ----------------------------------------------------------------- building
@@ -121,6 +274,7 @@ class FishWorld:
                 if link >= 0:
                     pb.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=cid)
             self._bodies.append(body)
+        # The engine's own inertia of the box (the same as the base class's, to rounding).
         self.box_inertia = np.array(pb.getDynamicsInfo(self._bodies[0], -1, physicsClientId=cid)[2])
         self._joint_ids = list(range(n))
         self._links = [(body, j - 1) for body in self._bodies for j in range(self.B)]   # -1 = head
@@ -131,15 +285,7 @@ class FishWorld:
     def reset(self) -> None:
         """Every fish back at the start pose, straight, at rest; step counter to 0."""
         pb.restoreState(self._start_state, physicsClientId=self._client)
-        self.steps_taken = 0
-        self.diverged = np.zeros(self.N, dtype=bool)
-        self._targets = np.zeros((self.N, self.n))
-        self._read_state()
-        # One fish at the start pose, at rest (every fish starts there): a diverged fish's state.
-        self._rest = [a[0].copy() for a in (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R)]
-        self._last_drag = np.zeros((self.N, self.B, 3))
-        self._last_drag_torque = np.zeros((self.N, self.B, 3))
-        self._com0 = self.com_position().copy()
+        self._start_episode()
 
     def set_velocity(self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0),
                      joint_velocities=None) -> None:
@@ -159,40 +305,10 @@ class FishWorld:
                 pb.resetJointState(body, j, self._q[k, j], qd[k, j], physicsClientId=cid)
         self._read_state()
 
-    def step(self, targets: np.ndarray | None = None, passive: bool = False, fluid: bool = True) -> None:
-        """Advance one control step with joint angle targets (N, n) in rad (clipped to the limit).
-
-        The engine takes `substeps` steps of time_step / substeps; the servo law and the fluid
-        forces are recomputed from the state at the start of each. passive=True switches the
-        motors off (free joints) for this step; fluid=False leaves out buoyancy and drag (bare
-        engine with motors, for the benchmark's baseline).
-        """
-        c = self.config
-        if targets is not None:
-            targets = np.asarray(targets, dtype=float).reshape(self.N, self.n)
-            if not np.all(np.isfinite(targets)):
-                raise ValueError("joint targets must be finite")
-            limit = math.radians(c.target_limit_deg)
-            self._targets = np.clip(targets, -limit, limit)
-        for _ in range(c.substeps):
-            self._engine_step(passive, fluid)
-        self.steps_taken += 1
-        self._check_divergence()
-
-    def _check_divergence(self) -> None:
-        """Mark fish whose state is non-finite or faster than `runaway_speed` as diverged, and
-        hold every diverged fish at the start pose, at rest: its bodies are independent of the
-        others' (no contacts), so the rest of the batch goes on unchanged."""
-        finite = np.isfinite(self._pos).all(axis=(1, 2)) & np.isfinite(self._v).all(axis=(1, 2)) \
-            & np.isfinite(self._w).all(axis=(1, 2)) & np.isfinite(self._q).all(axis=1) & np.isfinite(self._qd).all(axis=1)
-        with np.errstate(invalid="ignore"):
-            fast = ~(np.linalg.norm(self._v, axis=2).max(axis=1) <= self.config.runaway_speed)
-        self.diverged |= ~finite | fast
-        if not self.diverged.any():
-            return
+    def _hold_at_start(self, held: np.ndarray) -> None:
+        """Put the fish `held` back at the start pose, at rest, in the engine."""
         cid = self._client
         start = self._start_pose
-        held = np.flatnonzero(self.diverged)
         for k in held:
             body = self._bodies[k]
             pb.resetBasePositionAndOrientation(body, start[0], start[1], physicsClientId=cid)
@@ -200,10 +316,6 @@ class FishWorld:
             for j in range(self.n):
                 pb.resetJointState(body, j, 0.0, 0.0, physicsClientId=cid)
             pb.getLinkStates(body, self._joint_ids, computeForwardKinematics=1, physicsClientId=cid)
-        # Only the held fish's rows change: re-reading every fish would round the others' state
-        # differently from a world without the diverged fish (measured: 2e-16 m at the first step).
-        for arr, rest in zip((self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R), self._rest):
-            arr[held] = rest
         self._apply_at[held] = self._rest[0]
 
     def _engine_step(self, passive: bool, fluid: bool) -> None:
@@ -226,26 +338,9 @@ class FishWorld:
             self._correct_com(com0, vcom0, external)
 
     def _correct_com(self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None) -> None:
-        """Put each fish's centre of mass where Newton's second law takes it over the step.
-
-        Integrating in joint coordinates (PyBullet's Featherstone; MuJoCo's too) moves the centre
-        of mass of a body that only changes its shape, first order in the step: a 2 Hz flapping
-        fish in vacuum drifts ~40 mm in 5 s at 1/60 s, as far as it swims. The whole fish's
-        centre of mass obeys M dv_c/dt = sum of the external forces (buoyancy, drag, gravity;
-        the motors are internal) exactly, so it is integrated here with the engine's own
-        semi-implicit Euler, v_c' = v_c + dt F/M, c' = c + dt v_c', and the base is shifted
-        (position and linear velocity) by the difference. A uniform shift changes neither the
-        shape, the orientation nor the angular momentum about the centre of mass.
-        """
-        dt, cid = self.config.engine_step, self._client
-        accel = np.array([0.0, 0.0, -self.config.gravity])
-        if external is not None:
-            accel = accel + external.sum(axis=1) / (self.B * self.box_mass)
-        v_target = vcom0 + dt * accel
-        dv = v_target - self.com_velocity()
-        dc = com0 + dt * v_target - self.com_position()
-        self._pos += dc[:, None, :]
-        self._v += dv[:, None, :]
+        """The centre-of-mass law (`_com_shift`), the base moved in the engine."""
+        self._com_shift(com0, vcom0, external)
+        cid = self._client
         base_pos, base_v = self._pos[:, 0].tolist(), self._v[:, 0].tolist()
         quat, w = self._quat[:, 0].tolist(), self._w[:, 0].tolist()
         for k, body in enumerate(self._bodies):
@@ -351,67 +446,19 @@ class FishWorld:
         self._pos, self._quat, self._v, self._w, self._q, self._qd = pos, quat, v, w, q, qd
         self._R = R
 
-    # ----------------------------------------------------------------- observation
-    def joint_angles(self) -> np.ndarray:
-        """Relative joint angles theta (N, n), rad."""
-        return self._q.copy()
-
-    def joint_velocities(self) -> np.ndarray:
-        """Joint angular velocities omega (N, n), rad/s."""
-        return self._qd.copy()
-
-    def body_positions(self) -> np.ndarray:
-        """Centre of mass of every body (N, B, 3), m, world frame."""
-        return self._pos.copy()
-
-    def body_orientations(self) -> np.ndarray:
-        """Orientation of every body (N, B, 4), quaternion (x, y, z, w)."""
-        return self._quat.copy()
-
-    def body_velocities(self) -> np.ndarray:
-        """Centre-of-mass velocity of every body (N, B, 3), m/s, world frame."""
-        return self._v.copy()
-
-    def body_angular_velocities(self) -> np.ndarray:
-        """Angular velocity of every body (N, B, 3), rad/s, world frame."""
-        return self._w.copy()
-
-    def fluid_forces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Buoyancy (N,B,3) N, drag (N,B,3) N, drag torque about the COM (N,B,3) N m, last step."""
-        buoy = np.broadcast_to(self._buoyancy_force, (self.N, self.B, 3)).copy()
-        return buoy, self._last_drag.copy(), self._last_drag_torque.copy()
-
-    def com_position(self) -> np.ndarray:
-        """Whole fish's centre of mass (N, 3), m (all boxes weigh the same)."""
-        return self._pos.mean(axis=1)
-
-    def com_velocity(self) -> np.ndarray:
-        """Whole fish's centre-of-mass velocity (N, 3), m/s."""
-        return self._v.mean(axis=1)
-
-    def forward_displacement(self) -> np.ndarray:
-        """x(t) of paper eq. 11 (N,), m: COM displacement along the head's initial direction (+x)."""
-        return self.com_position()[:, 0] - self._com0[:, 0]
-
-    def kinetic_energy(self) -> np.ndarray:
-        """Kinetic energy of each fish (N,), J: translation plus rotation of every box."""
-        m = self.box_mass
-        lin = 0.5 * m * np.einsum("nbi,nbi->n", self._v, self._v)
-        w_body = np.einsum("nbji,nbj->nbi", self._R, self._w)
-        rot = 0.5 * np.einsum("nbi,i,nbi->n", w_body, self.box_inertia, w_body)
-        return lin + rot
-
     def close(self) -> None:
         """Disconnect from the engine (idempotent)."""
         if not self._closed:
             pb.disconnect(physicsClientId=self._client)
             self._closed = True
 
-    def __enter__(self) -> "FishWorld":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+def open_world(config: SimConfig) -> BatchWorld:
+    """The world of `config` on its engine (`config.engine`): `FishWorld` (PyBullet) or
+    `mjworld.MujocoWorld`."""
+    if config.engine == "mujoco":
+        from .mjworld import MujocoWorld
+        return MujocoWorld(config)
+    return FishWorld(config)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

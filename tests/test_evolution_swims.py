@@ -13,7 +13,7 @@ from evolution_node.config import EvolutionConfig
 from evolution_node.evaluator import run_episode
 from evolution_node.inprocess import evolve
 from evolution_node.analysis.rhythm import joint_rhythm
-from fluid_sim_node import FishWorld, SimConfig
+from fluid_sim_node import SimConfig, open_world
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def water_run():
 
 def rhythm_of(genome, joints=2):
     sim = SimConfig(joints=joints)
-    with FishWorld(sim) as w:
+    with open_world(sim) as w:
         out = run_episode(w, Network(joints, genome[None]), 300, record=True)
     theta = out.trajectory.theta[:, 0]
     freq, amp = joint_rhythm(theta, sim.time_step)

@@ -120,6 +120,20 @@ def test_resume_with_other_settings_is_refused(uninterrupted):
     assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
+def test_an_experiment_from_before_the_engine_choice_resumes_on_pybullet_only(tmp_path):
+    """Experiments started before `--engine` ran on PyBullet and say nothing of it: resuming one
+    on the CLI's default (MuJoCo) is refused with the reason, on --engine pybullet it goes on."""
+    out = tmp_path / "old"
+    plan(out, "density", 1, 2, 4, 1, "rcga", "pressure", False, False, [998.2], engine="pybullet")
+    meta = json.loads((out / "experiment.json").read_text())
+    del meta["engine"]
+    (out / "experiment.json").write_text(json.dumps(meta))
+    with pytest.raises(ExperimentError, match="engine 'pybullet' -> 'mujoco'"):
+        plan(out, "density", 1, 2, 4, 1, "rcga", "pressure", False, True, [998.2], engine="mujoco")
+    specs = plan(out, "density", 1, 2, 4, 1, "rcga", "pressure", False, True, [998.2], engine="pybullet")
+    assert [s.condition.engine for s in specs] == ["pybullet"]
+
+
 def test_analyze_draws_the_experiment_from_its_bags(uninterrupted, tmp_path):
     import csv
 

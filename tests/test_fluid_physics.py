@@ -1,6 +1,7 @@
 """The fluid core against physics worked out by hand (never against the code's own output).
 
-Reference fish: 3 boxes of 0.1 x 0.1 x 0.01 m (0.3 m long), C_D = 1.5, g = 9.807, dt = 1/60 s.
+Every test runs on both engines (`engine` = pybullet, mujoco): the same physics, checked by hand
+twice. Reference fish: 3 boxes of 0.1 x 0.1 x 0.01 m (0.3 m long), C_D = 1.5, g = 9.807, dt = 1/60 s.
 """
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from fluid_sim_node import PAPER_DENSITIES, FishWorld, SimConfig
+from fluid_sim_node import BatchWorld, ENGINES, PAPER_DENSITIES, SimConfig, open_world
 from fluid_sim_node.fluid import (DragIntegrator, drag_force_paper, drag_wrench_pressure,
                                   projected_area, quat_to_matrix)
 
@@ -20,8 +21,19 @@ L, W, T = 0.30, 0.10, 0.01
 MODELS = ("paper", "pressure")
 
 
-def world(**kw) -> FishWorld:
-    return FishWorld(SimConfig(**kw))
+_engine = [ENGINES[0]]
+
+
+@pytest.fixture(autouse=True, params=ENGINES)
+def engine(request):
+    """Every test of this module, on each engine; `world()` builds on it."""
+    _engine[0] = request.param
+    yield request.param
+    _engine[0] = ENGINES[0]
+
+
+def world(**kw) -> BatchWorld:
+    return open_world(SimConfig(engine=_engine[0], **kw))
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -288,15 +300,32 @@ def test_fish_geometry_keeps_total_length_and_neutral_mass(joints):
 
 
 @pytest.mark.parametrize("joints", [2, 5])
-def test_world_state_matches_the_engine(joints):
-    # The world derives the boxes' states by kinematics; PyBullet's own link states must agree.
-    from fluid_sim_node.world import pb
+def test_world_state_matches_the_engine(joints, engine):
+    """The PyBullet world derives the boxes' states by kinematics, the MuJoCo world converts its
+    engine's spatial velocities to centre-of-mass ones: each engine's own per-body answer
+    (PyBullet's link states, MuJoCo's mj_objectVelocity) must agree."""
     targets = open_loop(3, joints, 90, seed=joints)
     with world(batch_size=3, joints=joints, drag_model="pressure") as w:
         w.set_velocity([0.1, 0.05, -0.2], [0.3, -0.2, 0.5])
         for s in range(90):
             w.step(targets[s])
         pos, quat, v, om = w.body_positions(), w.body_orientations(), w.body_velocities(), w.body_angular_velocities()
+        assert np.abs(pos[:, :, 1]).max() > 1e-3      # left the plane: a 3D check
+        if engine == "mujoco":
+            import mujoco
+            m, d = w.model, w.data
+            mujoco.mj_forward(m, d)
+            vel = np.zeros(6)
+            for k in range(3):
+                for j in range(joints + 1):
+                    body = 1 + k * (joints + 1) + j
+                    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, body, vel, 0)   # (w, v) at the COM
+                    np.testing.assert_allclose(pos[k, j], d.xipos[body], atol=1e-12)
+                    np.testing.assert_allclose(v[k, j], vel[3:], atol=1e-9)
+                    np.testing.assert_allclose(om[k, j], vel[:3], atol=1e-9)
+                    assert abs(abs(np.dot(quat[k, j], np.roll(d.xquat[body], -1))) - 1) < 1e-12
+            return
+        from fluid_sim_node.world import pb
         for k, body in enumerate(w._bodies):
             for j, st in enumerate(pb.getLinkStates(body, list(range(joints)), computeLinkVelocity=1, computeForwardKinematics=1,
                                                     physicsClientId=w._client), start=1):
@@ -304,7 +333,6 @@ def test_world_state_matches_the_engine(joints):
                 assert abs(abs(np.dot(quat[k, j], st[1])) - 1) < 1e-12
                 np.testing.assert_allclose(v[k, j], st[6], atol=1e-9)
                 np.testing.assert_allclose(om[k, j], st[7], atol=1e-9)
-        assert np.abs(pos[:, :, 1]).max() > 1e-3      # left the plane: a 3D check
 
 
 def test_swim_task_is_eq_11_by_hand_and_ends():

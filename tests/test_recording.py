@@ -386,11 +386,11 @@ def test_markers_sit_on_the_poses_and_an_episode_starts_by_clearing_them():
     episode begin with a DELETEALL (action 3), the others not."""
     from controller_node import GenomeLayout
     from evolution_node.bags.writer import episode_messages
-    from fluid_sim_node import FishWorld, SimConfig, streams
+    from fluid_sim_node import SimConfig, open_world, streams
 
     low, high = GenomeLayout(2).init_bounds()
     genomes = np.random.default_rng(1).uniform(low, high, size=(3, len(low)))
-    with FishWorld(SimConfig(batch_size=3)) as w:
+    with open_world(SimConfig(batch_size=3)) as w:
         msgs, _, _ = episode_messages(w, genomes, 20, 0, 0, "/best/")
     store = streams.typestore()
     poses = [store.deserialize_cdr(d, t) for topic, t, _, d in msgs if topic == "/best/fish_poses"]

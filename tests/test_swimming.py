@@ -3,6 +3,7 @@
 Open-loop gaits (controller_node.gait) drive the default fish (3 boxes of 0.1 x 0.1 x 0.01 m,
 neutrally buoyant, C_D = 1.5). Where the torque limit would decide the result, it is raised to
 1 N m so that the joints follow their targets and the test is about the fluid, not the motors.
+Every test runs on both engines (`engine` = pybullet, mujoco).
 """
 from __future__ import annotations
 
@@ -11,23 +12,32 @@ import pytest
 
 from controller_node import parse_gait
 from evolution_node.evaluator import run_episode
-from fluid_sim_node import FishWorld, SimConfig
+from fluid_sim_node import ENGINES, SimConfig, open_world
 
 STEPS = 300       # 5 s at 1/60 s
+_engine = [ENGINES[0]]
+
+
+@pytest.fixture(autouse=True, params=ENGINES)
+def engine(request):
+    """Every test of this module, on each engine; `distance()` and `com_excursion()` use it."""
+    _engine[0] = request.param
+    yield request.param
+    _engine[0] = ENGINES[0]
 
 
 def distance(spec: str, steps: int = STEPS, **kw) -> float:
     """Forward displacement (m) of the whole fish's centre of mass after `steps` under gait `spec`."""
-    cfg = SimConfig(**kw)
-    with FishWorld(cfg) as w:
+    cfg = SimConfig(engine=_engine[0], **kw)
+    with open_world(cfg) as w:
         return float(run_episode(w, parse_gait(spec, cfg.joints, cfg.time_step), steps).distance[0])
 
 
 def com_excursion(spec: str, steps: int = STEPS, **kw) -> float:
     """Largest distance (m) of the centre of mass from its start during the episode."""
-    cfg = SimConfig(**kw)
+    cfg = SimConfig(engine=_engine[0], **kw)
     gait = parse_gait(spec, cfg.joints, cfg.time_step)
-    with FishWorld(cfg) as w:
+    with open_world(cfg) as w:
         c0, worst = w.com_position()[0].copy(), 0.0
         for _ in range(steps):
             w.step(gait.targets())

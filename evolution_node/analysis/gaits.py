@@ -32,7 +32,7 @@ def _sweep_gaits(joints: int, dt: float):
 def best_sine_gaits(sim, steps: int = 300) -> np.ndarray:
     """Distance (m) of every gait of SWEEP under `sim`'s fish and fluid (one batched episode)."""
     from evolution_node.evaluator import run_episode
-    from fluid_sim_node import FishWorld
+    from fluid_sim_node import open_world
 
-    with FishWorld(sim.with_(batch_size=len(SWEEP))) as w:
+    with open_world(sim.with_(batch_size=len(SWEEP))) as w:
         return run_episode(w, _sweep_gaits(sim.joints, sim.time_step), steps).distance

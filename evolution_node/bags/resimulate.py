@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fluid_sim_node import FishWorld, SimConfig, streams
+from fluid_sim_node import SimConfig, open_world, streams
 
 from .reader import RunBag
 from .writer import episode_messages
@@ -36,7 +36,7 @@ def resimulate(bag) -> Resimulation:
     for gen, recorded in bag.episodes(prefix).items():
         genomes = (np.array([g.values for g in pops[gen].genomes]) if prefix == "/population/"
                    else np.array([best[gen]]))
-        with FishWorld(sim.with_(batch_size=len(genomes))) as world:
+        with open_world(sim.with_(batch_size=len(genomes))) as world:
             msgs, _, _ = episode_messages(world, genomes, run["steps"], gen, gen * window, prefix)
         again = RunBag(bag.path, bag.metadata, run)
         for topic, typename, t, data in msgs:

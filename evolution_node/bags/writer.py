@@ -41,7 +41,7 @@ from fluidfish.params import StartupError
 import yaml
 
 from controller_node import Network
-from fluid_sim_node import PHYSICS_VERSION, FishWorld, SimConfig
+from fluid_sim_node import BatchWorld, PHYSICS_VERSION, SimConfig, open_world
 from fluid_sim_node import streams
 
 from ..evaluator import run_episode
@@ -121,7 +121,7 @@ def ns_of(seconds: float) -> int:
     return int(round(seconds * 1e9))
 
 
-def episode_messages(world: FishWorld, genomes: np.ndarray, steps: int, episode: int, t0_ns: int, prefix: str,
+def episode_messages(world: BatchWorld, genomes: np.ndarray, steps: int, episode: int, t0_ns: int, prefix: str,
                      lane_spacing: float = 0.0):
     """Re-simulate one episode (number `episode`, from t0_ns) of `genomes` in `world` (batch = len(genomes)) with the evaluator's
     own loop; return (messages, fitness, distance).
@@ -213,7 +213,7 @@ class BagRecorder:
                                  sim=sim.to_dict(), physics_version=PHYSICS_VERSION)
         self._meta: dict | None = None
         self._chunks: dict[str, dict] = {}        # storage file -> {topic: message count}
-        self._worlds: dict[int, FishWorld] = {}   # re-simulation worlds by batch size, reused
+        self._worlds: dict[int, BatchWorld] = {}   # re-simulation worlds by batch size, reused
         if resume_at is not None:
             self._resume(resume_at)
 
@@ -276,7 +276,7 @@ class BagRecorder:
                 prefix = "/best/"
             world = self._worlds.get(idx.size)
             if world is None:
-                world = self._worlds[idx.size] = FishWorld(self.sim.with_(batch_size=idx.size))
+                world = self._worlds[idx.size] = open_world(self.sim.with_(batch_size=idx.size))
             msgs, fit, _ = episode_messages(world, genomes[idx], self.steps, gen, t0, prefix, self.lane_spacing)
             if self.record_all:   # what --resimulate needs to re-run every fish
                 pop = streams.make("msgs_spec/msg/Population", generation=gen, genomes=[

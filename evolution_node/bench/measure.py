@@ -44,17 +44,22 @@ def _rate(fn, steps: int, repeats: int) -> float:
 
 
 def physics(repeats: int) -> dict:
-    from fluid_sim_node import FishWorld, SimConfig
+    """Fish-steps per second: (N, fluid) for PyBullet, ("mujoco world", N) for the MuJoCo world."""
+    from fluid_sim_node import SimConfig, open_world
 
     out = {}
     targets_of = lambda N: np.tile([[0.3, -0.3]], (N, 1))
     for N in (1, 30, 100):
         steps = max(60, 3000 // N)
         for fluid in (True, False):
-            with FishWorld(SimConfig(batch_size=N)) as w:
+            with open_world(SimConfig(batch_size=N)) as w:
                 tg = targets_of(N)
                 r = _rate(lambda: w.step(tg, fluid=fluid), steps, repeats) * N
             out[(N, fluid)] = r
+        with open_world(SimConfig(batch_size=N, engine="mujoco")) as w:
+            tg = targets_of(N)
+            w.step(tg)                      # the compiled kernels load on the first step
+            out[("mujoco world", N)] = _rate(lambda: w.step(tg), steps, repeats) * N
     try:
         import mujoco
         import gymnasium
@@ -158,7 +163,7 @@ def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
     the cost per control step, against substeps, with and without the centre-of-mass law."""
     from controller_node import Gait
     from evolution_node.evaluator import run_episode
-    from fluid_sim_node import PAPER_DENSITIES, FishWorld, SimConfig
+    from fluid_sim_node import PAPER_DENSITIES, SimConfig, open_world
 
     print("fluidfish bench --substeps-table: 2-joint fish, default limits, 300 steps of 1/60 s; the best "
           "sine gait of each fluid (sweep of 7 frequencies x 5 phases at 16 substeps). drift = the centre "
@@ -180,18 +185,18 @@ def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
             worst_drift = worst_err = 0.0
             for rho, (f, p), d16 in rows:
                 cfg = SimConfig(fluid_density=rho, substeps=S, com_correction=corr)
-                with FishWorld(cfg) as w:
+                with open_world(cfg) as w:
                     dist = float(run_episode(w, Gait("sine", f, p, 30.0, 2, cfg.time_step), 300).distance[0])
                 vac = cfg.with_(fluid_density=1e-6, body_density=rho, gravity=0.0)
                 gait = Gait("sine", f, p, 30.0, 2, cfg.time_step)
-                with FishWorld(vac) as w:
+                with open_world(vac) as w:
                     c0, drift = w.com_position()[0].copy(), 0.0
                     for _ in range(300):
                         w.step(gait.targets())
                         drift = max(drift, float(np.linalg.norm(w.com_position()[0] - c0)))
                 worst_drift = max(worst_drift, drift / abs(d16))
                 worst_err = max(worst_err, abs(dist - d16) / abs(d16))
-            with FishWorld(SimConfig(substeps=S, com_correction=corr, batch_size=30)) as w:
+            with open_world(SimConfig(substeps=S, com_correction=corr, batch_size=30)) as w:
                 tg = np.tile([[0.3, -0.3]], (30, 1))
                 cost = 1.0 / _rate(lambda: w.step(tg), 60, 2)
             base_cost = base_cost or cost
@@ -208,12 +213,12 @@ def mujoco_peer(repeats: int) -> dict | None:
     except ImportError:
         return None
     from controller_node import Gait
-    from fluid_sim_node import FishWorld, SimConfig
+    from fluid_sim_node import SimConfig, open_world
 
     sim = SimConfig()
     gait = Gait("sine", 2.0, 90.0, 30.0, 2, sim.time_step)
     targets = np.array([gait.targets()[0] for _ in range(300)])
-    with FishWorld(sim) as w:
+    with open_world(sim) as w:
         for row in targets:
             w.step(row[None])
         swim = abs(float(w.forward_displacement()[0]))
@@ -229,44 +234,46 @@ def mujoco_peer(repeats: int) -> dict | None:
         return None
     fish = MujocoFish(sim, sim.time_step / chosen[0], fluid="mujoco", kv=0.1)
     t_mj = min(_timed(lambda: fish.run(targets)) for _ in range(repeats))
-    with FishWorld(sim.with_(batch_size=30)) as w:
+    with open_world(sim.with_(batch_size=30)) as w:
         tg = np.tile([[0.3, -0.3]], (30, 1))
         ours_rate = _rate(lambda: w.step(tg), 100, repeats) * 30 * sim.time_step   # fish-s per s
     return {"per_step": chosen[0], "drift": chosen[1], "swim": swim, "mujoco": 300 * sim.time_step / t_mj,
             "ours": ours_rate}
 
 
-def gen_seconds(joints: int, batch: int, repeats: int) -> float:
+def gen_seconds(joints: int, batch: int, repeats: int, engine: str = "pybullet") -> float:
     """Best of `repeats` s/gen of the in-process evaluator (batch fish, 300 steps)."""
     from controller_node import GenomeLayout
     from evolution_node import Evaluator
     from fluid_sim_node import SimConfig
 
     genomes = GenomeLayout(joints).random(np.random.default_rng(0), batch)
-    with Evaluator(SimConfig(joints=joints, batch_size=batch), steps=300) as ev:
+    with Evaluator(SimConfig(joints=joints, batch_size=batch, engine=engine), steps=300) as ev:
+        ev.evaluate(genomes[:1].repeat(batch, axis=0))          # warm: compiled kernels, caches
         return min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
 
 
-def grid_projection(repeats: int) -> dict:
+def grid_projection(repeats: int, engine: str = "pybullet") -> dict:
     """Seconds per generation (30 fish, 300 steps) for 2, 3, 5 joints; the paper's grid on 2 cores."""
-    gen_s = {n: gen_seconds(n, 30, repeats) for n in (2, 3, 5)}
+    gen_s = {n: gen_seconds(n, 30, repeats, engine) for n in (2, 3, 5)}
     total = 250 * 30 * (6 * gen_s[2] + gen_s[3] + gen_s[5])
     return {"gen_s": gen_s, "grid_h_2cores": total / 2 / 3600}
 
 
-def two_core_ceiling(repeats: int = 3) -> dict:
+def two_core_ceiling(repeats: int = 3, engine: str = "pybullet") -> dict:
     """The speed-up two processes can get on this machine at all: s/gen of the in-process
     evaluator alone, and of each of two identical ones run at once (one per core); batch 30,
     and batch 15 alone (what each of 2 worker pairs simulates)."""
     def run(batch: int, copies: int) -> float:
-        code = f"from evolution_node.bench.measure import gen_seconds; print(gen_seconds(2, {batch}, {repeats}))"
+        code = (f"from evolution_node.bench.measure import gen_seconds; "
+                f"print(gen_seconds(2, {batch}, {repeats}, {engine!r}))")
         procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
                  for _ in range(copies)]
         return max(float(p.communicate(timeout=900)[0].strip().splitlines()[-1]) for p in procs)
     return {"alone": run(30, 1), "both": run(30, 2), "half": run(15, 1)}
 
 
-def experiment_scaling(trials: int = 4, generations: int = 5) -> dict:
+def experiment_scaling(trials: int = 4, generations: int = 5, engine: str = "pybullet") -> dict:
     """Wall time of the same small experiment (water, 2 joints) with --jobs 1 and --jobs 2."""
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -274,7 +281,8 @@ def experiment_scaling(trials: int = 4, generations: int = 5) -> dict:
             t = time.perf_counter()
             p = subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "experiment", "density", "--densities",
                                 "998.2", "--trials", str(trials), "--generations", str(generations), "--jobs",
-                                str(jobs), "--out", f"{tmp}/j{jobs}"], capture_output=True, text=True, timeout=1800)
+                                str(jobs), "--engine", engine, "--out", f"{tmp}/j{jobs}"], capture_output=True,
+                               text=True, timeout=1800)
             if p.returncode != 0:
                 return {}
             out[jobs] = time.perf_counter() - t
@@ -291,6 +299,9 @@ def main(quick: bool = False) -> int:
     for N in (1, 30, 100):
         print(f"   batch {N:>3}: with fluid {ph[(N, True)]:>9.0f}   bare PyBullet + motors {ph[(N, False)]:>9.0f}"
               f"   fluid overhead {ph[(N, False)] / ph[(N, True)]:.2f}x (goal <= 1.5x)")
+    print("   the MuJoCo world (engine mujoco: the same fish, fluid and servo law), fish-steps per second per core: "
+          + ", ".join(f"batch {N} {ph[('mujoco world', N)]:.0f} ({ph[('mujoco world', N)] / ph[(N, True)]:.1f}x PyBullet)"
+                      for N in (1, 30, 100)))
     if ph["mujoco"]:
         print(f"   MuJoCo Swimmer raw mj_step (its own 0.01 s step): {ph['mujoco']:.0f} steps/s; "
               f"our batch-30 rate / MuJoCo = {ph[(30, True)] / ph['mujoco']:.2f}x")
@@ -306,16 +317,18 @@ def main(quick: bool = False) -> int:
               f"{peer['drift'] * 1e3:.1f} mm <= 2 % of {peer['swim'] * 1e3:.0f} mm): {peer['mujoco']:.1f} "
               f"fish-s per s; ours {peer['ours']:.1f} fish-s per s = {peer['ours'] / peer['mujoco']:.2f}x "
               "(goal >= 1.0x)")
-    grid = grid_projection(repeats)
-    print(f"   paper's grid (6 densities x 30 trials + 3 and 5 joints x 30 trials, 250 x 30 x 300): "
-          f"s/gen {grid['gen_s'][2]:.2f} / {grid['gen_s'][3]:.2f} / {grid['gen_s'][5]:.2f} (2/3/5 joints) -> "
-          f"{grid['grid_h_2cores']:.1f} h on 2 cores at perfect scaling (goal < 2 h)")
-    cz = two_core_ceiling(2 if quick else 3)
+    for engine in ("pybullet", "mujoco"):
+        grid = grid_projection(repeats, engine)
+        print(f"   paper's grid (6 densities x 30 trials + 3 and 5 joints x 30 trials, 250 x 30 x 300), {engine}: "
+              f"s/gen {grid['gen_s'][2]:.3f} / {grid['gen_s'][3]:.3f} / {grid['gen_s'][5]:.3f} (2/3/5 joints) -> "
+              f"{grid['grid_h_2cores']:.2f} h on 2 cores at perfect scaling (goal < 2 h)")
+    print("   (the MuJoCo world from here on: the engine of the replication)")
+    cz = two_core_ceiling(2 if quick else 3, "mujoco")
     print(f"   two cores at all: one evaluator alone {cz['alone']:.3f} s/gen, each of two run at once "
           f"{cz['both']:.3f} s/gen: two busy processes give at most {2 * cz['alone'] / cz['both']:.2f}x here. "
           f"A batch of 15 alone {cz['half']:.3f} s/gen: a generation split between two sims gains at most "
           f"{cz['alone'] / cz['half']:.2f}x even on two free cores")
-    sc = experiment_scaling(4, 3 if quick else 5)
+    sc = experiment_scaling(4, 3 if quick else 5, "mujoco")
     if sc:
         print(f"   experiment trials, 2 jobs vs 1 (4 trials, water): {sc[1]:.1f} s / {sc[2]:.1f} s = "
               f"{sc[1] / sc[2]:.2f}x (goal >= 1.8x; includes the gait sweep and process start-up)")

@@ -77,11 +77,13 @@ def field_flag(parser, cls, name: str, with_default: bool = True, flag: str | No
 
 
 def add_physics_flags(parser, with_defaults: bool = True) -> None:
-    """--drag-model, --substeps, --max-torque: the physics choices of `episode` and `evolve`,
+    """--drag-model, --substeps, --engine, --max-torque: the physics choices of `episode` and `evolve`,
     from the simulator's declarations (defaults, or None to leave them to a params file)."""
     from fluid_sim_node import SimConfig
 
     field_flag(parser, SimConfig, "drag_model", with_defaults,
                help="drag law: pressure (per face) or paper (eq. 2 literally, the control)")
     field_flag(parser, SimConfig, "substeps", with_defaults)
+    field_flag(parser, SimConfig, "engine", with_defaults,
+               help="physics engine: pybullet (default) or mujoco (the same model, several times faster)")
     field_flag(parser, SimConfig, "max_torque", with_defaults)

@@ -41,7 +41,7 @@ def cmd_episode(args) -> int:
     from controller_node import GaitError, Network, parse_gait
     from evolution_node.evaluator import run_episode
     from evolution_node.analysis.rhythm import joint_rhythm
-    from fluid_sim_node import ConfigError, FishWorld, SimConfig
+    from fluid_sim_node import ConfigError, SimConfig, open_world
 
     if args.gait is not None and args.genome is not None:
         raise UserError("--gait and --genome are alternatives: give one")
@@ -49,7 +49,7 @@ def cmd_episode(args) -> int:
     try:
         sim = SimConfig(fluid_density=args.fluid_density, body_density=args.body_density or None,
                         joints=joints, drag_model=args.drag_model, substeps=args.substeps,
-                        max_torque=args.max_torque, batch_size=1)
+                        engine=args.engine, max_torque=args.max_torque, batch_size=1)
     except ConfigError as exc:
         raise UserError(str(exc)) from None
     if args.gait is not None:
@@ -64,7 +64,7 @@ def cmd_episode(args) -> int:
         out_dir = Path(args.out).resolve().parent
         if not out_dir.is_dir():
             raise UserError(f"--out {args.out}: folder {out_dir} does not exist")
-    with FishWorld(sim) as world:
+    with open_world(sim) as world:
         outcome = run_episode(world, controller, args.steps, record=True)
     tr = outcome.trajectory
     if args.out is not None:
@@ -86,7 +86,8 @@ def cmd_episode(args) -> int:
                       "steps": args.steps, "joints": joints, "genome": desc,
                       "gait": controller.spec if args.gait is not None else None,
                       "fluid_density": sim.fluid_density, "body_density": sim.rho_body,
-                      "drag_model": sim.drag_model, "substeps": sim.substeps, "max_torque": sim.max_torque,
+                      "drag_model": sim.drag_model, "substeps": sim.substeps, "engine": sim.engine,
+                      "max_torque": sim.max_torque,
                       "joint_frequency_hz": [round(float(f), 4) for f in freq],
                       "joint_amplitude_deg": [round(float(a), 3) for a in amp], "out": args.out}))
     return 0

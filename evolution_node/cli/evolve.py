@@ -72,7 +72,7 @@ def cmd_evolve(args) -> int:
     flags = {"generations": args.generations, "population": args.population, "seed": args.seed,
              "fluid_density": None if args.fluid_density is None else float(args.fluid_density),
              "joints": args.joints, "algorithm": args.algorithm, "drag_model": args.drag_model,
-             "steps": args.steps, "substeps": args.substeps,
+             "steps": args.steps, "substeps": args.substeps, "engine": args.engine,
              "max_torque": None if args.max_torque is None else float(args.max_torque)}
     bag = None
     if args.bag is not None:

@@ -22,10 +22,10 @@ def cmd_experiment(args) -> int:
     try:
         specs = plan(out, args.kind, args.trials, args.generations, args.population, args.seed,
                      args.algorithm, args.drag_model, args.baselines, args.resume, args.densities,
-                     args.via_ros)
+                     args.via_ros, args.engine)
     except ExperimentError as exc:
         raise UserError(str(exc)) from None
-    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities)
+    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities, args.engine)
     total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
     print(f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of {args.generations} "
           f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} process(es); "
@@ -87,6 +87,11 @@ def register(sub) -> None:
     field_flag(xp, EvolutionConfig, "algorithm")
     field_flag(xp, SimConfig, "drag_model",
                help="drag law: pressure (per face) or paper (eq. 2 literally, the control)")
+    from fluid_sim_node import ENGINES
+    xp.add_argument("--engine", choices=ENGINES, default="mujoco",
+                    help="physics engine (default mujoco here, pybullet for the nodes: the same fish, fluid and "
+                         "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
+                         "and runs the grid about 5x faster; README 'Two engines')")
     xp.add_argument("--baselines", action="store_true",
                     help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints")
     xp.add_argument("--densities", type=densities_arg, default=None,

@@ -1,0 +1,339 @@
+"""Compiled per-body loops of the MuJoCo world's hot path (numba), each the same algebra as a
+numpy statement of it, which stays the reference the tests check by hand:
+
+- `pressure_drag`: `fluid.DragIntegrator.forces` for the pressure model without skin friction
+  (the default fluid), checked against it to rounding
+  (tests/test_engines.py::test_the_compiled_drag_is_the_numpy_law);
+- `servo_problem`, `servo_torques`: the box-bounded velocity motor of `mjworld.MujocoWorld`
+  (its docstring), solved fish by fish with its own active set;
+- `read_state`: MuJoCo's body poses and spatial velocities (at each tree's centre of mass) as
+  the world's arrays (each box's centre-of-mass velocity v_c + w x (p - c));
+- `wrenches`, `centres_of_mass`, `fish_centres`, `com_law`: the applied wrenches and the
+  centre-of-mass law of `world.BatchWorld._com_shift`, on the engine's qpos/qvel.
+
+Why compiled: at 30 fish the numpy versions spend their time in per-call overhead (about a
+microsecond per array operation, dozens of operations per engine step) rather than arithmetic;
+a loop over bodies does the same arithmetic once per element. Compiled once per machine and
+cached next to this file (numba's `cache=True`, about 4 s the first time); a process that
+finds the cache loads it in a fraction of a second.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["pressure_drag", "servo_problem", "servo_torques", "read_state", "wrenches", "centres_of_mass",
+           "fish_centres", "com_law"]
+
+
+@njit(cache=True, fastmath=False)
+def pressure_drag(R, v, w, accel, g, a_pair, M_diag, half_cd_rho, dt, F, T):  # pragma: no cover - compiled
+    """Drag force F (B,3) and torque T (B,3), world frame, of `DragIntegrator.forces` (pressure,
+    no skin friction): damping D = sum_q c_q g_q g_q^T with c_q = 1/2 C_D rho a_q |g_q . x|,
+    then (M + dt D) x' = M x_h solved by Cholesky, impulse M (x' - x_h) / dt."""
+    B = R.shape[0]
+    Q = g.shape[0]
+    x = np.empty(6)
+    xh = np.empty(6)
+    A = np.empty((6, 6))
+    y = np.empty(6)
+    for b in range(B):
+        for i in range(3):
+            s_v = 0.0
+            s_w = 0.0
+            s_h = 0.0
+            for j in range(3):
+                s_v += R[b, j, i] * v[b, j]
+                s_w += R[b, j, i] * w[b, j]
+                s_h += R[b, j, i] * (v[b, j] + dt * accel[b, j])
+            x[i] = s_v
+            x[3 + i] = s_w
+            xh[i] = s_h
+            xh[3 + i] = s_w
+        for i in range(6):
+            for j in range(6):
+                A[i, j] = 0.0
+            A[i, i] = M_diag[i]
+        for q in range(Q):
+            un = 0.0
+            for i in range(6):
+                un += g[q, i] * x[i]
+            c = dt * half_cd_rho * a_pair[q] * abs(un)
+            if c != 0.0:
+                for i in range(6):
+                    ci = c * g[q, i]
+                    for j in range(6):
+                        A[i, j] += ci * g[q, j]
+        # Cholesky A = L L^T in place (lower triangle), then solve L L^T x' = M x_h.
+        for j in range(6):
+            s = A[j, j]
+            for k in range(j):
+                s -= A[j, k] * A[j, k]
+            d = np.sqrt(s)
+            A[j, j] = d
+            for i in range(j + 1, 6):
+                s = A[i, j]
+                for k in range(j):
+                    s -= A[i, k] * A[j, k]
+                A[i, j] = s / d
+        for i in range(6):
+            s = M_diag[i] * xh[i]
+            for k in range(i):
+                s -= A[i, k] * y[k]
+            y[i] = s / A[i, i]
+        for i in range(5, -1, -1):
+            s = y[i]
+            for k in range(i + 1, 6):
+                s -= A[k, i] * y[k]
+            y[i] = s / A[i, i]
+        for i in range(3):
+            f = 0.0
+            t = 0.0
+            for j in range(3):
+                f += R[b, i, j] * M_diag[j] * (y[j] - xh[j])
+                t += R[b, i, j] * M_diag[3 + j] * (y[3 + j] - xh[3 + j])
+            F[b, i] = f / dt
+            T[b, i] = t / dt
+
+
+@njit(cache=True)
+def _solve_set(A, b, pinned, value, n, x, M, r):  # pragma: no cover - compiled
+    """x with A x = b on the free joints and x = value on the pinned ones (Gaussian elimination,
+    no pivoting: the free block of an SPD matrix is SPD)."""
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = (1.0 if i == j else 0.0) if pinned[i] else A[i, j]
+        r[i] = value[i] if pinned[i] else b[i]
+    for k in range(n - 1):
+        for i in range(k + 1, n):
+            f = M[i, k] / M[k, k]
+            if f != 0.0:
+                for j in range(k, n):
+                    M[i, j] -= f * M[k, j]
+                r[i] -= f * r[k]
+    for k in range(n - 1, -1, -1):
+        s = r[k]
+        for j in range(k + 1, n):
+            s -= M[k, j] * x[j]
+        x[k] = s / M[k, k]
+
+
+@njit(cache=True)
+def servo_torques(A, b, limit, pinned, sign, tau):  # pragma: no cover - compiled
+    """Per fish k: torques tau[k] in [-limit, limit] with A[k] tau = b[k] on the joints not at
+    the limit, the pinned ones pushing the way their speed error asks. Active set per fish,
+    started from `pinned`/`sign` (last engine step's, updated in place): pin every violation,
+    free every pinned joint whose error turned back; after two rounds one violation a round
+    (pinning all at once can cycle when joints are strongly coupled). Returns the number of
+    fish that did not settle (0 always, in practice)."""
+    N, n = b.shape
+    M = np.empty((n, n))
+    r = np.empty(n)
+    x = np.empty(n)
+    value = np.empty(n)
+    unsettled = 0
+    for k in range(N):
+        settled = False
+        for round_ in range(6 * n + 6):
+            for j in range(n):
+                value[j] = sign[k, j] * limit
+            _solve_set(A[k], b[k], pinned[k], value, n, x, M, r)
+            worst = -1
+            worst_size = 0.0
+            changed = False
+            for j in range(n):
+                if not pinned[k, j] and abs(x[j]) > limit:
+                    changed = True
+                    if abs(x[j]) > worst_size:
+                        worst_size = abs(x[j])
+                        worst = j
+            back = np.zeros(n, dtype=np.bool_)
+            for j in range(n):
+                if pinned[k, j]:
+                    res = b[k, j]
+                    for i in range(n):
+                        res -= A[k, j, i] * x[i]
+                    if sign[k, j] * res < 0.0:
+                        back[j] = True
+                        changed = True
+            if not changed:
+                settled = True
+                break
+            for j in range(n):
+                over = not pinned[k, j] and abs(x[j]) > limit
+                if over and (round_ < 2 or j == worst):
+                    pinned[k, j] = True
+                    sign[k, j] = 1.0 if x[j] > 0 else -1.0
+                elif back[j]:
+                    pinned[k, j] = False
+                    sign[k, j] = 0.0
+        if not settled:
+            unsettled += 1
+        for j in range(n):
+            tau[k, j] = x[j] if np.isfinite(x[j]) else 0.0
+    return unsettled
+
+
+@njit(cache=True)
+def servo_problem(targets, q, qvel, qacc_smooth, minv, gain, max_speed, dt, A, b):  # pragma: no cover - compiled
+    """The servo's box-bounded problem of each fish k from the engine's arrays: commanded speeds
+    u = clip(gain (target - q), +-max_speed), the joint speeds without motors
+    v_free = qd + dt qacc_smooth, A[k] = dt M^-1 on the joints (`minv` holds M^-1 e_j of every
+    fish's joint j, stacked), b[k] = u - v_free."""
+    N, n = targets.shape
+    nv = 6 + n
+    for k in range(N):
+        for j in range(n):
+            u = gain * (targets[k, j] - q[k, j])
+            if u > max_speed:
+                u = max_speed
+            elif u < -max_speed:
+                u = -max_speed
+            b[k, j] = u - (qvel[k * nv + 6 + j] + dt * qacc_smooth[k * nv + 6 + j])
+            for i in range(n):
+                A[k, i, j] = dt * minv[j, k * nv + 6 + i]
+
+
+@njit(cache=True)
+def read_state(xipos, ximat, xquat, cvel, subtree_com, root, qpos, qvel, n,
+               pos, R, quat, v, w, q, qd):  # pragma: no cover - compiled
+    """The world's state arrays from MuJoCo's (body 0, the world, left out): each box's centre of
+    mass, rotation, quaternion (x, y, z, w), centre-of-mass velocity v_c + w x (p - c) and
+    angular velocity; each fish's joint angles and speeds."""
+    nb = pos.shape[0]
+    for b in range(nb):
+        for i in range(3):
+            pos[b, i] = xipos[b + 1, i]
+            for j in range(3):
+                R[b, i, j] = ximat[b + 1, 3 * i + j]
+        quat[b, 0] = xquat[b + 1, 1]
+        quat[b, 1] = xquat[b + 1, 2]
+        quat[b, 2] = xquat[b + 1, 3]
+        quat[b, 3] = xquat[b + 1, 0]
+        wx, wy, wz = cvel[b + 1, 0], cvel[b + 1, 1], cvel[b + 1, 2]
+        c = root[b]
+        rx = xipos[b + 1, 0] - subtree_com[c, 0]
+        ry = xipos[b + 1, 1] - subtree_com[c, 1]
+        rz = xipos[b + 1, 2] - subtree_com[c, 2]
+        v[b, 0] = cvel[b + 1, 3] + (wy * rz - wz * ry)
+        v[b, 1] = cvel[b + 1, 4] + (wz * rx - wx * rz)
+        v[b, 2] = cvel[b + 1, 5] + (wx * ry - wy * rx)
+        w[b, 0] = wx
+        w[b, 1] = wy
+        w[b, 2] = wz
+    N = q.shape[0]
+    for k in range(N):
+        for j in range(n):
+            q[k, j] = qpos[k * (7 + n) + 7 + j]
+            qd[k, j] = qvel[k * (6 + n) + 6 + j]
+
+
+@njit(cache=True)
+def wrenches(F, T, buoyancy_z, xfrc, bodies_per_fish):  # pragma: no cover - compiled
+    """MuJoCo's applied wrench of every body, (force + buoyancy, torque) at its centre of mass;
+    a fish with any non-finite force gets none (it is diverging; see MujocoWorld._engine_step).
+    Returns how many fish were left without."""
+    nb = F.shape[0]
+    bad = 0
+    for f0 in range(0, nb, bodies_per_fish):
+        finite = True
+        for b in range(f0, f0 + bodies_per_fish):
+            for i in range(3):
+                if not (np.isfinite(F[b, i]) and np.isfinite(T[b, i])):
+                    finite = False
+        for b in range(f0, f0 + bodies_per_fish):
+            for i in range(3):
+                xfrc[b, i] = F[b, i] + (buoyancy_z if i == 2 else 0.0) if finite else 0.0
+                xfrc[b, 3 + i] = T[b, i] if finite else 0.0
+        if not finite:
+            bad += 1
+    return bad
+
+
+@njit(cache=True)
+def centres_of_mass(pos, v, B, com, vcom):  # pragma: no cover - compiled
+    """Each fish's centre of mass and its velocity (equal boxes): the mean of its B boxes', summed
+    in box order like numpy's mean."""
+    N = com.shape[0]
+    for k in range(N):
+        for i in range(3):
+            s = 0.0
+            t = 0.0
+            for j in range(B):
+                s += pos[k * B + j, i]
+                t += v[k * B + j, i]
+            com[k, i] = s / B
+            vcom[k, i] = t / B
+
+
+@njit(cache=True)
+def fish_centres(qpos, qvel, n, box, com, vcom):  # pragma: no cover - compiled
+    """Each fish's centre of mass and its velocity straight from qpos/qvel, by the chain's
+    kinematics (MuJoCo's own needs a whole `mj_step1`): a free base box (its frame at its centre
+    of mass, spin in body axes), then n boxes of length `box` on hinges about the base's y axis,
+    each hinge on the shared edge; box j+1 pitched by phi_j = q_0 + ... + q_j."""
+    N = com.shape[0]
+    B = n + 1
+    hx = np.empty(n)
+    hz = np.empty(n)
+    hy = np.empty(n)
+    for k in range(N):
+        o, u = k * (7 + n), k * (6 + n)
+        px, py, pz = qpos[o], qpos[o + 1], qpos[o + 2]
+        qw, qx, qy, qz = qpos[o + 3], qpos[o + 4], qpos[o + 5], qpos[o + 6]
+        # R0 columns ex, ey, ez from the unit quaternion (w, x, y, z).
+        exx, exy, exz = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qz * qw), 2 * (qx * qz - qy * qw)
+        eyx, eyy, eyz = 2 * (qx * qy - qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz + qx * qw)
+        ezx, ezy, ezz = 2 * (qx * qz + qy * qw), 2 * (qy * qz - qx * qw), 1 - 2 * (qx * qx + qy * qy)
+        lx, ly, lz = qvel[u + 3], qvel[u + 4], qvel[u + 5]
+        wx = exx * lx + eyx * ly + ezx * lz          # w0 = R0 w_local
+        wy = exy * lx + eyy * ly + ezy * lz
+        wz = exz * lx + eyz * ly + ezz * lz
+        vx, vy, vz = qvel[u], qvel[u + 1], qvel[u + 2]
+        sx, sy, sz = px, py, pz
+        tx, ty, tz = vx, vy, vz
+        hingex, hingey, hingez = px - 0.5 * box * exx, py - 0.5 * box * exy, pz - 0.5 * box * exz
+        phi = 0.0
+        for j in range(n):
+            phi += qpos[o + 7 + j]
+            c, s_ = np.cos(phi), np.sin(phi)
+            ax, ay, az = c * exx - s_ * ezx, c * exy - s_ * ezy, c * exz - s_ * ezz
+            hx[j], hy[j], hz[j] = hingex, hingey, hingez
+            cx, cy, cz = hingex - 0.5 * box * ax, hingey - 0.5 * box * ay, hingez - 0.5 * box * az
+            rx, ry, rz = cx - px, cy - py, cz - pz
+            bx = vx + (wy * rz - wz * ry)
+            by = vy + (wz * rx - wx * rz)
+            bz = vz + (wx * ry - wy * rx)
+            for i in range(j + 1):
+                qd = qvel[u + 6 + i]
+                dx, dy, dz = cx - hx[i], cy - hy[i], cz - hz[i]
+                bx += qd * (eyy * dz - eyz * dy)
+                by += qd * (eyz * dx - eyx * dz)
+                bz += qd * (eyx * dy - eyy * dx)
+            sx += cx
+            sy += cy
+            sz += cz
+            tx += bx
+            ty += by
+            tz += bz
+            hingex, hingey, hingez = hingex - box * ax, hingey - box * ay, hingez - box * az
+        com[k, 0], com[k, 1], com[k, 2] = sx / B, sy / B, sz / B
+        vcom[k, 0], vcom[k, 1], vcom[k, 2] = tx / B, ty / B, tz / B
+
+
+@njit(cache=True)
+def com_law(com0, vcom0, com, vcom, xfrc, gravity, dt, fish_mass, B, qpos, qvel, n):  # pragma: no cover - compiled
+    """`BatchWorld._com_shift` on the engine's state: each fish's centre of mass (now at com, vcom)
+    put where Newton's law takes it from (com0, vcom0) over the step, v_c' = v_c + dt (g + sum F
+    / M), c' = c + dt v_c', by shifting its base's position and linear velocity. xfrc holds the
+    external forces applied (0 for a fish left without)."""
+    N = com.shape[0]
+    for k in range(N):
+        for i in range(3):
+            f = 0.0
+            for j in range(B):
+                f += xfrc[k * B + j, i]
+            accel = f / fish_mass - (gravity if i == 2 else 0.0)
+            v_target = vcom0[k, i] + dt * accel
+            qpos[k * (7 + n) + i] += com0[k, i] + dt * v_target - com[k, i]
+            qvel[k * (6 + n) + i] += v_target - vcom[k, i]

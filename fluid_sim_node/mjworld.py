@@ -1,0 +1,219 @@
+"""The same batch of flat fish in MuJoCo (`engine` = mujoco): one model, numpy in and out.
+
+Why a second engine: in PyBullet every fish costs Python calls each engine step (motors, two
+forces per box, three state reads, two base resets), about 85 % of a generation. MuJoCo holds
+the whole batch in one model whose state, controls and applied forces are arrays, so an engine
+step is four C calls for all fish plus compiled loops: 7-8x faster at 30 fish (README
+"Two engines"). Its servo is also the exact one: PyBullet's projected Gauss-Seidel leaves the
+5-joint fish's coupled motors 0.4 % short (tests/test_engines.py).
+
+What is shared with the PyBullet world (`world.BatchWorld`): the frames and conventions, the
+fluid law and its implicit integration (`fluid.DragIntegrator`), the servo law, the centre of
+mass on Newton's law, divergence, and every observation. What is MuJoCo's own:
+
+- the fish: a free base box and n hinge links, each box's inertia given explicitly (a uniform
+  box of the config's mass), no geoms (no contacts, nothing to collide); hinges about the
+  body's y axis on the shared edge of two boxes;
+- the integrator: MuJoCo's Euler (semi-implicit, like PyBullet's), gravity from the model,
+  buoyancy and drag as `xfrc_applied` at each box's centre of mass, world frame (a force and a
+  torque: no couples of forces, no cached link transforms);
+- the servo, written out: PyBullet's velocity motor is a constraint, the joint's speed after the
+  step equals the commanded speed unless that needs more than the torque limit, the joints of a
+  fish solved together. Here the same box-bounded problem is solved exactly for every fish at
+  once: with A = dt M^-1 on the joints (from the engine's factorised mass matrix) and v_free the
+  joint speeds the step would end with without motors, tau in [-limit, limit] such that
+  A tau = u - v_free on the joints not at the limit, and those at the limit pushing the way
+  their speed error asks (`_servo`). MuJoCo's own velocity actuators are not used: once
+  force-clamped they act explicitly, and a light fish in air overshoots its commanded speed by
+  limit x dt / inertia (measured: 400 rad/s for 3 rad/s asked) and goes unstable.
+
+An engine step: the fluid's wrenches and the servo's torques from the state, `mj_step2`
+(integrate), each fish's new centre of mass from qpos/qvel by the chain's kinematics, its base
+shifted by the centre-of-mass law, then `mj_step1` (kinematics and velocities) and the state
+read back. The engine's derived quantities are therefore always a function of its qpos/qvel
+alone: a fish's trajectory depends on nothing but its own state, and a fish in a batch moves
+bit for bit as alone (also when another fish diverges and is put back at the start).
+
+The per-body arithmetic (drag, servo, state read-out, centre-of-mass law) runs compiled
+(`kernels`, numba); each kernel is the algebra of a numpy statement the tests check by hand.
+
+MuJoCo's automatic reset on a bad state (it would reset every fish) is disabled; a fish that
+diverges is caught by `BatchWorld._check_divergence` like in PyBullet.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from . import kernels
+from .config import SimConfig
+from .world import BatchWorld
+
+__all__ = ["MujocoWorld"]
+
+
+def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
+    sx = float(c.box_size[0])
+    ix, iy, iz = (float(i) for i in inertia)         # repr of a float is exact in MJCF
+    inertial = f'<inertial pos="0 0 0" mass="{float(mass)!r}" diaginertia="{ix!r} {iy!r} {iz!r}"/>'
+    links = "".join(f'<body pos="{-sx!r} 0 0"><joint type="hinge" axis="0 1 0" pos="{sx / 2!r} 0 0"/>{inertial}'
+                    for _ in range(c.joints))
+    fish = f'<body pos="{float(head_x)!r} 0 0"><freejoint/>{inertial}{links}{"</body>" * c.joints}</body>'
+    return (f'<mujoco><option timestep="{float(c.engine_step)!r}" gravity="0 0 {-float(c.gravity)!r}" '
+            f'integrator="Euler"><flag contact="disable" autoreset="disable"/></option>'
+            f'<worldbody>{fish * c.batch_size}</worldbody></mujoco>')
+
+
+def _engine_warning(text: str) -> None:
+    """MuJoCo's warnings (a bad state of a diverging fish) go to the log, not stdout: the world
+    flags and holds that fish itself."""
+    logging.getLogger("fluid_sim_node.mujoco").debug("MuJoCo: %s", text.strip())
+
+
+class MujocoWorld(BatchWorld):
+    """The MuJoCo world. See `BatchWorld` for the interface, the module docstring for the model."""
+
+    def __init__(self, config: SimConfig) -> None:
+        import mujoco
+
+        super().__init__(config)
+        self._mj = mujoco
+        mujoco.set_mju_user_warning(_engine_warning)
+        head_x = config.body_length / 2 - config.box_size[0] / 2
+        self.model = mujoco.MjModel.from_xml_string(_mjcf(config, self.box_mass, self.box_inertia, head_x))
+        self.data = mujoco.MjData(self.model)
+        N, n, B = self.N, self.n, self.B
+        d = self.data
+        # Views into the engine's arrays, fish-major: fish k's bodies are 1 + k B ... (k+1) B.
+        self._qpos = d.qpos.reshape(N, 7 + n)
+        self._qvel = d.qvel.reshape(N, 6 + n)
+        self._xfrc = d.xfrc_applied[1:]                       # (N B, 6): force, torque at each COM
+        self._root_com = np.arange(N).repeat(B) * B + 1        # each body's tree root
+        self._qfrc_joints = d.qfrc_applied.reshape(N, 6 + n)[:, 6:]
+        # Unit torques on joint j of every fish at once (the fish's mass matrices are blocks).
+        self._units = np.zeros((n, N, 6 + n))
+        for j in range(n):
+            self._units[j, :, 6 + j] = 1.0
+        self._units = self._units.reshape(n, -1)
+        self._minv = np.empty_like(self._units)
+        self._pinned = np.zeros((N, n), dtype=bool)     # servo joints at the torque limit, and its sign
+        self._sign = np.zeros((N, n))
+        self._make_drag()
+        # The state, forces and servo arrays, filled in place every engine step.
+        self._pos, self._v, self._w = np.zeros((N, B, 3)), np.zeros((N, B, 3)), np.zeros((N, B, 3))
+        self._quat, self._R = np.zeros((N, B, 4)), np.zeros((N, B, 3, 3))
+        self._q, self._qd = np.zeros((N, n)), np.zeros((N, n))
+        self._F, self._T = np.zeros((N * B, 3)), np.zeros((N * B, 3))
+        self._last_drag, self._last_drag_torque = self._F.reshape(N, B, 3), self._T.reshape(N, B, 3)
+        self._com0_step, self._vcom0_step = np.zeros((N, 3)), np.zeros((N, 3))
+        self._com_new, self._vcom_new = np.zeros((N, 3)), np.zeros((N, 3))
+        self._A, self._b, self._tau = np.zeros((N, n, n)), np.zeros((N, n)), np.zeros((N, n))
+        # The default fluid (pressure law, no skin friction) runs compiled; the others numpy.
+        self._compiled_drag = config.drag_model == "pressure" and not config.skin_friction
+        self._accel_all = np.ascontiguousarray(np.broadcast_to(self._accel, (N * B, 3)))
+        if self._compiled_drag:
+            dr = self._drag
+            self._drag_args = (dr._g, dr._a_pair, np.diag(dr._M).copy(), 0.5 * dr.cd * dr.rho, dr.dt)
+        self.reset()
+
+    # ----------------------------------------------------------------- episode
+    def reset(self) -> None:
+        """Every fish back at the start pose, straight, at rest; step counter to 0."""
+        mj = self._mj
+        mj.mj_resetData(self.model, self.data)
+        mj.mj_step1(self.model, self.data)
+        self._start_qpos = self._qpos[0].copy()
+        self._pinned[:] = False
+        self._sign[:] = 0.0
+        self._start_episode()
+        self._F[:] = 0.0                      # the last step's drag: views the engine step fills
+        self._T[:] = 0.0
+        self._last_drag, self._last_drag_torque = self._F.reshape(self.N, self.B, 3), self._T.reshape(self.N, self.B, 3)
+
+    def set_velocity(self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0),
+                     joint_velocities=None) -> None:
+        """Give every fish a base velocity (m/s, rad/s, world) and joint speeds (rad/s); the
+        joint angles are kept (see `FishWorld.set_velocity`)."""
+        lin = np.broadcast_to(np.asarray(linear, dtype=float), (self.N, 3))
+        ang = np.broadcast_to(np.asarray(angular, dtype=float), (self.N, 3))
+        qd = (np.zeros((self.N, self.n)) if joint_velocities is None
+              else np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n)))
+        R0 = self._R[:, 0]
+        self._qvel[:, :3] = lin
+        self._qvel[:, 3:6] = np.einsum("nji,nj->ni", R0, ang)     # a free joint's spin is in body axes
+        self._qvel[:, 6:] = qd
+        self._mj.mj_step1(self.model, self.data)
+        self._read_state()
+
+    def _hold_at_start(self, held: np.ndarray) -> None:
+        """Put the fish `held` back at the start pose, at rest, in the engine."""
+        self._qpos[held] = self._start_qpos
+        self._qvel[held] = 0.0
+        self._pinned[held] = False
+        self._sign[held] = 0.0
+        self._mj.mj_step1(self.model, self.data)
+
+    # ----------------------------------------------------------------- stepping
+    def _engine_step(self, passive: bool, fluid: bool) -> None:
+        """One engine step: fluid forces, servo, integrate, state, centre-of-mass law."""
+        c, mj, m, d = self.config, self._mj, self.model, self.data
+        F, T = self._F, self._T
+        if fluid:
+            R, v, w = self._R.reshape(-1, 3, 3), self._v.reshape(-1, 3), self._w.reshape(-1, 3)
+            if self._compiled_drag:
+                kernels.pressure_drag(R, v, w, self._accel_all, *self._drag_args, F, T)
+            else:
+                F[:], T0 = self._drag.forces(R, v, w, self._accel_all)
+                T[:] = 0.0 if T0 is None else T0
+            # MuJoCo maps each body's wrench to every dof of the model (a dense J^T f, zeros for
+            # the other fish): one NaN would poison them all (0 x NaN). A fish whose forces are
+            # not finite is diverging; it gets none, and is flagged and held after this step.
+            kernels.wrenches(F, T, float(self._buoyancy_force[2]), self._xfrc, self.B)
+        else:
+            F[:] = 0.0
+            T[:] = 0.0
+            self._xfrc[:] = 0.0
+        self._qfrc_joints[:] = 0.0             # (the servo's free step must not hold the last torques)
+        if not passive and c.torque_limit > 0:
+            self._qfrc_joints[:] = self._servo()          # non-finite torques come back as 0
+        if c.com_correction:
+            kernels.centres_of_mass(self._pos.reshape(-1, 3), self._v.reshape(-1, 3), self.B, self._com0_step,
+                                    self._vcom0_step)
+        mj.mj_step2(m, d)
+        if c.com_correction:      # the new centres from qpos/qvel, the base shifted, then kinematics
+            kernels.fish_centres(d.qpos, d.qvel, self.n, float(c.box_size[0]), self._com_new, self._vcom_new)
+            kernels.com_law(self._com0_step, self._vcom0_step, self._com_new, self._vcom_new, self._xfrc,
+                            float(c.gravity), float(c.engine_step), self.B * self.box_mass, self.B,
+                            d.qpos, d.qvel, self.n)
+        mj.mj_step1(m, d)
+        self._read_state()
+
+    def _servo(self) -> np.ndarray:
+        """Joint torques (N, n), N m: the velocity motor under the torque limit (module docstring),
+        solved exactly fish by fish (`kernels.servo_torques`: an active set started from the
+        joints at the limit last engine step)."""
+        mj, m, d, c = self._mj, self.model, self.data, self.config
+        mj.mj_fwdAcceleration(m, d)                       # qacc_smooth: the step without motors
+        mj.mj_solveM(m, d, self._minv, self._units)
+        kernels.servo_problem(self._targets, self._q, d.qvel, d.qacc_smooth, self._minv, float(c.position_gain),
+                              float(c.max_joint_speed), float(c.engine_step), self._A, self._b)
+        if kernels.servo_torques(self._A, self._b, float(c.torque_limit), self._pinned, self._sign, self._tau):
+            raise RuntimeError("servo: the torque-limited joint speeds did not settle (report this)")
+        return self._tau
+
+    def _read_state(self) -> None:
+        """Every box's pose and velocity at its centre of mass, world frame, from the engine's
+        kinematics (`mj_step1` ran on the current state), into the world's arrays."""
+        d = self.data
+        kernels.read_state(d.xipos, d.ximat, d.xquat, d.cvel, d.subtree_com, self._root_com, d.qpos, d.qvel,
+                           self.n, self._pos.reshape(-1, 3), self._R.reshape(-1, 3, 3), self._quat.reshape(-1, 4),
+                           self._v.reshape(-1, 3), self._w.reshape(-1, 3), self._q, self._qd)
+
+    def close(self) -> None:
+        """Free the engine's data (idempotent)."""
+        if not self._closed:
+            self.model = self.data = None
+            self._qpos = self._qvel = self._xfrc = None
+            self._closed = True
+

@@ -1,0 +1,96 @@
+"""The two engines (`engine` = pybullet, mujoco) swim the same fish the same distances.
+
+Both worlds share the fluid law, the servo law and the centre-of-mass law (fluid_sim_node.world)
+but nothing of the mechanics: PyBullet's Featherstone with a velocity-motor constraint solved
+by projected Gauss-Seidel, MuJoCo's own dynamics with the motor's box-bounded problem solved
+exactly (fluid_sim_node.mjworld). Open-loop gaits are not chaotic, so their distances must agree
+closely; closed-loop networks can be (a 1e-9 change of the body's density moves some random
+networks' fish by centimetres in PyBullet alone), so for them only the bulk is compared.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller_node import parse_gait
+from controller_node.genome import GenomeLayout
+from evolution_node.evaluator import Evaluator, run_episode
+from fluid_sim_node import ConfigError, SimConfig, open_world
+
+GAITS = ["sine:1:90", "sine:2:45", "sine:6:90", "stroke:1:3", "stroke:2:0.333"]
+
+
+def distance(spec: str, solver_iterations: int | None = None, **kw) -> float:
+    cfg = SimConfig(**kw)
+    with open_world(cfg) as w:
+        if solver_iterations:
+            from fluid_sim_node.world import pb
+            pb.setPhysicsEngineParameter(numSolverIterations=solver_iterations, physicsClientId=w._client)
+        return float(run_episode(w, parse_gait(spec, cfg.joints, cfg.time_step), 300).distance[0])
+
+
+@pytest.mark.parametrize("joints", [2, 3, 5])
+@pytest.mark.parametrize("rho", [1.2, 600.0, 998.2])
+def test_the_engines_swim_open_loop_gaits_the_same_distances(rho, joints):
+    """Default limits (the torque limit binds in water). Measured: 2 and 3 joints within 0.03 mm
+    of each other, 5 joints within 2.6 mm (0.4 %): PyBullet's solver, not the physics (below)."""
+    for spec in GAITS:
+        pb_d = distance(spec, fluid_density=rho, joints=joints)
+        mj_d = distance(spec, fluid_density=rho, joints=joints, engine="mujoco")
+        rel, absolute = (1e-4, 1e-4) if joints < 5 else (6e-3, 1e-3)
+        assert abs(pb_d - mj_d) <= rel * abs(pb_d) + absolute, (spec, pb_d, mj_d)
+
+
+def test_the_five_joint_gap_is_pybullets_solver_iterations():
+    """The 5-joint fish's motors are five coupled constraints; PyBullet's Gauss-Seidel (50
+    iterations by default) leaves them 2.6 mm short in 0.64 m. Given 1000 iterations it lands
+    within 0.01 mm of MuJoCo's exact solve: the MuJoCo world is the converged one."""
+    kw = dict(fluid_density=1.2, joints=5)
+    mj_d = distance("sine:2:45", engine="mujoco", **kw)
+    default = distance("sine:2:45", **kw)
+    converged = distance("sine:2:45", solver_iterations=1000, **kw)
+    assert abs(default - mj_d) > 1e-3
+    assert abs(converged - mj_d) < 1e-5
+
+
+@pytest.mark.parametrize("rho", [1.2, 998.2])
+def test_the_engines_agree_on_evolving_networks_in_bulk(rho):
+    """30 random networks (what generation 0 evaluates): most fish move the same to a fraction of
+    a millimetre; a few closed loops are chaotic and part ways (so do PyBullet's own with a
+    1e-9 change of density), which moves the population's statistics little."""
+    genomes = GenomeLayout(2).random(np.random.default_rng(11), 30)
+    out = {}
+    for engine in ("pybullet", "mujoco"):
+        with Evaluator(SimConfig(engine=engine, batch_size=30, fluid_density=rho), steps=300) as ev:
+            out[engine] = ev.evaluate(genomes).distance
+    diff = np.abs(out["pybullet"] - out["mujoco"])
+    assert np.median(diff) < 1e-4
+    assert np.mean(diff < 1e-3) >= 0.8
+    assert abs(np.median(out["pybullet"]) - np.median(out["mujoco"])) < 2e-3
+
+
+def test_an_unknown_engine_is_refused_with_one_line():
+    with pytest.raises(ConfigError, match="engine must be one of pybullet, mujoco, got 'ode'"):
+        SimConfig(engine="ode")
+
+
+def test_the_compiled_drag_is_the_numpy_law():
+    """The MuJoCo world's compiled drag (fluid_sim_node.kernels) against DragIntegrator.forces,
+    the law as the hand checks of tests/test_fluid_physics.py see it: random poses, velocities
+    and accelerations of 200 boxes, air and water, equal to rounding."""
+    from scipy.spatial.transform import Rotation
+
+    from fluid_sim_node import kernels
+    from fluid_sim_node.fluid import DragIntegrator
+
+    rng = np.random.default_rng(4)
+    B = 200
+    R = Rotation.random(B, random_state=5).as_matrix()
+    v, w, a = rng.normal(0, 2, (B, 3)), rng.normal(0, 20, (B, 3)), rng.normal(0, 10, (B, 3))
+    for rho in (1.2, 998.2):
+        d = DragIntegrator((0.1, 0.1, 0.01), 0.1 * rho / 998.2, [8.4e-5, 8.4e-5, 1.7e-4], rho, 1.5, 1 / 240)
+        F_ref, T_ref = d.forces(R, v, w, a)
+        F, T = np.empty((B, 3)), np.empty((B, 3))
+        kernels.pressure_drag(R, v, w, a, d._g, d._a_pair, np.diag(d._M).copy(), 0.5 * d.cd * d.rho, d.dt, F, T)
+        np.testing.assert_allclose(F, F_ref, rtol=1e-10, atol=1e-12 * np.abs(F_ref).max())
+        np.testing.assert_allclose(T, T_ref, rtol=1e-10, atol=1e-12 * np.abs(T_ref).max())
