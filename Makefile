@@ -34,12 +34,12 @@ replication: setup
 # Trials run trial-major, so a partial run has equal trials per condition. Stop it at any time and
 # run it again to continue; replication-full-report draws whatever trials are finished.
 replication-full: setup
-	nice -n 19 $(VENV)/bin/fluidfish experiment all --trials 30 --generations 250 --population 30 --out runs/full --resume
+	nice -n 19 $(VENV)/bin/fluidfish experiment all --trials 30 --generations 250 --population 30 --out runs/full-mujoco --resume
 	$(MAKE) replication-full-report
 
 replication-full-report: setup
-	$(VENV)/bin/fluidfish analyze runs/full --out docs/replication/full
-	cp runs/full/summary.md runs/full/summary.json docs/replication/full/
+	$(VENV)/bin/fluidfish analyze runs/full-mujoco --out docs/replication/full
+	cp runs/full-mujoco/summary.md runs/full-mujoco/summary.json docs/replication/full/
 
 bench: setup
 	$(VENV)/bin/fluidfish bench
