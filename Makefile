@@ -21,16 +21,17 @@ demo: setup
 	$(VENV)/bin/fluidfish analyze $(DEMO)/bag --out $(DEMO)/figures
 	@echo "demo: results in $(DEMO): generations.csv, best_genome.json, bag/ (rosbag2, MCAP), figures/ (PNG, GIF, summary.md)"
 
-# The paper's experiments at the scale REPLICATION.md states (resumable: run it again to continue),
-# then its figures and statistics into docs/replication/.
+# The paper's experiments at the reduced scale REPLICATION.md states (resumable: run it again to
+# continue), then its figures and statistics into docs/replication/. That run was made on PyBullet,
+# before the MuJoCo world existed, and stays on it so that this target regenerates what it reports.
 REPLICATION_SCALE ?= --trials 10 --generations 50 --population 30
 replication: setup
-	$(VENV)/bin/fluidfish experiment all --baselines $(REPLICATION_SCALE) --out runs/replication --resume
+	$(VENV)/bin/fluidfish experiment all --baselines $(REPLICATION_SCALE) --engine pybullet --out runs/replication --resume
 	$(VENV)/bin/fluidfish analyze runs/replication --out docs/replication
 	cp runs/replication/summary.md runs/replication/summary.json docs/replication/
 
-# The paper's full scale: 8 conditions x 30 trials x 250 generations x 30 (about 11 h on 2 idle cores;
-# 30-45 h measured while the same cores ran test suites).
+# The paper's full scale: 8 conditions x 30 trials x 250 generations x 30, on the MuJoCo world (the
+# experiment's default engine; about 2 h on 2 idle cores, 14 h on PyBullet).
 # Trials run trial-major, so a partial run has equal trials per condition. Stop it at any time and
 # run it again to continue; replication-full-report draws whatever trials are finished.
 replication-full: setup
