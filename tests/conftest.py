@@ -27,6 +27,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 import pytest  # noqa: E402
 
+from tests.engines import each_engine  # noqa: E402,F401  (the fixture, for every module)
 from tests.rosutil import Procs  # noqa: E402
 
 

@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from fluid_sim_node import BatchWorld, ENGINES, PAPER_DENSITIES, SimConfig, open_world
+from fluid_sim_node import PAPER_DENSITIES, BatchWorld, SimConfig, open_world
+from tests.engines import sim
 from fluid_sim_node.fluid import (DragIntegrator, drag_force_paper, drag_wrench_pressure,
                                   projected_area, quat_to_matrix)
 
@@ -21,19 +22,11 @@ L, W, T = 0.30, 0.10, 0.01
 MODELS = ("paper", "pressure")
 
 
-_engine = [ENGINES[0]]
-
-
-@pytest.fixture(autouse=True, params=ENGINES)
-def engine(request):
-    """Every test of this module, on each engine; `world()` builds on it."""
-    _engine[0] = request.param
-    yield request.param
-    _engine[0] = ENGINES[0]
+pytestmark = pytest.mark.usefixtures("each_engine")
 
 
 def world(**kw) -> BatchWorld:
-    return open_world(SimConfig(engine=_engine[0], **kw))
+    return open_world(sim(**kw))
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -300,7 +293,7 @@ def test_fish_geometry_keeps_total_length_and_neutral_mass(joints):
 
 
 @pytest.mark.parametrize("joints", [2, 5])
-def test_world_state_matches_the_engine(joints, engine):
+def test_world_state_matches_the_engine(joints, each_engine):
     """The PyBullet world derives the boxes' states by kinematics, the MuJoCo world converts its
     engine's spatial velocities to centre-of-mass ones: each engine's own per-body answer
     (PyBullet's link states, MuJoCo's mj_objectVelocity) must agree."""
@@ -311,7 +304,7 @@ def test_world_state_matches_the_engine(joints, engine):
             w.step(targets[s])
         pos, quat, v, om = w.body_positions(), w.body_orientations(), w.body_velocities(), w.body_angular_velocities()
         assert np.abs(pos[:, :, 1]).max() > 1e-3      # left the plane: a 3D check
-        if engine == "mujoco":
+        if each_engine == "mujoco":
             import mujoco
             m, d = w.model, w.data
             mujoco.mj_forward(m, d)

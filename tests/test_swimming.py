@@ -12,30 +12,23 @@ import pytest
 
 from controller_node import parse_gait
 from evolution_node.evaluator import run_episode
-from fluid_sim_node import ENGINES, SimConfig, open_world
+from fluid_sim_node import SimConfig, open_world
+from tests.engines import sim
 
 STEPS = 300       # 5 s at 1/60 s
-_engine = [ENGINES[0]]
-
-
-@pytest.fixture(autouse=True, params=ENGINES)
-def engine(request):
-    """Every test of this module, on each engine; `distance()` and `com_excursion()` use it."""
-    _engine[0] = request.param
-    yield request.param
-    _engine[0] = ENGINES[0]
+pytestmark = pytest.mark.usefixtures("each_engine")
 
 
 def distance(spec: str, steps: int = STEPS, **kw) -> float:
     """Forward displacement (m) of the whole fish's centre of mass after `steps` under gait `spec`."""
-    cfg = SimConfig(engine=_engine[0], **kw)
+    cfg = sim(**kw)
     with open_world(cfg) as w:
         return float(run_episode(w, parse_gait(spec, cfg.joints, cfg.time_step), steps).distance[0])
 
 
 def com_excursion(spec: str, steps: int = STEPS, **kw) -> float:
     """Largest distance (m) of the centre of mass from its start during the episode."""
-    cfg = SimConfig(engine=_engine[0], **kw)
+    cfg = sim(**kw)
     gait = parse_gait(spec, cfg.joints, cfg.time_step)
     with open_world(cfg) as w:
         c0, worst = w.com_position()[0].copy(), 0.0
