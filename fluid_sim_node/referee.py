@@ -1,6 +1,8 @@
 """The referee: the same flat fish in MuJoCo, for cross-engine checks and the benchmark's peer.
 
-MuJoCo is never the engine under test. It builds the fish of a `SimConfig` (n + 1 equal boxes,
+The referee is not the `mujoco` engine (`mjworld.MujocoWorld`) and shares no code with it but
+the MuJoCo library: it is a second, independent writing of the model, checked against both
+engines at a small time step. It builds the fish of a `SimConfig` (n + 1 equal boxes,
 hinges about the body's y axis at the box edges, free base), and drives its joints with the
 same servo law as the PyBullet fish (commanded speed = gain x angle error, capped, under the
 torque limit) through MuJoCo's own velocity actuators. Its fluid is either
