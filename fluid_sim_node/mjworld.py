@@ -104,8 +104,7 @@ class MujocoWorld(BatchWorld):
         self._pos, self._v, self._w = np.zeros((N, B, 3)), np.zeros((N, B, 3)), np.zeros((N, B, 3))
         self._quat, self._R = np.zeros((N, B, 4)), np.zeros((N, B, 3, 3))
         self._q, self._qd = np.zeros((N, n)), np.zeros((N, n))
-        self._F, self._T = np.zeros((N * B, 3)), np.zeros((N * B, 3))
-        self._last_drag, self._last_drag_torque = self._F.reshape(N, B, 3), self._T.reshape(N, B, 3)
+        self._F, self._T = np.zeros((N * B, 3)), np.zeros((N * B, 3))     # reset() makes _last_drag views of them
         self._com0_step, self._vcom0_step = np.zeros((N, 3)), np.zeros((N, 3))
         self._com_new, self._vcom_new = np.zeros((N, 3)), np.zeros((N, 3))
         self._A, self._b, self._tau = np.zeros((N, n, n)), np.zeros((N, n)), np.zeros((N, n))
