@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup test test-fast demo bench soak replication replication-full replication-full-report clean clean-venv
+.PHONY: setup test test-fast demo bench soak replication replication-full replication-full-report replication-pybullet-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -40,7 +40,18 @@ replication-full: setup
 
 replication-full-report: setup
 	$(VENV)/bin/fluidfish analyze runs/full-mujoco --out docs/replication/full
-	cp runs/full-mujoco/summary.md runs/full-mujoco/summary.json docs/replication/full/
+	cp runs/full-mujoco/summary.md runs/full-mujoco/summary.json runs/full-mujoco/timing.json docs/replication/full/
+	$(MAKE) replication-md
+
+# The same grid's partial run on PyBullet (runs/full, stopped at 55 trials when the MuJoCo world
+# came), which REPLICATION.md compares trial by trial.
+replication-pybullet-report: setup
+	$(VENV)/bin/fluidfish analyze runs/full --out docs/replication/full-pybullet
+	cp runs/full/summary.md runs/full/summary.json runs/full/timing.json docs/replication/full-pybullet/
+
+# REPLICATION.md, rendered from its template and the summaries above (every number in it).
+replication-md: setup
+	$(VENV)/bin/fluidfish report --docs docs/replication --template docs/replication/REPLICATION.template.md --out REPLICATION.md
 
 bench: setup
 	$(VENV)/bin/fluidfish bench

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["load_results", "describe", "summarize", "write_summary", "holm"]
+__all__ = ["load_results", "describe", "summarize", "write_summary", "holm", "run_facts", "run_timing"]
 
 
 def load_results(out: Path) -> dict[str, list[dict]]:
@@ -65,7 +65,11 @@ def summarize(out: Path) -> dict:
                  "lag_s": describe([r["lag_s"] for r in rs]),
                  "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
                  "unbend_over_bend": [describe([r["unbend_over_bend"][j] for r in rs])
-                                      for j in range(len(rs[0]["unbend_over_bend"]))]}
+                                      for j in range(len(rs[0]["unbend_over_bend"]))],
+                 "frequency_hz": [describe([r["frequency_hz"][j] for r in rs]) for j in range(len(rs[0]["frequency_hz"]))],
+                 "amplitude_deg": [describe([r["amplitude_deg"][j] for r in rs])
+                                   for j in range(len(rs[0]["amplitude_deg"]))],
+                 "per_trial": {"trial": [r["trial"] for r in rs], "distance": [r["distance"] for r in rs]}}
         gaits = Path(out) / name / "gaits.json"
         if gaits.exists():
             entry["best_sine_gait"] = json.loads(gaits.read_text())
@@ -124,7 +128,51 @@ def summarize(out: Path) -> dict:
             t["p_holm"] = p
         summary["claims"]["5"] = tests
     summary["water_2_joint_trials"] = len(water2)
+    summary["run"] = run_facts(out, results)
     return summary
+
+
+#: Two finished trials further apart than this, and than STOPPED_GAP_FACTOR times the median gap,
+#: mean the run was stopped (or paused) in between; the gap is not counted as running time.
+STOPPED_GAP_S = 10 * 60
+STOPPED_GAP_FACTOR = 5
+
+
+def run_facts(out: Path, results: dict | None = None) -> dict:
+    """The experiment's plan (experiment.json) and the trials finished of those planned."""
+    from ..experiment import conditions
+
+    results = load_results(out) if results is None else results
+    plan = json.loads(Path(out, "experiment.json").read_text())
+    planned = len(conditions(plan["kind"], plan.get("algorithm", "rcga"), plan.get("drag_model", "pressure"),
+                             plan.get("baselines", False), plan.get("densities")))
+    return {"plan": plan, "conditions_planned": planned, "trials_planned": planned * plan["trials"],
+            "trials_finished": sum(len(rs) for rs in results.values())}
+
+
+def run_timing(out: Path) -> dict:
+    """The experiment's running time, from the finishing times of its trials' result.json files:
+    the span from the first to the last, less any gap longer than STOPPED_GAP_S and
+    STOPPED_GAP_FACTOR times the median gap (the run was stopped and resumed). The first trial's
+    own duration is not in the span (nothing records when it started). Kept out of summary.json,
+    whose numbers a rerun reproduces bit for bit; these depend on the machine and the day."""
+    from dataclasses import fields
+
+    from ..experiment import TrialSpec
+
+    steps_per_episode = next(f.default for f in fields(TrialSpec) if f.name == "steps")
+    paths = sorted(Path(out).glob("*/trial-*/result.json"), key=lambda p: p.stat().st_mtime)
+    finished = np.array([p.stat().st_mtime for p in paths])
+    gaps = np.diff(finished) if len(finished) > 1 else np.zeros(0)
+    stopped = gaps > max(STOPPED_GAP_S, STOPPED_GAP_FACTOR * float(np.median(gaps))) if gaps.size else gaps > 0
+    running = float(gaps[~stopped].sum())
+    steps = 0
+    for p in paths[1:]:                       # the first trial's time is not in the span
+        r = json.loads(p.read_text())
+        steps += r["generations"] * r["population"] * steps_per_episode
+    return {"trials": len(paths), "running_s": running, "stops": int(stopped.sum()),
+            "trials_per_hour": (len(paths) - 1) / running * 3600 if running > 0 else None,
+            "fish_steps_per_s": steps / running if running > 0 else None}
 
 
 def _fmt(d: dict, scale: float = 1.0, unit: str = "") -> str:
@@ -135,9 +183,11 @@ def _fmt(d: dict, scale: float = 1.0, unit: str = "") -> str:
 
 
 def write_summary(out: Path) -> dict:
-    """summarize(out) into OUT/summary.json and OUT/summary.md; returns it."""
+    """summarize(out) into OUT/summary.json and OUT/summary.md, run_timing(out) into
+    OUT/timing.json; returns the summary."""
     s = summarize(out)
     Path(out, "summary.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
+    Path(out, "timing.json").write_text(json.dumps(run_timing(out), indent=1, sort_keys=True) + "\n")
     lines = ["# Experiment summary", "",
              "Per condition: median [quartiles], mean ± SD over the finished trials.", "",
              "| condition | trials | best distance [m] | best fitness | lag front→tail [s] | tail/front amplitude |"

@@ -1,5 +1,5 @@
-"""`fluidfish analyze` (bags or an experiment into figures) and `fluidfish replay` (a bag onto
-ROS topics, or re-simulated)."""
+"""`fluidfish analyze` (bags or an experiment into figures), `fluidfish report` (the summaries
+into REPLICATION.md) and `fluidfish replay` (a bag onto ROS topics, or re-simulated)."""
 from __future__ import annotations
 
 import sys
@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .common import UserError
 
-__all__ = ["register", "cmd_analyze", "cmd_replay"]
+__all__ = ["register", "cmd_analyze", "cmd_report", "cmd_replay"]
 
 
 def _read(path, raw=False):
@@ -48,6 +48,35 @@ def cmd_analyze(args) -> int:
     except OSError as exc:
         raise UserError(f"cannot write into --out {out}: {exc.strerror}") from None
     print(f"fluidfish analyze: figures, tables (summary.md, *.csv){'' if args.no_gif else ' and GIFs'} in {out}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    """The experiments' summaries -> REPLICATION.md, through its template."""
+    from evolution_node.analysis.report import ReportError, render
+
+    try:
+        text = render(Path(args.docs), Path(args.template))
+    except ReportError as exc:
+        raise UserError(str(exc)) from None
+    if args.check:
+        try:
+            current = Path(args.out).read_text()
+        except OSError as exc:
+            raise UserError(f"cannot read {args.out}: {exc.strerror}") from None
+        if current != text:
+            raise UserError(f"{args.out} is not what its template and summaries give; run `make replication-md`")
+        print(f"fluidfish report: {args.out} is up to date")
+        return 0
+    out = Path(args.out)
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:
+        tmp.write_text(text)
+        tmp.replace(out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UserError(f"cannot write {out}: {exc.strerror}") from None
+    print(f"fluidfish report: {out} rendered from {args.template} and the summaries in {args.docs}")
     return 0
 
 
@@ -101,6 +130,14 @@ def register(sub) -> None:
     an.add_argument("--out", required=True, help="folder for the figures and tables")
     an.add_argument("--no-gif", action="store_true", help="skip the animations")
     an.set_defaults(func=cmd_analyze)
+
+    rep = sub.add_parser("report", help="REPLICATION.md from the experiments' summaries (after `analyze`)")
+    rep.add_argument("--docs", default="docs/replication",
+                     help="folder of the summaries: full/, full-pybullet/ and the reduced run's (default %(default)s)")
+    rep.add_argument("--template", default="docs/replication/REPLICATION.template.md", help="default %(default)s")
+    rep.add_argument("--out", default="REPLICATION.md", help="default %(default)s")
+    rep.add_argument("--check", action="store_true", help="only check that --out is up to date (exit 2 if not)")
+    rep.set_defaults(func=cmd_report)
 
     rp = sub.add_parser("replay", help="publish a bag onto ROS topics (or --resimulate it)")
     rp.add_argument("bag")
