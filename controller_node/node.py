@@ -26,7 +26,6 @@ wholly with the new ones, never a mix.
 """
 from __future__ import annotations
 
-import array
 import threading
 import time
 from dataclasses import dataclass, field
@@ -40,6 +39,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
+from fluidfish import cdr
 from fluidfish.node import LOCKSTEP_QOS, NO_SIM_TIME, MessageTaker, declare_config, read_config, run_node
 
 from .config import ControllerConfig
@@ -59,10 +59,11 @@ class _Active:
     network: Network
     episode: int
     steps: int                          # 0 = length not known
-    command: JointCommands
+    command: cdr.JointCommandsWriter
     answered: int = 0                   # joint states answered (the next state's step)
     last_state: float = field(default_factory=time.monotonic)
     last_stamp: tuple[int, int] | None = None   # (sec, nanosec) of the last state answered
+    last_command: bytes = b""                   # the answer to it
 
     def running(self) -> bool:
         return (self.steps > 0 and 0 < self.answered < self.steps
@@ -86,8 +87,11 @@ class ControllerNode(Node):
                                       context=self.context, start_parameter_services=False,
                                       parameter_overrides=[NO_SIM_TIME])
         self.cmd_pub = self._hot.create_publisher(JointCommands, "joint_commands", LOCKSTEP_QOS)
+        # Raw: states in and commands out as CDR bytes (fluidfish.cdr), without rclpy's message
+        # conversion (60 joint-name strings a state for 30 fish).
         self._states = MessageTaker(self._hot.create_subscription(JointState, "joint_states", self._on_state,
-                                                                  LOCKSTEP_QOS), self.context)
+                                                                  LOCKSTEP_QOS, raw=True), self.context)
+        self._state_reader = cdr.JointStateReader()
         self._hot_stop = False
         # Not a daemon: the interpreter's exit waits for it (it leaves within 0.1 s of the
         # context's shutdown, which run_node always does). A daemon thread still inside the
@@ -164,42 +168,42 @@ class ControllerNode(Node):
             response.success, response.message = False, f"refused, previous genomes kept: {exc}"
             self.get_logger().warning(response.message)
             return response
-        command = JointCommands(episode=request.episode_id, fish=network.count, joints=n)
-        command.header.frame_id = "world"
+        command = cdr.JointCommandsWriter(request.episode_id, network.count, n, "world")
         self._active = _Active(network, request.episode_id, request.steps, command)   # one swap
         response.success = True
         response.message = f"{network.count} genomes set for episode {request.episode_id}"
         return response
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, raw: bytes) -> None:
+        """One joint state, as the CDR bytes of a sensor_msgs/JointState (fluidfish.cdr)."""
         active = self._active
         if active is None:
             self.get_logger().warning("joint state received but no genomes set yet", throttle_duration_sec=2.0)
             return
-        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        try:
+            stamp, pos, vel = self._state_reader.read(raw)
+        except cdr.CDRError as exc:
+            self.get_logger().warning(f"refused joint state: {exc}", throttle_duration_sec=2.0)
+            return
         if stamp == active.last_stamp:
             # The same state again (the simulator resends an unanswered first state, in case
             # it was published before this subscription matched): the same answer again.
-            self.cmd_pub.publish(active.command)
+            self.cmd_pub.publish(active.last_command)
             return
         net = active.network
         P, n = net.count, net.layout.joints
-        pos = np.frombuffer(msg.position, dtype=np.float64) if isinstance(msg.position, array.array) else np.asarray(msg.position, float)
-        vel = np.frombuffer(msg.velocity, dtype=np.float64) if isinstance(msg.velocity, array.array) else np.asarray(msg.velocity, float)
         if pos.size != P * n or vel.size != P * n:
             self.get_logger().warning(
                 f"refused joint state: {pos.size} positions / {vel.size} velocities, expected {P * n} "
                 f"({P} genomes x {n} joints)", throttle_duration_sec=2.0)
             return
         targets = net.targets(pos.reshape(P, n), vel.reshape(P, n))
-        cmd = active.command
-        cmd.header.stamp = msg.header.stamp
-        cmd.step = active.answered
-        cmd.targets = array.array("d", targets.ravel().tobytes())
+        command = active.command.pack(stamp[0], stamp[1], active.answered, targets)
         active.answered += 1
         active.last_state = time.monotonic()
         active.last_stamp = stamp
-        self.cmd_pub.publish(cmd)
+        active.last_command = command
+        self.cmd_pub.publish(command)
 
 
 def main(args=None) -> int:

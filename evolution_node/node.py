@@ -81,6 +81,9 @@ class RunFailed(RuntimeError):
 #: Worker parameters a run does not depend on (batch_size: the run resizes it itself, and a
 #: wrong size is caught as a worker fault; use_sim_time: only the stamps' clock).
 RUN_FREE_PARAMETERS = ("batch_size", "use_sim_time")
+
+#: s: the run thread's longest wait without looking whether the run was cut short.
+WAIT_SLICE_S = 0.1
 _UNSET = object()
 
 #: s a worker's nodes may be missing from the graph before it counts as gone
@@ -148,6 +151,7 @@ class EvolutionNode(Node):
         self._finished = False          # the run ended, completed or failed
         self._window_ns = 0              # one episode window on the run's sim timeline (set in _configure)
         self._interrupted = False
+        self._destroying = False
         self._group = ReentrantCallbackGroup()
         self.stats_pub = self.create_publisher(GenerationStats, "generation_stats", STATS_QOS)
         self.best_pub = self.create_publisher(Genome, "best_genome", BEST_QOS)
@@ -185,15 +189,23 @@ class EvolutionNode(Node):
                                          {"node": "evolution", "physics_version": PHYSICS_VERSION,
                                           **asdict(self.config)}, resume=self.config.resume)
         self.resume_at = len(self.results.fitness) if self.results is not None else 0
-        self._thread = threading.Thread(target=self._run_guarded, name="evolution", daemon=True)
+        # Not a daemon: the interpreter's exit waits for it, so it is never frozen inside an rclpy
+        # call at finalisation (that aborted the controller once: "terminate called without an
+        # active exception"). Every wait in it is sliced and watches _cut_short(), so it ends
+        # within about 0.1 s of a signal or of destroy_node.
+        self._thread = threading.Thread(target=self._run_guarded, name="evolution")
         self._thread.start()
 
     # ------------------------------------------------------------ waiting on futures from this thread
     def _wait(self, future, timeout: float, what: str):
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
-        if not done.wait(timeout):
-            raise RunFailed(f"timeout after {timeout} s waiting for {what}")
+        deadline = time.monotonic() + timeout
+        while not done.wait(WAIT_SLICE_S):
+            if self._cut_short():
+                raise RunFailed(f"interrupted while waiting for {what}")
+            if time.monotonic() > deadline:
+                raise RunFailed(f"timeout after {timeout} s waiting for {what}")
         if future.exception() is not None:
             raise RunFailed(f"{what} failed: {future.exception()}")
         return future.result()
@@ -236,8 +248,17 @@ class EvolutionNode(Node):
         return code
 
     def _cut_short(self) -> bool:
-        """A signal ended the run (Ctrl-C seen by main, or SIGTERM that shut the context down)."""
-        return self._interrupted or not self.context.ok()
+        """A signal ended the run (Ctrl-C seen by main, or SIGTERM that shut the context down),
+        or the node is being destroyed."""
+        return self._interrupted or self._destroying or not self.context.ok()
+
+    def destroy_node(self) -> None:
+        # The run thread leaves within a wait slice; its publishers and clients go after it.
+        self._destroying = True
+        thread = getattr(self, "_thread", None)
+        if thread is not None and thread.is_alive() and thread is not threading.current_thread():
+            thread.join(5.0)
+        super().destroy_node()
 
     def _run_guarded(self) -> None:
         try:
@@ -265,7 +286,8 @@ class EvolutionNode(Node):
             # (unless a signal is already tearing the node down: its publishers are gone).
             try:
                 for pub in (self.stats_pub, self.best_pub, *self._record_pubs.values()):
-                    pub.wait_for_all_acked(Duration(seconds=5))
+                    if not self._cut_short():
+                        pub.wait_for_all_acked(Duration(seconds=5))
             except Exception:  # noqa: BLE001 - InvalidHandle / RCLError once destroy_node has begun
                 pass
             rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
@@ -275,10 +297,14 @@ class EvolutionNode(Node):
         for w in self.workers:
             for client in (w.sim_params, w.ctl_params, w.genomes):
                 while not client.wait_for_service(timeout_sec=0.2):
+                    if self._cut_short():
+                        raise RunFailed("interrupted while waiting for the workers")
                     if time.monotonic() > deadline:
                         raise RunFailed(f"no {client.srv_name} service after {self.config.server_wait} s "
                                         f"(start fluid_sim_node and controller_node in namespace {w.ns})")
             while not w.episode.wait_for_server(timeout_sec=0.2):
+                if self._cut_short():
+                    raise RunFailed("interrupted while waiting for the workers")
                 if time.monotonic() > deadline:
                     raise RunFailed(f"no run_episode action server in {w.ns} after {self.config.server_wait} s")
         self._refuse_shared_graph()
@@ -316,6 +342,8 @@ class EvolutionNode(Node):
         deadline = time.monotonic() + self.config.server_wait
         pubs = [self.stats_pub, *self._record_pubs.values()]
         while need and any(p.get_subscription_count() < need for p in pubs):
+            if self._cut_short():
+                raise RunFailed("interrupted while waiting for watchers")
             if time.monotonic() > deadline:
                 short = [p.topic_name for p in pubs if p.get_subscription_count() < need]
                 raise RunFailed(f"fewer than {need} watcher(s) on {', '.join(short)} after {self.config.server_wait} s")

@@ -34,6 +34,10 @@ class Pacer:
         self.played = 0       # episodes published whole
         self.dropped = 0      # episodes replaced by a newer one before they started
         self.error: BaseException | None = None
+        # A daemon, on purpose: it is made before the evolution node's constructor can still fail
+        # (a results folder refused), and then nobody closes it. Between publishes it waits on a
+        # Python condition, not inside rclpy (a daemon thread frozen inside an rclpy wait at the
+        # interpreter's exit is what aborted a process once); its only rclpy calls are publishes.
         self._thread = threading.Thread(target=self._loop, name="watch-pacer", daemon=True)
         self._thread.start()
 

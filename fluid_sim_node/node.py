@@ -27,7 +27,6 @@ only when someone subscribes (every `stream_every` steps): they cost more than t
 """
 from __future__ import annotations
 
-import array
 import threading
 from dataclasses import dataclass, field
 import time
@@ -49,6 +48,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from fluidfish import cdr
 from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, MessageTaker, check_choices, declare_config, read_config, run_node
 
 from . import streams
@@ -123,8 +123,11 @@ class FluidSimNode(Node):
         self._lockstep_node = rclpy.create_node("fluid_sim_lockstep", namespace=self.get_namespace(),
                                                 context=self.context, start_parameter_services=False,
                                                 parameter_overrides=[NO_SIM_TIME])
+        # Raw: the states go out and the commands come in as CDR bytes (fluidfish.cdr), not
+        # through rclpy's message conversion (a ping-pong round trip 0.10-0.15 ms against
+        # 0.24-0.31 ms typed, `make bench`).
         self._command_sub = self._lockstep_node.create_subscription(JointCommands, "joint_commands",
-                                                                    self._on_command, COMMAND_QOS)
+                                                                    self._on_command, COMMAND_QOS, raw=True)
         self._commands = MessageTaker(self._command_sub, self.context)
         self._lockstep_lock = threading.Lock()   # held by whoever takes commands
         self.create_service(ResetEpisode, "reset_episode", self._on_reset)
@@ -169,8 +172,8 @@ class FluidSimNode(Node):
         self._joint_names = streams.joint_names(N, n)
         self._body_names = streams.body_names(N, B)
         # frame "world"; the step is the stamp on the run's timeline (t0 + step x dt), not a label.
-        self._state_msg = JointState(name=self._joint_names)
-        self._state_msg.header.frame_id = "world"
+        self._state_writer = cdr.JointStateWriter(self._joint_names, "world")
+        self._state_msg = b""           # the last state published (resent while step 0 is unanswered)
         self._sim_time = 0.0
         self._t0_ns = 0
 
@@ -185,7 +188,7 @@ class FluidSimNode(Node):
         """Publish the state of `step`. The final state goes to /clock and the streams only: a
         joint_states message asks the controller for a command, and none is due after the last."""
         stamp = self._stamp()
-        self.clock_pub.publish(Clock(clock=stamp))
+        self.clock_pub.publish(cdr.clock(stamp.sec, stamp.nanosec))
         clock = self.get_clock()
         if clock.ros_time_is_active:
             clock.set_ros_time_override(RosTime(seconds=stamp.sec, nanoseconds=stamp.nanosec))
@@ -195,11 +198,9 @@ class FluidSimNode(Node):
         if final:
             self._publish_streams(stamp, step)
             return
-        msg = self._state_msg           # reused: setting 60 names costs more than the rest
-        msg.header.stamp = stamp
-        msg.position = array.array("d", self.world.joint_angles().ravel().tobytes())
-        msg.velocity = array.array("d", self.world.joint_velocities().ravel().tobytes())
-        self.state_pub.publish(msg)
+        self._state_msg = self._state_writer.pack(stamp.sec, stamp.nanosec, self.world.joint_angles().ravel(),
+                                                  self.world.joint_velocities().ravel())
+        self.state_pub.publish(self._state_msg)
         if step % self.config.stream_every == 0:
             self._publish_streams(stamp, step)
 
@@ -222,12 +223,17 @@ class FluidSimNode(Node):
                                                     self.config.marker_lane_spacing, clear=step == 0))
 
     # ------------------------------------------------------------ commands (the per-step path)
-    def _on_command(self, msg: JointCommands) -> None:
-        data = np.frombuffer(msg.targets, dtype=np.float64) if isinstance(msg.targets, array.array) else np.asarray(msg.targets, float)
+    def _on_command(self, raw: bytes) -> None:
+        """One joint command, as the CDR bytes of a msgs_spec/JointCommands (fluidfish.cdr)."""
+        try:
+            stamp, episode, step, fish, joints, data = cdr.read_joint_commands(raw)
+        except cdr.CDRError as exc:
+            self.get_logger().warning(f"refused joint command: {exc}", throttle_duration_sec=1.0)
+            return
         N, n = self.world.N, self.world.n
-        if data.size != N * n or (msg.fish, msg.joints) != (N, n):
+        if data.size != N * n or (fish, joints) != (N, n):
             self.get_logger().warning(
-                f"refused joint command: {data.size} values for {msg.fish} fish x {msg.joints} joints, expected "
+                f"refused joint command: {data.size} values for {fish} fish x {joints} joints, expected "
                 f"{N * n} ({N} fish x {n} joints)", throttle_duration_sec=1.0)
             return
         if not np.all(np.isfinite(data)):
@@ -238,10 +244,9 @@ class FluidSimNode(Node):
             self.get_logger().warning("refused joint command: no episode step is waiting for one",
                                       throttle_duration_sec=1.0)
             return
-        stamp = msg.header.stamp
-        if (msg.episode, msg.step) != (ep.episode, ep.step) or (stamp.sec, stamp.nanosec) != ep.stamp:
+        if (episode, step) != (ep.episode, ep.step) or stamp != ep.stamp:
             self.get_logger().warning(
-                f"refused joint command for episode {msg.episode} step {msg.step} (stamp {stamp.sec}.{stamp.nanosec:09d}): "
+                f"refused joint command for episode {episode} step {step} (stamp {stamp[0]}.{stamp[1]:09d}): "
                 f"waiting for episode {ep.episode} step {ep.step} (stamp {ep.stamp[0]}.{ep.stamp[1]:09d}); "
                 "a stale command, or another publisher on this topic", throttle_duration_sec=1.0)
             return

@@ -137,17 +137,19 @@ def through_ros(generations: int, workers: int = 1, sim_time: bool = False) -> f
     return float(found[-1]) if found else None
 
 
-def ping_pong(count: int, raw: bool = False) -> float | None:
-    """Median round trip (s) of a bare rclpy ping-pong of lockstep-sized messages, two processes;
-    raw: both ends take with a wait set and no executor, as the lockstep does."""
+def ping_pong(count: int, mode: str = "") -> float | None:
+    """Median round trip (s) of a bare rclpy ping-pong of lockstep-sized messages, two processes.
+    mode "": both ends spin rclpy executors; "raw": both take with a wait set and no executor;
+    "cdr": that, and the messages go as CDR bytes (fluidfish.cdr): the lockstep's own path."""
     from fluidfish.domain import claim_domain
 
     domain, lock = claim_domain(210, 20)   # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     mod = [sys.executable, "-m", "evolution_node.bench.pingpong.node"]
-    echo = subprocess.Popen(mod + ["echo-raw" if raw else "echo"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    suffix = f"-{mode}" if mode else ""
+    echo = subprocess.Popen(mod + [f"echo{suffix}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        p = subprocess.run(mod + ["ping-raw" if raw else "ping", str(count), "30", "2"], env=env, capture_output=True, text=True, timeout=300)
+        p = subprocess.run(mod + [f"ping{suffix}", str(count), "30", "2"], env=env, capture_output=True, text=True, timeout=300)
         lines = p.stdout.strip().splitlines()
         try:
             return float(lines[-1])
@@ -354,10 +356,12 @@ def main(quick: bool = False) -> int:
             step = (ros - ev["gen_s"]) / 300
             print(f"   lockstep cost per step {step * 1e3:.3f} ms vs bare rclpy ping-pong (30 x 2 joints) "
                   f"{rt * 1e3:.3f} ms = {step / rt:.2f}x (goal <= 1.2x)")
-            floor = ping_pong(1000 if quick else 3000, raw=True)
-            if floor is not None:
-                print(f"   (the same ping-pong with a wait set and no executor at both ends, as the lockstep "
-                      f"takes its messages: {floor * 1e3:.3f} ms, rclpy's transport floor here)")
+            waitset = ping_pong(1000 if quick else 3000, mode="raw")
+            floor = ping_pong(1000 if quick else 3000, mode="cdr")
+            if waitset is not None and floor is not None:
+                print(f"   (the same ping-pong with a wait set and no executor at both ends: {waitset * 1e3:.3f} ms; "
+                      f"and with the messages as CDR bytes too, the lockstep's own path and rclpy's transport "
+                      f"floor here: {floor * 1e3:.3f} ms; lockstep / floor = {step / floor:.2f}x)")
     return 0
 
 

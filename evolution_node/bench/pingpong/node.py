@@ -4,8 +4,9 @@
 JointCommands on `pong` (the lockstep's two message types); `... ping N FISH JOINTS` sends N messages of the lockstep's sizes,
 one at a time, and prints the median round trip in seconds. Same QoS as the lockstep streams.
 Both ends use rclpy's executors (a spinning thread, `rclpy.spin`); `echo-raw` / `ping-raw` take
-the messages with `fluidfish.node.MessageTaker` instead, as the lockstep does: the transport's
-floor in rclpy (a wait set and a take, no executor).
+the messages with `fluidfish.node.MessageTaker` instead (a wait set and a take, no executor);
+`echo-cdr` / `ping-cdr` also send and take them as CDR bytes (`fluidfish.cdr`, no rclpy message
+conversion): the lockstep's own path, and rclpy's transport floor.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
+from fluidfish import cdr
 from fluidfish.node import LOCKSTEP_QOS, MessageTaker
 
 
@@ -54,6 +56,52 @@ def echo_raw() -> None:
                 pub.publish(reply)
     except (KeyboardInterrupt, RuntimeError):
         pass
+
+
+def echo_cdr() -> None:
+    rclpy.init()
+    node = rclpy.create_node("bench_echo")
+    pub = node.create_publisher(JointCommands, "pong", LOCKSTEP_QOS)
+    taker = MessageTaker(node.create_subscription(JointState, "ping", lambda m: None, LOCKSTEP_QOS, raw=True),
+                         node.context)
+    reader, writer = cdr.JointStateReader(), None
+    try:
+        while rclpy.ok():
+            raw = taker.take(0.5)
+            if raw is not None:
+                stamp, position, _ = reader.read(raw)
+                if writer is None or writer.count != position.size:
+                    writer = cdr.JointCommandsWriter(0, position.size, 1)
+                pub.publish(writer.pack(stamp[0], stamp[1], 0, position))
+    except (KeyboardInterrupt, RuntimeError):
+        pass
+
+
+def ping_cdr(count: int, fish: int, joints: int) -> None:
+    rclpy.init()
+    node = rclpy.create_node("bench_ping")
+    taker = MessageTaker(node.create_subscription(JointCommands, "pong", lambda m: None, LOCKSTEP_QOS, raw=True),
+                         node.context)
+    pub = node.create_publisher(JointState, "ping", LOCKSTEP_QOS)
+    writer = cdr.JointStateWriter([f"fish{k}/joint{i}" for k in range(fish) for i in range(joints)])
+    zeros = np.zeros(fish * joints)
+
+    def answered() -> bool:
+        raw = taker.take(2.0)
+        return raw is not None and cdr.read_joint_commands(raw)[5].size == fish * joints
+    while pub.get_subscription_count() == 0:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    times = []
+    for k in range(count):
+        t = time.perf_counter()
+        pub.publish(writer.pack(0, k, zeros, zeros))
+        if answered():
+            times.append(time.perf_counter() - t)
+    print(float(np.median(times)), flush=True)
+    taker.destroy()
+    node.destroy_node()
+    rclpy.try_shutdown()
 
 
 def _lockstep_state(fish: int, joints: int) -> JointState:
@@ -112,7 +160,7 @@ def ping(count: int, fish: int, joints: int) -> None:
 
 if __name__ == "__main__":
     mode = sys.argv[1]
-    if mode in ("echo", "echo-raw"):
-        (echo if mode == "echo" else echo_raw)()
+    if mode.startswith("echo"):
+        {"echo": echo, "echo-raw": echo_raw, "echo-cdr": echo_cdr}[mode]()
     else:
-        (ping if mode == "ping" else ping_raw)(*(int(a) for a in sys.argv[2:5]))
+        {"ping": ping, "ping-raw": ping_raw, "ping-cdr": ping_cdr}[mode](*(int(a) for a in sys.argv[2:5]))
