@@ -94,3 +94,39 @@ def test_the_compiled_drag_is_the_numpy_law():
         kernels.pressure_drag(R, v, w, a, d._g, d._a_pair, np.diag(d._M).copy(), 0.5 * d.cd * d.rho, d.dt, F, T)
         np.testing.assert_allclose(F, F_ref, rtol=1e-10, atol=1e-12 * np.abs(F_ref).max())
         np.testing.assert_allclose(T, T_ref, rtol=1e-10, atol=1e-12 * np.abs(T_ref).max())
+
+
+@pytest.mark.parametrize("joints", [1, 2, 5])
+def test_the_compiled_centres_of_mass_are_mujocos_kinematics(joints):
+    """kernels.fish_centres (each fish's centre of mass and its velocity from qpos/qvel by the
+    chain's kinematics, what the MuJoCo world's centre-of-mass law uses instead of a second
+    mj_step1) against MuJoCo's own forward kinematics: the subtree centre of mass and its linear
+    velocity of each fish's base, for random poses, joint angles and velocities; and
+    kernels.centres_of_mass against the mean over a fish's boxes, bit for bit."""
+    import mujoco
+
+    from fluid_sim_node import SimConfig, kernels, open_world
+
+    rng = np.random.default_rng(joints)
+    with open_world(SimConfig(engine="mujoco", batch_size=4, joints=joints)) as w:
+        m, d = w.model, w.data
+        N, n = 4, joints
+        for k in range(N):
+            o, u = k * (7 + n), k * (6 + n)
+            d.qpos[o:o + 3] = rng.normal(0, 0.5, 3)
+            q = rng.normal(size=4)
+            d.qpos[o + 3:o + 7] = q / np.linalg.norm(q)
+            d.qpos[o + 7:o + 7 + n] = rng.uniform(-1.2, 1.2, n)
+            d.qvel[u:u + 6 + n] = rng.normal(0, 2, 6 + n)
+        mujoco.mj_forward(m, d)
+        mujoco.mj_subtreeVel(m, d)
+        com, vcom = np.empty((N, 3)), np.empty((N, 3))
+        kernels.fish_centres(d.qpos, d.qvel, n, float(w.config.box_size[0]), com, vcom)
+        roots = np.arange(N) * (n + 1) + 1            # body 0 is the world; each fish's base follows
+        np.testing.assert_allclose(com, d.subtree_com[roots], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(vcom, d.subtree_linvel[roots], rtol=0, atol=1e-11)
+
+    pos, v = rng.normal(size=(N * (n + 1), 3)), rng.normal(size=(N * (n + 1), 3))
+    kernels.centres_of_mass(pos, v, n + 1, com, vcom)
+    assert np.array_equal(com, pos.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
+    assert np.array_equal(vcom, v.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
