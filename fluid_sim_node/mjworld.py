@@ -126,7 +126,10 @@ class MujocoWorld(BatchWorld):
         self._pinned[:] = False
         self._sign[:] = 0.0
         self._start_episode()
-        self._F[:] = 0.0                      # the last step's drag: views the engine step fills
+
+    def _clear_last_drag(self) -> None:
+        """The last step's drag is a view of the buffers the engine step fills: zeroed."""
+        self._F[:] = 0.0
         self._T[:] = 0.0
         self._last_drag, self._last_drag_torque = self._F.reshape(self.N, self.B, 3), self._T.reshape(self.N, self.B, 3)
 

@@ -98,9 +98,13 @@ class BatchWorld:
         self._read_state()
         # One fish at the start pose, at rest (every fish starts there): a diverged fish's state.
         self._rest = [a[0].copy() for a in (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R)]
+        self._clear_last_drag()
+        self._com0 = self.com_position().copy()
+
+    def _clear_last_drag(self) -> None:
+        """No drag yet this episode (what fluid_forces() reports before the first step)."""
         self._last_drag = np.zeros((self.N, self.B, 3))
         self._last_drag_torque = np.zeros((self.N, self.B, 3))
-        self._com0 = self.com_position().copy()
 
     def step(self, targets: np.ndarray | None = None, passive: bool = False, fluid: bool = True) -> None:
         """Advance one control step with joint angle targets (N, n) in rad (clipped to the limit).
