@@ -417,6 +417,10 @@ class EvolutionNode(Node):
         running: dict[int, tuple] = {}               # worker index -> (slice, start, stop, future, deadline)
         faults = 0
         names, seen_at = set(), -1.0
+        # Woken by a finished episode (each result future sets it), else every 0.25 s for the
+        # graph, the deadlines and a signal: no polling while the episodes run (a 5 ms poll
+        # cost this process 6 % of a core that the simulator and the controller share).
+        wake = threading.Event()
         while todo or running:
             if self._cut_short():
                 raise RunFailed(f"generation {generation} interrupted")
@@ -438,11 +442,13 @@ class EvolutionNode(Node):
                     faults += self._drop(w, generation, str(exc), b - a)
                     todo.appendleft(item)
                     continue
+                fut.add_done_callback(lambda _f: wake.set())
                 running[k] = (i, a, b, fut, time.monotonic() + c.episode_timeout)
             if not self._alive():
                 raise RunFailed(f"generation {generation}: every worker failed (see the warnings above); "
                                 "start the sim/controller pairs again and rerun with --resume")
-            time.sleep(0.005)
+            wake.wait(WAIT_SLICE_S if todo else 0.25)
+            wake.clear()
             for k, (i, a, b, fut, deadline) in list(running.items()):
                 w = self.workers[k]
                 reason = None
