@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup test test-fast demo bench soak replication replication-full replication-full-report replication-pybullet-report replication-md clean clean-venv
+.PHONY: setup test test-fast demo bench soak replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -41,6 +41,17 @@ replication-full: setup
 replication-full-report: setup
 	$(VENV)/bin/fluidfish analyze runs/full-mujoco --out docs/replication/full
 	cp runs/full-mujoco/summary.md runs/full-mujoco/summary.json runs/full-mujoco/timing.json docs/replication/full/
+	$(MAKE) replication-md
+
+# A sensitivity study of an unstated parameter behind claim 5 (5 joints less far than 2): the
+# torque per joint. Here the fish's joints share 0.02 N m (2 joints: 0.01 each, as in the grid).
+replication-sensitivity: setup
+	nice -n 19 $(VENV)/bin/fluidfish experiment topology --total-torque 0.02 --trials 10 --generations 250 --population 30 --out runs/sensitivity-torque --resume
+	$(MAKE) replication-sensitivity-report
+
+replication-sensitivity-report: setup
+	$(VENV)/bin/fluidfish analyze runs/sensitivity-torque --out docs/replication/sensitivity-torque
+	cp runs/sensitivity-torque/summary.md runs/sensitivity-torque/summary.json runs/sensitivity-torque/timing.json docs/replication/sensitivity-torque/
 	$(MAKE) replication-md
 
 # The same grid's partial run on PyBullet (runs/full, stopped at 55 trials when the MuJoCo world

@@ -52,31 +52,44 @@ class Condition:
     algorithm: str = "rcga"
     drag_model: str = "pressure"
     engine: str = "pybullet"        # the experiment's, the same in every cell (not in the name)
+    total_torque: float | None = None   # N m over all joints, split evenly; None: SimConfig's per joint
 
     @property
     def name(self) -> str:
         extra = "" if self.algorithm == "rcga" else f"-{self.algorithm}"
         extra += "" if self.drag_model == "pressure" else f"-{self.drag_model}"
+        extra += "" if self.total_torque is None else f"-tau{self.total_torque:g}"
         return f"rho{self.fluid_density:g}-j{self.joints}{extra}"
+
+    @property
+    def max_torque(self) -> float:
+        """The torque limit of each joint, N m."""
+        from fluid_sim_node import SimConfig
+
+        return SimConfig.max_torque if self.total_torque is None else self.total_torque / self.joints
 
 
 def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
-               baselines: bool = False, densities=None, engine: str = "pybullet") -> list[Condition]:
+               baselines: bool = False, densities=None, engine: str = "pybullet",
+               total_torque: float | None = None) -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
     in water) or all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the
-    grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints."""
+    grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints.
+    total_torque (N m): every fish's joints share it evenly (a sensitivity study of the torque
+    per joint, which the paper does not state); None: every joint has SimConfig's limit."""
     if kind not in KINDS:
         raise ExperimentError(f"experiment must be one of {', '.join(KINDS)}, got {kind!r}")
     water = WATER_DENSITY
     out = []
     if kind in ("density", "all"):
-        out += [Condition(float(rho), 2, algorithm, drag_model, engine) for rho in (densities or PAPER_DENSITIES)]
+        out += [Condition(float(rho), 2, algorithm, drag_model, engine, total_torque)
+                for rho in (densities or PAPER_DENSITIES)]
     if kind in ("topology", "all"):
-        out += [Condition(water, n, algorithm, drag_model, engine) for n in (2, 3, 5)]
+        out += [Condition(water, n, algorithm, drag_model, engine, total_torque) for n in (2, 3, 5)]
     if baselines:
         other = "cmaes" if algorithm == "rcga" else "rcga"
-        out += [Condition(water, 2, other, drag_model, engine),
-                Condition(water, 2, algorithm, "paper" if drag_model != "paper" else "pressure", engine)]
+        out += [Condition(water, 2, other, drag_model, engine, total_torque),
+                Condition(water, 2, algorithm, "paper" if drag_model != "paper" else "pressure", engine, total_torque)]
     seen, unique = set(), []
     for c in out:
         if c not in seen:
@@ -207,7 +220,7 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     cmd = [str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(spec.generations),
            "--population", str(spec.population), "--seed", str(spec.seed),
            "--fluid-density", repr(float(c.fluid_density)), "--joints", str(c.joints), "--algorithm", c.algorithm,
-           "--drag-model", c.drag_model, "--engine", c.engine, "--steps", str(spec.steps), "--out", str(folder / "ros"),
+           "--drag-model", c.drag_model, "--engine", c.engine, "--max-torque", repr(c.max_torque), "--steps", str(spec.steps), "--out", str(folder / "ros"),
            "--bag", str(folder / "bag"), "--record-every", str(spec.generations)]
     try:
         p = subprocess.run(cmd, env=env, capture_output=True, text=True,
@@ -244,7 +257,7 @@ def _config_of(spec: TrialSpec):
     c = spec.condition
     return EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
                            seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
-                           drag_model=c.drag_model, engine=c.engine)
+                           drag_model=c.drag_model, engine=c.engine, max_torque=c.max_torque)
 
 
 def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
@@ -317,12 +330,12 @@ def write_trial_bag(path: Path, sim, spec: TrialSpec, records: list[dict], best:
 
 def plan(out: Path, kind: str, trials: int, generations: int, population: int, seed: int,
          algorithm: str, drag_model: str, baselines: bool, resume: bool, densities=None,
-         via_ros: bool = False, engine: str = "pybullet") -> list[TrialSpec]:
+         via_ros: bool = False, engine: str = "pybullet", total_torque: float | None = None) -> list[TrialSpec]:
     """Check or create OUT/experiment.json; the trials still to run (finished ones left out)."""
     request = {"kind": kind, "trials": trials, "generations": generations, "population": population,
                "seed": seed, "algorithm": algorithm, "drag_model": drag_model, "baselines": baselines,
                "densities": list(densities) if densities else None, "physics_version": PHYSICS_VERSION,
-               "engine": engine}
+               "engine": engine, "total_torque": total_torque}
     meta = out / "experiment.json"
     if meta.exists():
         if not resume:
@@ -330,8 +343,9 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
                                   "or choose another --out (results are never overwritten)")
         saved = json.loads(meta.read_text())
         fixed = ("kind", "generations", "population", "seed", "algorithm", "drag_model", "baselines",
-                 "densities", "physics_version", "engine")
+                 "densities", "physics_version", "engine", "total_torque")
         saved.setdefault("engine", "pybullet")       # experiments from before the engine choice
+        saved.setdefault("total_torque", None)       # ... and before the torque budget
         differ = [f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]]
         if differ:
             raise ExperimentError(f"--resume of {out} with other settings ({'; '.join(differ)}); only "
@@ -343,7 +357,7 @@ def plan(out: Path, kind: str, trials: int, generations: int, population: int, s
     out.mkdir(parents=True, exist_ok=True)
     _atomic_json(meta, request)
     specs = []     # trial-major: a partial run has the same trials done in every condition
-    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine)
+    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine, total_torque)
     for k in range(request["trials"]):
         for c in conds:
             folder = out / c.name / f"trial-{k:02d}"
@@ -509,7 +523,7 @@ def gait_baseline(out: Path, condition: Condition, steps: int = 300) -> dict:
     if path.exists():
         return json.loads(path.read_text())
     sim = SimConfig(fluid_density=condition.fluid_density, joints=condition.joints,
-                    drag_model=condition.drag_model, engine=condition.engine)
+                    drag_model=condition.drag_model, engine=condition.engine, max_torque=condition.max_torque)
     d = best_sine_gaits(sim, steps)
     k = int(np.argmax(d))
     f, p = SWEEP[k]

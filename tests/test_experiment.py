@@ -347,3 +347,35 @@ def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_pa
     assert (tmp_path / "cut" / "generations.csv").read_text() == (tmp_path / "straight" / "generations.csv").read_text()
     assert json.loads((tmp_path / "cut" / "best_genome.json").read_text()) == \
         json.loads((tmp_path / "straight" / "best_genome.json").read_text())
+
+
+def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
+    """--total-torque (the sensitivity study of the torque per joint): each joint gets the budget
+    over the joints, the trials run with it (their sine-gait baseline too), the folders say it,
+    and the statistics use the grid's names, the budget being in experiment.json."""
+    conds = conditions("topology", engine="mujoco", total_torque=0.02)      # the CLI's default engine
+    assert [(c.name, c.max_torque) for c in conds] == [
+        ("rho998.2-j2-tau0.02", 0.01), ("rho998.2-j3-tau0.02", 0.02 / 3), ("rho998.2-j5-tau0.02", 0.004)]
+    assert conditions("topology")[2].max_torque == 0.01
+    out = tmp_path / "tau"
+    p = subprocess.run([str(FLUIDFISH), "experiment", "topology", "--total-torque", "0.02", "--trials", "1",
+                        "--generations", "2", "--population", "4", "--jobs", "2", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    r5 = json.loads((out / "rho998.2-j5-tau0.02" / "trial-00" / "result.json").read_text())
+    assert r5["condition"]["total_torque"] == 0.02
+    s = json.loads((out / "summary.json").read_text())
+    assert sorted(s["conditions"]) == ["rho998.2-j2", "rho998.2-j3", "rho998.2-j5"]
+    assert s["run"]["plan"]["total_torque"] == 0.02 and s["run"]["trials_planned"] == 3
+    assert "best_sine_gait" in s["conditions"]["rho998.2-j5"]
+    # The same 5-joint trial at 0.004 N m a joint, run by hand: the same numbers.
+    from evolution_node.experiment import run_trial, TrialSpec
+    spec = TrialSpec(str(tmp_path / "by-hand"), conds[2], 0, trial_seed(1, 0), 2, 4)
+    assert run_trial(spec)["distance"] == r5["distance"]
+    from evolution_node.experiment import _config_of
+    assert _config_of(spec).sim_config().torque_limit == 0.004
+    with pytest.raises(ExperimentError, match="total_torque 0.02 -> None"):
+        plan(out, "topology", 1, 2, 4, 1, "rcga", "pressure", False, True, engine="mujoco")
+    p = subprocess.run([str(FLUIDFISH), "experiment", "topology", "--total-torque", "0", "--out", str(tmp_path / "z")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "positive" in p.stderr and len(p.stderr.strip().splitlines()) == 1

@@ -12,18 +12,35 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["load_results", "describe", "summarize", "write_summary", "holm", "run_facts", "run_timing"]
+__all__ = ["load_results", "experiment_suffix", "grid_name", "describe", "summarize", "write_summary", "holm", "run_facts", "run_timing"]
 
 
 def load_results(out: Path) -> dict[str, list[dict]]:
-    """{condition name: [trial results, by trial index]} of the finished trials in `out`."""
+    """{condition name: [trial results, by trial index]} of the finished trials in `out`. The
+    names are the grid's (rho998.2-j5): an experiment-wide setting that names its folders too
+    (the torque budget's "-tau0.02") is left out, as every condition has it (experiment.json
+    says it)."""
     by: dict[str, list[dict]] = {}
+    suffix = experiment_suffix(out)
     for path in sorted(Path(out).glob("*/trial-*/result.json")):
         r = json.loads(path.read_text())
-        by.setdefault(r["name"], []).append(r)
+        by.setdefault(grid_name(r["name"], suffix), []).append(r)
     for rs in by.values():
         rs.sort(key=lambda r: r["trial"])
     return by
+
+
+def experiment_suffix(out: Path) -> str:
+    """What an experiment-wide setting adds to every condition's folder name ("-tau0.02" for a
+    torque budget of 0.02 N m), from experiment.json; "" for none."""
+    meta = Path(out) / "experiment.json"
+    budget = json.loads(meta.read_text()).get("total_torque") if meta.exists() else None
+    return "" if budget is None else f"-tau{budget:g}"
+
+
+def grid_name(name: str, suffix: str) -> str:
+    """A condition's folder name without the experiment-wide `suffix`."""
+    return name[:-len(suffix)] if suffix and name.endswith(suffix) else name
 
 
 def describe(values) -> dict:
@@ -70,7 +87,7 @@ def summarize(out: Path) -> dict:
                  "amplitude_deg": [describe([r["amplitude_deg"][j] for r in rs])
                                    for j in range(len(rs[0]["amplitude_deg"]))],
                  "per_trial": {"trial": [r["trial"] for r in rs], "distance": [r["distance"] for r in rs]}}
-        gaits = Path(out) / name / "gaits.json"
+        gaits = Path(out) / rs[0]["name"] / "gaits.json"
         if gaits.exists():
             entry["best_sine_gait"] = json.loads(gaits.read_text())
         summary["conditions"][name] = entry
@@ -145,7 +162,8 @@ def run_facts(out: Path, results: dict | None = None) -> dict:
     results = load_results(out) if results is None else results
     plan = json.loads(Path(out, "experiment.json").read_text())
     planned = len(conditions(plan["kind"], plan.get("algorithm", "rcga"), plan.get("drag_model", "pressure"),
-                             plan.get("baselines", False), plan.get("densities")))
+                             plan.get("baselines", False), plan.get("densities"),
+                             total_torque=plan.get("total_torque")))
     return {"plan": plan, "conditions_planned": planned, "trials_planned": planned * plan["trials"],
             "trials_finished": sum(len(rs) for rs in results.values())}
 

@@ -49,14 +49,17 @@ class TrialSeries:
 
 def _trials(out: Path) -> dict[str, list[TrialSeries]]:
     """Every finished trial's series, by condition name."""
+    from .replication import experiment_suffix, grid_name
+
     by: dict[str, list[TrialSeries]] = {}
+    suffix = experiment_suffix(out)
     for res_path in sorted(Path(out).glob("*/trial-*/result.json")):
         result = json.loads(res_path.read_text())
         bag = read_bag(res_path.parent / "bag")
         episodes = bag.episodes()
         e = episodes[max(episodes)]           # the final best fish (a run through ROS records more)
         stats = bag.stats()
-        by.setdefault(result["name"], []).append(TrialSeries(
+        by.setdefault(grid_name(result["name"], suffix), []).append(TrialSeries(
             result=result, t=e.t, x=e.forward, t_joints=e.t_joints, theta=e.theta, omega=e.omega,
             generation=np.array([m.generation for m in stats]),
             evaluations=np.array([m.evaluations for m in stats]),
@@ -225,7 +228,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         names = [n for n in (water, f"{water}-cmaes", f"{water}-paper") if n in by]
         dists = [[t.result["distance"] for t in by[n]] for n in names]
         axes[1].boxplot(dists, tick_labels=[n.replace(water, "water") or "water" for n in names])
-        gait_file = Path(out) / water / "gaits.json"
+        gait_file = Path(out) / by[water][0].result["name"] / "gaits.json" if water in by else Path(out) / water / "gaits.json"
         if gait_file.exists():
             g = json.loads(gait_file.read_text())
             axes[1].axhline(g["distance"], color="k", ls="--", lw=0.8, label=f"best sine gait {g['gait']}")

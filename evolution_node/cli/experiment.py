@@ -22,10 +22,11 @@ def cmd_experiment(args) -> int:
     try:
         specs = plan(out, args.kind, args.trials, args.generations, args.population, args.seed,
                      args.algorithm, args.drag_model, args.baselines, args.resume, args.densities,
-                     args.via_ros, args.engine)
+                     args.via_ros, args.engine, args.total_torque)
     except ExperimentError as exc:
         raise UserError(str(exc)) from None
-    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities, args.engine)
+    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities, args.engine,
+                       args.total_torque)
     total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
     print(f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of {args.generations} "
           f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} process(es); "
@@ -71,6 +72,19 @@ def densities_arg(text: str) -> list[float]:
     return values
 
 
+def torque_arg(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a torque in N m, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"the total torque must be a positive number of N m, got {text!r}")
+    return value
+
+
 def register(sub) -> None:
     """Add `experiment` to the `fluidfish` subparsers."""
     from evolution_node.experiment import KINDS
@@ -92,6 +106,10 @@ def register(sub) -> None:
                     help="physics engine (default mujoco here, pybullet for the nodes: the same fish, fluid and "
                          "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
                          "and runs the grid about 5x faster; README 'Two engines')")
+    xp.add_argument("--total-torque", type=torque_arg, default=None, metavar="N_M",
+                    help="a sensitivity study of the torque per joint, which the paper does not state: every fish's "
+                         "joints share this torque limit evenly, N m (0.02: 0.01 per joint for 2 joints, 0.004 "
+                         "for 5); default: every joint has the simulator's 0.01 N m")
     xp.add_argument("--baselines", action="store_true",
                     help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints")
     xp.add_argument("--densities", type=densities_arg, default=None,
