@@ -239,10 +239,14 @@ class EvolutionNode(Node):
         """Ctrl-C (code 130) or SIGTERM (143): the exit code, and a line if the run was cut short.
 
         The results folder and the bag already hold every finished generation (each is written
-        atomically), so nothing more is written here."""
+        atomically), so nothing more is written here. The run thread is stopped first (within a
+        wait slice): a generation it was writing as the signal came is then counted in the line."""
+        self._interrupted = True
+        thread = getattr(self, "_thread", None)
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(5.0)
         if self._finished:
             return self.exit_code
-        self._interrupted = True
         print(f"evolution: interrupted after generation {self.generations_done} of {self.config.generations}; "
               f"the results and bag hold the finished generations", file=sys.stderr, flush=True)
         return code
