@@ -33,7 +33,7 @@ def test_the_committed_replication_md_is_the_rendering_of_the_committed_summarie
 def test_every_template_field_is_filled_and_no_brace_is_left(summaries):
     text = report.render(DOCS, TEMPLATE)
     assert "{" not in text.replace("{md,json}", "") and "}" not in text.replace("{md,json}", "")
-    assert text.count("— **") == 5          # a verdict per claim
+    assert text.count("— **") == 6          # a verdict per claim, and the sensitivity study's on claim 5
 
 
 def test_verdict_rule():

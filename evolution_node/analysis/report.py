@@ -32,10 +32,11 @@ class ReportError(ValueError):
 
 
 def load_summaries(docs: Path) -> dict:
-    """{"full", "reduced", "pybullet"} summaries, "full_timing" and "reduced_plan" from the docs folder."""
+    """{"full", "reduced", "pybullet", "torque"} summaries, "full_timing" and "reduced_plan" from the
+    docs folder ("torque": the sensitivity study of the torque per joint)."""
     docs = Path(docs)
     files = {"full": docs / "full" / "summary.json", "full_timing": docs / "full" / "timing.json",
-             "reduced": docs / "summary.json",
+             "reduced": docs / "summary.json", "torque": docs / "sensitivity-torque" / "summary.json",
              "pybullet": docs / "full-pybullet" / "summary.json", "reduced_plan": docs / "experiment.json"}
     out = {}
     for key, path in files.items():
@@ -271,18 +272,8 @@ def values(s: dict) -> dict:
                      + " | ".join(_miqr(topo[n]["distance"]) for n in (2, 3, 5)) + " |")
     tests = {(t["a"], t["b"]): t for t in full["claims"]["5"]}
     v["c5_n"] = "/".join(str(topo[n]["trials"]) for n in (2, 3, 5))
-    v["c5_tests"] = "; ".join(
-        f"{a} vs {b}: U = {t['U']:.0f}, p = {_g(t['p'])} (Holm {_g(t['p_holm'])}), rank-biserial {_signed(t['rank_biserial'], '.2f')}"
-        for (a, b), t in tests.items())
-
-    def direction(a, b):           # +1: a significantly farther than b; -1: significantly less far
-        t = tests.get((a, b)) or tests.get((b, a))
-        sign = 1 if (t["a"], t["b"]) == (a, b) else -1
-        if t["p_holm"] >= ALPHA:
-            return 0
-        return sign * (1 if t["rank_biserial"] > 0 else -1)
-
-    d32, d25 = direction(3, 2), direction(2, 5)
+    v["c5_tests"] = _tests_text(tests)
+    d32, d25 = _direction(tests, 3, 2), _direction(tests, 2, 5)
     v["c5_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[d32]
     v["c5_5v2"] = {1: "holds", 0: "is not significant", -1: "does not hold, and the opposite holds significantly"}[d25]
     t2 = np.array(topo[2]["per_trial"]["distance"])
@@ -297,6 +288,43 @@ def values(s: dict) -> dict:
     v["c5_verdict"] = verdict([d32 == 1, d25 == 1])
     r5 = {(t["a"], t["b"]): t for t in red["claims"]["5"]}
     v["c5_reduced"] = f"Holm p = {_g(r5[(2, 5)]['p_holm'])}" if (2, 5) in r5 else "not tested"
+
+    # --- the sensitivity study: the torque per joint ------------------------------------------------
+    tq = s["torque"]
+    tplan, tc = tq["run"]["plan"], tq["conditions"]
+    budget = tplan["total_torque"]
+    v["t_budget"] = f"{budget:g}"
+    v["t_scale"] = (f"{tplan['trials']} trials x {tplan['generations']} generations x {tplan['population']}, "
+                    + ("complete" if tq["run"]["trials_finished"] == tq["run"]["trials_planned"] else
+                       f"{tq['run']['trials_finished']} of {tq['run']['trials_planned']} trials finished"))
+    joints = [n for n in (2, 3, 5) if f"rho{WATER}-j{n}" in tc]
+    row = lambda label, cell: f"| {label} | " + " | ".join(cell(n) for n in joints) + " |"   # noqa: E731
+    v["t_table"] = "\n".join([
+        "| joints | " + " | ".join(str(n) for n in joints) + " |", "|---|" + "---|" * len(joints),
+        row("torque limit per joint (N m)", lambda n: f"{budget / n:.4g}"),
+        row(f"distance, median [IQR] (m), {budget:g} N m shared", lambda n: _miqr(tc[f"rho{WATER}-j{n}"]["distance"])),
+        row("the grid's, 0.01 N m a joint (m)", lambda n: _miqr(fc[f"rho{WATER}-j{n}"]["distance"])),
+        row("best sine gait, shared torque (m)", lambda n: _gait(tc[f"rho{WATER}-j{n}"]["best_sine_gait"]))])
+    a2, b2 = tc.get(f"rho{WATER}-j2"), fc[f"rho{WATER}-j2"]
+    same = 0
+    if a2 is not None and budget / 2 == 0.01:
+        mine = dict(zip(a2["per_trial"]["trial"], a2["per_trial"]["distance"]))
+        grid = dict(zip(b2["per_trial"]["trial"], b2["per_trial"]["distance"]))
+        common = sorted(set(mine) & set(grid))
+        same = sum(mine[k] == grid[k] for k in common)
+        v["t_j2_same"] = (f"; {same} of its {len(common)} trials land on the grid's final distance bit for bit, "
+                          "run again by a later version of the code")
+    else:
+        v["t_j2_same"] = ""
+    ttests = {(t["a"], t["b"]): t for t in tq["claims"].get("5", [])}
+    if ttests:
+        t32, t25 = _direction(ttests, 3, 2), _direction(ttests, 2, 5)
+        v["t_tests"] = _tests_text(ttests)
+        v["t_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t32]
+        v["t_5v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t25]
+        v["t_verdict"] = verdict([t32 == 1, t25 == 1])
+    else:
+        v["t_tests"], v["t_3v2"], v["t_5v2"], v["t_verdict"] = "not yet computed", "–", "–", "not yet tested"
 
     # --- baselines (the reduced run) ---------------------------------------------------------------
     cma, rga, paper = rc.get(f"rho{WATER}-j2-cmaes"), rc[f"rho{WATER}-j2"], rc.get(f"rho{WATER}-j2-paper")
@@ -318,6 +346,21 @@ def values(s: dict) -> dict:
                     + (f" (3 joints {r3j['distance']['median']:.3f} vs {r3j['best_sine_gait']['distance']:.3f}, "
                        f"5 joints {r5j['distance']['median']:.3f} vs {r5j['best_sine_gait']['distance']:.3f})" if r3j and r5j else ""))
     return v
+
+
+def _tests_text(tests: dict) -> str:
+    return "; ".join(
+        f"{a} vs {b}: U = {t['U']:.0f}, p = {_g(t['p'])} (Holm {_g(t['p_holm'])}), rank-biserial "
+        f"{_signed(t['rank_biserial'], '.2f')}" for (a, b), t in tests.items())
+
+
+def _direction(tests: dict, a: int, b: int) -> int:
+    """+1: a significantly (Holm p < ALPHA) farther than b; -1: significantly less far; 0: neither."""
+    t = tests.get((a, b)) or tests.get((b, a))
+    sign = 1 if (t["a"], t["b"]) == (a, b) else -1
+    if t["p_holm"] >= ALPHA:
+        return 0
+    return sign * (1 if t["rank_biserial"] > 0 else -1)
 
 
 def _label(name: str) -> str:
