@@ -7,7 +7,7 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from .common import Terminated, UserError, field_flag, positive_int, raise_terminated
+from .common import Terminated, UserError, field_flag, positive_float, positive_int, raise_terminated
 
 __all__ = ["register", "cmd_experiment"]
 
@@ -72,19 +72,6 @@ def densities_arg(text: str) -> list[float]:
     return values
 
 
-def torque_arg(text: str) -> float:
-    import argparse
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a torque in N m, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"the total torque must be a positive number of N m, got {text!r}")
-    return value
-
-
 def register(sub) -> None:
     """Add `experiment` to the `fluidfish` subparsers."""
     from evolution_node.experiment import KINDS
@@ -106,7 +93,7 @@ def register(sub) -> None:
                     help="physics engine (default mujoco here, pybullet for the nodes: the same fish, fluid and "
                          "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
                          "and runs the grid about 5x faster; README 'Two engines')")
-    xp.add_argument("--total-torque", type=torque_arg, default=None, metavar="N_M",
+    xp.add_argument("--total-torque", type=positive_float, default=None, metavar="N_M",
                     help="a sensitivity study of the torque per joint, which the paper does not state: every fish's "
                          "joints share this torque limit evenly, N m (0.02: 0.01 per joint for 2 joints, 0.004 "
                          "for 5); default: every joint has the simulator's 0.01 N m")
