@@ -323,8 +323,16 @@ def values(s: dict) -> dict:
         v["t_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t32]
         v["t_5v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t25]
         v["t_verdict"] = verdict([t32 == 1, t25 == 1])
+        if {(d32, d25), (t32, t25)} == {(1, -1), (-1, 1)}:
+            v["t_both"] = ("Neither rule gives both halves of claim 5: the same torque per joint gives the paper's "
+                           "\"3 farther than 2\" and reverses \"5 less far than 2\", a shared torque the other way "
+                           "round. A fish whose total torque grows with its joints, but more slowly than their "
+                           "number, could sit between the two; the paper does not say, and that was not run.")
+        else:
+            v["t_both"] = ""
     else:
         v["t_tests"], v["t_3v2"], v["t_5v2"], v["t_verdict"] = "not yet computed", "–", "–", "not yet tested"
+        v["t_both"] = ""
 
     # --- baselines (the reduced run) ---------------------------------------------------------------
     cma, rga, paper = rc.get(f"rho{WATER}-j2-cmaes"), rc[f"rho{WATER}-j2"], rc.get(f"rho{WATER}-j2-paper")
