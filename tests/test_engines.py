@@ -130,3 +130,30 @@ def test_the_compiled_centres_of_mass_are_mujocos_kinematics(joints):
     kernels.centres_of_mass(pos, v, n + 1, com, vcom)
     assert np.array_equal(com, pos.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
     assert np.array_equal(vcom, v.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
+
+
+def test_the_compiled_centre_of_mass_law_is_newtons_second_law():
+    """kernels.com_law against Newton's law written out here: each fish's centre of mass, now at
+    (c, v_c), is put where (c0, v_c0) goes in one semi-implicit Euler step under gravity and the
+    external forces, v' = v_c0 + dt (sum F / M - g z), c' = c0 + dt v', by shifting its base's
+    position and linear velocity (the first 3 of its 7 qpos and 6 + n qvel) by the difference;
+    the rest of qpos and qvel (orientation, spin, joints) is untouched."""
+    from fluid_sim_node import kernels
+
+    rng = np.random.default_rng(9)
+    N, n = 5, 3
+    B, M, g, dt = n + 1, 0.4, 9.807, 1 / 240
+    com0, vcom0, com, vcom = (rng.normal(size=(N, 3)) for _ in range(4))
+    xfrc = rng.normal(size=(N * B, 6))
+    qpos, qvel = rng.normal(size=N * (7 + n)), rng.normal(size=N * (6 + n))
+    q0, v0 = qpos.copy(), qvel.copy()
+    kernels.com_law(com0, vcom0, com, vcom, xfrc, g, dt, M, B, qpos, qvel, n)
+    force = xfrc[:, :3].reshape(N, B, 3).sum(axis=1)
+    v_new = vcom0 + dt * (force / M - np.array([0.0, 0.0, g]))
+    c_new = com0 + dt * v_new
+    for k in range(N):
+        o, u = k * (7 + n), k * (6 + n)
+        np.testing.assert_allclose(qpos[o:o + 3], q0[o:o + 3] + c_new[k] - com[k], rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(qvel[u:u + 3], v0[u:u + 3] + v_new[k] - vcom[k], rtol=1e-14, atol=1e-15)
+        assert np.array_equal(qpos[o + 3:o + 7 + n], q0[o + 3:o + 7 + n])
+        assert np.array_equal(qvel[u + 3:u + 6 + n], v0[u + 3:u + 6 + n])
