@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidfish import cdr
+
 __all__ = ["typestore", "make", "serialize", "stamp", "joint_state", "joint_command", "pose_array",
            "fluid_forces", "markers", "clock", "msgs_spec_dir"]
 
@@ -104,24 +106,25 @@ def body_names(fish: int, bodies: int) -> list[str]:
     return [f"fish{k}/body{j}" for k in range(fish) for j in range(bodies)]
 
 
+# The lockstep's three streams are written by fluidfish.cdr, as the nodes publish them live (the
+# same writers, so a bag's bytes are the live bytes; tests/test_cdr.py checks them against
+# rosbags' serializer).
 def clock(t_ns: int) -> bytes:
-    return serialize(make("rosgraph_msgs/msg/Clock", clock=stamp(t_ns)))
+    return cdr.clock(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
 
 
 def joint_state(t_ns: int, names, theta: np.ndarray, omega: np.ndarray) -> bytes:
     """sensor_msgs/JointState in frame "world"; its step is its stamp's (t0 + step x dt)."""
-    return serialize(make("sensor_msgs/msg/JointState", header=header(t_ns, "world"), name=list(names),
-                          position=np.ascontiguousarray(theta, dtype=np.float64).ravel(),
-                          velocity=np.ascontiguousarray(omega, dtype=np.float64).ravel()))
+    return cdr.JointStateWriter(list(names), "world").pack(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000),
+                                                          np.ravel(theta), np.ravel(omega))
 
 
 def joint_command(t_ns: int, episode: int, step: int, targets: np.ndarray) -> bytes:
     """msgs_spec/JointCommands of targets (N, n), fish-major, as the controller sends them in
     answer to the state of `step` (stamp t_ns) of `episode`."""
     N, n = targets.shape
-    return serialize(make("msgs_spec/msg/JointCommands", header=header(t_ns, "world"), episode=int(episode),
-                          step=int(step), fish=int(N), joints=int(n),
-                          targets=np.ascontiguousarray(targets, dtype=np.float64).ravel()))
+    return cdr.JointCommandsWriter(int(episode), int(N), int(n), "world").pack(
+        int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000), int(step), targets)
 
 
 def _pose(p, q):

@@ -15,6 +15,25 @@ def _ns(sec, nanosec):
     return sec * 1_000_000_000 + nanosec
 
 
+# The references, serialized by rosbags (streams.make / serialize are rosbags' types; the streams
+# of the lockstep themselves are now written by fluidfish.cdr, the code under test).
+def _rb_state(t_ns, names, theta, omega):
+    return streams.serialize(streams.make("sensor_msgs/msg/JointState", header=streams.header(t_ns, "world"),
+                                          name=list(names), position=np.asarray(theta, float).ravel(),
+                                          velocity=np.asarray(omega, float).ravel()))
+
+
+def _rb_command(t_ns, episode, step, targets):
+    N, n = targets.shape
+    return streams.serialize(streams.make("msgs_spec/msg/JointCommands", header=streams.header(t_ns, "world"),
+                                          episode=episode, step=step, fish=N, joints=n,
+                                          targets=np.asarray(targets, float).ravel()))
+
+
+def _rb_clock(t_ns):
+    return streams.serialize(streams.make("rosgraph_msgs/msg/Clock", clock=streams.stamp(t_ns)))
+
+
 @pytest.mark.parametrize("fish,joints", [(1, 1), (30, 2), (7, 5), (0, 2)])
 def test_joint_state_writer_equals_rosbags_bytes(fish, joints):
     rng = np.random.default_rng(fish * 10 + joints)
@@ -22,7 +41,7 @@ def test_joint_state_writer_equals_rosbags_bytes(fish, joints):
     theta, omega = rng.normal(size=fish * joints), rng.normal(size=fish * joints)
     writer = cdr.JointStateWriter(names)
     for sec, nanosec in ((0, 0), (12, 999_999_999), (2**31 - 1, 5)):
-        assert writer.pack(sec, nanosec, theta, omega) == streams.joint_state(_ns(sec, nanosec), names, theta, omega)
+        assert writer.pack(sec, nanosec, theta, omega) == _rb_state(_ns(sec, nanosec), names, theta, omega)
 
 
 @pytest.mark.parametrize("fish,joints", [(1, 1), (30, 2), (7, 5)])
@@ -30,11 +49,11 @@ def test_joint_commands_writer_equals_rosbags_bytes(fish, joints):
     targets = np.random.default_rng(3).normal(size=(fish, joints))
     writer = cdr.JointCommandsWriter(41, fish, joints)
     for step in (0, 1, 299, 2**32 - 1):
-        assert writer.pack(3, 250, step, targets) == streams.joint_command(_ns(3, 250), 41, step, targets)
+        assert writer.pack(3, 250, step, targets) == _rb_command(_ns(3, 250), 41, step, targets)
 
 
 def test_clock_equals_rosbags_bytes():
-    assert cdr.clock(7, 123) == streams.clock(_ns(7, 123))
+    assert cdr.clock(7, 123) == _rb_clock(_ns(7, 123))
 
 
 def test_joint_state_reader_reads_what_rosbags_wrote_with_any_names_and_frame():
@@ -65,15 +84,15 @@ def test_joint_state_reader_takes_unequal_lengths_and_reports_them():
 
 def test_read_joint_commands_reads_what_rosbags_wrote():
     targets = np.arange(6.0).reshape(3, 2)
-    data = streams.joint_command(_ns(9, 10), 4, 17, targets)
+    data = _rb_command(_ns(9, 10), 4, 17, targets)
     stamp, episode, step, fish, joints, values = cdr.read_joint_commands(data)
     assert (stamp, episode, step, fish, joints) == ((9, 10), 4, 17, 3, 2)
     assert values.tolist() == targets.ravel().tolist()
 
 
 def test_malformed_bytes_are_refused():
-    good_state = streams.joint_state(5, streams.joint_names(2, 2), np.zeros(4), np.zeros(4))
-    good_command = streams.joint_command(5, 1, 2, np.zeros((2, 2)))
+    good_state = _rb_state(5, streams.joint_names(2, 2), np.zeros(4), np.zeros(4))
+    good_command = _rb_command(5, 1, 2, np.zeros((2, 2)))
     for bad in (good_state[:-9], good_state[:10], b"\x00\x00\x00\x00" + good_state[4:], b""):
         with pytest.raises(cdr.CDRError):
             cdr.JointStateReader().read(bad)
@@ -116,3 +135,13 @@ def test_rclpy_reads_the_written_bytes_and_the_readers_read_rclpys():
     typed = JointCommands(episode=3, step=2, fish=30, joints=2)
     typed.header.stamp.sec, typed.targets = 1, array.array("d", theta.tobytes())
     assert cdr.read_joint_commands(serialize_message(typed))[:5] == ((1, 0), 3, 2, 30, 2)
+
+
+def test_the_recorder_writes_the_live_bytes():
+    """streams (what the bag writer records) builds the lockstep's streams with the same writers
+    the nodes publish with: equal to rosbags' bytes too."""
+    names = streams.joint_names(3, 2)
+    theta, omega, targets = np.arange(6.0), -np.arange(6.0), np.ones((3, 2))
+    assert streams.joint_state(_ns(2, 3), names, theta, omega) == _rb_state(_ns(2, 3), names, theta, omega)
+    assert streams.joint_command(_ns(2, 3), 5, 9, targets) == _rb_command(_ns(2, 3), 5, 9, targets)
+    assert streams.clock(_ns(2, 3)) == _rb_clock(_ns(2, 3))

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bags.reader import read_bag
+from .replication import experiment_suffix, grid_name
 
 __all__ = ["experiment_figures"]
 
@@ -49,8 +50,6 @@ class TrialSeries:
 
 def _trials(out: Path) -> dict[str, list[TrialSeries]]:
     """Every finished trial's series, by condition name."""
-    from .replication import experiment_suffix, grid_name
-
     by: dict[str, list[TrialSeries]] = {}
     suffix = experiment_suffix(out)
     for res_path in sorted(Path(out).glob("*/trial-*/result.json")):
@@ -228,7 +227,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         names = [n for n in (water, f"{water}-cmaes", f"{water}-paper") if n in by]
         dists = [[t.result["distance"] for t in by[n]] for n in names]
         axes[1].boxplot(dists, tick_labels=[n.replace(water, "water") or "water" for n in names])
-        gait_file = Path(out) / by[water][0].result["name"] / "gaits.json" if water in by else Path(out) / water / "gaits.json"
+        gait_file = Path(out) / (water + experiment_suffix(out)) / "gaits.json"
         if gait_file.exists():
             g = json.loads(gait_file.read_text())
             axes[1].axhline(g["distance"], color="k", ls="--", lw=0.8, label=f"best sine gait {g['gait']}")

@@ -59,10 +59,6 @@ def verdict(parts: list[bool]) -> str:
     return "partly holds" if any(parts) else "does not hold"
 
 
-def _c(s: dict, rho: str, joints: int, suffix: str = "") -> dict:
-    return s["conditions"].get(f"rho{rho}-j{joints}{suffix}", {})
-
-
 def _miqr(d: dict, fmt: str = ".3f") -> str:
     return f"{d['median']:{fmt}} [{d['q1']:{fmt}}, {d['q3']:{fmt}}]"
 
