@@ -1,6 +1,9 @@
-"""Fluid Fish controller core: the genome layout and the batched ANN (no ROS here)."""
-from .gait import Gait, GaitError, parse_gait
-from .genome import GenomeError, GenomeLayout, load_genome_file, save_genome_file
-from .network import Network, transfer
+"""Fluid Fish controller core: the genome layout and the batched ANN (no ROS here); names are
+imported on first use."""
+from fluidfish.lazy import lazy_exports
 
-__all__ = ["Gait", "GaitError", "parse_gait", "GenomeLayout", "GenomeError", "Network", "transfer", "load_genome_file", "save_genome_file"]
+_WHERE = {**dict.fromkeys(("Gait", "GaitError", "parse_gait"), ".gait"),
+          **dict.fromkeys(("GenomeError", "GenomeLayout", "load_genome_file", "save_genome_file"), ".genome"),
+          "Network": ".network", "transfer": ".network"}
+__all__ = list(_WHERE)
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)

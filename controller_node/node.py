@@ -31,7 +31,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from msgs_spec.srv import SetGenomes
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
@@ -40,7 +39,7 @@ from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
 from fluidfish import cdr
-from fluidfish.node import LOCKSTEP_QOS, NO_SIM_TIME, MessageTaker, declare_config, read_config, run_node
+from fluidfish.node import LOCKSTEP_QOS, MessageTaker, declare_config, lockstep_helper, read_config, run_node
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout
@@ -83,13 +82,13 @@ class ControllerNode(Node):
         # of the main node (parameter services, set_genomes, QoS event handlers) costs rclpy
         # ~0.25 ms, a fifth of a lockstep step, and even a private executor rebuilds its wait
         # set at every wake-up.
-        self._hot = rclpy.create_node("ann_controller_lockstep", namespace=self.get_namespace(),
-                                      context=self.context, start_parameter_services=False,
-                                      parameter_overrides=[NO_SIM_TIME])
-        self.cmd_pub = self._hot.create_publisher(JointCommands, "joint_commands", LOCKSTEP_QOS)
+        self._hot = lockstep_helper(self)
+        self.cmd_pub = self._hot.create_publisher(JointCommands, self.resolve_topic_name("joint_commands"),
+                                                  LOCKSTEP_QOS)
         # Raw: states in and commands out as CDR bytes (fluidfish.cdr), without rclpy's message
         # conversion (60 joint-name strings a state for 30 fish).
-        self._states = MessageTaker(self._hot.create_subscription(JointState, "joint_states", self._on_state,
+        self._states = MessageTaker(self._hot.create_subscription(JointState, self.resolve_topic_name("joint_states"),
+                                                                  self._on_state,
                                                                   LOCKSTEP_QOS, raw=True), self.context)
         self._state_reader = cdr.JointStateReader()
         self._hot_stop = False

@@ -57,10 +57,12 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
 from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig
+from fluidfish import timeline
 from fluidfish.params import param_specs
 from fluidfish.node import LockedActionClient, declare_config, read_config, run_node
 
 from .config import EvolutionConfig
+from .loop import Evaluation, Generation, optimize
 from .optim import make_optimizer
 from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .results import ResultsError, ResultsWriter
@@ -188,7 +190,7 @@ class EvolutionNode(Node):
             self.results = ResultsWriter(self.config.out_dir, self.config.joints,
                                          {"node": "evolution", "physics_version": PHYSICS_VERSION,
                                           **asdict(self.config)}, resume=self.config.resume)
-        self.resume_at = len(self.results.fitness) if self.results is not None else 0
+        self.resume_at = len(self.results.saved) if self.results is not None else 0
         # Not a daemon: the interpreter's exit waits for it, so it is never frozen inside an rclpy
         # call at finalisation (that aborted the controller once: "terminate called without an
         # active exception"). Every wait in it is sliced and watches _cut_short(), so it ends
@@ -297,12 +299,15 @@ class EvolutionNode(Node):
             rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
 
     def _connect(self) -> None:
-        deadline = time.monotonic() + self.config.server_wait
+        start = time.monotonic()
+        deadline = start + self.config.server_wait
         for w in self.workers:
             for client in (w.sim_params, w.ctl_params, w.genomes):
                 while not client.wait_for_service(timeout_sec=0.2):
                     if self._cut_short():
                         raise RunFailed("interrupted while waiting for the workers")
+                    if time.monotonic() - start > ABSENT_GRACE:
+                        self._refuse_renamed(w)
                     if time.monotonic() > deadline:
                         raise RunFailed(f"no {client.srv_name} service after {self.config.server_wait} s "
                                         f"(start fluid_sim_node and controller_node in namespace {w.ns})")
@@ -312,6 +317,20 @@ class EvolutionNode(Node):
                 if time.monotonic() > deadline:
                     raise RunFailed(f"no run_episode action server in {w.ns} after {self.config.server_wait} s")
         self._refuse_shared_graph()
+
+    def _refuse_renamed(self, w: Worker) -> None:
+        """A simulator (controller) serving this worker's namespace under another node name:
+        its parameter services, which the run configures it through, are not where the run
+        looks. Refused in one line, with the names found there."""
+        names = self.get_node_names_and_namespaces()
+        here = sorted(n for n, ns in names if ns == w.ns and not n.endswith("_lockstep"))
+        for node, serving in (("fluid_sim", w.episode.server_is_ready()), ("ann_controller", w.genomes.service_is_ready())):
+            if serving and node not in here:
+                what = "run_episode" if node == "fluid_sim" else "set_genomes"
+                full = w.ns.rstrip("/") + "/" + node
+                raise RunFailed(f"a node serves {what} in namespace {w.ns} but none there is named {node} (nodes "
+                                f"there: {', '.join(here) or 'none'}); the run configures its worker through {full}: "
+                                "start the simulator and the controller under their own names (no -r __node:=...)")
 
     def _refuse_shared_graph(self) -> None:
         """Refuse to start where another run could interfere: a second evolution node in this
@@ -356,7 +375,7 @@ class EvolutionNode(Node):
     def _configure(self) -> None:
         c = self.config
         time_step = self._get_parameters(self.workers[0].sim_get, SimNodeConfig)["time_step"]
-        self._window_ns = int(round((c.steps + 60) * time_step * 1e9))
+        self._window_ns = timeline.window_ns(c.steps, time_step)
         for w, (a, b) in zip(self.workers, c.chunks()):
             self._configure_worker(w, b - a)
         if c.bag:
@@ -542,37 +561,41 @@ class EvolutionNode(Node):
         self._configure()
         self._wait_for_watchers()
         opt = make_optimizer(c.algorithm, self.layout, c.ga_config(), c.seed)
-        # Resume: both optimisers are deterministic in (seed, fitnesses told), so telling the saved
-        # fitnesses again restores the optimiser exactly; the results and bag keep those generations.
-        for f in self.results.fitness if self.results is not None else []:
-            opt.ask()
-            opt.tell(np.array(f))
         first = self.generations_done = self.resume_at
         self.get_logger().info(f"evolving: {c.algorithm}, population {c.population}, {c.generations} generations, "
                                f"seed {c.seed}, rho = {c.fluid_density} kg/m^3, {c.joints} joints, "
                                f"{len(self.workers)} worker(s)"
                                + (f"; resumed after generation {first}" if c.resume else ""))
-        start = time.monotonic()
-        for gen in range(first, c.generations):
-            genomes = opt.ask()
-            fitness, distance, diverged, faults = self._evaluate(genomes, gen)
-            if self._foreign:
-                raise RunFailed(f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "
-                                f"client during the run (a run's fluid, body and controller are fixed); the "
-                                f"results hold generations 0..{gen - 1}. Undo the change and continue with resume")
-            opt.tell(fitness)
-            if diverged.any():
-                self.get_logger().warning(f"generation {gen}: {int(diverged.sum())} fish diverged (genomes "
-                                          f"{np.flatnonzero(diverged).tolist()}); scored worst, the run goes on")
-            self._publish(gen, opt, genomes, fitness, distance, int(diverged.sum()), faults)
-            self.generations_done = gen + 1
-            elapsed = time.monotonic() - start
-            per_gen = elapsed / (gen + 1 - first)
-            left = per_gen * (c.generations - gen - 1)
-            self.get_logger().info(
-                f"generation {gen + 1}/{c.generations}: best {np.nanmax(fitness):.6g}  mean {np.nanmean(fitness):.6g}  "
-                f"best so far {opt.best_fitness:.6g}  ({per_gen:.2f} s/gen, {left:.0f} s left)")
-        self.get_logger().info(f"done: best fitness {opt.best_fitness:.6g} after {opt.evaluations} evaluations")
+        observers = [self._publish] + ([self.results] if self.results is not None else []) + \
+            [functools.partial(self._progress, first, time.monotonic())]
+        # Resume: the loop replays the saved evaluations into the new optimiser (loop.replay);
+        # the results and the bag keep those generations.
+        outcome = optimize(opt, self._evaluation, c.generations, observers,
+                           self.results.saved if self.results is not None else ())
+        self.get_logger().info(f"done: best fitness {outcome.best_fitness:.6g} after {opt.evaluations} evaluations")
+
+    def _evaluation(self, genomes: np.ndarray, gen: int) -> Evaluation:
+        """The run loop's evaluator: one generation on the worker pool."""
+        fitness, distance, diverged, faults = self._evaluate(genomes, gen)
+        if self._foreign:
+            raise RunFailed(f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "
+                            f"client during the run (a run's fluid, body and controller are fixed); the "
+                            f"results hold generations 0..{gen - 1}. Undo the change and continue with resume")
+        if diverged.any():
+            self.get_logger().warning(f"generation {gen}: {int(diverged.sum())} fish diverged (genomes "
+                                      f"{np.flatnonzero(diverged).tolist()}); scored worst, the run goes on")
+        return Evaluation.of(fitness, distance, diverged, faults)
+
+    def _progress(self, first: int, start: float, g: Generation) -> None:
+        """The run loop's progress observer: the log line of each finished generation."""
+        gen, c = g.record.generation, self.config
+        self.generations_done = gen + 1
+        per_gen = (time.monotonic() - start) / (gen + 1 - first)
+        left = per_gen * (c.generations - gen - 1)
+        f = g.evaluation.fitness
+        self.get_logger().info(
+            f"generation {gen + 1}/{c.generations}: best {np.nanmax(f):.6g}  mean {np.nanmean(f):.6g}  "
+            f"best so far {g.best_fitness:.6g}  ({per_gen:.2f} s/gen, {left:.0f} s left)")
 
     def _record(self, gen, stats, best, genomes, fitness) -> None:
         """Write the generation into the bag and publish its recorded streams (same bytes) live."""
@@ -591,34 +614,26 @@ class EvolutionNode(Node):
             raise RunFailed(f"the watch_rate pacer failed: {self.pacer.error!r}")
         self.pacer.offer([(t, functools.partial(pub.publish, data)) for t, pub, data in live])
 
-    def _publish(self, gen, opt, genomes, fitness, distance, diverged: int = 0, faults: int = 0) -> None:
-        f = np.where(np.isnan(fitness), -np.inf, fitness)
-        i = int(np.argmax(f))
+    def _publish(self, g: Generation) -> None:
+        """The run loop's ROS observer: the generation into the bag (first: whatever was
+        published is recorded), then on generation_stats and best_genome."""
+        r, ev = g.record, g.evaluation
         msg = GenerationStats()
         # On the run's sim timeline: the end of generation gen's window, as in the bag.
-        t_ns = gen * self._window_ns + self._window_ns - 1_000_000
+        t_ns = timeline.generation_end_ns(r.generation, self._window_ns)
         msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
         msg.header.frame_id = "world"
-        msg.generation, msg.evaluations = gen, opt.evaluations
-        msg.best_fitness, msg.mean_fitness = float(fitness[i]), float(np.nanmean(fitness))
-        msg.worst_fitness = float(np.nanmin(fitness))
-        msg.best_distance, msg.best_fitness_so_far = float(distance[i]), float(opt.best_fitness)
-        msg.best_genome = Genome(joints=self.config.joints, values=genomes[i].tolist())
-        msg.diverged, msg.worker_faults = diverged, faults
-        msg.fitness, msg.distance = fitness.tolist(), distance.tolist()
-        best = Genome(joints=self.config.joints, values=opt.best_genome.tolist())
-        if self.recorder is not None:   # into the bag first: whatever was published is recorded
-            self._record(gen, msg, best, genomes, fitness)
+        msg.generation, msg.evaluations = r.generation, r.evaluations
+        msg.best_fitness, msg.mean_fitness, msg.worst_fitness = r.best_fitness, r.mean_fitness, r.worst_fitness
+        msg.best_distance, msg.best_fitness_so_far = r.best_distance, r.best_fitness_so_far
+        msg.best_genome = Genome(joints=self.config.joints, values=list(r.best_genome))
+        msg.diverged, msg.worker_faults = r.diverged, r.worker_faults
+        msg.fitness, msg.distance = ev.fitness.tolist(), ev.distance.tolist()
+        best = Genome(joints=self.config.joints, values=g.best_genome.tolist())
+        if self.recorder is not None:
+            self._record(r.generation, msg, best, g.genomes, ev.fitness)
         self.stats_pub.publish(msg)
         self.best_pub.publish(best)
-        if self.results is not None:
-            self.results.generation({
-                "generation": gen, "evaluations": opt.evaluations, "best_fitness": msg.best_fitness,
-                "mean_fitness": msg.mean_fitness, "worst_fitness": msg.worst_fitness,
-                "best_distance": msg.best_distance, "best_fitness_so_far": msg.best_fitness_so_far,
-                "diverged": diverged, "worker_faults": faults},
-                opt.best_genome, float(opt.best_fitness))
-            self.results.state(fitness)
 
 
 def main(args=None) -> int:

@@ -16,7 +16,6 @@ RCGA operators (not in the paper; standard real-coded choices, all parameters):
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import asdict, dataclass
 
@@ -100,7 +99,8 @@ def gaussian_mutation(rng, x: np.ndarray, rate: float, sigma: np.ndarray) -> np.
 
 
 class RCGA:
-    """Real-coded GA, ask/tell. `state()` after any `tell()`; `RCGA.from_state()` continues identically."""
+    """Real-coded GA, ask/tell. A deterministic function of its seed and the fitnesses told:
+    telling them again continues a run identically (the one resume, loop.replay)."""
 
     algorithm = "rcga"
 
@@ -162,40 +162,6 @@ class RCGA:
     def stop(self) -> dict:
         """Reasons to stop (empty while the run should go on)."""
         return {"generations": self.config.generations} if self.generation >= self.config.generations else {}
-
-    def state(self) -> dict:
-        """Everything needed to continue the run identically (JSON-serialisable)."""
-        if self._asked:
-            raise OptimizerError("state() between ask() and tell(): save after tell()")
-        return {
-            "algorithm": self.algorithm, "config": self.config.to_dict(), "seed": self.seed,
-            "low": self.low.tolist(), "high": self.high.tolist(),
-            "population": self.population.tolist(),
-            "fitness": None if self.fitness is None else [float(x) for x in self.fitness],
-            "generation": self.generation, "evaluations": self.evaluations,
-            "best_genome": None if self.best_genome is None else self.best_genome.tolist(),
-            "best_fitness": self.best_fitness,
-            "rng": copy.deepcopy(self.rng.bit_generator.state),
-        }
-
-    @classmethod
-    def from_state(cls, state: dict) -> "RCGA":
-        """Rebuild an RCGA saved with `state()`."""
-        if state.get("algorithm") != cls.algorithm:
-            raise ValueError(f"state is of algorithm {state.get('algorithm')!r}, not {cls.algorithm!r}")
-        self = cls.__new__(cls)
-        self.low, self.high = np.array(state["low"]), np.array(state["high"])
-        self.config = GAConfig(**state["config"])
-        self.seed = state["seed"]
-        self.rng = np.random.default_rng()
-        self.rng.bit_generator.state = copy.deepcopy(state["rng"])
-        self.population = np.array(state["population"], dtype=float)
-        self.fitness = None if state["fitness"] is None else np.array(state["fitness"])
-        self.generation, self.evaluations = state["generation"], state["evaluations"]
-        self.best_genome = None if state["best_genome"] is None else np.array(state["best_genome"])
-        self.best_fitness = state["best_fitness"]
-        self._asked = False
-        return self
 
 
 class CMAES:

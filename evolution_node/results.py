@@ -1,11 +1,12 @@
 """Run results on disk, written as the run goes: a crash leaves every finished generation.
+This module owns the results folder, the evolution node's and every in-process experiment
+trial's:
 
-<out>/config.json        the run's parameters (written first)
+<out>/config.json        the run's parameters (written first); a resume must match them
 <out>/generations.csv    one row per finished generation (flushed at once)
 <out>/best_genome.json   best genome so far, replaced atomically; `fluidfish episode --genome` reads it
-<out>/state.json         every finished generation's per-genome fitness, replaced atomically after
-                         its row: what `resume` replays the optimiser with (RCGA and CMA-ES alike:
-                         both are deterministic functions of the seed and the fitnesses told)
+<out>/state.json         the saved state (evolution_node.state): every finished generation's
+                         evaluations, replaced atomically after its row; what resume replays
 """
 from __future__ import annotations
 
@@ -15,10 +16,11 @@ import os
 import shutil
 from pathlib import Path
 
-import numpy as np
-
 from controller_node.genome import save_genome_file
 from fluidfish.params import StartupError
+
+from . import state
+from .loop import Evaluation, Generation
 
 __all__ = ["ResultsWriter", "ResultsError"]
 
@@ -34,12 +36,13 @@ class ResultsError(StartupError):
 
 
 class ResultsWriter:
-    """Writes a run's results into a new (or empty) folder; never overwrites earlier results."""
+    """Writes a run's results into a new (or empty) folder; never overwrites earlier results.
+    An observer of the run loop: called with each finished generation."""
 
     def __init__(self, out: str | Path, joints: int, config: dict, resume: bool = False) -> None:
         self.out = Path(out)
         self.joints = joints
-        self.fitness: list[list[float]] = []     # per finished generation, population order
+        self.saved: list[Evaluation] = []      # per finished generation: what resume replays
         if resume:
             self._resume(config)
             return
@@ -63,20 +66,20 @@ class ResultsWriter:
         """Continue the run in out: its settings must match; keep its finished generations."""
         try:
             old = json.loads((self.out / "config.json").read_text())
-            state = json.loads((self.out / "state.json").read_text()) if (self.out / "state.json").exists() \
-                else {"fitness": []}
             rows = list(csv.reader(open(self.out / "generations.csv", newline="")))
+            self.saved = state.load(self.out)
         except FileNotFoundError as exc:
             raise ResultsError(f"cannot resume {self.out}: {Path(exc.filename).name} is missing "
                                "(not the results folder of an evolution run)") from None
+        except state.StateError as exc:
+            raise ResultsError(f"cannot resume {self.out}: {exc}") from None
         except (OSError, ValueError) as exc:
             raise ResultsError(f"cannot resume {self.out}: {exc}") from None
         differ = [f"{k} was {old.get(k)!r}, now {v!r}" for k, v in config.items()
                   if k not in RESUME_FREE and old.get(k) != v]
         if differ:
             raise ResultsError(f"cannot resume {self.out} with other settings: {'; '.join(differ)}")
-        self.fitness = [list(map(float, f)) for f in state["fitness"]]
-        k = len(self.fitness)
+        k = len(self.saved)
         if rows[:1] != [COLUMNS] or len(rows) < k + 1:
             raise ResultsError(f"cannot resume {self.out}: generations.csv does not hold the {k} "
                                "generations of state.json")
@@ -90,34 +93,28 @@ class ResultsWriter:
             raise ResultsError(f"cannot write results into {self.out}: {exc.strerror}") from None
         self._csv = csv.writer(self._fh)
 
-    def generation(self, row: dict, best_genome: np.ndarray, best_fitness: float) -> None:
-        """Append one finished generation and replace best_genome.json (ResultsError in one
-        line if the disk refuses: full, read-only)."""
+    def __call__(self, g: Generation) -> None:
+        """Append finished generation `g`: its row, best_genome.json, then the saved state
+        (ResultsError in one line if the disk refuses: full, read-only)."""
+        row = g.record.to_dict()
         try:
             self._csv.writerow([repr(row[c]) if isinstance(row[c], float) else row[c] for c in COLUMNS])
             self._fh.flush()
             os.fsync(self._fh.fileno())
             tmp = self.out / ".best_genome.json.tmp"
-            save_genome_file(tmp, self.joints, best_genome, fitness=best_fitness,
+            save_genome_file(tmp, self.joints, g.best_genome, fitness=g.best_fitness,
                              generation=row["generation"])
             os.replace(tmp, self.out / "best_genome.json")
         except OSError as exc:
             (self.out / ".best_genome.json.tmp").unlink(missing_ok=True)
             raise ResultsError(f"cannot write generation {row['generation']} into results {self.out}: "
                                f"{exc.strerror}") from None
-
-    def state(self, fitness) -> None:
-        """Record a finished generation's per-genome fitness (after its row), atomically."""
-        self.fitness.append([float(x) for x in fitness])
-        tmp = self.out / ".state.json.tmp"
         try:
-            tmp.write_text(json.dumps({"fitness": self.fitness}))
-            os.replace(tmp, self.out / "state.json")
+            state.save(self.out, self.saved + [g.evaluation])
         except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            self.fitness.pop()
-            raise ResultsError(f"cannot write the state of generation {len(self.fitness)} into results "
+            raise ResultsError(f"cannot write the state of generation {row['generation']} into results "
                                f"{self.out}: {exc.strerror}") from None
+        self.saved.append(g.evaluation)
 
     def close(self) -> None:
         """Close the CSV file (idempotent)."""

@@ -1,7 +1,11 @@
-"""Fluid Fish simulator core: fluid forces, the flat fish, a batched world in PyBullet or MuJoCo."""
-from .config import DRAG_MODELS, ENGINES, PAPER_DENSITIES, PHYSICS_VERSION, ConfigError, SimConfig, SimNodeConfig
-from .task import SwimTask, TaskError
-from .world import BatchWorld, FishWorld, open_world
+"""Fluid Fish simulator core: fluid forces, the flat fish, a batched world in PyBullet or MuJoCo.
 
-__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "FishWorld", "BatchWorld", "open_world", "SwimTask", "TaskError",
-           "PAPER_DENSITIES", "DRAG_MODELS", "ENGINES", "PHYSICS_VERSION"]
+Importing it loads nothing heavy (names are imported on first use) and no engine ever:
+`open_world` imports the engine of the world it opens."""
+from fluidfish.lazy import lazy_exports
+
+_WHERE = {**dict.fromkeys(("DRAG_MODELS", "ENGINES", "PAPER_DENSITIES", "PHYSICS_VERSION", "ConfigError", "SimConfig",
+                           "SimNodeConfig"), ".config"),
+          "SwimTask": ".task", "TaskError": ".task", "open_world": ".engines", "BatchWorld": ".world"}
+__all__ = list(_WHERE)
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)

@@ -4,7 +4,7 @@ numpy statement of it, which stays the reference the tests check by hand:
 - `pressure_drag`: `fluid.DragIntegrator.forces` for the pressure model without skin friction
   (the default fluid), checked against it to rounding
   (tests/test_engines.py::test_the_compiled_drag_is_the_numpy_law);
-- `servo_problem`, `servo_torques`: the box-bounded velocity motor of `mjworld.MujocoWorld`
+- `servo_problem`, `servo_torques`: the box-bounded velocity motor of `mujoco_world.MujocoWorld`
   (its docstring), solved fish by fish with its own active set;
 - `read_state`: MuJoCo's body poses and spatial velocities (at each tree's centre of mass) as
   the world's arrays (each box's centre-of-mass velocity v_c + w x (p - c));

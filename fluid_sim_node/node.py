@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray
 from msgs_spec.action import RunEpisode
@@ -48,13 +47,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from fluidfish import cdr
-from fluidfish.node import COMMAND_QOS, LOCKSTEP_QOS, NO_SIM_TIME, MessageTaker, check_choices, declare_config, read_config, run_node
+from fluidfish import cdr, timeline
+from fluidfish.node import (COMMAND_QOS, LOCKSTEP_QOS, MessageTaker, check_choices, declare_config, lockstep_helper,
+                            read_config, run_node)
 
 from . import streams
 from .config import ConfigError, SimNodeConfig
 from .task import SwimTask
-from .world import open_world
+from .engines import open_world
 
 __all__ = ["FluidSimNode", "main"]
 
@@ -120,13 +120,12 @@ class FluidSimNode(Node):
         # (parameter services, action server, QoS event handlers) costs ~0.8 ms a wake-up in
         # rclpy, more than the physics step; even a private executor rebuilds its wait set at
         # every wake-up (a ping-pong round trip: 0.45 ms through executors, 0.18 ms without).
-        self._lockstep_node = rclpy.create_node("fluid_sim_lockstep", namespace=self.get_namespace(),
-                                                context=self.context, start_parameter_services=False,
-                                                parameter_overrides=[NO_SIM_TIME])
+        self._lockstep_node = lockstep_helper(self)
         # Raw: the states go out and the commands come in as CDR bytes (fluidfish.cdr), not
         # through rclpy's message conversion (a ping-pong round trip 0.10-0.15 ms against
         # 0.24-0.31 ms typed, `make bench`).
-        self._command_sub = self._lockstep_node.create_subscription(JointCommands, "joint_commands",
+        self._command_sub = self._lockstep_node.create_subscription(JointCommands,
+                                                                    self.resolve_topic_name("joint_commands"),
                                                                     self._on_command, COMMAND_QOS, raw=True)
         self._commands = MessageTaker(self._command_sub, self.context)
         self._lockstep_lock = threading.Lock()   # held by whoever takes commands
@@ -174,14 +173,13 @@ class FluidSimNode(Node):
         # frame "world"; the step is the stamp on the run's timeline (t0 + step x dt), not a label.
         self._state_writer = cdr.JointStateWriter(self._joint_names, "world")
         self._state_msg = b""           # the last state published (resent while step 0 is unanswered)
-        self._sim_time = 0.0
+        self._step = 0                  # the step of the state last published, on the episode's clock
         self._t0_ns = 0
 
     def _stamp(self) -> Time:
-        """Sim time of the current step on the run's timeline: episode k starts at
-        k x (steps + 60) x dt, the window a recorded bag gives generation k (so /clock rises
-        over a whole run, and live stamps equal the bag's)."""
-        ns = self._t0_ns + int(round(self._sim_time * 1e9))
+        """Sim time of the current step on the run's timeline (fluidfish.timeline: episode k
+        in the window a recorded bag gives generation k, so live stamps equal the bag's)."""
+        ns = timeline.step_ns(self._t0_ns, self._step, self.config.time_step)
         return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
     def _publish_state(self, step: int, final: bool = False) -> None:
@@ -254,7 +252,7 @@ class FluidSimNode(Node):
         task = ep.task
         task.step(data.reshape(N, n))      # a diverging fish is flagged in the task, not raised
         ep.step = task.t
-        self._sim_time = task.t * self.config.time_step
+        self._step = task.t
         ep.last_command = time.monotonic()
         if task.done:
             self._publish_state(task.t, final=True)
@@ -270,7 +268,7 @@ class FluidSimNode(Node):
                 response.success, response.message = False, "an episode is running; wait for it or cancel it"
                 return response
             self.world.reset()
-            self._sim_time = 0.0
+            self._step = 0
         response.success, response.message = True, f"reset: {self.world.N} fish at the start pose"
         return response
 
@@ -310,8 +308,9 @@ class FluidSimNode(Node):
                 for _ in range(2 * COMMAND_QOS.depth):   # stale commands: refused before step 0
                     self._take_command(0)
                 task = SwimTask(self.world, steps)      # resets the world: eq. 11 from t = 0
-                self._sim_time = 0.0
-                self._t0_ns = goal.episode_id * int(round((steps + 60) * self.config.time_step * 1e9))
+                self._step = 0
+                self._t0_ns = timeline.episode_start_ns(goal.episode_id,
+                                                        timeline.window_ns(steps, self.config.time_step))
                 # The first state is published once: wait (up to step_timeout) until a controller
                 # is matched both ways, else a state sent before DDS has matched the two ends (a
                 # loaded machine, a pair just started) is lost and the episode times out. No

@@ -1,6 +1,6 @@
 """The referee: the same flat fish in MuJoCo, for cross-engine checks and the benchmark's peer.
 
-The referee is not the `mujoco` engine (`mjworld.MujocoWorld`) and shares no code with it but
+The referee is not the `mujoco` engine (`mujoco_world.MujocoWorld`) and shares no code with it but
 the MuJoCo library: it is a second, independent writing of the model, checked against both
 engines at a small time step. It builds the fish of a `SimConfig` (n + 1 equal boxes,
 hinges about the body's y axis at the box edges, free base), and drives its joints with the

@@ -18,20 +18,16 @@ from rclpy.parameter import Parameter
 from rclpy.signals import uninstall_signal_handlers
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .entry import release_signals
+from .lifecycle import release_signals
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
-__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "NO_SIM_TIME", "LockedActionClient", "SingleExecutor", "MultiExecutor",
-           "MessageTaker",
+__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "LockedActionClient", "SingleExecutor", "MultiExecutor",
+           "MessageTaker", "lockstep_helper",
            "declare_config", "read_config", "check_choices", "run_node"]
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
 LOCKSTEP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-#: For the private lockstep helper nodes: a `/**: use_sim_time: true` params file reaches every
-#: node of the process, and a helper with sim time would take a /clock message on the per-step
-#: executor every step. The helpers read no clock.
-NO_SIM_TIME = Parameter("use_sim_time", Parameter.Type.BOOL, False)
 #: s, the GIL switch interval of a node process (see run_node).
 SWITCH_INTERVAL = 0.0005
 
@@ -118,6 +114,23 @@ class MessageTaker:
         self._wait_set.destroy_when_not_in_use()
 
 
+def lockstep_helper(node: Node) -> Node:
+    """The private helper node of `node`'s per-step path, named `<node's name>_lockstep`, in
+    the node's namespace.
+
+    It is created without the process's global ROS arguments: a user's (or launch_ros's)
+    `-r __node:=NAME` is a global remap of every node a process creates, and it would give the
+    helper the node's own name (two `/fluid_sim` in the graph). The namespace is passed
+    explicitly, so `-r __ns:=...` still moves it, and its topics must be created by the names
+    `node.resolve_topic_name` gives (the node's remaps applied), not by relative names. No
+    params file reaches it either: a `/**: use_sim_time: true` would have made it take a /clock
+    message every step; it reads no clock.
+    """
+    return rclpy.create_node(f"{node.get_name()}_lockstep", namespace=node.get_namespace(),
+                             context=node.context, use_global_arguments=False,
+                             start_parameter_services=False)
+
+
 def declare_config(node: Node, cls, read_only: bool = False) -> None:
     """Declare one ROS parameter per field of config dataclass `cls`, with descriptor and range.
 
@@ -194,7 +207,7 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
             reason = str(exc).split(", at /")[0].replace("\n", " ")
             print(f"error: bad command line: {reason}", file=sys.stderr, flush=True)
             return 2
-        # A Ctrl-C / SIGTERM held since the process started (fluidfish/entry.py) lands here, now
+        # A Ctrl-C / SIGTERM held since the process started (`<package>/entry.py`, fluidfish.lifecycle) lands here, now
         # that rclpy's handlers are in place: the build below stays interruptible.
         release_signals()
         try:

@@ -8,34 +8,14 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["die_with_parent", "default_signals_and_die_with_parent", "NodeProcesses", "node_command"]
+from .lifecycle import die_with_parent
 
-
-def die_with_parent(sig: int = signal.SIGTERM) -> None:
-    """In a child (before exec, or at a pool worker's start): ask Linux for `sig` (SIGTERM: the
-    child stops cleanly) when the parent dies (PR_SET_PDEATHSIG), so no node or worker outlives
-    a `fluidfish` killed with SIGKILL. A child that ignores SIGTERM asks for SIGKILL. Elsewhere
-    than Linux it does nothing: the parent's own stop is all there is."""
-    import ctypes
-
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(sig))   # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+__all__ = ["NodeProcesses", "node_command"]
 
 
 def node_command(executable: str) -> list[str]:
     """The command starting a node: the console script next to this interpreter."""
     return [str(Path(sys.prefix) / "bin" / executable)]
-
-
-def default_signals_and_die_with_parent() -> None:
-    """preexec_fn of a `fluidfish` child of a process that ignores Ctrl-C and SIGTERM (a pool
-    worker): the child takes both again (an ignored disposition survives exec) and stops
-    cleanly when its parent dies."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    die_with_parent()
 
 
 class NodeProcesses:

@@ -21,8 +21,12 @@ class Procs:
         self.items: list[tuple[subprocess.Popen, Path]] = []
 
     def start(self, exe: str, *ros_args: str, name: str | None = None) -> subprocess.Popen:
-        log = self.tmp / f"{name or exe}-{len(self.items)}.log"
-        argv = [str(BIN / exe)] + (["--ros-args", *ros_args] if ros_args else [])
+        """The console script `exe` with `--ros-args ros_args`."""
+        return self.spawn([str(BIN / exe)] + (["--ros-args", *ros_args] if ros_args else []), name=name or exe)
+
+    def spawn(self, argv: list[str], name: str) -> subprocess.Popen:
+        """A process of exactly this command line, its output in the test's folder."""
+        log = self.tmp / f"{name}-{len(self.items)}.log"
         p = subprocess.Popen(argv, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
         p.log = log
         self.items.append((p, log))

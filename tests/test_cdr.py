@@ -145,3 +145,15 @@ def test_the_recorder_writes_the_live_bytes():
     assert streams.joint_state(_ns(2, 3), names, theta, omega) == _rb_state(_ns(2, 3), names, theta, omega)
     assert streams.joint_command(_ns(2, 3), 5, 9, targets) == _rb_command(_ns(2, 3), 5, 9, targets)
     assert streams.clock(_ns(2, 3)) == _rb_clock(_ns(2, 3))
+
+
+def test_every_marker_the_delete_all_too_is_in_the_world_frame():
+    """RViz drops (and warns about) a marker with an empty frame_id: the first markers of an
+    episode, a DELETEALL then one CUBE per body, all carry `world`, read back by rclpy."""
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    pos, quat = np.zeros((2, 3, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (2, 3, 1))
+    msg = deserialize_message(streams.markers(7, pos, quat, (0.1, 0.05, 0.01), clear=True), MarkerArray)
+    assert [m.action for m in msg.markers] == [Marker.DELETEALL] + [Marker.ADD] * 6
+    assert {m.header.frame_id for m in msg.markers} == {"world"}

@@ -3,7 +3,7 @@
 Both worlds share the fluid law, the servo law and the centre-of-mass law (fluid_sim_node.world)
 but nothing of the mechanics: PyBullet's Featherstone with a velocity-motor constraint solved
 by projected Gauss-Seidel, MuJoCo's own dynamics with the motor's box-bounded problem solved
-exactly (fluid_sim_node.mjworld). Open-loop gaits are not chaotic, so their distances must agree
+exactly (fluid_sim_node.mujoco_world). Open-loop gaits are not chaotic, so their distances must agree
 closely; closed-loop networks can be (a 1e-9 change of the body's density moves some random
 networks' fish by centimetres in PyBullet alone), so for them only the bulk is compared.
 """
@@ -24,7 +24,7 @@ def distance(spec: str, solver_iterations: int | None = None, **kw) -> float:
     cfg = SimConfig(**kw)
     with open_world(cfg) as w:
         if solver_iterations:
-            from fluid_sim_node.world import pb
+            from fluid_sim_node.pybullet_world import pb
             pb.setPhysicsEngineParameter(numSolverIterations=solver_iterations, physicsClientId=w._client)
         return float(run_episode(w, parse_gait(spec, cfg.joints, cfg.time_step), 300).distance[0])
 

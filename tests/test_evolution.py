@@ -1,13 +1,12 @@
 """RCGA / CMA-ES cores and the in-process evaluator (real physics, no ROS)."""
 from __future__ import annotations
 
-import json
 
 import numpy as np
 import pytest
 
 from controller_node import GenomeLayout
-from evolution_node import RCGA, Evaluator, GAConfig, OptimizerError, make_optimizer
+from evolution_node import Evaluator, GAConfig, OptimizerError, make_optimizer
 from fluid_sim_node import SimConfig
 
 LAYOUT = GenomeLayout(2)
@@ -36,33 +35,53 @@ def test_same_seed_bit_identical_and_other_seed_differs():
     assert not np.array_equal(a.population, c.population)
 
 
-def test_save_restore_continues_identically(tmp_path):
+@pytest.mark.parametrize("algorithm", ["rcga", "cmaes"])
+def test_the_one_resume_continues_identically_through_state_json(algorithm, tmp_path):
+    """A run stopped after 17 of 40 generations, its evaluations saved to state.json and read
+    back (evolution_node.state), continues in a new optimiser of the same seed (loop.optimize
+    replays them) to exactly the uninterrupted run: every record and the final population."""
+    from evolution_node import state
+    from evolution_node.loop import Evaluation, optimize
+
     cfg = GAConfig(population=16, generations=40)
-    straight = make_optimizer("rcga", LAYOUT, cfg, seed=5)
-    run_toy(straight, 40)
-    first = make_optimizer("rcga", LAYOUT, cfg, seed=5)
-    run_toy(first, 17)
-    path = tmp_path / "state.json"
-    path.write_text(json.dumps(first.state()))          # through JSON, as a file on disk
-    resumed = RCGA.from_state(json.loads(path.read_text()))
-    run_toy(resumed, 23)
-    assert np.array_equal(resumed.population, straight.population)
-    assert resumed.best_fitness == straight.best_fitness and resumed.generation == 40
+
+    def toy(genomes, _generation):
+        f = sphere(genomes)
+        f[3] = np.nan                                   # a failed evaluation, scored worst
+        return Evaluation.of(f, -f, np.isnan(f))
+
+    straight = make_optimizer(algorithm, LAYOUT, cfg, seed=5)
+    whole = optimize(straight, toy, 40)
+    saved = []
+    optimize(make_optimizer(algorithm, LAYOUT, cfg, seed=5), toy, 17, [lambda g: saved.append(g.evaluation)])
+    state.save(tmp_path, saved)
+    resumed = make_optimizer(algorithm, LAYOUT, cfg, seed=5)
+    again = optimize(resumed, toy, 40, saved=state.load(tmp_path))
+    assert again.generations == whole.generations and len(again.generations) == 40
+    assert np.array_equal(again.best_genome, whole.best_genome) and again.best_fitness == whole.best_fitness
+    if algorithm == "rcga":
+        assert np.array_equal(resumed.ask(), straight.ask())
+    else:      # (pycma draws its samples from numpy's global generator: compare its distribution)
+        assert np.array_equal(resumed.es.mean, straight.es.mean) and resumed.es.sigma == straight.es.sigma
 
 
-def test_elitism_best_never_decreases_and_nan_is_worst():
-    cfg = GAConfig(population=12, generations=50, mutation_prob=1.0, gene_mutation_rate=1.0,
+def test_elitism_carries_the_elite_genomes_over_bit_for_bit_and_nan_is_worst():
+    """Each generation's `elite` best genomes (NaN scored worst) are in the next population,
+    unchanged to the bit: what makes the best fitness of a deterministic run never decrease."""
+    cfg = GAConfig(population=12, generations=50, elite=3, mutation_prob=1.0, gene_mutation_rate=1.0,
                    mutation_sigma=0.5)
     opt = make_optimizer("rcga", LAYOUT, cfg, seed=3)
-    per_gen_best = []
+    pop = opt.ask()
     for g in range(50):
-        pop = opt.ask()
         f = sphere(pop)
         if g % 7 == 3:
-            f[-3:] = np.nan                             # failed evaluations (not the elites)
+            f[np.argsort(-f)[:2]] = np.nan              # the two best failed: no elites
         opt.tell(f)
-        per_gen_best.append(np.nanmax(f))
-    assert np.all(np.diff(per_gen_best) >= 0)           # elites re-evaluate to the same value
+        nxt = opt.ask()
+        elite = np.argsort(-np.where(np.isnan(f), -np.inf, f), kind="stable")[:3]
+        assert not np.isnan(f[elite]).any()
+        assert np.array_equal(nxt[:3], pop[elite]), g   # first, in rank order, to the bit
+        pop = nxt
     assert np.isfinite(opt.best_fitness)
 
 
@@ -157,19 +176,29 @@ def test_an_infinite_or_nan_fitness_is_never_the_best(algorithm):
     assert opt.best_fitness == 2.0 and np.array_equal(opt.best_genome, pop[3])
 
 
+def _generation(g: int, joints: int = 2):
+    from evolution_node.loop import Evaluation, Generation, GenerationRecord
+
+    size = GenomeLayout(joints).size
+    ev = Evaluation.of([g, g + 0.5, float("nan")], [0.1 * g, 0.2, float("nan")], [False, False, True])
+    rec = GenerationRecord(g, 3 * (g + 1), g + 0.5, g + 0.25, float(g), 0.2, g + 0.5, tuple([0.25] * size), 1)
+    return Generation(rec, np.zeros((3, size)), ev, np.ones(size), g + 0.5, 3)
+
+
 def test_results_resume_keeps_finished_generations_and_refuses_other_settings(tmp_path):
+    from evolution_node import state
     from evolution_node.results import COLUMNS, ResultsError, ResultsWriter
 
     cfg = {"seed": 1, "population": 3, "workers": [], "resume": False}
-    row = lambda g: {c: (g if c == "generation" else 0.5 * g) for c in COLUMNS}  # noqa: E731
     w = ResultsWriter(tmp_path / "r", 2, cfg)
     for g in range(3):
-        w.generation(row(g), np.ones(GenomeLayout(2).size), 1.0)
-        if g < 2:                  # killed after generation 2's row, before its state
-            w.state([g, g + 0.5, float("nan")])
+        w(_generation(g))
     w.close()
+    state.save(tmp_path / "r", w.saved[:2])     # killed after generation 2's row, before its state
     again = ResultsWriter(tmp_path / "r", 2, dict(cfg, workers=["/w0", "/w1"], resume=True), resume=True)
-    assert len(again.fitness) == 2 and np.isnan(again.fitness[1][2]) and again.fitness[1][:2] == [1.0, 1.5]
+    assert len(again.saved) == 2 and again.saved[1].fitness[:2].tolist() == [1.0, 1.5]
+    assert np.isnan(again.saved[1].fitness[2]) and again.saved[1].diverged.tolist() == [False, False, True]
+    assert again.saved[1].distance[:2].tolist() == [0.1, 0.2]
     again.close()
     lines = (tmp_path / "r" / "generations.csv").read_text().splitlines()
     assert len(lines) == 3 and lines[0] == ",".join(COLUMNS)          # generation 2 is redone
@@ -180,3 +209,27 @@ def test_results_resume_keeps_finished_generations_and_refuses_other_settings(tm
         ResultsWriter(tmp_path / "empty", 2, cfg, resume=True)
     with pytest.raises(ResultsError, match="not empty"):
         ResultsWriter(tmp_path / "r", 2, cfg)
+
+
+def test_a_results_folder_of_the_first_state_format_resumes_and_a_damaged_state_is_one_line(tmp_path):
+    """state.json as the evolution node wrote it before saved-state version 2 (`{"fitness": ...}`)
+    still resumes (the fitnesses restore the optimiser); a damaged or unknown one is refused
+    in one line that names the file."""
+    import json
+
+    from evolution_node.results import ResultsError, ResultsWriter
+
+    cfg = {"seed": 1, "population": 3}
+    w = ResultsWriter(tmp_path / "r", 2, cfg)
+    w(_generation(0))
+    w.close()
+    (tmp_path / "r" / "state.json").write_text(json.dumps({"fitness": [[0.0, 0.5, float("nan")]]}))
+    again = ResultsWriter(tmp_path / "r", 2, cfg, resume=True)
+    assert len(again.saved) == 1 and again.saved[0].fitness[1] == 0.5
+    again.close()
+    for text, words in (("{not json", "cannot read"), ('{"format": "fluidfish.state", "version": 9}', "version 9"),
+                        ('{"format": "fluidfish.state", "version": 2, "generations": [{}]}', "damaged")):
+        (tmp_path / "r" / "state.json").write_text(text)
+        with pytest.raises(ResultsError, match=words) as err:
+            ResultsWriter(tmp_path / "r", 2, cfg, resume=True)
+        assert "\n" not in str(err.value) and "state.json" in str(err.value)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from evolution_node import state as saved_state
 from evolution_node.experiment import ExperimentError, conditions, plan, trial_seed
 
 FLUIDFISH = Path(sys.prefix) / "bin" / "fluidfish"
@@ -46,7 +47,7 @@ def test_sigkill_then_resume_gives_identical_results(uninterrupted, tmp_path):
         while time.monotonic() < deadline:
             mid = [s for s in out.glob("*/trial-*/state.json")
                    if not (s.parent / "result.json").exists()
-                   and 0 < len(json.loads(s.read_text() or "{}").get("records", [])) < 3]
+                   and 0 < saved_state.finished(s.parent) < 3]
             if mid:
                 break
             time.sleep(0.01)
@@ -290,15 +291,14 @@ def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(t
     the main thread, the pool's manager thread would block on it, and the interpreter's exit
     (which joins that thread) would hang. It is recorded and raised at the loop's own check,
     and the pool's worker is gone afterwards."""
-    import concurrent.futures as cf
     import io
     import multiprocessing
 
-    from evolution_node.experiment import Condition, TrialSpec, run_experiment
+    from evolution_node.experiment import Condition, TrialSpec, pool, run_experiment
 
     # Long enough (200 generations) that it cannot finish before the signal is acted on.
     spec = TrialSpec(str(tmp_path / "t"), Condition(998.2, 2), 0, seed=7, generations=200, population=6, steps=60)
-    real_wait, calls = cf.wait, []
+    real_wait, calls = pool.wait, []
 
     def wait_hit_by_a_signal(*args, **kwargs):
         calls.append(1)
@@ -306,11 +306,14 @@ def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(t
             os.kill(os.getpid(), signal.SIGINT)   # its handler runs here, inside the library call
         return real_wait(*args, **kwargs)
 
-    monkeypatch.setattr(cf, "wait", wait_hit_by_a_signal)
+    monkeypatch.setattr(pool, "wait", wait_hit_by_a_signal)     # concurrent.futures.wait, as pool calls it
     before = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt) as info:
         run_experiment([spec], jobs=1, total_trials=1, out=io.StringIO())
-    assert info.traceback[-1].name == "run_experiment", [e.name for e in info.traceback]
+    names = [e.name for e in info.traceback]
+    # Raised after the pool's machinery, where run_experiment delivers the recorded signal to
+    # the handler it had (fluidfish.lifecycle.deliver calls Python's default handler).
+    assert names[names.index("run_experiment") + 1:] in (["deliver"], ["deliver", "default_int_handler"], []), names
     assert len(calls) >= 2 and signal.getsignal(signal.SIGINT) is before
     deadline = time.monotonic() + 20
     while multiprocessing.active_children() and time.monotonic() < deadline:
@@ -339,7 +342,7 @@ def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_pa
 
     with pytest.raises(Stop):
         run_trial(spec("cut"), progress=stop_after_2)
-    assert len(json.loads((tmp_path / "cut" / "state.json").read_text())["fitness"]) == 3
+    assert saved_state.finished(tmp_path / "cut") == 3
     seen = []
     again = run_trial(spec("cut"), progress=lambda s, g: seen.append(g))
     assert seen == [3, 4]                          # continued, not restarted
@@ -347,6 +350,28 @@ def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_pa
     assert (tmp_path / "cut" / "generations.csv").read_text() == (tmp_path / "straight" / "generations.csv").read_text()
     assert json.loads((tmp_path / "cut" / "best_genome.json").read_text()) == \
         json.loads((tmp_path / "straight" / "best_genome.json").read_text())
+
+
+def test_a_trial_saved_by_an_older_fluidfish_runs_again_to_the_same_result(tmp_path, capsys):
+    """A trial folder of before the one resume (state.json of RCGA's own state, no config.json)
+    cannot be continued: it is said in one line, and the trial runs again from generation 0 to
+    exactly the result of a fresh one (same seed)."""
+    from evolution_node.experiment import Condition, TrialSpec, run_trial
+
+    cond = Condition(998.2, 2)
+
+    def spec(name):
+        return TrialSpec(str(tmp_path / name), cond, 0, seed=3, generations=3, population=6, steps=60)
+
+    fresh = run_trial(spec("fresh"))
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "state.json").write_text(json.dumps({"optimizer": {"algorithm": "rcga"}, "records": [{}]}))
+    again = run_trial(spec("old"))
+    note = [x for x in capsys.readouterr().err.splitlines() if "older fluidfish" in x]
+    assert len(note) == 1 and "runs again from generation 0" in note[0]
+    assert again == fresh
+    assert (old / "generations.csv").read_text() == (tmp_path / "fresh" / "generations.csv").read_text()
 
 
 def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
@@ -372,7 +397,7 @@ def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
     from evolution_node.experiment import run_trial, TrialSpec
     spec = TrialSpec(str(tmp_path / "by-hand"), conds[2], 0, trial_seed(1, 0), 2, 4)
     assert run_trial(spec)["distance"] == r5["distance"]
-    from evolution_node.experiment import _config_of
+    from evolution_node.experiment.trial import config_of as _config_of
     assert _config_of(spec).sim_config().torque_limit == 0.004
     with pytest.raises(ExperimentError, match="total_torque 0.02 -> None"):
         plan(out, "topology", 1, 2, 4, 1, "rcga", "pressure", False, True, engine="mujoco")

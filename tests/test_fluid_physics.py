@@ -318,7 +318,7 @@ def test_world_state_matches_the_engine(joints, each_engine):
                     np.testing.assert_allclose(om[k, j], vel[:3], atol=1e-9)
                     assert abs(abs(np.dot(quat[k, j], np.roll(d.xquat[body], -1))) - 1) < 1e-12
             return
-        from fluid_sim_node.world import pb
+        from fluid_sim_node.pybullet_world import pb
         for k, body in enumerate(w._bodies):
             for j, st in enumerate(pb.getLinkStates(body, list(range(joints)), computeLinkVelocity=1, computeForwardKinematics=1,
                                                     physicsClientId=w._client), start=1):

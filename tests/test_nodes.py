@@ -42,11 +42,11 @@ def strp(name, v):
 class Driver:
     """Plays the evolution node's part from the test: set params, genomes, run episodes."""
 
-    def __init__(self, ros, ns):
+    def __init__(self, ros, ns, sim="fluid_sim", ctl="ann_controller"):
         self.ros, self.ns = ros, ns
-        self.sim_params = ros.create_client(SetParameters, f"{ns}/fluid_sim/set_parameters")
-        self.sim_get = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
-        self.ctl_params = ros.create_client(SetParameters, f"{ns}/ann_controller/set_parameters")
+        self.sim_params = ros.create_client(SetParameters, f"{ns}/{sim}/set_parameters")
+        self.sim_get = ros.create_client(GetParameters, f"{ns}/{sim}/get_parameters")
+        self.ctl_params = ros.create_client(SetParameters, f"{ns}/{ctl}/set_parameters")
         self.genomes = ros.create_client(SetGenomes, f"{ns}/set_genomes")
         self.reset = ros.create_client(ResetEpisode, f"{ns}/reset_episode")
         # rclpy 7.1's own ActionClient can drop a goal response that arrives before the goal's
@@ -330,6 +330,64 @@ def test_two_simulators_in_one_worker_namespace_are_refused(procs, ros):
                       name="evo")
     assert evo.wait(60) == 1
     assert "2 fluid_sim nodes answer in namespace" in log_of(evo)
+
+
+def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_the_remaps(procs, ros):
+    """`-r __node:=NAME` (a launch file's name=, or by hand) renames the node the user means and
+    not its private lockstep helper (`NAME_lockstep`), whose topics follow the process's remaps
+    (here joint_commands:=cmd on both ends): one node of each name, an episode bit for bit the
+    in-process one. An evolution node, which configures its workers through /fluid_sim and
+    /ann_controller, refuses the renamed pair in one line that names what it expected."""
+    from collections import Counter
+    ns = namespace()
+    procs.start("fluid_sim_node", "-r", "__node:=sim", "-r", f"__ns:={ns}", "-r", "joint_commands:=cmd", name="sim")
+    procs.start("controller_node", "-r", "__node:=ctl", "-r", f"__ns:={ns}", "-r", "joint_commands:=cmd", name="ctl")
+    d = Driver(ros, ns, sim="sim", ctl="ctl")
+    assert d.genomes.wait_for_service(timeout_sec=20) and d.sim_params.wait_for_service(timeout_sec=20)
+
+    def graph():
+        return Counter(n for n, space in ros.get_node_names_and_namespaces() if space == ns)
+
+    expected = Counter(["sim", "sim_lockstep", "ctl", "ctl_lockstep"])
+    wait_for(lambda: graph() == expected, 20, "one node of each name", graph)
+    published = dict(ros.get_publisher_names_and_types_by_node("ctl_lockstep", ns))
+    assert published.get(f"{ns}/cmd") == ["msgs_spec/msg/JointCommands"] and f"{ns}/joint_commands" not in published
+    genomes = LAYOUT.random(np.random.default_rng(4), 3)
+    assert all(r.successful for r in d.set_sim(intp("batch_size", 3)))
+    assert d.set_genomes(genomes).success
+    res = d.run(steps=60)
+    assert res.success, res.message
+    assert np.array_equal(np.array(res.result.fitness), in_process(genomes, steps=60).fitness)
+
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=2", "-p", "population:=4", name="evo")
+    assert evo.wait(60) == 1
+    line = [x for x in log_of(evo).splitlines() if "ERROR" in x]
+    assert len(line) == 1 and "none there is named fluid_sim (nodes there: ctl, evolution, sim)" in line[0], line
+
+
+def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs, ros):
+    """The README's `ros2 topic echo /generation_stats ...` line, as the subscription ros2cli makes
+    of its flags, joined after some generations: it gets every generation from 0 on, in order."""
+    import re
+    from pathlib import Path
+
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    line = next(x for x in readme.splitlines() if x.startswith("ros2 topic echo /generation_stats"))
+    flags = dict(re.findall(r"--(qos-[a-z]+) (\S+)", line))
+    qos = QoSProfile(depth=int(flags.get("qos-depth", 5)),
+                     reliability=ReliabilityPolicy[flags.get("qos-reliability", "best_effort").upper()],
+                     durability=DurabilityPolicy[flags.get("qos-durability", "volatile").upper()])
+    ns = namespace()
+    start_pair(procs, ns)
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=400", "-p", "population:=4",
+                      "-p", "steps:=30", name="evo")
+    wait_for(lambda: "generation 8/400" in log_of(evo), 90, "generation 8", lambda: log_of(evo)[-300:])
+    got = []
+    ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, qos)
+    wait_for(lambda: len(got) >= 8, 30, "the stored generations")
+    assert [m.generation for m in got[:8]] == list(range(8))
+    assert [m.generation for m in got] == list(range(len(got)))
 
 
 def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subscribe(procs, ros, tmp_path):

@@ -157,7 +157,7 @@ STOPPED_GAP_FACTOR = 5
 
 def run_facts(out: Path, results: dict | None = None) -> dict:
     """The experiment's plan (experiment.json) and the trials finished of those planned."""
-    from ..experiment import conditions
+    from ..grid import conditions
 
     results = load_results(out) if results is None else results
     plan = json.loads(Path(out, "experiment.json").read_text())
@@ -176,7 +176,7 @@ def run_timing(out: Path) -> dict:
     whose numbers a rerun reproduces bit for bit; these depend on the machine and the day."""
     from dataclasses import fields
 
-    from ..experiment import TrialSpec
+    from ..grid import TrialSpec
 
     steps_per_episode = next(f.default for f in fields(TrialSpec) if f.name == "steps")
     paths = sorted(Path(out).glob("*/trial-*/result.json"), key=lambda p: p.stat().st_mtime)

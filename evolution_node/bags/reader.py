@@ -13,6 +13,7 @@ import numpy as np
 import yaml
 
 from fluid_sim_node import streams
+from fluidfish import timeline
 
 __all__ = ["BagReadError", "RecordedEpisode", "RunBag", "read_bag"]
 
@@ -84,17 +85,17 @@ class RunBag:
             return {}
         out: dict = {}
         for t_ns, m in self.messages.get(prefix + "joint_states", []):
-            e = out.setdefault(t_ns // window, {"js": [], "poses": []})
+            e = out.setdefault(timeline.episode_of(t_ns, window), {"js": [], "poses": []})
             e["js"].append((t_ns, m))
         for t_ns, m in self.messages.get(prefix + "fish_poses", []):
-            out.setdefault(t_ns // window, {"js": [], "poses": []})["poses"].append((t_ns, m))
+            out.setdefault(timeline.episode_of(t_ns, window), {"js": [], "poses": []})["poses"].append((t_ns, m))
         episodes = {}
         for gen, e in sorted(out.items()):
             js = sorted(e["js"], key=lambda x: x[0])
             poses = sorted(e["poses"], key=lambda x: x[0])
             if not js or not poses:
                 continue
-            t0 = gen * window
+            t0 = timeline.episode_start_ns(gen, window)
             episodes[gen] = RecordedEpisode(
                 generation=gen,
                 t=np.array([(t - t0) / 1e9 for t, _ in poses]),

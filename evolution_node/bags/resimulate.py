@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fluid_sim_node import SimConfig, open_world, streams
+from fluidfish import timeline
 
 from .reader import RunBag
 from .writer import episode_messages
@@ -31,13 +32,14 @@ def resimulate(bag) -> Resimulation:
     sim, window, store = SimConfig(**run["sim"]), run["window_ns"], streams.typestore()
     prefix = "/population/" if run.get("record_all") else "/best/"
     best = {m.generation: m.best_genome.values for m in bag.stats()}
-    pops = {t // window: m for t, m in bag.messages.get("/population/genomes", [])}
+    pops = {timeline.episode_of(t, window): m for t, m in bag.messages.get("/population/genomes", [])}
     worst, count = 0.0, 0
     for gen, recorded in bag.episodes(prefix).items():
         genomes = (np.array([g.values for g in pops[gen].genomes]) if prefix == "/population/"
                    else np.array([best[gen]]))
         with open_world(sim.with_(batch_size=len(genomes))) as world:
-            msgs, _, _ = episode_messages(world, genomes, run["steps"], gen, gen * window, prefix)
+            msgs, _, _ = episode_messages(world, genomes, run["steps"], gen, timeline.episode_start_ns(gen, window),
+                                          prefix)
         again = RunBag(bag.path, bag.metadata, run)
         for topic, typename, t, data in msgs:
             again.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))

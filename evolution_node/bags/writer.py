@@ -7,7 +7,7 @@ own first (BAG/.gen-000012/), closed, moved into place, and only then is metadat
 (atomically) to list it: a run killed with SIGKILL leaves a bag that opens and holds every
 generation finished before the kill; the torn folder of the one being written is ignored.
 
-Topics (bag time is a timeline of generation windows, T = (steps + 60) x dt each, so a replay
+Topics (bag time is the run's timeline of generation windows, fluidfish.timeline, so a replay
 shows every recorded generation's best episode in real time; stamps follow the same timeline):
 
 ======================  ============================  =========================================
@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidfish import timeline
 from fluidfish.params import StartupError
 import yaml
 
@@ -116,11 +117,6 @@ class BagError(StartupError):
     """A bag that cannot be written (exists already, bad storage, not writable)."""
 
 
-def ns_of(seconds: float) -> int:
-    """Seconds to integer nanoseconds (bag time)."""
-    return int(round(seconds * 1e9))
-
-
 def episode_messages(world: BatchWorld, genomes: np.ndarray, steps: int, episode: int, t0_ns: int, prefix: str,
                      lane_spacing: float = 0.0):
     """Re-simulate one episode (number `episode`, from t0_ns) of `genomes` in `world` (batch = len(genomes)) with the evaluator's
@@ -137,7 +133,7 @@ def episode_messages(world: BatchWorld, genomes: np.ndarray, steps: int, episode
     jnames, bnames = streams.joint_names(N, n), streams.body_names(N, B)
     msgs = []
     for t in range(steps + 1):
-        t_ns = t0_ns + ns_of(t * sim.time_step)
+        t_ns = timeline.step_ns(t0_ns, t, sim.time_step)
         pos, quat = tr.body_positions[t], tr.body_orientations[t]
         msgs.append(("/clock", TOPIC_TYPES["/clock"], t_ns, streams.clock(t_ns)))
         if t < steps:
@@ -207,7 +203,7 @@ class BagRecorder:
         self.record_every, self.record_all = record_every, record_all
         self.last_generation = last_generation      # recorded whatever record_every says
         self.lane_spacing = lane_spacing
-        self.window_ns = ns_of((steps + 60) * sim.time_step)
+        self.window_ns = timeline.window_ns(steps, sim.time_step)
         self.run_metadata = dict(run_metadata, storage=storage, record_every=record_every,
                                  record_all=record_all, window_ns=self.window_ns, steps=steps,
                                  sim=sim.to_dict(), physics_version=PHYSICS_VERSION)
@@ -263,7 +259,7 @@ class BagRecorder:
 
         stats and best_genome are the CDR bytes of the messages the node published.
         """
-        t0 = gen * self.window_ns
+        t0 = timeline.episode_start_ns(gen, self.window_ns)
         msgs = []
         deviation = None
         if gen % self.record_every == 0 or gen == self.last_generation:
@@ -284,7 +280,7 @@ class BagRecorder:
                     for g in genomes])
                 msgs.insert(0, ("/population/genomes", "msgs_spec/msg/Population", t0, streams.serialize(pop)))
             deviation = float(np.max(np.abs(fit - np.asarray(fitness)[idx])))
-        t_end = t0 + self.window_ns - 1_000_000
+        t_end = timeline.generation_end_ns(gen, self.window_ns)
         msgs.append(("/generation_stats", TOPIC_TYPES["/generation_stats"], t_end, stats))
         msgs.append(("/best_genome", TOPIC_TYPES["/best_genome"], t_end, best_genome))
         self._write_chunk(gen, msgs)

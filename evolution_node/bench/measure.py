@@ -147,7 +147,7 @@ def in_process(generations: int, engine: str = "pybullet") -> float:
 
     times = []
     evolve(EvolutionConfig(generations=generations, population=30, seed=1, engine=engine),
-           lambda rec, opt: times.append(time.perf_counter()))
+           [lambda _generation: times.append(time.perf_counter())])
     return (times[-1] - times[0]) / (len(times) - 1)
 
 

@@ -26,7 +26,7 @@ def build_parser() -> Parser:
 
 def main(argv: list[str] | None = None, release=None) -> int:
     """Entry point of the `fluidfish` console script. `release`: delivers a Ctrl-C or SIGTERM
-    held while the imports ran (fluidfish/entry.py), inside the handling below."""
+    held while the imports ran (evolution_node/entry.py, fluidfish.lifecycle), inside the handling below."""
     import signal
 
     from .common import Terminated, raise_terminated

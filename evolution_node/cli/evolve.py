@@ -18,7 +18,7 @@ __all__ = ["register", "cmd_evolve", "cmd_worker"]
 
 def effective_run(params_file: str | None, given: dict):
     """The evolution node's settings as it will see them: its defaults, then the params file's
-    values for it (`/**`, `evolution` or `/evolution`), then the flags given."""
+    values for it (`/**`, `/**/evolution`, `evolution` or `/evolution`), then the flags given."""
     import yaml
 
     from evolution_node.config import EvolutionConfig
@@ -29,7 +29,7 @@ def effective_run(params_file: str | None, given: dict):
             data = yaml.safe_load(Path(params_file).read_text()) or {}
         except (OSError, yaml.YAMLError) as exc:
             raise UserError(f"--params-file {params_file}: {exc}".splitlines()[0]) from None
-        for key in ("/**", "evolution", "/evolution"):
+        for key in ("/**", "/**/evolution", "evolution", "/evolution"):
             section = data.get(key) if isinstance(data, dict) else None
             if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
                 values.update(section["ros__parameters"])

@@ -136,7 +136,7 @@ class MujocoWorld(BatchWorld):
     def set_velocity(self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0),
                      joint_velocities=None) -> None:
         """Give every fish a base velocity (m/s, rad/s, world) and joint speeds (rad/s); the
-        joint angles are kept (see `FishWorld.set_velocity`)."""
+        joint angles are kept (see `PyBulletWorld.set_velocity`)."""
         lin = np.broadcast_to(np.asarray(linear, dtype=float), (self.N, 3))
         ang = np.broadcast_to(np.asarray(angular, dtype=float), (self.N, 3))
         qd = (np.zeros((self.N, self.n)) if joint_velocities is None

@@ -1,0 +1,99 @@
+"""A process's life and its signals, in one place: the CLI, the nodes and the experiment use it.
+
+Deferring Ctrl-C and SIGTERM until the process can take them cleanly, two ways, each where
+the other fails:
+
+- `hold_signals` / `release_signals`: the signal mask, from a console script's first line
+  (`<package>/entry.py`) until the process can take a signal: a node once rclpy's handlers
+  are installed (`fluidfish.node.run_node`), the CLI inside its command loop. A mask holds a
+  signal only on the threads that share it, so it serves only before any thread exists, and
+  it holds also what arrives inside C code (a signal in the first second of a process landed
+  in an import, a KeyboardInterrupt traceback, or in rclpy's start-up: `terminate called
+  without an active exception`, exit -6).
+- `record_signals` / `restore_handlers` / `deliver`: handlers that only record, for a process
+  that already runs threads (the experiment's process pool): the kernel hands a process's
+  signal to any thread that does not block it, but Python runs its handlers on the main
+  thread, so a recorder sees every signal (measured: with the mask, a Ctrl-C taken by one of
+  pytest's threads was raised inside concurrent.futures' wait).
+
+Restoring: `default_signals` gives a child the default actions back, unheld (an ignored
+disposition and a signal mask both survive exec). Dying with the parent: `die_with_parent`
+(PR_SET_PDEATHSIG), so that no node or trial outlives a `fluidfish` killed with SIGKILL.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+
+__all__ = ["SIGNALS", "hold_signals", "release_signals", "record_signals", "restore_handlers", "deliver",
+           "default_signals", "die_with_parent", "default_signals_and_die_with_parent"]
+
+#: The signals a user stops a process with.
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def hold_signals() -> None:
+    """Keep Ctrl-C and SIGTERM pending on this thread (threads and children started meanwhile
+    inherit the mask)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+
+
+def release_signals() -> None:
+    """Deliver a held Ctrl-C or SIGTERM now, to whatever handler is installed."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
+
+
+def record_signals(received: list[int]) -> dict:
+    """Record Ctrl-C and SIGTERM in `received` instead of acting on them; the handlers replaced
+    (none off the main thread, where Python allows no handlers, nor for an ignored signal: a
+    run in the background of a script ignores Ctrl-C and goes on ignoring it)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, lambda signum, frame: received.append(signum))
+            for sig in SIGNALS if signal.getsignal(sig) is not signal.SIG_IGN}
+
+
+def restore_handlers(replaced: dict) -> None:
+    """Put back the handlers `record_signals` replaced."""
+    for sig, handler in replaced.items():
+        signal.signal(sig, handler)
+
+
+def deliver(signum: int) -> None:
+    """Act on a recorded signal now, as its handler would have: a Python handler is called (the
+    CLI's raise: KeyboardInterrupt, Terminated), the default action is taken (SIGTERM ends
+    the process)."""
+    handler = signal.getsignal(signum)
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        os.kill(os.getpid(), signum)
+
+
+def default_signals() -> None:
+    """Ctrl-C and SIGTERM back to their default actions, unheld (in a child before exec, whose
+    parent ignores or holds them)."""
+    for sig in SIGNALS:
+        signal.signal(sig, signal.SIG_DFL)
+    release_signals()
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """In a child (before exec, or at a pool worker's start): ask Linux for `sig` (SIGTERM: the
+    child stops cleanly) when the parent dies (PR_SET_PDEATHSIG), so no node or worker outlives
+    a `fluidfish` killed with SIGKILL. A child that ignores SIGTERM asks for SIGKILL. Elsewhere
+    than Linux it does nothing: the parent's own stop is all there is."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(sig))   # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def default_signals_and_die_with_parent() -> None:
+    """preexec_fn of a child of a process that ignores or holds Ctrl-C and SIGTERM (a pool
+    worker, the experiment): the child takes both again and stops cleanly when its parent dies."""
+    default_signals()
+    die_with_parent()
