@@ -1,5 +1,6 @@
 """The `controller_node` console script: Ctrl-C and SIGTERM held from the first line on
 (fluidfish.lifecycle), then the node."""
+
 from fluidfish.lifecycle import hold_signals
 
 

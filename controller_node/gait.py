@@ -17,6 +17,7 @@ spec                        targets
                             half, down in the second. RATIO > 1 is eq. 9's slow bend, fast unbend.
 ==========================  ===================================================================
 """
+
 from __future__ import annotations
 
 import math
@@ -35,14 +36,14 @@ class GaitError(ValueError):
 class Gait:
     """An open-loop gait (see the module docstring) for `batch` fish of `joints` joints."""
 
-    kind: str          # "sine" or "stroke"
+    kind: str  # "sine" or "stroke"
     freq_hz: float
-    shape: float       # sine: phase lag per joint, deg; stroke: bend / unbend duration ratio
+    shape: float  # sine: phase lag per joint, deg; stroke: bend / unbend duration ratio
     amp_deg: float
     joints: int
     dt: float
     batch: int = 1
-    _k: int = field(default=0, init=False, repr=False)   # calls since reset()
+    _k: int = field(default=0, init=False, repr=False)  # calls since reset()
 
     @property
     def spec(self) -> str:
@@ -61,17 +62,18 @@ class Gait:
         if self.kind == "sine":
             return amp * np.sin(2 * math.pi * self.freq_hz * t - j * math.radians(self.shape))
         half = 0.5 / self.freq_hz
-        u = np.mod(t, 2 * half) / half                  # [0, 2): first half up, second down
+        u = np.mod(t, 2 * half) / half  # [0, 2): first half up, second down
         sign = np.where(u < 1.0, 1.0, -1.0)
         u = np.mod(u, 1.0)
-        bend = self.shape / (1.0 + self.shape)          # fraction of the half period spent bending
+        bend = self.shape / (1.0 + self.shape)  # fraction of the half period spent bending
         profile = np.where(u < bend, u / bend, (1.0 - u) / (1.0 - bend))
         out = np.zeros(t.shape[:-1] + (self.joints,))
         out[..., -1] = (sign * amp * profile)[..., 0]
         return out
 
     def targets(self, theta=None, omega=None) -> np.ndarray:
-        """Targets (batch, joints) in rad for the state at t = k dt of the k-th call; advances k."""
+        """Targets (batch, joints) in rad for the state at t = k dt of the k-th call; advances
+        k."""
         t = self._k * self.dt
         self._k += 1
         return np.broadcast_to(self.angles(t), (self.batch, self.joints)).copy()
@@ -82,12 +84,16 @@ def parse_gait(spec: str, joints: int, dt: float, batch: int = 1) -> Gait:
     parts = spec.split(":")
     kind = parts[0]
     if kind not in ("sine", "stroke") or len(parts) not in (3, 4):
-        raise GaitError(f"gait {spec!r}: expected sine:FREQ:PHASE_DEG[:AMP_DEG] or stroke:FREQ:RATIO[:AMP_DEG]")
+        raise GaitError(
+            f"gait {spec!r}: expected sine:FREQ:PHASE_DEG[:AMP_DEG] or stroke:FREQ:RATIO[:AMP_DEG]"
+        )
     try:
         values = [float(p) for p in parts[1:]]
     except ValueError:
-        raise GaitError(f"gait {spec!r}: FREQ, {'PHASE_DEG' if kind == 'sine' else 'RATIO'} and AMP_DEG "
-                        "must be numbers") from None
+        raise GaitError(
+            f"gait {spec!r}: FREQ, {'PHASE_DEG' if kind == 'sine' else 'RATIO'} and AMP_DEG "
+            "must be numbers"
+        ) from None
     freq, shape = values[0], values[1]
     amp = values[2] if len(values) == 3 else 30.0
     if not all(math.isfinite(v) for v in values):
@@ -95,7 +101,9 @@ def parse_gait(spec: str, joints: int, dt: float, batch: int = 1) -> Gait:
     if freq <= 0:
         raise GaitError(f"gait {spec!r}: FREQ must be > 0 Hz, got {freq:g}")
     if kind == "stroke" and shape <= 0:
-        raise GaitError(f"gait {spec!r}: RATIO (bend time / unbend time) must be > 0, got {shape:g}")
+        raise GaitError(
+            f"gait {spec!r}: RATIO (bend time / unbend time) must be > 0, got {shape:g}"
+        )
     if not 0 <= amp <= 90:
         raise GaitError(f"gait {spec!r}: AMP_DEG must be in [0, 90], got {amp:g}")
     return Gait(kind, freq, shape, amp, joints, dt, batch)

@@ -19,6 +19,7 @@ weights in [-5, 5], initialised in [-1, 1]; alpha in [0.05, 5], initialised in [
 beta in [0, 10], initialised in [0, 5]. An all-zero weight vector makes every output 0 for any
 alpha > 0 and beta (f(0) = 0): the body is held straight.
 """
+
 from __future__ import annotations
 
 import json
@@ -124,25 +125,33 @@ class GenomeLayout:
         single = arr.ndim == 1
         arr = arr.reshape(1, -1) if single else arr
         if arr.ndim != 2:
-            raise GenomeError(f"genomes must be a vector or a (count, size) array, got shape {arr.shape}")
+            raise GenomeError(
+                f"genomes must be a vector or a (count, size) array, got shape {arr.shape}"
+            )
         for k, g in enumerate(arr):
             where = "genome" if single else f"genome {k}"
             if g.size != self.size:
-                raise GenomeError(f"{where} has {g.size} values but a {self.joints}-joint fish needs "
-                                  f"{self.size} ({self.n_w1} + {self.n_w2} weights, alpha, beta)")
+                raise GenomeError(
+                    f"{where} has {g.size} values but a {self.joints}-joint fish needs "
+                    f"{self.size} ({self.n_w1} + {self.n_w2} weights, alpha, beta)"
+                )
             bad = np.flatnonzero(~np.isfinite(g))
             if bad.size:
-                raise GenomeError(f"{where} has a non-finite value ({float(g[bad[0]])}) at index {bad[0]}")
+                raise GenomeError(
+                    f"{where} has a non-finite value ({float(g[bad[0]])}) at index {bad[0]}"
+                )
             if g[self.alpha_index] <= 0:
-                raise GenomeError(f"{where} has alpha = {float(g[self.alpha_index])!r} at index "
-                                  f"{self.alpha_index}; alpha must be > 0 (it divides x in eq. 10)")
+                raise GenomeError(
+                    f"{where} has alpha = {float(g[self.alpha_index])!r} at index "
+                    f"{self.alpha_index}; alpha must be > 0 (it divides x in eq. 10)"
+                )
         return arr
 
     def split(self, genomes: np.ndarray):
         """(W1 (P,H,I), W2 (P,n,H), alpha (P,), beta (P,)) views of validated genomes (P, size)."""
         P = genomes.shape[0]
-        W1 = genomes[:, :self.n_w1].reshape(P, self.hidden, self.inputs)
-        W2 = genomes[:, self.n_w1:self.alpha_index].reshape(P, self.outputs, self.hidden)
+        W1 = genomes[:, : self.n_w1].reshape(P, self.hidden, self.inputs)
+        W2 = genomes[:, self.n_w1 : self.alpha_index].reshape(P, self.outputs, self.hidden)
         return W1, W2, genomes[:, self.alpha_index], genomes[:, self.beta_index]
 
 
@@ -159,12 +168,18 @@ def load_genome_file(path: str | Path) -> tuple[int, np.ndarray]:
     except (OSError, UnicodeDecodeError) as exc:
         raise GenomeError(f"cannot read genome file {path}: {exc}") from None
     except json.JSONDecodeError as exc:
-        raise GenomeError(f"genome file {path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+        raise GenomeError(
+            f"genome file {path} is not valid JSON: {exc.msg} at line {exc.lineno}"
+        ) from None
     if not isinstance(data, dict) or "genome" not in data or "joints" not in data:
-        raise GenomeError(f"genome file {path} must hold an object with keys 'joints' and 'genome'")
+        raise GenomeError(
+            f"genome file {path} must hold an object with keys 'joints' and 'genome'"
+        )
     joints = data["joints"]
     if isinstance(joints, bool) or not isinstance(joints, int) or joints < 1:
-        raise GenomeError(f"genome file {path}: 'joints' must be a positive integer, got {joints!r}")
+        raise GenomeError(
+            f"genome file {path}: 'joints' must be a positive integer, got {joints!r}"
+        )
     values = data["genome"]
     if not isinstance(values, list):
         raise GenomeError(f"genome file {path}: 'genome' must be a list of numbers")
@@ -177,15 +192,16 @@ def load_genome_file(path: str | Path) -> tuple[int, np.ndarray]:
     outside = np.flatnonzero((genome < low) | (genome > high))
     if outside.size:
         k = int(outside[0])
-        raise GenomeError(f"genome file {path}: value {k} = {float(genome[k])!r} is outside its bounds "
-                          f"[{float(low[k])}, {float(high[k])}]")
+        raise GenomeError(
+            f"genome file {path}: value {k} = {float(genome[k])!r} is outside its bounds "
+            f"[{float(low[k])}, {float(high[k])}]"
+        )
     return joints, genome
 
 
 def save_genome_file(path: str | Path, joints: int, genome, **extra) -> None:
-    """Write a genome JSON file readable by `load_genome_file` (extra keys are kept as metadata)."""
+    """Write a genome JSON file readable by `load_genome_file` (extra keys are kept as
+    metadata)."""
     genome = GenomeLayout(joints).validate(genome)[0]
     data = {"joints": joints, "genome": [float(x) for x in genome], **extra}
     Path(path).write_text(json.dumps(data, indent=1) + "\n")
-
-

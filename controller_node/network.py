@@ -11,6 +11,7 @@ Determinism: each weighted sum is accumulated input by input in a fixed order wi
 array operations, so a genome's outputs do not depend on how many genomes are evaluated with it
 or in which slot (no BLAS reductions whose blocking varies with the batch size).
 """
+
 from __future__ import annotations
 
 import math
@@ -48,18 +49,21 @@ class Network:
         return self.genomes.shape[0]
 
     def targets(self, theta, omega) -> np.ndarray:
-        """Joint target angles (P, n) in rad, in [-30 deg, 30 deg], for states theta, omega (P, n)."""
+        """Joint target angles (P, n) in rad, in [-30 deg, 30 deg], for states theta, omega (P,
+        n)."""
         theta = np.asarray(theta, dtype=float)
         omega = np.asarray(omega, dtype=float)
         P, n = self.count, self.layout.joints
         if theta.shape != (P, n) or omega.shape != (P, n):
-            raise ValueError(f"theta and omega must have shape ({P}, {n}), got {theta.shape} and {omega.shape}")
-        x = np.concatenate([theta, omega, np.ones((P, 1))], axis=1)           # (P, I)
+            raise ValueError(
+                f"theta and omega must have shape ({P}, {n}), got {theta.shape} and {omega.shape}"
+            )
+        x = np.concatenate([theta, omega, np.ones((P, 1))], axis=1)  # (P, I)
         h = self.W1[:, :, 0] * x[:, 0:1]
         for i in range(1, self.layout.inputs):
-            h = h + self.W1[:, :, i] * x[:, i:i + 1]
-        h = transfer(h, self.alpha, self.beta)                                 # (P, H)
+            h = h + self.W1[:, :, i] * x[:, i : i + 1]
+        h = transfer(h, self.alpha, self.beta)  # (P, H)
         o = self.W2[:, :, 0] * h[:, 0:1]
         for j in range(1, self.layout.hidden):
-            o = o + self.W2[:, :, j] * h[:, j:j + 1]
+            o = o + self.W2[:, :, j] * h[:, j : j + 1]
         return self.scale * transfer(o, self.alpha, self.beta)

@@ -24,6 +24,7 @@ share one reference, `_active` (network, episode, command message, answered coun
 set_genomes replaces in one assignment: a state is answered wholly with the old genomes or
 wholly with the new ones, never a mix.
 """
+
 from __future__ import annotations
 
 import threading
@@ -39,7 +40,14 @@ from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
 from fluidfish import cdr
-from fluidfish.node import LOCKSTEP_QOS, MessageTaker, declare_config, lockstep_helper, read_config, run_node
+from fluidfish.node import (
+    LOCKSTEP_QOS,
+    MessageTaker,
+    declare_config,
+    lockstep_helper,
+    read_config,
+    run_node,
+)
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout
@@ -47,7 +55,8 @@ from .network import Network
 
 __all__ = ["ControllerNode", "main", "IDLE_EPISODE_S"]
 
-#: s without a joint state after which a started episode counts as abandoned (new genomes accepted).
+#: s without a joint state after which a started episode counts as abandoned (new genomes
+#: accepted).
 IDLE_EPISODE_S = 2.0
 
 
@@ -57,16 +66,19 @@ class _Active:
 
     network: Network
     episode: int
-    steps: int                          # 0 = length not known
+    steps: int  # 0 = length not known
     command: cdr.JointCommandsWriter
-    answered: int = 0                   # joint states answered (the next state's step)
+    answered: int = 0  # joint states answered (the next state's step)
     last_state: float = field(default_factory=time.monotonic)
-    last_stamp: tuple[int, int] | None = None   # (sec, nanosec) of the last state answered
-    last_command: bytes = b""                   # the answer to it
+    last_stamp: tuple[int, int] | None = None  # (sec, nanosec) of the last state answered
+    last_command: bytes = b""  # the answer to it
 
     def running(self) -> bool:
-        return (self.steps > 0 and 0 < self.answered < self.steps
-                and time.monotonic() - self.last_state < IDLE_EPISODE_S)
+        return (
+            self.steps > 0
+            and 0 < self.answered < self.steps
+            and time.monotonic() - self.last_state < IDLE_EPISODE_S
+        )
 
 
 class ControllerNode(Node):
@@ -83,13 +95,21 @@ class ControllerNode(Node):
         # ~0.25 ms, a fifth of a lockstep step, and even a private executor rebuilds its wait
         # set at every wake-up.
         self._hot = lockstep_helper(self)
-        self.cmd_pub = self._hot.create_publisher(JointCommands, self.resolve_topic_name("joint_commands"),
-                                                  LOCKSTEP_QOS)
+        self.cmd_pub = self._hot.create_publisher(
+            JointCommands, self.resolve_topic_name("joint_commands"), LOCKSTEP_QOS
+        )
         # Raw: states in and commands out as CDR bytes (fluidfish.cdr), without rclpy's message
         # conversion (60 joint-name strings a state for 30 fish).
-        self._states = MessageTaker(self._hot.create_subscription(JointState, self.resolve_topic_name("joint_states"),
-                                                                  self._on_state,
-                                                                  LOCKSTEP_QOS, raw=True), self.context)
+        self._states = MessageTaker(
+            self._hot.create_subscription(
+                JointState,
+                self.resolve_topic_name("joint_states"),
+                self._on_state,
+                LOCKSTEP_QOS,
+                raw=True,
+            ),
+            self.context,
+        )
         self._state_reader = cdr.JointStateReader()
         self._hot_stop = False
         # Not a daemon: the interpreter's exit waits for it (it leaves within 0.1 s of the
@@ -104,21 +124,23 @@ class ControllerNode(Node):
         # C++ executor while the process exits (that aborted it: "terminate called without an
         # active exception", 2-3 in 30 Ctrl-Cs 0.4 s after start).
         self._hot_thread.start()
-        self.get_logger().info(f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes")
+        self.get_logger().info(
+            f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes"
+        )
 
     def _spin_hot(self) -> None:
         while not self._hot_stop and self.context.ok():
             try:
                 msg = self._states.take(0.1)
             except (ExternalShutdownException, RuntimeError):
-                break             # the context went away under the wait: the process is stopping
+                break  # the context went away under the wait: the process is stopping
             if msg is not None:
                 try:
                     self._on_state(msg)
                 except RuntimeError:
                     if self.context.ok():
                         raise
-                    break         # a publish raced the shutdown
+                    break  # a publish raced the shutdown
 
     def destroy_node(self) -> None:
         self._hot_stop = True
@@ -135,7 +157,7 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         active = self._active
         if active is not None and new.joints != active.network.layout.joints:
-            self._active = None   # genomes of another body; new ones must come through set_genomes
+            self._active = None  # genomes of another body; new ones must come through set_genomes
             self.get_logger().info(f"joints changed to {new.joints}: genomes cleared")
         self.config = new
         return SetParametersResult(successful=True)
@@ -145,8 +167,10 @@ class ControllerNode(Node):
         active = self._active
         if active is not None and active.running():
             response.success = False
-            response.message = (f"refused, previous genomes kept: episode {active.episode} is running "
-                                f"(step {active.answered} of {active.steps}); set genomes between episodes")
+            response.message = (
+                f"refused, previous genomes kept: episode {active.episode} is running "
+                f"(step {active.answered} of {active.steps}); set genomes between episodes"
+            )
             self.get_logger().warning(response.message, throttle_duration_sec=1.0)
             return response
         if not request.genomes:
@@ -155,20 +179,25 @@ class ControllerNode(Node):
         try:
             for k, g in enumerate(request.genomes):
                 if g.joints not in (0, n):
-                    raise GenomeError(f"genome {k} is for a {g.joints}-joint fish, this controller drives {n} joints")
+                    raise GenomeError(
+                        f"genome {k} is for a {g.joints}-joint fish, this controller drives {n} "
+                        "joints"
+                    )
             values = [np.asarray(g.values, dtype=float) for g in request.genomes]
             lengths = {v.size for v in values}
             if len(lengths) != 1:
                 bad = next(k for k, v in enumerate(values) if v.size != GenomeLayout(n).size)
-                raise GenomeError(f"genome {bad} has {values[bad].size} values but a {n}-joint fish needs "
-                                  f"{GenomeLayout(n).size}")
+                raise GenomeError(
+                    f"genome {bad} has {values[bad].size} values but a {n}-joint fish needs "
+                    f"{GenomeLayout(n).size}"
+                )
             network = Network(n, np.stack(values), self.config.target_limit_deg)
         except GenomeError as exc:
             response.success, response.message = False, f"refused, previous genomes kept: {exc}"
             self.get_logger().warning(response.message)
             return response
         command = cdr.JointCommandsWriter(request.episode_id, network.count, n, "world")
-        self._active = _Active(network, request.episode_id, request.steps, command)   # one swap
+        self._active = _Active(network, request.episode_id, request.steps, command)  # one swap
         response.success = True
         response.message = f"{network.count} genomes set for episode {request.episode_id}"
         return response
@@ -177,7 +206,9 @@ class ControllerNode(Node):
         """One joint state, as the CDR bytes of a sensor_msgs/JointState (fluidfish.cdr)."""
         active = self._active
         if active is None:
-            self.get_logger().warning("joint state received but no genomes set yet", throttle_duration_sec=2.0)
+            self.get_logger().warning(
+                "joint state received but no genomes set yet", throttle_duration_sec=2.0
+            )
             return
         try:
             stamp, pos, vel = self._state_reader.read(raw)
@@ -193,8 +224,11 @@ class ControllerNode(Node):
         P, n = net.count, net.layout.joints
         if pos.size != P * n or vel.size != P * n:
             self.get_logger().warning(
-                f"refused joint state: {pos.size} positions / {vel.size} velocities, expected {P * n} "
-                f"({P} genomes x {n} joints)", throttle_duration_sec=2.0)
+                f"refused joint state: {pos.size} positions / {vel.size} velocities, expected "
+                f"{P * n} "
+                f"({P} genomes x {n} joints)",
+                throttle_duration_sec=2.0,
+            )
             return
         targets = net.targets(pos.reshape(P, n), vel.reshape(P, n))
         command = active.command.pack(stamp[0], stamp[1], active.answered, targets)

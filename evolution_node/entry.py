@@ -1,5 +1,6 @@
 """The `evolution_node` console script: Ctrl-C and SIGTERM held from the first line on
 (fluidfish.lifecycle), then the node."""
+
 from fluidfish.lifecycle import hold_signals
 
 
@@ -11,7 +12,8 @@ def main() -> int:
 
 
 def cli() -> int:
-    """The `fluidfish` console script: the CLI, which delivers a held signal inside its own handling."""
+    """The `fluidfish` console script: the CLI, which delivers a held signal inside its own
+    handling."""
     hold_signals()
     import sys
 

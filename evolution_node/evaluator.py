@@ -5,6 +5,7 @@ joint state at t (theta, omega) and sets the targets for the step to t + 1 (exac
 controller node does on each joint_states message); the fitness is paper eq. 11,
 F = sum_{t=0}^{steps} x(t) with x(0) = 0, and the distance is x(steps).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,18 +22,18 @@ __all__ = ["Evaluator", "EpisodeOutcome", "Trajectory"]
 class Trajectory:
     """Per-step record of an episode, t = 0..steps (steps + 1 rows), for every fish."""
 
-    t: np.ndarray                 # (T,) s
-    com: np.ndarray               # (T, N, 3) m
-    com_velocity: np.ndarray      # (T, N, 3) m/s
-    theta: np.ndarray             # (T, N, n) rad
-    omega: np.ndarray             # (T, N, n) rad/s
-    targets: np.ndarray           # (T, N, n) rad, the command computed from the state at t
-    body_positions: np.ndarray    # (T, N, B, 3) m
+    t: np.ndarray  # (T,) s
+    com: np.ndarray  # (T, N, 3) m
+    com_velocity: np.ndarray  # (T, N, 3) m/s
+    theta: np.ndarray  # (T, N, n) rad
+    omega: np.ndarray  # (T, N, n) rad/s
+    targets: np.ndarray  # (T, N, n) rad, the command computed from the state at t
+    body_positions: np.ndarray  # (T, N, B, 3) m
     body_orientations: np.ndarray  # (T, N, B, 4)
-    x: np.ndarray                 # (T, N) m, forward displacement
-    buoyancy: np.ndarray          # (T, N, B, 3) N, of the step that led to t (0 at t = 0)
-    drag: np.ndarray              # (T, N, B, 3) N
-    drag_torque: np.ndarray       # (T, N, B, 3) N m
+    x: np.ndarray  # (T, N) m, forward displacement
+    buoyancy: np.ndarray  # (T, N, B, 3) N, of the step that led to t (0 at t = 0)
+    drag: np.ndarray  # (T, N, B, 3) N
+    drag_torque: np.ndarray  # (T, N, B, 3) N m
 
 
 @dataclass
@@ -61,9 +62,15 @@ class Evaluator:
         """Run one episode with genomes (N, size), N = the world's batch size."""
         genomes = self.layout.validate(genomes)
         if genomes.shape[0] != self.sim.batch_size:
-            raise ValueError(f"got {genomes.shape[0]} genomes for a batch of {self.sim.batch_size} fish")
-        return run_episode(self.world, Network(self.sim.joints, genomes, self.sim.target_limit_deg),
-                           self.steps, record)
+            raise ValueError(
+                f"got {genomes.shape[0]} genomes for a batch of {self.sim.batch_size} fish"
+            )
+        return run_episode(
+            self.world,
+            Network(self.sim.joints, genomes, self.sim.target_limit_deg),
+            self.steps,
+            record,
+        )
 
     def close(self) -> None:
         """Release the physics world."""
@@ -95,13 +102,23 @@ def run_episode(world: BatchWorld, controller, steps: int, record: bool = False)
         rows.append(_snapshot(world, theta, omega, controller.targets(theta, omega)))
         traj = Trajectory(
             t=np.arange(steps + 1) * world.config.time_step,
-            **{k: np.array([r[k] for r in rows]) for k in rows[0]})
+            **{k: np.array([r[k] for r in rows]) for k in rows[0]},
+        )
     return EpisodeOutcome(task.fitness, task.distance, traj, task.diverged)
 
 
 def _snapshot(world: BatchWorld, theta, omega, targets) -> dict:
     buoyancy, drag, torque = world.fluid_forces()
-    return {"com": world.com_position(), "com_velocity": world.com_velocity(), "theta": theta,
-            "omega": omega, "targets": targets, "body_positions": world.body_positions(),
-            "body_orientations": world.body_orientations(), "x": world.forward_displacement(),
-            "buoyancy": buoyancy, "drag": drag, "drag_torque": torque}
+    return {
+        "com": world.com_position(),
+        "com_velocity": world.com_velocity(),
+        "theta": theta,
+        "omega": omega,
+        "targets": targets,
+        "body_positions": world.body_positions(),
+        "body_orientations": world.body_orientations(),
+        "x": world.forward_displacement(),
+        "buoyancy": buoyancy,
+        "drag": drag,
+        "drag_torque": torque,
+    }

@@ -4,6 +4,7 @@ A condition is (fluid density, joints, algorithm, drag model), named e.g. `rho99
 `rho998.2-j2-cmaes`, `rho998.2-j2-paper`. Trial k of every condition is seeded from the
 experiment seed and k alone (common random numbers across conditions).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,8 +30,10 @@ class Condition:
     joints: int
     algorithm: str = "rcga"
     drag_model: str = "pressure"
-    engine: str = "pybullet"        # the experiment's, the same in every cell (not in the name)
-    total_torque: float | None = None   # N m over all joints, split evenly; None: SimConfig's per joint
+    engine: str = "pybullet"  # the experiment's, the same in every cell (not in the name)
+    total_torque: float | None = (
+        None  # N m over all joints, split evenly; None: SimConfig's per joint
+    )
 
     @property
     def name(self) -> str:
@@ -42,12 +45,20 @@ class Condition:
     @property
     def max_torque(self) -> float:
         """The torque limit of each joint, N m."""
-        return SimConfig.max_torque if self.total_torque is None else self.total_torque / self.joints
+        return (
+            SimConfig.max_torque if self.total_torque is None else self.total_torque / self.joints
+        )
 
 
-def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
-               baselines: bool = False, densities=None, engine: str = "pybullet",
-               total_torque: float | None = None) -> list[Condition]:
+def conditions(
+    kind: str,
+    algorithm: str = "rcga",
+    drag_model: str = "pressure",
+    baselines: bool = False,
+    densities=None,
+    engine: str = "pybullet",
+    total_torque: float | None = None,
+) -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
     in water) or all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the
     grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints.
@@ -58,14 +69,27 @@ def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
     water = WATER_DENSITY
     out = []
     if kind in ("density", "all"):
-        out += [Condition(float(rho), 2, algorithm, drag_model, engine, total_torque)
-                for rho in (densities or PAPER_DENSITIES)]
+        out += [
+            Condition(float(rho), 2, algorithm, drag_model, engine, total_torque)
+            for rho in (densities or PAPER_DENSITIES)
+        ]
     if kind in ("topology", "all"):
-        out += [Condition(water, n, algorithm, drag_model, engine, total_torque) for n in (2, 3, 5)]
+        out += [
+            Condition(water, n, algorithm, drag_model, engine, total_torque) for n in (2, 3, 5)
+        ]
     if baselines:
         other = "cmaes" if algorithm == "rcga" else "rcga"
-        out += [Condition(water, 2, other, drag_model, engine, total_torque),
-                Condition(water, 2, algorithm, "paper" if drag_model != "paper" else "pressure", engine, total_torque)]
+        out += [
+            Condition(water, 2, other, drag_model, engine, total_torque),
+            Condition(
+                water,
+                2,
+                algorithm,
+                "paper" if drag_model != "paper" else "pressure",
+                engine,
+                total_torque,
+            ),
+        ]
     seen, unique = set(), []
     for c in out:
         if c not in seen:
@@ -76,7 +100,10 @@ def conditions(kind: str, algorithm: str = "rcga", drag_model: str = "pressure",
 
 def trial_seed(experiment_seed: int, index: int) -> int:
     """The seed of trial `index`: from the experiment seed and the index only."""
-    return int(np.random.SeedSequence([int(experiment_seed), int(index)]).generate_state(1)[0] % (2 ** 31 - 1))
+    return int(
+        np.random.SeedSequence([int(experiment_seed), int(index)]).generate_state(1)[0]
+        % (2**31 - 1)
+    )
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ both optimisers are deterministic functions of their seed and of the fitnesses t
 so telling them again restores them exactly, and the records of the finished generations come
 back from the same statistics function.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -28,24 +29,38 @@ import numpy as np
 
 from .evaluator import Evaluator
 
-__all__ = ["Evaluation", "GenerationRecord", "Generation", "RunOutcome", "Evaluate", "Observer",
-           "statistics", "optimize", "replay", "InProcessEvaluator"]
+__all__ = [
+    "Evaluation",
+    "GenerationRecord",
+    "Generation",
+    "RunOutcome",
+    "Evaluate",
+    "Observer",
+    "statistics",
+    "optimize",
+    "replay",
+    "InProcessEvaluator",
+]
 
 
 @dataclass(frozen=True)
 class Evaluation:
     """What an evaluator returns for one generation, in population order."""
 
-    fitness: np.ndarray              # (N,) paper eq. 11; NaN for a fish whose physics diverged
-    distance: np.ndarray             # (N,) m, x(steps)
-    diverged: np.ndarray             # (N,) bool
-    worker_faults: int = 0           # episodes re-run on another worker (through ROS only)
+    fitness: np.ndarray  # (N,) paper eq. 11; NaN for a fish whose physics diverged
+    distance: np.ndarray  # (N,) m, x(steps)
+    diverged: np.ndarray  # (N,) bool
+    worker_faults: int = 0  # episodes re-run on another worker (through ROS only)
 
     @classmethod
     def of(cls, fitness, distance, diverged=None, worker_faults: int = 0) -> "Evaluation":
         f = np.asarray(fitness, dtype=float)
-        return cls(f, np.asarray(distance, dtype=float),
-                   np.zeros(f.shape, bool) if diverged is None else np.asarray(diverged, bool), int(worker_faults))
+        return cls(
+            f,
+            np.asarray(distance, dtype=float),
+            np.zeros(f.shape, bool) if diverged is None else np.asarray(diverged, bool),
+            int(worker_faults),
+        )
 
 
 @dataclass(frozen=True)
@@ -60,9 +75,9 @@ class GenerationRecord:
     worst_fitness: float
     best_distance: float
     best_fitness_so_far: float
-    best_genome: tuple                 # this generation's best
-    diverged: int = 0                  # fish whose physics diverged (scored worst)
-    worker_faults: int = 0             # episodes re-run on another worker (through ROS only)
+    best_genome: tuple  # this generation's best
+    diverged: int = 0  # fish whose physics diverged (scored worst)
+    worker_faults: int = 0  # episodes re-run on another worker (through ROS only)
 
     def to_dict(self) -> dict:
         return dict(asdict(self), best_genome=list(self.best_genome))
@@ -73,11 +88,11 @@ class Generation:
     """What observers see of a finished generation."""
 
     record: GenerationRecord
-    genomes: np.ndarray              # (N, size), as asked
+    genomes: np.ndarray  # (N, size), as asked
     evaluation: Evaluation
-    best_genome: np.ndarray          # the run's best so far
-    best_fitness: float              # ... and its fitness
-    generations: int                 # of the run
+    best_genome: np.ndarray  # the run's best so far
+    best_fitness: float  # ... and its fitness
+    generations: int  # of the run
 
     @property
     def best_index(self) -> int:
@@ -107,34 +122,57 @@ def best_index(fitness: np.ndarray) -> int:
     return int(np.argmax(np.where(np.isnan(f), -np.inf, f)))
 
 
-def statistics(generation: int, optimizer, genomes: np.ndarray, ev: Evaluation) -> GenerationRecord:
+def statistics(
+    generation: int, optimizer, genomes: np.ndarray, ev: Evaluation
+) -> GenerationRecord:
     """The statistics of a generation just told to `optimizer`: its best (NaN scored worst),
     mean and worst over the finite fitnesses, and the run's best so far."""
     i = best_index(ev.fitness)
-    return GenerationRecord(generation, optimizer.evaluations, float(ev.fitness[i]), float(np.nanmean(ev.fitness)),
-                            float(np.nanmin(ev.fitness)), float(ev.distance[i]), float(optimizer.best_fitness),
-                            tuple(np.asarray(genomes[i], dtype=float).tolist()), int(ev.diverged.sum()),
-                            ev.worker_faults)
+    return GenerationRecord(
+        generation,
+        optimizer.evaluations,
+        float(ev.fitness[i]),
+        float(np.nanmean(ev.fitness)),
+        float(np.nanmin(ev.fitness)),
+        float(ev.distance[i]),
+        float(optimizer.best_fitness),
+        tuple(np.asarray(genomes[i], dtype=float).tolist()),
+        int(ev.diverged.sum()),
+        ev.worker_faults,
+    )
 
 
 def _step(optimizer, evaluate: Evaluate, generation: int, generations: int) -> Generation:
     genomes = optimizer.ask()
     ev = evaluate(genomes, generation)
     optimizer.tell(ev.fitness)
-    return Generation(statistics(generation, optimizer, genomes, ev), genomes, ev,
-                      np.asarray(optimizer.best_genome, dtype=float).copy(), float(optimizer.best_fitness),
-                      generations)
+    return Generation(
+        statistics(generation, optimizer, genomes, ev),
+        genomes,
+        ev,
+        np.asarray(optimizer.best_genome, dtype=float).copy(),
+        float(optimizer.best_fitness),
+        generations,
+    )
 
 
 def replay(optimizer, saved: Sequence[Evaluation]) -> list[GenerationRecord]:
     """Restore `optimizer` (new, of the run's seed) to after the saved generations by telling
     it their fitnesses again; their records, as the run made them."""
     told = iter(saved)
-    return [_step(optimizer, lambda _g, _k: next(told), k, len(saved)).record for k in range(len(saved))]
+    return [
+        _step(optimizer, lambda _g, _k: next(told), k, len(saved)).record
+        for k in range(len(saved))
+    ]
 
 
-def optimize(optimizer, evaluate: Evaluate, generations: int, observers: Iterable[Observer] = (),
-             saved: Sequence[Evaluation] = ()) -> RunOutcome:
+def optimize(
+    optimizer,
+    evaluate: Evaluate,
+    generations: int,
+    observers: Iterable[Observer] = (),
+    saved: Sequence[Evaluation] = (),
+) -> RunOutcome:
     """Run generations len(saved) .. generations - 1 (after replaying `saved`, the finished
     generations of an interrupted run); each observer is called after each generation, in order."""
     observers = list(observers)

@@ -1,4 +1,5 @@
-"""The `evolution` node: runs the RCGA (or CMA-ES) with episodes on one or more sim/controller pairs.
+"""The `evolution` node: runs the RCGA (or CMA-ES) with episodes on one or more sim/controller
+pairs.
 
 Per generation: ask the optimiser, send each worker's slice of genomes to its controller
 (`set_genomes`), run one lockstep episode on each simulator (`run_episode` action, in parallel),
@@ -12,10 +13,11 @@ generation_stats         msgs_spec/GenerationStats              every generation
 best_genome              msgs_spec/Genome                       best so far (transient local)
 =======================  =====================================  ==================================
 
-Before the first generation it sets the fluid and body parameters of every simulator
-(`fluid_density`, `body_density`, `joints`, `drag_model`, `substeps`, `engine`, `max_torque`,
-`target_limit_deg`, `batch_size`, `steps`) and the controllers' `joints` and
-`target_limit_deg`, so the run is configured in one place. A failure that ends the run (a
+Before the first generation it sets the simulator settings a run owns on every simulator
+(`EvolutionConfig.worker_parameters`: those declared with run=True in fluid_sim_node.config,
+fluid, body, engine, limits and episode length, and the batch size) and the controllers'
+`joints` and `target_limit_deg`, so the run is configured in one place. A failure that ends the
+run (a
 server missing at the start, a refused parameter or genome) is logged in one line and ends the
 node with exit code 1; a finished run exits 0.
 
@@ -28,6 +30,7 @@ nodes are back in the graph is configured again and used from the next generatio
 worker left the run fails. A re-run slice reuses its generation's episode number, so that
 worker's clock goes back to the start of the generation's window once.
 """
+
 from __future__ import annotations
 
 import functools
@@ -70,8 +73,12 @@ from .watch import Pacer
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
 
-STATS_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-BEST_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STATS_QOS = QoSProfile(
+    depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+BEST_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 #: The recorded episode streams go out in one burst per generation: a deep, reliable queue.
 RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -107,9 +114,9 @@ class Worker:
     episode: object
     sim_get: object
     ctl_get: object
-    batch: int = 0                  # the simulator's batch_size as last set
+    batch: int = 0  # the simulator's batch_size as last set
     alive: bool = True
-    absent_since: float | None = None   # monotonic time the pair was first missed from the graph
+    absent_since: float | None = None  # monotonic time the pair was first missed from the graph
 
     def present(self, names: set) -> bool:
         """Both nodes of the pair are in the graph (`names`: (name, namespace) pairs)."""
@@ -150,8 +157,8 @@ class EvolutionNode(Node):
         self.layout = GenomeLayout(self.config.joints)
         self.exit_code = 0
         self.generations_done = 0
-        self._finished = False          # the run ended, completed or failed
-        self._window_ns = 0              # one episode window on the run's sim timeline (set in _configure)
+        self._finished = False  # the run ended, completed or failed
+        self._window_ns = 0  # one episode window on the run's sim timeline (set in _configure)
         self._interrupted = False
         self._destroying = False
         self._group = ReentrantCallbackGroup()
@@ -160,36 +167,71 @@ class EvolutionNode(Node):
         self.workers = []
         for ns in self.config.worker_namespaces:
             prefix = (ns.rstrip("/") + "/") if ns else ""
-            self.workers.append(Worker(
-                ns=self.get_namespace() if not ns else ("/" + ns.strip("/")),
-                sim_params=self.create_client(SetParameters, prefix + "fluid_sim/set_parameters", callback_group=self._group),
-                ctl_params=self.create_client(SetParameters, prefix + "ann_controller/set_parameters", callback_group=self._group),
-                genomes=self.create_client(SetGenomes, prefix + "set_genomes", callback_group=self._group),
-                episode=LockedActionClient(self, RunEpisode, prefix + "run_episode", callback_group=self._group),
-                sim_get=self.create_client(GetParameters, prefix + "fluid_sim/get_parameters", callback_group=self._group),
-                ctl_get=self.create_client(GetParameters, prefix + "ann_controller/get_parameters", callback_group=self._group)))
+            self.workers.append(
+                Worker(
+                    ns=self.get_namespace() if not ns else ("/" + ns.strip("/")),
+                    sim_params=self.create_client(
+                        SetParameters,
+                        prefix + "fluid_sim/set_parameters",
+                        callback_group=self._group,
+                    ),
+                    ctl_params=self.create_client(
+                        SetParameters,
+                        prefix + "ann_controller/set_parameters",
+                        callback_group=self._group,
+                    ),
+                    genomes=self.create_client(
+                        SetGenomes, prefix + "set_genomes", callback_group=self._group
+                    ),
+                    episode=LockedActionClient(
+                        self, RunEpisode, prefix + "run_episode", callback_group=self._group
+                    ),
+                    sim_get=self.create_client(
+                        GetParameters,
+                        prefix + "fluid_sim/get_parameters",
+                        callback_group=self._group,
+                    ),
+                    ctl_get=self.create_client(
+                        GetParameters,
+                        prefix + "ann_controller/get_parameters",
+                        callback_group=self._group,
+                    ),
+                )
+            )
         # Parameters of the workers' nodes changed by anyone but this run (from /parameter_events,
         # where every ROS node announces its parameter changes): the run stops at the generation.
-        self._set_by_run: dict[tuple[str, str], object] = {}     # (node, name) -> the value this run set
+        self._set_by_run: dict[
+            tuple[str, str], object
+        ] = {}  # (node, name) -> the value this run set
         self._foreign: list[str] = []
-        self._node_of = {}                # id(SetParameters client) -> the node's full name
+        self._node_of = {}  # id(SetParameters client) -> the node's full name
         for w in self.workers:
             self._node_of[id(w.sim_params)] = w.ns.rstrip("/") + "/fluid_sim"
             self._node_of[id(w.ctl_params)] = w.ns.rstrip("/") + "/ann_controller"
         self._watched_nodes = set(self._node_of.values())
-        self.create_subscription(ParameterEvent, "/parameter_events", self._on_parameter_event,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
-                                 callback_group=self._group)
+        self.create_subscription(
+            ParameterEvent,
+            "/parameter_events",
+            self._on_parameter_event,
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+            callback_group=self._group,
+        )
         self.recorder = None
         self._record_pubs = {}
         self.pacer = Pacer(self.config.watch_rate) if self.config.watch_rate > 0 else None
         if self.config.bag and Path(self.config.bag).exists() and not self.config.resume:
-            raise BagError(f"bag {self.config.bag} already exists; choose another path (bags are never overwritten)")
+            raise BagError(
+                f"bag {self.config.bag} already exists; choose another path (bags are never "
+                "overwritten)"
+            )
         self.results = None
         if self.config.out_dir:
-            self.results = ResultsWriter(self.config.out_dir, self.config.joints,
-                                         {"node": "evolution", "physics_version": PHYSICS_VERSION,
-                                          **asdict(self.config)}, resume=self.config.resume)
+            self.results = ResultsWriter(
+                self.config.out_dir,
+                self.config.joints,
+                {"node": "evolution", "physics_version": PHYSICS_VERSION, **asdict(self.config)},
+                resume=self.config.resume,
+            )
         self.resume_at = len(self.results.saved) if self.results is not None else 0
         # Not a daemon: the interpreter's exit waits for it, so it is never frozen inside an rclpy
         # call at finalisation (that aborted the controller once: "terminate called without an
@@ -198,7 +240,7 @@ class EvolutionNode(Node):
         self._thread = threading.Thread(target=self._run_guarded, name="evolution")
         self._thread.start()
 
-    # ------------------------------------------------------------ waiting on futures from this thread
+    # ------------------------------------------------------- waiting on futures from this thread
     def _wait(self, future, timeout: float, what: str):
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
@@ -217,7 +259,10 @@ class EvolutionNode(Node):
             return
         # (New parameters are a node declaring them as it starts; a worker that comes back is
         # configured again before it is used.)
-        for kind, params in (("changed", event.changed_parameters), ("deleted", event.deleted_parameters)):
+        for kind, params in (
+            ("changed", event.changed_parameters),
+            ("deleted", event.deleted_parameters),
+        ):
             for p in params:
                 if p.name in RUN_FREE_PARAMETERS:
                     continue
@@ -228,13 +273,15 @@ class EvolutionNode(Node):
 
     def _set_parameters(self, client, node_name: str, values: dict) -> None:
         node = self._node_of[id(client)]
-        for k, v in values.items():       # before the call: its event may come before the answer
+        for k, v in values.items():  # before the call: its event may come before the answer
             self._set_by_run[(node, k)] = v
         req = SetParameters.Request(parameters=[_param(k, v) for k, v in values.items()])
         res = self._wait(client.call_async(req), 30.0, f"{client.srv_name}")
         for (name, _), r in zip(values.items(), res.results):
             if not r.successful:
-                raise RunFailed(f"{node_name} refused parameter {name}={values[name]!r}: {r.reason}")
+                raise RunFailed(
+                    f"{node_name} refused parameter {name}={values[name]!r}: {r.reason}"
+                )
 
     # ------------------------------------------------------------ the run
     def on_interrupt(self, code: int) -> int:
@@ -249,8 +296,13 @@ class EvolutionNode(Node):
             thread.join(5.0)
         if self._finished:
             return self.exit_code
-        print(f"evolution: interrupted after generation {self.generations_done} of {self.config.generations}; "
-              f"the results and bag hold the finished generations", file=sys.stderr, flush=True)
+        print(
+            f"evolution: interrupted after generation {self.generations_done} of "
+            f"{self.config.generations}; "
+            f"the results and bag hold the finished generations",
+            file=sys.stderr,
+            flush=True,
+        )
         return code
 
     def _cut_short(self) -> bool:
@@ -273,19 +325,24 @@ class EvolutionNode(Node):
             self.exit_code = 1
             if not self._cut_short():
                 self.get_logger().error(str(exc))
-        except Exception as exc:  # a bug: say it in one line, keep the traceback in the log
+        except Exception as exc:  # noqa: BLE001 - a bug: said in one line, the traceback in the log
             self.exit_code = 1
             if not self._cut_short():
                 self.get_logger().error(f"evolution crashed: {type(exc).__name__}: {exc}")
                 import traceback
+
                 traceback.print_exc()
         finally:
             self._finished = not self._cut_short()
             if self.results is not None:
                 self.results.close()
-            if self.pacer is not None:     # a finished run lets its watchers see the last episode whole
+            if (
+                self.pacer is not None
+            ):  # a finished run lets its watchers see the last episode whole
                 deadline = time.monotonic() + self._window_ns / 1e9 / self.pacer.rate + 5.0
-                while not self._cut_short() and not self.pacer.idle() and time.monotonic() < deadline:
+                while (
+                    not self._cut_short() and not self.pacer.idle() and time.monotonic() < deadline
+                ):
                     time.sleep(0.05)
                 self.pacer.close()
             # Let every subscriber receive the last statistics before the process goes away
@@ -296,7 +353,7 @@ class EvolutionNode(Node):
                         pub.wait_for_all_acked(Duration(seconds=5))
             except Exception:  # noqa: BLE001 - InvalidHandle / RCLError once destroy_node has begun
                 pass
-            rclpy.try_shutdown(context=self.context)   # ends the executor: main() returns exit_code
+            rclpy.try_shutdown(context=self.context)  # ends the executor: main() returns exit_code
 
     def _connect(self) -> None:
         start = time.monotonic()
@@ -309,13 +366,17 @@ class EvolutionNode(Node):
                     if time.monotonic() - start > ABSENT_GRACE:
                         self._refuse_renamed(w)
                     if time.monotonic() > deadline:
-                        raise RunFailed(f"no {client.srv_name} service after {self.config.server_wait} s "
-                                        f"(start fluid_sim_node and controller_node in namespace {w.ns})")
+                        raise RunFailed(
+                            f"no {client.srv_name} service after {self.config.server_wait} s "
+                            f"(start fluid_sim_node and controller_node in namespace {w.ns})"
+                        )
             while not w.episode.wait_for_server(timeout_sec=0.2):
                 if self._cut_short():
                     raise RunFailed("interrupted while waiting for the workers")
                 if time.monotonic() > deadline:
-                    raise RunFailed(f"no run_episode action server in {w.ns} after {self.config.server_wait} s")
+                    raise RunFailed(
+                        f"no run_episode action server in {w.ns} after {self.config.server_wait} s"
+                    )
         self._refuse_shared_graph()
 
     def _refuse_renamed(self, w: Worker) -> None:
@@ -324,13 +385,21 @@ class EvolutionNode(Node):
         looks. Refused in one line, with the names found there."""
         names = self.get_node_names_and_namespaces()
         here = sorted(n for n, ns in names if ns == w.ns and not n.endswith("_lockstep"))
-        for node, serving in (("fluid_sim", w.episode.server_is_ready()), ("ann_controller", w.genomes.service_is_ready())):
+        for node, serving in (
+            ("fluid_sim", w.episode.server_is_ready()),
+            ("ann_controller", w.genomes.service_is_ready()),
+        ):
             if serving and node not in here:
                 what = "run_episode" if node == "fluid_sim" else "set_genomes"
                 full = w.ns.rstrip("/") + "/" + node
-                raise RunFailed(f"a node serves {what} in namespace {w.ns} but none there is named {node} (nodes "
-                                f"there: {', '.join(here) or 'none'}); the run configures its worker through {full}: "
-                                "start the simulator and the controller under their own names (no -r __node:=...)")
+                raise RunFailed(
+                    f"a node serves {what} in namespace {w.ns} but none there is named {node} "
+                    "(nodes "
+                    f"there: {', '.join(here) or 'none'}); the run configures its worker through "
+                    f"{full}: "
+                    "start the simulator and the controller under their own names (no -r "
+                    "__node:=...)"
+                )
 
     def _refuse_shared_graph(self) -> None:
         """Refuse to start where another run could interfere: a second evolution node in this
@@ -345,9 +414,13 @@ class EvolutionNode(Node):
             names = self.get_node_names_and_namespaces()
             own = sum(1 for n, ns in names if n == "evolution" and ns == self.get_namespace())
             if own > 1 or self.count_publishers(self.stats_pub.topic_name) > 1:
-                raise RunFailed(f"another evolution node runs in namespace {self.get_namespace()} of ROS_DOMAIN_ID "
-                                f"{domain}; two runs would corrupt each other: stop it, or use another namespace "
-                                "or domain")
+                raise RunFailed(
+                    f"another evolution node runs in namespace {self.get_namespace()} of "
+                    "ROS_DOMAIN_ID "
+                    f"{domain}; two runs would corrupt each other: stop it, or use another "
+                    "namespace "
+                    "or domain"
+                )
             if time.monotonic() > deadline:
                 break
             time.sleep(0.1)
@@ -355,9 +428,11 @@ class EvolutionNode(Node):
             for node in ("fluid_sim", "ann_controller"):
                 count = sum(1 for n, ns in names if n == node and ns == w.ns)
                 if count > 1:
-                    raise RunFailed(f"{count} {node} nodes answer in namespace {w.ns} of ROS_DOMAIN_ID "
-                                    f"{domain}; stop the extra ones (a worker pair must be alone in its namespace)")
-
+                    raise RunFailed(
+                        f"{count} {node} nodes answer in namespace {w.ns} of ROS_DOMAIN_ID "
+                        f"{domain}; stop the extra ones (a worker pair must be alone in its "
+                        "namespace)"
+                    )
 
     def _wait_for_watchers(self) -> None:
         """Wait for `wait_for_watchers` subscribers on the statistics and every recorded stream."""
@@ -369,7 +444,10 @@ class EvolutionNode(Node):
                 raise RunFailed("interrupted while waiting for watchers")
             if time.monotonic() > deadline:
                 short = [p.topic_name for p in pubs if p.get_subscription_count() < need]
-                raise RunFailed(f"fewer than {need} watcher(s) on {', '.join(short)} after {self.config.server_wait} s")
+                raise RunFailed(
+                    f"fewer than {need} watcher(s) on {', '.join(short)} after "
+                    f"{self.config.server_wait} s"
+                )
             time.sleep(0.05)
 
     def _configure(self) -> None:
@@ -384,20 +462,21 @@ class EvolutionNode(Node):
     def _configure_worker(self, w: Worker, batch: int) -> None:
         """Push the run's fluid, body and batch to one pair (RunFailed if it refuses)."""
         c = self.config
-        self._set_parameters(w.sim_params, "fluid_sim", {
-            "fluid_density": float(c.fluid_density), "body_density": float(c.body_density),
-            "joints": c.joints, "drag_model": c.drag_model, "substeps": c.substeps, "engine": c.engine,
-            "max_torque": float(c.max_torque), "target_limit_deg": float(c.target_limit_deg),
-            "batch_size": batch, "steps": c.steps})
+        self._set_parameters(w.sim_params, "fluid_sim", c.worker_parameters(batch))
         # What both ends must agree on: the body's joints and the target limit (the sim clips
         # with it, the controller scales its outputs by it).
-        self._set_parameters(w.ctl_params, "ann_controller", {"joints": c.joints,
-                                                              "target_limit_deg": float(c.target_limit_deg)})
+        self._set_parameters(
+            w.ctl_params,
+            "ann_controller",
+            {"joints": c.joints, "target_limit_deg": float(c.target_limit_deg)},
+        )
         w.batch = batch
 
     def _get_parameters(self, client, cls) -> dict:
         names = [s.name for s in param_specs(cls)]
-        res = self._wait(client.call_async(GetParameters.Request(names=names)), 10.0, client.srv_name)
+        res = self._wait(
+            client.call_async(GetParameters.Request(names=names)), 10.0, client.srv_name
+        )
         return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
 
     def _start_recording(self) -> None:
@@ -407,13 +486,28 @@ class EvolutionNode(Node):
         sim_params = self._get_parameters(w.sim_get, SimNodeConfig)
         ctl_params = self._get_parameters(w.ctl_get, ControllerConfig)
         sim = SimNodeConfig.from_params(sim_params)
-        meta = {"seed": c.seed, "command_line": sys.argv, "versions": package_versions(),
-                "parameters": {"evolution": asdict(c), "fluid_sim": sim_params, "ann_controller": ctl_params}}
-        self.recorder = BagRecorder(c.bag, sim=sim.sim_config().with_(batch_size=1), steps=c.steps,
-                                    run_metadata=meta, storage=c.bag_storage, record_every=c.record_every,
-                                    last_generation=c.generations - 1,
-                                    resume_at=self.resume_at if c.resume else None,
-                                    record_all=c.record_all, lane_spacing=sim.marker_lane_spacing)
+        meta = {
+            "seed": c.seed,
+            "command_line": sys.argv,
+            "versions": package_versions(),
+            "parameters": {
+                "evolution": asdict(c),
+                "fluid_sim": sim_params,
+                "ann_controller": ctl_params,
+            },
+        }
+        self.recorder = BagRecorder(
+            c.bag,
+            sim=sim.sim_config().with_(batch_size=1),
+            steps=c.steps,
+            run_metadata=meta,
+            storage=c.bag_storage,
+            record_every=c.record_every,
+            last_generation=c.generations - 1,
+            resume_at=self.resume_at if c.resume else None,
+            record_all=c.record_all,
+            lane_spacing=sim.marker_lane_spacing,
+        )
         prefix = "/population/" if c.record_all else "/best/"
         for stream in ("joint_states", "joint_commands", "fish_poses", "fluid_forces", "markers"):
             self._record_publisher(prefix + stream, TOPIC_TYPES[stream])
@@ -425,7 +519,9 @@ class EvolutionNode(Node):
             pkg, kind, name = typename.split("/")
             msg_type = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
             # Relative names (no leading /): a namespaced run publishes under its namespace.
-            pub = self._record_pubs[topic] = self.create_publisher(msg_type, topic.lstrip("/"), RECORD_QOS)
+            pub = self._record_pubs[topic] = self.create_publisher(
+                msg_type, topic.lstrip("/"), RECORD_QOS
+            )
         return pub
 
     def _evaluate(self, genomes: np.ndarray, generation: int):
@@ -436,8 +532,8 @@ class EvolutionNode(Node):
         fitness, distance = np.full(P, np.nan), np.full(P, np.nan)
         diverged = np.zeros(P, dtype=bool)
         self._revive(generation)
-        todo = deque(enumerate(c.chunks()))          # (slice index, (start, stop))
-        running: dict[int, tuple] = {}               # worker index -> (slice, start, stop, future, deadline)
+        todo = deque(enumerate(c.chunks()))  # (slice index, (start, stop))
+        running: dict[int, tuple] = {}  # worker index -> (slice, start, stop, future, deadline)
         faults = 0
         names, seen_at = set(), -1.0
         # Woken by a finished episode (each result future sets it), else every 0.25 s for the
@@ -447,14 +543,17 @@ class EvolutionNode(Node):
         while todo or running:
             if self._cut_short():
                 raise RunFailed(f"generation {generation} interrupted")
-            if time.monotonic() - seen_at > 0.25:    # the graph query is not free: 4 a second is plenty
+            if (
+                time.monotonic() - seen_at > 0.25
+            ):  # the graph query is not free: 4 a second is plenty
                 names, seen_at = set(self.get_node_names_and_namespaces()), time.monotonic()
-            for k, w in enumerate(self.workers):     # hand out slices: own slice first, then any
+            for k, w in enumerate(self.workers):  # hand out slices: own slice first, then any
                 if not todo or k in running or not w.alive:
                     continue
                 # Its own slice, else one whose worker was dropped (a busy worker keeps its own).
-                item = next((t for t in todo if t[0] == k), None) or \
-                    next((t for t in todo if not self.workers[t[0]].alive), None)
+                item = next((t for t in todo if t[0] == k), None) or next(
+                    (t for t in todo if not self.workers[t[0]].alive), None
+                )
                 if item is None:
                     continue
                 todo.remove(item)
@@ -468,8 +567,10 @@ class EvolutionNode(Node):
                 fut.add_done_callback(lambda _f: wake.set())
                 running[k] = (i, a, b, fut, time.monotonic() + c.episode_timeout)
             if not self._alive():
-                raise RunFailed(f"generation {generation}: every worker failed (see the warnings above); "
-                                "start the sim/controller pairs again and rerun with --resume")
+                raise RunFailed(
+                    f"generation {generation}: every worker failed (see the warnings above); "
+                    "start the sim/controller pairs again and rerun with --resume"
+                )
             wake.wait(WAIT_SLICE_S if todo else 0.25)
             wake.clear()
             for k, (i, a, b, fut, deadline) in list(running.items()):
@@ -482,7 +583,9 @@ class EvolutionNode(Node):
                     elif not res.success:
                         reason = f"its episode failed: {res.message}"
                     elif len(res.result.fitness) != b - a:
-                        reason = f"it returned {len(res.result.fitness)} fitnesses for {b - a} genomes"
+                        reason = (
+                            f"it returned {len(res.result.fitness)} fitnesses for {b - a} genomes"
+                        )
                     else:
                         fitness[a:b], distance[a:b] = res.result.fitness, res.result.distance
                         if len(res.result.diverged) == b - a:
@@ -490,7 +593,9 @@ class EvolutionNode(Node):
                         del running[k]
                         continue
                 elif w.gone(names, time.monotonic()):
-                    reason = f"its fluid_sim or ann_controller left the graph ({ABSENT_GRACE:.0f} s)"
+                    reason = (
+                        f"its fluid_sim or ann_controller left the graph ({ABSENT_GRACE:.0f} s)"
+                    )
                 elif time.monotonic() > deadline:
                     reason = f"no episode result within episode_timeout = {c.episode_timeout} s"
                 if reason is not None:
@@ -509,8 +614,11 @@ class EvolutionNode(Node):
             if w.batch != len(genomes):
                 self._set_parameters(w.sim_params, "fluid_sim", {"batch_size": len(genomes)})
                 w.batch = len(genomes)
-            req = SetGenomes.Request(genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes],
-                                     episode_id=generation, steps=c.steps)
+            req = SetGenomes.Request(
+                genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes],
+                episode_id=generation,
+                steps=c.steps,
+            )
             # An episode still running there (one a killed evolution started, before a resume)
             # ends on its own within its steps: wait for it, up to episode_timeout.
             deadline = time.monotonic() + c.episode_timeout
@@ -525,18 +633,22 @@ class EvolutionNode(Node):
             handle = self._wait(w.episode.send_goal_async(goal), 10.0, f"episode goal in {w.ns}")
         except RunFailed as exc:
             if "refused the genomes" in str(exc) and "is running" not in str(exc):
-                raise                        # a bad genome is the run's fault, not the worker's
+                raise  # a bad genome is the run's fault, not the worker's
             raise WorkerFault(str(exc)) from None
         if not handle.accepted:
-            raise WorkerFault(f"simulator in {w.ns} refused episode {generation} (another one running?)")
+            raise WorkerFault(
+                f"simulator in {w.ns} refused episode {generation} (another one running?)"
+            )
         return handle.get_result_async()
 
     def _drop(self, w: Worker, generation: int, reason: str, count: int) -> int:
         """Mark w failed; log it; 1 (the fault counted in the generation's statistics)."""
         w.alive = False
         others = ", ".join(o.ns for o in self._alive()) or "no worker"
-        self.get_logger().warning(f"generation {generation}: worker {w.ns} dropped ({reason}); "
-                                  f"its {count} genomes go to {others}")
+        self.get_logger().warning(
+            f"generation {generation}: worker {w.ns} dropped ({reason}); "
+            f"its {count} genomes go to {others}"
+        )
         return 1
 
     def _revive(self, generation: int) -> None:
@@ -550,10 +662,14 @@ class EvolutionNode(Node):
                 try:
                     self._configure_worker(w, w.batch or 1)
                 except RunFailed as exc:
-                    self.get_logger().warning(f"worker {w.ns} is back but refused its configuration: {exc}")
+                    self.get_logger().warning(
+                        f"worker {w.ns} is back but refused its configuration: {exc}"
+                    )
                     continue
                 w.alive, w.absent_since = True, None
-                self.get_logger().info(f"generation {generation}: worker {w.ns} is back and takes part again")
+                self.get_logger().info(
+                    f"generation {generation}: worker {w.ns} is back and takes part again"
+                )
 
     def _run(self) -> None:
         c = self.config
@@ -562,28 +678,44 @@ class EvolutionNode(Node):
         self._wait_for_watchers()
         opt = make_optimizer(c.algorithm, self.layout, c.ga_config(), c.seed)
         first = self.generations_done = self.resume_at
-        self.get_logger().info(f"evolving: {c.algorithm}, population {c.population}, {c.generations} generations, "
-                               f"seed {c.seed}, rho = {c.fluid_density} kg/m^3, {c.joints} joints, "
-                               f"{len(self.workers)} worker(s)"
-                               + (f"; resumed after generation {first}" if c.resume else ""))
-        observers = [self._publish] + ([self.results] if self.results is not None else []) + \
-            [functools.partial(self._progress, first, time.monotonic())]
+        self.get_logger().info(
+            f"evolving: {c.algorithm}, population {c.population}, {c.generations} generations, "
+            f"seed {c.seed}, rho = {c.fluid_density} kg/m^3, {c.joints} joints, "
+            f"{len(self.workers)} worker(s)"
+            + (f"; resumed after generation {first}" if c.resume else "")
+        )
+        observers = (
+            [self._publish]
+            + ([self.results] if self.results is not None else [])
+            + [functools.partial(self._progress, first, time.monotonic())]
+        )
         # Resume: the loop replays the saved evaluations into the new optimiser (loop.replay);
         # the results and the bag keep those generations.
-        outcome = optimize(opt, self._evaluation, c.generations, observers,
-                           self.results.saved if self.results is not None else ())
-        self.get_logger().info(f"done: best fitness {outcome.best_fitness:.6g} after {opt.evaluations} evaluations")
+        outcome = optimize(
+            opt,
+            self._evaluation,
+            c.generations,
+            observers,
+            self.results.saved if self.results is not None else (),
+        )
+        self.get_logger().info(
+            f"done: best fitness {outcome.best_fitness:.6g} after {opt.evaluations} evaluations"
+        )
 
     def _evaluation(self, genomes: np.ndarray, gen: int) -> Evaluation:
         """The run loop's evaluator: one generation on the worker pool."""
         fitness, distance, diverged, faults = self._evaluate(genomes, gen)
         if self._foreign:
-            raise RunFailed(f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "
-                            f"client during the run (a run's fluid, body and controller are fixed); the "
-                            f"results hold generations 0..{gen - 1}. Undo the change and continue with resume")
+            raise RunFailed(
+                f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "
+                f"client during the run (a run's fluid, body and controller are fixed); the "
+                f"results hold generations 0..{gen - 1}. Undo the change and continue with resume"
+            )
         if diverged.any():
-            self.get_logger().warning(f"generation {gen}: {int(diverged.sum())} fish diverged (genomes "
-                                      f"{np.flatnonzero(diverged).tolist()}); scored worst, the run goes on")
+            self.get_logger().warning(
+                f"generation {gen}: {int(diverged.sum())} fish diverged (genomes "
+                f"{np.flatnonzero(diverged).tolist()}); scored worst, the run goes on"
+            )
         return Evaluation.of(fitness, distance, diverged, faults)
 
     def _progress(self, first: int, start: float, g: Generation) -> None:
@@ -594,18 +726,26 @@ class EvolutionNode(Node):
         left = per_gen * (c.generations - gen - 1)
         f = g.evaluation.fitness
         self.get_logger().info(
-            f"generation {gen + 1}/{c.generations}: best {np.nanmax(f):.6g}  mean {np.nanmean(f):.6g}  "
-            f"best so far {g.best_fitness:.6g}  ({per_gen:.2f} s/gen, {left:.0f} s left)")
+            f"generation {gen + 1}/{c.generations}: best {np.nanmax(f):.6g}  mean "
+            f"{np.nanmean(f):.6g}  "
+            f"best so far {g.best_fitness:.6g}  ({per_gen:.2f} s/gen, {left:.0f} s left)"
+        )
 
     def _record(self, gen, stats, best, genomes, fitness) -> None:
         """Write the generation into the bag and publish its recorded streams (same bytes) live."""
-        msgs, deviation = self.recorder.generation(gen, serialize_message(stats), serialize_message(best),
-                                                   genomes, fitness)
+        msgs, deviation = self.recorder.generation(
+            gen, serialize_message(stats), serialize_message(best), genomes, fitness
+        )
         if deviation is not None and deviation != 0.0:
-            self.get_logger().warning(f"generation {gen}: the recorded re-simulation differs from the run by "
-                                      f"{deviation:.3g} in fitness (were the simulator's parameters changed?)")
-        live = [(t, self._record_publisher(topic, typename), data) for topic, typename, t, data in msgs
-                if topic not in ("/clock", "/generation_stats", "/best_genome")]   # the sim's; published above
+            self.get_logger().warning(
+                f"generation {gen}: the recorded re-simulation differs from the run by "
+                f"{deviation:.3g} in fitness (were the simulator's parameters changed?)"
+            )
+        live = [
+            (t, self._record_publisher(topic, typename), data)
+            for topic, typename, t, data in msgs
+            if topic not in ("/clock", "/generation_stats", "/best_genome")
+        ]  # the sim's; published above
         if self.pacer is None:
             for _, pub, data in live:
                 pub.publish(data)
@@ -621,10 +761,17 @@ class EvolutionNode(Node):
         msg = GenerationStats()
         # On the run's sim timeline: the end of generation gen's window, as in the bag.
         t_ns = timeline.generation_end_ns(r.generation, self._window_ns)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+        msg.header.stamp.sec, msg.header.stamp.nanosec = (
+            t_ns // 1_000_000_000,
+            t_ns % 1_000_000_000,
+        )
         msg.header.frame_id = "world"
         msg.generation, msg.evaluations = r.generation, r.evaluations
-        msg.best_fitness, msg.mean_fitness, msg.worst_fitness = r.best_fitness, r.mean_fitness, r.worst_fitness
+        msg.best_fitness, msg.mean_fitness, msg.worst_fitness = (
+            r.best_fitness,
+            r.mean_fitness,
+            r.worst_fitness,
+        )
         msg.best_distance, msg.best_fitness_so_far = r.best_distance, r.best_fitness_so_far
         msg.best_genome = Genome(joints=self.config.joints, values=list(r.best_genome))
         msg.diverged, msg.worker_faults = r.diverged, r.worker_faults
@@ -638,12 +785,17 @@ class EvolutionNode(Node):
 
 def main(args=None) -> int:
     """`ros2 run evolution_node evolution_node`."""
-    return run_node(EvolutionNode, args, threads=2, interrupted_while_starting=_interrupted_while_starting)
+    return run_node(
+        EvolutionNode, args, threads=2, interrupted_while_starting=_interrupted_while_starting
+    )
 
 
 def _interrupted_while_starting(code: int) -> int:
-    print("evolution: interrupted after generation 0, while starting; nothing was run or written",
-          file=sys.stderr, flush=True)
+    print(
+        "evolution: interrupted after generation 0, while starting; nothing was run or written",
+        file=sys.stderr,
+        flush=True,
+    )
     return code
 
 

@@ -14,14 +14,14 @@ RCGA operators (not in the paper; standard real-coded choices, all parameters):
   probability `gene_mutation_rate` gets Gaussian noise of `mutation_sigma` x the gene's range;
 - genes are clipped to the genome bounds.
 """
+
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from fluidfish.params import ConfigError
+from fluidfish.params import ConfigError, check_fields, param_field
 
 __all__ = ["GAConfig", "RCGA", "CMAES", "make_optimizer", "OptimizerError"]
 
@@ -32,35 +32,36 @@ class OptimizerError(RuntimeError):
 
 @dataclass(frozen=True)
 class GAConfig:
-    """Settings of the evolutionary search (paper Table 2 where it says)."""
+    """Settings of the evolutionary search (paper Table 2 where it says), declared once: the
+    evolution node's parameters and the CLI's flags come from these fields."""
 
-    population: int = 30
-    generations: int = 250
-    crossover_prob: float = 0.05
-    mutation_prob: float = 0.85
-    elite: int = 2
-    tournament_size: int = 3
-    blx_alpha: float = 0.5
-    gene_mutation_rate: float = 0.2
-    mutation_sigma: float = 0.1
-    cma_sigma0: float = 0.3          # CMA-ES initial step, fraction of the gene ranges' mean
+    population: int = param_field(30, "genomes per generation (paper 30)", (2, 100000), run=True)
+    generations: int = param_field(250, "generations (paper 250)", (1, 10**7), run=True)
+    crossover_prob: float = param_field(
+        0.05, "RCGA crossover probability per pair (paper 0.05)", (0.0, 1.0)
+    )
+    mutation_prob: float = param_field(
+        0.85, "RCGA mutation probability per child (paper 0.85)", (0.0, 1.0)
+    )
+    elite: int = param_field(2, "RCGA individuals copied unchanged", (0, 100000))
+    tournament_size: int = param_field(3, "RCGA tournament size", (1, 1000))
+    blx_alpha: float = param_field(0.5, "RCGA BLX-alpha crossover spread", (0.0, 10.0))
+    gene_mutation_rate: float = param_field(
+        0.2, "RCGA per-gene mutation rate in a mutated child", (0.0, 1.0)
+    )
+    mutation_sigma: float = param_field(
+        0.1, "RCGA Gaussian mutation sigma, fraction of the gene range", (0.0, 10.0)
+    )
+    cma_sigma0: float = param_field(
+        0.3, "CMA-ES initial sigma, fraction of the initial range", (0.0, 10.0)
+    )
 
     def __post_init__(self) -> None:
-        for name, low, high in (("population", 2, 100000), ("generations", 1, 10 ** 7),
-                                ("elite", 0, 100000), ("tournament_size", 1, 1000)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-                raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {v!r}")
+        check_fields(self)
         if self.elite >= self.population:
-            raise ConfigError(f"elite ({self.elite}) must be smaller than population ({self.population})")
-        for name in ("crossover_prob", "mutation_prob", "gene_mutation_rate"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
-                raise ConfigError(f"{name} must be a probability in [0, 1], got {v!r}")
-        for name in ("blx_alpha", "mutation_sigma", "cma_sigma0"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
+            raise ConfigError(
+                f"elite ({self.elite}) must be smaller than population ({self.population})"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -76,7 +77,8 @@ def _clean(fitness, count: int) -> np.ndarray:
 
 
 def tournament(rng: np.random.Generator, fitness: np.ndarray, size: int, count: int) -> np.ndarray:
-    """Indices of `count` tournament winners (highest fitness of `size` drawn without replacement)."""
+    """Indices of `count` tournament winners (highest fitness of `size` drawn without
+    replacement)."""
     size = min(size, fitness.size)
     winners = np.empty(count, dtype=int)
     for k in range(count):
@@ -85,11 +87,16 @@ def tournament(rng: np.random.Generator, fitness: np.ndarray, size: int, count: 
     return winners
 
 
-def blx_crossover(rng, p1: np.ndarray, p2: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+def blx_crossover(
+    rng, p1: np.ndarray, p2: np.ndarray, alpha: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Two BLX-alpha children of parents p1, p2."""
     lo, hi = np.minimum(p1, p2), np.maximum(p1, p2)
     d = hi - lo
-    return (rng.uniform(lo - alpha * d, hi + alpha * d), rng.uniform(lo - alpha * d, hi + alpha * d))
+    return (
+        rng.uniform(lo - alpha * d, hi + alpha * d),
+        rng.uniform(lo - alpha * d, hi + alpha * d),
+    )
 
 
 def gaussian_mutation(rng, x: np.ndarray, rate: float, sigma: np.ndarray) -> np.ndarray:
@@ -104,7 +111,9 @@ class RCGA:
 
     algorithm = "rcga"
 
-    def __init__(self, low, high, config: GAConfig, seed: int, init_low=None, init_high=None) -> None:
+    def __init__(
+        self, low, high, config: GAConfig, seed: int, init_low=None, init_high=None
+    ) -> None:
         self.low, self.high = np.asarray(low, float), np.asarray(high, float)
         self.config = config
         self.seed = int(seed)
@@ -113,7 +122,7 @@ class RCGA:
         ih = self.high if init_high is None else np.asarray(init_high, float)
         self.population = self.rng.uniform(il, ih, size=(config.population, self.low.size))
         self.fitness: np.ndarray | None = None
-        self.generation = 0           # generations told so far
+        self.generation = 0  # generations told so far
         self.evaluations = 0
         self.best_genome: np.ndarray | None = None
         self.best_fitness = -np.inf
@@ -143,7 +152,7 @@ class RCGA:
     def _breed(self, pop: np.ndarray, f: np.ndarray) -> np.ndarray:
         c, rng = self.config, self.rng
         order = np.argsort(-f, kind="stable")
-        children = [pop[i].copy() for i in order[:c.elite]]
+        children = [pop[i].copy() for i in order[: c.elite]]
         sigma = c.mutation_sigma * (self.high - self.low)
         while len(children) < c.population:
             a, b = (pop[i] for i in tournament(rng, f, c.tournament_size, 2))
@@ -161,7 +170,11 @@ class RCGA:
 
     def stop(self) -> dict:
         """Reasons to stop (empty while the run should go on)."""
-        return {"generations": self.config.generations} if self.generation >= self.config.generations else {}
+        return (
+            {"generations": self.config.generations}
+            if self.generation >= self.config.generations
+            else {}
+        )
 
 
 class CMAES:
@@ -174,7 +187,9 @@ class CMAES:
 
     algorithm = "cmaes"
 
-    def __init__(self, low, high, config: GAConfig, seed: int, init_low=None, init_high=None) -> None:
+    def __init__(
+        self, low, high, config: GAConfig, seed: int, init_low=None, init_high=None
+    ) -> None:
         import cma  # optional heavy import only when the baseline is used
 
         self.low, self.high = np.asarray(low, float), np.asarray(high, float)
@@ -184,9 +199,14 @@ class CMAES:
         ih = self.high if init_high is None else np.asarray(init_high, float)
         x0 = (il + ih) / 2
         sigma0 = config.cma_sigma0 * float(np.mean(ih - il))
-        opts = {"popsize": config.population, "seed": self.seed + 1,  # pycma: seed 0 = random
-                "bounds": [self.low.tolist(), self.high.tolist()], "verbose": -9,
-                "maxiter": config.generations, "CMA_elitist": False}
+        opts = {
+            "popsize": config.population,
+            "seed": self.seed + 1,  # pycma: seed 0 = random
+            "bounds": [self.low.tolist(), self.high.tolist()],
+            "verbose": -9,
+            "maxiter": config.generations,
+            "CMA_elitist": False,
+        }
         self.es = cma.CMAEvolutionStrategy(x0, sigma0, opts)
         self.generation = 0
         self.evaluations = 0
@@ -215,7 +235,11 @@ class CMAES:
         self.evaluations += f.size
 
     def stop(self) -> dict:
-        return {"generations": self.config.generations} if self.generation >= self.config.generations else {}
+        return (
+            {"generations": self.config.generations}
+            if self.generation >= self.config.generations
+            else {}
+        )
 
 
 def make_optimizer(algorithm: str, layout, config: GAConfig, seed: int):

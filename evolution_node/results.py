@@ -4,10 +4,12 @@ trial's:
 
 <out>/config.json        the run's parameters (written first); a resume must match them
 <out>/generations.csv    one row per finished generation (flushed at once)
-<out>/best_genome.json   best genome so far, replaced atomically; `fluidfish episode --genome` reads it
+<out>/best_genome.json   best genome so far, replaced atomically; `fluidfish episode --genome`
+reads it
 <out>/state.json         the saved state (evolution_node.state): every finished generation's
                          evaluations, replaced atomically after its row; what resume replays
 """
+
 from __future__ import annotations
 
 import csv
@@ -25,10 +27,26 @@ from .loop import Evaluation, Generation
 __all__ = ["ResultsWriter", "ResultsError"]
 
 #: Parameters that may differ between a run and its resumption (they do not change the numbers).
-RESUME_FREE = ("resume", "workers", "episode_timeout", "server_wait", "wait_for_watchers", "watch_rate")
+RESUME_FREE = (
+    "resume",
+    "workers",
+    "episode_timeout",
+    "server_wait",
+    "wait_for_watchers",
+    "watch_rate",
+)
 
-COLUMNS = ["generation", "evaluations", "best_fitness", "mean_fitness", "worst_fitness",
-           "best_distance", "best_fitness_so_far", "diverged", "worker_faults"]
+COLUMNS = [
+    "generation",
+    "evaluations",
+    "best_fitness",
+    "mean_fitness",
+    "worst_fitness",
+    "best_distance",
+    "best_fitness_so_far",
+    "diverged",
+    "worker_faults",
+]
 
 
 class ResultsError(StartupError):
@@ -42,20 +60,24 @@ class ResultsWriter:
     def __init__(self, out: str | Path, joints: int, config: dict, resume: bool = False) -> None:
         self.out = Path(out)
         self.joints = joints
-        self.saved: list[Evaluation] = []      # per finished generation: what resume replays
+        self.saved: list[Evaluation] = []  # per finished generation: what resume replays
         if resume:
             self._resume(config)
             return
         if self.out.exists() and (not self.out.is_dir() or any(self.out.iterdir())):
-            raise ResultsError(f"results folder {self.out} already exists and is not empty; "
-                               "choose another one (earlier results are never overwritten), or resume it")
+            raise ResultsError(
+                f"results folder {self.out} already exists and is not empty; "
+                "choose another one (earlier results are never overwritten), or resume it"
+            )
         created = not self.out.exists()
         try:
             self.out.mkdir(parents=True, exist_ok=True)
-            (self.out / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
+            (self.out / "config.json").write_text(
+                json.dumps(config, indent=1, sort_keys=True) + "\n"
+            )
             self._fh = open(self.out / "generations.csv", "w", newline="")
         except OSError as exc:
-            if created:      # leave no partial folder behind
+            if created:  # leave no partial folder behind
                 shutil.rmtree(self.out, ignore_errors=True)
             raise ResultsError(f"cannot write results into {self.out}: {exc.strerror}") from None
         self._csv = csv.writer(self._fh)
@@ -69,24 +91,33 @@ class ResultsWriter:
             rows = list(csv.reader(open(self.out / "generations.csv", newline="")))
             self.saved = state.load(self.out)
         except FileNotFoundError as exc:
-            raise ResultsError(f"cannot resume {self.out}: {Path(exc.filename).name} is missing "
-                               "(not the results folder of an evolution run)") from None
+            raise ResultsError(
+                f"cannot resume {self.out}: {Path(exc.filename).name} is missing "
+                "(not the results folder of an evolution run)"
+            ) from None
         except state.StateError as exc:
             raise ResultsError(f"cannot resume {self.out}: {exc}") from None
         except (OSError, ValueError) as exc:
             raise ResultsError(f"cannot resume {self.out}: {exc}") from None
-        differ = [f"{k} was {old.get(k)!r}, now {v!r}" for k, v in config.items()
-                  if k not in RESUME_FREE and old.get(k) != v]
+        differ = [
+            f"{k} was {old.get(k)!r}, now {v!r}"
+            for k, v in config.items()
+            if k not in RESUME_FREE and old.get(k) != v
+        ]
         if differ:
-            raise ResultsError(f"cannot resume {self.out} with other settings: {'; '.join(differ)}")
+            raise ResultsError(
+                f"cannot resume {self.out} with other settings: {'; '.join(differ)}"
+            )
         k = len(self.saved)
         if rows[:1] != [COLUMNS] or len(rows) < k + 1:
-            raise ResultsError(f"cannot resume {self.out}: generations.csv does not hold the {k} "
-                               "generations of state.json")
-        try:     # a row written after the last state (killed in between) is redone
+            raise ResultsError(
+                f"cannot resume {self.out}: generations.csv does not hold the {k} "
+                "generations of state.json"
+            )
+        try:  # a row written after the last state (killed in between) is redone
             tmp = self.out / ".generations.csv.tmp"
             with open(tmp, "w", newline="") as fh:
-                csv.writer(fh).writerows(rows[:k + 1])
+                csv.writer(fh).writerows(rows[: k + 1])
             os.replace(tmp, self.out / "generations.csv")
             self._fh = open(self.out / "generations.csv", "a", newline="")
         except OSError as exc:
@@ -98,22 +129,33 @@ class ResultsWriter:
         (ResultsError in one line if the disk refuses: full, read-only)."""
         row = g.record.to_dict()
         try:
-            self._csv.writerow([repr(row[c]) if isinstance(row[c], float) else row[c] for c in COLUMNS])
+            self._csv.writerow(
+                [repr(row[c]) if isinstance(row[c], float) else row[c] for c in COLUMNS]
+            )
             self._fh.flush()
             os.fsync(self._fh.fileno())
             tmp = self.out / ".best_genome.json.tmp"
-            save_genome_file(tmp, self.joints, g.best_genome, fitness=g.best_fitness,
-                             generation=row["generation"])
+            save_genome_file(
+                tmp,
+                self.joints,
+                g.best_genome,
+                fitness=g.best_fitness,
+                generation=row["generation"],
+            )
             os.replace(tmp, self.out / "best_genome.json")
         except OSError as exc:
             (self.out / ".best_genome.json.tmp").unlink(missing_ok=True)
-            raise ResultsError(f"cannot write generation {row['generation']} into results {self.out}: "
-                               f"{exc.strerror}") from None
+            raise ResultsError(
+                f"cannot write generation {row['generation']} into results {self.out}: "
+                f"{exc.strerror}"
+            ) from None
         try:
             state.save(self.out, self.saved + [g.evaluation])
         except OSError as exc:
-            raise ResultsError(f"cannot write the state of generation {row['generation']} into results "
-                               f"{self.out}: {exc.strerror}") from None
+            raise ResultsError(
+                f"cannot write the state of generation {row['generation']} into results "
+                f"{self.out}: {exc.strerror}"
+            ) from None
         self.saved.append(g.evaluation)
 
     def close(self) -> None:

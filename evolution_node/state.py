@@ -16,6 +16,7 @@ distances (the node needs only the optimiser back). The state of an experiment t
 before (`{"optimizer": ..., "records": ...}`) is refused with LegacyState: it cannot be
 replayed, and the experiment runs such a trial again from generation 0 (same seed, same result).
 """
+
 from __future__ import annotations
 
 import json
@@ -43,8 +44,12 @@ class LegacyState(StateError):
 
 
 def _entry(ev: Evaluation) -> dict:
-    return {"fitness": [float(x) for x in ev.fitness], "distance": [float(x) for x in ev.distance],
-            "diverged": np.flatnonzero(ev.diverged).tolist(), "worker_faults": int(ev.worker_faults)}
+    return {
+        "fitness": [float(x) for x in ev.fitness],
+        "distance": [float(x) for x in ev.distance],
+        "diverged": np.flatnonzero(ev.diverged).tolist(),
+        "worker_faults": int(ev.worker_faults),
+    }
 
 
 def _evaluation(entry: dict) -> Evaluation:
@@ -52,8 +57,12 @@ def _evaluation(entry: dict) -> Evaluation:
     diverged = np.zeros(f.shape, bool)
     diverged[np.asarray(entry.get("diverged", []), dtype=int)] = True
     d = entry.get("distance")
-    return Evaluation(f, np.full(f.shape, np.nan) if d is None else np.asarray(d, dtype=float), diverged,
-                      int(entry.get("worker_faults", 0)))
+    return Evaluation(
+        f,
+        np.full(f.shape, np.nan) if d is None else np.asarray(d, dtype=float),
+        diverged,
+        int(entry.get("worker_faults", 0)),
+    )
 
 
 def save(folder: str | Path, saved: list[Evaluation]) -> None:
@@ -62,7 +71,10 @@ def save(folder: str | Path, saved: list[Evaluation]) -> None:
     tmp = path.with_name("." + FILE + ".tmp")
     try:
         with open(tmp, "w") as fh:
-            json.dump({"format": FORMAT, "version": VERSION, "generations": [_entry(e) for e in saved]}, fh)
+            json.dump(
+                {"format": FORMAT, "version": VERSION, "generations": [_entry(e) for e in saved]},
+                fh,
+            )
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -84,12 +96,16 @@ def load(folder: str | Path) -> list[Evaluation]:
         raise StateError(f"{path} is not a saved state of a run")
     if data.get("format") == FORMAT:
         if data.get("version") != VERSION:
-            raise StateError(f"{path} is saved state version {data.get('version')!r}; this fluidfish reads "
-                             f"version {VERSION}: continue the run with the fluidfish that made it")
+            raise StateError(
+                f"{path} is saved state version {data.get('version')!r}; this fluidfish reads "
+                f"version {VERSION}: continue the run with the fluidfish that made it"
+            )
         entries = data.get("generations")
     elif "optimizer" in data or "records" in data:
-        raise LegacyState(f"{path} is an experiment trial's state from before saved-state version {VERSION}")
-    elif "fitness" in data:                      # version 1: the evolution node's
+        raise LegacyState(
+            f"{path} is an experiment trial's state from before saved-state version {VERSION}"
+        )
+    elif "fitness" in data:  # version 1: the evolution node's
         entries = [{"fitness": f} for f in data["fitness"]]
     else:
         raise StateError(f"{path} is not a saved state of a run")

@@ -8,6 +8,7 @@ the evolution never waits for a watcher. While one episode plays, the newest one
 waits; an older waiting one is dropped (`dropped` counts them): a watcher sees the newest best
 fish, always whole, never a mixture. The bag is not paced: it gets every episode, as before.
 """
+
 from __future__ import annotations
 
 import threading
@@ -31,8 +32,8 @@ class Pacer:
         self._waiting: Episode | None = None
         self._playing = False
         self._closed = False
-        self.played = 0       # episodes published whole
-        self.dropped = 0      # episodes replaced by a newer one before they started
+        self.played = 0  # episodes published whole
+        self.dropped = 0  # episodes replaced by a newer one before they started
         self.error: BaseException | None = None
         # A daemon, on purpose: it is made before the evolution node's constructor can still fail
         # (a results folder refused), and then nobody closes it. Between publishes it waits on a
@@ -78,7 +79,7 @@ class Pacer:
                 t0_ns, start = episode[0][0], time.monotonic()
                 for t_ns, publish in episode:
                     due = start + (t_ns - t0_ns) / 1e9 / self.rate
-                    with self._cond:   # sleep until due, waking at once on close
+                    with self._cond:  # sleep until due, waking at once on close
                         while not self._closed and (wait := due - time.monotonic()) > 0:
                             self._cond.wait(wait)
                         if self._closed:

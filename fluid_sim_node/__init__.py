@@ -2,10 +2,26 @@
 
 Importing it loads nothing heavy (names are imported on first use) and no engine ever:
 `open_world` imports the engine of the world it opens."""
+
 from fluidfish.lazy import lazy_exports
 
-_WHERE = {**dict.fromkeys(("DRAG_MODELS", "ENGINES", "PAPER_DENSITIES", "PHYSICS_VERSION", "ConfigError", "SimConfig",
-                           "SimNodeConfig"), ".config"),
-          "SwimTask": ".task", "TaskError": ".task", "open_world": ".engines", "BatchWorld": ".world"}
+_WHERE = {
+    **dict.fromkeys(
+        (
+            "DRAG_MODELS",
+            "ENGINES",
+            "PAPER_DENSITIES",
+            "PHYSICS_VERSION",
+            "ConfigError",
+            "SimConfig",
+            "SimNodeConfig",
+        ),
+        ".config",
+    ),
+    "SwimTask": ".task",
+    "TaskError": ".task",
+    "open_world": ".engines",
+    "BatchWorld": ".world",
+}
 __all__ = list(_WHERE)
 __getattr__, __dir__ = lazy_exports(__name__, _WHERE)

@@ -1,13 +1,24 @@
 """Parameters of the simulator core (and, mirrored 1:1, of the `fluid_sim` ROS node)."""
+
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
 
-from fluidfish.params import ConfigError, check_fields, param_field
+from fluidfish.params import ConfigError, check_fields, param_field, run_fields
 
-__all__ = ["SimConfig", "SimNodeConfig", "ConfigError", "PAPER_DENSITIES", "DRAG_MODELS", "ENGINES", "WATER_DENSITY",
-           "PHYSICS_VERSION"]
+__all__ = [
+    "SimConfig",
+    "SimNodeConfig",
+    "ConfigError",
+    "PAPER_DENSITIES",
+    "DRAG_MODELS",
+    "ENGINES",
+    "WATER_DENSITY",
+    "PHYSICS_VERSION",
+    "RUN_FIELDS",
+    "RUN_NODE_FIELDS",
+]
 
 #: The physics a trajectory was made with; bags and results record it, and a re-simulation under
 #: another version says so instead of reporting a deviation. 1: paper/faces drag, one engine step
@@ -19,7 +30,8 @@ PAPER_DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
 WATER_DENSITY = 998.2
 DRAG_MODELS = ("pressure", "paper")
 #: The physics engines a world can run on: the same fish, fluid law, servo law and centre-of-mass
-#: law (README "Two engines"); MuJoCo holds the batch in numpy arrays and runs several times faster.
+#: law (README "Two engines"); MuJoCo holds the batch in numpy arrays and runs several times
+#: faster.
 ENGINES = ("pybullet", "mujoco")
 
 
@@ -41,34 +53,80 @@ class SimConfig:
     speed limit of a fast real servo.
     """
 
-    fluid_density: float = param_field(WATER_DENSITY, "fluid density rho, kg/m^3 (paper: 1.2 ... 998.2)", (1e-6, 1e5))
-    body_density: float | None = param_field(None, "body density, kg/m^3; 0 or unset = the fluid's (neutral)", (0.0, 1e5))
-    drag_coefficient: float = param_field(1.5, "drag coefficient C_D of a box (paper 1.5)", (1e-6, 100.0))
-    drag_model: str = param_field("pressure", "drag model: pressure (normal pressure per face patch) or paper "
-                         "(eq. 2 literally, along -v at each COM: the control, it cannot propel)",
-                         choices=DRAG_MODELS)
-    face_patches: int = param_field(2, "pressure model: patches per face edge (k x k per face)", (1, 8))
-    skin_friction: float = param_field(0.0, "pressure model: tangential skin-friction coefficient C_f (0 = off)",
-                              (0.0, 10.0))
-    gravity: float = param_field(9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0))
-    time_step: float = param_field(1.0 / 60.0, "control step, s (paper 1/60): control, fitness and records", (1e-5, 0.1))
-    substeps: int = param_field(4, "engine steps per control step (fluid forces and servo recomputed each)", (1, 64))
-    com_correction: bool = param_field(True, "keep the whole fish's centre of mass on Newton's law each engine step "
-                              "(removes the joint-coordinate integrator's drift)")
-    joints: int = param_field(2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20))
+    fluid_density: float = param_field(
+        WATER_DENSITY, "fluid density rho, kg/m^3 (paper: 1.2 ... 998.2)", (1e-6, 1e5), run=True
+    )
+    body_density: float | None = param_field(
+        None, "body density, kg/m^3; 0 or unset = the fluid's (neutral)", (0.0, 1e5), run=True
+    )
+    drag_coefficient: float = param_field(
+        1.5, "drag coefficient C_D of a box (paper 1.5)", (1e-6, 100.0)
+    )
+    drag_model: str = param_field(
+        "pressure",
+        "drag model: pressure (normal pressure per face patch) or paper "
+        "(eq. 2 literally, along -v at each COM: the control, it cannot propel)",
+        choices=DRAG_MODELS,
+        run=True,
+    )
+    face_patches: int = param_field(
+        2, "pressure model: patches per face edge (k x k per face)", (1, 8)
+    )
+    skin_friction: float = param_field(
+        0.0, "pressure model: tangential skin-friction coefficient C_f (0 = off)", (0.0, 10.0)
+    )
+    gravity: float = param_field(
+        9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0)
+    )
+    time_step: float = param_field(
+        1.0 / 60.0, "control step, s (paper 1/60): control, fitness and records", (1e-5, 0.1)
+    )
+    substeps: int = param_field(
+        4,
+        "engine steps per control step (fluid forces and servo recomputed each)",
+        (1, 64),
+        run=True,
+    )
+    com_correction: bool = param_field(
+        True,
+        "keep the whole fish's centre of mass on Newton's law each engine step "
+        "(removes the joint-coordinate integrator's drift)",
+    )
+    joints: int = param_field(
+        2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20), run=True
+    )
     body_length: float = param_field(0.30, "total length of the fish, m", (1e-3, 100.0))
     body_width: float = param_field(0.10, "width of the fish, m", (1e-3, 100.0))
     body_thickness: float = param_field(0.01, "thickness of the fish, m", (1e-4, 100.0))
-    max_torque: float = param_field(0.01, "joint torque limit, N m (binds in water, not in air)", (0.0, 1e4))
-    scale_torque_with_density: bool = param_field(False, "multiply the torque limit by body_density/998.2")
-    max_joint_speed: float = param_field(12.0, "commanded joint speed limit, rad/s", (1e-3, 1000.0))
-    position_gain: float = param_field(30.0, "servo P gain, 1/s: commanded speed = gain x angle error", (1e-3, 1e4))
-    target_limit_deg: float = param_field(30.0, "joint targets are clipped to +-this, deg (paper 30)", (1e-3, 90.0))
+    max_torque: float = param_field(
+        0.01, "joint torque limit, N m (binds in water, not in air)", (0.0, 1e4), run=True
+    )
+    scale_torque_with_density: bool = param_field(
+        False, "multiply the torque limit by body_density/998.2"
+    )
+    max_joint_speed: float = param_field(
+        12.0, "commanded joint speed limit, rad/s", (1e-3, 1000.0)
+    )
+    position_gain: float = param_field(
+        30.0, "servo P gain, 1/s: commanded speed = gain x angle error", (1e-3, 1e4)
+    )
+    target_limit_deg: float = param_field(
+        30.0, "joint targets are clipped to +-this, deg (paper 30)", (1e-3, 90.0), run=True
+    )
     batch_size: int = param_field(1, "fish in one world, evaluated side by side", (1, 10000))
-    runaway_speed: float = param_field(50.0, "a body faster than this (m/s), or a non-finite state, marks its fish "
-                              "diverged: worst fitness, flagged, the others go on", (1e-3, 1e9))
-    engine: str = param_field("pybullet", "physics engine: pybullet (default) or mujoco (the same model, "
-                     "several times faster; agrees to ~1 %)", choices=ENGINES)
+    runaway_speed: float = param_field(
+        50.0,
+        "a body faster than this (m/s), or a non-finite state, marks its fish "
+        "diverged: worst fitness, flagged, the others go on",
+        (1e-3, 1e9),
+    )
+    engine: str = param_field(
+        "pybullet",
+        "physics engine: pybullet (default) or mujoco (the same model, "
+        "several times faster; agrees to ~1 %)",
+        choices=ENGINES,
+        run=True,
+    )
 
     def __post_init__(self) -> None:
         self.validate()
@@ -76,14 +134,23 @@ class SimConfig:
     def validate(self) -> None:
         """Raise ConfigError naming the first value that is out of range."""
         check_fields(self)
+
         def positive(name: str) -> None:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
 
-        for name in ("fluid_density", "drag_coefficient", "time_step", "body_length",
-                     "body_width", "body_thickness", "max_joint_speed", "position_gain",
-                     "target_limit_deg"):
+        for name in (
+            "fluid_density",
+            "drag_coefficient",
+            "time_step",
+            "body_length",
+            "body_width",
+            "body_thickness",
+            "max_joint_speed",
+            "position_gain",
+            "target_limit_deg",
+        ):
             positive(name)
         if self.body_density is not None:
             positive("body_density")
@@ -94,25 +161,37 @@ class SimConfig:
         if self.engine not in ENGINES:
             raise ConfigError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
         if self.drag_model not in DRAG_MODELS:
-            raise ConfigError(f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}")
-        for name, low, high in (("joints", 1, 20), ("batch_size", 1, 10000), ("face_patches", 1, 8),
-                                ("substeps", 1, 64)):
+            raise ConfigError(
+                f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}"
+            )
+        for name, low, high in (
+            ("joints", 1, 20),
+            ("batch_size", 1, 10000),
+            ("face_patches", 1, 8),
+            ("substeps", 1, 64),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
         bodies = self.batch_size * (self.joints + 1)
         if bodies > MAX_BODIES:
-            raise ConfigError(f"a world of {self.batch_size} fish x {self.joints + 1} boxes = {bodies} bodies is more "
-                              f"than one simulator takes ({MAX_BODIES}: building it would take minutes and GBs); "
-                              "lower batch_size or split the population over workers (workers:=/w0,/w1,...)")
+            raise ConfigError(
+                f"a world of {self.batch_size} fish x {self.joints + 1} boxes = {bodies} bodies "
+                "is more "
+                f"than one simulator takes ({MAX_BODIES}: building it would take minutes and "
+                "GBs); "
+                "lower batch_size or split the population over workers (workers:=/w0,/w1,...)"
+            )
         if self.target_limit_deg > 90:
             raise ConfigError(f"target_limit_deg must be <= 90, got {self.target_limit_deg!r}")
         if self.time_step > 0.1:
             raise ConfigError(f"time_step must be <= 0.1 s, got {self.time_step!r}")
         if self.position_gain * self.engine_step > 1.0:
             raise ConfigError(
-                f"position_gain x time_step / substeps must be <= 1 (else the servo overshoots every "
-                f"engine step), got {self.position_gain!r} x {self.engine_step!r}")
+                "position_gain x time_step / substeps must be <= 1 (else the servo overshoots "
+                "every "
+                f"engine step), got {self.position_gain!r} x {self.engine_step!r}"
+            )
 
     @property
     def engine_step(self) -> float:
@@ -159,14 +238,33 @@ class SimConfig:
 class SimNodeConfig(SimConfig):
     """The `fluid_sim` node's parameters: the simulator's plus how the node runs episodes."""
 
-    steps: int = param_field(300, "steps per episode when a goal asks for 0 (paper 300)", (1, 10 ** 7))
-    step_timeout: float = param_field(5.0, "s to wait for the controller's command of a step before aborting",
-                             (1e-3, 3600.0))
-    stream_every: int = param_field(1, "publish poses, fluid forces and markers every k-th step (when watched)",
-                           (1, 10 ** 6))
-    marker_lane_spacing: float = param_field(0.0, "m between fish lanes in the markers (0: the markers sit on "
-                                    "fish_poses; > 0 draws the fish apart for the eye, off their poses)", (0.0, 100.0))
+    steps: int = param_field(
+        300,
+        "control steps per episode (paper 300; what a goal asking for 0 gets)",
+        (1, 10**7),
+        run=True,
+    )
+    step_timeout: float = param_field(
+        5.0, "s to wait for the controller's command of a step before aborting", (1e-3, 3600.0)
+    )
+    stream_every: int = param_field(
+        1, "publish poses, fluid forces and markers every k-th step (when watched)", (1, 10**6)
+    )
+    marker_lane_spacing: float = param_field(
+        0.0,
+        "m between fish lanes in the markers (0: the markers sit on "
+        "fish_poses; > 0 draws the fish apart for the eye, off their poses)",
+        (0.0, 100.0),
+    )
 
     def sim_config(self) -> SimConfig:
         """The physics part."""
         return SimConfig(**{f.name: getattr(self, f.name) for f in fields(SimConfig)})
+
+
+#: The simulator's settings an evolution run owns (declared with run=True above): the run takes
+#: them as its own parameters and flags, sets them on every simulator, records them and checks
+#: them on resume. A new one needs only its declaration here and the code that uses it.
+RUN_FIELDS = run_fields(SimConfig)
+#: ... and with the episode's length, what a run sets on every `fluid_sim` node.
+RUN_NODE_FIELDS = run_fields(SimNodeConfig)

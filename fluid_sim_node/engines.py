@@ -1,6 +1,7 @@
 """Opening a world on the engine a config names. An engine is imported only when a world of it
 is opened: `import fluid_sim_node` loads neither PyBullet nor MuJoCo, and a MuJoCo run never
 loads PyBullet (nor the reverse)."""
+
 from __future__ import annotations
 
 from .config import SimConfig

@@ -50,18 +50,25 @@ plate, but 5 % for a plate of half the fluid's density, which rises with a = g).
 The engine is given the force that makes its step end at v': F = m (v' - (v + a dt)) / dt; it
 adds gravity, buoyancy and the joint constraints itself.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 __all__ = [
-    "box_face_areas", "projected_area", "face_patches", "drag_force_paper", "drag_wrench_pressure",
-    "DragIntegrator", "quat_to_matrix",
+    "box_face_areas",
+    "projected_area",
+    "face_patches",
+    "drag_force_paper",
+    "drag_wrench_pressure",
+    "DragIntegrator",
+    "quat_to_matrix",
 ]
 
 
 def box_face_areas(size) -> np.ndarray:
-    """Areas (A_x, A_y, A_z) in m^2 of the faces normal to x, y, z of a box of full extents size."""
+    """Areas (A_x, A_y, A_z) in m^2 of the faces normal to x, y, z of a box of full extents
+    size."""
     sx, sy, sz = (float(s) for s in size)
     return np.array([sy * sz, sx * sz, sx * sy])
 
@@ -118,15 +125,26 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return R
 
 
-def drag_force_paper(v_world: np.ndarray, R: np.ndarray, size, rho: float, cd: float) -> np.ndarray:
-    """Instantaneous paper-model drag force (B,3) in N for COM velocities v (B,3), rotations R (B,3,3)."""
+def drag_force_paper(
+    v_world: np.ndarray, R: np.ndarray, size, rho: float, cd: float
+) -> np.ndarray:
+    """Instantaneous paper-model drag force (B,3) in N for COM velocities v (B,3), rotations R
+    (B,3,3)."""
     v_body = np.einsum("bji,bj->bi", R, v_world)
-    s_times_speed = np.abs(v_body) @ box_face_areas(size)      # S |v|
+    s_times_speed = np.abs(v_body) @ box_face_areas(size)  # S |v|
     return -0.5 * cd * rho * s_times_speed[:, None] * v_world
 
 
-def drag_wrench_pressure(v_world: np.ndarray, w_world: np.ndarray, R: np.ndarray, size, k: int,
-                         rho: float, cd: float, cf: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def drag_wrench_pressure(
+    v_world: np.ndarray,
+    w_world: np.ndarray,
+    R: np.ndarray,
+    size,
+    k: int,
+    rho: float,
+    cd: float,
+    cf: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Instantaneous pressure-model drag force (B,3) in N and torque about the COM (B,3) in N m.
 
     v_world, w_world: (B,3) COM velocity and angular velocity; R: (B,3,3) body rotations;
@@ -135,9 +153,9 @@ def drag_wrench_pressure(v_world: np.ndarray, w_world: np.ndarray, R: np.ndarray
     r, n, a = face_patches(size, k)
     v_b = np.einsum("bji,bj->bi", R, v_world)
     w_b = np.einsum("bji,bj->bi", R, w_world)
-    u = v_b[:, None, :] + np.cross(w_b[:, None, :], r[None])          # (B,P,3)
+    u = v_b[:, None, :] + np.cross(w_b[:, None, :], r[None])  # (B,P,3)
     un = np.einsum("bpi,pi->bp", u, n)
-    f = -0.5 * cd * rho * (a * np.maximum(un, 0.0) ** 2)[..., None] * n[None]   # (B,P,3)
+    f = -0.5 * cd * rho * (a * np.maximum(un, 0.0) ** 2)[..., None] * n[None]  # (B,P,3)
     if cf:
         ut = u - un[..., None] * n[None]
         f = f - 0.5 * cf * rho * (a * np.linalg.norm(ut, axis=-1))[..., None] * ut
@@ -154,12 +172,28 @@ class DragIntegrator:
     module docstring for the scheme.
     """
 
-    def __init__(self, size, mass: float, inertia, rho: float, cd: float, dt: float,
-                 model: str = "pressure", face_patches_per_edge: int = 2, cf: float = 0.0) -> None:
+    def __init__(
+        self,
+        size,
+        mass: float,
+        inertia,
+        rho: float,
+        cd: float,
+        dt: float,
+        model: str = "pressure",
+        face_patches_per_edge: int = 2,
+        cf: float = 0.0,
+    ) -> None:
         self.size = tuple(float(s) for s in size)
         self.mass = float(mass)
         self.inertia = np.asarray(inertia, dtype=float)
-        self.rho, self.cd, self.cf, self.dt, self.model = float(rho), float(cd), float(cf), float(dt), model
+        self.rho, self.cd, self.cf, self.dt, self.model = (
+            float(rho),
+            float(cd),
+            float(cf),
+            float(dt),
+            model,
+        )
         self.areas = box_face_areas(self.size)
         if model == "pressure":
             r, n, a = face_patches(self.size, face_patches_per_edge)
@@ -172,8 +206,8 @@ class DragIntegrator:
             # Normal velocity of a patch: un = n.(v + w x r) = g . x with x = (v, w) in body
             # axes and g = (n, r x n). The two patches of a pair differ by a face offset along
             # n, which adds nothing to r x n: one g per pair, and un- = -un+.
-            self._g = np.concatenate([n_plus, np.cross(r[plus], n_plus)], axis=1)          # (Q,6)
-            self._gg = np.einsum("qi,qj->qij", self._g, self._g)                            # (Q,6,6)
+            self._g = np.concatenate([n_plus, np.cross(r[plus], n_plus)], axis=1)  # (Q,6)
+            self._gg = np.einsum("qi,qj->qij", self._g, self._g)  # (Q,6,6)
             if cf:
                 # u_p = G_p x, G_p = [I, -[r_p]x]; tangential damping G_p^T (I - n n^T) G_p.
                 G = np.zeros((len(a), 3, 6))
@@ -187,35 +221,36 @@ class DragIntegrator:
         elif model != "paper":
             raise ValueError(f"unknown drag model {model!r}")
 
-    def forces(self, R: np.ndarray, v: np.ndarray, w: np.ndarray, accel: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray | None]:
+    def forces(
+        self, R: np.ndarray, v: np.ndarray, w: np.ndarray, accel: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Drag force (B,3) and torque (B,3) or None (paper model), world frame, for this step.
 
         R: (B,3,3) body rotations; v, w: (B,3) COM linear and angular velocities, world frame;
         accel: (B,3) the known acceleration the engine will add this step (gravity + buoyancy).
         """
         dt, m = self.dt, self.mass
-        v_pre = v + dt * accel            # where the engine would end without drag
+        v_pre = v + dt * accel  # where the engine would end without drag
         v_b = np.einsum("bji,bj->bi", R, v)
         if self.model == "paper":
-            c = 0.5 * self.cd * self.rho * (np.abs(v_b) @ self.areas)   # N s/m, = k(u) |v|
+            c = 0.5 * self.cd * self.rho * (np.abs(v_b) @ self.areas)  # N s/m, = k(u) |v|
             # m (v' - v_pre) / dt with v' = v_pre m / (m + c dt).
             return -(c / (m + c * dt))[:, None] * m * v_pre, None
         w_b = np.einsum("bji,bj->bi", R, w)
-        x = np.concatenate([v_b, w_b], axis=1)                           # (B,6) twist, body axes
+        x = np.concatenate([v_b, w_b], axis=1)  # (B,6) twist, body axes
         # un of each + patch; its opposite - patch has -un, and whichever leads pushes along n.
-        un = x @ self._g.T                                               # (B,Q)
-        c = 0.5 * self.cd * self.rho * self._a_pair * np.abs(un)         # (B,Q) N s/m
+        un = x @ self._g.T  # (B,Q)
+        c = 0.5 * self.cd * self.rho * self._a_pair * np.abs(un)  # (B,Q) N s/m
         D = np.einsum("bq,qij->bij", c, self._gg)
-        if self.cf:   # skin friction: damping c_f |u_t| on the tangential part, every patch
-            u = np.einsum("pij,bj->bpi", self._G, x)                      # (B,P,3)
+        if self.cf:  # skin friction: damping c_f |u_t| on the tangential part, every patch
+            u = np.einsum("pij,bj->bpi", self._G, x)  # (B,P,3)
             ut = u - np.einsum("bpi,pi->bp", u, self._n_all)[..., None] * self._n_all
             cf = 0.5 * self.cf * self.rho * self._a_all * np.linalg.norm(ut, axis=-1)
             D = D + np.einsum("bp,pij->bij", cf, self._Ht)
         x_h = np.concatenate([np.einsum("bji,bj->bi", R, v_pre), w_b], axis=1)
-        Mx = x_h @ self._M                                                # M symmetric
+        Mx = x_h @ self._M  # M symmetric
         x_d = np.linalg.solve(self._M[None] + dt * D, Mx[..., None])[..., 0]
-        impulse_b = (x_d - x_h) @ self._M                                 # body-frame impulse
+        impulse_b = (x_d - x_h) @ self._M  # body-frame impulse
         F = np.einsum("bij,bj->bi", R, impulse_b[:, :3]) / dt
         T = np.einsum("bij,bj->bi", R, impulse_b[:, 3:]) / dt
         return F, T

@@ -17,17 +17,28 @@ a loop over bodies does the same arithmetic once per element. Compiled once per 
 cached next to this file (numba's `cache=True`, about 4 s the first time); a process that
 finds the cache loads it in a fraction of a second.
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-__all__ = ["pressure_drag", "servo_problem", "servo_torques", "read_state", "wrenches", "centres_of_mass",
-           "fish_centres", "com_law"]
+__all__ = [
+    "pressure_drag",
+    "servo_problem",
+    "servo_torques",
+    "read_state",
+    "wrenches",
+    "centres_of_mass",
+    "fish_centres",
+    "com_law",
+]
 
 
 @njit(cache=True, fastmath=False)
-def pressure_drag(R, v, w, accel, g, a_pair, M_diag, half_cd_rho, dt, F, T):  # pragma: no cover - compiled
+def pressure_drag(
+    R, v, w, accel, g, a_pair, M_diag, half_cd_rho, dt, F, T
+):  # pragma: no cover - compiled
     """Drag force F (B,3) and torque T (B,3), world frame, of `DragIntegrator.forces` (pressure,
     no skin friction): damping D = sum_q c_q g_q g_q^T with c_q = 1/2 C_D rho a_q |g_q . x|,
     then (M + dt D) x' = M x_h solved by Cholesky, impulse M (x' - x_h) / dt."""
@@ -175,7 +186,9 @@ def servo_torques(A, b, limit, pinned, sign, tau):  # pragma: no cover - compile
 
 
 @njit(cache=True)
-def servo_problem(targets, q, qvel, qacc_smooth, minv, gain, max_speed, dt, A, b):  # pragma: no cover - compiled
+def servo_problem(
+    targets, q, qvel, qacc_smooth, minv, gain, max_speed, dt, A, b
+):  # pragma: no cover - compiled
     """The servo's box-bounded problem of each fish k from the engine's arrays: commanded speeds
     u = clip(gain (target - q), +-max_speed), the joint speeds without motors
     v_free = qd + dt qacc_smooth, A[k] = dt M^-1 on the joints (`minv` holds M^-1 e_j of every
@@ -195,8 +208,9 @@ def servo_problem(targets, q, qvel, qacc_smooth, minv, gain, max_speed, dt, A, b
 
 
 @njit(cache=True)
-def read_state(xipos, ximat, xquat, cvel, subtree_com, root, qpos, qvel, n,
-               pos, R, quat, v, w, q, qd):  # pragma: no cover - compiled
+def read_state(
+    xipos, ximat, xquat, cvel, subtree_com, root, qpos, qvel, n, pos, R, quat, v, w, q, qd
+):  # pragma: no cover - compiled
     """The world's state arrays from MuJoCo's (body 0, the world, left out): each box's centre of
     mass, rotation, quaternion (x, y, z, w), centre-of-mass velocity v_c + w x (p - c) and
     angular velocity; each fish's joint angles and speeds."""
@@ -282,11 +296,23 @@ def fish_centres(qpos, qvel, n, box, com, vcom):  # pragma: no cover - compiled
         px, py, pz = qpos[o], qpos[o + 1], qpos[o + 2]
         qw, qx, qy, qz = qpos[o + 3], qpos[o + 4], qpos[o + 5], qpos[o + 6]
         # R0 columns ex, ey, ez from the unit quaternion (w, x, y, z).
-        exx, exy, exz = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qz * qw), 2 * (qx * qz - qy * qw)
-        eyx, eyy, eyz = 2 * (qx * qy - qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz + qx * qw)
-        ezx, ezy, ezz = 2 * (qx * qz + qy * qw), 2 * (qy * qz - qx * qw), 1 - 2 * (qx * qx + qy * qy)
+        exx, exy, exz = (
+            1 - 2 * (qy * qy + qz * qz),
+            2 * (qx * qy + qz * qw),
+            2 * (qx * qz - qy * qw),
+        )
+        eyx, eyy, eyz = (
+            2 * (qx * qy - qz * qw),
+            1 - 2 * (qx * qx + qz * qz),
+            2 * (qy * qz + qx * qw),
+        )
+        ezx, ezy, ezz = (
+            2 * (qx * qz + qy * qw),
+            2 * (qy * qz - qx * qw),
+            1 - 2 * (qx * qx + qy * qy),
+        )
         lx, ly, lz = qvel[u + 3], qvel[u + 4], qvel[u + 5]
-        wx = exx * lx + eyx * ly + ezx * lz          # w0 = R0 w_local
+        wx = exx * lx + eyx * ly + ezx * lz  # w0 = R0 w_local
         wy = exy * lx + eyy * ly + ezy * lz
         wz = exz * lx + eyz * ly + ezz * lz
         vx, vy, vz = qvel[u], qvel[u + 1], qvel[u + 2]
@@ -322,7 +348,9 @@ def fish_centres(qpos, qvel, n, box, com, vcom):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def com_law(com0, vcom0, com, vcom, xfrc, gravity, dt, fish_mass, B, qpos, qvel, n):  # pragma: no cover - compiled
+def com_law(
+    com0, vcom0, com, vcom, xfrc, gravity, dt, fish_mass, B, qpos, qvel, n
+):  # pragma: no cover - compiled
     """`BatchWorld._com_shift` on the engine's state: each fish's centre of mass (now at com, vcom)
     put where Newton's law takes it from (com0, vcom0) over the step, v_c' = v_c + dt (g + sum F
     / M), c' = c + dt v_c', by shifting its base's position and linear velocity. xfrc holds the

@@ -40,6 +40,7 @@ The per-body arithmetic (drag, servo, state read-out, centre-of-mass law) runs c
 MuJoCo's automatic reset on a bad state (it would reset every fish) is disabled; a fish that
 diverges is caught by `BatchWorld._check_divergence` like in PyBullet.
 """
+
 from __future__ import annotations
 
 import logging
@@ -55,14 +56,20 @@ __all__ = ["MujocoWorld"]
 
 def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
     sx = float(c.box_size[0])
-    ix, iy, iz = (float(i) for i in inertia)         # repr of a float is exact in MJCF
+    ix, iy, iz = (float(i) for i in inertia)  # repr of a float is exact in MJCF
     inertial = f'<inertial pos="0 0 0" mass="{float(mass)!r}" diaginertia="{ix!r} {iy!r} {iz!r}"/>'
-    links = "".join(f'<body pos="{-sx!r} 0 0"><joint type="hinge" axis="0 1 0" pos="{sx / 2!r} 0 0"/>{inertial}'
-                    for _ in range(c.joints))
-    fish = f'<body pos="{float(head_x)!r} 0 0"><freejoint/>{inertial}{links}{"</body>" * c.joints}</body>'
-    return (f'<mujoco><option timestep="{float(c.engine_step)!r}" gravity="0 0 {-float(c.gravity)!r}" '
-            f'integrator="Euler"><flag contact="disable" autoreset="disable"/></option>'
-            f'<worldbody>{fish * c.batch_size}</worldbody></mujoco>')
+    links = "".join(
+        f'<body pos="{-sx!r} 0 0"><joint type="hinge" axis="0 1 0" pos="{sx / 2!r} 0 '
+        f'0"/>{inertial}'
+        for _ in range(c.joints)
+    )
+    closing = "</body>" * c.joints
+    fish = f'<body pos="{float(head_x)!r} 0 0"><freejoint/>{inertial}{links}{closing}</body>'
+    return (
+        f'<mujoco><option timestep="{float(c.engine_step)!r}" gravity="0 0 {-float(c.gravity)!r}" '
+        f'integrator="Euler"><flag contact="disable" autoreset="disable"/></option>'
+        f"<worldbody>{fish * c.batch_size}</worldbody></mujoco>"
+    )
 
 
 def _engine_warning(text: str) -> None:
@@ -81,15 +88,17 @@ class MujocoWorld(BatchWorld):
         self._mj = mujoco
         mujoco.set_mju_user_warning(_engine_warning)
         head_x = config.body_length / 2 - config.box_size[0] / 2
-        self.model = mujoco.MjModel.from_xml_string(_mjcf(config, self.box_mass, self.box_inertia, head_x))
+        self.model = mujoco.MjModel.from_xml_string(
+            _mjcf(config, self.box_mass, self.box_inertia, head_x)
+        )
         self.data = mujoco.MjData(self.model)
         N, n, B = self.N, self.n, self.B
         d = self.data
         # Views into the engine's arrays, fish-major: fish k's bodies are 1 + k B ... (k+1) B.
         self._qpos = d.qpos.reshape(N, 7 + n)
         self._qvel = d.qvel.reshape(N, 6 + n)
-        self._xfrc = d.xfrc_applied[1:]                       # (N B, 6): force, torque at each COM
-        self._root_com = np.arange(N).repeat(B) * B + 1        # each body's tree root
+        self._xfrc = d.xfrc_applied[1:]  # (N B, 6): force, torque at each COM
+        self._root_com = np.arange(N).repeat(B) * B + 1  # each body's tree root
         self._qfrc_joints = d.qfrc_applied.reshape(N, 6 + n)[:, 6:]
         # Unit torques on joint j of every fish at once (the fish's mass matrices are blocks).
         self._units = np.zeros((n, N, 6 + n))
@@ -97,14 +106,19 @@ class MujocoWorld(BatchWorld):
             self._units[j, :, 6 + j] = 1.0
         self._units = self._units.reshape(n, -1)
         self._minv = np.empty_like(self._units)
-        self._pinned = np.zeros((N, n), dtype=bool)     # servo joints at the torque limit, and its sign
+        self._pinned = np.zeros(
+            (N, n), dtype=bool
+        )  # servo joints at the torque limit, and its sign
         self._sign = np.zeros((N, n))
         self._make_drag()
         # The state, forces and servo arrays, filled in place every engine step.
         self._pos, self._v, self._w = np.zeros((N, B, 3)), np.zeros((N, B, 3)), np.zeros((N, B, 3))
         self._quat, self._R = np.zeros((N, B, 4)), np.zeros((N, B, 3, 3))
         self._q, self._qd = np.zeros((N, n)), np.zeros((N, n))
-        self._F, self._T = np.zeros((N * B, 3)), np.zeros((N * B, 3))     # reset() makes _last_drag views of them
+        self._F, self._T = (
+            np.zeros((N * B, 3)),
+            np.zeros((N * B, 3)),
+        )  # reset() makes _last_drag views of them
         self._com0_step, self._vcom0_step = np.zeros((N, 3)), np.zeros((N, 3))
         self._com_new, self._vcom_new = np.zeros((N, 3)), np.zeros((N, 3))
         self._A, self._b, self._tau = np.zeros((N, n, n)), np.zeros((N, n)), np.zeros((N, n))
@@ -113,7 +127,13 @@ class MujocoWorld(BatchWorld):
         self._accel_all = np.ascontiguousarray(np.broadcast_to(self._accel, (N * B, 3)))
         if self._compiled_drag:
             dr = self._drag
-            self._drag_args = (dr._g, dr._a_pair, np.diag(dr._M).copy(), 0.5 * dr.cd * dr.rho, dr.dt)
+            self._drag_args = (
+                dr._g,
+                dr._a_pair,
+                np.diag(dr._M).copy(),
+                0.5 * dr.cd * dr.rho,
+                dr.dt,
+            )
         self.reset()
 
     # ----------------------------------------------------------------- episode
@@ -131,19 +151,28 @@ class MujocoWorld(BatchWorld):
         """The last step's drag is a view of the buffers the engine step fills: zeroed."""
         self._F[:] = 0.0
         self._T[:] = 0.0
-        self._last_drag, self._last_drag_torque = self._F.reshape(self.N, self.B, 3), self._T.reshape(self.N, self.B, 3)
+        self._last_drag, self._last_drag_torque = (
+            self._F.reshape(self.N, self.B, 3),
+            self._T.reshape(self.N, self.B, 3),
+        )
 
-    def set_velocity(self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0),
-                     joint_velocities=None) -> None:
+    def set_velocity(
+        self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0), joint_velocities=None
+    ) -> None:
         """Give every fish a base velocity (m/s, rad/s, world) and joint speeds (rad/s); the
         joint angles are kept (see `PyBulletWorld.set_velocity`)."""
         lin = np.broadcast_to(np.asarray(linear, dtype=float), (self.N, 3))
         ang = np.broadcast_to(np.asarray(angular, dtype=float), (self.N, 3))
-        qd = (np.zeros((self.N, self.n)) if joint_velocities is None
-              else np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n)))
+        qd = (
+            np.zeros((self.N, self.n))
+            if joint_velocities is None
+            else np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n))
+        )
         R0 = self._R[:, 0]
         self._qvel[:, :3] = lin
-        self._qvel[:, 3:6] = np.einsum("nji,nj->ni", R0, ang)     # a free joint's spin is in body axes
+        self._qvel[:, 3:6] = np.einsum(
+            "nji,nj->ni", R0, ang
+        )  # a free joint's spin is in body axes
         self._qvel[:, 6:] = qd
         self._mj.mj_step1(self.model, self.data)
         self._read_state()
@@ -176,18 +205,36 @@ class MujocoWorld(BatchWorld):
             F[:] = 0.0
             T[:] = 0.0
             self._xfrc[:] = 0.0
-        self._qfrc_joints[:] = 0.0             # (the servo's free step must not hold the last torques)
+        self._qfrc_joints[:] = 0.0  # (the servo's free step must not hold the last torques)
         if not passive and c.torque_limit > 0:
-            self._qfrc_joints[:] = self._servo()          # non-finite torques come back as 0
+            self._qfrc_joints[:] = self._servo()  # non-finite torques come back as 0
         if c.com_correction:
-            kernels.centres_of_mass(self._pos.reshape(-1, 3), self._v.reshape(-1, 3), self.B, self._com0_step,
-                                    self._vcom0_step)
+            kernels.centres_of_mass(
+                self._pos.reshape(-1, 3),
+                self._v.reshape(-1, 3),
+                self.B,
+                self._com0_step,
+                self._vcom0_step,
+            )
         mj.mj_step2(m, d)
-        if c.com_correction:      # the new centres from qpos/qvel, the base shifted, then kinematics
-            kernels.fish_centres(d.qpos, d.qvel, self.n, float(c.box_size[0]), self._com_new, self._vcom_new)
-            kernels.com_law(self._com0_step, self._vcom0_step, self._com_new, self._vcom_new, self._xfrc,
-                            float(c.gravity), float(c.engine_step), self.B * self.box_mass, self.B,
-                            d.qpos, d.qvel, self.n)
+        if c.com_correction:  # the new centres from qpos/qvel, the base shifted, then kinematics
+            kernels.fish_centres(
+                d.qpos, d.qvel, self.n, float(c.box_size[0]), self._com_new, self._vcom_new
+            )
+            kernels.com_law(
+                self._com0_step,
+                self._vcom0_step,
+                self._com_new,
+                self._vcom_new,
+                self._xfrc,
+                float(c.gravity),
+                float(c.engine_step),
+                self.B * self.box_mass,
+                self.B,
+                d.qpos,
+                d.qvel,
+                self.n,
+            )
         mj.mj_step1(m, d)
         self._read_state()
 
@@ -196,21 +243,50 @@ class MujocoWorld(BatchWorld):
         solved exactly fish by fish (`kernels.servo_torques`: an active set started from the
         joints at the limit last engine step)."""
         mj, m, d, c = self._mj, self.model, self.data, self.config
-        mj.mj_fwdAcceleration(m, d)                       # qacc_smooth: the step without motors
+        mj.mj_fwdAcceleration(m, d)  # qacc_smooth: the step without motors
         mj.mj_solveM(m, d, self._minv, self._units)
-        kernels.servo_problem(self._targets, self._q, d.qvel, d.qacc_smooth, self._minv, float(c.position_gain),
-                              float(c.max_joint_speed), float(c.engine_step), self._A, self._b)
-        if kernels.servo_torques(self._A, self._b, float(c.torque_limit), self._pinned, self._sign, self._tau):
-            raise RuntimeError("servo: the torque-limited joint speeds did not settle (report this)")
+        kernels.servo_problem(
+            self._targets,
+            self._q,
+            d.qvel,
+            d.qacc_smooth,
+            self._minv,
+            float(c.position_gain),
+            float(c.max_joint_speed),
+            float(c.engine_step),
+            self._A,
+            self._b,
+        )
+        if kernels.servo_torques(
+            self._A, self._b, float(c.torque_limit), self._pinned, self._sign, self._tau
+        ):
+            raise RuntimeError(
+                "servo: the torque-limited joint speeds did not settle (report this)"
+            )
         return self._tau
 
     def _read_state(self) -> None:
         """Every box's pose and velocity at its centre of mass, world frame, from the engine's
         kinematics (`mj_step1` ran on the current state), into the world's arrays."""
         d = self.data
-        kernels.read_state(d.xipos, d.ximat, d.xquat, d.cvel, d.subtree_com, self._root_com, d.qpos, d.qvel,
-                           self.n, self._pos.reshape(-1, 3), self._R.reshape(-1, 3, 3), self._quat.reshape(-1, 4),
-                           self._v.reshape(-1, 3), self._w.reshape(-1, 3), self._q, self._qd)
+        kernels.read_state(
+            d.xipos,
+            d.ximat,
+            d.xquat,
+            d.cvel,
+            d.subtree_com,
+            self._root_com,
+            d.qpos,
+            d.qvel,
+            self.n,
+            self._pos.reshape(-1, 3),
+            self._R.reshape(-1, 3, 3),
+            self._quat.reshape(-1, 4),
+            self._v.reshape(-1, 3),
+            self._w.reshape(-1, 3),
+            self._q,
+            self._qd,
+        )
 
     def close(self) -> None:
         """Free the engine's data (idempotent)."""
@@ -218,4 +294,3 @@ class MujocoWorld(BatchWorld):
             self.model = self.data = None
             self._qpos = self._qvel = self._xfrc = None
             self._closed = True
-

@@ -18,13 +18,16 @@ run_episode (action)     msgs_spec/action/RunEpisode            reset + one lock
 
 Lockstep: during an episode the node publishes the state of step t and advances to t + 1 only
 when one valid command has arrived after it: one that answers that state (its episode, step
-and stamp), so a stale command or another publisher's is refused. The episode runs on an action-server thread that
+and stamp), so a stale command or another publisher's is refused. The episode runs on an
+action-server thread that
 takes the commands itself from the one subscription of a helper node in no executor
-(`fluid_sim_lockstep`, `fluidfish.node.MessageTaker`); services and parameters stay served by the main executor meanwhile; a command outside an episode, of the wrong length
+(`fluid_sim_lockstep`, `fluidfish.node.MessageTaker`); services and parameters stay served by the
+main executor meanwhile; a command outside an episode, of the wrong length
 or with NaN/inf is refused with a warning and changes nothing. No command within
 `step_timeout` s aborts the episode with a clear error. Poses, forces and markers are built
 only when someone subscribes (every `stream_every` steps): they cost more than the physics.
 """
+
 from __future__ import annotations
 
 import threading
@@ -48,8 +51,16 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from fluidfish import cdr, timeline
-from fluidfish.node import (COMMAND_QOS, LOCKSTEP_QOS, MessageTaker, check_choices, declare_config, lockstep_helper,
-                            read_config, run_node)
+from fluidfish.node import (
+    COMMAND_QOS,
+    LOCKSTEP_QOS,
+    MessageTaker,
+    check_choices,
+    declare_config,
+    lockstep_helper,
+    read_config,
+    run_node,
+)
 
 from . import streams
 from .config import ConfigError, SimNodeConfig
@@ -73,14 +84,14 @@ class _Episode:
     execute thread, which also takes the commands (`_on_command`) and publishes each state
     (`_publish_state`); so no lock guards it."""
 
-    episode: int                    # the goal's episode_id
+    episode: int  # the goal's episode_id
     task: SwimTask
-    step: int = 0                   # steps taken
-    awaiting: bool = True           # a state is out, waiting for the command that answers it
+    step: int = 0  # steps taken
+    awaiting: bool = True  # a state is out, waiting for the command that answers it
     done: bool = False
-    error: str | None = None        # why the episode failed (timeout), or None
+    error: str | None = None  # why the episode failed (timeout), or None
     last_command: float = field(default_factory=time.monotonic)
-    last_feedback: int = 0          # the step of the last action feedback
+    last_feedback: int = 0  # the step of the last action feedback
     stamp: tuple[int, int] = (0, 0)  # (sec, nanosec) of the state awaiting its command
 
 
@@ -95,7 +106,7 @@ class FluidSimNode(Node):
         self.world = open_world(self.config.sim_config())
         self._lock = threading.Lock()
         self._running = False
-        self._stopping = False          # set by destroy_node: the episode thread leaves its loop
+        self._stopping = False  # set by destroy_node: the episode thread leaves its loop
         self._episode: _Episode | None = None
 
         # Relative: /clock in the root namespace, /w0/clock for a worker in /w0 (remap
@@ -106,7 +117,7 @@ class FluidSimNode(Node):
         # that woke the main executor every step, whose threads then took the GIL from the
         # lockstep (measured on a quiet machine: a generation 6-12x slower, once > 120 s).
         for sub in list(self.subscriptions):
-            if sub.msg_type is Clock:       # the TimeSource's (this node subscribes to no other)
+            if sub.msg_type is Clock:  # the TimeSource's (this node subscribes to no other)
                 self.destroy_subscription(sub)
         self.state_pub = self.create_publisher(JointState, "joint_states", LOCKSTEP_QOS)
         self.pose_pub = self.create_publisher(PoseArray, "fish_poses", 10)
@@ -124,15 +135,25 @@ class FluidSimNode(Node):
         # Raw: the states go out and the commands come in as CDR bytes (fluidfish.cdr), not
         # through rclpy's message conversion (a ping-pong round trip 0.10-0.15 ms against
         # 0.24-0.31 ms typed, `make bench`).
-        self._command_sub = self._lockstep_node.create_subscription(JointCommands,
-                                                                    self.resolve_topic_name("joint_commands"),
-                                                                    self._on_command, COMMAND_QOS, raw=True)
+        self._command_sub = self._lockstep_node.create_subscription(
+            JointCommands,
+            self.resolve_topic_name("joint_commands"),
+            self._on_command,
+            COMMAND_QOS,
+            raw=True,
+        )
         self._commands = MessageTaker(self._command_sub, self.context)
-        self._lockstep_lock = threading.Lock()   # held by whoever takes commands
+        self._lockstep_lock = threading.Lock()  # held by whoever takes commands
         self.create_service(ResetEpisode, "reset_episode", self._on_reset)
-        self._action = ActionServer(self, RunEpisode, "run_episode", execute_callback=self._execute,
-                                    goal_callback=self._on_goal, cancel_callback=lambda _: CancelResponse.ACCEPT,
-                                    callback_group=MutuallyExclusiveCallbackGroup())
+        self._action = ActionServer(
+            self,
+            RunEpisode,
+            "run_episode",
+            execute_callback=self._execute,
+            goal_callback=self._on_goal,
+            cancel_callback=lambda _: CancelResponse.ACCEPT,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
         # Wall time (steady), not the node's ROS clock: it is about idle time between episodes,
         # when sim time (which only moves with the steps) stands still.
         self.create_timer(0.1, self._drain_idle, clock=RosClock(clock_type=ClockType.STEADY_TIME))
@@ -140,7 +161,9 @@ class FluidSimNode(Node):
         self._prepare_messages()
         self.get_logger().info(
             f"fluid_sim ready: {self.config.batch_size} fish x {self.config.joints} joints, "
-            f"rho = {self.config.fluid_density} kg/m^3, drag model {self.config.drag_model}, engine {self.config.engine}")
+            f"rho = {self.config.fluid_density} kg/m^3, drag model {self.config.drag_model}, "
+            f"engine {self.config.engine}"
+        )
 
     # ------------------------------------------------------------ parameters
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -149,7 +172,10 @@ class FluidSimNode(Node):
             return SetParametersResult(successful=False, reason=reason)
         with self._lock:
             if self._running:
-                return SetParametersResult(successful=False, reason="an episode is running; change parameters between episodes")
+                return SetParametersResult(
+                    successful=False,
+                    reason="an episode is running; change parameters between episodes",
+                )
             try:
                 new = read_config(self, SimNodeConfig, {p.name: p.value for p in params})
             except (ConfigError, ValueError, TypeError) as exc:
@@ -157,8 +183,10 @@ class FluidSimNode(Node):
             if new.sim_config() != self.config.sim_config():
                 try:
                     world = open_world(new.sim_config())
-                except Exception as exc:  # engine refused the model: keep the old world
-                    return SetParametersResult(successful=False, reason=f"cannot build the world: {exc}")
+                except Exception as exc:  # noqa: BLE001 - the engine refused the model: keep the old world
+                    return SetParametersResult(
+                        successful=False, reason=f"cannot build the world: {exc}"
+                    )
                 self.world.close()
                 self.world = world
             self.config = new
@@ -172,8 +200,8 @@ class FluidSimNode(Node):
         self._body_names = streams.body_names(N, B)
         # frame "world"; the step is the stamp on the run's timeline (t0 + step x dt), not a label.
         self._state_writer = cdr.JointStateWriter(self._joint_names, "world")
-        self._state_msg = b""           # the last state published (resent while step 0 is unanswered)
-        self._step = 0                  # the step of the state last published, on the episode's clock
+        self._state_msg = b""  # the last state published (resent while step 0 is unanswered)
+        self._step = 0  # the step of the state last published, on the episode's clock
         self._t0_ns = 0
 
     def _stamp(self) -> Time:
@@ -192,12 +220,16 @@ class FluidSimNode(Node):
             clock.set_ros_time_override(RosTime(seconds=stamp.sec, nanoseconds=stamp.nanosec))
         ep = self._episode
         if ep is not None:
-            ep.stamp = (stamp.sec, stamp.nanosec)   # what the answering command must carry
+            ep.stamp = (stamp.sec, stamp.nanosec)  # what the answering command must carry
         if final:
             self._publish_streams(stamp, step)
             return
-        self._state_msg = self._state_writer.pack(stamp.sec, stamp.nanosec, self.world.joint_angles().ravel(),
-                                                  self.world.joint_velocities().ravel())
+        self._state_msg = self._state_writer.pack(
+            stamp.sec,
+            stamp.nanosec,
+            self.world.joint_angles().ravel(),
+            self.world.joint_velocities().ravel(),
+        )
         self.state_pub.publish(self._state_msg)
         if step % self.config.stream_every == 0:
             self._publish_streams(stamp, step)
@@ -215,10 +247,20 @@ class FluidSimNode(Node):
         if want_poses:
             self.pose_pub.publish(streams.pose_array(t_ns, pos, quat))
         if want_forces:
-            self.force_pub.publish(streams.fluid_forces(t_ns, self._body_names, *self.world.fluid_forces()))
+            self.force_pub.publish(
+                streams.fluid_forces(t_ns, self._body_names, *self.world.fluid_forces())
+            )
         if want_markers:
-            self.marker_pub.publish(streams.markers(t_ns, pos, quat, self.config.box_size,
-                                                    self.config.marker_lane_spacing, clear=step == 0))
+            self.marker_pub.publish(
+                streams.markers(
+                    t_ns,
+                    pos,
+                    quat,
+                    self.config.box_size,
+                    self.config.marker_lane_spacing,
+                    clear=step == 0,
+                )
+            )
 
     # ------------------------------------------------------------ commands (the per-step path)
     def _on_command(self, raw: bytes) -> None:
@@ -231,26 +273,37 @@ class FluidSimNode(Node):
         N, n = self.world.N, self.world.n
         if data.size != N * n or (fish, joints) != (N, n):
             self.get_logger().warning(
-                f"refused joint command: {data.size} values for {fish} fish x {joints} joints, expected "
-                f"{N * n} ({N} fish x {n} joints)", throttle_duration_sec=1.0)
+                f"refused joint command: {data.size} values for {fish} fish x {joints} joints, "
+                "expected "
+                f"{N * n} ({N} fish x {n} joints)",
+                throttle_duration_sec=1.0,
+            )
             return
         if not np.all(np.isfinite(data)):
-            self.get_logger().warning("refused joint command: NaN or inf values", throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                "refused joint command: NaN or inf values", throttle_duration_sec=1.0
+            )
             return
         ep = self._episode
         if ep is None or not ep.awaiting or ep.done:
-            self.get_logger().warning("refused joint command: no episode step is waiting for one",
-                                      throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                "refused joint command: no episode step is waiting for one",
+                throttle_duration_sec=1.0,
+            )
             return
         if (episode, step) != (ep.episode, ep.step) or stamp != ep.stamp:
             self.get_logger().warning(
-                f"refused joint command for episode {episode} step {step} (stamp {stamp[0]}.{stamp[1]:09d}): "
-                f"waiting for episode {ep.episode} step {ep.step} (stamp {ep.stamp[0]}.{ep.stamp[1]:09d}); "
-                "a stale command, or another publisher on this topic", throttle_duration_sec=1.0)
+                f"refused joint command for episode {episode} step {step} (stamp "
+                f"{stamp[0]}.{stamp[1]:09d}): "
+                f"waiting for episode {ep.episode} step {ep.step} (stamp "
+                f"{ep.stamp[0]}.{ep.stamp[1]:09d}); "
+                "a stale command, or another publisher on this topic",
+                throttle_duration_sec=1.0,
+            )
             return
         ep.awaiting = False
         task = ep.task
-        task.step(data.reshape(N, n))      # a diverging fish is flagged in the task, not raised
+        task.step(data.reshape(N, n))  # a diverging fish is flagged in the task, not raised
         ep.step = task.t
         self._step = task.t
         ep.last_command = time.monotonic()
@@ -265,7 +318,10 @@ class FluidSimNode(Node):
     def _on_reset(self, request, response):
         with self._lock:
             if self._running:
-                response.success, response.message = False, "an episode is running; wait for it or cancel it"
+                response.success, response.message = (
+                    False,
+                    "an episode is running; wait for it or cancel it",
+                )
                 return response
             self.world.reset()
             self._step = 0
@@ -275,7 +331,9 @@ class FluidSimNode(Node):
     def _on_goal(self, goal) -> GoalResponse:
         with self._lock:
             if self._running:
-                self.get_logger().warning(f"refused episode {goal.episode_id}: another episode is running")
+                self.get_logger().warning(
+                    f"refused episode {goal.episode_id}: another episode is running"
+                )
                 return GoalResponse.REJECT
             self._running = True
         return GoalResponse.ACCEPT
@@ -291,7 +349,7 @@ class FluidSimNode(Node):
         if self._lockstep_lock.acquire(blocking=False):
             try:
                 self._take_command(0)
-            except RuntimeError:   # the context is going away: the process is stopping
+            except RuntimeError:  # the context is going away: the process is stopping
                 pass
             finally:
                 self._lockstep_lock.release()
@@ -305,19 +363,26 @@ class FluidSimNode(Node):
         steps = goal.steps or self.config.steps
         with self._lockstep_lock:
             try:
-                for _ in range(2 * COMMAND_QOS.depth):   # stale commands: refused before step 0
+                for _ in range(2 * COMMAND_QOS.depth):  # stale commands: refused before step 0
                     self._take_command(0)
-                task = SwimTask(self.world, steps)      # resets the world: eq. 11 from t = 0
+                task = SwimTask(self.world, steps)  # resets the world: eq. 11 from t = 0
                 self._step = 0
-                self._t0_ns = timeline.episode_start_ns(goal.episode_id,
-                                                        timeline.window_ns(steps, self.config.time_step))
+                self._t0_ns = timeline.episode_start_ns(
+                    goal.episode_id, timeline.window_ns(steps, self.config.time_step)
+                )
                 # The first state is published once: wait (up to step_timeout) until a controller
                 # is matched both ways, else a state sent before DDS has matched the two ends (a
                 # loaded machine, a pair just started) is lost and the episode times out. No
                 # episode is set yet, so a command arriving meanwhile is refused as stale.
                 deadline = time.monotonic() + self.config.step_timeout
-                while (self.state_pub.get_subscription_count() == 0 or self._command_sub.get_publisher_count() == 0) \
-                        and time.monotonic() < deadline and not self._stopping:
+                while (
+                    (
+                        self.state_pub.get_subscription_count() == 0
+                        or self._command_sub.get_publisher_count() == 0
+                    )
+                    and time.monotonic() < deadline
+                    and not self._stopping
+                ):
                     self._take_command(0.01)
                 self._episode = ep = _Episode(goal.episode_id, task)
                 self._publish_state(0)
@@ -325,21 +390,28 @@ class FluidSimNode(Node):
                 while not ep.done:
                     try:
                         self._take_command(0.05)
-                    except Exception:  # noqa: BLE001
+                    except Exception:
                         # Ctrl-C / SIGTERM shut the context down under the spin or a publish
                         # (ExternalShutdownException, RCLError "context is invalid"): stop quietly.
                         if self.context.ok():
                             raise
                         self._stopping = True
-                    if self._stopping:     # the process is shutting down: no more publishing
+                    if self._stopping:  # the process is shutting down: no more publishing
                         raise _ShuttingDown()
                     if ep.done:
                         break
                     if handle.is_cancel_requested:
                         handle.canceled()
-                        result.success, result.message = False, f"episode {goal.episode_id} canceled at step {ep.step}"
+                        result.success, result.message = (
+                            False,
+                            f"episode {goal.episode_id} canceled at step {ep.step}",
+                        )
                         return result
-                    if ep.step == 0 and ep.awaiting and time.monotonic() - resent > RESEND_FIRST_STATE_S:
+                    if (
+                        ep.step == 0
+                        and ep.awaiting
+                        and time.monotonic() - resent > RESEND_FIRST_STATE_S
+                    ):
                         # The match check above counts any subscriber (a `ros2 topic echo` too),
                         # so the first state can still go out before the controller's
                         # subscription matched and be lost. It is resent until answered; the
@@ -347,26 +419,40 @@ class FluidSimNode(Node):
                         self.state_pub.publish(self._state_msg)
                         resent = time.monotonic()
                     if time.monotonic() - ep.last_command > self.config.step_timeout:
-                        ep.error = (f"episode {ep.episode}: timeout, no joint command for step {ep.step} within "
-                                       f"{self.config.step_timeout} s (is the controller running and subscribed to "
-                                       f"{self.resolve_topic_name('joint_states')}?)")
+                        ep.error = (
+                            f"episode {ep.episode}: timeout, no joint command for step {ep.step} "
+                            "within "
+                            f"{self.config.step_timeout} s (is the controller running and "
+                            "subscribed to "
+                            f"{self.resolve_topic_name('joint_states')}?)"
+                        )
                         break
                     if ep.step - ep.last_feedback >= 30:
                         ep.last_feedback = ep.step
-                        handle.publish_feedback(RunEpisode.Feedback(
-                            step=ep.step, best_x=float(self.world.forward_displacement().max())))
+                        handle.publish_feedback(
+                            RunEpisode.Feedback(
+                                step=ep.step, best_x=float(self.world.forward_displacement().max())
+                            )
+                        )
                 if ep.error:
                     self.get_logger().error(ep.error)
                     handle.abort()
                     result.success, result.message = False, ep.error
                     return result
                 handle.succeed()
-                result.success, result.message = True, f"episode {goal.episode_id}: {ep.step} steps"
-                result.result = EpisodeResult(episode_id=goal.episode_id, steps=ep.step,
-                                              fitness=task.fitness.tolist(), distance=task.distance.tolist(),
-                                              diverged=task.diverged.tolist())
+                result.success, result.message = (
+                    True,
+                    f"episode {goal.episode_id}: {ep.step} steps",
+                )
+                result.result = EpisodeResult(
+                    episode_id=goal.episode_id,
+                    steps=ep.step,
+                    fitness=task.fitness.tolist(),
+                    distance=task.distance.tolist(),
+                    diverged=task.diverged.tolist(),
+                )
                 return result
-            except Exception:  # noqa: BLE001
+            except Exception:
                 # Ctrl-C / SIGTERM can shut the context down at any point of the episode (the
                 # stale-command drain, a publish, the feedback): end it quietly, no traceback.
                 if self.context.ok() and not self._stopping:

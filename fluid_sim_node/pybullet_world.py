@@ -2,6 +2,7 @@
 the batch of fish as PyBullet multibodies, one per fish, in one DIRECT client. See
 `world.BatchWorld` for the frames, the observations and what every engine shares.
 """
+
 from __future__ import annotations
 
 import os
@@ -47,41 +48,64 @@ class PyBulletWorld(BatchWorld):
         c, cid = self.config, self._client
         pb.resetSimulation(physicsClientId=cid)
         pb.setGravity(0, 0, -c.gravity, physicsClientId=cid)
-        pb.setPhysicsEngineParameter(fixedTimeStep=c.engine_step, numSubSteps=0,
-                                     deterministicOverlappingPairs=1, physicsClientId=cid)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=c.engine_step,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            physicsClientId=cid,
+        )
         sx, sy, sz = c.box_size
         half = [sx / 2, sy / 2, sz / 2]
         base_shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
         # Link frames sit on the hinge; the box (and its centre of mass) half a box behind it.
-        link_shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half,
-                                             collisionFramePosition=[-sx / 2, 0, 0], physicsClientId=cid)
+        link_shape = pb.createCollisionShape(
+            pb.GEOM_BOX,
+            halfExtents=half,
+            collisionFramePosition=[-sx / 2, 0, 0],
+            physicsClientId=cid,
+        )
         head_x = c.body_length / 2 - sx / 2
         self._bodies: list[int] = []
         n = self.n
         for _ in range(self.N):
             body = pb.createMultiBody(
-                baseMass=self.box_mass, baseCollisionShapeIndex=base_shape,
-                basePosition=[head_x, 0, 0], baseOrientation=[0, 0, 0, 1],
-                linkMasses=[self.box_mass] * n, linkCollisionShapeIndices=[link_shape] * n,
+                baseMass=self.box_mass,
+                baseCollisionShapeIndex=base_shape,
+                basePosition=[head_x, 0, 0],
+                baseOrientation=[0, 0, 0, 1],
+                linkMasses=[self.box_mass] * n,
+                linkCollisionShapeIndices=[link_shape] * n,
                 linkVisualShapeIndices=[-1] * n,
                 linkPositions=[[-sx / 2, 0, 0]] + [[-sx, 0, 0]] * (n - 1),
                 linkOrientations=[[0, 0, 0, 1]] * n,
                 linkInertialFramePositions=[[-sx / 2, 0, 0]] * n,
                 linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
-                linkParentIndices=list(range(n)), linkJointTypes=[pb.JOINT_REVOLUTE] * n,
-                linkJointAxis=[[0, 1, 0]] * n, physicsClientId=cid)
+                linkParentIndices=list(range(n)),
+                linkJointTypes=[pb.JOINT_REVOLUTE] * n,
+                linkJointAxis=[[0, 1, 0]] * n,
+                physicsClientId=cid,
+            )
             pb.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=cid)
             for link in range(-1, n):
                 # PyBullet damps every link by default (0.04): that would swamp the air results.
-                pb.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                                  maxJointVelocity=1000.0, physicsClientId=cid)
+                pb.changeDynamics(
+                    body,
+                    link,
+                    linearDamping=0.0,
+                    angularDamping=0.0,
+                    jointDamping=0.0,
+                    maxJointVelocity=1000.0,
+                    physicsClientId=cid,
+                )
                 if link >= 0:
                     pb.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=cid)
             self._bodies.append(body)
         # The engine's own inertia of the box (the same as the base class's, to rounding).
-        self.box_inertia = np.array(pb.getDynamicsInfo(self._bodies[0], -1, physicsClientId=cid)[2])
+        self.box_inertia = np.array(
+            pb.getDynamicsInfo(self._bodies[0], -1, physicsClientId=cid)[2]
+        )
         self._joint_ids = list(range(n))
-        self._links = [(body, j - 1) for body in self._bodies for j in range(self.B)]   # -1 = head
+        self._links = [(body, j - 1) for body in self._bodies for j in range(self.B)]  # -1 = head
         self._start_state = pb.saveState(physicsClientId=cid)
         self._start_pose = ([head_x, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
 
@@ -91,8 +115,9 @@ class PyBulletWorld(BatchWorld):
         pb.restoreState(self._start_state, physicsClientId=self._client)
         self._start_episode()
 
-    def set_velocity(self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0),
-                     joint_velocities=None) -> None:
+    def set_velocity(
+        self, linear=(0.0, 0.0, 0.0), angular=(0.0, 0.0, 0.0), joint_velocities=None
+    ) -> None:
         """Give every fish a base velocity (m/s, rad/s, world) and joint speeds (rad/s).
 
         An initial condition for experiments and tests (coasting, energy decay); the joint angles
@@ -101,8 +126,11 @@ class PyBulletWorld(BatchWorld):
         cid = self._client
         lin = np.broadcast_to(np.asarray(linear, dtype=float), (self.N, 3))
         ang = np.broadcast_to(np.asarray(angular, dtype=float), (self.N, 3))
-        qd = (np.zeros((self.N, self.n)) if joint_velocities is None
-              else np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n)))
+        qd = (
+            np.zeros((self.N, self.n))
+            if joint_velocities is None
+            else np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n))
+        )
         for k, body in enumerate(self._bodies):
             pb.resetBaseVelocity(body, lin[k].tolist(), ang[k].tolist(), physicsClientId=cid)
             for j in range(self.n):
@@ -119,20 +147,25 @@ class PyBulletWorld(BatchWorld):
             pb.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
             for j in range(self.n):
                 pb.resetJointState(body, j, 0.0, 0.0, physicsClientId=cid)
-            pb.getLinkStates(body, self._joint_ids, computeForwardKinematics=1, physicsClientId=cid)
+            pb.getLinkStates(
+                body, self._joint_ids, computeForwardKinematics=1, physicsClientId=cid
+            )
         self._apply_at[held] = self._rest[0]
 
     def _engine_step(self, passive: bool, fluid: bool) -> None:
         """One engine step: servo, fluid forces, stepSimulation, state, centre-of-mass law."""
         c, cid = self.config, self._client
         # The servo: commanded speed = gain x angle error, capped, tracked under a torque limit.
-        speed = np.clip(c.position_gain * (self._targets - self._q), -c.max_joint_speed, c.max_joint_speed)
+        speed = np.clip(
+            c.position_gain * (self._targets - self._q), -c.max_joint_speed, c.max_joint_speed
+        )
         torque = 0.0 if passive else c.torque_limit
         forces = [torque] * self.n
         ids, mode = self._joint_ids, pb.VELOCITY_CONTROL
         for body, target in zip(self._bodies, speed.tolist()):
-            pb.setJointMotorControlArray(body, ids, mode, targetVelocities=target, forces=forces,
-                                         physicsClientId=cid)
+            pb.setJointMotorControlArray(
+                body, ids, mode, targetVelocities=target, forces=forces, physicsClientId=cid
+            )
         external = self._apply_fluid_forces() if fluid else None
         if c.com_correction:
             com0, vcom0 = self.com_position(), self.com_velocity()
@@ -141,7 +174,9 @@ class PyBulletWorld(BatchWorld):
         if c.com_correction:
             self._correct_com(com0, vcom0, external)
 
-    def _correct_com(self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None) -> None:
+    def _correct_com(
+        self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None
+    ) -> None:
         """The centre-of-mass law (`_com_shift`), the base moved in the engine."""
         self._com_shift(com0, vcom0, external)
         cid = self._client
@@ -160,8 +195,12 @@ class PyBulletWorld(BatchWorld):
         engine; returns the external force on every body (N, B, 3), N."""
         cid = self._client
         shape = (self.N * self.B, 3)
-        F, T = self._drag.forces(self._R.reshape(-1, 3, 3), self._v.reshape(shape),
-                                 self._w.reshape(shape), np.broadcast_to(self._accel, shape))
+        F, T = self._drag.forces(
+            self._R.reshape(-1, 3, 3),
+            self._v.reshape(shape),
+            self._w.reshape(shape),
+            np.broadcast_to(self._accel, shape),
+        )
         total = F + self._buoyancy_force
         self._last_drag = F.reshape(self.N, self.B, 3)
         self._last_drag_torque = (np.zeros(shape) if T is None else T).reshape(self.N, self.B, 3)
@@ -170,7 +209,7 @@ class PyBulletWorld(BatchWorld):
         if T is None:
             for (body, link), f, p in zip(self._links, total.tolist(), pos.tolist()):
                 apply(body, link, f, p, world, physicsClientId=cid)
-        else:   # a force at the COM plus a couple for the drag torque: two forces per box
+        else:  # a force at the COM plus a couple for the drag torque: two forces per box
             d, f = _couples(T)
             half = 0.5 * total
             plus_f, minus_f = (half + f).tolist(), (half - f).tolist()
@@ -203,7 +242,7 @@ class PyBulletWorld(BatchWorld):
         q, qd = js[:, :, 0].copy(), js[:, :, 1].copy()
         R0 = quat_to_matrix(q0)
         ex, ey, ez = R0[:, :, 0], R0[:, :, 1], R0[:, :, 2]
-        phi = np.cumsum(q, axis=1)                     # each box's pitch relative to the head
+        phi = np.cumsum(q, axis=1)  # each box's pitch relative to the head
         phid = np.cumsum(qd, axis=1)
         c, s = np.cos(phi), np.sin(phi)
         half_c, half_s = np.cos(phi / 2), np.sin(phi / 2)
@@ -215,14 +254,14 @@ class PyBulletWorld(BatchWorld):
         R = np.empty((N, self.B, 3, 3))
         pos[:, 0], quat[:, 0], v[:, 0], w[:, 0], R[:, 0] = p0, q0, v0, w0, R0
         hinge = p0 - 0.5 * box * ex
-        arms = []                                      # hinge -> base COM offsets, for velocities
+        arms = []  # hinge -> base COM offsets, for velocities
         x1, y1, z1, w1 = q0[:, 0], q0[:, 1], q0[:, 2], q0[:, 3]
         for j in range(n):
-            axis_x = c[:, j, None] * ex - s[:, j, None] * ez       # box j+1's axes, world
+            axis_x = c[:, j, None] * ex - s[:, j, None] * ez  # box j+1's axes, world
             axis_z = s[:, j, None] * ex + c[:, j, None] * ez
             com = hinge - 0.5 * box * axis_x
             arms.append(hinge)
-            hc, hs = half_c[:, j], half_s[:, j]                    # q0 * (0, sin, 0, cos)
+            hc, hs = half_c[:, j], half_s[:, j]  # q0 * (0, sin, 0, cos)
             quat[:, j + 1, 0] = x1 * hc - z1 * hs
             quat[:, j + 1, 1] = w1 * hs + y1 * hc
             quat[:, j + 1, 2] = x1 * hs + z1 * hc
@@ -243,7 +282,7 @@ class PyBulletWorld(BatchWorld):
         if after_step:
             self._apply_at = self._pos.copy()
             self._apply_at[:, 0] = pos[:, 0]
-        else:   # after a reset the cache is refreshed: it equals the current state
+        else:  # after a reset the cache is refreshed: it equals the current state
             for body in self._bodies:
                 pb.getLinkStates(body, ids, computeForwardKinematics=1, physicsClientId=cid)
             self._apply_at = pos.copy()
@@ -258,7 +297,8 @@ class PyBulletWorld(BatchWorld):
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N,3) arrays (np.cross costs ~40 us a call in its axis handling)."""
+    """Row-wise cross product of (N,3) arrays (np.cross costs ~40 us a call in its axis
+    handling)."""
     out = np.empty_like(a)
     out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
     out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
@@ -273,7 +313,7 @@ def _couples(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Row-wise arithmetic throughout: np.cross and np.linalg.norm cost more than the fluid itself.
     """
     t2 = (T * T).sum(axis=1)
-    along_x = T[:, 0] * T[:, 0] >= 0.81 * t2            # T within ~26 deg of x: use y instead
+    along_x = T[:, 0] * T[:, 0] >= 0.81 * t2  # T within ~26 deg of x: use y instead
     axis = np.zeros_like(T)
     axis[:, 0] = ~along_x
     axis[:, 1] = along_x
@@ -281,4 +321,4 @@ def _couples(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     norm = np.sqrt((d * d).sum(axis=1))
     scale = np.divide(0.05, norm, out=np.zeros_like(norm), where=norm > 0)
     d *= scale[:, None]
-    return d, _cross(T, d) / (2 * 0.05 ** 2)
+    return d, _cross(T, d) / (2 * 0.05**2)

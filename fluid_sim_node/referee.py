@@ -17,6 +17,7 @@ torque limit) through MuJoCo's own velocity actuators. Its fluid is either
 Gravity and buoyancy cancel for a neutrally buoyant fish; the referee leaves both out, so it
 needs body density = fluid density.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,22 +32,34 @@ __all__ = ["MujocoFish"]
 def _mjcf(c: SimConfig, dt: float, builtin_fluid: bool) -> str:
     sx, sy, sz = c.box_size
     rho = c.rho_body
-    fluid = f'density="{c.fluid_density}" viscosity="0"' if builtin_fluid else 'density="0" viscosity="0"'
+    fluid = (
+        f'density="{c.fluid_density}" viscosity="0"'
+        if builtin_fluid
+        else 'density="0" viscosity="0"'
+    )
     bodies, close = "", ""
     for j in range(c.joints):
         # Child COM a box behind its parent's, the hinge on their shared edge.
-        bodies += (f'<body name="b{j + 1}" pos="{-sx} 0 0">'
-                   f'<joint name="j{j}" type="hinge" axis="0 1 0" pos="{sx / 2} 0 0" damping="0" armature="0"/>'
-                   f'<geom type="box" size="{sx / 2} {sy / 2} {sz / 2}" density="{rho}"/>')
+        bodies += (
+            f'<body name="b{j + 1}" pos="{-sx} 0 0">'
+            f'<joint name="j{j}" type="hinge" axis="0 1 0" pos="{sx / 2} 0 0" damping="0" '
+            'armature="0"/>'
+            f'<geom type="box" size="{sx / 2} {sy / 2} {sz / 2}" density="{rho}"/>'
+        )
         close += "</body>"
     speed = c.max_joint_speed
-    acts = "".join(f'<velocity joint="j{j}" kv="{{kv}}" ctrlrange="{-speed} {speed}" forcelimited="true" '
-                   f'forcerange="{-c.torque_limit} {c.torque_limit}"/>' for j in range(c.joints))
-    return (f'<mujoco><option timestep="{dt}" gravity="0 0 0" integrator="implicitfast" {fluid}>'
-            f'<flag contact="disable"/></option><worldbody>'
-            f'<body name="b0" pos="0 0 0"><freejoint/>'
-            f'<geom type="box" size="{sx / 2} {sy / 2} {sz / 2}" density="{rho}"/>'
-            f'{bodies}{close}</body></worldbody><actuator>{acts}</actuator></mujoco>')
+    acts = "".join(
+        f'<velocity joint="j{j}" kv="{{kv}}" ctrlrange="{-speed} {speed}" forcelimited="true" '
+        f'forcerange="{-c.torque_limit} {c.torque_limit}"/>'
+        for j in range(c.joints)
+    )
+    return (
+        f'<mujoco><option timestep="{dt}" gravity="0 0 0" integrator="implicitfast" {fluid}>'
+        f'<flag contact="disable"/></option><worldbody>'
+        f'<body name="b0" pos="0 0 0"><freejoint/>'
+        f'<geom type="box" size="{sx / 2} {sy / 2} {sz / 2}" density="{rho}"/>'
+        f"{bodies}{close}</body></worldbody><actuator>{acts}</actuator></mujoco>"
+    )
 
 
 class MujocoFish:
@@ -56,34 +69,45 @@ class MujocoFish:
     config.time_step, and returns the whole fish's centre-of-mass positions (steps + 1, 3).
     """
 
-    def __init__(self, config: SimConfig, dt: float, fluid: str = "pressure", kv: float = 1.0) -> None:
+    def __init__(
+        self, config: SimConfig, dt: float, fluid: str = "pressure", kv: float = 1.0
+    ) -> None:
         import mujoco
 
         if abs(config.rho_body - config.fluid_density) > 1e-9 * config.fluid_density:
-            raise ValueError("the referee needs a neutrally buoyant fish (body density = fluid density)")
+            raise ValueError(
+                "the referee needs a neutrally buoyant fish (body density = fluid density)"
+            )
         ratio = config.time_step / dt
         if abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError(f"referee time step {dt} s does not divide the control step {config.time_step} s")
+            raise ValueError(
+                f"referee time step {dt} s does not divide the control step {config.time_step} s"
+            )
         if fluid not in ("pressure", "mujoco", "none"):
             raise ValueError(f"unknown referee fluid {fluid!r}")
         self.mj = mujoco
         self.config, self.fluid, self.substeps = config, fluid, int(round(ratio))
-        self.model = mujoco.MjModel.from_xml_string(_mjcf(config, dt, fluid == "mujoco").replace("{kv}", str(kv)))
+        self.model = mujoco.MjModel.from_xml_string(
+            _mjcf(config, dt, fluid == "mujoco").replace("{kv}", str(kv))
+        )
         self.data = mujoco.MjData(self.model)
-        self.bodies = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"b{i}")
-                       for i in range(config.joints + 1)]
+        self.bodies = [
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"b{i}")
+            for i in range(config.joints + 1)
+        ]
         self.mass = np.array([self.model.body_mass[b] for b in self.bodies])
         self._patches = self._face_patches(config)
 
     @staticmethod
     def _face_patches(c: SimConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Centres (P,3), outward normals (P,3), areas (P,) of every patch, body axes: k x k a face."""
+        """Centres (P,3), outward normals (P,3), areas (P,) of every patch, body axes: k x k a
+        face."""
         half = np.array(c.box_size) / 2
         k = c.face_patches
         centres, normals, areas = [], [], []
         for axis in range(3):
             u, v = [a for a in range(3) if a != axis]
-            area = (2 * half[u]) * (2 * half[v]) / k ** 2
+            area = (2 * half[u]) * (2 * half[v]) / k**2
             for sign in (1.0, -1.0):
                 for i in range(k):
                     for j in range(k):
@@ -111,13 +135,23 @@ class MujocoFish:
         q = 0.5 * c.drag_coefficient * c.fluid_density
         centres, normals, areas = self._patches
         for b in self.bodies:
-            mj.mj_objectVelocity(m, d, mj.mjtObj.mjOBJ_BODY, b, vel, 0)   # (w, v) world axes, at the COM
+            mj.mj_objectVelocity(
+                m, d, mj.mjtObj.mjOBJ_BODY, b, vel, 0
+            )  # (w, v) world axes, at the COM
             w, v = vel[:3], vel[3:]
             R = d.ximat[b].reshape(3, 3)
-            r, n = centres @ R.T, normals @ R.T                          # world axes
+            r, n = centres @ R.T, normals @ R.T  # world axes
             un = np.einsum("pi,pi->p", v + np.cross(w, r), n)
             f = -(q * areas * np.where(un > 0, un * un, 0.0))[:, None] * n
-            mj.mj_applyFT(m, d, f.sum(axis=0), np.cross(r, f).sum(axis=0), d.xipos[b].copy(), b, d.qfrc_applied)
+            mj.mj_applyFT(
+                m,
+                d,
+                f.sum(axis=0),
+                np.cross(r, f).sum(axis=0),
+                d.xipos[b].copy(),
+                b,
+                d.qfrc_applied,
+            )
 
     def run(self, targets: np.ndarray) -> np.ndarray:
         """Play joint targets (steps, n) rad from rest; the centre of mass (steps + 1, 3), m."""
@@ -127,10 +161,15 @@ class MujocoFish:
         limit = math.radians(c.target_limit_deg)
         targets = np.clip(np.asarray(targets, dtype=float), -limit, limit)
         out = [self.com()]
-        qadr = [m.jnt_qposadr[mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, f"j{j}")] for j in range(c.joints)]
+        qadr = [
+            m.jnt_qposadr[mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, f"j{j}")]
+            for j in range(c.joints)
+        ]
         for row in targets:
             for _ in range(self.substeps):
-                d.ctrl[:] = np.clip(c.position_gain * (row - d.qpos[qadr]), -c.max_joint_speed, c.max_joint_speed)
+                d.ctrl[:] = np.clip(
+                    c.position_gain * (row - d.qpos[qadr]), -c.max_joint_speed, c.max_joint_speed
+                )
                 if self.fluid == "pressure":
                     self._apply_pressure()
                 mj.mj_step(m, d)

@@ -1,4 +1,5 @@
-"""The swimming task over a world (either engine): one episode of paper eq. 11, the one loop every runner drives.
+"""The swimming task over a world (either engine): one episode of paper eq. 11, the one loop every
+runner drives.
 
 The sim node's lockstep, the in-process evaluator and the bags' re-simulation all step this
 object (dm_control's Task over its Physics), so "through ROS = in-process" rests on one piece
@@ -15,6 +16,7 @@ distance       x(t) (N,), m: the forward displacement now; NaN for a diverged fi
 diverged       (N,) bool: the world's divergence flags
 =============  ==================================================================
 """
+
 from __future__ import annotations
 
 import numpy as np

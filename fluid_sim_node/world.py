@@ -15,6 +15,7 @@ round its positions differently). Joint i (0 = behind the head) joins box i and 
 body's y axis; a positive angle bends the part behind it upward (+z; right-hand rule about +y
 turns -x towards +z).
 """
+
 from __future__ import annotations
 
 import math
@@ -58,20 +59,34 @@ class BatchWorld:
         self.B = self.n + 1
         self._closed = False
         sx, sy, sz = config.box_size
-        self.box_volume = sx * sy * sz                    # m^3
+        self.box_volume = sx * sy * sz  # m^3
         self.box_mass = config.rho_body * self.box_volume  # kg
         # Principal inertia of a uniform box, body axes, kg m^2 (an engine may set its own).
-        self.box_inertia = self.box_mass / 12.0 * np.array([sy * sy + sz * sz, sx * sx + sz * sz, sx * sx + sy * sy])
+        self.box_inertia = (
+            self.box_mass
+            / 12.0
+            * np.array([sy * sy + sz * sz, sx * sx + sz * sz, sx * sx + sy * sy])
+        )
         # Known acceleration of each body during a step: gravity plus buoyancy (paper eq. 1).
-        self._buoyancy_force = np.array([0.0, 0.0, config.fluid_density * self.box_volume * config.gravity])
+        self._buoyancy_force = np.array(
+            [0.0, 0.0, config.fluid_density * self.box_volume * config.gravity]
+        )
         self._accel = np.array([0.0, 0.0, -config.gravity]) + self._buoyancy_force / self.box_mass
 
     def _make_drag(self) -> None:
         """The fluid of the built fish (after the engine fixed `box_inertia`)."""
         c = self.config
-        self._drag = DragIntegrator(c.box_size, self.box_mass, self.box_inertia, c.fluid_density,
-                                    c.drag_coefficient, c.engine_step, c.drag_model, c.face_patches,
-                                    c.skin_friction)
+        self._drag = DragIntegrator(
+            c.box_size,
+            self.box_mass,
+            self.box_inertia,
+            c.fluid_density,
+            c.drag_coefficient,
+            c.engine_step,
+            c.drag_model,
+            c.face_patches,
+            c.skin_friction,
+        )
 
     def _start_episode(self) -> None:
         """The bookkeeping of reset(), after the engine put every fish at the start pose."""
@@ -80,7 +95,10 @@ class BatchWorld:
         self._targets = np.zeros((self.N, self.n))
         self._read_state()
         # One fish at the start pose, at rest (every fish starts there): a diverged fish's state.
-        self._rest = [a[0].copy() for a in (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R)]
+        self._rest = [
+            a[0].copy()
+            for a in (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R)
+        ]
         self._clear_last_drag()
         self._com0 = self.com_position().copy()
 
@@ -89,7 +107,9 @@ class BatchWorld:
         self._last_drag = np.zeros((self.N, self.B, 3))
         self._last_drag_torque = np.zeros((self.N, self.B, 3))
 
-    def step(self, targets: np.ndarray | None = None, passive: bool = False, fluid: bool = True) -> None:
+    def step(
+        self, targets: np.ndarray | None = None, passive: bool = False, fluid: bool = True
+    ) -> None:
         """Advance one control step with joint angle targets (N, n) in rad (clipped to the limit).
 
         The engine takes `substeps` steps of time_step / substeps; the servo law and the fluid
@@ -116,11 +136,19 @@ class BatchWorld:
         # The usual case first, in a few array operations: everything finite, nobody near the
         # limit (a NaN anywhere fails both tests and takes the full check).
         speed2 = np.einsum("nbi,nbi->nb", self._v, self._v)
-        if (not self.diverged.any() and speed2.max() < 0.98 * self.config.runaway_speed ** 2
-                and np.isfinite(self._pos.sum() + self._w.sum() + self._q.sum() + self._qd.sum())):
+        if (
+            not self.diverged.any()
+            and speed2.max() < 0.98 * self.config.runaway_speed**2
+            and np.isfinite(self._pos.sum() + self._w.sum() + self._q.sum() + self._qd.sum())
+        ):
             return
-        finite = np.isfinite(self._pos).all(axis=(1, 2)) & np.isfinite(self._v).all(axis=(1, 2)) \
-            & np.isfinite(self._w).all(axis=(1, 2)) & np.isfinite(self._q).all(axis=1) & np.isfinite(self._qd).all(axis=1)
+        finite = (
+            np.isfinite(self._pos).all(axis=(1, 2))
+            & np.isfinite(self._v).all(axis=(1, 2))
+            & np.isfinite(self._w).all(axis=(1, 2))
+            & np.isfinite(self._q).all(axis=1)
+            & np.isfinite(self._qd).all(axis=1)
+        )
         with np.errstate(invalid="ignore"):
             fast = ~(np.linalg.norm(self._v, axis=2).max(axis=1) <= self.config.runaway_speed)
         self.diverged |= ~finite | fast
@@ -130,11 +158,14 @@ class BatchWorld:
         self._hold_at_start(held)
         # Only the held fish's rows change: re-reading every fish would round the others' state
         # differently from a world without the diverged fish (measured: 2e-16 m at the first step).
-        for arr, rest in zip((self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R), self._rest):
+        for arr, rest in zip(
+            (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R), self._rest
+        ):
             arr[held] = rest
 
-    def _com_shift(self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def _com_shift(
+        self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Put each fish's centre of mass where Newton's second law takes it over the step.
 
         Integrating in joint coordinates (PyBullet's Featherstone; MuJoCo's too) moves the centre
@@ -190,14 +221,15 @@ class BatchWorld:
 
     def com_position(self) -> np.ndarray:
         """Whole fish's centre of mass (N, 3), m (all boxes weigh the same)."""
-        return self._pos.sum(axis=1) / self.B       # = mean(axis=1) bit for bit, without its overhead
+        return self._pos.sum(axis=1) / self.B  # = mean(axis=1) bit for bit, without its overhead
 
     def com_velocity(self) -> np.ndarray:
         """Whole fish's centre-of-mass velocity (N, 3), m/s."""
         return self._v.sum(axis=1) / self.B
 
     def forward_displacement(self) -> np.ndarray:
-        """x(t) of paper eq. 11 (N,), m: COM displacement along the head's initial direction (+x)."""
+        """x(t) of paper eq. 11 (N,), m: COM displacement along the head's initial direction
+        (+x)."""
         return self.com_position()[:, 0] - self._com0[:, 0]
 
     def kinetic_energy(self) -> np.ndarray:

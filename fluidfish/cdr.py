@@ -14,16 +14,23 @@ joint names only when they change. The layout is the ROS 2 default, XCDR1 little
 tests check every writer byte for byte against rosbags' independent serializer, and every
 reader on messages rosbags wrote. Pure Python and numpy; no ROS import.
 """
+
 from __future__ import annotations
 
 import struct
 
 import numpy as np
 
-__all__ = ["CDRError", "JointStateWriter", "JointStateReader", "JointCommandsWriter", "read_joint_commands",
-           "clock"]
+__all__ = [
+    "CDRError",
+    "JointStateWriter",
+    "JointStateReader",
+    "JointCommandsWriter",
+    "read_joint_commands",
+    "clock",
+]
 
-_HEADER = b"\x00\x01\x00\x00"      # CDR little-endian
+_HEADER = b"\x00\x01\x00\x00"  # CDR little-endian
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 
@@ -53,7 +60,7 @@ class _Buffer:
     def doubles(self, count: int) -> int:
         """A float64 sequence of `count` zeros; returns the offset of its first value."""
         self.u32(count)
-        if count:                  # an empty sequence has no element to align (fastcdr, rosbags)
+        if count:  # an empty sequence has no element to align (fastcdr, rosbags)
             self.align(8)
         at = len(self.b)
         self.b += bytes(8 * count)
@@ -66,7 +73,8 @@ def clock(sec: int, nanosec: int) -> bytes:
 
 
 class JointStateWriter:
-    """sensor_msgs/JointState with fixed joint names and frame: pack(stamp, theta, omega) -> bytes."""
+    """sensor_msgs/JointState with fixed joint names and frame: pack(stamp, theta, omega) ->
+    bytes."""
 
     def __init__(self, names, frame_id: str = "world") -> None:
         buf = _Buffer()
@@ -78,15 +86,15 @@ class JointStateWriter:
         self.count = len(names)
         self._pos = buf.doubles(self.count)
         self._vel = buf.doubles(self.count)
-        buf.u32(0)                               # effort: empty
+        buf.u32(0)  # effort: empty
         self._template = bytes(buf.b)
 
     def pack(self, sec: int, nanosec: int, theta: np.ndarray, omega: np.ndarray) -> bytes:
         b = bytearray(self._template)
         _STAMP.pack_into(b, 4, sec, nanosec)
         n = 8 * self.count
-        b[self._pos:self._pos + n] = np.ascontiguousarray(theta, dtype="<f8").tobytes()
-        b[self._vel:self._vel + n] = np.ascontiguousarray(omega, dtype="<f8").tobytes()
+        b[self._pos : self._pos + n] = np.ascontiguousarray(theta, dtype="<f8").tobytes()
+        b[self._vel : self._vel + n] = np.ascontiguousarray(omega, dtype="<f8").tobytes()
         if len(b) != len(self._template):
             raise ValueError(f"expected {self.count} positions and velocities")
         return bytes(b)
@@ -164,7 +172,7 @@ class JointCommandsWriter:
         _STAMP.pack_into(b, 4, sec, nanosec)
         _U32.pack_into(b, self._step, step)
         n = 8 * self.count
-        b[self._targets:self._targets + n] = np.ascontiguousarray(targets, dtype="<f8").tobytes()
+        b[self._targets : self._targets + n] = np.ascontiguousarray(targets, dtype="<f8").tobytes()
         if len(b) != len(self._template):
             raise ValueError(f"expected {self.count} targets")
         return bytes(b)

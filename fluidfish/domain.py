@@ -1,4 +1,5 @@
 """ROS domains claimed per process, so concurrent runs on one machine never share one."""
+
 from __future__ import annotations
 
 import fcntl
@@ -18,4 +19,6 @@ def claim_domain(first: int, count: int):
             return domain, fh
         except OSError:
             fh.close()
-    raise RuntimeError(f"no free ROS domain in {first}..{first + count - 1}: too many concurrent runs")
+    raise RuntimeError(
+        f"no free ROS domain in {first}..{first + count - 1}: too many concurrent runs"
+    )

@@ -20,14 +20,24 @@ Restoring: `default_signals` gives a child the default actions back, unheld (an 
 disposition and a signal mask both survive exec). Dying with the parent: `die_with_parent`
 (PR_SET_PDEATHSIG), so that no node or trial outlives a `fluidfish` killed with SIGKILL.
 """
+
 from __future__ import annotations
 
 import os
 import signal
 import threading
 
-__all__ = ["SIGNALS", "hold_signals", "release_signals", "record_signals", "restore_handlers", "deliver",
-           "default_signals", "die_with_parent", "default_signals_and_die_with_parent"]
+__all__ = [
+    "SIGNALS",
+    "hold_signals",
+    "release_signals",
+    "record_signals",
+    "restore_handlers",
+    "deliver",
+    "default_signals",
+    "die_with_parent",
+    "default_signals_and_die_with_parent",
+]
 
 #: The signals a user stops a process with.
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -50,8 +60,11 @@ def record_signals(received: list[int]) -> dict:
     run in the background of a script ignores Ctrl-C and goes on ignoring it)."""
     if threading.current_thread() is not threading.main_thread():
         return {}
-    return {sig: signal.signal(sig, lambda signum, frame: received.append(signum))
-            for sig in SIGNALS if signal.getsignal(sig) is not signal.SIG_IGN}
+    return {
+        sig: signal.signal(sig, lambda signum, frame: received.append(signum))
+        for sig in SIGNALS
+        if signal.getsignal(sig) is not signal.SIG_IGN
+    }
 
 
 def restore_handlers(replaced: dict) -> None:
@@ -87,7 +100,7 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
     import ctypes
 
     try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(sig))   # 1 = PR_SET_PDEATHSIG
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(sig))  # 1 = PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
 

@@ -1,6 +1,7 @@
 """The ROS 2 shell every Fluid Fish node shares: declaring and reading its config dataclass as
 parameters, running it, and the lockstep QoS. The only module here that imports rclpy.
 """
+
 from __future__ import annotations
 
 import signal
@@ -10,7 +11,11 @@ import threading
 import rclpy
 from rclpy.action import ActionClient
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
@@ -21,13 +26,27 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from .lifecycle import release_signals
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
-__all__ = ["LOCKSTEP_QOS", "COMMAND_QOS", "LockedActionClient", "SingleExecutor", "MultiExecutor",
-           "MessageTaker", "lockstep_helper",
-           "declare_config", "read_config", "check_choices", "run_node"]
+__all__ = [
+    "LOCKSTEP_QOS",
+    "COMMAND_QOS",
+    "LockedActionClient",
+    "SingleExecutor",
+    "MultiExecutor",
+    "MessageTaker",
+    "lockstep_helper",
+    "declare_config",
+    "read_config",
+    "check_choices",
+    "run_node",
+]
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
-LOCKSTEP_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+LOCKSTEP_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST
+)
+COMMAND_QOS = QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST
+)
 #: s, the GIL switch interval of a node process (see run_node).
 SWITCH_INTERVAL = 0.0005
 
@@ -126,9 +145,13 @@ def lockstep_helper(node: Node) -> Node:
     params file reaches it either: a `/**: use_sim_time: true` would have made it take a /clock
     message every step; it reads no clock.
     """
-    return rclpy.create_node(f"{node.get_name()}_lockstep", namespace=node.get_namespace(),
-                             context=node.context, use_global_arguments=False,
-                             start_parameter_services=False)
+    return rclpy.create_node(
+        f"{node.get_name()}_lockstep",
+        namespace=node.get_namespace(),
+        context=node.context,
+        use_global_arguments=False,
+        start_parameter_services=False,
+    )
 
 
 def declare_config(node: Node, cls, read_only: bool = False) -> None:
@@ -140,28 +163,38 @@ def declare_config(node: Node, cls, read_only: bool = False) -> None:
     """
     for spec in param_specs(cls):
         is_float = isinstance(spec.default, float)
-        desc = ParameterDescriptor(description=spec.description, read_only=read_only, dynamic_typing=is_float)
+        desc = ParameterDescriptor(
+            description=spec.description, read_only=read_only, dynamic_typing=is_float
+        )
         if spec.choices:
             desc.additional_constraints = "one of: " + ", ".join(spec.choices)
         if spec.range is not None and not isinstance(spec.default, (bool, str)):
             if isinstance(spec.default, int):
-                desc.integer_range = [IntegerRange(from_value=int(spec.range[0]), to_value=int(spec.range[1]), step=1)]
+                desc.integer_range = [
+                    IntegerRange(
+                        from_value=int(spec.range[0]), to_value=int(spec.range[1]), step=1
+                    )
+                ]
             else:
-                desc.floating_point_range = [FloatingPointRange(from_value=float(spec.range[0]),
-                                                                to_value=float(spec.range[1]), step=0.0)]
-        if isinstance(spec.default, tuple):   # a string array; rclpy cannot type an empty default
+                desc.floating_point_range = [
+                    FloatingPointRange(
+                        from_value=float(spec.range[0]), to_value=float(spec.range[1]), step=0.0
+                    )
+                ]
+        if isinstance(spec.default, tuple):  # a string array; rclpy cannot type an empty default
             node.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, desc)
         else:
             node.declare_parameter(spec.name, spec.default, desc)
 
 
 def read_config(node: Node, cls, overrides: dict | None = None):
-    """Build `cls` from the node's parameters (with `overrides` by name); raises ConfigError/ValueError."""
+    """Build `cls` from the node's parameters (with `overrides` by name); raises
+    ConfigError/ValueError."""
     values = {}
     for spec in param_specs(cls):
         try:
             values[spec.name] = node.get_parameter(spec.name).value
-        except ParameterUninitializedException:      # a string array nobody set: its default
+        except ParameterUninitializedException:  # a string array nobody set: its default
             values[spec.name] = spec.default
     values.update(overrides or {})
     return cls.from_params(coerce_params(cls, values))
@@ -203,11 +236,14 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     try:
         try:
             rclpy.init(args=args)
-        except RuntimeError as exc:   # rcl refuses the --ros-args (e.g. `-p name:=` without a value)
+        except (
+            RuntimeError
+        ) as exc:  # rcl refuses the --ros-args (e.g. `-p name:=` without a value)
             reason = str(exc).split(", at /")[0].replace("\n", " ")
             print(f"error: bad command line: {reason}", file=sys.stderr, flush=True)
             return 2
-        # A Ctrl-C / SIGTERM held since the process started (`<package>/entry.py`, fluidfish.lifecycle) lands here, now
+        # A Ctrl-C / SIGTERM held since the process started (`<package>/entry.py`,
+        # fluidfish.lifecycle) lands here, now
         # that rclpy's handlers are in place: the build below stays interruptible.
         release_signals()
         try:
@@ -215,17 +251,21 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
         except KeyboardInterrupt:
             raise
         except Exception as exc:
-            if not rclpy.ok():          # SIGTERM shut the context down mid-build (whatever it broke)
+            if not rclpy.ok():  # SIGTERM shut the context down mid-build (whatever it broke)
                 raise ExternalShutdownException() from None
-            if isinstance(exc, (InvalidParameterValueException, InvalidParameterTypeException, ConfigError)):
-                print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
+            if isinstance(
+                exc, (InvalidParameterValueException, InvalidParameterTypeException, ConfigError)
+            ):
+                print(
+                    f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True
+                )
                 return 2
-            if isinstance(exc, StartupError):   # e.g. a results folder that cannot be used
+            if isinstance(exc, StartupError):  # e.g. a results folder that cannot be used
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 return 2
-            raise                             # anything else is a bug: its traceback says where
+            raise  # anything else is a bug: its traceback says where
         try:
-            if not rclpy.ok():     # SIGTERM, delivered at the release: rclpy shut the context down
+            if not rclpy.ok():  # SIGTERM, delivered at the release: rclpy shut the context down
                 raise ExternalShutdownException()
             # Built here, inside the guard: a signal just after the node's build shuts the
             # context down under the executor's constructor (RCLError, "failed to create
@@ -233,7 +273,7 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
             executor = MultiExecutor(num_threads=threads) if threads > 1 else SingleExecutor()
             executor.add_node(node)
             executor.spin()
-        except RuntimeError:       # RCLError: the context went away under the wait set
+        except RuntimeError:  # RCLError: the context went away under the wait set
             if rclpy.ok():
                 raise
             raise ExternalShutdownException() from None
@@ -246,16 +286,20 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
         code = _interrupt_code(received, 130 if isinstance(exc, KeyboardInterrupt) else 143)
         if node is None:
             return interrupted_while_starting(code) if interrupted_while_starting else 0
-        return node.on_interrupt(code) if hasattr(node, "on_interrupt") else getattr(node, "exit_code", 0)
+        return (
+            node.on_interrupt(code)
+            if hasattr(node, "on_interrupt")
+            else getattr(node, "exit_code", 0)
+        )
     finally:
         try:
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()
         except (KeyboardInterrupt, ExternalShutdownException):
-            pass   # a second Ctrl-C during teardown: the process is ending anyway
+            pass  # a second Ctrl-C during teardown: the process is ending anyway
         except RuntimeError:
-            pass   # RCLError "rcl_shutdown already called": a signal shut the context down first
+            pass  # RCLError "rcl_shutdown already called": a signal shut the context down first
         finally:
             # Always, also when a signal already shut the context down (rclpy's own handler
             # does that, and try_shutdown then leaves the handlers installed).
@@ -265,6 +309,7 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
 def _record_signals(received: list[int]) -> None:
     """Python handlers for Ctrl-C (records it, then raises KeyboardInterrupt as Python's own
     does) and SIGTERM (records it; rclpy's handler, installed over it, shuts the context down)."""
+
     def on_int(signum, frame):
         received.append(signum)
         raise KeyboardInterrupt

@@ -1,4 +1,5 @@
 """Child processes that never outlive their parent: the node processes `fluidfish` starts."""
+
 from __future__ import annotations
 
 import os
@@ -26,7 +27,9 @@ class NodeProcesses:
 
     def start(self, name: str, argv: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
         """Start a child in a session of its own that also dies with this process (SIGKILL too)."""
-        proc = subprocess.Popen(argv, env=env, start_new_session=True, preexec_fn=die_with_parent, **kw)
+        proc = subprocess.Popen(
+            argv, env=env, start_new_session=True, preexec_fn=die_with_parent, **kw
+        )
         self.procs.append((name, proc))
         return proc
 

@@ -11,10 +11,18 @@ stamps of the simulator equal those of the run's bag. Every stamp is an integer 
 rounded once from seconds. The simulator, the evolution node, the bag writer and the bag
 reader all stamp and read time through this module.
 """
+
 from __future__ import annotations
 
-__all__ = ["GAP_STEPS", "ns_of", "window_ns", "episode_start_ns", "step_ns", "generation_end_ns",
-           "episode_of"]
+__all__ = [
+    "GAP_STEPS",
+    "ns_of",
+    "window_ns",
+    "episode_start_ns",
+    "step_ns",
+    "generation_end_ns",
+    "episode_of",
+]
 
 #: control steps of idle time that follow each episode in its window (1 s at the paper's 60 Hz)
 GAP_STEPS = 60
@@ -28,7 +36,8 @@ def ns_of(seconds: float) -> int:
 
 
 def window_ns(steps: int, time_step: float) -> int:
-    """T: the length of one episode's window, ns, for episodes of `steps` steps of `time_step` s."""
+    """T: the length of one episode's window, ns, for episodes of `steps` steps of `time_step`
+    s."""
     return ns_of((steps + GAP_STEPS) * time_step)
 
 

@@ -1,4 +1,5 @@
 """Shared test setup: the venv prefix on AMENT_PREFIX_PATH, an isolated ROS domain per session."""
+
 from __future__ import annotations
 
 import os
@@ -8,15 +9,15 @@ import sys
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 # Each test session gets its own DDS domain (claimed with a lock file, so parallel sessions
 # never collide; 110.. are the experiments') and stays on this machine.
-from fluidfish.domain import claim_domain  # noqa: E402
+from fluidfish.domain import claim_domain
 
 _DOMAIN, _DOMAIN_LOCK = claim_domain(1, 100)
 os.environ["ROS_DOMAIN_ID"] = str(_DOMAIN)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
-import signal  # noqa: E402
-import threading  # noqa: E402
+import signal  # noqa: E402 - after the domain is claimed (above), as every import here
+import threading  # noqa: E402 - as above
 
 # A suite started in the background of a non-interactive shell (`make test &`, nohup in a
 # script) inherits Ctrl-C ignored, and so would every process the tests start: the tests that
@@ -25,10 +26,10 @@ import threading  # noqa: E402
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-import pytest  # noqa: E402
+import pytest  # noqa: E402 - as above
 
-from tests.engines import each_engine  # noqa: E402,F401  (the fixture, for every module)
-from tests.rosutil import Procs  # noqa: E402
+from tests.engines import each_engine  # noqa: E402,F401 - the fixture, for every module
+from tests.rosutil import Procs  # noqa: E402 - as above
 
 
 @pytest.fixture
@@ -61,7 +62,7 @@ def ros_session():
         while not stop.is_set():
             try:
                 executor.spin_once(timeout_sec=0.05)
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:  # noqa: BLE001 - kept for the test, see above
                 node.callback_errors.append(exc)
 
     thread = threading.Thread(target=spin, daemon=True)
@@ -80,4 +81,6 @@ def ros(ros_session):
     before = len(ros_session.callback_errors)
     yield ros_session
     raised = ros_session.callback_errors[before:]
-    assert not raised, f"{len(raised)} subscription/client callback(s) raised during the test: {raised[0]!r}"
+    assert not raised, (
+        f"{len(raised)} subscription/client callback(s) raised during the test: {raised[0]!r}"
+    )

@@ -1,5 +1,6 @@
 """Both engines under one test: `pytestmark = pytest.mark.usefixtures("each_engine")` in a module
 runs each of its tests once per engine (pybullet, mujoco); its helpers build with `sim(**kw)`."""
+
 from __future__ import annotations
 
 import pytest

@@ -1,4 +1,5 @@
 """Helpers for tests that start real node processes and talk to them over real ROS."""
+
 from __future__ import annotations
 
 import itertools
@@ -22,12 +23,16 @@ class Procs:
 
     def start(self, exe: str, *ros_args: str, name: str | None = None) -> subprocess.Popen:
         """The console script `exe` with `--ros-args ros_args`."""
-        return self.spawn([str(BIN / exe)] + (["--ros-args", *ros_args] if ros_args else []), name=name or exe)
+        return self.spawn(
+            [str(BIN / exe)] + (["--ros-args", *ros_args] if ros_args else []), name=name or exe
+        )
 
     def spawn(self, argv: list[str], name: str) -> subprocess.Popen:
         """A process of exactly this command line, its output in the test's folder."""
         log = self.tmp / f"{name}-{len(self.items)}.log"
-        p = subprocess.Popen(argv, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True)
+        p = subprocess.Popen(
+            argv, stdout=open(log, "w"), stderr=subprocess.STDOUT, start_new_session=True
+        )
         p.log = log
         self.items.append((p, log))
         return p
@@ -56,7 +61,9 @@ def wait_for(predicate, timeout: float, what: str, extra=None):
         if value:
             return value
         time.sleep(0.05)
-    raise AssertionError(f"timeout after {timeout} s waiting for {what}" + (f" ({extra()})" if extra else ""))
+    raise AssertionError(
+        f"timeout after {timeout} s waiting for {what}" + (f" ({extra()})" if extra else "")
+    )
 
 
 def wait_future(future, timeout: float = 30.0):
@@ -99,7 +106,9 @@ def in_process(population: int, generations: int, steps: int, seed: int = 1) -> 
     from evolution_node import Evaluator, GAConfig, make_optimizer
     from fluid_sim_node import SimConfig
 
-    opt = make_optimizer("rcga", GenomeLayout(2), GAConfig(population=population, generations=generations), seed)
+    opt = make_optimizer(
+        "rcga", GenomeLayout(2), GAConfig(population=population, generations=generations), seed
+    )
     out = []
     with Evaluator(SimConfig(batch_size=population), steps=steps) as ev:
         for _ in range(generations):

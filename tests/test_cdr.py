@@ -2,6 +2,7 @@
 the simulator and the controller publish are exactly what a typed ROS message serializes to, and
 the readers take any well-formed message of the type (other frames, other names, names that
 change) and refuse malformed bytes with a CDRError."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,16 +19,30 @@ def _ns(sec, nanosec):
 # The references, serialized by rosbags (streams.make / serialize are rosbags' types; the streams
 # of the lockstep themselves are now written by fluidfish.cdr, the code under test).
 def _rb_state(t_ns, names, theta, omega):
-    return streams.serialize(streams.make("sensor_msgs/msg/JointState", header=streams.header(t_ns, "world"),
-                                          name=list(names), position=np.asarray(theta, float).ravel(),
-                                          velocity=np.asarray(omega, float).ravel()))
+    return streams.serialize(
+        streams.make(
+            "sensor_msgs/msg/JointState",
+            header=streams.header(t_ns, "world"),
+            name=list(names),
+            position=np.asarray(theta, float).ravel(),
+            velocity=np.asarray(omega, float).ravel(),
+        )
+    )
 
 
 def _rb_command(t_ns, episode, step, targets):
     N, n = targets.shape
-    return streams.serialize(streams.make("msgs_spec/msg/JointCommands", header=streams.header(t_ns, "world"),
-                                          episode=episode, step=step, fish=N, joints=n,
-                                          targets=np.asarray(targets, float).ravel()))
+    return streams.serialize(
+        streams.make(
+            "msgs_spec/msg/JointCommands",
+            header=streams.header(t_ns, "world"),
+            episode=episode,
+            step=step,
+            fish=N,
+            joints=n,
+            targets=np.asarray(targets, float).ravel(),
+        )
+    )
 
 
 def _rb_clock(t_ns):
@@ -41,7 +56,9 @@ def test_joint_state_writer_equals_rosbags_bytes(fish, joints):
     theta, omega = rng.normal(size=fish * joints), rng.normal(size=fish * joints)
     writer = cdr.JointStateWriter(names)
     for sec, nanosec in ((0, 0), (12, 999_999_999), (2**31 - 1, 5)):
-        assert writer.pack(sec, nanosec, theta, omega) == _rb_state(_ns(sec, nanosec), names, theta, omega)
+        assert writer.pack(sec, nanosec, theta, omega) == _rb_state(
+            _ns(sec, nanosec), names, theta, omega
+        )
 
 
 @pytest.mark.parametrize("fish,joints", [(1, 1), (30, 2), (7, 5)])
@@ -59,16 +76,21 @@ def test_clock_equals_rosbags_bytes():
 def test_joint_state_reader_reads_what_rosbags_wrote_with_any_names_and_frame():
     reader = cdr.JointStateReader()
     rng = np.random.default_rng(5)
-    shapes = [(30, 2), (30, 2), (4, 3), (30, 2)]              # the names change, then change back
+    shapes = [(30, 2), (30, 2), (4, 3), (30, 2)]  # the names change, then change back
     for k, (fish, joints) in enumerate(shapes):
         theta, omega = rng.normal(size=fish * joints), rng.normal(size=fish * joints)
         store = streams.typestore()
-        msg = streams.make("sensor_msgs/msg/JointState",
-                           header=streams.make("std_msgs/msg/Header", stamp=streams.stamp(_ns(k, 7)),
-                                               frame_id="w" * k),
-                           name=[f"a{'x' * (i % 3)}" for i in range(fish * joints)] if k == 2 else
-                           streams.joint_names(fish, joints),
-                           position=theta, velocity=omega)
+        msg = streams.make(
+            "sensor_msgs/msg/JointState",
+            header=streams.make(
+                "std_msgs/msg/Header", stamp=streams.stamp(_ns(k, 7)), frame_id="w" * k
+            ),
+            name=[f"a{'x' * (i % 3)}" for i in range(fish * joints)]
+            if k == 2
+            else streams.joint_names(fish, joints),
+            position=theta,
+            velocity=omega,
+        )
         data = bytes(store.serialize_cdr(msg, msg.__msgtype__))
         stamp, pos, vel = reader.read(data)
         assert stamp == (k, 7)
@@ -76,9 +98,15 @@ def test_joint_state_reader_reads_what_rosbags_wrote_with_any_names_and_frame():
 
 
 def test_joint_state_reader_takes_unequal_lengths_and_reports_them():
-    msg = streams.make("sensor_msgs/msg/JointState", name=["a", "b"], position=np.array([1.0, 2.0]),
-                       velocity=np.array([], dtype=np.float64))
-    stamp, pos, vel = cdr.JointStateReader().read(bytes(streams.typestore().serialize_cdr(msg, msg.__msgtype__)))
+    msg = streams.make(
+        "sensor_msgs/msg/JointState",
+        name=["a", "b"],
+        position=np.array([1.0, 2.0]),
+        velocity=np.array([], dtype=np.float64),
+    )
+    stamp, pos, vel = cdr.JointStateReader().read(
+        bytes(streams.typestore().serialize_cdr(msg, msg.__msgtype__))
+    )
     assert pos.tolist() == [1.0, 2.0] and vel.size == 0
 
 
@@ -123,13 +151,20 @@ def test_rclpy_reads_the_written_bytes_and_the_readers_read_rclpys():
     theta, omega = np.linspace(-1, 1, 60), np.linspace(2, 3, 60)
     m = deserialize_message(cdr.JointStateWriter(names).pack(4, 5, theta, omega), JointState)
     assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (4, 5, "world")
-    assert list(m.name) == names and list(m.position) == theta.tolist() and list(m.velocity) == omega.tolist()
+    assert (
+        list(m.name) == names
+        and list(m.position) == theta.tolist()
+        and list(m.velocity) == omega.tolist()
+    )
     c = deserialize_message(cdr.JointCommandsWriter(6, 30, 2).pack(4, 5, 7, theta), JointCommands)
     assert (c.episode, c.step, c.fish, c.joints, list(c.targets)) == (6, 7, 30, 2, theta.tolist())
 
     typed = JointState(name=names)
     typed.header.frame_id, typed.header.stamp.sec, typed.header.stamp.nanosec = "base", 8, 9
-    typed.position, typed.velocity = array.array("d", theta.tobytes()), array.array("d", omega.tobytes())
+    typed.position, typed.velocity = (
+        array.array("d", theta.tobytes()),
+        array.array("d", omega.tobytes()),
+    )
     stamp, pos, vel = cdr.JointStateReader().read(serialize_message(typed))
     assert stamp == (8, 9) and pos.tolist() == theta.tolist() and vel.tolist() == omega.tolist()
     typed = JointCommands(episode=3, step=2, fish=30, joints=2)
@@ -142,7 +177,9 @@ def test_the_recorder_writes_the_live_bytes():
     the nodes publish with: equal to rosbags' bytes too."""
     names = streams.joint_names(3, 2)
     theta, omega, targets = np.arange(6.0), -np.arange(6.0), np.ones((3, 2))
-    assert streams.joint_state(_ns(2, 3), names, theta, omega) == _rb_state(_ns(2, 3), names, theta, omega)
+    assert streams.joint_state(_ns(2, 3), names, theta, omega) == _rb_state(
+        _ns(2, 3), names, theta, omega
+    )
     assert streams.joint_command(_ns(2, 3), 5, 9, targets) == _rb_command(_ns(2, 3), 5, 9, targets)
     assert streams.clock(_ns(2, 3)) == _rb_clock(_ns(2, 3))
 
@@ -154,6 +191,8 @@ def test_every_marker_the_delete_all_too_is_in_the_world_frame():
     from visualization_msgs.msg import Marker, MarkerArray
 
     pos, quat = np.zeros((2, 3, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (2, 3, 1))
-    msg = deserialize_message(streams.markers(7, pos, quat, (0.1, 0.05, 0.01), clear=True), MarkerArray)
+    msg = deserialize_message(
+        streams.markers(7, pos, quat, (0.1, 0.05, 0.01), clear=True), MarkerArray
+    )
     assert [m.action for m in msg.markers] == [Marker.DELETEALL] + [Marker.ADD] * 6
     assert {m.header.frame_id for m in msg.markers} == {"world"}

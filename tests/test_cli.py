@@ -1,4 +1,5 @@
 """`fluidfish episode` as a user runs it: the CSV, the JSON line, the one-line errors."""
+
 from __future__ import annotations
 
 import csv
@@ -23,13 +24,37 @@ def run(*args):
 
 def test_episode_writes_the_trajectory_and_prints_fitness(tmp_path):
     out = tmp_path / "ep.csv"
-    p = run("episode", "--genome", "random:3", "--joints", "3", "--steps", "90", "--fluid-density", "400",
-            "--out", str(out))
+    p = run(
+        "episode",
+        "--genome",
+        "random:3",
+        "--joints",
+        "3",
+        "--steps",
+        "90",
+        "--fluid-density",
+        "400",
+        "--out",
+        str(out),
+    )
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout)
     rows = list(csv.DictReader(open(out)))
-    assert list(rows[0]) == ["t", "x", "y", "z", "vx", "vy", "vz", "theta_1", "omega_1", "theta_2", "omega_2",
-                             "theta_3", "omega_3"]
+    assert list(rows[0]) == [
+        "t",
+        "x",
+        "y",
+        "z",
+        "vx",
+        "vy",
+        "vz",
+        "theta_1",
+        "omega_1",
+        "theta_2",
+        "omega_2",
+        "theta_3",
+        "omega_3",
+    ]
     assert len(rows) == 91 and float(rows[-1]["t"]) == pytest.approx(1.5)
     x = np.array([float(r["x"]) for r in rows])
     # Eq. 11 by hand from the CSV: the sum over t of the displacement from the start.
@@ -54,16 +79,19 @@ def test_episode_reads_a_genome_file_and_zeros_hold_straight(tmp_path):
     assert json.loads(p.stdout)["fitness"] == 0.0 and all(float(r["theta_1"]) == 0.0 for r in rows)
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--fluid-density", "-1"], "--fluid-density"),
-    (["--body-density", "abc"], "not a number"),
-    (["--joints", "0"], "--joints"),
-    (["--steps", "0"], "--steps"),
-    (["--drag-model", "magic"], "--drag-model"),
-    (["--genome", "/nonexistent.json"], "does not exist"),
-    (["--genome", "random:x"], "integer seed"),
-    (["--out", "/nonexistent/dir/x.csv"], "does not exist"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--fluid-density", "-1"], "--fluid-density"),
+        (["--body-density", "abc"], "not a number"),
+        (["--joints", "0"], "--joints"),
+        (["--steps", "0"], "--steps"),
+        (["--drag-model", "magic"], "--drag-model"),
+        (["--genome", "/nonexistent.json"], "does not exist"),
+        (["--genome", "random:x"], "integer seed"),
+        (["--out", "/nonexistent/dir/x.csv"], "does not exist"),
+    ],
+)
 def test_bad_flags_exit_with_one_line(args, words):
     p = run("episode", *args)
     assert p.returncode == 2
@@ -81,28 +109,53 @@ def test_genome_for_another_body_is_refused(tmp_path):
 @pytest.mark.ros
 def test_evolve_precedence_flag_over_params_file_over_defaults(tmp_path):
     params = tmp_path / "p.yaml"
-    params.write_text("/**:\n  ros__parameters:\n    generations: 2\n    population: 4\n    fluid_density: 1.2\n"
-                      "    steps: 30\n")
+    params.write_text(
+        "/**:\n  ros__parameters:\n    generations: 2\n    population: 4\n    fluid_density: 1.2\n"
+        "    steps: 30\n"
+    )
     out = tmp_path / "run"
-    p = subprocess.run([FLUIDFISH, "evolve", "--params-file", str(params), "--generations", "3", "--out", str(out)],
-                       capture_output=True, text=True, timeout=180)
+    p = subprocess.run(
+        [
+            FLUIDFISH,
+            "evolve",
+            "--params-file",
+            str(params),
+            "--generations",
+            "3",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     assert p.returncode == 0, p.stderr
     config = json.loads((out / "config.json").read_text())
-    assert config["generations"] == 3                    # the flag beats the file
-    assert config["population"] == 4 and config["fluid_density"] == 1.2 and config["steps"] == 30   # the file
-    assert config["joints"] == 2 and config["seed"] == 1   # neither: the node's defaults
+    assert config["generations"] == 3  # the flag beats the file
+    assert (
+        config["population"] == 4 and config["fluid_density"] == 1.2 and config["steps"] == 30
+    )  # the file
+    assert config["joints"] == 2 and config["seed"] == 1  # neither: the node's defaults
     assert len((out / "generations.csv").read_text().splitlines()) == 1 + 3
     assert "3 generations x 4" in p.stdout and "rho = 1.2" in p.stdout
 
 
-@pytest.mark.parametrize("command, flag, cls, name", [
-    ("episode", "--substeps", "SimConfig", "substeps"), ("episode", "--max-torque", "SimConfig", "max_torque"),
-    ("episode", "--fluid-density", "SimConfig", "fluid_density"), ("episode", "--body-density", "SimConfig", "body_density"),
-    ("episode", "--joints", "SimConfig", "joints"), ("episode", "--steps", "EvolutionConfig", "steps"),
-    ("evolve", "--generations", "EvolutionConfig", "generations"), ("evolve", "--record-every", "EvolutionConfig", "record_every"),
-    ("experiment", "--generations", "EvolutionConfig", "generations"), ("experiment", "--population", "EvolutionConfig", "population"),
-    ("experiment", "--seed", "EvolutionConfig", "seed"),
-])
+@pytest.mark.parametrize(
+    "command, flag, cls, name",
+    [
+        ("episode", "--substeps", "SimConfig", "substeps"),
+        ("episode", "--max-torque", "SimConfig", "max_torque"),
+        ("episode", "--fluid-density", "SimConfig", "fluid_density"),
+        ("episode", "--body-density", "SimConfig", "body_density"),
+        ("episode", "--joints", "SimConfig", "joints"),
+        ("episode", "--steps", "EvolutionConfig", "steps"),
+        ("evolve", "--generations", "EvolutionConfig", "generations"),
+        ("evolve", "--record-every", "EvolutionConfig", "record_every"),
+        ("experiment", "--generations", "EvolutionConfig", "generations"),
+        ("experiment", "--population", "EvolutionConfig", "population"),
+        ("experiment", "--seed", "EvolutionConfig", "seed"),
+    ],
+)
 def test_flags_take_their_range_and_help_from_the_parameter_declaration(command, flag, cls, name):
     """One declaration per parameter: the flag refuses what the node would, naming the same range,
     and its help is the parameter's description."""
@@ -111,11 +164,17 @@ def test_flags_take_their_range_and_help_from_the_parameter_declaration(command,
     from fluid_sim_node import SimConfig, SimNodeConfig
     from fluidfish.params import param_specs
 
-    classes = {"SimConfig": SimConfig, "SimNodeConfig": SimNodeConfig, "EvolutionConfig": EvolutionConfig}
+    classes = {
+        "SimConfig": SimConfig,
+        "SimNodeConfig": SimNodeConfig,
+        "EvolutionConfig": EvolutionConfig,
+    }
     (spec,) = [s for s in param_specs(classes[cls]) if s.name == name]
     too_big = spec.range[1] * 10 + 1
     p = run(command, *(["all"] if command == "experiment" else []), flag, str(int(too_big)))
-    assert p.returncode == 2 and f"must be in [{spec.range[0]:g}, {spec.range[1]:g}]" in p.stderr, p.stderr
+    assert (
+        p.returncode == 2 and f"must be in [{spec.range[0]:g}, {spec.range[1]:g}]" in p.stderr
+    ), p.stderr
     sub = build_parser()._subparsers._group_actions[0].choices[command]
     (action,) = [a for a in sub._actions if flag in a.option_strings]
     assert action.help.startswith(spec.description.split(" (")[0][:20])

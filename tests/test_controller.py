@@ -1,4 +1,5 @@
 """The ANN core: transfer function against the paper's formula by hand, genome layout, batching."""
+
 from __future__ import annotations
 
 import json
@@ -26,23 +27,34 @@ def test_transfer_zero_at_zero_and_odd(beta):
 
 def test_transfer_matches_fig7_by_hand():
     a, b = 0.1, 5.0
+
     # Hand values from eq. 10: f(0.1) = s(6) + s(-4) - 1, f(0.5) = s(10) + s(0) - 1, ...
-    s = lambda z: 1 / (1 + math.exp(-z))
-    hand = {0.1: s(6) + s(-4) - 1, 0.25: s(7.5) + s(-2.5) - 1, 0.5: s(10) + 0.5 - 1,
-            0.75: s(12.5) + s(2.5) - 1, 1.0: s(15) + s(5) - 1}
+    def s(z):
+        return 1 / (1 + math.exp(-z))
+
+    hand = {
+        0.1: s(6) + s(-4) - 1,
+        0.25: s(7.5) + s(-2.5) - 1,
+        0.5: s(10) + 0.5 - 1,
+        0.75: s(12.5) + s(2.5) - 1,
+        1.0: s(15) + s(5) - 1,
+    }
     for x, v in hand.items():
         assert transfer(x, a, b) == pytest.approx(v, abs=1e-12)
         assert transfer(x, a, b) == pytest.approx(paper_f(x, a, b), abs=1e-12)
     # Fig. 7's shape: a flat middle near 0, a step to 1/2 around x = a*b = 0.5, then to 1.
     assert abs(transfer(0.1, a, b)) < 0.02
     assert transfer(0.5, a, b) == pytest.approx(0.5, abs=1e-4)
-    assert 0.26 < transfer(0.4, a, b) < 0.27 and 0.73 < transfer(0.6, a, b) < 0.74   # s(-1), s(1)
+    assert 0.26 < transfer(0.4, a, b) < 0.27 and 0.73 < transfer(0.6, a, b) < 0.74  # s(-1), s(1)
     assert transfer(1.0, a, b) > 0.99
-    assert transfer(0.3, a, b) == pytest.approx(paper_f(0.3, a, b), abs=1e-12) and transfer(0.3, a, b) < 0.14
+    assert (
+        transfer(0.3, a, b) == pytest.approx(paper_f(0.3, a, b), abs=1e-12)
+        and transfer(0.3, a, b) < 0.14
+    )
 
 
 def test_layout_sizes():
-    assert GenomeLayout(2).size == 25 + 10 + 2 == 37     # 5-5-2 (paper Table 2)
+    assert GenomeLayout(2).size == 25 + 10 + 2 == 37  # 5-5-2 (paper Table 2)
     assert GenomeLayout(3).size == 49 + 21 + 2
     assert GenomeLayout(5).size == 121 + 55 + 2
     lay = GenomeLayout(2)
@@ -89,17 +101,22 @@ def test_batch_size_does_not_change_a_genomes_output():
     th, om = rng.normal(size=(40, 5)), rng.normal(size=(40, 5))
     full = Network(5, g).targets(th, om)
     for k in (0, 13, 39):
-        assert np.array_equal(Network(5, g[k:k + 1]).targets(th[k:k + 1], om[k:k + 1])[0], full[k])
+        assert np.array_equal(
+            Network(5, g[k : k + 1]).targets(th[k : k + 1], om[k : k + 1])[0], full[k]
+        )
 
 
-@pytest.mark.parametrize("bad, words", [
-    (np.zeros(36), "36 values"),
-    (np.r_[np.zeros(35), np.nan, 0.0], "non-finite"),
-    (np.r_[np.zeros(35), 1.0, np.inf], "non-finite"),
-    (np.r_[np.zeros(35), 0.0, 1.0], "alpha"),
-    (np.r_[np.zeros(35), -1.0, 1.0], "alpha must be > 0"),
-    ("abc", "not a list of numbers"),
-])
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        (np.zeros(36), "36 values"),
+        (np.r_[np.zeros(35), np.nan, 0.0], "non-finite"),
+        (np.r_[np.zeros(35), 1.0, np.inf], "non-finite"),
+        (np.r_[np.zeros(35), 0.0, 1.0], "alpha"),
+        (np.r_[np.zeros(35), -1.0, 1.0], "alpha must be > 0"),
+        ("abc", "not a list of numbers"),
+    ],
+)
 def test_bad_genomes_are_refused_with_reason(bad, words):
     with pytest.raises(GenomeError, match=words):
         GenomeLayout(2).validate(bad)
@@ -120,8 +137,15 @@ def test_genome_file_errors(tmp_path):
         load_genome_file(p)
 
 
-@pytest.mark.parametrize("value, words", [("0.5", "not a number"), (True, "not a number"), (1e308, "outside its bounds"),
-                                          (-5.5, "outside its bounds")])
+@pytest.mark.parametrize(
+    "value, words",
+    [
+        ("0.5", "not a number"),
+        (True, "not a number"),
+        (1e308, "outside its bounds"),
+        (-5.5, "outside its bounds"),
+    ],
+)
 def test_genome_files_are_plain_numbers_within_bounds(tmp_path, value, words):
     from controller_node import GenomeError, GenomeLayout, load_genome_file
 

@@ -3,10 +3,12 @@
 Both worlds share the fluid law, the servo law and the centre-of-mass law (fluid_sim_node.world)
 but nothing of the mechanics: PyBullet's Featherstone with a velocity-motor constraint solved
 by projected Gauss-Seidel, MuJoCo's own dynamics with the motor's box-bounded problem solved
-exactly (fluid_sim_node.mujoco_world). Open-loop gaits are not chaotic, so their distances must agree
+exactly (fluid_sim_node.mujoco_world). Open-loop gaits are not chaotic, so their distances must
+agree
 closely; closed-loop networks can be (a 1e-9 change of the body's density moves some random
 networks' fish by centimetres in PyBullet alone), so for them only the bulk is compared.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,7 +27,10 @@ def distance(spec: str, solver_iterations: int | None = None, **kw) -> float:
     with open_world(cfg) as w:
         if solver_iterations:
             from fluid_sim_node.pybullet_world import pb
-            pb.setPhysicsEngineParameter(numSolverIterations=solver_iterations, physicsClientId=w._client)
+
+            pb.setPhysicsEngineParameter(
+                numSolverIterations=solver_iterations, physicsClientId=w._client
+            )
         return float(run_episode(w, parse_gait(spec, cfg.joints, cfg.time_step), 300).distance[0])
 
 
@@ -61,7 +66,9 @@ def test_the_engines_agree_on_evolving_networks_in_bulk(rho):
     genomes = GenomeLayout(2).random(np.random.default_rng(11), 30)
     out = {}
     for engine in ("pybullet", "mujoco"):
-        with Evaluator(SimConfig(engine=engine, batch_size=30, fluid_density=rho), steps=300) as ev:
+        with Evaluator(
+            SimConfig(engine=engine, batch_size=30, fluid_density=rho), steps=300
+        ) as ev:
             out[engine] = ev.evaluate(genomes).distance
     diff = np.abs(out["pybullet"] - out["mujoco"])
     assert np.median(diff) < 1e-4
@@ -88,10 +95,14 @@ def test_the_compiled_drag_is_the_numpy_law():
     R = Rotation.random(B, random_state=5).as_matrix()
     v, w, a = rng.normal(0, 2, (B, 3)), rng.normal(0, 20, (B, 3)), rng.normal(0, 10, (B, 3))
     for rho in (1.2, 998.2):
-        d = DragIntegrator((0.1, 0.1, 0.01), 0.1 * rho / 998.2, [8.4e-5, 8.4e-5, 1.7e-4], rho, 1.5, 1 / 240)
+        d = DragIntegrator(
+            (0.1, 0.1, 0.01), 0.1 * rho / 998.2, [8.4e-5, 8.4e-5, 1.7e-4], rho, 1.5, 1 / 240
+        )
         F_ref, T_ref = d.forces(R, v, w, a)
         F, T = np.empty((B, 3)), np.empty((B, 3))
-        kernels.pressure_drag(R, v, w, a, d._g, d._a_pair, np.diag(d._M).copy(), 0.5 * d.cd * d.rho, d.dt, F, T)
+        kernels.pressure_drag(
+            R, v, w, a, d._g, d._a_pair, np.diag(d._M).copy(), 0.5 * d.cd * d.rho, d.dt, F, T
+        )
         np.testing.assert_allclose(F, F_ref, rtol=1e-10, atol=1e-12 * np.abs(F_ref).max())
         np.testing.assert_allclose(T, T_ref, rtol=1e-10, atol=1e-12 * np.abs(T_ref).max())
 
@@ -113,16 +124,16 @@ def test_the_compiled_centres_of_mass_are_mujocos_kinematics(joints):
         N, n = 4, joints
         for k in range(N):
             o, u = k * (7 + n), k * (6 + n)
-            d.qpos[o:o + 3] = rng.normal(0, 0.5, 3)
+            d.qpos[o : o + 3] = rng.normal(0, 0.5, 3)
             q = rng.normal(size=4)
-            d.qpos[o + 3:o + 7] = q / np.linalg.norm(q)
-            d.qpos[o + 7:o + 7 + n] = rng.uniform(-1.2, 1.2, n)
-            d.qvel[u:u + 6 + n] = rng.normal(0, 2, 6 + n)
+            d.qpos[o + 3 : o + 7] = q / np.linalg.norm(q)
+            d.qpos[o + 7 : o + 7 + n] = rng.uniform(-1.2, 1.2, n)
+            d.qvel[u : u + 6 + n] = rng.normal(0, 2, 6 + n)
         mujoco.mj_forward(m, d)
         mujoco.mj_subtreeVel(m, d)
         com, vcom = np.empty((N, 3)), np.empty((N, 3))
         kernels.fish_centres(d.qpos, d.qvel, n, float(w.config.box_size[0]), com, vcom)
-        roots = np.arange(N) * (n + 1) + 1            # body 0 is the world; each fish's base follows
+        roots = np.arange(N) * (n + 1) + 1  # body 0 is the world; each fish's base follows
         np.testing.assert_allclose(com, d.subtree_com[roots], rtol=0, atol=1e-12)
         np.testing.assert_allclose(vcom, d.subtree_linvel[roots], rtol=0, atol=1e-11)
 
@@ -153,7 +164,11 @@ def test_the_compiled_centre_of_mass_law_is_newtons_second_law():
     c_new = com0 + dt * v_new
     for k in range(N):
         o, u = k * (7 + n), k * (6 + n)
-        np.testing.assert_allclose(qpos[o:o + 3], q0[o:o + 3] + c_new[k] - com[k], rtol=1e-14, atol=1e-15)
-        np.testing.assert_allclose(qvel[u:u + 3], v0[u:u + 3] + v_new[k] - vcom[k], rtol=1e-14, atol=1e-15)
-        assert np.array_equal(qpos[o + 3:o + 7 + n], q0[o + 3:o + 7 + n])
-        assert np.array_equal(qvel[u + 3:u + 6 + n], v0[u + 3:u + 6 + n])
+        np.testing.assert_allclose(
+            qpos[o : o + 3], q0[o : o + 3] + c_new[k] - com[k], rtol=1e-14, atol=1e-15
+        )
+        np.testing.assert_allclose(
+            qvel[u : u + 3], v0[u : u + 3] + v_new[k] - vcom[k], rtol=1e-14, atol=1e-15
+        )
+        assert np.array_equal(qpos[o + 3 : o + 7 + n], q0[o + 3 : o + 7 + n])
+        assert np.array_equal(qvel[u + 3 : u + 6 + n], v0[u + 3 : u + 6 + n])

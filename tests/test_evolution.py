@@ -1,4 +1,5 @@
 """RCGA / CMA-ES cores and the in-process evaluator (real physics, no ROS)."""
+
 from __future__ import annotations
 
 
@@ -47,40 +48,57 @@ def test_the_one_resume_continues_identically_through_state_json(algorithm, tmp_
 
     def toy(genomes, _generation):
         f = sphere(genomes)
-        f[3] = np.nan                                   # a failed evaluation, scored worst
+        f[3] = np.nan  # a failed evaluation, scored worst
         return Evaluation.of(f, -f, np.isnan(f))
 
     straight = make_optimizer(algorithm, LAYOUT, cfg, seed=5)
     whole = optimize(straight, toy, 40)
     saved = []
-    optimize(make_optimizer(algorithm, LAYOUT, cfg, seed=5), toy, 17, [lambda g: saved.append(g.evaluation)])
+    optimize(
+        make_optimizer(algorithm, LAYOUT, cfg, seed=5),
+        toy,
+        17,
+        [lambda g: saved.append(g.evaluation)],
+    )
     state.save(tmp_path, saved)
     resumed = make_optimizer(algorithm, LAYOUT, cfg, seed=5)
     again = optimize(resumed, toy, 40, saved=state.load(tmp_path))
     assert again.generations == whole.generations and len(again.generations) == 40
-    assert np.array_equal(again.best_genome, whole.best_genome) and again.best_fitness == whole.best_fitness
+    assert (
+        np.array_equal(again.best_genome, whole.best_genome)
+        and again.best_fitness == whole.best_fitness
+    )
     if algorithm == "rcga":
         assert np.array_equal(resumed.ask(), straight.ask())
-    else:      # (pycma draws its samples from numpy's global generator: compare its distribution)
-        assert np.array_equal(resumed.es.mean, straight.es.mean) and resumed.es.sigma == straight.es.sigma
+    else:  # (pycma draws its samples from numpy's global generator: compare its distribution)
+        assert (
+            np.array_equal(resumed.es.mean, straight.es.mean)
+            and resumed.es.sigma == straight.es.sigma
+        )
 
 
 def test_elitism_carries_the_elite_genomes_over_bit_for_bit_and_nan_is_worst():
     """Each generation's `elite` best genomes (NaN scored worst) are in the next population,
     unchanged to the bit: what makes the best fitness of a deterministic run never decrease."""
-    cfg = GAConfig(population=12, generations=50, elite=3, mutation_prob=1.0, gene_mutation_rate=1.0,
-                   mutation_sigma=0.5)
+    cfg = GAConfig(
+        population=12,
+        generations=50,
+        elite=3,
+        mutation_prob=1.0,
+        gene_mutation_rate=1.0,
+        mutation_sigma=0.5,
+    )
     opt = make_optimizer("rcga", LAYOUT, cfg, seed=3)
     pop = opt.ask()
     for g in range(50):
         f = sphere(pop)
         if g % 7 == 3:
-            f[np.argsort(-f)[:2]] = np.nan              # the two best failed: no elites
+            f[np.argsort(-f)[:2]] = np.nan  # the two best failed: no elites
         opt.tell(f)
         nxt = opt.ask()
         elite = np.argsort(-np.where(np.isnan(f), -np.inf, f), kind="stable")[:3]
         assert not np.isnan(f[elite]).any()
-        assert np.array_equal(nxt[:3], pop[elite]), g   # first, in rank order, to the bit
+        assert np.array_equal(nxt[:3], pop[elite]), g  # first, in rank order, to the bit
         pop = nxt
     assert np.isfinite(opt.best_fitness)
 
@@ -96,20 +114,29 @@ def test_ask_tell_order_is_enforced():
         opt.tell([0, 0, 0])
 
 
-@pytest.mark.parametrize("kw, words", [({"population": 1}, "population"), ({"crossover_prob": 1.5}, "crossover_prob"),
-                                       ({"elite": 30}, "elite"), ({"mutation_sigma": -1.0}, "mutation_sigma")])
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        ({"population": 1}, "population"),
+        ({"crossover_prob": 1.5}, "crossover_prob"),
+        ({"elite": 30}, "elite"),
+        ({"mutation_sigma": -1.0}, "mutation_sigma"),
+    ],
+)
 def test_bad_ga_settings(kw, words):
     with pytest.raises(ValueError, match=words):
         GAConfig(**kw)
 
 
 def test_genes_stay_in_bounds():
-    opt = make_optimizer("rcga", LAYOUT, GAConfig(population=10, generations=30, mutation_sigma=2.0), seed=1)
+    opt = make_optimizer(
+        "rcga", LAYOUT, GAConfig(population=10, generations=30, mutation_sigma=2.0), seed=1
+    )
     low, high = LAYOUT.bounds()
     for _ in range(30):
         pop = opt.ask()
         assert np.all(pop >= low) and np.all(pop <= high)
-        opt.tell(-np.sum(pop ** 2, axis=1))
+        opt.tell(-np.sum(pop**2, axis=1))
 
 
 def test_zero_genome_holds_straight_and_equal_genomes_score_equal():
@@ -125,7 +152,7 @@ def test_zero_genome_holds_straight_and_equal_genomes_score_equal():
 def test_fitness_is_the_sum_of_displacements():
     with Evaluator(SimConfig(batch_size=3), steps=90) as ev:
         out = ev.evaluate(LAYOUT.random(np.random.default_rng(8), 3), record=True)
-    x = out.trajectory.x                                # rows t = 0..90, x(0) = 0
+    x = out.trajectory.x  # rows t = 0..90, x(0) = 0
     assert np.all(x[0] == 0)
     np.testing.assert_allclose(out.fitness, x.sum(axis=0), rtol=1e-12)
     assert np.array_equal(out.distance, x[-1])
@@ -180,8 +207,12 @@ def _generation(g: int, joints: int = 2):
     from evolution_node.loop import Evaluation, Generation, GenerationRecord
 
     size = GenomeLayout(joints).size
-    ev = Evaluation.of([g, g + 0.5, float("nan")], [0.1 * g, 0.2, float("nan")], [False, False, True])
-    rec = GenerationRecord(g, 3 * (g + 1), g + 0.5, g + 0.25, float(g), 0.2, g + 0.5, tuple([0.25] * size), 1)
+    ev = Evaluation.of(
+        [g, g + 0.5, float("nan")], [0.1 * g, 0.2, float("nan")], [False, False, True]
+    )
+    rec = GenerationRecord(
+        g, 3 * (g + 1), g + 0.5, g + 0.25, float(g), 0.2, g + 0.5, tuple([0.25] * size), 1
+    )
     return Generation(rec, np.zeros((3, size)), ev, np.ones(size), g + 0.5, 3)
 
 
@@ -194,14 +225,20 @@ def test_results_resume_keeps_finished_generations_and_refuses_other_settings(tm
     for g in range(3):
         w(_generation(g))
     w.close()
-    state.save(tmp_path / "r", w.saved[:2])     # killed after generation 2's row, before its state
-    again = ResultsWriter(tmp_path / "r", 2, dict(cfg, workers=["/w0", "/w1"], resume=True), resume=True)
+    state.save(tmp_path / "r", w.saved[:2])  # killed after generation 2's row, before its state
+    again = ResultsWriter(
+        tmp_path / "r", 2, dict(cfg, workers=["/w0", "/w1"], resume=True), resume=True
+    )
     assert len(again.saved) == 2 and again.saved[1].fitness[:2].tolist() == [1.0, 1.5]
-    assert np.isnan(again.saved[1].fitness[2]) and again.saved[1].diverged.tolist() == [False, False, True]
+    assert np.isnan(again.saved[1].fitness[2]) and again.saved[1].diverged.tolist() == [
+        False,
+        False,
+        True,
+    ]
     assert again.saved[1].distance[:2].tolist() == [0.1, 0.2]
     again.close()
     lines = (tmp_path / "r" / "generations.csv").read_text().splitlines()
-    assert len(lines) == 3 and lines[0] == ",".join(COLUMNS)          # generation 2 is redone
+    assert len(lines) == 3 and lines[0] == ",".join(COLUMNS)  # generation 2 is redone
     with pytest.raises(ResultsError, match="seed was 1, now 2"):
         ResultsWriter(tmp_path / "r", 2, dict(cfg, seed=2), resume=True)
     (tmp_path / "empty").mkdir()
@@ -211,7 +248,9 @@ def test_results_resume_keeps_finished_generations_and_refuses_other_settings(tm
         ResultsWriter(tmp_path / "r", 2, cfg)
 
 
-def test_a_results_folder_of_the_first_state_format_resumes_and_a_damaged_state_is_one_line(tmp_path):
+def test_a_results_folder_of_the_first_state_format_resumes_and_a_damaged_state_is_one_line(
+    tmp_path,
+):
     """state.json as the evolution node wrote it before saved-state version 2 (`{"fitness": ...}`)
     still resumes (the fitnesses restore the optimiser); a damaged or unknown one is refused
     in one line that names the file."""
@@ -227,8 +266,11 @@ def test_a_results_folder_of_the_first_state_format_resumes_and_a_damaged_state_
     again = ResultsWriter(tmp_path / "r", 2, cfg, resume=True)
     assert len(again.saved) == 1 and again.saved[0].fitness[1] == 0.5
     again.close()
-    for text, words in (("{not json", "cannot read"), ('{"format": "fluidfish.state", "version": 9}', "version 9"),
-                        ('{"format": "fluidfish.state", "version": 2, "generations": [{}]}', "damaged")):
+    for text, words in (
+        ("{not json", "cannot read"),
+        ('{"format": "fluidfish.state", "version": 9}', "version 9"),
+        ('{"format": "fluidfish.state", "version": 2, "generations": [{}]}', "damaged"),
+    ):
         (tmp_path / "r" / "state.json").write_text(text)
         with pytest.raises(ResultsError, match=words) as err:
             ResultsWriter(tmp_path / "r", 2, cfg, resume=True)

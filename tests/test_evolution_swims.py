@@ -2,6 +2,7 @@
 
 In water, under the default fish and limits (what `make demo` and the experiments run).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,11 +35,11 @@ def rhythm_of(genome, joints=2):
     return float(out.distance[0]), freq, amp, float(spec[hz > 10].sum() / spec.sum())
 
 
-@pytest.mark.parametrize("generation", [4, 29])     # demo-sized (5 generations) and 30
+@pytest.mark.parametrize("generation", [4, 29])  # demo-sized (5 generations) and 30
 def test_evolved_fish_oscillates_and_travels(water_run, generation):
-    best = max(water_run.generations[:generation + 1], key=lambda r: r.best_fitness)
+    best = max(water_run.generations[: generation + 1], key=lambda r: r.best_fitness)
     distance, freq, amp, chatter = rhythm_of(np.array(best.best_genome))
-    assert distance > 0.1                       # 10 cm in 5 s (the old physics: 3.5 mm)
+    assert distance > 0.1  # 10 cm in 5 s (the old physics: 3.5 mm)
     assert 0.3 <= freq[-1] <= 6.0
     assert amp[-1] >= 10.0
     assert chatter < 0.05

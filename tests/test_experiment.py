@@ -1,4 +1,5 @@
 """`fluidfish experiment` end to end: trials, SIGKILL and --resume, statistics checked by hand."""
+
 from __future__ import annotations
 
 import json
@@ -16,13 +17,29 @@ from evolution_node import state as saved_state
 from evolution_node.experiment import ExperimentError, conditions, plan, trial_seed
 
 FLUIDFISH = Path(sys.prefix) / "bin" / "fluidfish"
-SMALL = ["experiment", "density", "--densities", "1.2,998.2", "--trials", "2", "--generations", "3",
-         "--population", "6", "--jobs", "2"]
+SMALL = [
+    "experiment",
+    "density",
+    "--densities",
+    "1.2,998.2",
+    "--trials",
+    "2",
+    "--generations",
+    "3",
+    "--population",
+    "6",
+    "--jobs",
+    "2",
+]
 
 
 def run(out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([str(FLUIDFISH), *SMALL, "--out", str(out), *extra], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [str(FLUIDFISH), *SMALL, "--out", str(out), *extra],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -34,20 +51,30 @@ def uninterrupted(tmp_path_factory):
 
 
 def trial_files(out: Path) -> dict:
-    return {str(f.relative_to(out)): f.read_text() for f in sorted(out.glob("*/trial-*/generations.csv"))}
+    return {
+        str(f.relative_to(out)): f.read_text()
+        for f in sorted(out.glob("*/trial-*/generations.csv"))
+    }
 
 
 def test_sigkill_then_resume_gives_identical_results(uninterrupted, tmp_path):
     out = tmp_path / "b"
-    p = subprocess.Popen([str(FLUIDFISH), *SMALL, "--out", str(out)], stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL, start_new_session=True)
+    p = subprocess.Popen(
+        [str(FLUIDFISH), *SMALL, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         # Kill the whole run (workers too) once a trial is half-way: its state saved, not finished.
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
-            mid = [s for s in out.glob("*/trial-*/state.json")
-                   if not (s.parent / "result.json").exists()
-                   and 0 < saved_state.finished(s.parent) < 3]
+            mid = [
+                s
+                for s in out.glob("*/trial-*/state.json")
+                if not (s.parent / "result.json").exists()
+                and 0 < saved_state.finished(s.parent) < 3
+            ]
             if mid:
                 break
             time.sleep(0.01)
@@ -62,7 +89,9 @@ def test_sigkill_then_resume_gives_identical_results(uninterrupted, tmp_path):
     again = run(out, "--resume")
     assert again.returncode == 0, again.stderr
     assert trial_files(out) == trial_files(uninterrupted) and len(trial_files(out)) == 4
-    assert json.loads((out / "summary.json").read_text()) == json.loads((uninterrupted / "summary.json").read_text())
+    assert json.loads((out / "summary.json").read_text()) == json.loads(
+        (uninterrupted / "summary.json").read_text()
+    )
     for name in ("rho1.2-j2", "rho998.2-j2"):
         for k in range(2):
             a = json.loads((out / name / f"trial-{k:02d}" / "result.json").read_text())
@@ -72,12 +101,20 @@ def test_sigkill_then_resume_gives_identical_results(uninterrupted, tmp_path):
 
 def test_statistics_match_a_hand_computation(uninterrupted):
     s = json.loads((uninterrupted / "summary.json").read_text())
-    d = {name: [json.loads((uninterrupted / name / f"trial-{k:02d}" / "result.json").read_text())["distance"]
-                for k in range(2)] for name in ("rho1.2-j2", "rho998.2-j2")}
+    d = {
+        name: [
+            json.loads((uninterrupted / name / f"trial-{k:02d}" / "result.json").read_text())[
+                "distance"
+            ]
+            for k in range(2)
+        ]
+        for name in ("rho1.2-j2", "rho998.2-j2")
+    }
     for name, (a, b) in d.items():
         lo, hi = min(a, b), max(a, b)
         got = s["conditions"][name]["distance"]
-        # Two values: median = their mean, quartiles at 1/4 and 3/4 of the way (linear), SD = |a-b|/sqrt 2.
+        # Two values: median = their mean, quartiles at 1/4 and 3/4 of the way (linear), SD =
+        # |a-b|/sqrt 2.
         assert got["median"] == pytest.approx((a + b) / 2, rel=1e-12)
         assert got["q1"] == pytest.approx(lo + 0.25 * (hi - lo), rel=1e-12)
         assert got["q3"] == pytest.approx(lo + 0.75 * (hi - lo), rel=1e-12)
@@ -100,8 +137,12 @@ def test_trial_bag_reads_back_with_rosbags(uninterrupted):
     bag = uninterrupted / "rho998.2-j2" / "trial-00" / "bag"
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
-        stats = [reader.deserialize(raw, c.msgtype) for c, _, raw in
-                 reader.messages(connections=[c for c in reader.connections if c.topic == "/generation_stats"])]
+        stats = [
+            reader.deserialize(raw, c.msgtype)
+            for c, _, raw in reader.messages(
+                connections=[c for c in reader.connections if c.topic == "/generation_stats"]
+            )
+        ]
     assert counts["/generation_stats"] == 3 and counts["/best/joint_states"] == 300
     assert [m.generation for m in stats] == [0, 1, 2]
     result = json.loads((bag.parent / "result.json").read_text())
@@ -117,7 +158,7 @@ def test_seeds_depend_on_experiment_seed_and_index_only():
 def test_resume_with_other_settings_is_refused(uninterrupted):
     with pytest.raises(ExperimentError, match="generations 3 -> 4"):
         plan(uninterrupted, "density", 2, 4, 6, 1, "rcga", "pressure", False, True, [1.2, 998.2])
-    p = run(uninterrupted)     # no --resume: the folder is never overwritten
+    p = run(uninterrupted)  # no --resume: the folder is never overwritten
     assert p.returncode == 2 and "--resume" in p.stderr and len(p.stderr.strip().splitlines()) == 1
 
 
@@ -131,40 +172,76 @@ def test_an_experiment_from_before_the_engine_choice_resumes_on_pybullet_only(tm
     (out / "experiment.json").write_text(json.dumps(meta))
     with pytest.raises(ExperimentError, match="engine 'pybullet' -> 'mujoco'"):
         plan(out, "density", 1, 2, 4, 1, "rcga", "pressure", False, True, [998.2], engine="mujoco")
-    specs = plan(out, "density", 1, 2, 4, 1, "rcga", "pressure", False, True, [998.2], engine="pybullet")
+    specs = plan(
+        out, "density", 1, 2, 4, 1, "rcga", "pressure", False, True, [998.2], engine="pybullet"
+    )
     assert [s.condition.engine for s in specs] == ["pybullet"]
 
 
 def test_analyze_draws_the_experiment_from_its_bags(uninterrupted, tmp_path):
     import csv
 
-    p = subprocess.run([str(FLUIDFISH), "analyze", str(uninterrupted), "--out", str(tmp_path / "fig")],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [str(FLUIDFISH), "analyze", str(uninterrupted), "--out", str(tmp_path / "fig")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     rows = list(csv.DictReader(open(tmp_path / "fig" / "fig09_position.csv")))
     for name in ("rho1.2-j2", "rho998.2-j2"):
         final = [float(r["x_median_trial_m"]) for r in rows if r["condition"] == name][-1]
-        dists = sorted(json.loads((uninterrupted / name / f"trial-{k:02d}" / "result.json").read_text())["distance"]
-                       for k in range(2))
+        dists = sorted(
+            json.loads((uninterrupted / name / f"trial-{k:02d}" / "result.json").read_text())[
+                "distance"
+            ]
+            for k in range(2)
+        )
         # The bag's recorded episode ends where the in-process re-run of the best genome ended.
         assert final == pytest.approx(dists[0], abs=1e-12)
-    for fig in ("fig09_position", "fig10_15_joint_angles", "fig16_bend_unbend", "fig18_20_fitness"):
+    for fig in (
+        "fig09_position",
+        "fig10_15_joint_angles",
+        "fig16_bend_unbend",
+        "fig18_20_fitness",
+    ):
         assert (tmp_path / "fig" / f"{fig}.png").stat().st_size > 10_000
 
 
 @pytest.mark.ros
 def test_a_trial_through_ros_equals_the_in_process_trial(uninterrupted, tmp_path):
     out = tmp_path / "ros"
-    p = subprocess.run([str(FLUIDFISH), "experiment", "density", "--densities", "998.2", "--trials", "1",
-                        "--generations", "3", "--population", "6", "--jobs", "1", "--via-ros", "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            str(FLUIDFISH),
+            "experiment",
+            "density",
+            "--densities",
+            "998.2",
+            "--trials",
+            "1",
+            "--generations",
+            "3",
+            "--population",
+            "6",
+            "--jobs",
+            "1",
+            "--via-ros",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     ros = json.loads((out / "rho998.2-j2" / "trial-00" / "result.json").read_text())
     local = json.loads((uninterrupted / "rho998.2-j2" / "trial-00" / "result.json").read_text())
     assert ros.pop("via_ros") is True
     assert ros == local
-    assert (out / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:] == \
-        (uninterrupted / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:]
+    assert (out / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:] == (
+        uninterrupted / "rho998.2-j2" / "trial-00" / "generations.csv"
+    ).read_text().splitlines()[1:]
 
 
 def test_resimulate_reproduces_a_trial_bag_and_refuses_other_physics(uninterrupted, tmp_path):
@@ -173,8 +250,12 @@ def test_resimulate_reproduces_a_trial_bag_and_refuses_other_physics(uninterrupt
     import yaml
 
     bag = uninterrupted / "rho1.2-j2" / "trial-01" / "bag"
-    p = subprocess.run([str(FLUIDFISH), "replay", str(bag), "--resimulate"], capture_output=True, text=True,
-                       timeout=120)
+    p = subprocess.run(
+        [str(FLUIDFISH), "replay", str(bag), "--resimulate"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["max_deviation"] == 0.0
     old = tmp_path / "old"
@@ -183,13 +264,21 @@ def test_resimulate_reproduces_a_trial_bag_and_refuses_other_physics(uninterrupt
     meta = yaml.safe_load(meta_path.read_text())
     run_meta = json.loads(meta["rosbag2_bagfile_information"]["custom_data"]["fluidfish.run"])
     run_meta["physics_version"] = 1
-    run_meta["sim"]["drag_model"] = "faces"      # a model this version no longer has
+    run_meta["sim"]["drag_model"] = "faces"  # a model this version no longer has
     meta["rosbag2_bagfile_information"]["custom_data"]["fluidfish.run"] = json.dumps(run_meta)
     meta_path.write_text(yaml.safe_dump(meta, sort_keys=False))
-    p = subprocess.run([str(FLUIDFISH), "replay", str(old), "--resimulate"], capture_output=True, text=True,
-                       timeout=120)
+    p = subprocess.run(
+        [str(FLUIDFISH), "replay", str(old), "--resimulate"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2
-    assert len(p.stderr.strip().splitlines()) == 1 and "physics version 1" in p.stderr and "faces" in p.stderr
+    assert (
+        len(p.stderr.strip().splitlines()) == 1
+        and "physics version 1" in p.stderr
+        and "faces" in p.stderr
+    )
 
 
 def _descendants(pid: int) -> set[int]:
@@ -234,8 +323,13 @@ def _where(pid: int) -> str:
 
 
 def _start_and_catch_workers(out: Path) -> tuple[subprocess.Popen, set[int]]:
-    p = subprocess.Popen([str(FLUIDFISH), *SMALL, "--generations", "40", "--out", str(out)],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    p = subprocess.Popen(
+        [str(FLUIDFISH), *SMALL, "--generations", "40", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         if any(out.glob("*/trial-*/state.json")):
@@ -245,8 +339,16 @@ def _start_and_catch_workers(out: Path) -> tuple[subprocess.Popen, set[int]]:
     pytest.fail("no trial started")
 
 
-@pytest.mark.parametrize("sig, group", [(signal.SIGTERM, False), (signal.SIGINT, False), (signal.SIGKILL, False),
-                                        (signal.SIGTERM, True), (signal.SIGINT, True)])
+@pytest.mark.parametrize(
+    "sig, group",
+    [
+        (signal.SIGTERM, False),
+        (signal.SIGINT, False),
+        (signal.SIGKILL, False),
+        (signal.SIGTERM, True),
+        (signal.SIGINT, True),
+    ],
+)
 def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig, group):
     """SIGTERM / Ctrl-C: exit 143 / 130 with one line, every worker stopped, whether the signal
     reaches the parent alone or its whole process group (a terminal's Ctrl-C, `kill -TERM
@@ -256,13 +358,13 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig, group
     out = tmp_path / "x"
     p, workers = _start_and_catch_workers(out)
     try:
-        assert len(workers) >= 2      # the pool's processes (the queue's feeder is a thread)
+        assert len(workers) >= 2  # the pool's processes (the queue's feeder is a thread)
         (os.killpg if group else os.kill)(p.pid, sig)
         try:
             p.wait(60)
         except subprocess.TimeoutExpired:
             where = _where(p.pid)
-            os.kill(p.pid, signal.SIGUSR1)          # fluidfish prints every thread's stack
+            os.kill(p.pid, signal.SIGUSR1)  # fluidfish prints every thread's stack
             time.sleep(1.0)
             p.kill()
             stacks = p.communicate(timeout=10)[1][-6000:]
@@ -285,7 +387,9 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig, group
             os.kill(pid, signal.SIGKILL)
 
 
-def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(tmp_path, monkeypatch):
+def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(
+    tmp_path, monkeypatch
+):
     """A Ctrl-C delivered while run_experiment is inside concurrent.futures' wait() must not
     raise there: raised half-way through taking the futures' locks, it would leave one held by
     the main thread, the pool's manager thread would block on it, and the interpreter's exit
@@ -297,23 +401,37 @@ def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(t
     from evolution_node.experiment import Condition, TrialSpec, pool, run_experiment
 
     # Long enough (200 generations) that it cannot finish before the signal is acted on.
-    spec = TrialSpec(str(tmp_path / "t"), Condition(998.2, 2), 0, seed=7, generations=200, population=6, steps=60)
+    spec = TrialSpec(
+        str(tmp_path / "t"),
+        Condition(998.2, 2),
+        0,
+        seed=7,
+        generations=200,
+        population=6,
+        steps=60,
+    )
     real_wait, calls = pool.wait, []
 
     def wait_hit_by_a_signal(*args, **kwargs):
         calls.append(1)
         if len(calls) == 2:
-            os.kill(os.getpid(), signal.SIGINT)   # its handler runs here, inside the library call
+            os.kill(os.getpid(), signal.SIGINT)  # its handler runs here, inside the library call
         return real_wait(*args, **kwargs)
 
-    monkeypatch.setattr(pool, "wait", wait_hit_by_a_signal)     # concurrent.futures.wait, as pool calls it
+    monkeypatch.setattr(
+        pool, "wait", wait_hit_by_a_signal
+    )  # concurrent.futures.wait, as pool calls it
     before = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt) as info:
         run_experiment([spec], jobs=1, total_trials=1, out=io.StringIO())
     names = [e.name for e in info.traceback]
     # Raised after the pool's machinery, where run_experiment delivers the recorded signal to
     # the handler it had (fluidfish.lifecycle.deliver calls Python's default handler).
-    assert names[names.index("run_experiment") + 1:] in (["deliver"], ["deliver", "default_int_handler"], []), names
+    assert names[names.index("run_experiment") + 1 :] in (
+        ["deliver"],
+        ["deliver", "default_int_handler"],
+        [],
+    ), names
     assert len(calls) >= 2 and signal.getsignal(signal.SIGINT) is before
     deadline = time.monotonic() + 20
     while multiprocessing.active_children() and time.monotonic() < deadline:
@@ -329,7 +447,9 @@ def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_pa
     cond = Condition(998.2, 2, algorithm="cmaes")
 
     def spec(name):
-        return TrialSpec(str(tmp_path / name), cond, 0, seed=7, generations=5, population=6, steps=60)
+        return TrialSpec(
+            str(tmp_path / name), cond, 0, seed=7, generations=5, population=6, steps=60
+        )
 
     straight = run_trial(spec("straight"))
 
@@ -345,11 +465,17 @@ def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_pa
     assert saved_state.finished(tmp_path / "cut") == 3
     seen = []
     again = run_trial(spec("cut"), progress=lambda s, g: seen.append(g))
-    assert seen == [3, 4]                          # continued, not restarted
-    assert again["best_fitness"] == straight["best_fitness"] and again["best_so_far"] == straight["best_so_far"]
-    assert (tmp_path / "cut" / "generations.csv").read_text() == (tmp_path / "straight" / "generations.csv").read_text()
-    assert json.loads((tmp_path / "cut" / "best_genome.json").read_text()) == \
-        json.loads((tmp_path / "straight" / "best_genome.json").read_text())
+    assert seen == [3, 4]  # continued, not restarted
+    assert (
+        again["best_fitness"] == straight["best_fitness"]
+        and again["best_so_far"] == straight["best_so_far"]
+    )
+    assert (tmp_path / "cut" / "generations.csv").read_text() == (
+        tmp_path / "straight" / "generations.csv"
+    ).read_text()
+    assert json.loads((tmp_path / "cut" / "best_genome.json").read_text()) == json.loads(
+        (tmp_path / "straight" / "best_genome.json").read_text()
+    )
 
 
 def test_a_trial_saved_by_an_older_fluidfish_runs_again_to_the_same_result(tmp_path, capsys):
@@ -361,31 +487,59 @@ def test_a_trial_saved_by_an_older_fluidfish_runs_again_to_the_same_result(tmp_p
     cond = Condition(998.2, 2)
 
     def spec(name):
-        return TrialSpec(str(tmp_path / name), cond, 0, seed=3, generations=3, population=6, steps=60)
+        return TrialSpec(
+            str(tmp_path / name), cond, 0, seed=3, generations=3, population=6, steps=60
+        )
 
     fresh = run_trial(spec("fresh"))
     old = tmp_path / "old"
     old.mkdir()
-    (old / "state.json").write_text(json.dumps({"optimizer": {"algorithm": "rcga"}, "records": [{}]}))
+    (old / "state.json").write_text(
+        json.dumps({"optimizer": {"algorithm": "rcga"}, "records": [{}]})
+    )
     again = run_trial(spec("old"))
     note = [x for x in capsys.readouterr().err.splitlines() if "older fluidfish" in x]
     assert len(note) == 1 and "runs again from generation 0" in note[0]
     assert again == fresh
-    assert (old / "generations.csv").read_text() == (tmp_path / "fresh" / "generations.csv").read_text()
+    assert (old / "generations.csv").read_text() == (
+        tmp_path / "fresh" / "generations.csv"
+    ).read_text()
 
 
 def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
     """--total-torque (the sensitivity study of the torque per joint): each joint gets the budget
     over the joints, the trials run with it (their sine-gait baseline too), the folders say it,
     and the statistics use the grid's names, the budget being in experiment.json."""
-    conds = conditions("topology", engine="mujoco", total_torque=0.02)      # the CLI's default engine
+    conds = conditions("topology", engine="mujoco", total_torque=0.02)  # the CLI's default engine
     assert [(c.name, c.max_torque) for c in conds] == [
-        ("rho998.2-j2-tau0.02", 0.01), ("rho998.2-j3-tau0.02", 0.02 / 3), ("rho998.2-j5-tau0.02", 0.004)]
+        ("rho998.2-j2-tau0.02", 0.01),
+        ("rho998.2-j3-tau0.02", 0.02 / 3),
+        ("rho998.2-j5-tau0.02", 0.004),
+    ]
     assert conditions("topology")[2].max_torque == 0.01
     out = tmp_path / "tau"
-    p = subprocess.run([str(FLUIDFISH), "experiment", "topology", "--total-torque", "0.02", "--trials", "1",
-                        "--generations", "2", "--population", "4", "--jobs", "2", "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            str(FLUIDFISH),
+            "experiment",
+            "topology",
+            "--total-torque",
+            "0.02",
+            "--trials",
+            "1",
+            "--generations",
+            "2",
+            "--population",
+            "4",
+            "--jobs",
+            "2",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
     r5 = json.loads((out / "rho998.2-j5-tau0.02" / "trial-00" / "result.json").read_text())
     assert r5["condition"]["total_torque"] == 0.02
@@ -395,12 +549,26 @@ def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
     assert "best_sine_gait" in s["conditions"]["rho998.2-j5"]
     # The same 5-joint trial at 0.004 N m a joint, run by hand: the same numbers.
     from evolution_node.experiment import run_trial, TrialSpec
+
     spec = TrialSpec(str(tmp_path / "by-hand"), conds[2], 0, trial_seed(1, 0), 2, 4)
     assert run_trial(spec)["distance"] == r5["distance"]
     from evolution_node.experiment.trial import config_of as _config_of
+
     assert _config_of(spec).sim_config().torque_limit == 0.004
     with pytest.raises(ExperimentError, match="total_torque 0.02 -> None"):
         plan(out, "topology", 1, 2, 4, 1, "rcga", "pressure", False, True, engine="mujoco")
-    p = subprocess.run([str(FLUIDFISH), "experiment", "topology", "--total-torque", "0", "--out", str(tmp_path / "z")],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [
+            str(FLUIDFISH),
+            "experiment",
+            "topology",
+            "--total-torque",
+            "0",
+            "--out",
+            str(tmp_path / "z"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2 and "positive" in p.stderr and len(p.stderr.strip().splitlines()) == 1

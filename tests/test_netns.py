@@ -2,6 +2,7 @@
 evolution node and a second worker in the other; DDS over UDP only (no shared-memory shortcut
 between the namespaces), discovery by multicast on the veth link. One run evaluated across them
 equals the in-process run."""
+
 from __future__ import annotations
 
 import csv
@@ -47,12 +48,21 @@ def two_hosts():
         pytest.skip(f"{why}; the cross-process path is tested in test_workers.py")
     a, b = f"ffa{os.getpid()}", f"ffb{os.getpid()}"
     va, vb = f"va{os.getpid()}"[:15], f"vb{os.getpid()}"[:15]
-    steps = [("netns", "add", a), ("netns", "add", b), ("link", "add", va, "type", "veth", "peer", "name", vb),
-             ("link", "set", va, "netns", a), ("link", "set", vb, "netns", b),
-             ("-n", a, "addr", "add", "10.77.0.1/24", "dev", va), ("-n", b, "addr", "add", "10.77.0.2/24", "dev", vb)]
+    steps = [
+        ("netns", "add", a),
+        ("netns", "add", b),
+        ("link", "add", va, "type", "veth", "peer", "name", vb),
+        ("link", "set", va, "netns", a),
+        ("link", "set", vb, "netns", b),
+        ("-n", a, "addr", "add", "10.77.0.1/24", "dev", va),
+        ("-n", b, "addr", "add", "10.77.0.2/24", "dev", vb),
+    ]
     for ns, dev in ((a, va), (b, vb)):
-        steps += [("-n", ns, "link", "set", "lo", "up"), ("-n", ns, "link", "set", dev, "up"),
-                  ("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)]      # DDS discovery multicast
+        steps += [
+            ("-n", ns, "link", "set", "lo", "up"),
+            ("-n", ns, "link", "set", dev, "up"),
+            ("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev),
+        ]  # DDS discovery multicast
     try:
         for s in steps:
             r = _ip(*s)
@@ -64,17 +74,28 @@ def two_hosts():
 
 
 def rx_bytes(ns: str, dev: str) -> int:
-    return int(_ip("-n", ns, "-j", "-s", "link", "show", dev).stdout.split('"rx":{"bytes":')[1].split(",")[0])
+    return int(
+        _ip("-n", ns, "-j", "-s", "link", "show", dev)
+        .stdout.split('"rx":{"bytes":')[1]
+        .split(",")[0]
+    )
 
 
 def test_one_generation_is_evaluated_across_two_network_namespaces(two_hosts, tmp_path):
     a, b, vb = two_hosts
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = dict(
+        os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_BUILTIN_TRANSPORTS="UDPv4"
+    )
     procs = []
 
     def start(ns: str, argv: list, log: str):
-        p = subprocess.Popen(["ip", "netns", "exec", ns, *map(str, argv)], env=env, start_new_session=True,
-                             stdout=open(tmp_path / log, "w"), stderr=subprocess.STDOUT)
+        p = subprocess.Popen(
+            ["ip", "netns", "exec", ns, *map(str, argv)],
+            env=env,
+            start_new_session=True,
+            stdout=open(tmp_path / log, "w"),
+            stderr=subprocess.STDOUT,
+        )
         procs.append(p)
         return p
 
@@ -83,10 +104,29 @@ def test_one_generation_is_evaluated_across_two_network_namespaces(two_hosts, tm
         start(a, [FLUIDFISH, "worker", "--namespace", "w0"], "w0.log")
         before = rx_bytes(b, vb)
         out = tmp_path / "run"
-        evo = start(a, [EVOLUTION, "--ros-args", "-p", "workers:=[/w0,/w1]", "-p", "generations:=2", "-p",
-                        "population:=6", "-p", "steps:=60", "-p", "server_wait:=60.0", "-p", f"out_dir:={out}"],
-                    "evo.log")
-        assert evo.wait(180) == 0, (tmp_path / "evo.log").read_text() + (tmp_path / "w1.log").read_text()
+        evo = start(
+            a,
+            [
+                EVOLUTION,
+                "--ros-args",
+                "-p",
+                "workers:=[/w0,/w1]",
+                "-p",
+                "generations:=2",
+                "-p",
+                "population:=6",
+                "-p",
+                "steps:=60",
+                "-p",
+                "server_wait:=60.0",
+                "-p",
+                f"out_dir:={out}",
+            ],
+            "evo.log",
+        )
+        assert evo.wait(180) == 0, (tmp_path / "evo.log").read_text() + (
+            tmp_path / "w1.log"
+        ).read_text()
         assert "2 worker(s)" in (tmp_path / "evo.log").read_text()
         ref = in_process(6, 2, 60)
         rows = list(csv.DictReader(open(out / "generations.csv")))

@@ -1,4 +1,5 @@
 """The three nodes as real processes, driven and watched over real ROS 2 from this process."""
+
 from __future__ import annotations
 
 import csv
@@ -28,15 +29,21 @@ LAYOUT = GenomeLayout(2)
 
 
 def dbl(name, v):
-    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v))
+    return Parameter(
+        name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+    )
 
 
 def intp(name, v):
-    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v))
+    return Parameter(
+        name=name, value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
+    )
 
 
 def strp(name, v):
-    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v))
+    return Parameter(
+        name=name, value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+    )
 
 
 class Driver:
@@ -55,7 +62,9 @@ class Driver:
         self.states = []
         self.clocks = 0
         self._lock = threading.Lock()
-        self.sub_states = ros.create_subscription(JointState, f"{ns}/joint_states", self._on_state, LOCKSTEP_QOS)
+        self.sub_states = ros.create_subscription(
+            JointState, f"{ns}/joint_states", self._on_state, LOCKSTEP_QOS
+        )
         self.cmd_pub = ros.create_publisher(JointCommands, f"{ns}/joint_commands", LOCKSTEP_QOS)
 
     def _on_state(self, msg):
@@ -66,12 +75,20 @@ class Driver:
         return call(self.sim_params, SetParameters.Request(parameters=list(params))).results
 
     def set_genomes(self, genomes, episode_id=0, steps=0):
-        return call(self.genomes, SetGenomes.Request(genomes=[Genome(joints=2, values=list(map(float, g)))
-                                                              for g in genomes], episode_id=episode_id, steps=steps))
+        return call(
+            self.genomes,
+            SetGenomes.Request(
+                genomes=[Genome(joints=2, values=list(map(float, g))) for g in genomes],
+                episode_id=episode_id,
+                steps=steps,
+            ),
+        )
 
     def run(self, steps=0, episode_id=0, wait=True):
         assert self.action.wait_for_server(timeout_sec=10)
-        handle = wait_future(self.action.send_goal_async(RunEpisode.Goal(episode_id=episode_id, steps=steps)))
+        handle = wait_future(
+            self.action.send_goal_async(RunEpisode.Goal(episode_id=episode_id, steps=steps))
+        )
         if not wait:
             return handle
         assert handle.accepted
@@ -111,13 +128,15 @@ def test_episode_through_ros_equals_in_process_bit_for_bit(pair):
     time.sleep(0.3)
     # The step is the stamp's: episode k starts at k x (steps + 60) x dt on the run's timeline.
     window = round((240 + 60) / 60 * 1e9)
-    seen = [round(((m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec) % window) * 60 / 1e9)
-            for m in pair.states]
+    seen = [
+        round(((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) % window) * 60 / 1e9)
+        for m in pair.states
+    ]
     assert {m.header.frame_id for m in pair.states} == {"world"}
     leading = next((i for i, step in enumerate(seen) if step != 0), len(seen))
     firsts = pair.states[:leading]
     assert all(list(m.position) == list(firsts[0].position) for m in firsts)
-    once = seen[max(leading - 1, 0):]       # the resent first state counted once
+    once = seen[max(leading - 1, 0) :]  # the resent first state counted once
     assert once and once == sorted(set(once)) and once[-1] == 239
     assert len(pair.states[0].name) == 16 and pair.states[0].name[3] == "fish1/joint1"
 
@@ -143,14 +162,20 @@ def test_genomes_arriving_mid_episode_are_refused_and_the_episode_is_unharmed(pa
     assert running.accepted
     wait_for(lambda: len(pair.states) > 20, 20, "the episode under way")
     res = pair.set_genomes(g2, episode_id=4, steps=2400)
-    assert not res.success and "episode 3 is running" in res.message and "previous genomes kept" in res.message
+    assert (
+        not res.success
+        and "episode 3 is running" in res.message
+        and "previous genomes kept" in res.message
+    )
     result = wait_future(running.get_result_async(), 60).result
     assert result.success, result.message
     assert np.array_equal(np.array(result.result.fitness), in_process(g1, steps=2400).fitness)
     # Once it has ended, the next episode's genomes are taken, and commands carry its number.
     assert pair.set_genomes(g2, episode_id=4, steps=120).success
-    assert np.array_equal(np.array(pair.run(steps=120, episode_id=4).result.fitness),
-                          in_process(g2, steps=120).fitness)
+    assert np.array_equal(
+        np.array(pair.run(steps=120, episode_id=4).result.fitness),
+        in_process(g2, steps=120).fitness,
+    )
     # Genomes set for episode 4 cannot drive an episode numbered 5: its commands are refused.
     assert pair.set_genomes(g2, episode_id=4, steps=120).success
     pair.set_sim(dbl("step_timeout", 1.0))
@@ -163,10 +188,12 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
     genomes = LAYOUT.random(np.random.default_rng(9), 3)
     assert pair.set_genomes(genomes).success
     # Parameters: out of range, wrong type, unknown choice, inconsistent.
-    for param, words in ((dbl("fluid_density", -1.0), "fluid_density"),
-                         (strp("fluid_density", "water"), "type"),
-                         (strp("drag_model", "magic"), "drag_model"),
-                         (intp("joints", 0), "joints")):
+    for param, words in (
+        (dbl("fluid_density", -1.0), "fluid_density"),
+        (strp("fluid_density", "water"), "type"),
+        (strp("drag_model", "magic"), "drag_model"),
+        (intp("joints", 0), "joints"),
+    ):
         (r,) = pair.set_sim(param)
         assert not r.successful and r.reason, param.name
     # Genomes: wrong length, NaN, alpha <= 0: refused with a reason, previous genomes kept.
@@ -175,8 +202,11 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
     nan[1, 4] = math.nan
     zero_alpha = genomes.copy()
     zero_alpha[2, LAYOUT.alpha_index] = 0.0
-    for req in (bad_len, SetGenomes.Request(genomes=[Genome(joints=2, values=list(g)) for g in nan]),
-                SetGenomes.Request(genomes=[Genome(joints=2, values=list(g)) for g in zero_alpha])):
+    for req in (
+        bad_len,
+        SetGenomes.Request(genomes=[Genome(joints=2, values=list(g)) for g in nan]),
+        SetGenomes.Request(genomes=[Genome(joints=2, values=list(g)) for g in zero_alpha]),
+    ):
         res = call(pair.genomes, req)
         assert not res.success and "refused" in res.message
     # Commands of the wrong length or with NaN/inf, outside and during an episode.
@@ -192,8 +222,10 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
         pair.cmd_pub.publish(JointCommands(fish=3, joints=2, targets=data))
     # Well-formed commands from another publisher: wrong episode, or the right episode at a
     # step (and stamp) it does not answer. All refused: the fitness below stays exact.
-    for episode, step in ((7, 0), (0, 599), (0, 1)):   # stamp 0: not the stamp of step 1 either
-        pair.cmd_pub.publish(JointCommands(episode=episode, step=step, fish=3, joints=2, targets=[0.3] * 6))
+    for episode, step in ((7, 0), (0, 599), (0, 1)):  # stamp 0: not the stamp of step 1 either
+        pair.cmd_pub.publish(
+            JointCommands(episode=episode, step=step, fish=3, joints=2, targets=[0.3] * 6)
+        )
     (r,) = pair.set_sim(dbl("fluid_density", 500.0))
     assert not r.successful and "episode is running" in r.reason
     result = wait_future(running.get_result_async(), 60).result
@@ -201,8 +233,14 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
     assert np.array_equal(np.array(result.result.fitness), in_process(genomes, steps=600).fitness)
     # Everything still alive and answering, with the old parameters.
     assert call(pair.reset, ResetEpisode.Request()).success
-    got = call(pair.sim_get, GetParameters.Request(names=["fluid_density", "drag_model", "joints"])).values
-    assert (got[0].double_value, got[1].string_value, got[2].integer_value) == (998.2, "pressure", 2)
+    got = call(
+        pair.sim_get, GetParameters.Request(names=["fluid_density", "drag_model", "joints"])
+    ).values
+    assert (got[0].double_value, got[1].string_value, got[2].integer_value) == (
+        998.2,
+        "pressure",
+        2,
+    )
     assert all(p.poll() is None for p, _ in procs.items)
     assert "refused joint command" in log_of(procs.items[0][0])
 
@@ -219,23 +257,56 @@ def test_bad_start_parameter_exits_with_one_line(procs):
 def test_params_file_and_dash_p_at_start(procs, ros, tmp_path):
     ns = namespace()
     yaml = tmp_path / "params.yaml"
-    yaml.write_text("/**:\n  ros__parameters:\n    fluid_density: 400.0\n    drag_model: paper\n    joints: 3\n")
-    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "--params-file", str(yaml), "-p", "batch_size:=7")
+    yaml.write_text(
+        "/**:\n  ros__parameters:\n    fluid_density: 400.0\n    drag_model: paper\n"
+        "    joints: 3\n"
+    )
+    procs.start(
+        "fluid_sim_node", "-r", f"__ns:={ns}", "--params-file", str(yaml), "-p", "batch_size:=7"
+    )
     client = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
-    got = call(client, GetParameters.Request(names=["fluid_density", "drag_model", "joints", "batch_size"]), 20).values
-    assert (got[0].double_value, got[1].string_value, got[2].integer_value, got[3].integer_value) == (400.0, "paper", 3, 7)
+    got = call(
+        client,
+        GetParameters.Request(names=["fluid_density", "drag_model", "joints", "batch_size"]),
+        20,
+    ).values
+    assert (
+        got[0].double_value,
+        got[1].string_value,
+        got[2].integer_value,
+        got[3].integer_value,
+    ) == (400.0, "paper", 3, 7)
 
 
-def test_evolution_publishes_every_generation_in_order_and_matches_in_process(procs, ros, tmp_path):
+def test_evolution_publishes_every_generation_in_order_and_matches_in_process(
+    procs, ros, tmp_path
+):
     ns = namespace()
     start_pair(procs, ns)
     got, clock = [], []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
-    ros.create_subscription(Clock, f"{ns}/clock", lambda m: clock.append(m.clock.sec * 10 ** 9 + m.clock.nanosec),
-                            100)
+    ros.create_subscription(
+        Clock, f"{ns}/clock", lambda m: clock.append(m.clock.sec * 10**9 + m.clock.nanosec), 100
+    )
     out = tmp_path / "run"
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=4", "-p", "population:=10",
-                      "-p", "seed:=3", "-p", "steps:=150", "-p", "wait_for_watchers:=1", "-p", f"out_dir:={out}", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=4",
+        "-p",
+        "population:=10",
+        "-p",
+        "seed:=3",
+        "-p",
+        "steps:=150",
+        "-p",
+        "wait_for_watchers:=1",
+        "-p",
+        f"out_dir:={out}",
+        name="evo",
+    )
     assert evo.wait(120) == 0, log_of(evo)
     wait_for(lambda: len(got) == 4, 10, "4 generation statistics", lambda: f"got {len(got)}")
     assert [m.generation for m in got] == [0, 1, 2, 3]
@@ -247,8 +318,9 @@ def test_evolution_publishes_every_generation_in_order_and_matches_in_process(pr
     assert clock == sorted(clock) and len(clock) > 300
     on_grid = {g * window + round(k / 60 * 1e9) for g in range(4) for k in range(151)}
     assert set(clock) <= on_grid and max(clock) == 3 * window + round(150 / 60 * 1e9)
-    assert [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in got] == \
-        [g * window + window - 1_000_000 for g in range(4)]
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got] == [
+        g * window + window - 1_000_000 for g in range(4)
+    ]
     # The same run in-process: same optimiser, seed and fitness, bit for bit.
     opt = make_optimizer("rcga", LAYOUT, GAConfig(population=10, generations=4), 3)
     with Evaluator(SimConfig(batch_size=10), steps=150) as ev:
@@ -268,8 +340,18 @@ def test_killed_controller_makes_evolution_report_a_timeout(procs, ros):
     ctl = procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
     got = []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=1000", "-p", "population:=6",
-                      "-p", "steps:=300", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=1000",
+        "-p",
+        "population:=6",
+        "-p",
+        "steps:=300",
+        name="evo",
+    )
     wait_for(lambda: len(got) >= 1, 60, "a first generation")
     ctl.kill()
     assert evo.wait(30) == 1
@@ -278,20 +360,32 @@ def test_killed_controller_makes_evolution_report_a_timeout(procs, ros):
 
 
 def test_missing_servers_are_an_error_not_a_hang(procs):
-    evo = procs.start("evolution_node", "-r", f"__ns:={namespace()}", "-p", "server_wait:=1.0", name="evo")
+    evo = procs.start(
+        "evolution_node", "-r", f"__ns:={namespace()}", "-p", "server_wait:=1.0", name="evo"
+    )
     assert evo.wait(30) == 1
     assert "no " in log_of(evo) and "service" in log_of(evo)
 
 
 def test_integers_are_accepted_for_double_parameters(procs, ros):
     ns = namespace()
-    p = procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "-p", "fluid_density:=1000", "-p", "max_torque:=1",
-                    name="intsim")
+    p = procs.start(
+        "fluid_sim_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "fluid_density:=1000",
+        "-p",
+        "max_torque:=1",
+        name="intsim",
+    )
     pair = Driver(ros, ns)
-    wait_for(lambda: "rho = 1000.0 kg/m^3" in log_of(p), 30, "the simulator to start with rho = 1000")
+    wait_for(
+        lambda: "rho = 1000.0 kg/m^3" in log_of(p), 30, "the simulator to start with rho = 1000"
+    )
     (r,) = pair.set_sim(intp("fluid_density", 500))
     assert r.successful, r.reason
-    (r,) = pair.set_sim(intp("fluid_density", 10 ** 9))        # the declared range still holds
+    (r,) = pair.set_sim(intp("fluid_density", 10**9))  # the declared range still holds
     assert not r.successful and "fluid_density must be in" in r.reason
     (r,) = pair.set_sim(strp("fluid_density", "water"))
     assert not r.successful and "finite number" in r.reason
@@ -299,8 +393,16 @@ def test_integers_are_accepted_for_double_parameters(procs, ros):
 
 def test_evolution_parameters_are_read_only(procs, ros):
     ns = namespace()
-    procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "server_wait:=60.0", "-p", "generations:=7",
-                name="evo")
+    procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "server_wait:=60.0",
+        "-p",
+        "generations:=7",
+        name="evo",
+    )
     client = ros.create_client(SetParameters, f"{ns}/evolution/set_parameters")
     (r,) = call(client, SetParameters.Request(parameters=[intp("generations", 3)]), 60).results
     assert not r.successful and "read-only" in r.reason
@@ -311,39 +413,94 @@ def test_evolution_parameters_are_read_only(procs, ros):
 def test_a_second_evolution_in_the_same_namespace_is_refused(procs, ros, tmp_path):
     ns = namespace()
     start_pair(procs, ns)
-    first = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=500", "-p", "population:=4",
-                        "-p", "steps:=30", "-p", f"out_dir:={tmp_path / 'a'}", name="evo_a")
+    first = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=500",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=30",
+        "-p",
+        f"out_dir:={tmp_path / 'a'}",
+        name="evo_a",
+    )
     wait_for(lambda: "generation 1/500" in log_of(first), 60, "the first run to start")
-    second = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=5", "-p", "population:=4",
-                         "-p", "steps:=30", "-p", f"out_dir:={tmp_path / 'b'}", name="evo_b")
+    second = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=5",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=30",
+        "-p",
+        f"out_dir:={tmp_path / 'b'}",
+        name="evo_b",
+    )
     assert second.wait(60) == 1
     assert "another evolution node runs in namespace" in log_of(second)
-    assert first.poll() is None                                   # the first run goes on
-    assert len((tmp_path / "b" / "generations.csv").read_text().splitlines()) == 1   # header only
+    assert first.poll() is None  # the first run goes on
+    assert len((tmp_path / "b" / "generations.csv").read_text().splitlines()) == 1  # header only
 
 
 def test_two_simulators_in_one_worker_namespace_are_refused(procs, ros):
     ns = namespace()
     start_pair(procs, ns)
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim2")
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=2", "-p", "population:=4",
-                      name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=2",
+        "-p",
+        "population:=4",
+        name="evo",
+    )
     assert evo.wait(60) == 1
     assert "2 fluid_sim nodes answer in namespace" in log_of(evo)
 
 
-def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_the_remaps(procs, ros):
+def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_the_remaps(
+    procs, ros
+):
     """`-r __node:=NAME` (a launch file's name=, or by hand) renames the node the user means and
     not its private lockstep helper (`NAME_lockstep`), whose topics follow the process's remaps
     (here joint_commands:=cmd on both ends): one node of each name, an episode bit for bit the
     in-process one. An evolution node, which configures its workers through /fluid_sim and
     /ann_controller, refuses the renamed pair in one line that names what it expected."""
     from collections import Counter
+
     ns = namespace()
-    procs.start("fluid_sim_node", "-r", "__node:=sim", "-r", f"__ns:={ns}", "-r", "joint_commands:=cmd", name="sim")
-    procs.start("controller_node", "-r", "__node:=ctl", "-r", f"__ns:={ns}", "-r", "joint_commands:=cmd", name="ctl")
+    procs.start(
+        "fluid_sim_node",
+        "-r",
+        "__node:=sim",
+        "-r",
+        f"__ns:={ns}",
+        "-r",
+        "joint_commands:=cmd",
+        name="sim",
+    )
+    procs.start(
+        "controller_node",
+        "-r",
+        "__node:=ctl",
+        "-r",
+        f"__ns:={ns}",
+        "-r",
+        "joint_commands:=cmd",
+        name="ctl",
+    )
     d = Driver(ros, ns, sim="sim", ctl="ctl")
-    assert d.genomes.wait_for_service(timeout_sec=20) and d.sim_params.wait_for_service(timeout_sec=20)
+    assert d.genomes.wait_for_service(timeout_sec=20) and d.sim_params.wait_for_service(
+        timeout_sec=20
+    )
 
     def graph():
         return Counter(n for n, space in ros.get_node_names_and_namespaces() if space == ns)
@@ -351,7 +508,10 @@ def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_th
     expected = Counter(["sim", "sim_lockstep", "ctl", "ctl_lockstep"])
     wait_for(lambda: graph() == expected, 20, "one node of each name", graph)
     published = dict(ros.get_publisher_names_and_types_by_node("ctl_lockstep", ns))
-    assert published.get(f"{ns}/cmd") == ["msgs_spec/msg/JointCommands"] and f"{ns}/joint_commands" not in published
+    assert (
+        published.get(f"{ns}/cmd") == ["msgs_spec/msg/JointCommands"]
+        and f"{ns}/joint_commands" not in published
+    )
     genomes = LAYOUT.random(np.random.default_rng(4), 3)
     assert all(r.successful for r in d.set_sim(intp("batch_size", 3)))
     assert d.set_genomes(genomes).success
@@ -359,10 +519,22 @@ def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_th
     assert res.success, res.message
     assert np.array_equal(np.array(res.result.fitness), in_process(genomes, steps=60).fitness)
 
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=2", "-p", "population:=4", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=2",
+        "-p",
+        "population:=4",
+        name="evo",
+    )
     assert evo.wait(60) == 1
     line = [x for x in log_of(evo).splitlines() if "ERROR" in x]
-    assert len(line) == 1 and "none there is named fluid_sim (nodes there: ctl, evolution, sim)" in line[0], line
+    assert (
+        len(line) == 1
+        and "none there is named fluid_sim (nodes there: ctl, evolution, sim)" in line[0]
+    ), line
 
 
 def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs, ros):
@@ -372,17 +544,34 @@ def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs,
     from pathlib import Path
 
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
     readme = (Path(__file__).parents[1] / "README.md").read_text()
-    line = next(x for x in readme.splitlines() if x.startswith("ros2 topic echo /generation_stats"))
+    line = next(
+        x for x in readme.splitlines() if x.startswith("ros2 topic echo /generation_stats")
+    )
     flags = dict(re.findall(r"--(qos-[a-z]+) (\S+)", line))
-    qos = QoSProfile(depth=int(flags.get("qos-depth", 5)),
-                     reliability=ReliabilityPolicy[flags.get("qos-reliability", "best_effort").upper()],
-                     durability=DurabilityPolicy[flags.get("qos-durability", "volatile").upper()])
+    qos = QoSProfile(
+        depth=int(flags.get("qos-depth", 5)),
+        reliability=ReliabilityPolicy[flags.get("qos-reliability", "best_effort").upper()],
+        durability=DurabilityPolicy[flags.get("qos-durability", "volatile").upper()],
+    )
     ns = namespace()
     start_pair(procs, ns)
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=400", "-p", "population:=4",
-                      "-p", "steps:=30", name="evo")
-    wait_for(lambda: "generation 8/400" in log_of(evo), 90, "generation 8", lambda: log_of(evo)[-300:])
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=400",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=30",
+        name="evo",
+    )
+    wait_for(
+        lambda: "generation 8/400" in log_of(evo), 90, "generation 8", lambda: log_of(evo)[-300:]
+    )
     got = []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, qos)
     wait_for(lambda: len(got) >= 8, 30, "the stored generations")
@@ -390,13 +579,16 @@ def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs,
     assert [m.generation for m in got] == list(range(len(got)))
 
 
-def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subscribe(procs, ros, tmp_path):
+def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subscribe(
+    procs, ros, tmp_path
+):
     """A `/**: use_sim_time: true` params file, as ROS users write it, on all three nodes (their
     /clock remapped to the worker's, as the README says): the run equals the in-process one bit
     for bit, and /clock has only the subscribers that use it: the controller and the evolution
     node, not the simulator (the clock's source: its ROS clock follows its own steps) nor the
     two private lockstep nodes (a /clock message on the per-step executor every step)."""
     from tests.rosutil import in_process
+
     ns = namespace()
     params = tmp_path / "sim_time.yaml"
     params.write_text("/**:\n  ros__parameters:\n    use_sim_time: true\n")
@@ -405,14 +597,29 @@ def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subs
     procs.start("controller_node", *common, name="ctl")
     got = []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
-    evo = procs.start("evolution_node", *common, "-p", "generations:=2", "-p", "population:=6", "-p", "steps:=60",
-                      "-p", "wait_for_watchers:=1", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        *common,
+        "-p",
+        "generations:=2",
+        "-p",
+        "population:=6",
+        "-p",
+        "steps:=60",
+        "-p",
+        "wait_for_watchers:=1",
+        name="evo",
+    )
     wait_for(lambda: len(got) >= 1, 60, "the first generation")
-    subscribers = sorted(f"{i.node_namespace}/{i.node_name}".replace("//", "/")
-                         for i in ros.get_subscriptions_info_by_topic(f"{ns}/clock"))
+    subscribers = sorted(
+        f"{i.node_namespace}/{i.node_name}".replace("//", "/")
+        for i in ros.get_subscriptions_info_by_topic(f"{ns}/clock")
+    )
     assert subscribers == sorted([f"{ns}/ann_controller", f"{ns}/evolution"]), subscribers
     sim_get = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
-    assert call(sim_get, GetParameters.Request(names=["use_sim_time"])).values[0].bool_value is True
+    assert (
+        call(sim_get, GetParameters.Request(names=["use_sim_time"])).values[0].bool_value is True
+    )
     assert evo.wait(120) == 0, log_of(evo)
     wait_for(lambda: len(got) == 2, 10, "2 generation statistics")
     reference = in_process(population=6, generations=2, steps=60, seed=1)
@@ -420,13 +627,24 @@ def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subs
         assert np.array_equal(np.array(m.fitness), f)
 
 
-def test_a_first_state_sent_before_the_controller_matched_is_resent_and_the_episode_is_exact(procs, ros):
+def test_a_first_state_sent_before_the_controller_matched_is_resent_and_the_episode_is_exact(
+    procs, ros
+):
     """Another subscriber on joint_states (here the test's; a `ros2 topic echo` alike) satisfies
     the simulator's match check, so the first state can go out before the controller listens.
     The episode starts with no controller at all; the controller comes 2+ s later, gets the
     resent first state and answers it: the episode completes, bit for bit the in-process one."""
     ns = namespace()
-    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", "-p", "step_timeout:=60.0", "-p", "batch_size:=2", name="sim")
+    procs.start(
+        "fluid_sim_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "step_timeout:=60.0",
+        "-p",
+        "batch_size:=2",
+        name="sim",
+    )
     d = Driver(ros, ns)
     assert d.sim_params.wait_for_service(timeout_sec=20)
     wait_for(lambda: d.sub_states.get_publisher_count() > 0, 20, "the simulator's joint_states")
@@ -441,7 +659,7 @@ def test_a_first_state_sent_before_the_controller_matched_is_resent_and_the_epis
     assert result.success, result.message
     assert np.array_equal(np.array(result.result.fitness), in_process(genomes, steps=60).fitness)
     first = [m for m in d.states if (m.header.stamp.sec, m.header.stamp.nanosec) == (0, 0)]
-    assert len(first) >= 2          # it was sent again, and the episode then went on
+    assert len(first) >= 2  # it was sent again, and the episode then went on
 
 
 def test_the_lockstep_taker_takes_in_order_never_calls_back_and_stops_with_its_context(ros):
@@ -457,11 +675,15 @@ def test_the_lockstep_taker_takes_in_order_never_calls_back_and_stops_with_its_c
     node = rclpy.create_node("taker_test", context=ctx, start_parameter_services=False)
     called = []
     topic = f"{namespace()}/commands"
-    taker = MessageTaker(node.create_subscription(JointCommands, topic, called.append, COMMAND_QOS), ctx)
+    taker = MessageTaker(
+        node.create_subscription(JointCommands, topic, called.append, COMMAND_QOS), ctx
+    )
     pub = ros.create_publisher(JointCommands, topic, COMMAND_QOS)
     try:
         assert taker.take(0.05) is None
-        wait_for(lambda: pub.get_subscription_count() == 1, 20, "the taker's subscription to match")
+        wait_for(
+            lambda: pub.get_subscription_count() == 1, 20, "the taker's subscription to match"
+        )
         for step in range(3):
             pub.publish(JointCommands(episode=7, step=step))
         got = []

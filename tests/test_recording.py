@@ -1,4 +1,5 @@
 """Bags of real runs, read back by independent readers (rosbags, mcap); replay; analysis."""
+
 from __future__ import annotations
 
 import csv
@@ -31,27 +32,36 @@ STEPS, POP, GENS = 60, 6, 3
 def run_meta(bag: Path) -> dict:
     """The run metadata as `ros2 bag info` users find it: metadata.yaml's custom_data."""
     import yaml
+
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     return json.loads(info["custom_data"]["fluidfish.run"])
 
 
 def import_type(typename):
     import importlib
+
     pkg, kind, name = typename.split("/")
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
-TOPICS = {"/generation_stats": "msgs_spec/msg/GenerationStats", "/best_genome": "msgs_spec/msg/Genome",
-          "/best/joint_states": "sensor_msgs/msg/JointState", "/best/joint_commands": "msgs_spec/msg/JointCommands",
-          "/best/fish_poses": "geometry_msgs/msg/PoseArray", "/best/fluid_forces": "msgs_spec/msg/FluidForces",
-          "/best/markers": "visualization_msgs/msg/MarkerArray"}
+TOPICS = {
+    "/generation_stats": "msgs_spec/msg/GenerationStats",
+    "/best_genome": "msgs_spec/msg/Genome",
+    "/best/joint_states": "sensor_msgs/msg/JointState",
+    "/best/joint_commands": "msgs_spec/msg/JointCommands",
+    "/best/fish_poses": "geometry_msgs/msg/PoseArray",
+    "/best/fluid_forces": "msgs_spec/msg/FluidForces",
+    "/best/markers": "visualization_msgs/msg/MarkerArray",
+}
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory, ros_session):
-    """One real run through the three nodes, recorded; the test process counts what it published."""
+    """One real run through the three nodes, recorded; the test process counts what it
+    published."""
     ros = ros_session
     from tests.rosutil import Procs
+
     tmp = tmp_path_factory.mktemp("rec")
     procs = Procs(tmp)
     ns = namespace()
@@ -62,13 +72,29 @@ def recorded(tmp_path_factory, ros_session):
 
         def cb(_, topic=topic):
             counts[topic] += 1
+
         subs.append(ros.create_subscription(import_type(typename), ns + topic, cb, qos))
     try:
         start_pair(procs, ns)
         bag = tmp / "bag"
-        evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", f"generations:={GENS}", "-p", f"population:={POP}",
-                          "-p", f"steps:={STEPS}", "-p", f"bag:={bag}", "-p", "wait_for_watchers:=1",
-                          "-p", "seed:=4", name="evo")
+        evo = procs.start(
+            "evolution_node",
+            "-r",
+            f"__ns:={ns}",
+            "-p",
+            f"generations:={GENS}",
+            "-p",
+            f"population:={POP}",
+            "-p",
+            f"steps:={STEPS}",
+            "-p",
+            f"bag:={bag}",
+            "-p",
+            "wait_for_watchers:=1",
+            "-p",
+            "seed:=4",
+            name="evo",
+        )
         assert evo.wait(120) == 0, log_of(evo)
         wait_for(lambda: counts["/best/markers"] >= GENS * (STEPS + 1), 10, "the recorded streams")
         time.sleep(0.5)
@@ -97,7 +123,7 @@ def test_bag_opens_with_rosbags_and_counts_match_what_was_published(recorded):
 
 def test_bag_decodes_with_its_own_definitions_and_the_mcap_reader(recorded):
     bag, _, _ = recorded
-    with AnyReader([bag]) as r:           # no typestore given: only the definitions in the bag
+    with AnyReader([bag]) as r:  # no typestore given: only the definitions in the bag
         decoded = 0
         for conn, _, raw in r.messages():
             msg = r.deserialize(raw, conn.msgtype)
@@ -106,6 +132,7 @@ def test_bag_decodes_with_its_own_definitions_and_the_mcap_reader(recorded):
                 assert len(msg.best_genome.values) == 37
         assert decoded == sum(c.msgcount for c in r.connections)
     from mcap.reader import make_reader
+
     files = sorted(bag.glob("*.mcap"))
     assert len(files) == GENS
     total = 0
@@ -120,8 +147,12 @@ def test_bag_decodes_with_its_own_definitions_and_the_mcap_reader(recorded):
 
 def test_resimulate_reproduces_the_recorded_trajectories(recorded):
     bag, _, _ = recorded
-    p = subprocess.run([str(BIN / "fluidfish"), "replay", str(bag), "--resimulate"], capture_output=True,
-                       text=True, timeout=120)
+    p = subprocess.run(
+        [str(BIN / "fluidfish"), "replay", str(bag), "--resimulate"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout.strip().splitlines()[-1])
     assert result["episodes"] == GENS and result["max_deviation"] <= 1e-9
@@ -132,8 +163,12 @@ def test_never_overwrite_a_bag(recorded, procs):
     before = sorted(os.listdir(bag))
     evo = procs.start("evolution_node", "-p", f"bag:={bag}", name="evo2")
     assert evo.wait(30) == 2 and "already exists" in log_of(evo)
-    p = subprocess.run([str(BIN / "fluidfish"), "evolve", "--generations", "1", "--bag", str(bag)],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [str(BIN / "fluidfish"), "evolve", "--generations", "1", "--bag", str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2 and "already exists" in p.stderr
     assert sorted(os.listdir(bag)) == before
 
@@ -143,16 +178,36 @@ def test_replay_publishes_everything_in_order_with_scaled_spacing(recorded, ros)
     rate = 4.0
     received = []
     topic = "/best/joint_states"
-    ros.create_subscription(import_type(TOPICS[topic]), topic,
-                            lambda m: received.append((time.monotonic(), m)), DEEP)
-    p = subprocess.run([str(BIN / "fluidfish"), "replay", str(bag), "--rate", str(rate), "--topics", topic,
-                        "--wait-subscribers", "20"], capture_output=True, text=True, timeout=120)
+    ros.create_subscription(
+        import_type(TOPICS[topic]), topic, lambda m: received.append((time.monotonic(), m)), DEEP
+    )
+    p = subprocess.run(
+        [
+            str(BIN / "fluidfish"),
+            "replay",
+            str(bag),
+            "--rate",
+            str(rate),
+            "--topics",
+            topic,
+            "--wait-subscribers",
+            "20",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
-    wait_for(lambda: len(received) == GENS * STEPS, 10, "every replayed message", lambda: f"got {len(received)}")
+    wait_for(
+        lambda: len(received) == GENS * STEPS,
+        10,
+        "every replayed message",
+        lambda: f"got {len(received)}",
+    )
     with Reader(bag) as r:
         recorded_t = [t for c, t, _ in r.messages() if c.topic == topic]
-    stamps = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for _, m in received]
-    assert stamps == sorted(recorded_t)                       # all, in recorded order
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in received]
+    assert stamps == sorted(recorded_t)  # all, in recorded order
     arrival = np.array([t for t, _ in received]) - received[0][0]
     expected = (np.array(stamps) - stamps[0]) / 1e9 / rate
     # The replay keeps an absolute schedule (it sleeps until each message is due), so the whole
@@ -171,8 +226,20 @@ def test_sigkill_leaves_a_bag_with_every_finished_generation(procs, ros, tmp_pat
     got = []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
     bag = tmp_path / "killed"
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=1000", "-p", f"population:={POP}",
-                      "-p", "steps:=120", "-p", f"bag:={bag}", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=1000",
+        "-p",
+        f"population:={POP}",
+        "-p",
+        "steps:=120",
+        "-p",
+        f"bag:={bag}",
+        name="evo",
+    )
     wait_for(lambda: len(got) >= 3, 60, "three generations")
     os.killpg(evo.pid, signal.SIGKILL)
     evo.wait(10)
@@ -182,11 +249,13 @@ def test_sigkill_leaves_a_bag_with_every_finished_generation(procs, ros, tmp_pat
         count = {c.topic: c.msgcount for c in r.connections}["/generation_stats"]
     assert count == len(gens) >= len(finished) >= 3
     from evolution_node.bags.reader import read_bag
+
     run = read_bag(bag)
     in_bag = [m.generation for m in run.stats()]
     assert in_bag == list(range(len(in_bag))) and finished <= set(in_bag)
     from mcap.reader import make_reader
-    for f in sorted(bag.glob("*.mcap")):           # every listed file is complete
+
+    for f in sorted(bag.glob("*.mcap")):  # every listed file is complete
         with open(f, "rb") as fh:
             assert make_reader(fh).get_summary() is not None
 
@@ -195,8 +264,22 @@ def test_sqlite3_storage_on_request(procs, tmp_path):
     ns = namespace()
     start_pair(procs, ns)
     bag = tmp_path / "sq"
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=2", "-p", "population:=4",
-                      "-p", "steps:=30", "-p", f"bag:={bag}", "-p", "bag_storage:=sqlite3", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=2",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=30",
+        "-p",
+        f"bag:={bag}",
+        "-p",
+        "bag_storage:=sqlite3",
+        name="evo",
+    )
     assert evo.wait(120) == 0, log_of(evo)
     assert len(list(bag.glob("*.db3"))) == 2
     with Reader(bag) as r:
@@ -206,11 +289,23 @@ def test_sqlite3_storage_on_request(procs, tmp_path):
 def test_analyze_plots_the_bags_data(recorded, tmp_path):
     bag, _, _ = recorded
     out = tmp_path / "fig"
-    p = subprocess.run([str(BIN / "fluidfish"), "analyze", str(bag), "--out", str(out)], capture_output=True,
-                       text=True, timeout=300)
+    p = subprocess.run(
+        [str(BIN / "fluidfish"), "analyze", str(bag), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert p.returncode == 0, p.stderr
-    for name in ("fig09_position.png", "fig10_15_joint_angles.png", "fig16_bend_unbend.png",
-                 "fig18_20_fitness.png", "fig23_topology.png", "summary.md", "summary.csv", "bag_best.gif"):
+    for name in (
+        "fig09_position.png",
+        "fig10_15_joint_angles.png",
+        "fig16_bend_unbend.png",
+        "fig18_20_fitness.png",
+        "fig23_topology.png",
+        "summary.md",
+        "summary.csv",
+        "bag_best.gif",
+    ):
         assert (out / name).stat().st_size > 1000 or name.endswith((".md", ".csv")), name
     # Independent read of the bag (rosbags AnyReader, the bag's own definitions).
     stats, js, poses = [], [], []
@@ -237,40 +332,66 @@ def test_analyze_plots_the_bags_data(recorded, tmp_path):
     rows = list(csv.DictReader(open(out / "fig09_position.csv")))
     np.testing.assert_array_equal([float(r["x"]) for r in rows], com_x - com_x[0])
     rows = list(csv.DictReader(open(out / "fig10_15_joint_angles.csv")))
-    np.testing.assert_allclose([float(r["theta_deg"]) for r in rows if r["joint"] == "2"],
-                               np.degrees(theta[:, 1]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        [float(r["theta_deg"]) for r in rows if r["joint"] == "2"],
+        np.degrees(theta[:, 1]),
+        rtol=0,
+        atol=1e-12,
+    )
     bend = [np.abs(omega[theta[:, i] * omega[:, i] > 0, i]).mean() for i in range(2)]
     unbend = [np.abs(omega[theta[:, i] * omega[:, i] < 0, i]).mean() for i in range(2)]
     rows = list(csv.DictReader(open(out / "fig16_bend_unbend.csv")))
     np.testing.assert_allclose([float(r["bend_speed"]) for r in rows], bend, rtol=1e-12)
     np.testing.assert_allclose([float(r["unbend_speed"]) for r in rows], unbend, rtol=1e-12)
     rows = list(csv.DictReader(open(out / "fig23_topology.csv")))
-    assert rows[0]["joints"] == "2" and float(rows[0]["mean_distance"]) == pytest.approx(com_x[-1] - com_x[0])
+    assert rows[0]["joints"] == "2" and float(rows[0]["mean_distance"]) == pytest.approx(
+        com_x[-1] - com_x[0]
+    )
 
 
 def test_analyze_errors_and_a_truncated_bag(recorded, tmp_path):
     bag, _, _ = recorded
     fl = str(BIN / "fluidfish")
-    p = subprocess.run([fl, "analyze", str(tmp_path / "none"), "--out", str(tmp_path / "o")], capture_output=True, text=True)
-    assert p.returncode == 2 and "does not exist" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    p = subprocess.run(
+        [fl, "analyze", str(tmp_path / "none"), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
+    assert (
+        p.returncode == 2
+        and "does not exist" in p.stderr
+        and len(p.stderr.strip().splitlines()) == 1
+    )
     # A rosbag2 bag of another kind (written by rosbags, no Fluid Fish metadata).
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
+
     ts = get_typestore(Stores.ROS2_JAZZY)
     other = tmp_path / "other"
     with Writer(other, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c = w.add_connection("/chatter", "std_msgs/msg/String", typestore=ts)
-        w.write(c, 1, ts.serialize_cdr(ts.types["std_msgs/msg/String"](data="hi"), "std_msgs/msg/String"))
-    p = subprocess.run([fl, "analyze", str(other), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+        w.write(
+            c,
+            1,
+            ts.serialize_cdr(ts.types["std_msgs/msg/String"](data="hi"), "std_msgs/msg/String"),
+        )
+    p = subprocess.run(
+        [fl, "analyze", str(other), "--out", str(tmp_path / "o")], capture_output=True, text=True
+    )
     assert p.returncode == 2 and "not one recorded by a Fluid Fish run" in p.stderr
     # Truncate the last storage file: the rest is used, and the damage is named.
     import shutil
+
     cut = tmp_path / "cut"
     shutil.copytree(bag, cut)
     last = sorted(cut.glob("*.mcap"))[-1]
     data = last.read_bytes()
     last.write_bytes(data[: len(data) // 2])
-    p = subprocess.run([fl, "analyze", str(cut), "--out", str(tmp_path / "o2"), "--no-gif"], capture_output=True, text=True)
+    p = subprocess.run(
+        [fl, "analyze", str(cut), "--out", str(tmp_path / "o2"), "--no-gif"],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
     assert last.name in p.stderr and "damaged" in p.stderr
     rows = list(csv.DictReader(open(tmp_path / "o2" / "fig18_20_fitness.csv")))
@@ -280,40 +401,74 @@ def test_analyze_errors_and_a_truncated_bag(recorded, tmp_path):
 def test_bags_carry_the_offered_qos_and_replay_honours_it(recorded, ros):
     bag, _, _ = recorded
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
-           for t in meta["topics_with_message_count"]}
+    qos = {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+        for t in meta["topics_with_message_count"]
+    }
     # As rosbag2 writes them (a list of profiles with its keys), for every topic.
     assert set(qos) == set(TOPICS) | {"/clock"} and all(len(v) == 1 for v in qos.values())
     stats = qos["/generation_stats"][0]
-    assert (stats["reliability"], stats["durability"], stats["history"], stats["depth"]) == \
-        ("reliable", "transient_local", "keep_last", 1000)
+    assert (stats["reliability"], stats["durability"], stats["history"], stats["depth"]) == (
+        "reliable",
+        "transient_local",
+        "keep_last",
+        1000,
+    )
     assert qos["/best/joint_states"][0]["durability"] == "volatile"
     from mcap.reader import make_reader
+
     with open(sorted(bag.glob("*.mcap"))[0], "rb") as fh:
         channels = {c.topic: c.metadata for c in make_reader(fh).get_summary().channels.values()}
-    assert "transient_local" in yaml.safe_load(channels["/generation_stats"]["offered_qos_profiles"])[0]["durability"]
+    assert (
+        "transient_local"
+        in yaml.safe_load(channels["/generation_stats"]["offered_qos_profiles"])[0]["durability"]
+    )
     # The README's transient-local subscriber gets every replayed generation.
     got = []
-    ros.create_subscription(import_type(TOPICS["/generation_stats"]), "/generation_stats", got.append, STATS_QOS)
-    p = subprocess.run([str(BIN / "fluidfish"), "replay", str(bag), "--rate", "50", "--topics", "/generation_stats",
-                        "--wait-subscribers", "20"], capture_output=True, text=True, timeout=120)
+    ros.create_subscription(
+        import_type(TOPICS["/generation_stats"]), "/generation_stats", got.append, STATS_QOS
+    )
+    p = subprocess.run(
+        [
+            str(BIN / "fluidfish"),
+            "replay",
+            str(bag),
+            "--rate",
+            "50",
+            "--topics",
+            "/generation_stats",
+            "--wait-subscribers",
+            "20",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     wait_for(lambda: len(got) == GENS, 10, "every replayed generation", lambda: f"got {len(got)}")
 
 
 def test_analyze_reads_one_storage_file_of_a_bag(recorded, tmp_path):
     bag, _, _ = recorded
-    one = sorted(bag.glob("*.mcap"))[1]                       # generation 1 alone
-    p = subprocess.run([str(BIN / "fluidfish"), "analyze", str(one), "--out", str(tmp_path / "f"), "--no-gif"],
-                       capture_output=True, text=True, timeout=120)
+    one = sorted(bag.glob("*.mcap"))[1]  # generation 1 alone
+    p = subprocess.run(
+        [str(BIN / "fluidfish"), "analyze", str(one), "--out", str(tmp_path / "f"), "--no-gif"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     assert "GIFs" not in p.stdout
     rows = list(csv.DictReader(open(tmp_path / "f" / "fig18_20_fitness.csv")))
     assert [int(float(r["generation"])) for r in rows] == [1]
     lone = tmp_path / "lone.mcap"
     lone.write_bytes(one.read_bytes())
-    p = subprocess.run([str(BIN / "fluidfish"), "analyze", str(lone), "--out", str(tmp_path / "g")],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [str(BIN / "fluidfish"), "analyze", str(lone), "--out", str(tmp_path / "g")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2 and "without its bag's metadata.yaml" in p.stderr
 
 
@@ -324,16 +479,21 @@ def test_joint_states_are_in_the_world_frame_and_stamped_on_the_step(recorded):
         msgs = [(t, r.deserialize(raw, c.msgtype)) for c, t, raw in r.messages(connections=conns)]
     assert {m.header.frame_id for _, m in msgs} == {"world"}
     window = round((STEPS + 60) / 60 * 1e9)
-    for k, (t, m) in enumerate(msgs[:STEPS]):          # generation 0: step k at k dt
-        assert m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec == t == round(k / 60 * 1e9)
-    assert msgs[STEPS][0] == window                    # generation 1 starts its window
+    for k, (t, m) in enumerate(msgs[:STEPS]):  # generation 0: step k at k dt
+        assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t == round(k / 60 * 1e9)
+    assert msgs[STEPS][0] == window  # generation 1 starts its window
 
 
 def _tiny_disk(path: Path, size: str) -> bool:
     """Mount a tmpfs of `size` on path (needs root); False where it cannot be done."""
     path.mkdir()
-    return os.geteuid() == 0 and subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
-                                                capture_output=True).returncode == 0
+    return (
+        os.geteuid() == 0
+        and subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True
+        ).returncode
+        == 0
+    )
 
 
 def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_generation(tmp_path):
@@ -353,30 +513,58 @@ def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_gen
         genome = np.random.default_rng(0).uniform(low, high, size=(3, len(low)))
         written, error = 0, None
         for gen in range(200):
-            stats = streams.serialize(streams.make("msgs_spec/msg/GenerationStats", generation=gen))
-            best = streams.serialize(streams.make("msgs_spec/msg/Genome", joints=2, values=genome[0]))
+            stats = streams.serialize(
+                streams.make("msgs_spec/msg/GenerationStats", generation=gen)
+            )
+            best = streams.serialize(
+                streams.make("msgs_spec/msg/Genome", joints=2, values=genome[0])
+            )
             try:
                 rec.generation(gen, stats, best, genome, np.zeros(3))
-                res.generation({c: gen for c in ("generation", "evaluations", "best_fitness", "mean_fitness",
-                                                  "worst_fitness", "best_distance", "best_fitness_so_far",
-                                                  "diverged", "worker_faults")}, genome[0], 0.0)
+                res.generation(
+                    {
+                        c: gen
+                        for c in (
+                            "generation",
+                            "evaluations",
+                            "best_fitness",
+                            "mean_fitness",
+                            "worst_fitness",
+                            "best_distance",
+                            "best_fitness_so_far",
+                            "diverged",
+                            "worker_faults",
+                        )
+                    },
+                    genome[0],
+                    0.0,
+                )
             except (BagError, ResultsError) as exc:
                 error = str(exc)
                 break
             written += 1
-        assert error is not None and "No space left on device" in error and "\n" not in error, error
+        assert error is not None and "No space left on device" in error and "\n" not in error, (
+            error
+        )
         assert written >= 2
         # What was finished stays readable by an independent reader; nothing torn is left.
         with AnyReader([disk / "bag"]) as r:
-            gens = [r.deserialize(raw, c.msgtype).generation for c, _, raw in r.messages()
-                    if c.topic == "/generation_stats"]
+            gens = [
+                r.deserialize(raw, c.msgtype).generation
+                for c, _, raw in r.messages()
+                if c.topic == "/generation_stats"
+            ]
         assert gens[:written] == list(range(written)) and len(gens) in (written, written + 1)
         assert not list((disk / "bag").glob(".gen-*")) and not list((disk / "bag").glob(".*.tmp"))
-        listed = yaml.safe_load((disk / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-        assert sorted(listed["relative_file_paths"]) == sorted(p.name for p in (disk / "bag").glob("bag_*"))
+        listed = yaml.safe_load((disk / "bag" / "metadata.yaml").read_text())[
+            "rosbag2_bagfile_information"
+        ]
+        assert sorted(listed["relative_file_paths"]) == sorted(
+            p.name for p in (disk / "bag").glob("bag_*")
+        )
     finally:
         if res is not None:
-            res.close()                      # an open file keeps the mount busy
+            res.close()  # an open file keeps the mount busy
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
 
 
@@ -402,8 +590,11 @@ def test_markers_sit_on_the_poses_and_an_episode_starts_by_clearing_them():
         assert actions[:1] == ([3] if step == 0 else [0]) and actions.count(3) == (step == 0)
         assert len(cubes) == len(pa.poses) == 9
         for cube, pose in zip(cubes, pa.poses):
-            assert (cube.pose.position.x, cube.pose.position.y, cube.pose.position.z) == \
-                (pose.position.x, pose.position.y, pose.position.z)
+            assert (cube.pose.position.x, cube.pose.position.y, cube.pose.position.z) == (
+                pose.position.x,
+                pose.position.y,
+                pose.position.z,
+            )
 
 
 def test_a_sqlite3_bag_names_its_files_as_the_bag_does_inside_them_too(tmp_path):
@@ -415,58 +606,99 @@ def test_a_sqlite3_bag_names_its_files_as_the_bag_does_inside_them_too(tmp_path)
     from evolution_node.bags.writer import BagRecorder
     from fluid_sim_node import SimConfig, streams
 
-    rec = BagRecorder(tmp_path / "bag", sim=SimConfig(batch_size=1), steps=5, run_metadata={}, storage="sqlite3")
+    rec = BagRecorder(
+        tmp_path / "bag", sim=SimConfig(batch_size=1), steps=5, run_metadata={}, storage="sqlite3"
+    )
     low, high = GenomeLayout(2).init_bounds()
     g = np.random.default_rng(0).uniform(low, high, size=(2, len(low)))
     for gen in range(2):
-        rec.generation(gen, streams.serialize(streams.make("msgs_spec/msg/GenerationStats", generation=gen)),
-                       streams.serialize(streams.make("msgs_spec/msg/Genome", joints=2, values=g[0])), g, np.zeros(2))
-    listed = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        rec.generation(
+            gen,
+            streams.serialize(streams.make("msgs_spec/msg/GenerationStats", generation=gen)),
+            streams.serialize(streams.make("msgs_spec/msg/Genome", joints=2, values=g[0])),
+            g,
+            np.zeros(2),
+        )
+    listed = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"
+    ]
     assert listed["relative_file_paths"] == ["bag_000000.db3", "bag_000001.db3"]
     for name in listed["relative_file_paths"]:
-        (text,) = sqlite3.connect(tmp_path / "bag" / name).execute("SELECT metadata FROM metadata").fetchone()
+        (text,) = (
+            sqlite3.connect(tmp_path / "bag" / name)
+            .execute("SELECT metadata FROM metadata")
+            .fetchone()
+        )
         inner = yaml.safe_load(text)
         inner = inner.get("rosbag2_bagfile_information", inner)
-        assert inner["relative_file_paths"] == [name] and [f["path"] for f in inner["files"]] == [name]
+        assert inner["relative_file_paths"] == [name] and [f["path"] for f in inner["files"]] == [
+            name
+        ]
         assert inner["ros_distro"] == "jazzy"
-    with AnyReader([tmp_path / "bag"]) as r:            # still opens with an independent reader
+    with AnyReader([tmp_path / "bag"]) as r:  # still opens with an independent reader
         assert sum(1 for c, _, _ in r.messages() if c.topic == "/generation_stats") == 2
 
 
-def test_watch_rate_paces_the_live_streams_at_sim_speed_and_the_bag_keeps_everything(procs, ros, tmp_path):
+def test_watch_rate_paces_the_live_streams_at_sim_speed_and_the_bag_keeps_everything(
+    procs, ros, tmp_path
+):
     """watch_rate:=1: an episode of 60 steps of 1/60 s reaches a watcher over about 1 s (without
     it, in one burst), the last generation's episode arrives whole, the bag has every episode."""
     ns = namespace()
     start_pair(procs, ns)
     got = []
     topic = "/best/joint_states"
-    ros.create_subscription(import_type(TOPICS[topic]), ns + topic, lambda m: got.append((time.monotonic(), m)), DEEP)
-    for other, typename in TOPICS.items():        # wait_for_watchers: a watcher on every stream
+    ros.create_subscription(
+        import_type(TOPICS[topic]), ns + topic, lambda m: got.append((time.monotonic(), m)), DEEP
+    )
+    for other, typename in TOPICS.items():  # wait_for_watchers: a watcher on every stream
         if other != topic:
-            ros.create_subscription(import_type(typename), ns + other, lambda m: None,
-                                    STATS_QOS if other in ("/generation_stats", "/best_genome") else DEEP)
+            ros.create_subscription(
+                import_type(typename),
+                ns + other,
+                lambda m: None,
+                STATS_QOS if other in ("/generation_stats", "/best_genome") else DEEP,
+            )
     bag = tmp_path / "watched"
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=3", "-p", "population:=4",
-                      "-p", f"steps:={STEPS}", "-p", f"bag:={bag}", "-p", "watch_rate:=1.0",
-                      "-p", "wait_for_watchers:=1", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=3",
+        "-p",
+        "population:=4",
+        "-p",
+        f"steps:={STEPS}",
+        "-p",
+        f"bag:={bag}",
+        "-p",
+        "watch_rate:=1.0",
+        "-p",
+        "wait_for_watchers:=1",
+        name="evo",
+    )
     assert evo.wait(120) == 0, log_of(evo)
     wait_for(lambda: len(got) >= STEPS, 10, "the last episode")
     with Reader(bag) as r:
         assert {c.topic: c.msgcount for c in r.connections}[topic] == 3 * STEPS
-    run = json.loads(yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-                     ["custom_data"]["fluidfish.run"])
+    run = json.loads(
+        yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
+            "custom_data"
+        ]["fluidfish.run"]
+    )
     window = run["window_ns"]
 
     def stamp(m):
-        return m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
+        return m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 
     by_gen: dict = {}
     for t, m in got:
         by_gen.setdefault(stamp(m) // window, []).append((t, m))
     last = by_gen[max(by_gen)]
-    assert max(by_gen) == 2 and len(last) == STEPS                      # the newest episode, whole
+    assert max(by_gen) == 2 and len(last) == STEPS  # the newest episode, whole
     assert [stamp(m) for _, m in last] == sorted(stamp(m) for _, m in last)
-    for episode in by_gen.values():                                       # every one played is whole
+    for episode in by_gen.values():  # every one played is whole
         assert len(episode) == STEPS
         # Never faster than the fish swims: 59 steps of 1/60 s from first to last message.
         assert episode[-1][0] - episode[0][0] >= (STEPS - 1) / 60.0 * 0.95
@@ -486,8 +718,11 @@ def test_the_foxglove_layout_shows_what_a_bag_holds(recorded):
     from ament_index_python.packages import get_package_share_directory
 
     bag, _, _ = recorded
-    layout = json.loads((Path(get_package_share_directory("evolution_node")) / "config" / "foxglove_layout.json")
-                        .read_text())
+    layout = json.loads(
+        (
+            Path(get_package_share_directory("evolution_node")) / "config" / "foxglove_layout.json"
+        ).read_text()
+    )
     assert sorted(_layout_ids(layout["layout"])) == sorted(layout["configById"])
     with AnyReader([bag]) as r:
         types = {c.topic: c.msgtype for c in r.connections}
@@ -496,10 +731,17 @@ def test_the_foxglove_layout_shows_what_a_bag_holds(recorded):
             first.setdefault(c.topic, r.deserialize(raw, c.msgtype))
     scene = layout["configById"]["3D!fish"]
     assert scene["followTf"] == "world"
-    assert {t: types[t] for t in scene["topics"]} == {"/best/markers": "visualization_msgs/msg/MarkerArray",
-                                                      "/best/fish_poses": "geometry_msgs/msg/PoseArray"}
+    assert {t: types[t] for t in scene["topics"]} == {
+        "/best/markers": "visualization_msgs/msg/MarkerArray",
+        "/best/fish_poses": "geometry_msgs/msg/PoseArray",
+    }
     assert first["/best/markers"].markers[-1].header.frame_id == "world"
-    paths = [p["value"] for k, v in layout["configById"].items() if k.startswith("Plot!") for p in v["paths"]]
+    paths = [
+        p["value"]
+        for k, v in layout["configById"].items()
+        if k.startswith("Plot!")
+        for p in v["paths"]
+    ]
     assert len(paths) >= 10
     for path in paths:
         topic, _, rest = path.partition(".")

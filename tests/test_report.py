@@ -1,6 +1,7 @@
 """REPLICATION.md is rendered from the experiments' summaries: the committed file is the rendering
 of the committed summaries, its verdicts follow the data by the stated rules, and the run's
 timing is computed as stated. No ROS, no physics."""
+
 from __future__ import annotations
 
 import copy
@@ -26,14 +27,16 @@ def summaries():
 
 
 def test_the_committed_replication_md_is_the_rendering_of_the_committed_summaries():
-    assert (ROOT / "REPLICATION.md").read_text() == report.render(DOCS, TEMPLATE), \
-        "REPLICATION.md differs from its rendering: edit the template and run `make replication-md`"
+    assert (ROOT / "REPLICATION.md").read_text() == report.render(DOCS, TEMPLATE), (
+        "REPLICATION.md differs from its rendering: edit the template and run `make "
+        "replication-md`"
+    )
 
 
 def test_every_template_field_is_filled_and_no_brace_is_left(summaries):
     text = report.render(DOCS, TEMPLATE)
     assert "{" not in text.replace("{md,json}", "") and "}" not in text.replace("{md,json}", "")
-    assert text.count("— **") == 6          # a verdict per claim, and the sensitivity study's on claim 5
+    assert text.count("— **") == 6  # a verdict per claim, and the sensitivity study's on claim 5
 
 
 def test_verdict_rule():
@@ -47,7 +50,7 @@ def test_claim_1_verdict_follows_the_correlation_and_the_medians(summaries):
     s = copy.deepcopy(summaries)
     assert report.values(s)["c1_verdict"] == "holds"
     s["full"]["claims"]["1"]["spearman_rho"] = 0.4
-    assert report.values(s)["c1_verdict"] == "partly holds"         # medians still monotone
+    assert report.values(s)["c1_verdict"] == "partly holds"  # medians still monotone
     c = s["full"]["conditions"]
     c["rho400-j2"]["distance"]["median"], c["rho600-j2"]["distance"]["median"] = 0.1, 0.2
     v = report.values(s)
@@ -57,7 +60,7 @@ def test_claim_1_verdict_follows_the_correlation_and_the_medians(summaries):
 def test_claim_5_verdict_follows_the_holm_corrected_tests(summaries):
     s = copy.deepcopy(summaries)
     tests = {(t["a"], t["b"]): t for t in s["full"]["claims"]["5"]}
-    tests[(2, 5)].update(rank_biserial=0.8, p_holm=0.01)            # 2 joints significantly farther than 5
+    tests[(2, 5)].update(rank_biserial=0.8, p_holm=0.01)  # 2 joints significantly farther than 5
     tests[(3, 2)].update(rank_biserial=0.8, p_holm=0.01)
     v = report.values(s)
     assert (v["c5_3v2"], v["c5_5v2"], v["c5_verdict"]) == ("holds", "holds", "holds")
@@ -82,22 +85,30 @@ def test_grid_projection_against_the_goal(summaries):
     s["full"]["run"]["trials_planned"] = 240
     s["full_timing"]["trials_per_hour"] = 120.0
     v = report.values(s)
-    assert v["full_projection"] == "2.0" and v["full_goal_met"] == "**not met**"    # 2.0 h is not < 2 h
+    assert (
+        v["full_projection"] == "2.0" and v["full_goal_met"] == "**not met**"
+    )  # 2.0 h is not < 2 h
     s["full_timing"]["trials_per_hour"] = 121.0
     assert report.values(s)["full_goal_met"] == "met"
 
 
 def test_run_facts_count_running_time_without_the_stops(tmp_path):
-    """Four trials finishing at 0, 60, 120 s, then 3000 s later (the run was stopped) and 60 s after
+    """Four trials finishing at 0, 60, 120 s, then 3000 s later (the run was stopped) and 60 s
+    after
     that: the gaps are 60, 60, 2880, 60 s; 2880 > max(600, 5 x 60) is a stop, so 180 s of running
-    for 4 trials after the first: 80 trials an hour, and 4/5 of 5 x (2 x 3 x 300) fish steps in 180 s."""
-    (tmp_path / "experiment.json").write_text(json.dumps({"kind": "density", "trials": 2, "densities": [1.2, 998.2]}))
+    for 4 trials after the first: 80 trials an hour, and 4/5 of 5 x (2 x 3 x 300) fish steps in
+    180 s."""
+    (tmp_path / "experiment.json").write_text(
+        json.dumps({"kind": "density", "trials": 2, "densities": [1.2, 998.2]})
+    )
     t0 = 1_700_000_000
     for k, t in enumerate((0, 60, 120, 3120, 3180)):
         folder = tmp_path / f"rho{(1.2, 998.2)[k % 2]:g}-j2" / f"trial-{k:02d}"
         folder.mkdir(parents=True)
         path = folder / "result.json"
-        path.write_text(json.dumps({"name": folder.parent.name, "trial": k, "generations": 2, "population": 3}))
+        path.write_text(
+            json.dumps({"name": folder.parent.name, "trial": k, "generations": 2, "population": 3})
+        )
         os.utime(path, (t0 + t, t0 + t))
     f = run_facts(tmp_path)
     assert (f["trials_planned"], f["trials_finished"]) == (4, 5)
@@ -105,19 +116,29 @@ def test_run_facts_count_running_time_without_the_stops(tmp_path):
     assert (f["trials"], f["stops"]) == (5, 1)
     assert f["running_s"] == pytest.approx(180.0)
     assert f["trials_per_hour"] == pytest.approx(80.0)
-    assert f["fish_steps_per_s"] == pytest.approx(4 * 2 * 3 * 300 / 180)     # the trials after the first
+    assert f["fish_steps_per_s"] == pytest.approx(
+        4 * 2 * 3 * 300 / 180
+    )  # the trials after the first
 
 
 def test_report_command_errors_are_one_line(tmp_path):
     def run(*args):
-        return subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "report", *args], capture_output=True,
-                              text=True, cwd=ROOT, timeout=120)
+        return subprocess.run(
+            [str(Path(sys.prefix) / "bin" / "fluidfish"), "report", *args],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=120,
+        )
+
     p = run("--docs", str(tmp_path), "--out", str(tmp_path / "R.md"))
-    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "summary.json is missing" in p.stderr
+    assert (
+        p.returncode == 2 and p.stderr.count("\n") == 1 and "summary.json is missing" in p.stderr
+    )
     stale = tmp_path / "stale.md"
     stale.write_text("# old numbers\n")
     p = run("--check", "--out", str(stale))
     assert p.returncode == 2 and "not what its template and summaries give" in p.stderr
-    assert stale.read_text() == "# old numbers\n"        # --check never writes
+    assert stale.read_text() == "# old numbers\n"  # --check never writes
     p = run("--out", str(tmp_path / "R.md"))
     assert p.returncode == 0 and (tmp_path / "R.md").read_text() == report.render(DOCS, TEMPLATE)

@@ -1,5 +1,6 @@
 """Signals from real users: Ctrl-C and SIGTERM end a run with the right exit code and a line
 saying how far it got; no node outlives `fluidfish evolve`, even one killed with SIGKILL."""
+
 from __future__ import annotations
 
 import os
@@ -39,9 +40,24 @@ def alive(pid: int) -> bool:
 
 
 def start_evolve(out: Path) -> subprocess.Popen:
-    return subprocess.Popen([str(FLUIDFISH), "evolve", "--generations", "200", "--population", "4", "--steps", "60",
-                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    return subprocess.Popen(
+        [
+            str(FLUIDFISH),
+            "evolve",
+            "--generations",
+            "200",
+            "--population",
+            "4",
+            "--steps",
+            "60",
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def generations_written(out: Path) -> int:
@@ -80,9 +96,16 @@ def test_nodes_die_with_a_sigkilled_evolve(tmp_path):
         assert len(kids) == 3
         p.kill()
         p.wait(10)
-        wait_for(lambda: not any(alive(k) for k in kids), 20, "the orphaned nodes to exit",
-                 extra=lambda: [Path(f"/proc/{k}/cmdline").read_text().replace("\0", " ")[:80]
-                                for k in kids if alive(k)])
+        wait_for(
+            lambda: not any(alive(k) for k in kids),
+            20,
+            "the orphaned nodes to exit",
+            extra=lambda: [
+                Path(f"/proc/{k}/cmdline").read_text().replace("\0", " ")[:80]
+                for k in kids
+                if alive(k)
+            ],
+        )
     finally:
         for k in kids:
             if alive(k):
@@ -94,8 +117,20 @@ def test_ctrl_c_to_the_evolution_node_reports_an_interrupted_run(procs, tmp_path
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}")
     procs.start("controller_node", "-r", f"__ns:={ns}")
     out = tmp_path / "evo"
-    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", "-p", "generations:=200", "-p", "population:=4",
-                      "-p", "steps:=60", "-p", f"out_dir:={out}", name="evo")
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=200",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=60",
+        "-p",
+        f"out_dir:={out}",
+        name="evo",
+    )
     wait_for(lambda: generations_written(out) >= 2, 120, "two finished generations")
     evo.send_signal(signal.SIGINT)
     assert evo.wait(30) == 130
@@ -119,8 +154,12 @@ def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
         sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
         delay = rng.uniform(0.05, 2.0) if k < 6 else rng.uniform(0.25, 0.75)
         log = tmp_path / f"{k}.log"
-        p = subprocess.Popen([str(Path(sys.prefix) / "bin" / exe)], stdout=open(log, "w"),
-                             stderr=subprocess.STDOUT, start_new_session=True)
+        p = subprocess.Popen(
+            [str(Path(sys.prefix) / "bin" / exe)],
+            stdout=open(log, "w"),
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         try:
             time.sleep(delay)
             p.send_signal(sig)
@@ -134,4 +173,10 @@ def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
             # Killed by SIGTERM's default action before the interpreter ran the first line that
             # holds the signals (seen at 0.063 s on a loaded machine): nothing had started.
             continue
-        assert rc == want and "Traceback" not in text and "terminate called" not in text, (k, sig, delay, rc, text)
+        assert rc == want and "Traceback" not in text and "terminate called" not in text, (
+            k,
+            sig,
+            delay,
+            rc,
+            text,
+        )

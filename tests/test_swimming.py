@@ -5,6 +5,7 @@ neutrally buoyant, C_D = 1.5). Where the torque limit would decide the result, i
 1 N m so that the joints follow their targets and the test is about the fluid, not the motors.
 Every test runs on both engines (`engine` = pybullet, mujoco).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,15 +16,18 @@ from evolution_node.evaluator import run_episode
 from fluid_sim_node import SimConfig, open_world
 from tests.engines import sim
 
-STEPS = 300       # 5 s at 1/60 s
+STEPS = 300  # 5 s at 1/60 s
 pytestmark = pytest.mark.usefixtures("each_engine")
 
 
 def distance(spec: str, steps: int = STEPS, **kw) -> float:
-    """Forward displacement (m) of the whole fish's centre of mass after `steps` under gait `spec`."""
+    """Forward displacement (m) of the whole fish's centre of mass after `steps` under gait
+    `spec`."""
     cfg = sim(**kw)
     with open_world(cfg) as w:
-        return float(run_episode(w, parse_gait(spec, cfg.joints, cfg.time_step), steps).distance[0])
+        return float(
+            run_episode(w, parse_gait(spec, cfg.joints, cfg.time_step), steps).distance[0]
+        )
 
 
 def com_excursion(spec: str, steps: int = STEPS, **kw) -> float:
@@ -42,7 +46,7 @@ def com_excursion(spec: str, steps: int = STEPS, **kw) -> float:
 def test_head_to_tail_wave_swims_head_first_and_its_mirror_as_far_back(joints, freq):
     forward = distance(f"sine:{freq}:90", joints=joints, max_torque=1.0)
     backward = distance(f"sine:{freq}:-90", joints=joints, max_torque=1.0)
-    assert forward > 0.05                      # > 5 cm in 5 s: it swims (the paper law: -3 mm)
+    assert forward > 0.05  # > 5 cm in 5 s: it swims (the paper law: -3 mm)
     assert backward < 0
     assert abs(abs(backward) - forward) <= 0.10 * forward
 
@@ -68,12 +72,25 @@ def test_fish_in_vacuum_keeps_its_centre_of_mass(spec, substeps):
     # conservation pins the centre of mass. Joint-coordinate integration alone moves it by
     # ~36 mm at 2 Hz in 5 s (1/60 s); the bound is 2 % of what the same gait swims in water.
     bound = 0.02 * abs(distance(spec, substeps=substeps))
-    drift = com_excursion(spec, substeps=substeps, fluid_density=1e-6, body_density=998.2, gravity=0.0,
-                          max_torque=1.0)
+    drift = com_excursion(
+        spec,
+        substeps=substeps,
+        fluid_density=1e-6,
+        body_density=998.2,
+        gravity=0.0,
+        max_torque=1.0,
+    )
     assert drift <= bound
-    raw = com_excursion(spec, substeps=substeps, fluid_density=1e-6, body_density=998.2, gravity=0.0,
-                        max_torque=1.0, com_correction=False)
-    assert raw > drift          # the artefact is there without the correction (it can fail)
+    raw = com_excursion(
+        spec,
+        substeps=substeps,
+        fluid_density=1e-6,
+        body_density=998.2,
+        gravity=0.0,
+        max_torque=1.0,
+        com_correction=False,
+    )
+    assert raw > drift  # the artefact is there without the correction (it can fail)
 
 
 def test_slow_bend_fast_unbend_swims_forward_paper_eq_9():
@@ -105,13 +122,20 @@ def test_torque_limit_binds_in_water_so_fast_gaits_swim_farther_in_air():
 # joint by ~1-2 deg at 2 Hz; and both integrators are first order (PyBullet 1/240 s, MuJoCo
 # 1/1200 s): halving PyBullet's step (8 substeps) moves the waves' distances by 0.2-1.2 %.
 # Measured: 0.4-1.4 % for the waves, 1.0-1.1 mm for the strokes.
-CASES = [("sine:1:90", 2), ("sine:1:-90", 2), ("sine:2:90", 2), ("sine:1.5:60", 3), ("sine:1:45", 5),
-         ("stroke:1:3", 2), ("stroke:1:0.333", 2)]
+CASES = [
+    ("sine:1:90", 2),
+    ("sine:1:-90", 2),
+    ("sine:2:90", 2),
+    ("sine:1.5:60", 3),
+    ("sine:1:45", 5),
+    ("stroke:1:3", 2),
+    ("stroke:1:0.333", 2),
+]
 
 
 @pytest.mark.parametrize("spec, joints", CASES)
 def test_distances_agree_with_mujoco(spec, joints):
-    from fluid_sim_node.referee import MujocoFish     # MuJoCo is in the test extra
+    from fluid_sim_node.referee import MujocoFish  # MuJoCo is in the test extra
 
     cfg = SimConfig(joints=joints, max_torque=1.0)
     gait = parse_gait(spec, joints, cfg.time_step)

@@ -1,6 +1,7 @@
 """Worker pools and faults through real node processes: 1 or 2 sim/controller pairs give the
 same run; a pair SIGKILLed mid-generation loses nothing; a SIGKILLed evolution resumes to the
 same run."""
+
 from __future__ import annotations
 
 import csv
@@ -18,10 +19,14 @@ from tests.rosutil import in_process, log_of, namespace, start_pair, wait_for
 pytestmark = pytest.mark.ros
 
 
-def run_evolution(procs, ros, ns: str, workers: list[str], *params: str, name: str = "evo", watchers: int = 1):
+def run_evolution(
+    procs, ros, ns: str, workers: list[str], *params: str, name: str = "evo", watchers: int = 1
+):
     got = []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, STATS_QOS)
-    args = ["-r", f"__ns:={ns}", "-p", f"wait_for_watchers:={watchers}"] + (["-p", f"workers:=[{','.join(workers)}]"] if workers else [])
+    args = ["-r", f"__ns:={ns}", "-p", f"wait_for_watchers:={watchers}"] + (
+        ["-p", f"workers:=[{','.join(workers)}]"] if workers else []
+    )
     for p in params:
         args += ["-p", p]
     return procs.start("evolution_node", *args, name=name), got
@@ -36,15 +41,25 @@ def test_one_and_two_workers_give_the_same_run(procs, ros):
         names = [f"{base}/w{i}" for i in range(k)]
         for w in names:
             start_pair(procs, w)
-        evo, got = run_evolution(procs, ros, base, names, "generations:=3", "population:=9", "steps:=100",
-                                 name=f"evo{k}")
+        evo, got = run_evolution(
+            procs,
+            ros,
+            base,
+            names,
+            "generations:=3",
+            "population:=9",
+            "steps:=100",
+            name=f"evo{k}",
+        )
         assert evo.wait(180) == 0, log_of(evo)
         wait_for(lambda: len(got) == 3, 10, "3 generation statistics")
         runs[k] = [np.array(m.fitness) for m in got]
         assert [m.worker_faults for m in got] == [0, 0, 0]
     ref = in_process(9, 3, 100)
     for g in range(3):
-        assert np.array_equal(runs[1][g], ref[g]) and np.array_equal(runs[2][g], ref[g]), f"generation {g}"
+        assert np.array_equal(runs[1][g], ref[g]) and np.array_equal(runs[2][g], ref[g]), (
+            f"generation {g}"
+        )
 
 
 def test_a_worker_killed_mid_generation_loses_nothing(procs, ros, tmp_path):
@@ -52,12 +67,21 @@ def test_a_worker_killed_mid_generation_loses_nothing(procs, ros, tmp_path):
     names = [f"{base}/w0", f"{base}/w1"]
     for w in names:
         start_pair(procs, w)
-    victims = procs.items[-2:]                                   # w1's simulator and controller
+    victims = procs.items[-2:]  # w1's simulator and controller
     out = tmp_path / "run"
-    evo, got = run_evolution(procs, ros, base, names, "generations:=5", "population:=8", "steps:=300",
-                             "episode_timeout:=15.0", f"out_dir:={out}")
+    evo, got = run_evolution(
+        procs,
+        ros,
+        base,
+        names,
+        "generations:=5",
+        "population:=8",
+        "steps:=300",
+        "episode_timeout:=15.0",
+        f"out_dir:={out}",
+    )
     wait_for(lambda: len(got) >= 2, 120, "2 generations", lambda: log_of(evo))
-    time.sleep(0.3)                                              # inside generation 2's episodes
+    time.sleep(0.3)  # inside generation 2's episodes
     for p, _ in victims:
         os.killpg(p.pid, signal.SIGKILL)
     assert evo.wait(240) == 0, log_of(evo)
@@ -67,7 +91,7 @@ def test_a_worker_killed_mid_generation_loses_nothing(procs, ros, tmp_path):
     for g, m in enumerate(got):
         assert np.array_equal(np.array(m.fitness), ref[g]), f"generation {g}"
     faults = [m.worker_faults for m in got]
-    assert faults[:2] == [0, 0] and sum(faults) == 1, faults     # dropped once, never counted twice
+    assert faults[:2] == [0, 0] and sum(faults) == 1, faults  # dropped once, never counted twice
     assert f"worker {base}/w1 dropped" in log_of(evo)
     rows = list(csv.DictReader(open(out / "generations.csv")))
     assert [int(r["worker_faults"]) for r in rows] == faults
@@ -79,11 +103,21 @@ def test_a_killed_evolution_resumes_to_the_same_run(procs, ros, tmp_path):
     ns = namespace()
     start_pair(procs, ns)
     out, bag = tmp_path / "run", tmp_path / "bag"
-    params = ("generations:=6", "population:=6", "steps:=120", "seed:=4", f"out_dir:={out}", f"bag:={bag}")
+    params = (
+        "generations:=6",
+        "population:=6",
+        "steps:=120",
+        "seed:=4",
+        f"out_dir:={out}",
+        f"bag:={bag}",
+    )
     evo, _ = run_evolution(procs, ros, ns, [], *params, name="evo_a", watchers=0)
-    csv_rows = lambda: len((out / "generations.csv").read_text().splitlines()) - 1 if out.exists() else 0  # noqa: E731
+
+    def csv_rows():
+        return len((out / "generations.csv").read_text().splitlines()) - 1 if out.exists() else 0
+
     wait_for(lambda: csv_rows() >= 3, 120, "3 generations", lambda: log_of(evo))
-    evo.kill()                                                   # SIGKILL: no chance to clean up
+    evo.kill()  # SIGKILL: no chance to clean up
     evo.wait(10)
     assert 3 <= csv_rows() < 6, csv_rows()
     again, _ = run_evolution(procs, ros, ns, [], *params, "resume:=true", name="evo_b", watchers=0)
@@ -115,14 +149,27 @@ def test_fluidfish_evolve_with_two_workers_then_interrupted_and_resumed(tmp_path
     fluidfish = str(Path(sys.prefix) / "bin" / "fluidfish")
     flags = ["--generations", "5", "--population", "6", "--steps", "60", "--seed", "2"]
     a, b = tmp_path / "two", tmp_path / "resumed"
-    two = subprocess.run([fluidfish, "evolve", *flags, "--workers", "2", "--out", str(a)],
-                         capture_output=True, text=True, timeout=300)
+    two = subprocess.run(
+        [fluidfish, "evolve", *flags, "--workers", "2", "--out", str(a)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert two.returncode == 0, two.stderr
     assert "2 worker(s)" in two.stdout
-    p = subprocess.Popen([fluidfish, "evolve", *flags, "--out", str(b)], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    p = subprocess.Popen(
+        [fluidfish, "evolve", *flags, "--out", str(b)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
-        rows = lambda: len((b / "generations.csv").read_text().splitlines()) - 1 if (b / "generations.csv").exists() else 0  # noqa: E731
+
+        def rows():
+            csv_file = b / "generations.csv"
+            return len(csv_file.read_text().splitlines()) - 1 if csv_file.exists() else 0
+
         wait_for(lambda: rows() >= 2, 120, "two finished generations")
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
@@ -131,15 +178,24 @@ def test_fluidfish_evolve_with_two_workers_then_interrupted_and_resumed(tmp_path
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
     assert rows() < 5
-    again = subprocess.run([fluidfish, "evolve", *flags, "--resume", "--out", str(b)],
-                           capture_output=True, text=True, timeout=300)
+    again = subprocess.run(
+        [fluidfish, "evolve", *flags, "--resume", "--out", str(b)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert again.returncode == 0, again.stderr
     assert (a / "generations.csv").read_text() == (b / "generations.csv").read_text()
     ref = in_process(6, 5, 60, seed=2)
-    assert [float(r["best_fitness"]) for r in csv.DictReader(open(b / "generations.csv"))] == \
-        [float(f.max()) for f in ref]
-    other = subprocess.run([fluidfish, "evolve", *flags[:-1], "3", "--resume", "--out", str(b)],
-                           capture_output=True, text=True, timeout=120)
+    assert [float(r["best_fitness"]) for r in csv.DictReader(open(b / "generations.csv"))] == [
+        float(f.max()) for f in ref
+    ]
+    other = subprocess.run(
+        [fluidfish, "evolve", *flags[:-1], "3", "--resume", "--out", str(b)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert other.returncode != 0 and "seed was 2, now 3" in other.stderr, other.stderr
 
 
@@ -153,11 +209,13 @@ def test_a_short_soak_keeps_memory_flat_and_leaves_no_process():
     assert result.exit_code == 0 and result.leaked == []
     assert set(result.samples) == {"fluid_sim", "ann_controller", "evolution"}
     for name, s in result.samples.items():
-        assert s[-1][0] == 150 and len(s) >= 5, (name, s)     # sampled to the end
+        assert s[-1][0] == 150 and len(s) >= 5, (name, s)  # sampled to the end
         assert result.growth[name] < 10.0, result.report(10.0)
 
 
-def test_a_parameter_changed_by_another_client_stops_the_run_before_its_numbers_mix(procs, ros, tmp_path):
+def test_a_parameter_changed_by_another_client_stops_the_run_before_its_numbers_mix(
+    procs, ros, tmp_path
+):
     """`fluid_density := 1.2` set on the run's simulator from outside, between episodes: the run
     stops with one line naming the change, and every generation it kept is the water run's."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -168,14 +226,21 @@ def test_a_parameter_changed_by_another_client_stops_the_run_before_its_numbers_
     ns = namespace()
     start_pair(procs, ns)
     out = tmp_path / "run"
-    evo, got = run_evolution(procs, ros, ns, [], "generations:=400", "population:=4", "steps:=60",
-                             f"out_dir:={out}")
+    evo, got = run_evolution(
+        procs, ros, ns, [], "generations:=400", "population:=4", "steps:=60", f"out_dir:={out}"
+    )
     wait_for(lambda: len(got) >= 2, 120, "2 generations", lambda: log_of(evo))
     client = ros.create_client(SetParameters, f"{ns}/fluid_sim/set_parameters")
-    air = Parameter(name="fluid_density", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.2))
+    air = Parameter(
+        name="fluid_density",
+        value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.2),
+    )
     # Refused while an episode runs ("during an episode"); accepted in a gap between two.
-    wait_for(lambda: call(client, SetParameters.Request(parameters=[air])).results[0].successful, 60,
-             "a gap between episodes")
+    wait_for(
+        lambda: call(client, SetParameters.Request(parameters=[air])).results[0].successful,
+        60,
+        "a gap between episodes",
+    )
     assert evo.wait(60) == 1
     log = log_of(evo)
     assert "fluid_sim parameter fluid_density changed to 1.2 by another client" in log, log
@@ -184,16 +249,27 @@ def test_a_parameter_changed_by_another_client_stops_the_run_before_its_numbers_
     assert [float(r["best_fitness"]) for r in rows] == [float(f.max()) for f in ref]
 
 
-@pytest.mark.parametrize("value, words", [("[/w0,/w0]", "given twice"), ("[/w0,'']", "is not a namespace"),
-                                          ("[/w0,/9x]", "is not a namespace"), ("/w0,/w1", "STRING_ARRAY")])
+@pytest.mark.parametrize(
+    "value, words",
+    [
+        ("[/w0,/w0]", "given twice"),
+        ("[/w0,'']", "is not a namespace"),
+        ("[/w0,/9x]", "is not a namespace"),
+        ("/w0,/w1", "STRING_ARRAY"),
+    ],
+)
 def test_workers_is_a_validated_string_array(procs, value, words):
-    evo = procs.start("evolution_node", "-r", f"__ns:={namespace()}", "-p", f"workers:={value}", name="evo")
+    evo = procs.start(
+        "evolution_node", "-r", f"__ns:={namespace()}", "-p", f"workers:={value}", name="evo"
+    )
     assert evo.wait(30) == 2
     log = log_of(evo)
     assert words in log and "Traceback" not in log and len(log.strip().splitlines()) == 1, log
 
 
-def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught(procs, ros, tmp_path):
+def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught(
+    procs, ros, tmp_path
+):
     """A controller started with target_limit_deg 45 and a simulator with 30: the run's 20 is
     pushed to both, and the run equals the in-process one at 20. Then a change of the
     controller's limit from outside stops the run (the sim's clip and the controller's scale
@@ -209,14 +285,27 @@ def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim")
     procs.start("controller_node", "-r", f"__ns:={ns}", "-p", "target_limit_deg:=45.0", name="ctl")
     out = tmp_path / "run"
-    evo, got = run_evolution(procs, ros, ns, [], "generations:=300", "population:=4", "steps:=60",
-                             "target_limit_deg:=20.0", f"out_dir:={out}")
+    evo, got = run_evolution(
+        procs,
+        ros,
+        ns,
+        [],
+        "generations:=300",
+        "population:=4",
+        "steps:=60",
+        "target_limit_deg:=20.0",
+        f"out_dir:={out}",
+    )
     wait_for(lambda: len(got) >= 3, 120, "3 generations", lambda: log_of(evo))
     ref = evolve(EvolutionConfig(generations=3, population=4, steps=60, target_limit_deg=20.0))
     assert [m.best_fitness for m in got[:3]] == [r.best_fitness for r in ref.generations]
     client = ros.create_client(SetParameters, f"{ns}/ann_controller/set_parameters")
-    wider = Parameter(name="target_limit_deg",
-                      value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=40.0))
+    wider = Parameter(
+        name="target_limit_deg",
+        value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=40.0),
+    )
     assert call(client, SetParameters.Request(parameters=[wider])).results[0].successful
     assert evo.wait(60) == 1
-    assert "ann_controller parameter target_limit_deg changed to 40.0 by another client" in log_of(evo)
+    assert "ann_controller parameter target_limit_deg changed to 40.0 by another client" in log_of(
+        evo
+    )

@@ -7,6 +7,7 @@ imported targets whose include folders do not exist, so rosidl_generate_interfac
 This rewrites those paths to this interpreter's include folder and numpy's. Idempotent:
 a second run finds nothing to change.
 """
+
 from __future__ import annotations
 
 import re

@@ -9,6 +9,7 @@ the venv's interpreter). Each package's package.xml goes to share/<package>/ (ro
 `ros2 pkg xml` read it there), and evolution_node's launch/ and config/ folders too
 (`ros2 launch evolution_node evolve.launch.xml`). Idempotent.
 """
+
 from __future__ import annotations
 
 import shutil
@@ -42,8 +43,11 @@ def main() -> int:
         for exe in executables:
             target = prefix / "bin" / exe
             if not target.exists():
-                print(f"install_ament_entries: console script {target} is missing; "
-                      "run `pip install -e .` first", file=sys.stderr)
+                print(
+                    f"install_ament_entries: console script {target} is missing; "
+                    "run `pip install -e .` first",
+                    file=sys.stderr,
+                )
                 return 1
             launcher = lib / exe
             launcher.write_text(f'#!/bin/sh\nexec "{target}" "$@"\n')

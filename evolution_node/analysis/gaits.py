@@ -3,6 +3,7 @@
 SWEEP        (frequency Hz, head-to-tail phase lag deg) of each gait, amplitude 30 deg
 best_sine_gaits(sim, steps) -> distance (m) of every gait of SWEEP under sim's fish and fluid
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,6 +27,7 @@ def _sweep_gaits(joints: int, dt: float):
 
         def targets(self, theta, omega):
             return np.concatenate([g.targets() for g in gaits])
+
     return Sweep()
 
 

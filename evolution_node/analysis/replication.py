@@ -4,6 +4,7 @@ Reads every finished trial's result.json (and each condition's gaits.json, the s
 baseline) and returns plain numbers; `write_summary` also writes them as summary.json and
 summary.md. Nothing here runs physics.
 """
+
 from __future__ import annotations
 
 import json
@@ -12,7 +13,17 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["load_results", "experiment_suffix", "grid_name", "describe", "summarize", "write_summary", "holm", "run_facts", "run_timing"]
+__all__ = [
+    "load_results",
+    "experiment_suffix",
+    "grid_name",
+    "describe",
+    "summarize",
+    "write_summary",
+    "holm",
+    "run_facts",
+    "run_timing",
+]
 
 
 def load_results(out: Path) -> dict[str, list[dict]]:
@@ -40,7 +51,7 @@ def experiment_suffix(out: Path) -> str:
 
 def grid_name(name: str, suffix: str) -> str:
     """A condition's folder name without the experiment-wide `suffix`."""
-    return name[:-len(suffix)] if suffix and name.endswith(suffix) else name
+    return name[: -len(suffix)] if suffix and name.endswith(suffix) else name
 
 
 def describe(values) -> dict:
@@ -49,8 +60,14 @@ def describe(values) -> dict:
     if x.size == 0:
         return {"n": 0}
     q1, med, q3 = np.percentile(x, [25, 50, 75])
-    return {"n": int(x.size), "median": float(med), "q1": float(q1), "q3": float(q3),
-            "mean": float(x.mean()), "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0}
+    return {
+        "n": int(x.size),
+        "median": float(med),
+        "q1": float(q1),
+        "q3": float(q3),
+        "mean": float(x.mean()),
+        "sd": float(x.std(ddof=1)) if x.size > 1 else 0.0,
+    }
 
 
 def holm(pvalues: list[float]) -> list[float]:
@@ -77,16 +94,29 @@ def summarize(out: Path) -> dict:
     results = load_results(out)
     summary: dict = {"conditions": {}, "claims": {}}
     for name, rs in results.items():
-        entry = {"trials": len(rs), "distance": describe([r["distance"] for r in rs]),
-                 "fitness": describe([r["best_fitness"] for r in rs]),
-                 "lag_s": describe([r["lag_s"] for r in rs]),
-                 "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
-                 "unbend_over_bend": [describe([r["unbend_over_bend"][j] for r in rs])
-                                      for j in range(len(rs[0]["unbend_over_bend"]))],
-                 "frequency_hz": [describe([r["frequency_hz"][j] for r in rs]) for j in range(len(rs[0]["frequency_hz"]))],
-                 "amplitude_deg": [describe([r["amplitude_deg"][j] for r in rs])
-                                   for j in range(len(rs[0]["amplitude_deg"]))],
-                 "per_trial": {"trial": [r["trial"] for r in rs], "distance": [r["distance"] for r in rs]}}
+        entry = {
+            "trials": len(rs),
+            "distance": describe([r["distance"] for r in rs]),
+            "fitness": describe([r["best_fitness"] for r in rs]),
+            "lag_s": describe([r["lag_s"] for r in rs]),
+            "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
+            "unbend_over_bend": [
+                describe([r["unbend_over_bend"][j] for r in rs])
+                for j in range(len(rs[0]["unbend_over_bend"]))
+            ],
+            "frequency_hz": [
+                describe([r["frequency_hz"][j] for r in rs])
+                for j in range(len(rs[0]["frequency_hz"]))
+            ],
+            "amplitude_deg": [
+                describe([r["amplitude_deg"][j] for r in rs])
+                for j in range(len(rs[0]["amplitude_deg"]))
+            ],
+            "per_trial": {
+                "trial": [r["trial"] for r in rs],
+                "distance": [r["distance"] for r in rs],
+            },
+        }
         gaits = Path(out) / rs[0]["name"] / "gaits.json"
         if gaits.exists():
             entry["best_sine_gait"] = json.loads(gaits.read_text())
@@ -100,7 +130,11 @@ def summarize(out: Path) -> dict:
             dist.append(r["distance"])
     if len(set(rho)) >= 2:
         res = stats.spearmanr(rho, dist)
-        summary["claims"]["1"] = {"spearman_rho": float(res.statistic), "p": float(res.pvalue), "n": len(rho)}
+        summary["claims"]["1"] = {
+            "spearman_rho": float(res.statistic),
+            "p": float(res.pvalue),
+            "n": len(rho),
+        }
 
     # Claims 2-3: front-to-back lag > 0, tail amplitude > front, unbend faster than bend.
     water2 = _cond(results, WATER_DENSITY, 2)
@@ -110,37 +144,64 @@ def summarize(out: Path) -> dict:
             "lag_s": describe([r["lag_s"] for r in pooled]),
             "share_front_to_back": float(np.mean([r["lag_s"] > 0 for r in pooled])),
             "amplitude_ratio": describe([r["amplitude_ratio"] for r in pooled]),
-            "share_tail_larger": float(np.mean([r["amplitude_ratio"] > 1 for r in pooled]))}
+            "share_tail_larger": float(np.mean([r["amplitude_ratio"] > 1 for r in pooled])),
+        }
         n = len(pooled[0]["unbend_over_bend"])
         summary["claims"]["3"] = {
-            "unbend_over_bend": [describe([r["unbend_over_bend"][j] for r in pooled]) for j in range(n)],
-            "share_unbend_faster": [float(np.mean([r["unbend_over_bend"][j] > 1 for r in pooled]))
-                                    for j in range(n)]}
+            "unbend_over_bend": [
+                describe([r["unbend_over_bend"][j] for r in pooled]) for j in range(n)
+            ],
+            "share_unbend_faster": [
+                float(np.mean([r["unbend_over_bend"][j] > 1 for r in pooled])) for j in range(n)
+            ],
+        }
 
     # Claim 4: best-so-far rises: median curve and IQR band per condition; first vs last.
     curves = {}
     for name, rs in results.items():
         c = np.array([r["best_so_far"] for r in rs])
         q1, med, q3 = np.percentile(c, [25, 50, 75], axis=0)
-        curves[name] = {"median": med.tolist(), "q1": q1.tolist(), "q3": q3.tolist(),
-                        "evaluations": rs[0]["evaluations"],
-                        "share_rising": float(np.mean(c[:, -1] > c[:, 0]))}
+        curves[name] = {
+            "median": med.tolist(),
+            "q1": q1.tolist(),
+            "q3": q3.tolist(),
+            "evaluations": rs[0]["evaluations"],
+            "share_rising": float(np.mean(c[:, -1] > c[:, 0])),
+        }
     summary["curves"] = curves
     if curves:
-        summary["claims"]["4"] = {name: {"first": v["median"][0], "last": v["median"][-1],
-                                         "share_rising": v["share_rising"]} for name, v in curves.items()}
+        summary["claims"]["4"] = {
+            name: {
+                "first": v["median"][0],
+                "last": v["median"][-1],
+                "share_rising": v["share_rising"],
+            }
+            for name, v in curves.items()
+        }
 
     # Claim 5: in water, 3 joints farther than 2, 5 less far than 2 (Mann-Whitney, Holm).
     topo = {n: [r["distance"] for r in _cond(results, WATER_DENSITY, n)] for n in (2, 3, 5)}
-    pairs = [(a, b) for a, b in ((3, 2), (2, 5), (3, 5)) if len(topo[a]) >= 2 and len(topo[b]) >= 2]
+    pairs = [
+        (a, b) for a, b in ((3, 2), (2, 5), (3, 5)) if len(topo[a]) >= 2 and len(topo[b]) >= 2
+    ]
     if pairs:
         tests = []
         for a, b in pairs:
             res = stats.mannwhitneyu(topo[a], topo[b], alternative="two-sided")
-            effect = 2 * res.statistic / (len(topo[a]) * len(topo[b])) - 1     # rank-biserial, + = a farther
-            tests.append({"a": a, "b": b, "U": float(res.statistic), "p": float(res.pvalue),
-                          "rank_biserial": float(effect),
-                          "median_a": float(np.median(topo[a])), "median_b": float(np.median(topo[b]))})
+            effect = (
+                2 * res.statistic / (len(topo[a]) * len(topo[b])) - 1
+            )  # rank-biserial, + = a farther
+            tests.append(
+                {
+                    "a": a,
+                    "b": b,
+                    "U": float(res.statistic),
+                    "p": float(res.pvalue),
+                    "rank_biserial": float(effect),
+                    "median_a": float(np.median(topo[a])),
+                    "median_b": float(np.median(topo[b])),
+                }
+            )
         for t, p in zip(tests, holm([t["p"] for t in tests])):
             t["p_holm"] = p
         summary["claims"]["5"] = tests
@@ -161,11 +222,22 @@ def run_facts(out: Path, results: dict | None = None) -> dict:
 
     results = load_results(out) if results is None else results
     plan = json.loads(Path(out, "experiment.json").read_text())
-    planned = len(conditions(plan["kind"], plan.get("algorithm", "rcga"), plan.get("drag_model", "pressure"),
-                             plan.get("baselines", False), plan.get("densities"),
-                             total_torque=plan.get("total_torque")))
-    return {"plan": plan, "conditions_planned": planned, "trials_planned": planned * plan["trials"],
-            "trials_finished": sum(len(rs) for rs in results.values())}
+    planned = len(
+        conditions(
+            plan["kind"],
+            plan.get("algorithm", "rcga"),
+            plan.get("drag_model", "pressure"),
+            plan.get("baselines", False),
+            plan.get("densities"),
+            total_torque=plan.get("total_torque"),
+        )
+    )
+    return {
+        "plan": plan,
+        "conditions_planned": planned,
+        "trials_planned": planned * plan["trials"],
+        "trials_finished": sum(len(rs) for rs in results.values()),
+    }
 
 
 def run_timing(out: Path) -> dict:
@@ -182,22 +254,32 @@ def run_timing(out: Path) -> dict:
     paths = sorted(Path(out).glob("*/trial-*/result.json"), key=lambda p: p.stat().st_mtime)
     finished = np.array([p.stat().st_mtime for p in paths])
     gaps = np.diff(finished) if len(finished) > 1 else np.zeros(0)
-    stopped = gaps > max(STOPPED_GAP_S, STOPPED_GAP_FACTOR * float(np.median(gaps))) if gaps.size else gaps > 0
+    stopped = (
+        gaps > max(STOPPED_GAP_S, STOPPED_GAP_FACTOR * float(np.median(gaps)))
+        if gaps.size
+        else gaps > 0
+    )
     running = float(gaps[~stopped].sum())
     steps = 0
-    for p in paths[1:]:                       # the first trial's time is not in the span
+    for p in paths[1:]:  # the first trial's time is not in the span
         r = json.loads(p.read_text())
         steps += r["generations"] * r["population"] * steps_per_episode
-    return {"trials": len(paths), "running_s": running, "stops": int(stopped.sum()),
-            "trials_per_hour": (len(paths) - 1) / running * 3600 if running > 0 else None,
-            "fish_steps_per_s": steps / running if running > 0 else None}
+    return {
+        "trials": len(paths),
+        "running_s": running,
+        "stops": int(stopped.sum()),
+        "trials_per_hour": (len(paths) - 1) / running * 3600 if running > 0 else None,
+        "fish_steps_per_s": steps / running if running > 0 else None,
+    }
 
 
 def _fmt(d: dict, scale: float = 1.0, unit: str = "") -> str:
     if not d or d.get("n", 0) == 0:
         return "–"
-    return (f"{d['median'] * scale:.3g}{unit} [{d['q1'] * scale:.3g}, {d['q3'] * scale:.3g}], "
-            f"mean {d['mean'] * scale:.3g} ± {d['sd'] * scale:.3g} (n={d['n']})")
+    return (
+        f"{d['median'] * scale:.3g}{unit} [{d['q1'] * scale:.3g}, {d['q3'] * scale:.3g}], "
+        f"mean {d['mean'] * scale:.3g} ± {d['sd'] * scale:.3g} (n={d['n']})"
+    )
 
 
 def write_summary(out: Path) -> dict:
@@ -205,39 +287,74 @@ def write_summary(out: Path) -> dict:
     OUT/timing.json; returns the summary."""
     s = summarize(out)
     Path(out, "summary.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
-    Path(out, "timing.json").write_text(json.dumps(run_timing(out), indent=1, sort_keys=True) + "\n")
-    lines = ["# Experiment summary", "",
-             "Per condition: median [quartiles], mean ± SD over the finished trials.", "",
-             "| condition | trials | best distance [m] | best fitness | lag front→tail [s] | tail/front amplitude |"
-             " unbend/bend speed per joint | best sine gait [m] |",
-             "|---|---|---|---|---|---|---|---|"]
+    Path(out, "timing.json").write_text(
+        json.dumps(run_timing(out), indent=1, sort_keys=True) + "\n"
+    )
+    lines = [
+        "# Experiment summary",
+        "",
+        "Per condition: median [quartiles], mean ± SD over the finished trials.",
+        "",
+        "| condition | trials | best distance [m] | best fitness | lag front→tail [s] | "
+        "tail/front amplitude |"
+        " unbend/bend speed per joint | best sine gait [m] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name, c in sorted(s["conditions"].items()):
         gait = c.get("best_sine_gait")
         gait_cell = f"{gait['distance']:.3f} ({gait['gait']})" if gait else "–"
         unbend = "; ".join(_fmt(u) for u in c["unbend_over_bend"])
-        lines.append(f"| {name} | {c['trials']} | {_fmt(c['distance'])} | {_fmt(c['fitness'])} | {_fmt(c['lag_s'])} | "
-                     f"{_fmt(c['amplitude_ratio'])} | {unbend} | {gait_cell} |")
+        lines.append(
+            f"| {name} | {c['trials']} | {_fmt(c['distance'])} | {_fmt(c['fitness'])} | "
+            f"{_fmt(c['lag_s'])} | "
+            f"{_fmt(c['amplitude_ratio'])} | {unbend} | {gait_cell} |"
+        )
     cl = s["claims"]
     lines += ["", "## Claims", ""]
     if "1" in cl:
-        lines.append(f"1. Spearman ρ(density, distance) = {cl['1']['spearman_rho']:.3f}, p = {cl['1']['p']:.3g} "
-                     f"(n = {cl['1']['n']}); the paper: negative.")
+        lines.append(
+            f"1. Spearman ρ(density, distance) = {cl['1']['spearman_rho']:.3f}, p = "
+            f"{cl['1']['p']:.3g} "
+            f"(n = {cl['1']['n']}); the paper: negative."
+        )
     if "2" in cl:
-        lines.append(f"2. lag front→tail {_fmt(cl['2']['lag_s'])} s, front-to-back in "
-                     f"{cl['2']['share_front_to_back']:.0%} of trials; tail/front amplitude "
-                     f"{_fmt(cl['2']['amplitude_ratio'])}, tail larger in {cl['2']['share_tail_larger']:.0%}.")
+        lines.append(
+            f"2. lag front→tail {_fmt(cl['2']['lag_s'])} s, front-to-back in "
+            f"{cl['2']['share_front_to_back']:.0%} of trials; tail/front amplitude "
+            f"{_fmt(cl['2']['amplitude_ratio'])}, tail larger in "
+            f"{cl['2']['share_tail_larger']:.0%}."
+        )
     if "3" in cl:
-        lines.append("3. ω_unbend/ω_bend per joint: " + "; ".join(
-            f"joint {j + 1}: {_fmt(d)}, > 1 in {sh:.0%}"
-            for j, (d, sh) in enumerate(zip(cl["3"]["unbend_over_bend"], cl["3"]["share_unbend_faster"]))) + ".")
+        lines.append(
+            "3. ω_unbend/ω_bend per joint: "
+            + "; ".join(
+                f"joint {j + 1}: {_fmt(d)}, > 1 in {sh:.0%}"
+                for j, (d, sh) in enumerate(
+                    zip(cl["3"]["unbend_over_bend"], cl["3"]["share_unbend_faster"])
+                )
+            )
+            + "."
+        )
     if "4" in cl:
-        lines.append("4. median best-so-far fitness, first → last generation: " + "; ".join(
-            f"{k}: {v['first']:.3g} → {v['last']:.3g} (rises in {v['share_rising']:.0%})"
-            for k, v in sorted(cl["4"].items())) + ".")
+        lines.append(
+            "4. median best-so-far fitness, first → last generation: "
+            + "; ".join(
+                f"{k}: {v['first']:.3g} → {v['last']:.3g} (rises in {v['share_rising']:.0%})"
+                for k, v in sorted(cl["4"].items())
+            )
+            + "."
+        )
     if "5" in cl:
-        lines.append("5. water, Mann–Whitney (two-sided, Holm-corrected): " + "; ".join(
-            f"{t['a']} vs {t['b']} joints: medians {t['median_a']:.3f} / {t['median_b']:.3f} m, U = {t['U']:.0f}, "
-            f"p = {t['p']:.3g} (Holm {t['p_holm']:.3g}), rank-biserial {t['rank_biserial']:+.2f}"
-            for t in cl["5"]) + ".")
+        lines.append(
+            "5. water, Mann–Whitney (two-sided, Holm-corrected): "
+            + "; ".join(
+                f"{t['a']} vs {t['b']} joints: medians {t['median_a']:.3f} / {t['median_b']:.3f} "
+                f"m, U = {t['U']:.0f}, "
+                f"p = {t['p']:.3g} (Holm {t['p_holm']:.3g}), rank-biserial "
+                f"{t['rank_biserial']:+.2f}"
+                for t in cl["5"]
+            )
+            + "."
+        )
     Path(out, "summary.md").write_text("\n".join(lines) + "\n")
     return s

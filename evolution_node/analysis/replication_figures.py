@@ -11,12 +11,14 @@ fig10_15_joint_angles.png  joint angles of each density's median trial
 fig16_bend_unbend.png      mean |omega| while bending and while unbending, per joint and density:
                            median over trials, interquartile bars
 fig18_20_fitness.png       best-so-far fitness against generations, air and water: median, IQR band
-fig23_25_topology.png      water: distance by joint count (every trial), and the median trials' x(t)
+fig23_25_topology.png      water: distance by joint count (every trial), and the median trials'
+x(t)
 fig_baselines.png          RCGA against CMA-ES (best-so-far against evaluations) and the paper's
                            literal drag law, against the best sine gait of each condition
 =========================  =======================================================================
 Each figure has a CSV of the numbers drawn.
 """
+
 from __future__ import annotations
 
 import csv
@@ -37,15 +39,15 @@ class TrialSeries:
     """What the figures take from one trial: its result.json, its final best fish's episode
     from the bag, and its statistics over the generations."""
 
-    result: dict                # result.json: name, trial, seed, distance, fitness, ...
-    t: np.ndarray               # (S,) s
-    x: np.ndarray               # (S,) forward displacement of the centre of mass, m
-    t_joints: np.ndarray        # (S',) s
-    theta: np.ndarray           # (S', J) rad
-    omega: np.ndarray           # (S', J) rad/s
-    generation: np.ndarray      # (G,)
-    evaluations: np.ndarray     # (G,)
-    best_so_far: np.ndarray     # (G,) best fitness so far
+    result: dict  # result.json: name, trial, seed, distance, fitness, ...
+    t: np.ndarray  # (S,) s
+    x: np.ndarray  # (S,) forward displacement of the centre of mass, m
+    t_joints: np.ndarray  # (S',) s
+    theta: np.ndarray  # (S', J) rad
+    omega: np.ndarray  # (S', J) rad/s
+    generation: np.ndarray  # (G,)
+    evaluations: np.ndarray  # (G,)
+    best_so_far: np.ndarray  # (G,) best fitness so far
 
 
 def _trials(out: Path) -> dict[str, list[TrialSeries]]:
@@ -56,13 +58,21 @@ def _trials(out: Path) -> dict[str, list[TrialSeries]]:
         result = json.loads(res_path.read_text())
         bag = read_bag(res_path.parent / "bag")
         episodes = bag.episodes()
-        e = episodes[max(episodes)]           # the final best fish (a run through ROS records more)
+        e = episodes[max(episodes)]  # the final best fish (a run through ROS records more)
         stats = bag.stats()
-        by.setdefault(grid_name(result["name"], suffix), []).append(TrialSeries(
-            result=result, t=e.t, x=e.forward, t_joints=e.t_joints, theta=e.theta, omega=e.omega,
-            generation=np.array([m.generation for m in stats]),
-            evaluations=np.array([m.evaluations for m in stats]),
-            best_so_far=np.array([m.best_fitness_so_far for m in stats])))
+        by.setdefault(grid_name(result["name"], suffix), []).append(
+            TrialSeries(
+                result=result,
+                t=e.t,
+                x=e.forward,
+                t_joints=e.t_joints,
+                theta=e.theta,
+                omega=e.omega,
+                generation=np.array([m.generation for m in stats]),
+                evaluations=np.array([m.evaluations for m in stats]),
+                best_so_far=np.array([m.best_fitness_so_far for m in stats]),
+            )
+        )
     return by
 
 
@@ -81,6 +91,7 @@ def _csv(path: Path, header: list[str], rows) -> None:
 def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     """Draw every figure of the module docstring for experiment folder `out` into `figdir`."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -103,17 +114,26 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         color = plt.cm.viridis(k / max(1, len(densities) - 1))
         ax.fill_between(med.t, q1, q3, color=color, alpha=0.2)
         ax.plot(med.t, med.x, color=color, label=f"{name} (n={len(trials)})")
-        rows += [[name, f"{t:.6f}", repr(float(x)), repr(float(a)), repr(float(b))]
-                 for t, x, a, b in zip(med.t, med.x, q1, q3)]
-    ax.set(xlabel="time [s]", ylabel="forward displacement x [m]",
-           title="Final best fish, median trial and IQR over trials (paper Fig. 9)")
+        rows += [
+            [name, f"{t:.6f}", repr(float(x)), repr(float(a)), repr(float(b))]
+            for t, x, a, b in zip(med.t, med.x, q1, q3)
+        ]
+    ax.set(
+        xlabel="time [s]",
+        ylabel="forward displacement x [m]",
+        title="Final best fish, median trial and IQR over trials (paper Fig. 9)",
+    )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
     made.append(figdir / "fig09_position.png")
     fig.savefig(made[-1], dpi=120)
     plt.close(fig)
-    _csv(figdir / "fig09_position.csv", ["condition", "t_s", "x_median_trial_m", "x_q1_m", "x_q3_m"], rows)
+    _csv(
+        figdir / "fig09_position.csv",
+        ["condition", "t_s", "x_median_trial_m", "x_q1_m", "x_q3_m"],
+        rows,
+    )
 
     # Fig. 10-15
     n = max(1, len(densities))
@@ -124,18 +144,28 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         th = np.degrees(med.theta)
         for i in range(th.shape[1]):
             ax.plot(med.t_joints, th[:, i], label=f"theta_{i + 1}")
-        ax.set(ylabel="deg", title=f"{name}, median trial ({med.result['distance']:.3f} m)", ylim=(-50, 50))
+        ax.set(
+            ylabel="deg",
+            title=f"{name}, median trial ({med.result['distance']:.3f} m)",
+            ylim=(-50, 50),
+        )
         ax.title.set_fontsize(8)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6, ncol=5, loc="upper right")
-        rows += [[name, f"{t:.6f}", *[repr(float(v)) for v in r]] for t, r in zip(med.t_joints, th)]
+        rows += [
+            [name, f"{t:.6f}", *[repr(float(v)) for v in r]] for t, r in zip(med.t_joints, th)
+        ]
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle("Joint angles of each density's median trial (paper Fig. 10-15)")
     fig.tight_layout()
     made.append(figdir / "fig10_15_joint_angles.png")
     fig.savefig(made[-1], dpi=120)
     plt.close(fig)
-    _csv(figdir / "fig10_15_joint_angles.csv", ["condition", "t_s", "theta_1_deg", "theta_2_deg"], rows)
+    _csv(
+        figdir / "fig10_15_joint_angles.csv",
+        ["condition", "t_s", "theta_1_deg", "theta_2_deg"],
+        rows,
+    )
 
     # Fig. 16
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -145,27 +175,47 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         for j in range(len(res[0]["bend_speed"])):
             b = np.array([r["bend_speed"][j] for r in res], dtype=float)
             u = np.array([r["unbend_speed"][j] for r in res], dtype=float)
-            for off, vals, color, label in ((0, b, "tab:blue", "bending"), (0.8, u, "tab:orange", "unbending")):
+            for off, vals, color, label in (
+                (0, b, "tab:blue", "bending"),
+                (0.8, u, "tab:orange", "unbending"),
+            ):
                 q1, med, q3 = np.nanpercentile(vals, [25, 50, 75])
-                ax.bar(pos + off, med, yerr=[[med - q1], [q3 - med]], color=color, capsize=2,
-                       label=label if pos == 0 else None)
-            rows.append([name, j + 1, *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))]])
+                ax.bar(
+                    pos + off,
+                    med,
+                    yerr=[[med - q1], [q3 - med]],
+                    color=color,
+                    capsize=2,
+                    label=label if pos == 0 else None,
+                )
+            rows.append(
+                [name, j + 1, *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))]]
+            )
             ticks.append((pos + 0.4, f"{name.split('-')[0]}\nj{j + 1}"))
             pos += 2
         pos += 1
-    ax.set_xticks([t for t, _ in ticks], [l for _, l in ticks], fontsize=6)
-    ax.set(ylabel="mean |omega| [rad/s]", title="Bending vs unbending speed, median and IQR over trials (paper Fig. 16)")
+    ax.set_xticks([t for t, _ in ticks], [label for _, label in ticks], fontsize=6)
+    ax.set(
+        ylabel="mean |omega| [rad/s]",
+        title="Bending vs unbending speed, median and IQR over trials (paper Fig. 16)",
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
     made.append(figdir / "fig16_bend_unbend.png")
     fig.savefig(made[-1], dpi=120)
     plt.close(fig)
-    _csv(figdir / "fig16_bend_unbend.csv", ["condition", "joint", "median_bend_rad_s", "median_unbend_rad_s"], rows)
+    _csv(
+        figdir / "fig16_bend_unbend.csv",
+        ["condition", "joint", "median_bend_rad_s", "median_unbend_rad_s"],
+        rows,
+    )
 
     # Fig. 18 / 20
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
     rows = []
-    for ax, name, title in zip(axes, ("rho1.2-j2", f"rho{WATER_DENSITY:g}-j2"), ("air (Fig. 18)", "water (Fig. 20)")):
+    for ax, name, title in zip(
+        axes, ("rho1.2-j2", f"rho{WATER_DENSITY:g}-j2"), ("air (Fig. 18)", "water (Fig. 20)")
+    ):
         if name not in by:
             ax.set_visible(False)
             continue
@@ -179,7 +229,10 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         ax.set(xlabel="generation", ylabel="fitness (eq. 11) [m]", title=title)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-        rows += [[name, int(g), repr(float(a)), repr(float(m)), repr(float(b))] for g, a, m, b in zip(gen, q1, med, q3)]
+        rows += [
+            [name, int(g), repr(float(a)), repr(float(m)), repr(float(b))]
+            for g, a, m, b in zip(gen, q1, med, q3)
+        ]
     fig.suptitle("Best-so-far fitness over generations, median and IQR over trials")
     fig.tight_layout()
     made.append(figdir / "fig18_20_fitness.png")
@@ -188,14 +241,20 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     _csv(figdir / "fig18_20_fitness.csv", ["condition", "generation", "q1", "median", "q3"], rows)
 
     # Fig. 23-25
-    topo = [(n, f"rho{WATER_DENSITY:g}-j{n}") for n in (2, 3, 5) if f"rho{WATER_DENSITY:g}-j{n}" in by]
+    topo = [
+        (n, f"rho{WATER_DENSITY:g}-j{n}") for n in (2, 3, 5) if f"rho{WATER_DENSITY:g}-j{n}" in by
+    ]
     if topo:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         dists = [[t.result["distance"] for t in by[name]] for _, name in topo]
         axes[0].boxplot(dists, tick_labels=[str(n) for n, _ in topo])
         for k, d in enumerate(dists, start=1):
             axes[0].plot(np.full(len(d), k), d, "o", ms=3, alpha=0.6)
-        axes[0].set(xlabel="joints", ylabel="final best fish's distance [m]", title="Water: distance by topology (Fig. 23)")
+        axes[0].set(
+            xlabel="joints",
+            ylabel="final best fish's distance [m]",
+            title="Water: distance by topology (Fig. 23)",
+        )
         for n, name in topo:
             med = _median_trial(by[name])
             axes[1].plot(med.t, med.x, label=f"{n} joints, median trial")
@@ -206,8 +265,15 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         made.append(figdir / "fig23_25_topology.png")
         fig.savefig(made[-1], dpi=120)
         plt.close(fig)
-        _csv(figdir / "fig23_25_topology.csv", ["joints", "trial", "distance_m"],
-             [[n, t.result["trial"], repr(float(t.result["distance"]))] for n, name in topo for t in by[name]])
+        _csv(
+            figdir / "fig23_25_topology.csv",
+            ["joints", "trial", "distance_m"],
+            [
+                [n, t.result["trial"], repr(float(t.result["distance"]))]
+                for n, name in topo
+                for t in by[name]
+            ],
+        )
 
     # Baselines
     water = f"rho{WATER_DENSITY:g}-j2"
@@ -220,8 +286,15 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
             q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
             axes[0].fill_between(ev, q1, q3, alpha=0.25)
             axes[0].plot(ev, med, label=f"{label} (n={len(curves)})")
-            rows += [[label, int(e), repr(float(a)), repr(float(m)), repr(float(b))] for e, a, m, b in zip(ev, q1, med, q3)]
-        axes[0].set(xlabel="evaluations", ylabel="best-so-far fitness [m]", title="RCGA vs CMA-ES, water, 2 joints")
+            rows += [
+                [label, int(e), repr(float(a)), repr(float(m)), repr(float(b))]
+                for e, a, m, b in zip(ev, q1, med, q3)
+            ]
+        axes[0].set(
+            xlabel="evaluations",
+            ylabel="best-so-far fitness [m]",
+            title="RCGA vs CMA-ES, water, 2 joints",
+        )
         axes[0].grid(alpha=0.3)
         axes[0].legend(fontsize=7)
         names = [n for n in (water, f"{water}-cmaes", f"{water}-paper") if n in by]
@@ -230,12 +303,18 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         gait_file = Path(out) / (water + experiment_suffix(out)) / "gaits.json"
         if gait_file.exists():
             g = json.loads(gait_file.read_text())
-            axes[1].axhline(g["distance"], color="k", ls="--", lw=0.8, label=f"best sine gait {g['gait']}")
+            axes[1].axhline(
+                g["distance"], color="k", ls="--", lw=0.8, label=f"best sine gait {g['gait']}"
+            )
             axes[1].legend(fontsize=7)
-        axes[1].set(ylabel="final best fish's distance [m]", title="Baselines and the paper-law control")
+        axes[1].set(
+            ylabel="final best fish's distance [m]", title="Baselines and the paper-law control"
+        )
         fig.tight_layout()
         made.append(figdir / "fig_baselines.png")
         fig.savefig(made[-1], dpi=120)
         plt.close(fig)
-        _csv(figdir / "fig_baselines.csv", ["algorithm", "evaluations", "q1", "median", "q3"], rows)
+        _csv(
+            figdir / "fig_baselines.csv", ["algorithm", "evaluations", "q1", "median", "q3"], rows
+        )
     return made

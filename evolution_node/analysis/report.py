@@ -13,6 +13,7 @@ Mann-Whitney p is below ALPHA in the claimed direction, and is "reversed" when i
 in the other. A claim holds when all its parts do, partly when some do, and does not otherwise.
 Nothing here runs physics or statistics: those are in analysis/replication.py.
 """
+
 from __future__ import annotations
 
 import json
@@ -32,28 +33,40 @@ class ReportError(ValueError):
 
 
 def load_summaries(docs: Path) -> dict:
-    """{"full", "reduced", "pybullet", "torque"} summaries, "full_timing" and "reduced_plan" from the
+    """{"full", "reduced", "pybullet", "torque"} summaries, "full_timing" and "reduced_plan" from
+    the
     docs folder ("torque": the sensitivity study of the torque per joint)."""
     docs = Path(docs)
-    files = {"full": docs / "full" / "summary.json", "full_timing": docs / "full" / "timing.json",
-             "reduced": docs / "summary.json", "torque": docs / "sensitivity-torque" / "summary.json",
-             "pybullet": docs / "full-pybullet" / "summary.json", "reduced_plan": docs / "experiment.json"}
+    files = {
+        "full": docs / "full" / "summary.json",
+        "full_timing": docs / "full" / "timing.json",
+        "reduced": docs / "summary.json",
+        "torque": docs / "sensitivity-torque" / "summary.json",
+        "pybullet": docs / "full-pybullet" / "summary.json",
+        "reduced_plan": docs / "experiment.json",
+    }
     out = {}
     for key, path in files.items():
         try:
             out[key] = json.loads(path.read_text())
         except FileNotFoundError:
-            raise ReportError(f"{path} is missing; run `fluidfish analyze` on its experiment first "
-                              "(see the Makefile's replication targets)") from None
+            raise ReportError(
+                f"{path} is missing; run `fluidfish analyze` on its experiment first "
+                "(see the Makefile's replication targets)"
+            ) from None
         except (OSError, json.JSONDecodeError) as exc:
             raise ReportError(f"{path} cannot be read: {exc}") from None
-    if "run" not in out["full"] or "per_trial" not in next(iter(out["full"]["conditions"].values())):
-        raise ReportError(f"{files['full']} was written by an older `fluidfish analyze`; run it again")
+    if "run" not in out["full"] or "per_trial" not in next(
+        iter(out["full"]["conditions"].values())
+    ):
+        raise ReportError(
+            f"{files['full']} was written by an older `fluidfish analyze`; run it again"
+        )
     return out
 
 
 def verdict(parts: list[bool]) -> str:
-    """"holds" if every part holds, "partly holds" if some do, "does not hold" otherwise."""
+    """ "holds" if every part holds, "partly holds" if some do, "does not hold" otherwise."""
     if parts and all(parts):
         return "holds"
     return "partly holds" if any(parts) else "does not hold"
@@ -83,8 +96,11 @@ def _gait(g: dict) -> str:
 
 
 def _engines_table(full: dict, pyb: dict) -> str:
-    rows = ["| condition | trials in both | PyBullet median [m] | MuJoCo median [m] | "
-            "median abs. difference per trial [mm] | largest [mm] |", "|---|---|---|---|---|---|"]
+    rows = [
+        "| condition | trials in both | PyBullet median [m] | MuJoCo median [m] | "
+        "median abs. difference per trial [mm] | largest [mm] |",
+        "|---|---|---|---|---|---|",
+    ]
     for name in sorted(full["conditions"], key=_order):
         a, b = pyb["conditions"].get(name), full["conditions"][name]
         if not a or "per_trial" not in a:
@@ -96,8 +112,11 @@ def _engines_table(full: dict, pyb: dict) -> str:
             continue
         x, y = np.array([da[k] for k in both]), np.array([db[k] for k in both])
         d = np.abs(x - y) * 1000
-        rows.append(f"| {name} | {len(both)} | {np.median(x):.4f} | {np.median(y):.4f} | {np.median(d):.1f} | "
-                    f"{d.max():.1f} |")
+        rows.append(
+            f"| {name} | {len(both)} | {np.median(x):.4f} | {np.median(y):.4f} | "
+            f"{np.median(d):.1f} | "
+            f"{d.max():.1f} |"
+        )
     return "\n".join(rows)
 
 
@@ -118,39 +137,61 @@ def values(s: dict) -> dict:
 
     # --- the run -----------------------------------------------------------------------------
     n_done, n_plan = run["trials_finished"], run["trials_planned"]
-    v["full_scale"] = f"{plan['trials']} trials x {plan['generations']} generations x {plan['population']}"
+    v["full_scale"] = (
+        f"{plan['trials']} trials x {plan['generations']} generations x {plan['population']}"
+    )
     v["full_engine"] = {"mujoco": "MuJoCo", "pybullet": "PyBullet"}[plan.get("engine", "pybullet")]
     per = sorted({c["trials"] for c in fc.values()})
     if n_done == n_plan:
         v["full_status"] = f"complete, all {n_plan} trials"
-        v["full_status_long"] = (f"All {n_plan} trials are finished ({len(fc)} conditions x {plan['trials']}).")
+        v["full_status_long"] = (
+            f"All {n_plan} trials are finished ({len(fc)} conditions x {plan['trials']})."
+        )
     else:
         v["full_status"] = f"{n_done} of {n_plan} trials"
         v["full_status_long"] = (
-            f"{n_done} of the {n_plan} trials are finished ({per[0]}-{per[-1]} a condition: trials run "
-            "trial-major, trial k of every condition before trial k + 1). The rest continues with the same "
-            "command: finished trials are skipped, an unfinished one continues from its saved state.")
+            f"{n_done} of the {n_plan} trials are finished ({per[0]}-{per[-1]} a condition: "
+            "trials run "
+            "trial-major, trial k of every condition before trial k + 1). The rest continues with "
+            "the same "
+            "command: finished trials are skipped, an unfinished one continues from its saved "
+            "state."
+        )
     v["full_trials_per_condition"] = f"{per[0]}" if len(per) == 1 else f"{per[0]}-{per[-1]}"
     hours = timing["running_s"] / 3600
     v["full_running"] = f"{int(hours)} h {round((hours % 1) * 60):02d} min"
     v["full_rate"] = f"{timing['trials_per_hour']:.0f}"
     v["full_fish_steps"] = f"{timing['fish_steps_per_s']:,.0f}".replace(",", " ")
-    v["full_stops"] = ("" if timing["stops"] == 0 else
-                       f", not counting {timing['stops']} stop{'s' if timing['stops'] > 1 else ''} of the run in between")
+    v["full_stops"] = (
+        ""
+        if timing["stops"] == 0
+        else f", not counting {timing['stops']} stop{'s' if timing['stops'] > 1 else ''} "
+        "of the run in between"
+    )
     v["full_projection"] = f"{n_plan / timing['trials_per_hour']:.1f}"
     v["full_goal_met"] = "met" if n_plan / timing["trials_per_hour"] < 2 else "**not met**"
     rplan = s["reduced_plan"]
     v["reduced_plan"] = rplan
-    v["reduced_scale"] = f"{rplan['trials']} trials x {rplan['generations']} generations x {rplan['population']}"
+    v["reduced_scale"] = (
+        f"{rplan['trials']} trials x {rplan['generations']} generations x {rplan['population']}"
+    )
 
     # --- the engines -----------------------------------------------------------------------------
     v["engines_table"] = _engines_table(full, pyb)
     pyb_n = sum(c["trials"] for c in pyb["conditions"].values())
     v["pybullet_trials"] = str(pyb_n)
     v["scale_change"] = "; ".join(
-        f"{_label(name)} {fc[name]['distance']['median']:.3f} ({rc[name]['distance']['median']:.3f} at "
-        f"{rplan['generations']})" for name in sorted(fc, key=_order) if name in rc)
-    later = [name for name in sorted(fc, key=_order) if _rise_after(full["curves"][name], rplan["generations"]) > 0.01]
+        f"{_label(name)} {fc[name]['distance']['median']:.3f} "
+        f"({rc[name]['distance']['median']:.3f} at "
+        f"{rplan['generations']})"
+        for name in sorted(fc, key=_order)
+        if name in rc
+    )
+    later = [
+        name
+        for name in sorted(fc, key=_order)
+        if _rise_after(full["curves"][name], rplan["generations"]) > 0.01
+    ]
     v["still_improving"] = _list([_label(n) for n in later]) if later else "no condition"
 
     # --- claim 1 ---------------------------------------------------------------------------------
@@ -158,27 +199,53 @@ def values(s: dict) -> dict:
     meds = [fc[f"rho{d}-j2"]["distance"]["median"] for d in dens]
     monotone = all(a > b for a, b in zip(meds, meds[1:]))
     v["c1_table_head"] = "| fluid (kg/m³) | " + " | ".join(dens) + " |\n|---|" + "---|" * len(dens)
-    v["c1_table_dist"] = ("| final best distance in 5 s, median [IQR] (m) | "
-                          + " | ".join(_miqr(fc[f"rho{d}-j2"]["distance"]) for d in dens) + " |")
-    v["c1_table_gait"] = ("| best sine gait of the sweep (m) | "
-                          + " | ".join(_gait(fc[f"rho{d}-j2"]["best_sine_gait"]) for d in dens) + " |")
-    v["c1_rho"], v["c1_p"], v["c1_n"] = f"{c1['spearman_rho']:.3f}".replace("-", "−"), _g(c1["p"]), str(c1["n"])
+    v["c1_table_dist"] = (
+        "| final best distance in 5 s, median [IQR] (m) | "
+        + " | ".join(_miqr(fc[f"rho{d}-j2"]["distance"]) for d in dens)
+        + " |"
+    )
+    v["c1_table_gait"] = (
+        "| best sine gait of the sweep (m) | "
+        + " | ".join(_gait(fc[f"rho{d}-j2"]["best_sine_gait"]) for d in dens)
+        + " |"
+    )
+    v["c1_rho"], v["c1_p"], v["c1_n"] = (
+        f"{c1['spearman_rho']:.3f}".replace("-", "−"),
+        _g(c1["p"]),
+        str(c1["n"]),
+    )
     r1 = red["claims"]["1"]
-    v["c1_reduced"] = f"ρ = {r1['spearman_rho']:.3f}, p = {_g(r1['p'])}, n = {r1['n']}".replace("-0.", "−0.")
-    v["c1_monotone"] = "Strictly monotone in the medians" if monotone else "Not monotone in the medians"
-    gains = [fc[f"rho{d}-j2"]["distance"]["median"] / fc[f"rho{d}-j2"]["best_sine_gait"]["distance"] - 1 for d in dens]
-    v["c1_gait_gain"] = (f"the evolved fish beat the best sine gait in every fluid, by {100 * min(gains):.0f}-"
-                         f"{100 * max(gains):.0f} %" if min(gains) > 0 else
-                         f"the evolved fish beat the best sine gait in {sum(g > 0 for g in gains)} of {len(gains)} fluids")
+    v["c1_reduced"] = f"ρ = {r1['spearman_rho']:.3f}, p = {_g(r1['p'])}, n = {r1['n']}".replace(
+        "-0.", "−0."
+    )
+    v["c1_monotone"] = (
+        "Strictly monotone in the medians" if monotone else "Not monotone in the medians"
+    )
+    gains = [
+        fc[f"rho{d}-j2"]["distance"]["median"] / fc[f"rho{d}-j2"]["best_sine_gait"]["distance"] - 1
+        for d in dens
+    ]
+    v["c1_gait_gain"] = (
+        f"the evolved fish beat the best sine gait in every fluid, by {100 * min(gains):.0f}-"
+        f"{100 * max(gains):.0f} %"
+        if min(gains) > 0
+        else f"the evolved fish beat the best sine gait in {sum(g > 0 for g in gains)} of "
+        f"{len(gains)} fluids"
+    )
     v["c1_verdict"] = verdict([c1["spearman_rho"] < 0 and c1["p"] < ALPHA, monotone])
     air, water = fc.get("rho1.2-j2"), fc[f"rho{WATER}-j2"]
-    v["c1_water_gait"] = (f"{water['frequency_hz'][0]['median']:.2f} Hz, ±{water['amplitude_deg'][0]['median']:.0f}° "
-                          f"front, ±{water['amplitude_deg'][-1]['median']:.0f}° tail")
+    v["c1_water_gait"] = (
+        f"{water['frequency_hz'][0]['median']:.2f} Hz, "
+        f"±{water['amplitude_deg'][0]['median']:.0f}° "
+        f"front, ±{water['amplitude_deg'][-1]['median']:.0f}° tail"
+    )
     if air:
         f = air["frequency_hz"][0]
         a = air["amplitude_deg"][0]
-        v["c1_air_gait"] = (f"a {f['q1']:.1f}-{f['q3']:.1f} Hz oscillation (interquartile range over the trials) "
-                            f"of ±{a['q1']:.0f}-{a['q3']:.0f}°")
+        v["c1_air_gait"] = (
+            f"a {f['q1']:.1f}-{f['q3']:.1f} Hz oscillation (interquartile range over the trials) "
+            f"of ±{a['q1']:.0f}-{a['q3']:.0f}°"
+        )
     else:
         v["c1_air_gait"] = "(no air trials)"
 
@@ -189,89 +256,160 @@ def values(s: dict) -> dict:
     v["c2_ftb"] = _pct(c2["share_front_to_back"])
     v["c2_ratio"] = _miqr(c2["amplitude_ratio"], ".2f")
     v["c2_larger"] = _pct(c2["share_tail_larger"])
-    v["c2_water"] = (f"in water the lag is {water['lag_s']['median']:.3f} s and the tail/front ratio "
-                     f"{water['amplitude_ratio']['median']:.2f}")
+    v["c2_water"] = (
+        f"in water the lag is {water['lag_s']['median']:.3f} s and the tail/front ratio "
+        f"{water['amplitude_ratio']['median']:.2f}"
+    )
     if air:
-        v["c2_air"] = (f"in air the lag is {air['lag_s']['median']:.3f} s "
-                       f"({air['lag_s']['median'] * 60:.0f} control steps) and the ratio {air['amplitude_ratio']['median']:.2f}")
+        v["c2_air"] = (
+            f"in air the lag is {air['lag_s']['median']:.3f} s "
+            f"({air['lag_s']['median'] * 60:.0f} control steps) and the ratio "
+            f"{air['amplitude_ratio']['median']:.2f}"
+        )
     else:
         v["c2_air"] = ""
     ratios = {d: fc[f"rho{d}-j2"]["amplitude_ratio"]["median"] for d in dens}
     lags = {d: fc[f"rho{d}-j2"]["lag_s"]["median"] for d in dens}
     tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
     wave_all = all(lag > 0 for lag in lags.values())
-    v["c2_wave_fluids"] = ("the median lag is positive in every fluid" if wave_all else
-                           "the median lag is positive in " + _list([f"{d} kg/m³" for d in dens if lags[d] > 0]))
+    v["c2_wave_fluids"] = (
+        "the median lag is positive in every fluid"
+        if wave_all
+        else "the median lag is positive in " + _list([f"{d} kg/m³" for d in dens if lags[d] > 0])
+    )
     per_fluid = ", ".join(f"{d}: {ratios[d]:.3f}" for d in dens)
     if tail_from == dens[0]:
-        v["c2_tail_fluids"] = f"the median tail/front ratio is above 1 in every fluid ({per_fluid})"
+        v["c2_tail_fluids"] = (
+            f"the median tail/front ratio is above 1 in every fluid ({per_fluid})"
+        )
     elif tail_from is None:
-        v["c2_tail_fluids"] = f"the median tail/front ratio is not above 1 even in water ({per_fluid})"
+        v["c2_tail_fluids"] = (
+            f"the median tail/front ratio is not above 1 even in water ({per_fluid})"
+        )
     else:
-        v["c2_tail_fluids"] = (f"the median tail/front ratio is above 1 only from {tail_from} kg/m³ on "
-                               f"({per_fluid})")
+        v["c2_tail_fluids"] = (
+            f"the median tail/front ratio is above 1 only from {tail_from} kg/m³ on ({per_fluid})"
+        )
     wave = c2["lag_s"]["median"] > 0 and c2["share_front_to_back"] > 0.5
-    tail = c2["amplitude_ratio"]["median"] > 1 and c2["share_tail_larger"] > 0.5 and tail_from == dens[0]
-    v["c2_parts"] = (f"the wave from front to back {'holds' if wave else 'does not hold'}; the larger tail "
-                     f"{'holds' if tail else ('holds in the pooled trials but not in every fluid' if c2['amplitude_ratio']['median'] > 1 and c2['share_tail_larger'] > 0.5 else 'does not hold')}")
+    tail = (
+        c2["amplitude_ratio"]["median"] > 1
+        and c2["share_tail_larger"] > 0.5
+        and tail_from == dens[0]
+    )
+    v["c2_parts"] = (
+        f"the wave from front to back {'holds' if wave else 'does not hold'}; the larger tail "
+        + (
+            "holds"
+            if tail
+            else "holds in the pooled trials but not in every fluid"
+            if c2["amplitude_ratio"]["median"] > 1 and c2["share_tail_larger"] > 0.5
+            else "does not hold"
+        )
+    )
     freq = [fc[f"rho{d}-j2"]["frequency_hz"][0] for d in dens]
     periodic = all(f["q1"] > 0 for f in freq)
-    v["c2_periodic"] = (f"Every evolved fish oscillates periodically (all six panels; the front joint's dominant "
-                        f"frequency, median by fluid, {min(f['median'] for f in freq):.2f}-"
-                        f"{max(f['median'] for f in freq):.2f} Hz)" if periodic else
-                        "Not every evolved fish oscillates (a quarter or more of some fluid's trials have no "
-                        "dominant frequency)")
+    v["c2_periodic"] = (
+        f"Every evolved fish oscillates periodically (all six panels; the front joint's dominant "
+        f"frequency, median by fluid, {min(f['median'] for f in freq):.2f}-"
+        f"{max(f['median'] for f in freq):.2f} Hz)"
+        if periodic
+        else "Not every evolved fish oscillates (a quarter or more of some fluid's trials have no "
+        "dominant frequency)"
+    )
     v["c2_verdict"] = verdict([periodic, wave, tail])
-    v["c2_reduced"] = (f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
-                       f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}")
+    v["c2_reduced"] = (
+        f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
+        f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}"
+    )
     j5 = fc.get(f"rho{WATER}-j5")
     if j5:
         lag5 = j5["lag_s"]["median"]
-        v["c2_j5"] = (f"The 5-joint fish's lag from the first to the last joint is {_signed(lag5)} s median "
-                      f"[{_signed(j5['lag_s']['q1'])}, {_signed(j5['lag_s']['q3'])}]: "
-                      + ("its wave runs front to back too." if lag5 > 0 else
-                         "between its end joints the wave runs from tail to head in most trials, a different "
-                         "gait from the 2-joint fish's."))
+        v["c2_j5"] = (
+            f"The 5-joint fish's lag from the first to the last joint is {_signed(lag5)} s median "
+            f"[{_signed(j5['lag_s']['q1'])}, {_signed(j5['lag_s']['q3'])}]: "
+            + (
+                "its wave runs front to back too."
+                if lag5 > 0
+                else "between its end joints the wave runs from tail to head in most trials, a "
+                "different gait from the 2-joint fish's."
+            )
+        )
     else:
         v["c2_j5"] = ""
 
     # --- claim 3 ---------------------------------------------------------------------------------
     c3, r3 = full["claims"]["3"], red["claims"]["3"]
     k = len(c3["unbend_over_bend"])
-    names = [f"joint {j + 1}" + (" (front)" if j == 0 else " (the tail)" if j == k - 1 else "") for j in range(k)]
-    v["c3_joints"] = "; ".join(f"{n} {_miqr(d, '.2f')}, above 1 in {_pct(sh)}"
-                               for n, d, sh in zip(names, c3["unbend_over_bend"], c3["share_unbend_faster"]))
-    exceptions = [f"joint {j + 1} at {d} kg/m³ ({u['median']:.2f})" for d in dens
-                  for j, u in enumerate(fc[f"rho{d}-j2"]["unbend_over_bend"]) if u["median"] <= 1]
-    v["c3_exceptions"] = ("The per-fluid medians are above 1 for both joints in every fluid." if not exceptions else
-                          "The per-fluid medians are at or below 1 for " + _list(exceptions) + ".")
+    names = [
+        f"joint {j + 1}" + (" (front)" if j == 0 else " (the tail)" if j == k - 1 else "")
+        for j in range(k)
+    ]
+    v["c3_joints"] = "; ".join(
+        f"{n} {_miqr(d, '.2f')}, above 1 in {_pct(sh)}"
+        for n, d, sh in zip(names, c3["unbend_over_bend"], c3["share_unbend_faster"])
+    )
+    exceptions = [
+        f"joint {j + 1} at {d} kg/m³ ({u['median']:.2f})"
+        for d in dens
+        for j, u in enumerate(fc[f"rho{d}-j2"]["unbend_over_bend"])
+        if u["median"] <= 1
+    ]
+    v["c3_exceptions"] = (
+        "The per-fluid medians are above 1 for both joints in every fluid."
+        if not exceptions
+        else "The per-fluid medians are at or below 1 for " + _list(exceptions) + "."
+    )
     v["c3_water"] = " / ".join(f"{u['median']:.2f}" for u in water["unbend_over_bend"])
-    v["c3_reduced"] = (" and ".join(f"{u['median']:.2f}" for u in r3["unbend_over_bend"]) + ", above 1 in "
-                       + " and ".join(_pct(x) for x in r3["share_unbend_faster"]))
-    v["c3_verdict"] = verdict([u["median"] > 1 and sh > 0.5
-                               for u, sh in zip(c3["unbend_over_bend"], c3["share_unbend_faster"])])
+    v["c3_reduced"] = (
+        " and ".join(f"{u['median']:.2f}" for u in r3["unbend_over_bend"])
+        + ", above 1 in "
+        + " and ".join(_pct(x) for x in r3["share_unbend_faster"])
+    )
+    v["c3_verdict"] = verdict(
+        [
+            u["median"] > 1 and sh > 0.5
+            for u, sh in zip(c3["unbend_over_bend"], c3["share_unbend_faster"])
+        ]
+    )
 
     # --- claim 4 ---------------------------------------------------------------------------------
     c4 = full["claims"]["4"]
-    v["c4_curves"] = "; ".join(f"{_label(n)} {c4[n]['first']:.1f} → {c4[n]['last']:.1f}" for n in sorted(c4, key=_order))
+    v["c4_curves"] = "; ".join(
+        f"{_label(n)} {c4[n]['first']:.1f} → {c4[n]['last']:.1f}" for n in sorted(c4, key=_order)
+    )
     shares = [c4[n]["share_rising"] for n in c4]
-    v["c4_rising"] = ("It rises in every trial of every condition" if min(shares) == 1 else
-                      f"It rises in {_pct(min(shares))}-{_pct(max(shares))} of the trials of a condition")
+    v["c4_rising"] = (
+        "It rises in every trial of every condition"
+        if min(shares) == 1
+        else f"It rises in {_pct(min(shares))}-{_pct(max(shares))} of the trials of a condition"
+    )
     early = {n: _share_by(full["curves"][n], 25) for n in c4}
-    v["c4_early"] = (f"{_pct(min(early.values()))}-{_pct(max(early.values()))} of the median curve's rise comes in the "
-                     "first 25 generations")
-    v["c4_verdict"] = verdict([c4[n]["last"] > c4[n]["first"] and c4[n]["share_rising"] > 0.5 for n in c4])
+    v["c4_early"] = (
+        f"{_pct(min(early.values()))}-{_pct(max(early.values()))} of the median curve's rise "
+        "comes in the "
+        "first 25 generations"
+    )
+    v["c4_verdict"] = verdict(
+        [c4[n]["last"] > c4[n]["first"] and c4[n]["share_rising"] > 0.5 for n in c4]
+    )
 
     # --- claim 5 ---------------------------------------------------------------------------------
     topo = {n: fc.get(f"rho{WATER}-j{n}") for n in (2, 3, 5)}
-    v["c5_table"] = ("| joints | 2 | 3 | 5 |\n|---|---|---|---|\n| distance, median [IQR] (m) | "
-                     + " | ".join(_miqr(topo[n]["distance"]) for n in (2, 3, 5)) + " |")
+    v["c5_table"] = (
+        "| joints | 2 | 3 | 5 |\n|---|---|---|---|\n| distance, median [IQR] (m) | "
+        + " | ".join(_miqr(topo[n]["distance"]) for n in (2, 3, 5))
+        + " |"
+    )
     tests = {(t["a"], t["b"]): t for t in full["claims"]["5"]}
     v["c5_n"] = "/".join(str(topo[n]["trials"]) for n in (2, 3, 5))
     v["c5_tests"] = _tests_text(tests)
     d32, d25 = _direction(tests, 3, 2), _direction(tests, 2, 5)
     v["c5_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[d32]
-    v["c5_5v2"] = {1: "holds", 0: "is not significant", -1: "does not hold, and the opposite holds significantly"}[d25]
+    v["c5_5v2"] = {
+        1: "holds",
+        0: "is not significant",
+        -1: "does not hold, and the opposite holds significantly",
+    }[d25]
     t2 = np.array(topo[2]["per_trial"]["distance"])
     t3 = np.array(topo[3]["per_trial"]["distance"])
     t5 = np.array(topo[5]["per_trial"]["distance"])
@@ -285,22 +423,43 @@ def values(s: dict) -> dict:
     r5 = {(t["a"], t["b"]): t for t in red["claims"]["5"]}
     v["c5_reduced"] = f"Holm p = {_g(r5[(2, 5)]['p_holm'])}" if (2, 5) in r5 else "not tested"
 
-    # --- the sensitivity study: the torque per joint ------------------------------------------------
+    # --- the sensitivity study: the torque per joint ---------------------------------------------
     tq = s["torque"]
     tplan, tc = tq["run"]["plan"], tq["conditions"]
     budget = tplan["total_torque"]
     v["t_budget"] = f"{budget:g}"
-    v["t_scale"] = (f"{tplan['trials']} trials x {tplan['generations']} generations x {tplan['population']}, "
-                    + ("complete" if tq["run"]["trials_finished"] == tq["run"]["trials_planned"] else
-                       f"{tq['run']['trials_finished']} of {tq['run']['trials_planned']} trials finished"))
+    v["t_scale"] = (
+        f"{tplan['trials']} trials x {tplan['generations']} generations x {tplan['population']}, "
+        + (
+            "complete"
+            if tq["run"]["trials_finished"] == tq["run"]["trials_planned"]
+            else f"{tq['run']['trials_finished']} of {tq['run']['trials_planned']} trials finished"
+        )
+    )
     joints = [n for n in (2, 3, 5) if f"rho{WATER}-j{n}" in tc]
-    row = lambda label, cell: f"| {label} | " + " | ".join(cell(n) for n in joints) + " |"   # noqa: E731
-    v["t_table"] = "\n".join([
-        "| joints | " + " | ".join(str(n) for n in joints) + " |", "|---|" + "---|" * len(joints),
-        row("torque limit per joint (N m)", lambda n: f"{budget / n:.4g}"),
-        row(f"distance, median [IQR] (m), {budget:g} N m shared", lambda n: _miqr(tc[f"rho{WATER}-j{n}"]["distance"])),
-        row("the grid's, 0.01 N m a joint (m)", lambda n: _miqr(fc[f"rho{WATER}-j{n}"]["distance"])),
-        row("best sine gait, shared torque (m)", lambda n: _gait(tc[f"rho{WATER}-j{n}"]["best_sine_gait"]))])
+
+    def row(label, cell):
+        return f"| {label} | " + " | ".join(cell(n) for n in joints) + " |"
+
+    v["t_table"] = "\n".join(
+        [
+            "| joints | " + " | ".join(str(n) for n in joints) + " |",
+            "|---|" + "---|" * len(joints),
+            row("torque limit per joint (N m)", lambda n: f"{budget / n:.4g}"),
+            row(
+                f"distance, median [IQR] (m), {budget:g} N m shared",
+                lambda n: _miqr(tc[f"rho{WATER}-j{n}"]["distance"]),
+            ),
+            row(
+                "the grid's, 0.01 N m a joint (m)",
+                lambda n: _miqr(fc[f"rho{WATER}-j{n}"]["distance"]),
+            ),
+            row(
+                "best sine gait, shared torque (m)",
+                lambda n: _gait(tc[f"rho{WATER}-j{n}"]["best_sine_gait"]),
+            ),
+        ]
+    )
     a2, b2 = tc.get(f"rho{WATER}-j2"), fc[f"rho{WATER}-j2"]
     same = 0
     if a2 is not None and budget / 2 == 0.01:
@@ -308,8 +467,10 @@ def values(s: dict) -> dict:
         grid = dict(zip(b2["per_trial"]["trial"], b2["per_trial"]["distance"]))
         common = sorted(set(mine) & set(grid))
         same = sum(mine[k] == grid[k] for k in common)
-        v["t_j2_same"] = (f"; {same} of its {len(common)} trials land on the grid's final distance bit for bit, "
-                          "run again by a later version of the code")
+        v["t_j2_same"] = (
+            f"; {same} of its {len(common)} trials land on the grid's final distance bit for bit, "
+            "run again by a later version of the code"
+        )
     else:
         v["t_j2_same"] = ""
     ttests = {(t["a"], t["b"]): t for t in tq["claims"].get("5", [])}
@@ -320,46 +481,97 @@ def values(s: dict) -> dict:
         v["t_5v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t25]
         v["t_verdict"] = verdict([t32 == 1, t25 == 1])
         if {(d32, d25), (t32, t25)} == {(1, -1), (-1, 1)}:
-            v["t_both"] = ("Neither rule gives both halves of claim 5: the same torque per joint gives the paper's "
-                           "\"3 farther than 2\" and reverses \"5 less far than 2\", a shared torque the other way "
-                           "round. A fish whose total torque grows with its joints, but more slowly than their "
-                           "number, could sit between the two; the paper does not say, and that was not run.")
+            v["t_both"] = (
+                "Neither rule gives both halves of claim 5: the same torque per joint gives the "
+                "paper's "
+                '"3 farther than 2" and reverses "5 less far than 2", a shared torque the other '
+                "way "
+                "round. A fish whose total torque grows with its joints, but more slowly than "
+                "their "
+                "number, could sit between the two; the paper does not say, and that was not run."
+            )
         else:
             v["t_both"] = ""
     else:
-        v["t_tests"], v["t_3v2"], v["t_5v2"], v["t_verdict"] = "not yet computed", "–", "–", "not yet tested"
+        v["t_tests"], v["t_3v2"], v["t_5v2"], v["t_verdict"] = (
+            "not yet computed",
+            "–",
+            "–",
+            "not yet tested",
+        )
         v["t_both"] = ""
 
-    # --- baselines (the reduced run) ---------------------------------------------------------------
-    cma, rga, paper = rc.get(f"rho{WATER}-j2-cmaes"), rc[f"rho{WATER}-j2"], rc.get(f"rho{WATER}-j2-paper")
+    # --- baselines (the reduced run) ------------------------------------------------------------
+    cma, rga, paper = (
+        rc.get(f"rho{WATER}-j2-cmaes"),
+        rc[f"rho{WATER}-j2"],
+        rc.get(f"rho{WATER}-j2-paper"),
+    )
     v["b_budget"] = f"{rplan['generations']} x {rplan['population']}"
-    v["b_cmaes"] = (f"CMA-ES {_miqr(cma['distance'])} m, RCGA {_miqr(rga['distance'])}; best-so-far fitness "
-                    f"{cma['fitness']['median']:.1f} vs {rga['fitness']['median']:.1f}. "
-                    + ("The paper's GA is slightly better on this problem at this budget." if
-                       rga["fitness"]["median"] > cma["fitness"]["median"] else
-                       "CMA-ES is at least as good on this problem at this budget.")) if cma else "not run"
-    v["b_paper"] = (f"evolution reaches {_miqr(paper['distance'])} m in 5 s, "
-                    f"{rga['distance']['median'] / paper['distance']['median']:.0f} times less than under the pressure "
-                    f"law; the best sine gait under it moves {1000 * paper['best_sine_gait']['distance']:.0f} mm") if paper else "not run"
+    v["b_cmaes"] = (
+        (
+            f"CMA-ES {_miqr(cma['distance'])} m, RCGA {_miqr(rga['distance'])}; best-so-far "
+            "fitness "
+            f"{cma['fitness']['median']:.1f} vs {rga['fitness']['median']:.1f}. "
+            + (
+                "The paper's GA is slightly better on this problem at this budget."
+                if rga["fitness"]["median"] > cma["fitness"]["median"]
+                else "CMA-ES is at least as good on this problem at this budget."
+            )
+        )
+        if cma
+        else "not run"
+    )
+    v["b_paper"] = (
+        (
+            f"evolution reaches {_miqr(paper['distance'])} m in 5 s, "
+            f"{rga['distance']['median'] / paper['distance']['median']:.0f} times less than under "
+            "the pressure "
+            "law; the best sine gait under it moves "
+            f"{1000 * paper['best_sine_gait']['distance']:.0f} mm"
+        )
+        if paper
+        else "not run"
+    )
     r3j, r5j = rc.get(f"rho{WATER}-j3"), rc.get(f"rho{WATER}-j5")
-    wins = [n for n, c in rc.items() if "best_sine_gait" in c and not n.endswith("-paper")
-            and c["distance"]["median"] > c["best_sine_gait"]["distance"]]
+    wins = [
+        n
+        for n, c in rc.items()
+        if "best_sine_gait" in c
+        and not n.endswith("-paper")
+        and c["distance"]["median"] > c["best_sine_gait"]["distance"]
+    ]
     scored = [n for n, c in rc.items() if "best_sine_gait" in c and not n.endswith("-paper")]
-    v["b_gaits"] = (f"the evolved fish beat the best of the {len(rga['best_sine_gait']['sweep'])} sine gaits in "
-                    f"{'every condition' if len(wins) == len(scored) else f'{len(wins)} of {len(scored)} conditions'}"
-                    + (f" (3 joints {r3j['distance']['median']:.3f} vs {r3j['best_sine_gait']['distance']:.3f}, "
-                       f"5 joints {r5j['distance']['median']:.3f} vs {r5j['best_sine_gait']['distance']:.3f})" if r3j and r5j else ""))
+    v["b_gaits"] = (
+        f"the evolved fish beat the best of the {len(rga['best_sine_gait']['sweep'])} sine gaits "
+        "in "
+        + (
+            "every condition"
+            if len(wins) == len(scored)
+            else f"{len(wins)} of {len(scored)} conditions"
+        )
+        + (
+            f" (3 joints {r3j['distance']['median']:.3f} vs "
+            f"{r3j['best_sine_gait']['distance']:.3f}, "
+            f"5 joints {r5j['distance']['median']:.3f} vs {r5j['best_sine_gait']['distance']:.3f})"
+            if r3j and r5j
+            else ""
+        )
+    )
     return v
 
 
 def _tests_text(tests: dict) -> str:
     return "; ".join(
         f"{a} vs {b}: U = {t['U']:.0f}, p = {_g(t['p'])} (Holm {_g(t['p_holm'])}), rank-biserial "
-        f"{_signed(t['rank_biserial'], '.2f')}" for (a, b), t in tests.items())
+        f"{_signed(t['rank_biserial'], '.2f')}"
+        for (a, b), t in tests.items()
+    )
 
 
 def _direction(tests: dict, a: int, b: int) -> int:
-    """+1: a significantly (Holm p < ALPHA) farther than b; -1: significantly less far; 0: neither."""
+    """+1: a significantly (Holm p < ALPHA) farther than b; -1: significantly less far; 0:
+    neither."""
     t = tests.get((a, b)) or tests.get((b, a))
     sign = 1 if (t["a"], t["b"]) == (a, b) else -1
     if t["p_holm"] >= ALPHA:

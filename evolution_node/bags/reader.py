@@ -2,6 +2,7 @@
 one costs only itself. MCAP files are read with the `mcap` library, sqlite3 files with Python's
 sqlite3; messages are decoded with rosbags' typestore (msgs_spec types registered).
 """
+
 from __future__ import annotations
 
 import json
@@ -28,12 +29,12 @@ class RecordedEpisode:
     times in s from the episode's start."""
 
     generation: int
-    t: np.ndarray              # (S,) times of the poses
-    positions: np.ndarray      # (S, B, 3) box centres, m, world frame
-    orientations: np.ndarray   # (S, B, 4) box quaternions (x, y, z, w)
-    t_joints: np.ndarray       # (S',) times of the joint states
-    theta: np.ndarray          # (S', J) joint angles, rad
-    omega: np.ndarray          # (S', J) joint speeds, rad/s
+    t: np.ndarray  # (S,) times of the poses
+    positions: np.ndarray  # (S, B, 3) box centres, m, world frame
+    orientations: np.ndarray  # (S, B, 4) box quaternions (x, y, z, w)
+    t_joints: np.ndarray  # (S',) times of the joint states
+    theta: np.ndarray  # (S', J) joint angles, rad
+    omega: np.ndarray  # (S', J) joint speeds, rad/s
 
     @property
     def com(self) -> np.ndarray:
@@ -53,18 +54,19 @@ class RunBag:
 
     path: Path
     metadata: dict
-    run: dict                                   # custom_data "fluidfish.run"
+    run: dict  # custom_data "fluidfish.run"
     messages: dict = field(default_factory=dict)  # topic -> list of (bag time ns, message)
     problems: list = field(default_factory=list)  # what could not be read, one line each
-    types: dict = field(default_factory=dict)     # topic -> message type name
+    types: dict = field(default_factory=dict)  # topic -> message type name
 
     def offered_qos(self, topic: str) -> dict | None:
-        """The first QoS profile recorded for `topic` in metadata.yaml (rosbag2's keys), or None."""
+        """The first QoS profile recorded for `topic` in metadata.yaml (rosbag2's keys), or
+        None."""
         for t in self.metadata.get("topics_with_message_count", []):
             meta = t.get("topic_metadata", {})
             if meta.get("name") == topic:
                 profiles = meta.get("offered_qos_profiles") or []
-                if isinstance(profiles, str):          # rosbag2 before Jazzy: a YAML string
+                if isinstance(profiles, str):  # rosbag2 before Jazzy: a YAML string
                     profiles = yaml.safe_load(profiles) or []
                 return profiles[0] if profiles else None
         return None
@@ -72,11 +74,14 @@ class RunBag:
     @property
     def label(self) -> str:
         sim = self.run.get("sim", {})
-        return f"rho={sim.get('fluid_density')}, {sim.get('joints')} joints, seed {self.run.get('seed')}"
+        rho, joints = sim.get("fluid_density"), sim.get("joints")
+        return f"rho={rho}, {joints} joints, seed {self.run.get('seed')}"
 
     def stats(self) -> list:
         """GenerationStats messages in generation order."""
-        return sorted((m for _, m in self.messages.get("/generation_stats", [])), key=lambda m: m.generation)
+        return sorted(
+            (m for _, m in self.messages.get("/generation_stats", [])), key=lambda m: m.generation
+        )
 
     def episodes(self, prefix: str = "/best/") -> dict[int, RecordedEpisode]:
         """The recorded episodes by generation, in generation order."""
@@ -88,7 +93,9 @@ class RunBag:
             e = out.setdefault(timeline.episode_of(t_ns, window), {"js": [], "poses": []})
             e["js"].append((t_ns, m))
         for t_ns, m in self.messages.get(prefix + "fish_poses", []):
-            out.setdefault(timeline.episode_of(t_ns, window), {"js": [], "poses": []})["poses"].append((t_ns, m))
+            out.setdefault(timeline.episode_of(t_ns, window), {"js": [], "poses": []})[
+                "poses"
+            ].append((t_ns, m))
         episodes = {}
         for gen, e in sorted(out.items()):
             js = sorted(e["js"], key=lambda x: x[0])
@@ -102,9 +109,21 @@ class RunBag:
                 t_joints=np.array([(t - t0) / 1e9 for t, _ in js]),
                 theta=np.array([np.asarray(m.position) for _, m in js]),
                 omega=np.array([np.asarray(m.velocity) for _, m in js]),
-                positions=np.array([[[p.position.x, p.position.y, p.position.z] for p in m.poses] for _, m in poses]),
-                orientations=np.array([[[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
-                                        for p in m.poses] for _, m in poses]),
+                positions=np.array(
+                    [
+                        [[p.position.x, p.position.y, p.position.z] for p in m.poses]
+                        for _, m in poses
+                    ]
+                ),
+                orientations=np.array(
+                    [
+                        [
+                            [p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
+                            for p in m.poses
+                        ]
+                        for _, m in poses
+                    ]
+                ),
             )
         return episodes
 
@@ -114,7 +133,8 @@ def _decode(store, data: bytes, typename: str):
 
 
 def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
-    """Read records front to back (no summary needed), so a torn file yields all before the tear."""
+    """Read records front to back (no summary needed), so a torn file yields all before the
+    tear."""
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
@@ -130,8 +150,10 @@ def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
             except StopIteration:
                 break
             except Exception as exc:  # noqa: BLE001 - mcap raises several kinds on a torn file
-                problems.append(f"{path.name}: damaged after {count} messages ({type(exc).__name__}); "
-                                "the rest skipped")
+                problems.append(
+                    f"{path.name}: damaged after {count} messages ({type(exc).__name__}); "
+                    "the rest skipped"
+                )
                 break
             if isinstance(record, Schema):
                 schemas[record.id] = record.name
@@ -139,7 +161,9 @@ def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
                 channels[record.id] = (record.topic, schemas[record.schema_id])
             elif isinstance(record, Message):
                 topic, typename = channels[record.channel_id]
-                out.setdefault(topic, []).append((record.log_time, _decode(store, record.data, typename)))
+                out.setdefault(topic, []).append(
+                    (record.log_time, _decode(store, record.data, typename))
+                )
                 out.setdefault("__types__", {})[topic] = typename
                 count += 1
 
@@ -147,8 +171,12 @@ def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
 def _read_db3(path: Path, out: dict, problems: list, store) -> None:
     try:
         con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-        topics = {tid: (name, typ) for tid, name, typ in con.execute("SELECT id, name, type FROM topics")}
-        for tid, ts, data in con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"):
+        topics = {
+            tid: (name, typ) for tid, name, typ in con.execute("SELECT id, name, type FROM topics")
+        }
+        for tid, ts, data in con.execute(
+            "SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"
+        ):
             name, typ = topics[tid]
             out.setdefault(name, []).append((ts, _decode(store, data, typ)))
             out.setdefault("__types__", {})[name] = typ
@@ -170,12 +198,16 @@ def read_bag(path: str | Path, raw: bool = False) -> RunBag:
     if path.is_file() and path.suffix in (".mcap", ".db3"):
         # One storage file of a bag (e.g. one generation): its folder's metadata, that file alone.
         if not (path.parent / "metadata.yaml").is_file():
-            raise BagReadError(f"{path} is a storage file without its bag's metadata.yaml next to it; "
-                               "give the bag folder")
+            raise BagReadError(
+                f"{path} is a storage file without its bag's metadata.yaml next to it; "
+                "give the bag folder"
+            )
         path, only = path.parent, path
     elif not path.is_dir():
-        raise BagReadError(f"{path} is not a rosbag2 bag (a bag is a folder with metadata.yaml, "
-                           "or one of its .mcap/.db3 files)")
+        raise BagReadError(
+            f"{path} is not a rosbag2 bag (a bag is a folder with metadata.yaml, "
+            "or one of its .mcap/.db3 files)"
+        )
     problems = []
     meta_file = path / "metadata.yaml"
     if meta_file.is_file():
@@ -188,18 +220,27 @@ def read_bag(path: str | Path, raw: bool = False) -> RunBag:
         meta = {}
         files = sorted(list(path.glob("*.mcap")) + list(path.glob("*.db3")))
         if not files:
-            raise BagReadError(f"{path} is not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 files)")
-        problems.append("no metadata.yaml (the run stopped before its first generation finished?); "
-                        "read the storage files found instead")
+            raise BagReadError(
+                f"{path} is not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 files)"
+            )
+        problems.append(
+            "no metadata.yaml (the run stopped before its first generation finished?); "
+            "read the storage files found instead"
+        )
     for torn in sorted(path.glob(".gen-*")):
-        problems.append(f"{torn.name}: the generation being written when the run stopped; not readable, skipped")
+        problems.append(
+            f"{torn.name}: the generation being written when the run stopped; not readable, "
+            "skipped"
+        )
     try:
         run = json.loads((meta.get("custom_data") or {}).get("fluidfish.run", "{}"))
     except json.JSONDecodeError:
         run = {}
     if meta and not run:
-        raise BagReadError(f"{path} is a rosbag2 bag but not one recorded by a Fluid Fish run "
-                           "(no fluidfish.run metadata)")
+        raise BagReadError(
+            f"{path} is a rosbag2 bag but not one recorded by a Fluid Fish run "
+            "(no fluidfish.run metadata)"
+        )
     if only is not None:
         files = [only]
     store = None if raw else streams.typestore()

@@ -1,4 +1,5 @@
 """Re-running a recorded bag's episodes through the simulator, to check it reproduces them."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,14 +33,20 @@ def resimulate(bag) -> Resimulation:
     sim, window, store = SimConfig(**run["sim"]), run["window_ns"], streams.typestore()
     prefix = "/population/" if run.get("record_all") else "/best/"
     best = {m.generation: m.best_genome.values for m in bag.stats()}
-    pops = {timeline.episode_of(t, window): m for t, m in bag.messages.get("/population/genomes", [])}
+    pops = {
+        timeline.episode_of(t, window): m for t, m in bag.messages.get("/population/genomes", [])
+    }
     worst, count = 0.0, 0
     for gen, recorded in bag.episodes(prefix).items():
-        genomes = (np.array([g.values for g in pops[gen].genomes]) if prefix == "/population/"
-                   else np.array([best[gen]]))
+        genomes = (
+            np.array([g.values for g in pops[gen].genomes])
+            if prefix == "/population/"
+            else np.array([best[gen]])
+        )
         with open_world(sim.with_(batch_size=len(genomes))) as world:
-            msgs, _, _ = episode_messages(world, genomes, run["steps"], gen, timeline.episode_start_ns(gen, window),
-                                          prefix)
+            msgs, _, _ = episode_messages(
+                world, genomes, run["steps"], gen, timeline.episode_start_ns(gen, window), prefix
+            )
         again = RunBag(bag.path, bag.metadata, run)
         for topic, typename, t, data in msgs:
             again.messages.setdefault(topic, []).append((t, store.deserialize_cdr(data, typename)))
@@ -47,7 +54,9 @@ def resimulate(bag) -> Resimulation:
         for key in ("theta", "omega", "positions", "orientations"):
             a, b = getattr(rerun, key), getattr(recorded, key)
             if a.shape != b.shape:
-                raise ValueError(f"generation {gen}: recorded {key} has shape {b.shape}, the re-run {a.shape}")
+                raise ValueError(
+                    f"generation {gen}: recorded {key} has shape {b.shape}, the re-run {a.shape}"
+                )
             worst = max(worst, float(np.max(np.abs(a - b))))
         count += 1
     return Resimulation(episodes=count, max_deviation=worst)

@@ -17,6 +17,7 @@ from: for the best sine gait of each of the paper's fluids, the swimming distanc
 vacuum drift of the same gait and the cost, against the substeps, with and without the
 centre-of-mass law.
 """
+
 from __future__ import annotations
 
 import os
@@ -48,7 +49,10 @@ def physics(repeats: int) -> dict:
     from fluid_sim_node import SimConfig, open_world
 
     out = {}
-    targets_of = lambda N: np.tile([[0.3, -0.3]], (N, 1))
+
+    def targets_of(N):
+        return np.tile([[0.3, -0.3]], (N, 1))
+
     for N in (1, 30, 100):
         steps = max(60, 3000 // N)
         for fluid in (True, False):
@@ -58,11 +62,12 @@ def physics(repeats: int) -> dict:
             out[(N, fluid)] = r
         with open_world(SimConfig(batch_size=N, engine="mujoco")) as w:
             tg = targets_of(N)
-            w.step(tg)                      # the compiled kernels load on the first step
+            w.step(tg)  # the compiled kernels load on the first step
             out[("mujoco world", N)] = _rate(lambda: w.step(tg), steps, repeats) * N
     try:
         import mujoco
         import gymnasium
+
         xml = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets" / "swimmer.xml"
         model = mujoco.MjModel.from_xml_path(str(xml))
         data = mujoco.MjData(model)
@@ -95,6 +100,7 @@ def evaluator_profile(repeats: int) -> dict:
             r = drag_forces(*a)
             fluid_time[0] += time.perf_counter() - t
             return r
+
         w._drag.forces = timed_forces
         t0 = time.perf_counter()
         for _ in range(300):
@@ -106,8 +112,13 @@ def evaluator_profile(repeats: int) -> dict:
         w._drag.forces = drag_forces
         t_fluid = fluid_time[0]
         t_engine = total - t_net - t_fluid
-    return {"gen_per_s": 1.0 / best, "gen_s": best, "net": t_net / total, "fluid": t_fluid / total,
-            "engine": t_engine / total}
+    return {
+        "gen_per_s": 1.0 / best,
+        "gen_s": best,
+        "net": t_net / total,
+        "fluid": t_fluid / total,
+        "engine": t_engine / total,
+    }
 
 
 def _timed(fn) -> float:
@@ -116,26 +127,49 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def through_ros(generations: int, workers: int = 1, sim_time: bool = False, engine: str = "pybullet") -> float | None:
+def through_ros(
+    generations: int, workers: int = 1, sim_time: bool = False, engine: str = "pybullet"
+) -> float | None:
     """Seconds per generation through the node processes, `workers` sim/controller pairs, from
     the evolution node's log: the time between its lines for generation 1 and the last
     (generation 0 also holds the start-up); sim_time: every node with use_sim_time true."""
     from fluidfish.domain import claim_domain
 
-    domain, lock = claim_domain(210, 20)   # held until this function returns
+    domain, lock = claim_domain(210, 20)  # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     with tempfile.TemporaryDirectory() as tmp:
         extra = []
         if sim_time:
-            Path(tmp, "sim_time.yaml").write_text("/**:\n  ros__parameters:\n    use_sim_time: true\n")
+            Path(tmp, "sim_time.yaml").write_text(
+                "/**:\n  ros__parameters:\n    use_sim_time: true\n"
+            )
             extra = ["--params-file", f"{tmp}/sim_time.yaml"]
-        p = subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(generations),
-                            "--population", "30", "--workers", str(workers), "--engine", engine,
-                            "--out", f"{tmp}/run", *extra],
-                           env=env, capture_output=True,
-                           text=True, timeout=600)
-    stamps = [float(t) for t in re.findall(r"\[(\d+\.\d+)\] \[evolution\]: generation \d+/", p.stdout + p.stderr)]
+        p = subprocess.run(
+            [
+                str(Path(sys.prefix) / "bin" / "fluidfish"),
+                "evolve",
+                "--generations",
+                str(generations),
+                "--population",
+                "30",
+                "--workers",
+                str(workers),
+                "--engine",
+                engine,
+                "--out",
+                f"{tmp}/run",
+                *extra,
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    stamps = [
+        float(t)
+        for t in re.findall(r"\[(\d+\.\d+)\] \[evolution\]: generation \d+/", p.stdout + p.stderr)
+    ]
     return (stamps[-1] - stamps[0]) / (len(stamps) - 1) if len(stamps) >= 2 else None
 
 
@@ -146,8 +180,10 @@ def in_process(generations: int, engine: str = "pybullet") -> float:
     from evolution_node.inprocess import evolve
 
     times = []
-    evolve(EvolutionConfig(generations=generations, population=30, seed=1, engine=engine),
-           [lambda _generation: times.append(time.perf_counter())])
+    evolve(
+        EvolutionConfig(generations=generations, population=30, seed=1, engine=engine),
+        [lambda _generation: times.append(time.perf_counter())],
+    )
     return (times[-1] - times[0]) / (len(times) - 1)
 
 
@@ -168,13 +204,21 @@ def ping_pong(count: int, mode: str = "") -> float | None:
     "cdr": that, and the messages go as CDR bytes (fluidfish.cdr): the lockstep's own path."""
     from fluidfish.domain import claim_domain
 
-    domain, lock = claim_domain(210, 20)   # held until this function returns
+    domain, lock = claim_domain(210, 20)  # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     mod = [sys.executable, "-m", "evolution_node.bench.pingpong.node"]
     suffix = f"-{mode}" if mode else ""
-    echo = subprocess.Popen(mod + [f"echo{suffix}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    echo = subprocess.Popen(
+        mod + [f"echo{suffix}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
-        p = subprocess.run(mod + [f"ping{suffix}", str(count), "30", "2"], env=env, capture_output=True, text=True, timeout=300)
+        p = subprocess.run(
+            mod + [f"ping{suffix}", str(count), "30", "2"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         lines = p.stdout.strip().splitlines()
         try:
             return float(lines[-1])
@@ -192,9 +236,14 @@ def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
     from evolution_node.evaluator import run_episode
     from fluid_sim_node import PAPER_DENSITIES, SimConfig, open_world
 
-    print("fluidfish bench --substeps-table: 2-joint fish, default limits, 300 steps of 1/60 s; the best "
-          "sine gait of each fluid (sweep of 7 frequencies x 5 phases at 16 substeps). drift = the centre "
-          "of mass's largest excursion under the same gait in vacuum (fluid 1e-6 kg/m^3, no gravity).\n")
+    print(
+        "fluidfish bench --substeps-table: 2-joint fish, default limits, 300 steps of 1/60 s; the "
+        "best "
+        "sine gait of each fluid (sweep of 7 frequencies x 5 phases at 16 substeps). drift = the "
+        "centre "
+        "of mass's largest excursion under the same gait in vacuum (fluid 1e-6 kg/m^3, no "
+        "gravity).\n"
+    )
     rows = []
     for rho in PAPER_DENSITIES:
         ref = SimConfig(fluid_density=rho, substeps=16)
@@ -204,8 +253,11 @@ def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
     print("  fluid kg/m^3 | best gait (Hz, phase) | distance at 16 substeps")
     for rho, (f, p), d in rows:
         print(f"  {rho:>12g} | sine:{f:g}:{p:g}            | {d * 1000:.1f} mm")
-    print("\n  correction substeps | worst drift / distance | worst |distance - distance@16| / distance@16 | "
-          "s per control step (30 fish)")
+    print(
+        "\n  correction substeps | worst drift / distance | worst |distance - distance@16| / "
+        "distance@16 | "
+        "s per control step (30 fish)"
+    )
     base_cost = None
     for corr in (False, True):
         for S in substeps:
@@ -213,7 +265,9 @@ def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
             for rho, (f, p), d16 in rows:
                 cfg = SimConfig(fluid_density=rho, substeps=S, com_correction=corr)
                 with open_world(cfg) as w:
-                    dist = float(run_episode(w, Gait("sine", f, p, 30.0, 2, cfg.time_step), 300).distance[0])
+                    dist = float(
+                        run_episode(w, Gait("sine", f, p, 30.0, 2, cfg.time_step), 300).distance[0]
+                    )
                 vac = cfg.with_(fluid_density=1e-6, body_density=rho, gravity=0.0)
                 gait = Gait("sine", f, p, 30.0, 2, cfg.time_step)
                 with open_world(vac) as w:
@@ -227,8 +281,11 @@ def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
                 tg = np.tile([[0.3, -0.3]], (30, 1))
                 cost = 1.0 / _rate(lambda: w.step(tg), 60, 2)
             base_cost = base_cost or cost
-            print(f"  {'on ' if corr else 'off'}        {S:>8} | {worst_drift:>20.2%} | {worst_err:>44.2%} | "
-                  f"{cost * 1e3:.2f} ms ({cost / base_cost:.1f}x)")
+            print(
+                f"  {'on ' if corr else 'off'}        {S:>8} | {worst_drift:>20.2%} | "
+                f"{worst_err:>44.2%} | "
+                f"{cost * 1e3:.2f} ms ({cost / base_cost:.1f}x)"
+            )
     return 0
 
 
@@ -263,9 +320,14 @@ def mujoco_peer(repeats: int) -> dict | None:
     t_mj = min(_timed(lambda: fish.run(targets)) for _ in range(repeats))
     with open_world(sim.with_(batch_size=30)) as w:
         tg = np.tile([[0.3, -0.3]], (30, 1))
-        ours_rate = _rate(lambda: w.step(tg), 100, repeats) * 30 * sim.time_step   # fish-s per s
-    return {"per_step": chosen[0], "drift": chosen[1], "swim": swim, "mujoco": 300 * sim.time_step / t_mj,
-            "ours": ours_rate}
+        ours_rate = _rate(lambda: w.step(tg), 100, repeats) * 30 * sim.time_step  # fish-s per s
+    return {
+        "per_step": chosen[0],
+        "drift": chosen[1],
+        "swim": swim,
+        "mujoco": 300 * sim.time_step / t_mj,
+        "ours": ours_rate,
+    }
 
 
 def gen_seconds(joints: int, batch: int, repeats: int, engine: str = "pybullet") -> float:
@@ -276,12 +338,13 @@ def gen_seconds(joints: int, batch: int, repeats: int, engine: str = "pybullet")
 
     genomes = GenomeLayout(joints).random(np.random.default_rng(0), batch)
     with Evaluator(SimConfig(joints=joints, batch_size=batch, engine=engine), steps=300) as ev:
-        ev.evaluate(genomes[:1].repeat(batch, axis=0))          # warm: compiled kernels, caches
+        ev.evaluate(genomes[:1].repeat(batch, axis=0))  # warm: compiled kernels, caches
         return min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
 
 
 def grid_projection(repeats: int, engine: str = "pybullet") -> dict:
-    """Seconds per generation (30 fish, 300 steps) for 2, 3, 5 joints; the paper's grid on 2 cores."""
+    """Seconds per generation (30 fish, 300 steps) for 2, 3, 5 joints; the paper's grid on 2
+    cores."""
     gen_s = {n: gen_seconds(n, 30, repeats, engine) for n in (2, 3, 5)}
     total = 250 * 30 * (6 * gen_s[2] + gen_s[3] + gen_s[5])
     return {"gen_s": gen_s, "grid_h_2cores": total / 2 / 3600}
@@ -291,12 +354,18 @@ def two_core_ceiling(repeats: int = 3, engine: str = "pybullet") -> dict:
     """The speed-up two processes can get on this machine at all: s/gen of the in-process
     evaluator alone, and of each of two identical ones run at once (one per core); batch 30,
     and batch 15 alone (what each of 2 worker pairs simulates)."""
+
     def run(batch: int, copies: int) -> float:
-        code = (f"from evolution_node.bench.measure import gen_seconds; "
-                f"print(gen_seconds(2, {batch}, {repeats}, {engine!r}))")
-        procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-                 for _ in range(copies)]
+        code = (
+            f"from evolution_node.bench.measure import gen_seconds; "
+            f"print(gen_seconds(2, {batch}, {repeats}, {engine!r}))"
+        )
+        procs = [
+            subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+            for _ in range(copies)
+        ]
         return max(float(p.communicate(timeout=900)[0].strip().splitlines()[-1]) for p in procs)
+
     return {"alone": run(30, 1), "both": run(30, 2), "half": run(15, 1)}
 
 
@@ -306,10 +375,28 @@ def experiment_scaling(trials: int = 4, generations: int = 5, engine: str = "pyb
     with tempfile.TemporaryDirectory() as tmp:
         for jobs in (1, 2):
             t = time.perf_counter()
-            p = subprocess.run([str(Path(sys.prefix) / "bin" / "fluidfish"), "experiment", "density", "--densities",
-                                "998.2", "--trials", str(trials), "--generations", str(generations), "--jobs",
-                                str(jobs), "--engine", engine, "--out", f"{tmp}/j{jobs}"], capture_output=True,
-                               text=True, timeout=1800)
+            p = subprocess.run(
+                [
+                    str(Path(sys.prefix) / "bin" / "fluidfish"),
+                    "experiment",
+                    "density",
+                    "--densities",
+                    "998.2",
+                    "--trials",
+                    str(trials),
+                    "--generations",
+                    str(generations),
+                    "--jobs",
+                    str(jobs),
+                    "--engine",
+                    engine,
+                    "--out",
+                    f"{tmp}/j{jobs}",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=1800,
+            )
             if p.returncode != 0:
                 return {}
             out[jobs] = time.perf_counter() - t
@@ -321,82 +408,144 @@ def main(quick: bool = False) -> int:
     print("fluidfish bench: ratios are measured side by side in this run; absolute rates drift.\n")
     ph = physics(repeats)
     from fluid_sim_node import SimConfig
-    print(f"1. physics ({SimConfig.drag_model} drag, {SimConfig.substeps} substeps, motors on), "
-          "fish-steps (of 1/60 s) per second per core:")
+
+    print(
+        f"1. physics ({SimConfig.drag_model} drag, {SimConfig.substeps} substeps, motors on), "
+        "fish-steps (of 1/60 s) per second per core:"
+    )
     for N in (1, 30, 100):
-        print(f"   batch {N:>3}: with fluid {ph[(N, True)]:>9.0f}   bare PyBullet + motors {ph[(N, False)]:>9.0f}"
-              f"   fluid overhead {ph[(N, False)] / ph[(N, True)]:.2f}x (goal <= 1.5x)")
-    print("   the MuJoCo world (engine mujoco: the same fish, fluid and servo law), fish-steps per second per core: "
-          + ", ".join(f"batch {N} {ph[('mujoco world', N)]:.0f} ({ph[('mujoco world', N)] / ph[(N, True)]:.1f}x PyBullet)"
-                      for N in (1, 30, 100)))
+        print(
+            f"   batch {N:>3}: with fluid {ph[(N, True)]:>9.0f}   bare PyBullet + motors "
+            f"{ph[(N, False)]:>9.0f}"
+            f"   fluid overhead {ph[(N, False)] / ph[(N, True)]:.2f}x (goal <= 1.5x)"
+        )
+    print(
+        "   the MuJoCo world (engine mujoco: the same fish, fluid and servo law), fish-steps per "
+        "second per core: "
+        + ", ".join(
+            f"batch {N} {ph[('mujoco world', N)]:.0f} "
+            f"({ph[('mujoco world', N)] / ph[(N, True)]:.1f}x PyBullet)"
+            for N in (1, 30, 100)
+        )
+    )
     if ph["mujoco"]:
-        print(f"   MuJoCo Swimmer raw mj_step (its own 0.01 s step): {ph['mujoco']:.0f} steps/s; "
-              f"our batch-30 rate / MuJoCo = {ph[(30, True)] / ph['mujoco']:.2f}x")
+        print(
+            f"   MuJoCo Swimmer raw mj_step (its own 0.01 s step): {ph['mujoco']:.0f} steps/s; "
+            f"our batch-30 rate / MuJoCo = {ph[(30, True)] / ph['mujoco']:.2f}x"
+        )
     ev = evaluator_profile(repeats)
-    print(f"\n2. in-process evaluator (30 fish, 300 steps): {ev['gen_per_s']:.2f} generations/s "
-          f"({ev['gen_s']:.3f} s/gen); time shares: network {ev['net']:.0%}, fluid forces {ev['fluid']:.0%}, "
-          f"PyBullet and state I/O {ev['engine']:.0%}")
+    print(
+        f"\n2. in-process evaluator (30 fish, 300 steps): {ev['gen_per_s']:.2f} generations/s "
+        f"({ev['gen_s']:.3f} s/gen); time shares: network {ev['net']:.0%}, fluid forces "
+        f"{ev['fluid']:.0%}, "
+        f"PyBullet and state I/O {ev['engine']:.0%}"
+    )
     peer = mujoco_peer(repeats)
     if peer is None:
-        print("\n   (MuJoCo fish peer not measured: MuJoCo missing, or no step met the drift bound)")
+        print(
+            "\n   (MuJoCo fish peer not measured: MuJoCo missing, or no step met the drift bound)"
+        )
     else:
-        print(f"\n   the same fish in MuJoCo (built-in fluid), {peer['per_step']} steps per 1/60 s (vacuum drift "
-              f"{peer['drift'] * 1e3:.1f} mm <= 2 % of {peer['swim'] * 1e3:.0f} mm): {peer['mujoco']:.1f} "
-              f"fish-s per s; ours {peer['ours']:.1f} fish-s per s = {peer['ours'] / peer['mujoco']:.2f}x "
-              "(goal >= 1.0x)")
+        print(
+            f"\n   the same fish in MuJoCo (built-in fluid), {peer['per_step']} steps per 1/60 s "
+            "(vacuum drift "
+            f"{peer['drift'] * 1e3:.1f} mm <= 2 % of {peer['swim'] * 1e3:.0f} mm): "
+            f"{peer['mujoco']:.1f} "
+            f"fish-s per s; ours {peer['ours']:.1f} fish-s per s = "
+            f"{peer['ours'] / peer['mujoco']:.2f}x "
+            "(goal >= 1.0x)"
+        )
     for engine in ("pybullet", "mujoco"):
         grid = grid_projection(repeats, engine)
-        print(f"   paper's grid (6 densities x 30 trials + 3 and 5 joints x 30 trials, 250 x 30 x 300), {engine}: "
-              f"s/gen {grid['gen_s'][2]:.3f} / {grid['gen_s'][3]:.3f} / {grid['gen_s'][5]:.3f} (2/3/5 joints) -> "
-              f"{grid['grid_h_2cores']:.2f} h on 2 cores at perfect scaling (goal < 2 h)")
+        print(
+            "   paper's grid (6 densities x 30 trials + 3 and 5 joints x 30 trials, 250 x 30 x "
+            f"300), {engine}: "
+            f"s/gen {grid['gen_s'][2]:.3f} / {grid['gen_s'][3]:.3f} / {grid['gen_s'][5]:.3f} "
+            "(2/3/5 joints) -> "
+            f"{grid['grid_h_2cores']:.2f} h on 2 cores at perfect scaling (goal < 2 h)"
+        )
     print("   (the MuJoCo world from here on: the engine of the replication)")
     cz = two_core_ceiling(2 if quick else 3, "mujoco")
-    print(f"   two cores at all: one evaluator alone {cz['alone']:.3f} s/gen, each of two run at once "
-          f"{cz['both']:.3f} s/gen: two busy processes give at most {2 * cz['alone'] / cz['both']:.2f}x here. "
-          f"A batch of 15 alone {cz['half']:.3f} s/gen: a generation split between two sims gains at most "
-          f"{cz['alone'] / cz['half']:.2f}x even on two free cores")
+    print(
+        f"   two cores at all: one evaluator alone {cz['alone']:.3f} s/gen, each of two run at "
+        "once "
+        f"{cz['both']:.3f} s/gen: two busy processes give at most "
+        f"{2 * cz['alone'] / cz['both']:.2f}x here. "
+        f"A batch of 15 alone {cz['half']:.3f} s/gen: a generation split between two sims gains "
+        "at most "
+        f"{cz['alone'] / cz['half']:.2f}x even on two free cores"
+    )
     sc = experiment_scaling(4, 3 if quick else 5, "mujoco")
     if sc:
-        print(f"   experiment trials, 2 jobs vs 1 (4 trials, water): {sc[1]:.1f} s / {sc[2]:.1f} s = "
-              f"{sc[1] / sc[2]:.2f}x (goal >= 1.8x; includes the gait sweep and process start-up)")
-    print("\n3. through the three nodes, against the same run in-process (the same genomes every generation), "
-          "pairs side by side:")
+        print(
+            f"   experiment trials, 2 jobs vs 1 (4 trials, water): {sc[1]:.1f} s / {sc[2]:.1f} s "
+            "= "
+            f"{sc[1] / sc[2]:.2f}x (goal >= 1.8x; includes the gait sweep and process start-up)"
+        )
+    print(
+        "\n3. through the three nodes, against the same run in-process (the same genomes every "
+        "generation), "
+        "pairs side by side:"
+    )
     overhead = {}
     for engine in ("pybullet", "mujoco"):
         pairs = nodes_vs_in_process(4 if quick else 6, 2 if quick else 3, engine)
         if not pairs:
-            print(f"   {engine}: the run through the nodes failed; see `fluidfish evolve` for the error")
+            print(
+                f"   {engine}: the run through the nodes failed; see `fluidfish evolve` for the "
+                "error"
+            )
             continue
         ratios = sorted(b / a for b, a in pairs)
         overhead[engine] = float(np.median([(b - a) / 300 for b, a in pairs]))
-        print(f"   {engine}: a generation " + ", ".join(f"{b:.3f} / {a:.3f} s" for b, a in pairs)
-              + f" = median {ratios[len(ratios) // 2]:.2f}x (goal <= 1.25x); what the nodes add: "
-              f"{1e3 * overhead[engine]:.3f} ms a step")
+        print(
+            f"   {engine}: a generation "
+            + ", ".join(f"{b:.3f} / {a:.3f} s" for b, a in pairs)
+            + f" = median {ratios[len(ratios) // 2]:.2f}x (goal <= 1.25x); what the nodes add: "
+            f"{1e3 * overhead[engine]:.3f} ms a step"
+        )
     if overhead:
         one, two = through_ros(4 if quick else 6), through_ros(4 if quick else 6, workers=2)
         if one is not None and two is not None:
-            print(f"   2 worker pairs vs 1 (30 fish, 300 steps): {one:.3f} s / {two:.3f} s per generation "
-                  f"= {one / two:.2f}x (goal >= 1.7x on 2 cores)")
-        pairs = [(through_ros(3, sim_time=False), through_ros(3, sim_time=True)) for _ in range(2 if quick else 3)]
+            print(
+                f"   2 worker pairs vs 1 (30 fish, 300 steps): {one:.3f} s / {two:.3f} s per "
+                "generation "
+                f"= {one / two:.2f}x (goal >= 1.7x on 2 cores)"
+            )
+        pairs = [
+            (through_ros(3, sim_time=False), through_ros(3, sim_time=True))
+            for _ in range(2 if quick else 3)
+        ]
         pairs = [(a, b) for a, b in pairs if a and b]
         if pairs:
             ratios = sorted(b / a for a, b in pairs)
-            print(f"   use_sim_time true on every node vs false, {len(pairs)} alternating pairs of 3-generation runs: "
-                  f"median {ratios[len(ratios) // 2]:.2f}x (each: {', '.join(f'{r:.2f}' for r in ratios)}; goal <= 1.2x)")
+            print(
+                f"   use_sim_time true on every node vs false, {len(pairs)} alternating pairs of "
+                "3-generation runs: "
+                f"median {ratios[len(ratios) // 2]:.2f}x (each: "
+                f"{', '.join(f'{r:.2f}' for r in ratios)}; goal <= 1.2x)"
+            )
         rt = ping_pong(1000 if quick else 3000)
         if rt is not None:
             # The protocol's cost per step: what a step through the nodes adds over computing it
             # in-process, on the engine where it is measured best (the least physics beside it).
             engine = min(overhead, key=overhead.get)
             step = overhead[engine]
-            print(f"   lockstep cost per step ({engine}) {step * 1e3:.3f} ms vs bare rclpy ping-pong (30 x 2 joints) "
-                  f"{rt * 1e3:.3f} ms = {step / rt:.2f}x (goal <= 1.2x)")
+            print(
+                f"   lockstep cost per step ({engine}) {step * 1e3:.3f} ms vs bare rclpy "
+                "ping-pong (30 x 2 joints) "
+                f"{rt * 1e3:.3f} ms = {step / rt:.2f}x (goal <= 1.2x)"
+            )
             waitset = ping_pong(1000 if quick else 3000, mode="raw")
             floor = ping_pong(1000 if quick else 3000, mode="cdr")
             if waitset is not None and floor is not None:
-                print(f"   (the same ping-pong with a wait set and no executor at both ends: {waitset * 1e3:.3f} ms; "
-                      f"and with the messages as CDR bytes too, the lockstep's own path and rclpy's transport "
-                      f"floor here: {floor * 1e3:.3f} ms; lockstep / floor = {step / floor:.2f}x)")
+                print(
+                    "   (the same ping-pong with a wait set and no executor at both ends: "
+                    f"{waitset * 1e3:.3f} ms; "
+                    "and with the messages as CDR bytes too, the lockstep's own path and rclpy's "
+                    "transport "
+                    f"floor here: {floor * 1e3:.3f} ms; lockstep / floor = {step / floor:.2f}x)"
+                )
     return 0
 
 

@@ -7,6 +7,7 @@ after a warm-up (the first `warmup` episodes: imports, DDS buffers, PyBullet's f
 the growth from there to the end, per 100 episodes, must stay under `max_growth_mb`. After the
 stop no process of the run may be left. Exit 0 when both hold, 1 otherwise.
 """
+
 from __future__ import annotations
 
 import os
@@ -42,37 +43,47 @@ def _alive(pid: int) -> bool:
 @dataclass
 class SoakResult:
     episodes: int
-    samples: dict            # process name -> [(episode, rss MB)]
-    growth: dict             # process name -> MB per 100 episodes after the warm-up
-    leaked: list             # processes still alive after the stop
-    exit_code: int           # the evolution node's
+    samples: dict  # process name -> [(episode, rss MB)]
+    growth: dict  # process name -> MB per 100 episodes after the warm-up
+    leaked: list  # processes still alive after the stop
+    exit_code: int  # the evolution node's
     seconds: float
 
     def ok(self, max_growth_mb: float) -> bool:
-        return (self.exit_code == 0 and not self.leaked
-                and all(g <= max_growth_mb for g in self.growth.values()))
+        return (
+            self.exit_code == 0
+            and not self.leaked
+            and all(g <= max_growth_mb for g in self.growth.values())
+        )
 
     def report(self, max_growth_mb: float) -> str:
-        lines = [f"soak: {self.episodes} episodes through the nodes in {self.seconds:.0f} s "
-                 f"(evolution node exit {self.exit_code})",
-                 f"{'process':<16}{'first MB':>10}{'warm MB':>10}{'last MB':>10}{'MB/100 ep':>11}"]
+        lines = [
+            f"soak: {self.episodes} episodes through the nodes in {self.seconds:.0f} s "
+            f"(evolution node exit {self.exit_code})",
+            f"{'process':<16}{'first MB':>10}{'warm MB':>10}{'last MB':>10}{'MB/100 ep':>11}",
+        ]
         for name, s in self.samples.items():
             warm = s[min(len(s) - 1, 1)][1] if s else float("nan")
-            lines.append(f"{name:<16}{s[0][1]:>10.1f}{warm:>10.1f}{s[-1][1]:>10.1f}{self.growth[name]:>11.2f}")
-        lines.append(f"bound: {max_growth_mb} MB per 100 episodes after the warm-up; "
-                     f"left after the stop: {', '.join(self.leaked) or 'none'}")
+            lines.append(
+                f"{name:<16}{s[0][1]:>10.1f}{warm:>10.1f}{s[-1][1]:>10.1f}{self.growth[name]:>11.2f}"
+            )
+        lines.append(
+            f"bound: {max_growth_mb} MB per 100 episodes after the warm-up; "
+            f"left after the stop: {', '.join(self.leaked) or 'none'}"
+        )
         lines.append("soak: " + ("ok" if self.ok(max_growth_mb) else "FAILED"))
         return "\n".join(lines)
 
 
-def soak(episodes: int = 300, steps: int = 300, population: int = 4, warmup: int = 30,
-         progress=None) -> SoakResult:
+def soak(
+    episodes: int = 300, steps: int = 300, population: int = 4, warmup: int = 30, progress=None
+) -> SoakResult:
     """Run the soak (see the module docstring); progress(episode) after each sample."""
     from fluidfish.domain import claim_domain
 
     from fluidfish.process import NodeProcesses, node_command
 
-    domain, lock = claim_domain(230, 20)        # held until this function returns
+    domain, lock = claim_domain(230, 20)  # held until this function returns
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     warmup = min(warmup, max(1, episodes // 3))
@@ -81,15 +92,39 @@ def soak(episodes: int = 300, steps: int = 300, population: int = 4, warmup: int
     with tempfile.TemporaryDirectory() as tmp, NodeProcesses() as procs:
         out = Path(tmp) / "run"
         pids = {
-            "fluid_sim": procs.start("fluid_sim", node_command("fluid_sim_node"), env,
-                                     stdout=open(os.devnull, "w"), stderr=open(Path(tmp) / "sim.log", "w")).pid,
-            "ann_controller": procs.start("ann_controller", node_command("controller_node"), env,
-                                          stdout=open(os.devnull, "w"), stderr=open(Path(tmp) / "ctl.log", "w")).pid,
+            "fluid_sim": procs.start(
+                "fluid_sim",
+                node_command("fluid_sim_node"),
+                env,
+                stdout=open(os.devnull, "w"),
+                stderr=open(Path(tmp) / "sim.log", "w"),
+            ).pid,
+            "ann_controller": procs.start(
+                "ann_controller",
+                node_command("controller_node"),
+                env,
+                stdout=open(os.devnull, "w"),
+                stderr=open(Path(tmp) / "ctl.log", "w"),
+            ).pid,
         }
-        evo = procs.start("evolution", node_command("evolution_node") + [
-            "--ros-args", "-p", f"generations:={episodes}", "-p", f"population:={population}",
-            "-p", f"steps:={steps}", "-p", f"out_dir:={out}"], env,
-            stdout=open(Path(tmp) / "evo.log", "w"), stderr=open(Path(tmp) / "evo.err", "w"))
+        evo = procs.start(
+            "evolution",
+            node_command("evolution_node")
+            + [
+                "--ros-args",
+                "-p",
+                f"generations:={episodes}",
+                "-p",
+                f"population:={population}",
+                "-p",
+                f"steps:={steps}",
+                "-p",
+                f"out_dir:={out}",
+            ],
+            env,
+            stdout=open(Path(tmp) / "evo.log", "w"),
+            stderr=open(Path(tmp) / "evo.err", "w"),
+        )
         pids["evolution"] = evo.pid
         marks = sorted({1, warmup, *range(warmup, episodes + 1, max(1, episodes // 10)), episodes})
         todo = list(marks)
@@ -115,7 +150,7 @@ def soak(episodes: int = 300, steps: int = 300, population: int = 4, warmup: int
         while time.monotonic() < deadline and any(_alive(p) for p in pids.values()):
             time.sleep(0.05)
         leaked = [f"{name} (pid {pid})" for name, pid in pids.items() if _alive(pid)]
-        for pid in pids.values():          # never leave them, whatever the verdict
+        for pid in pids.values():  # never leave them, whatever the verdict
             if _alive(pid):
                 try:
                     os.killpg(pid, signal.SIGKILL)
@@ -125,5 +160,9 @@ def soak(episodes: int = 300, steps: int = 300, population: int = 4, warmup: int
     for name, s in samples.items():
         warm = [mb for ep, mb in s if ep >= warmup]
         eps = [ep for ep, mb in s if ep >= warmup]
-        growth[name] = (warm[-1] - warm[0]) / max(1, eps[-1] - eps[0]) * 100 if len(warm) >= 2 else float("nan")
+        growth[name] = (
+            (warm[-1] - warm[0]) / max(1, eps[-1] - eps[0]) * 100
+            if len(warm) >= 2
+            else float("nan")
+        )
     return SoakResult(episodes, samples, growth, leaked, code, time.monotonic() - start)

@@ -6,6 +6,7 @@ soak and bench.
 Every user error ends in one line on stderr, `fluidfish <command>: error: <reason>`, and exit 2;
 tracebacks are for bugs.
 """
+
 from __future__ import annotations
 
 import sys
@@ -26,7 +27,8 @@ def build_parser() -> Parser:
 
 def main(argv: list[str] | None = None, release=None) -> int:
     """Entry point of the `fluidfish` console script. `release`: delivers a Ctrl-C or SIGTERM
-    held while the imports ran (evolution_node/entry.py, fluidfish.lifecycle), inside the handling below."""
+    held while the imports ran (evolution_node/entry.py, fluidfish.lifecycle), inside the handling
+    below."""
     import signal
 
     from .common import Terminated, raise_terminated

@@ -1,5 +1,6 @@
 """`fluidfish analyze` (bags or an experiment into figures), `fluidfish report` (the summaries
 into REPLICATION.md) and `fluidfish replay` (a bag onto ROS topics, or re-simulated)."""
+
 from __future__ import annotations
 
 import sys
@@ -35,8 +36,10 @@ def cmd_analyze(args) -> int:
         except OSError as exc:
             raise UserError(f"cannot write into --out {args.out}: {exc.strerror}") from None
         write_summary(Path(args.bags[0]))
-        print(f"fluidfish analyze: {len(made)} experiment figures (and their CSVs) in {args.out}; "
-              f"statistics in {Path(args.bags[0]) / 'summary.md'}")
+        print(
+            f"fluidfish analyze: {len(made)} experiment figures (and their CSVs) in {args.out}; "
+            f"statistics in {Path(args.bags[0]) / 'summary.md'}"
+        )
         return 0
     bags = [_read(p) for p in args.bags]
     empty = [str(b.path) for b in bags if not b.messages.get("/generation_stats")]
@@ -47,7 +50,10 @@ def cmd_analyze(args) -> int:
         analyze(bags, out, gif=not args.no_gif)
     except OSError as exc:
         raise UserError(f"cannot write into --out {out}: {exc.strerror}") from None
-    print(f"fluidfish analyze: figures, tables (summary.md, *.csv){'' if args.no_gif else ' and GIFs'} in {out}")
+    print(
+        "fluidfish analyze: figures, tables (summary.md, "
+        f"*.csv){'' if args.no_gif else ' and GIFs'} in {out}"
+    )
     return 0
 
 
@@ -65,7 +71,10 @@ def cmd_report(args) -> int:
         except OSError as exc:
             raise UserError(f"cannot read {args.out}: {exc.strerror}") from None
         if current != text:
-            raise UserError(f"{args.out} is not what its template and summaries give; run `make replication-md`")
+            raise UserError(
+                f"{args.out} is not what its template and summaries give; run `make "
+                "replication-md`"
+            )
         print(f"fluidfish report: {args.out} is up to date")
         return 0
     out = Path(args.out)
@@ -76,7 +85,9 @@ def cmd_report(args) -> int:
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise UserError(f"cannot write {out}: {exc.strerror}") from None
-    print(f"fluidfish report: {out} rendered from {args.template} and the summaries in {args.docs}")
+    print(
+        f"fluidfish report: {out} rendered from {args.template} and the summaries in {args.docs}"
+    )
     return 0
 
 
@@ -92,60 +103,104 @@ def cmd_replay(args) -> int:
         if not bag.run:
             raise UserError(f"{args.bag} holds no run metadata to re-simulate with")
         from fluid_sim_node import PHYSICS_VERSION
+
         recorded = bag.run.get("physics_version", 1)
         if recorded != PHYSICS_VERSION:
-            raise UserError(f"{args.bag} was recorded under physics version {recorded} "
-                            f"(drag model {bag.run.get('sim', {}).get('drag_model', '?')}); this is version "
-                            f"{PHYSICS_VERSION}, so a re-simulation cannot reproduce it")
+            raise UserError(
+                f"{args.bag} was recorded under physics version {recorded} "
+                f"(drag model {bag.run.get('sim', {}).get('drag_model', '?')}); this is version "
+                f"{PHYSICS_VERSION}, so a re-simulation cannot reproduce it"
+            )
         from evolution_node.bags.resimulate import resimulate
+
         try:
             result = resimulate(bag)
-        except (ValueError, KeyError) as exc:   # a bag whose episodes do not fit its own metadata
+        except (ValueError, KeyError) as exc:  # a bag whose episodes do not fit its own metadata
             raise UserError(f"{args.bag} cannot be re-simulated: {exc}") from None
         print(json.dumps(asdict(result)))
         if result.episodes == 0:
             raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
         if result.max_deviation > 1e-9:
             recorded_with = bag.run.get("versions", {}).get("fluidfish")
-            print(f"fluidfish replay: the re-simulation deviates from the recording by "
-                  f"{result.max_deviation:.3g} (recorded with fluidfish {recorded_with}: other physics "
-                  "code or parameters?)", file=sys.stderr)
+            print(
+                f"fluidfish replay: the re-simulation deviates from the recording by "
+                f"{result.max_deviation:.3g} (recorded with fluidfish {recorded_with}: other "
+                "physics "
+                "code or parameters?)",
+                file=sys.stderr,
+            )
             return 1
         return 0
     bag = _read(args.bag, raw=True)
     if args.topics:
         unknown = sorted(set(args.topics) - set(bag.messages))
         if unknown:
-            raise UserError(f"--topics: {', '.join(unknown)} not in the bag (it has {', '.join(sorted(bag.messages))})")
+            raise UserError(
+                f"--topics: {', '.join(unknown)} not in the bag (it has "
+                f"{', '.join(sorted(bag.messages))})"
+            )
     from evolution_node.bags.replay.node import replay
-    n = replay(bag, rate=args.rate, loop=args.loop, topics=args.topics, wait_subscribers=args.wait_subscribers)
+
+    n = replay(
+        bag,
+        rate=args.rate,
+        loop=args.loop,
+        topics=args.topics,
+        wait_subscribers=args.wait_subscribers,
+    )
     print(f"fluidfish replay: published {n} messages")
     return 0
 
 
 def register(sub) -> None:
     """Add `analyze` and `replay` to the `fluidfish` subparsers."""
-    an = sub.add_parser("analyze", help="bags -> the paper's figures, tables and a GIF (no ROS needed)")
-    an.add_argument("bags", nargs="+", help="bag folders (one per condition), or one experiment folder")
+    an = sub.add_parser(
+        "analyze", help="bags -> the paper's figures, tables and a GIF (no ROS needed)"
+    )
+    an.add_argument(
+        "bags", nargs="+", help="bag folders (one per condition), or one experiment folder"
+    )
     an.add_argument("--out", required=True, help="folder for the figures and tables")
     an.add_argument("--no-gif", action="store_true", help="skip the animations")
     an.set_defaults(func=cmd_analyze)
 
-    rep = sub.add_parser("report", help="REPLICATION.md from the experiments' summaries (after `analyze`)")
-    rep.add_argument("--docs", default="docs/replication",
-                     help="folder of the summaries: full/, full-pybullet/ and the reduced run's (default %(default)s)")
-    rep.add_argument("--template", default="docs/replication/REPLICATION.template.md", help="default %(default)s")
+    rep = sub.add_parser(
+        "report", help="REPLICATION.md from the experiments' summaries (after `analyze`)"
+    )
+    rep.add_argument(
+        "--docs",
+        default="docs/replication",
+        help="folder of the summaries: full/, full-pybullet/ and the reduced run's "
+        "(default %(default)s)",
+    )
+    rep.add_argument(
+        "--template",
+        default="docs/replication/REPLICATION.template.md",
+        help="default %(default)s",
+    )
     rep.add_argument("--out", default="REPLICATION.md", help="default %(default)s")
-    rep.add_argument("--check", action="store_true", help="only check that --out is up to date (exit 2 if not)")
+    rep.add_argument(
+        "--check", action="store_true", help="only check that --out is up to date (exit 2 if not)"
+    )
     rep.set_defaults(func=cmd_report)
 
     rp = sub.add_parser("replay", help="publish a bag onto ROS topics (or --resimulate it)")
     rp.add_argument("bag")
-    rp.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1: recorded timing)")
+    rp.add_argument(
+        "--rate", type=float, default=1.0, help="speed factor (default 1: recorded timing)"
+    )
     rp.add_argument("--loop", action="store_true")
     rp.add_argument("--topics", nargs="+", default=None)
-    rp.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
-                    help="wait up to S s for a subscriber on every topic before starting")
-    rp.add_argument("--resimulate", action="store_true",
-                    help="re-run the recorded genomes; print the largest deviation from the recording")
+    rp.add_argument(
+        "--wait-subscribers",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="wait up to S s for a subscriber on every topic before starting",
+    )
+    rp.add_argument(
+        "--resimulate",
+        action="store_true",
+        help="re-run the recorded genomes; print the largest deviation from the recording",
+    )
     rp.set_defaults(func=cmd_replay)

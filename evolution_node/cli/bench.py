@@ -1,4 +1,5 @@
 """`fluidfish bench` (speed ratios) and `fluidfish soak` (many episodes, memory watched)."""
+
 from __future__ import annotations
 
 import signal
@@ -11,6 +12,7 @@ __all__ = ["register", "cmd_bench", "cmd_soak"]
 
 def cmd_bench(args) -> int:
     from evolution_node.bench import measure as bench
+
     return bench.substeps_table() if args.substeps_table else bench.main(args.quick)
 
 
@@ -18,12 +20,19 @@ def cmd_soak(args) -> int:
     """`fluidfish soak`: see evolution_node/bench/soak.py."""
     from evolution_node.bench.soak import soak
 
-    print(f"fluidfish soak: {args.episodes} episodes of {args.steps} steps x {args.population} fish "
-          "through the three nodes", flush=True)
+    print(
+        f"fluidfish soak: {args.episodes} episodes of {args.steps} steps x {args.population} fish "
+        "through the three nodes",
+        flush=True,
+    )
     previous = signal.signal(signal.SIGTERM, raise_terminated)
     try:
-        result = soak(args.episodes, args.steps, args.population,
-                      progress=lambda ep: print(f"  episode {ep}/{args.episodes}", flush=True))
+        result = soak(
+            args.episodes,
+            args.steps,
+            args.population,
+            progress=lambda ep: print(f"  episode {ep}/{args.episodes}", flush=True),
+        )
     except (KeyboardInterrupt, Terminated) as exc:
         print("fluidfish soak: interrupted; every node stopped", file=sys.stderr)
         return 130 if isinstance(exc, KeyboardInterrupt) else 143
@@ -35,16 +44,34 @@ def cmd_soak(args) -> int:
 
 def register(sub) -> None:
     """Add `soak` and `bench` to the `fluidfish` subparsers."""
-    so = sub.add_parser("soak", help="many episodes through the three nodes, memory watched, no process left")
-    so.add_argument("--episodes", type=positive_int, default=300, help="episodes (one generation each; default 300)")
-    so.add_argument("--steps", type=positive_int, default=300, help="steps per episode (default 300)")
-    so.add_argument("--population", type=positive_int, default=4, help="fish per episode (default 4)")
-    so.add_argument("--max-growth-mb", type=positive_float, default=10.0,
-                    help="allowed resident-memory growth per process after the warm-up, MB per 100 episodes")
+    so = sub.add_parser(
+        "soak", help="many episodes through the three nodes, memory watched, no process left"
+    )
+    so.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=300,
+        help="episodes (one generation each; default 300)",
+    )
+    so.add_argument(
+        "--steps", type=positive_int, default=300, help="steps per episode (default 300)"
+    )
+    so.add_argument(
+        "--population", type=positive_int, default=4, help="fish per episode (default 4)"
+    )
+    so.add_argument(
+        "--max-growth-mb",
+        type=positive_float,
+        default=10.0,
+        help="allowed resident-memory growth per process after the warm-up, MB per 100 episodes",
+    )
     so.set_defaults(func=cmd_soak)
 
     be = sub.add_parser("bench", help="benchmarks: ratios measured side by side in one run")
     be.add_argument("--quick", action="store_true", help="fewer repetitions")
-    be.add_argument("--substeps-table", action="store_true",
-                    help="the table the default substeps were chosen from (drift, accuracy, cost)")
+    be.add_argument(
+        "--substeps-table",
+        action="store_true",
+        help="the table the default substeps were chosen from (drift, accuracy, cost)",
+    )
     be.set_defaults(func=cmd_bench)

@@ -1,12 +1,21 @@
 """What every `fluidfish` subcommand shares: the one-line user error, the argument types, the
 parser that prints one line, SIGTERM as an exception, and the physics flags."""
+
 from __future__ import annotations
 
 import argparse
 import math
 
-__all__ = ["UserError", "Parser", "Terminated", "raise_terminated", "positive_float", "positive_int",
-           "field_flag", "add_physics_flags"]
+__all__ = [
+    "UserError",
+    "Parser",
+    "Terminated",
+    "raise_terminated",
+    "positive_float",
+    "positive_int",
+    "field_flag",
+    "add_physics_flags",
+]
 
 
 class UserError(Exception):
@@ -46,8 +55,15 @@ def positive_int(text: str) -> int:
     return value
 
 
-def field_flag(parser, cls, name: str, with_default: bool = True, flag: str | None = None, help: str | None = None,
-               note: str = ""):
+def field_flag(
+    parser,
+    cls,
+    name: str,
+    with_default: bool = True,
+    flag: str | None = None,
+    help: str | None = None,
+    note: str = "",
+):
     """A `--flag` for the parameter `name` of config dataclass `cls`, generated from its one
     declaration (fluidfish/params.py): its type, its range or choices (checked here, with the
     same words as the node), its description as help (plus `note`), its default (or None, to
@@ -67,23 +83,36 @@ def field_flag(parser, cls, name: str, with_default: bool = True, flag: str | No
         try:
             value = kind(value_text) if kind is int else float(value_text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{value_text!r} is not {'an integer' if kind is int else 'a number'}") \
-                from None
+            raise argparse.ArgumentTypeError(
+                f"{value_text!r} is not {'an integer' if kind is int else 'a number'}"
+            ) from None
         if not (math.isfinite(value) and low <= value <= high):
             raise argparse.ArgumentTypeError(f"must be in [{low:g}, {high:g}], got {value_text}")
         return value
+
     check.__name__ = kind.__name__
     return parser.add_argument(flag, type=check, default=default, help=text)
 
 
 def add_physics_flags(parser, with_defaults: bool = True) -> None:
-    """--drag-model, --substeps, --engine, --max-torque: the physics choices of `episode` and `evolve`,
+    """--drag-model, --substeps, --engine, --max-torque: the physics choices of `episode` and
+    `evolve`,
     from the simulator's declarations (defaults, or None to leave them to a params file)."""
     from fluid_sim_node import SimConfig
 
-    field_flag(parser, SimConfig, "drag_model", with_defaults,
-               help="drag law: pressure (per face) or paper (eq. 2 literally, the control)")
+    field_flag(
+        parser,
+        SimConfig,
+        "drag_model",
+        with_defaults,
+        help="drag law: pressure (per face) or paper (eq. 2 literally, the control)",
+    )
     field_flag(parser, SimConfig, "substeps", with_defaults)
-    field_flag(parser, SimConfig, "engine", with_defaults,
-               help="physics engine: pybullet (default) or mujoco (the same model, several times faster)")
+    field_flag(
+        parser,
+        SimConfig,
+        "engine",
+        with_defaults,
+        help="physics engine: pybullet (default) or mujoco (the same model, several times faster)",
+    )
     field_flag(parser, SimConfig, "max_torque", with_defaults)

@@ -1,4 +1,5 @@
 """`fluidfish episode`: one in-process episode, driven by a network genome or an open-loop gait."""
+
 from __future__ import annotations
 
 import csv
@@ -24,7 +25,9 @@ def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]
         try:
             seed = int(seed_text)
         except ValueError:
-            raise UserError(f"--genome random:SEED needs an integer seed, got {seed_text!r}") from None
+            raise UserError(
+                f"--genome random:SEED needs an integer seed, got {seed_text!r}"
+            ) from None
         n = joints or 2
         return n, GenomeLayout(n).random(np.random.default_rng(seed)), f"random:{seed}"
     try:
@@ -32,7 +35,9 @@ def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]
     except GenomeError as exc:
         raise UserError(str(exc)) from None
     if joints is not None and joints != file_joints:
-        raise UserError(f"--joints {joints} but genome file {spec} is for a {file_joints}-joint fish")
+        raise UserError(
+            f"--joints {joints} but genome file {spec} is for a {file_joints}-joint fish"
+        )
     return file_joints, genome, spec
 
 
@@ -47,9 +52,16 @@ def cmd_episode(args) -> int:
         raise UserError("--gait and --genome are alternatives: give one")
     joints, genome, desc = resolve_genome(args.genome or "zeros", args.joints)
     try:
-        sim = SimConfig(fluid_density=args.fluid_density, body_density=args.body_density or None,
-                        joints=joints, drag_model=args.drag_model, substeps=args.substeps,
-                        engine=args.engine, max_torque=args.max_torque, batch_size=1)
+        sim = SimConfig(
+            fluid_density=args.fluid_density,
+            body_density=args.body_density or None,
+            joints=joints,
+            drag_model=args.drag_model,
+            substeps=args.substeps,
+            engine=args.engine,
+            max_torque=args.max_torque,
+            batch_size=1,
+        )
     except ConfigError as exc:
         raise UserError(str(exc)) from None
     if args.gait is not None:
@@ -82,14 +94,27 @@ def cmd_episode(args) -> int:
         except OSError as exc:
             raise UserError(f"cannot write --out {args.out}: {exc.strerror}") from None
     freq, amp = joint_rhythm(tr.theta[:, 0], sim.time_step)
-    print(json.dumps({"fitness": float(outcome.fitness[0]), "distance": float(outcome.distance[0]),
-                      "steps": args.steps, "joints": joints, "genome": desc,
-                      "gait": controller.spec if args.gait is not None else None,
-                      "fluid_density": sim.fluid_density, "body_density": sim.rho_body,
-                      "drag_model": sim.drag_model, "substeps": sim.substeps, "engine": sim.engine,
-                      "max_torque": sim.max_torque,
-                      "joint_frequency_hz": [round(float(f), 4) for f in freq],
-                      "joint_amplitude_deg": [round(float(a), 3) for a in amp], "out": args.out}))
+    print(
+        json.dumps(
+            {
+                "fitness": float(outcome.fitness[0]),
+                "distance": float(outcome.distance[0]),
+                "steps": args.steps,
+                "joints": joints,
+                "genome": desc,
+                "gait": controller.spec if args.gait is not None else None,
+                "fluid_density": sim.fluid_density,
+                "body_density": sim.rho_body,
+                "drag_model": sim.drag_model,
+                "substeps": sim.substeps,
+                "engine": sim.engine,
+                "max_torque": sim.max_torque,
+                "joint_frequency_hz": [round(float(f), 4) for f in freq],
+                "joint_amplitude_deg": [round(float(a), 3) for a in amp],
+                "out": args.out,
+            }
+        )
+    )
     return 0
 
 
@@ -101,13 +126,22 @@ def register(sub) -> None:
 
     field_flag(ep, SimConfig, "fluid_density")
     field_flag(ep, SimConfig, "body_density")
-    field_flag(ep, SimConfig, "joints", with_default=False,
-               note="; a genome file's own when not given")
+    field_flag(
+        ep, SimConfig, "joints", with_default=False, note="; a genome file's own when not given"
+    )
     field_flag(ep, EvolutionConfig, "steps")
-    ep.add_argument("--genome", default=None, help="zeros | random[:SEED] | FILE.json (default zeros)")
-    ep.add_argument("--gait", default=None, help="open loop instead of a network: sine:FREQ:PHASE_DEG[:AMP_DEG] "
-                    "(joint j: AMP sin(2 pi FREQ t - j PHASE)) or stroke:FREQ:RATIO[:AMP_DEG] (last joint; "
-                    "RATIO = bend time / unbend time)")
-    ep.add_argument("--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)")
+    ep.add_argument(
+        "--genome", default=None, help="zeros | random[:SEED] | FILE.json (default zeros)"
+    )
+    ep.add_argument(
+        "--gait",
+        default=None,
+        help="open loop instead of a network: sine:FREQ:PHASE_DEG[:AMP_DEG] "
+        "(joint j: AMP sin(2 pi FREQ t - j PHASE)) or stroke:FREQ:RATIO[:AMP_DEG] (last joint; "
+        "RATIO = bend time / unbend time)",
+    )
+    ep.add_argument(
+        "--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)"
+    )
     add_physics_flags(ep)
     ep.set_defaults(func=cmd_episode)

@@ -1,5 +1,6 @@
 """`fluidfish evolve` (sim/controller pairs and the evolution node as processes) and
 `fluidfish worker` (one pair in a namespace, for an evolution node elsewhere)."""
+
 from __future__ import annotations
 
 import os
@@ -11,7 +12,7 @@ from pathlib import Path
 
 from fluidfish.process import NodeProcesses, node_command
 
-from .common import Terminated, UserError, add_physics_flags, field_flag, positive_int, raise_terminated
+from .common import Terminated, UserError, field_flag, positive_int, raise_terminated
 
 __all__ = ["register", "cmd_evolve", "cmd_worker"]
 
@@ -61,26 +62,38 @@ def cmd_evolve(args) -> int:
     """Start N fluid_sim/ann_controller pairs and the evolution node; wait for the run."""
     if args.params_file is not None and not Path(args.params_file).is_file():
         raise UserError(f"--params-file {args.params_file} does not exist")
-    out = Path(args.out) if args.out else Path("runs") / datetime.now(timezone.utc).strftime("evolve-%Y%m%dT%H%M%SZ")
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs") / datetime.now(timezone.utc).strftime("evolve-%Y%m%dT%H%M%SZ")
+    )
     if args.resume:
         if args.out is None or not (out / "config.json").is_file():
-            raise UserError(f"--resume needs --out, the results folder of the run to continue "
-                            f"({out / 'config.json'} not found)")
+            raise UserError(
+                f"--resume needs --out, the results folder of the run to continue "
+                f"({out / 'config.json'} not found)"
+            )
     elif out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise UserError(f"--out {out} already exists and is not empty; choose another folder "
-                        "(earlier results are never overwritten), or continue it with --resume")
-    flags = {"generations": args.generations, "population": args.population, "seed": args.seed,
-             "fluid_density": None if args.fluid_density is None else float(args.fluid_density),
-             "joints": args.joints, "algorithm": args.algorithm, "drag_model": args.drag_model,
-             "steps": args.steps, "substeps": args.substeps, "engine": args.engine,
-             "max_torque": None if args.max_torque is None else float(args.max_torque)}
+        raise UserError(
+            f"--out {out} already exists and is not empty; choose another folder "
+            "(earlier results are never overwritten), or continue it with --resume"
+        )
+    from evolution_node.config import RUN_SETTINGS
+
+    flags = {name: getattr(args, name) for name in RUN_SETTINGS}  # the run's settings, as declared
     bag = None
     if args.bag is not None:
         bag = Path(args.bag)
         if bag.exists() and not args.resume:
-            raise UserError(f"--bag {bag} already exists; choose another path (bags are never overwritten)")
-        flags.update(bag=str(bag.resolve()), bag_storage=args.bag_storage, record_every=args.record_every,
-                     watch_rate=args.watch_rate)
+            raise UserError(
+                f"--bag {bag} already exists; choose another path (bags are never overwritten)"
+            )
+        flags.update(
+            bag=str(bag.resolve()),
+            bag_storage=args.bag_storage,
+            record_every=args.record_every,
+            watch_rate=args.watch_rate,
+        )
     elif args.watch_rate:
         raise UserError("--watch-rate paces the recorded episode streams (best/*): it needs --bag")
     spaces = [f"/w{k}" for k in range(args.workers)] if args.workers > 1 else [""]
@@ -89,22 +102,36 @@ def cmd_evolve(args) -> int:
     if args.resume:
         flags["resume"] = "true"
     given = {k: v for k, v in flags.items() if v is not None}
-    evo = [a for k, v in given.items() for a in ("-p", f"{k}:={v}")] + ["-p", f"out_dir:={out.resolve()}"]
-    run = effective_run(args.params_file, {k: (tuple(spaces) if k == "workers" else v)
-                                           for k, v in given.items() if k != "resume"})
+    evo = [a for k, v in given.items() for a in ("-p", f"{k}:={v}")] + [
+        "-p",
+        f"out_dir:={out.resolve()}",
+    ]
+    run = effective_run(
+        args.params_file,
+        {k: (tuple(spaces) if k == "workers" else v) for k, v in given.items() if k != "resume"},
+    )
     if args.workers > run.population:
-        raise UserError(f"--workers {args.workers} for a population of {run.population}: at most one worker a genome")
+        raise UserError(
+            f"--workers {args.workers} for a population of {run.population}: at most one worker a "
+            "genome"
+        )
     common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
     env = _discovery_env()
-    print(f"fluidfish evolve: {run.algorithm}, {run.generations} generations x {run.population}, "
-          f"seed {run.seed}, rho = {run.fluid_density} kg/m^3, {run.joints} joints, {args.workers} worker(s); "
-          f"results in {out}" + (f" (resumed after generation {finished_generations(out)})" if args.resume else ""),
-          flush=True)
+    print(
+        f"fluidfish evolve: {run.algorithm}, {run.generations} generations x {run.population}, "
+        f"seed {run.seed}, rho = {run.fluid_density} kg/m^3, {run.joints} joints, {args.workers} "
+        "worker(s); "
+        f"results in {out}"
+        + (f" (resumed after generation {finished_generations(out)})" if args.resume else ""),
+        flush=True,
+    )
     previous = signal.signal(signal.SIGTERM, raise_terminated)
     try:
         with NodeProcesses() as procs:
             pairs = _start_pairs(procs, spaces, common, env)
-            evo_p = procs.start("evolution", node_command("evolution_node") + ["--ros-args"] + common + evo, env)
+            evo_p = procs.start(
+                "evolution", node_command("evolution_node") + ["--ros-args"] + common + evo, env
+            )
             lost: set = set()
             while True:
                 rc = evo_p.poll()
@@ -115,32 +142,53 @@ def cmd_evolve(args) -> int:
                         lost.add(name)
                         if len(spaces) == 1:
                             procs.stop()
-                            print(f"fluidfish evolve: error: {name} exited with code {p.returncode}; run stopped",
-                                  file=sys.stderr)
+                            print(
+                                f"fluidfish evolve: error: {name} exited with code "
+                                f"{p.returncode}; run stopped",
+                                file=sys.stderr,
+                            )
                             return 1
-                        # With several workers the evolution node hands the pair's share to the others.
-                        print(f"fluidfish evolve: warning: {name} exited with code {p.returncode}; its worker's "
-                              "genomes go to the others", file=sys.stderr, flush=True)
+                        # With several workers the evolution node hands the pair's share to the
+                        # others.
+                        print(
+                            f"fluidfish evolve: warning: {name} exited with code {p.returncode}; "
+                            "its worker's "
+                            "genomes go to the others",
+                            file=sys.stderr,
+                            flush=True,
+                        )
                 time.sleep(0.1)
     except (KeyboardInterrupt, Terminated) as exc:
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143
-        print(f"fluidfish evolve: interrupted after generation {finished_generations(out)} of "
-              f"{run.generations}; every node stopped; the finished generations are in {out} "
-              f"(continue with --resume --out {out})", file=sys.stderr)
+        print(
+            f"fluidfish evolve: interrupted after generation {finished_generations(out)} of "
+            f"{run.generations}; every node stopped; the finished generations are in {out} "
+            f"(continue with --resume --out {out})",
+            file=sys.stderr,
+        )
         return code
     finally:
         signal.signal(signal.SIGTERM, previous)
     if rc in (130, 143, -2, -15):
-        print(f"fluidfish evolve: the evolution node was interrupted after generation "
-              f"{finished_generations(out)} of {run.generations}; results in {out}", file=sys.stderr)
+        print(
+            f"fluidfish evolve: the evolution node was interrupted after generation "
+            f"{finished_generations(out)} of {run.generations}; results in {out}",
+            file=sys.stderr,
+        )
         return 130 if rc in (130, -2) else 143
     if rc != 0:
-        print(f"fluidfish evolve: error: the evolution node failed (exit code {rc}); see its log above",
-              file=sys.stderr)
+        print(
+            f"fluidfish evolve: error: the evolution node failed (exit code {rc}); see its log "
+            "above",
+            file=sys.stderr,
+        )
         return 1
-    print(f"fluidfish evolve: done. Results: {out}/generations.csv (one row per generation), "
-          f"{out}/best_genome.json" + (f", bag {bag}" if bag else "") + ". Watch the best swim: "
-          f"fluidfish episode --genome {out}/best_genome.json --out best.csv", flush=True)
+    print(
+        f"fluidfish evolve: done. Results: {out}/generations.csv (one row per generation), "
+        f"{out}/best_genome.json" + (f", bag {bag}" if bag else "") + ". Watch the best swim: "
+        f"fluidfish episode --genome {out}/best_genome.json --out best.csv",
+        flush=True,
+    )
     return 0
 
 
@@ -151,17 +199,23 @@ def _start_pairs(procs, spaces: list[str], common: list[str], env: dict) -> list
         remap = ["-r", f"__ns:={ns}"] if ns else []
         for exe, node in (("fluid_sim_node", "fluid_sim"), ("controller_node", "ann_controller")):
             name = f"{ns}/{node}" if ns else node
-            pairs.append((name, procs.start(name, node_command(exe) + ["--ros-args"] + remap + common, env)))
+            pairs.append(
+                (name, procs.start(name, node_command(exe) + ["--ros-args"] + remap + common, env))
+            )
     return pairs
 
 
 def cmd_worker(args) -> int:
     """One fluid_sim/ann_controller pair in a namespace, for an evolution node elsewhere."""
     ns = "/" + args.namespace.strip("/")
-    if ns == "/" or not all(part.replace("_", "a").isalnum() and not part[0].isdigit()
-                            for part in ns.strip("/").split("/")):
-        raise UserError(f"--namespace {args.namespace!r} is not a ROS namespace (letters, digits and _, "
-                        "each part starting with a letter or _, e.g. w3)")
+    if ns == "/" or not all(
+        part.replace("_", "a").isalnum() and not part[0].isdigit()
+        for part in ns.strip("/").split("/")
+    ):
+        raise UserError(
+            f"--namespace {args.namespace!r} is not a ROS namespace (letters, digits and _, "
+            "each part starting with a letter or _, e.g. w3)"
+        )
     if args.params_file is not None and not Path(args.params_file).is_file():
         raise UserError(f"--params-file {args.params_file} does not exist")
     common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
@@ -169,8 +223,12 @@ def cmd_worker(args) -> int:
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     domain = env.get("ROS_DOMAIN_ID", "0")
     reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET (the Jazzy default)")
-    print(f"fluidfish worker: {ns}/fluid_sim and {ns}/ann_controller in ROS_DOMAIN_ID {domain}, discovery "
-          f"{reach}; add {ns} to the evolution node's workers. Ctrl-C stops them.", flush=True)
+    print(
+        f"fluidfish worker: {ns}/fluid_sim and {ns}/ann_controller in ROS_DOMAIN_ID {domain}, "
+        "discovery "
+        f"{reach}; add {ns} to the evolution node's workers. Ctrl-C stops them.",
+        flush=True,
+    )
     previous = signal.signal(signal.SIGTERM, raise_terminated)
     try:
         with NodeProcesses() as procs:
@@ -178,8 +236,11 @@ def cmd_worker(args) -> int:
             while True:
                 for name, p in pairs:
                     if p.poll() is not None:
-                        print(f"fluidfish worker: error: {name} exited with code {p.returncode}; worker stopped",
-                              file=sys.stderr)
+                        print(
+                            f"fluidfish worker: error: {name} exited with code {p.returncode}; "
+                            "worker stopped",
+                            file=sys.stderr,
+                        )
                         return 1
                 time.sleep(0.1)
     except (KeyboardInterrupt, Terminated) as exc:
@@ -196,25 +257,41 @@ def register(sub) -> None:
     # (explicit flag > params file > default; tests/test_cli.py checks the order).
     from evolution_node.config import EvolutionConfig
 
-    for name in ("generations", "population", "seed", "fluid_density", "joints", "algorithm"):
+    from evolution_node.config import RUN_SETTINGS
+
+    for name in RUN_SETTINGS:  # every setting a run owns, as the cores declare it
         field_flag(ev, EvolutionConfig, name, with_default=False)
-    add_physics_flags(ev, with_defaults=False)
-    field_flag(ev, EvolutionConfig, "steps", with_default=False)
     ev.add_argument("--out", default=None, help="results folder (default runs/evolve-<UTC time>)")
     ev.add_argument("--bag", default=None, help="record the run into this new rosbag2 bag")
     field_flag(ev, EvolutionConfig, "bag_storage", with_default=False)
     field_flag(ev, EvolutionConfig, "record_every", with_default=False)
     field_flag(ev, EvolutionConfig, "watch_rate", with_default=False)
-    ev.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the nodes (the rest); "
-                    "with --workers > 1 the pairs are /w0/fluid_sim, ...: key them /**/fluid_sim or /**")
-    ev.add_argument("--workers", type=positive_int, default=1,
-                    help="sim/controller pairs (in /w0, /w1, ... when more than 1) sharing each generation")
-    ev.add_argument("--resume", action="store_true",
-                    help="continue the interrupted run in --out (and its --bag) with the same settings")
+    ev.add_argument(
+        "--params-file",
+        default=None,
+        help="ROS 2 YAML parameters for the nodes (the rest); "
+        "with --workers > 1 the pairs are /w0/fluid_sim, ...: key them /**/fluid_sim or /**",
+    )
+    ev.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="sim/controller pairs (in /w0, /w1, ... when more than 1) sharing each generation",
+    )
+    ev.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the interrupted run in --out (and its --bag) with the same settings",
+    )
     ev.set_defaults(func=cmd_evolve)
 
-    wk = sub.add_parser("worker", help="one sim/controller pair in a namespace, for an evolution node "
-                        "on this or another host")
-    wk.add_argument("--namespace", required=True, help="e.g. w3: the pair is /w3/fluid_sim, /w3/ann_controller")
+    wk = sub.add_parser(
+        "worker",
+        help="one sim/controller pair in a namespace, for an evolution node "
+        "on this or another host",
+    )
+    wk.add_argument(
+        "--namespace", required=True, help="e.g. w3: the pair is /w3/fluid_sim, /w3/ann_controller"
+    )
     wk.add_argument("--params-file", default=None, help="ROS 2 YAML parameters for the two nodes")
     wk.set_defaults(func=cmd_worker)

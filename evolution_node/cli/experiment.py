@@ -1,4 +1,5 @@
 """`fluidfish experiment`: the paper's grid as trials on disk, statistics per claim."""
+
 from __future__ import annotations
 
 import os
@@ -7,30 +8,72 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from .common import Terminated, UserError, field_flag, positive_float, positive_int, raise_terminated
+from .common import (
+    Terminated,
+    UserError,
+    field_flag,
+    positive_float,
+    positive_int,
+    raise_terminated,
+)
 
 __all__ = ["register", "cmd_experiment"]
 
 
 def cmd_experiment(args) -> int:
     """The paper's grid as trials on disk; statistics per claim into OUT/summary.md."""
-    from evolution_node.experiment import ExperimentError, conditions, gait_baseline, plan, run_experiment
+    from evolution_node.experiment import (
+        ExperimentError,
+        conditions,
+        gait_baseline,
+        plan,
+        run_experiment,
+    )
     from evolution_node.analysis.replication import write_summary
 
-    out = Path(args.out) if args.out else Path("runs") / datetime.now(timezone.utc).strftime(
-        f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
+    out = (
+        Path(args.out)
+        if args.out
+        else Path("runs")
+        / datetime.now(timezone.utc).strftime(f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
+    )
     try:
-        specs = plan(out, args.kind, args.trials, args.generations, args.population, args.seed,
-                     args.algorithm, args.drag_model, args.baselines, args.resume, args.densities,
-                     args.via_ros, args.engine, args.total_torque)
+        specs = plan(
+            out,
+            args.kind,
+            args.trials,
+            args.generations,
+            args.population,
+            args.seed,
+            args.algorithm,
+            args.drag_model,
+            args.baselines,
+            args.resume,
+            args.densities,
+            args.via_ros,
+            args.engine,
+            args.total_torque,
+        )
     except ExperimentError as exc:
         raise UserError(str(exc)) from None
-    conds = conditions(args.kind, args.algorithm, args.drag_model, args.baselines, args.densities, args.engine,
-                       args.total_torque)
+    conds = conditions(
+        args.kind,
+        args.algorithm,
+        args.drag_model,
+        args.baselines,
+        args.densities,
+        args.engine,
+        args.total_torque,
+    )
     total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
-    print(f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of {args.generations} "
-          f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} process(es); "
-          f"results in {out}", flush=True)
+    print(
+        f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of "
+        f"{args.generations} "
+        f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} "
+        "process(es); "
+        f"results in {out}",
+        flush=True,
+    )
     for c in conds:
         g = gait_baseline(out, c)
         print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
@@ -41,10 +84,14 @@ def cmd_experiment(args) -> int:
         write_summary(out)
         raise UserError(str(exc)) from None
     except (KeyboardInterrupt, Terminated) as exc:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)   # a second signal must not cut the summary
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second signal must not cut the summary
         write_summary(out)
-        print(f"fluidfish experiment: interrupted; every worker stopped, the finished generations are "
-              f"saved. Continue with --resume --out {out}", file=sys.stderr)
+        print(
+            "fluidfish experiment: interrupted; every worker stopped, the finished generations "
+            "are "
+            f"saved. Continue with --resume --out {out}",
+            file=sys.stderr,
+        )
         # Out now, past the interpreter's exit hooks: concurrent.futures' one joins the process
         # pool's manager thread, which can hang for ever once its workers were killed (CPython
         # issue 83386). Everything of the run is on disk (atomic writes) and flushed here.
@@ -54,8 +101,11 @@ def cmd_experiment(args) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     write_summary(out)
-    print(f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under {out}/<condition>/",
-          flush=True)
+    print(
+        f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under "
+        f"{out}/<condition>/",
+        flush=True,
+    )
     return 0
 
 
@@ -66,43 +116,92 @@ def densities_arg(text: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-    if not values or any(not math.isfinite(v) or v <= 0 for v in values) or len(set(values)) != len(values):
-        raise argparse.ArgumentTypeError(f"densities must be distinct positive numbers, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}"
+        ) from None
+    if (
+        not values
+        or any(not math.isfinite(v) or v <= 0 for v in values)
+        or len(set(values)) != len(values)
+    ):
+        raise argparse.ArgumentTypeError(
+            f"densities must be distinct positive numbers, got {text!r}"
+        )
     return values
 
 
 def register(sub) -> None:
     """Add `experiment` to the `fluidfish` subparsers."""
     from evolution_node.experiment import KINDS
+
     xp = sub.add_parser("experiment", help="the paper's experiments: trials, statistics per claim")
-    xp.add_argument("kind", choices=KINDS, help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all")
-    xp.add_argument("--trials", type=positive_int, default=30, help="trials per condition (paper 30)")
+    xp.add_argument(
+        "kind",
+        choices=KINDS,
+        help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all",
+    )
+    xp.add_argument(
+        "--trials", type=positive_int, default=30, help="trials per condition (paper 30)"
+    )
     from evolution_node.config import EvolutionConfig
     from fluid_sim_node import SimConfig
 
     field_flag(xp, EvolutionConfig, "generations", note=", per trial")
     field_flag(xp, EvolutionConfig, "population")
-    xp.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1,
-                    help="parallel trial processes (default: all cores)")
+    xp.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=os.cpu_count() or 1,
+        help="parallel trial processes (default: all cores)",
+    )
     field_flag(xp, EvolutionConfig, "algorithm")
-    field_flag(xp, SimConfig, "drag_model",
-               help="drag law: pressure (per face) or paper (eq. 2 literally, the control)")
+    field_flag(
+        xp,
+        SimConfig,
+        "drag_model",
+        help="drag law: pressure (per face) or paper (eq. 2 literally, the control)",
+    )
     from fluid_sim_node import ENGINES
-    xp.add_argument("--engine", choices=ENGINES, default="mujoco",
-                    help="physics engine (default mujoco here, pybullet for the nodes: the same fish, fluid and "
-                         "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
-                         "and runs the grid about 5x faster; README 'Two engines')")
-    xp.add_argument("--total-torque", type=positive_float, default=None, metavar="N_M",
-                    help="a sensitivity study of the torque per joint, which the paper does not state: every fish's "
-                         "joints share this torque limit evenly, N m (0.02: 0.01 per joint for 2 joints, 0.004 "
-                         "for 5); default: every joint has the simulator's 0.01 N m")
-    xp.add_argument("--baselines", action="store_true",
-                    help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints")
-    xp.add_argument("--densities", type=densities_arg, default=None,
-                    help="comma-separated fluid densities, kg/m^3, for the density grid (default Table 3's six)")
+
+    xp.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="mujoco",
+        help="physics engine (default mujoco here, pybullet for the nodes: the same fish, fluid "
+        "and "
+        "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
+        "and runs the grid about 5x faster; README 'Two engines')",
+    )
+    xp.add_argument(
+        "--total-torque",
+        type=positive_float,
+        default=None,
+        metavar="N_M",
+        help="a sensitivity study of the torque per joint, which the paper does not state: every "
+        "fish's "
+        "joints share this torque limit evenly, N m (0.02: 0.01 per joint for 2 joints, 0.004 "
+        "for 5); default: every joint has the simulator's 0.01 N m",
+    )
+    xp.add_argument(
+        "--baselines",
+        action="store_true",
+        help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints",
+    )
+    xp.add_argument(
+        "--densities",
+        type=densities_arg,
+        default=None,
+        help="comma-separated fluid densities, kg/m^3, for the density grid "
+        "(default Table 3's six)",
+    )
     field_flag(xp, EvolutionConfig, "seed", note="; trial k is seeded from it and k")
-    xp.add_argument("--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)")
+    xp.add_argument(
+        "--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)"
+    )
     xp.add_argument("--resume", action="store_true", help="continue the experiment in --out")
-    xp.add_argument("--via-ros", action="store_true", help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)")
+    xp.add_argument(
+        "--via-ros",
+        action="store_true",
+        help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)",
+    )
     xp.set_defaults(func=cmd_experiment)

@@ -20,6 +20,7 @@ interrupted trial continues from its saved state through the one resume of every
 in-process (the evaluator the nodes' run is checked against) or through the three nodes, on a
 pool of processes (`pool`).
 """
+
 from ..grid import KINDS, Condition, ExperimentError, TrialSpec, conditions, trial_seed
 from .baselines import gait_baseline
 from .plan import plan
@@ -27,5 +28,17 @@ from .pool import run_experiment
 from .trial import episode_measures, run_trial
 from .trialbag import write_trial_bag
 
-__all__ = ["KINDS", "Condition", "ExperimentError", "TrialSpec", "conditions", "trial_seed", "gait_baseline", "plan",
-           "run_experiment", "episode_measures", "run_trial", "write_trial_bag"]
+__all__ = [
+    "KINDS",
+    "Condition",
+    "ExperimentError",
+    "TrialSpec",
+    "conditions",
+    "trial_seed",
+    "gait_baseline",
+    "plan",
+    "run_experiment",
+    "episode_measures",
+    "run_trial",
+    "write_trial_bag",
+]

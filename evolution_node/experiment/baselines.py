@@ -1,5 +1,7 @@
-"""The hand-made baseline of each condition: the best sine gait of a sweep, OUT/<condition>/gaits.json
+"""The hand-made baseline of each condition: the best sine gait of a sweep,
+OUT/<condition>/gaits.json
 (this module owns it)."""
+
 from __future__ import annotations
 
 import json
@@ -17,17 +19,28 @@ __all__ = ["gait_baseline"]
 
 
 def gait_baseline(out: Path, condition: Condition, steps: int = 300) -> dict:
-    """The best sine gait of the sweep (analysis.gaits.SWEEP) for `condition`, saved as gaits.json once."""
+    """The best sine gait of the sweep (analysis.gaits.SWEEP) for `condition`, saved as gaits.json
+    once."""
     path = Path(out) / condition.name / "gaits.json"
     if path.exists():
         return json.loads(path.read_text())
-    sim = SimConfig(fluid_density=condition.fluid_density, joints=condition.joints,
-                    drag_model=condition.drag_model, engine=condition.engine, max_torque=condition.max_torque)
+    sim = SimConfig(
+        fluid_density=condition.fluid_density,
+        joints=condition.joints,
+        drag_model=condition.drag_model,
+        engine=condition.engine,
+        max_torque=condition.max_torque,
+    )
     d = best_sine_gaits(sim, steps)
     k = int(np.argmax(d))
     f, p = SWEEP[k]
-    result = {"gait": f"sine:{f:g}:{p:g}", "distance": float(d[k]),
-              "sweep": [{"gait": f"sine:{a:g}:{b:g}", "distance": float(x)} for (a, b), x in zip(SWEEP, d)]}
+    result = {
+        "gait": f"sine:{f:g}:{p:g}",
+        "distance": float(d[k]),
+        "sweep": [
+            {"gait": f"sine:{a:g}:{b:g}", "distance": float(x)} for (a, b), x in zip(SWEEP, d)
+        ],
+    }
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_json(path, result)
     return result

@@ -1,5 +1,6 @@
 """An experiment folder's plan: OUT/experiment.json (this module owns it), checked on --resume,
 and the trials still to run."""
+
 from __future__ import annotations
 
 import json
@@ -23,41 +24,92 @@ def atomic_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
-def plan(out: Path, kind: str, trials: int, generations: int, population: int, seed: int,
-         algorithm: str, drag_model: str, baselines: bool, resume: bool, densities=None,
-         via_ros: bool = False, engine: str = "pybullet", total_torque: float | None = None) -> list[TrialSpec]:
+def plan(
+    out: Path,
+    kind: str,
+    trials: int,
+    generations: int,
+    population: int,
+    seed: int,
+    algorithm: str,
+    drag_model: str,
+    baselines: bool,
+    resume: bool,
+    densities=None,
+    via_ros: bool = False,
+    engine: str = "pybullet",
+    total_torque: float | None = None,
+) -> list[TrialSpec]:
     """Check or create OUT/experiment.json; the trials still to run (finished ones left out)."""
-    request = {"kind": kind, "trials": trials, "generations": generations, "population": population,
-               "seed": seed, "algorithm": algorithm, "drag_model": drag_model, "baselines": baselines,
-               "densities": list(densities) if densities else None, "physics_version": PHYSICS_VERSION,
-               "engine": engine, "total_torque": total_torque}
+    request = {
+        "kind": kind,
+        "trials": trials,
+        "generations": generations,
+        "population": population,
+        "seed": seed,
+        "algorithm": algorithm,
+        "drag_model": drag_model,
+        "baselines": baselines,
+        "densities": list(densities) if densities else None,
+        "physics_version": PHYSICS_VERSION,
+        "engine": engine,
+        "total_torque": total_torque,
+    }
     meta = out / "experiment.json"
     if meta.exists():
         if not resume:
-            raise ExperimentError(f"{out} already holds an experiment; add --resume to continue it, "
-                                  "or choose another --out (results are never overwritten)")
+            raise ExperimentError(
+                f"{out} already holds an experiment; add --resume to continue it, "
+                "or choose another --out (results are never overwritten)"
+            )
         saved = json.loads(meta.read_text())
-        fixed = ("kind", "generations", "population", "seed", "algorithm", "drag_model", "baselines",
-                 "densities", "physics_version", "engine", "total_torque")
-        saved.setdefault("engine", "pybullet")       # experiments from before the engine choice
-        saved.setdefault("total_torque", None)       # ... and before the torque budget
-        differ = [f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]]
+        fixed = (
+            "kind",
+            "generations",
+            "population",
+            "seed",
+            "algorithm",
+            "drag_model",
+            "baselines",
+            "densities",
+            "physics_version",
+            "engine",
+            "total_torque",
+        )
+        saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
+        saved.setdefault("total_torque", None)  # ... and before the torque budget
+        differ = [
+            f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]
+        ]
         if differ:
-            raise ExperimentError(f"--resume of {out} with other settings ({'; '.join(differ)}); only "
-                                  "--trials may grow")
+            raise ExperimentError(
+                f"--resume of {out} with other settings ({'; '.join(differ)}); only "
+                "--trials may grow"
+            )
         if trials < saved["trials"]:
             request["trials"] = saved["trials"]
     elif out.exists() and any(out.iterdir()):
-        raise ExperimentError(f"{out} exists and is not an experiment folder; choose another --out")
+        raise ExperimentError(
+            f"{out} exists and is not an experiment folder; choose another --out"
+        )
     out.mkdir(parents=True, exist_ok=True)
     atomic_json(meta, request)
-    specs = []     # trial-major: a partial run has the same trials done in every condition
+    specs = []  # trial-major: a partial run has the same trials done in every condition
     conds = conditions(kind, algorithm, drag_model, baselines, densities, engine, total_torque)
     for k in range(request["trials"]):
         for c in conds:
             folder = out / c.name / f"trial-{k:02d}"
             if (folder / "result.json").exists():
                 continue
-            specs.append(TrialSpec(str(folder), c, k, trial_seed(seed, k), generations, population,
-                                   via_ros=via_ros))
+            specs.append(
+                TrialSpec(
+                    str(folder),
+                    c,
+                    k,
+                    trial_seed(seed, k),
+                    generations,
+                    population,
+                    via_ros=via_ros,
+                )
+            )
     return specs

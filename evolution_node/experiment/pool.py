@@ -1,4 +1,5 @@
 """Trials on a pool of processes, with progress bars, stopped at once by Ctrl-C or SIGTERM."""
+
 from __future__ import annotations
 
 import multiprocessing as mp
@@ -27,13 +28,15 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     (state.json is replaced atomically), so nothing is lost. Workers die with this process even
     when it is SIGKILLed (PR_SET_PDEATHSIG), and ignore Ctrl-C and SIGTERM themselves: this
     process decides. A worker that dies otherwise ends the run with an ExperimentError."""
-    ctx = mp.get_context("spawn")     # each worker builds its own engine; nothing inherited
+    ctx = mp.get_context("spawn")  # each worker builds its own engine; nothing inherited
     gens_left = 0
     for s in specs:
         gens_left += s.generations - (0 if s.via_ros else state.finished(s.folder))
     results = []
-    q = ctx.Queue()                   # generations finished, from the workers (given at spawn)
-    pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker, initargs=(q,))
+    q = ctx.Queue()  # generations finished, from the workers (given at spawn)
+    pool = ProcessPoolExecutor(
+        max_workers=max(1, jobs), mp_context=ctx, initializer=_init_worker, initargs=(q,)
+    )
     # Ctrl-C and SIGTERM are only recorded while the pool runs (fluidfish.lifecycle), and acted
     # on between two waits: raised where they land, inside concurrent.futures (whose `with`
     # blocks are not signal safe), they could leave a future's lock held by this thread, and the
@@ -41,9 +44,17 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     received: list[int] = []
     recorded = record_signals(received)
     try:
-        with tqdm(total=total_trials, initial=total_trials - len(specs), desc="trials", unit="trial",
-                  file=out, position=0) as tbar, \
-                tqdm(total=gens_left, desc="generations", unit="gen", file=out, position=1) as gbar:
+        with (
+            tqdm(
+                total=total_trials,
+                initial=total_trials - len(specs),
+                desc="trials",
+                unit="trial",
+                file=out,
+                position=0,
+            ) as tbar,
+            tqdm(total=gens_left, desc="generations", unit="gen", file=out, position=1) as gbar,
+        ):
             pending = {pool.submit(_worker, s) for s in specs}
             while pending:
                 if received:
@@ -69,17 +80,18 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
                             raise _Signalled() from None
                         raise ExperimentError(
                             "a trial process died (killed from outside, or out of memory); every "
-                            "finished generation is saved: rerun with --resume") from None
+                            "finished generation is saved: rerun with --resume"
+                        ) from None
                     tbar.update(1)
     except BaseException as exc:
         _stop_pool(pool)
         restore_handlers(recorded)
-        if isinstance(exc, _Signalled):   # now delivered to the caller's handler, which raises
-            deliver(received[0])          # (KeyboardInterrupt, the CLI's Terminated) or dies
+        if isinstance(exc, _Signalled):  # now delivered to the caller's handler, which raises
+            deliver(received[0])  # (KeyboardInterrupt, the CLI's Terminated) or dies
             raise KeyboardInterrupt() from None
         raise
     pool.shutdown()
-    restore_handlers(recorded)        # (a signal during the last wait: the run is complete anyway)
+    restore_handlers(recorded)  # (a signal during the last wait: the run is complete anyway)
     return results
 
 
@@ -94,8 +106,12 @@ def _stop_pool(pool, grace: float = 10.0) -> None:
     deadline = time.monotonic() + grace
     for proc in procs:
         proc.join(max(0.0, deadline - time.monotonic()))
-    closer = threading.Thread(target=pool.shutdown, kwargs={"wait": True, "cancel_futures": True},
-                              name="pool-shutdown", daemon=True)
+    closer = threading.Thread(
+        target=pool.shutdown,
+        kwargs={"wait": True, "cancel_futures": True},
+        name="pool-shutdown",
+        daemon=True,
+    )
     closer.start()
     closer.join(max(0.0, deadline - time.monotonic()))
 
@@ -112,7 +128,7 @@ def _init_worker(q) -> None:
     to it (a signal to the whole group reaches the workers too; the parent stops them)."""
     global _progress_queue
     _progress_queue = q
-    die_with_parent(signal.SIGKILL)        # SIGTERM is ignored here; state.json is atomic
+    die_with_parent(signal.SIGKILL)  # SIGTERM is ignored here; state.json is atomic
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
 

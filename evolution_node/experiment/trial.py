@@ -1,5 +1,6 @@
 """One trial of an experiment, in-process or through the three nodes, to its result.json
 (this module owns it): the final best fish's numbers behind claims 1-3."""
+
 from __future__ import annotations
 
 import json
@@ -23,7 +24,7 @@ from .. import state
 from ..analysis.figures import bend_unbend_speeds, wave_lag
 from ..analysis.rhythm import joint_rhythm
 from ..bags.reader import read_bag
-from ..config import EvolutionConfig
+from ..config import RUN_SETTINGS, EvolutionConfig
 from ..evaluator import run_episode
 from ..grid import ExperimentError, TrialSpec
 from ..inprocess import evolve
@@ -51,26 +52,48 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     if (folder / state.FILE).exists() and not (folder / "config.json").exists():
         # A trial folder of before the one resume: its state cannot be replayed. Nothing of it
         # is final (no result.json), and the same seed gives the same trial: run it again.
-        print(f"fluidfish experiment: note: {c.name} trial {spec.index} was saved by an older fluidfish (no "
-              "state this one can continue); it runs again from generation 0, to the same result",
-              file=sys.stderr, flush=True)
+        print(
+            f"fluidfish experiment: note: {c.name} trial {spec.index} was saved by an older "
+            "fluidfish (no "
+            "state this one can continue); it runs again from generation 0, to the same result",
+            file=sys.stderr,
+            flush=True,
+        )
         shutil.rmtree(folder)
-    results = ResultsWriter(folder, c.joints, {"trial": spec.index, "condition": c.name,
-                                               "physics_version": PHYSICS_VERSION, **asdict(config)},
-                            resume=(folder / "config.json").exists())
+    results = ResultsWriter(
+        folder,
+        c.joints,
+        {
+            "trial": spec.index,
+            "condition": c.name,
+            "physics_version": PHYSICS_VERSION,
+            **asdict(config),
+        },
+        resume=(folder / "config.json").exists(),
+    )
     try:
-        observers = [results] + ([lambda g: progress(spec, g.record.generation)] if progress is not None else [])
+        observers = [results] + (
+            [lambda g: progress(spec, g.record.generation)] if progress is not None else []
+        )
         outcome = evolve(config, observers, results.saved)
     finally:
         results.close()
     records = [r.to_dict() for r in outcome.generations]
     best = outcome.best_genome
     sim = config.sim_config(batch_size=1)
-    result = {"condition": asdict(c), "name": c.name, "trial": spec.index, "seed": spec.seed,
-              "generations": spec.generations, "population": spec.population,
-              "best_fitness": outcome.best_fitness, **episode_measures(sim, best, spec.steps),
-              "best_so_far": [r["best_fitness_so_far"] for r in records],
-              "evaluations": [r["evaluations"] for r in records], "physics_version": PHYSICS_VERSION}
+    result = {
+        "condition": asdict(c),
+        "name": c.name,
+        "trial": spec.index,
+        "seed": spec.seed,
+        "generations": spec.generations,
+        "population": spec.population,
+        "best_fitness": outcome.best_fitness,
+        **episode_measures(sim, best, spec.steps),
+        "best_so_far": [r["best_fitness_so_far"] for r in records],
+        "evaluations": [r["evaluations"] for r in records],
+        "physics_version": PHYSICS_VERSION,
+    }
     write_trial_bag(folder / "bag", sim, spec, records, best)
     atomic_json(done, result)
     return result
@@ -82,7 +105,7 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     episode. An interrupted trial continues (`fluidfish evolve --resume`: the one resume)."""
     folder, c = Path(spec.folder), spec.condition
     resume = (folder / "ros" / "config.json").is_file()
-    if not resume:                  # killed before its results folder was made: start afresh
+    if not resume:  # killed before its results folder was made: start afresh
         for leftover in ("ros", "bag"):
             if (folder / leftover).exists():
                 shutil.rmtree(folder / leftover)
@@ -92,19 +115,39 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
         raise ExperimentError(str(exc)) from None
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    cmd = [str(Path(sys.prefix) / "bin" / "fluidfish"), "evolve", "--generations", str(spec.generations),
-           "--population", str(spec.population), "--seed", str(spec.seed),
-           "--fluid-density", repr(float(c.fluid_density)), "--joints", str(c.joints), "--algorithm", c.algorithm,
-           "--drag-model", c.drag_model, "--engine", c.engine, "--max-torque", repr(c.max_torque), "--steps", str(spec.steps), "--out", str(folder / "ros"),
-           "--bag", str(folder / "bag"), "--record-every", str(spec.generations)] + (["--resume"] if resume else [])
+    config = config_of(spec)  # every setting of the run, as `fluidfish evolve` flags (as declared)
+    values = {name: getattr(config, name) for name in RUN_SETTINGS}
+    settings = [
+        a
+        for k, v in values.items()
+        for a in ("--" + k.replace("_", "-"), v if isinstance(v, str) else repr(v))
+    ]
+    cmd = [
+        str(Path(sys.prefix) / "bin" / "fluidfish"),
+        "evolve",
+        *settings,
+        "--out",
+        str(folder / "ros"),
+        "--bag",
+        str(folder / "bag"),
+        "--record-every",
+        str(spec.generations),
+    ] + (["--resume"] if resume else [])
     try:
-        p = subprocess.run(cmd, env=env, capture_output=True, text=True,
-                           preexec_fn=default_signals_and_die_with_parent)
+        p = subprocess.run(
+            cmd,
+            env=env,
+            capture_output=True,
+            text=True,
+            preexec_fn=default_signals_and_die_with_parent,
+        )
     finally:
         lock.close()
     if p.returncode != 0:
         tail = (p.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise ExperimentError(f"trial {c.name} #{spec.index} through ROS failed (exit {p.returncode}): {tail}")
+        raise ExperimentError(
+            f"trial {c.name} #{spec.index} through ROS failed (exit {p.returncode}): {tail}"
+        )
     stats = read_bag(folder / "bag").stats()
     if progress is not None:
         for m in stats:
@@ -113,12 +156,20 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     shutil.copy(folder / "ros" / "best_genome.json", folder / "best_genome.json")
     _, best = load_genome_file(folder / "best_genome.json")
     sim = config_of(spec).sim_config(batch_size=1)
-    result = {"condition": asdict(c), "name": c.name, "trial": spec.index, "seed": spec.seed,
-              "generations": spec.generations, "population": spec.population,
-              "best_fitness": float(stats[-1].best_fitness_so_far), **episode_measures(sim, best, spec.steps),
-              "best_so_far": [float(m.best_fitness_so_far) for m in stats],
-              "evaluations": [int(m.evaluations) for m in stats], "physics_version": PHYSICS_VERSION,
-              "via_ros": True}
+    result = {
+        "condition": asdict(c),
+        "name": c.name,
+        "trial": spec.index,
+        "seed": spec.seed,
+        "generations": spec.generations,
+        "population": spec.population,
+        "best_fitness": float(stats[-1].best_fitness_so_far),
+        **episode_measures(sim, best, spec.steps),
+        "best_so_far": [float(m.best_fitness_so_far) for m in stats],
+        "evaluations": [int(m.evaluations) for m in stats],
+        "physics_version": PHYSICS_VERSION,
+        "via_ros": True,
+    }
     atomic_json(folder / "result.json", result)
     return result
 
@@ -126,22 +177,38 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
 def config_of(spec: TrialSpec):
     """The evolution settings of a trial (the same for both ways of running it)."""
     c = spec.condition
-    return EvolutionConfig(algorithm=c.algorithm, population=spec.population, generations=spec.generations,
-                           seed=spec.seed, steps=spec.steps, fluid_density=c.fluid_density, joints=c.joints,
-                           drag_model=c.drag_model, engine=c.engine, max_torque=c.max_torque)
+    return EvolutionConfig(
+        algorithm=c.algorithm,
+        population=spec.population,
+        generations=spec.generations,
+        seed=spec.seed,
+        steps=spec.steps,
+        fluid_density=c.fluid_density,
+        joints=c.joints,
+        drag_model=c.drag_model,
+        engine=c.engine,
+        max_torque=c.max_torque,
+    )
 
 
 def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
     """The final best fish's numbers behind claims 1-3: distance, the wave's front-to-back lag,
     the tail/front amplitude ratio, unbend/bend speed per joint, its frequency."""
     with open_world(sim) as w:
-        out = run_episode(w, Network(sim.joints, genome[None], sim.target_limit_deg), steps, record=True)
+        out = run_episode(
+            w, Network(sim.joints, genome[None], sim.target_limit_deg), steps, record=True
+        )
     th, om = out.trajectory.theta[:, 0], out.trajectory.omega[:, 0]
     freq, amp = joint_rhythm(th, sim.time_step)
     bend, unbend = bend_unbend_speeds(th, om)
-    return {"distance": float(out.distance[0]), "fitness": float(out.fitness[0]),
-            "lag_s": wave_lag(th[:, 0], th[:, -1], sim.time_step),
-            "amplitude_deg": amp.tolist(), "frequency_hz": freq.tolist(),
-            "amplitude_ratio": float(amp[-1] / amp[0]) if amp[0] > 0 else math.nan,
-            "bend_speed": bend.tolist(), "unbend_speed": unbend.tolist(),
-            "unbend_over_bend": (unbend / bend).tolist()}
+    return {
+        "distance": float(out.distance[0]),
+        "fitness": float(out.fitness[0]),
+        "lag_s": wave_lag(th[:, 0], th[:, -1], sim.time_step),
+        "amplitude_deg": amp.tolist(),
+        "frequency_hz": freq.tolist(),
+        "amplitude_ratio": float(amp[-1] / amp[0]) if amp[0] > 0 else math.nan,
+        "bend_speed": bend.tolist(),
+        "unbend_speed": unbend.tolist(),
+        "unbend_over_bend": (unbend / bend).tolist(),
+    }

@@ -1,13 +1,15 @@
 """Bare rclpy ping-pong (the transport baseline for the lockstep benchmark).
 
 `python -m evolution_node.bench.pingpong.node echo` answers every JointState on `ping` with a
-JointCommands on `pong` (the lockstep's two message types); `... ping N FISH JOINTS` sends N messages of the lockstep's sizes,
+JointCommands on `pong` (the lockstep's two message types); `... ping N FISH JOINTS` sends N
+messages of the lockstep's sizes,
 one at a time, and prints the median round trip in seconds. Same QoS as the lockstep streams.
 Both ends use rclpy's executors (a spinning thread, `rclpy.spin`); `echo-raw` / `ping-raw` take
 the messages with `fluidfish.node.MessageTaker` instead (a wait set and a take, no executor);
 `echo-cdr` / `ping-cdr` also send and take them as CDR bytes (`fluidfish.cdr`, no rclpy message
 conversion): the lockstep's own path, and rclpy's transport floor.
 """
+
 from __future__ import annotations
 
 import sys
@@ -34,6 +36,7 @@ def echo() -> None:
         reply.header.stamp = msg.header.stamp
         reply.targets = msg.position
         pub.publish(reply)
+
     node.create_subscription(JointState, "ping", on_ping, LOCKSTEP_QOS)
     try:
         rclpy.spin(node)
@@ -45,7 +48,9 @@ def echo_raw() -> None:
     rclpy.init()
     node = rclpy.create_node("bench_echo")
     pub = node.create_publisher(JointCommands, "pong", LOCKSTEP_QOS)
-    taker = MessageTaker(node.create_subscription(JointState, "ping", lambda m: None, LOCKSTEP_QOS), node.context)
+    taker = MessageTaker(
+        node.create_subscription(JointState, "ping", lambda m: None, LOCKSTEP_QOS), node.context
+    )
     reply = JointCommands()
     try:
         while rclpy.ok():
@@ -62,8 +67,10 @@ def echo_cdr() -> None:
     rclpy.init()
     node = rclpy.create_node("bench_echo")
     pub = node.create_publisher(JointCommands, "pong", LOCKSTEP_QOS)
-    taker = MessageTaker(node.create_subscription(JointState, "ping", lambda m: None, LOCKSTEP_QOS, raw=True),
-                         node.context)
+    taker = MessageTaker(
+        node.create_subscription(JointState, "ping", lambda m: None, LOCKSTEP_QOS, raw=True),
+        node.context,
+    )
     reader, writer = cdr.JointStateReader(), None
     try:
         while rclpy.ok():
@@ -80,15 +87,20 @@ def echo_cdr() -> None:
 def ping_cdr(count: int, fish: int, joints: int) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_ping")
-    taker = MessageTaker(node.create_subscription(JointCommands, "pong", lambda m: None, LOCKSTEP_QOS, raw=True),
-                         node.context)
+    taker = MessageTaker(
+        node.create_subscription(JointCommands, "pong", lambda m: None, LOCKSTEP_QOS, raw=True),
+        node.context,
+    )
     pub = node.create_publisher(JointState, "ping", LOCKSTEP_QOS)
-    writer = cdr.JointStateWriter([f"fish{k}/joint{i}" for k in range(fish) for i in range(joints)])
+    writer = cdr.JointStateWriter(
+        [f"fish{k}/joint{i}" for k in range(fish) for i in range(joints)]
+    )
     zeros = np.zeros(fish * joints)
 
     def answered() -> bool:
         raw = taker.take(2.0)
         return raw is not None and cdr.read_joint_commands(raw)[5].size == fish * joints
+
     while pub.get_subscription_count() == 0:
         time.sleep(0.05)
     time.sleep(0.5)
@@ -130,7 +142,9 @@ def _round_trips(pub, msg, count: int, answered) -> None:
 def ping_raw(count: int, fish: int, joints: int) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_ping")
-    taker = MessageTaker(node.create_subscription(JointCommands, "pong", lambda m: None, LOCKSTEP_QOS), node.context)
+    taker = MessageTaker(
+        node.create_subscription(JointCommands, "pong", lambda m: None, LOCKSTEP_QOS), node.context
+    )
     pub = node.create_publisher(JointState, "ping", LOCKSTEP_QOS)
     _round_trips(pub, _lockstep_state(fish, joints), count, lambda: taker.take(2.0) is not None)
     taker.destroy()
@@ -152,6 +166,7 @@ def ping(count: int, fish: int, joints: int) -> None:
         ok = got.wait(2.0)
         got.clear()
         return ok
+
     _round_trips(pub, _lockstep_state(fish, joints), count, answered)
     ex.shutdown()
     node.destroy_node()
@@ -163,4 +178,6 @@ if __name__ == "__main__":
     if mode.startswith("echo"):
         {"echo": echo, "echo-raw": echo_raw, "echo-cdr": echo_cdr}[mode]()
     else:
-        {"ping": ping, "ping-raw": ping_raw, "ping-cdr": ping_cdr}[mode](*(int(a) for a in sys.argv[2:5]))
+        {"ping": ping, "ping-raw": ping_raw, "ping-cdr": ping_cdr}[mode](
+            *(int(a) for a in sys.argv[2:5])
+        )
