@@ -21,14 +21,12 @@ run (a
 server missing at the start, a refused parameter or genome) is logged in one line and ends the
 node with exit code 1; a finished run exits 0.
 
-Worker faults: slice k of the population goes to worker k (so 1, 2 or N workers give the same
-numbers). A worker whose simulator or controller leaves the graph, whose episode fails or
-which gives no result within `episode_timeout` is dropped; its slice goes to the next free
-worker, which is resized (`batch_size`) as needed. Every slice is counted once, the event is
-logged and counted in `worker_faults` of the generation's statistics. A dropped worker whose
-nodes are back in the graph is configured again and used from the next generation on. With no
-worker left the run fails. A re-run slice reuses its generation's episode number, so that
-worker's clock goes back to the start of the generation's window once.
+Worker faults (evolution_node.workers.WorkerPool, with the ROS side here): slice k of the
+population goes to worker k (so 1, 2 or N workers give the same numbers); a worker that fails
+is dropped, its slice goes to the next free worker, every slice is counted once and each fault
+in the generation's `worker_faults`. A dropped worker whose nodes are back in the graph is
+configured again and used from the next generation on. A re-run slice reuses its generation's
+episode number, so that worker's clock goes back to the start of the generation's window once.
 """
 
 from __future__ import annotations
@@ -39,7 +37,6 @@ import os
 import sys
 import threading
 import time
-from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -53,6 +50,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import serialize_message
 from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.client import Client
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -66,6 +64,7 @@ from fluidfish.node import LockedActionClient, declare_config, read_config, run_
 
 from .config import EvolutionConfig
 from .loop import Evaluation, Generation, optimize
+from .workers import EpisodeResult, GraphGuard, RunFailed, WorkerFault, WorkerPool
 from .optim import make_optimizer
 from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .results import ResultsError, ResultsWriter
@@ -83,10 +82,6 @@ BEST_QOS = QoSProfile(
 RECORD_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-class RunFailed(RuntimeError):
-    """The run cannot go on; the message is the one line the user sees."""
-
-
 #: Worker parameters a run does not depend on (batch_size: the run resizes it itself, and a
 #: wrong size is caught as a worker fault; use_sim_time: only the stamps' clock).
 RUN_FREE_PARAMETERS = ("batch_size", "use_sim_time")
@@ -99,38 +94,43 @@ _UNSET = object()
 ABSENT_GRACE = 3.0
 
 
-class WorkerFault(RuntimeError):
-    """One worker failed an episode; its slice goes to another worker."""
-
-
 @dataclass
 class Worker:
-    """One sim/controller pair and the clients that drive it."""
+    """One sim/controller pair: the clients that drive it."""
 
     ns: str
-    sim_params: object
-    ctl_params: object
-    genomes: object
-    episode: object
-    sim_get: object
-    ctl_get: object
+    sim_params: Client  # SetParameters of its fluid_sim
+    ctl_params: Client  # SetParameters of its ann_controller
+    genomes: Client  # SetGenomes
+    episode: LockedActionClient  # RunEpisode
+    sim_get: Client  # GetParameters of its fluid_sim
+    ctl_get: Client  # GetParameters of its ann_controller
     batch: int = 0  # the simulator's batch_size as last set
-    alive: bool = True
-    absent_since: float | None = None  # monotonic time the pair was first missed from the graph
 
-    def present(self, names: set) -> bool:
-        """Both nodes of the pair are in the graph (`names`: (name, namespace) pairs)."""
-        return ("fluid_sim", self.ns) in names and ("ann_controller", self.ns) in names
 
-    def gone(self, names: set, now: float) -> bool:
-        """Missing from the graph for ABSENT_GRACE s in a row (a graph that is still being
-        discovered, e.g. right after a start, can miss a live node for a moment)."""
-        if self.present(names):
-            self.absent_since = None
-            return False
-        if self.absent_since is None:
-            self.absent_since = now
-        return now - self.absent_since > ABSENT_GRACE
+class _Link:
+    """The worker pool's ROS side of one worker (workers.WorkerLink)."""
+
+    def __init__(self, node: "EvolutionNode", worker: Worker) -> None:
+        self.node, self.worker, self.ns = node, worker, worker.ns
+
+    def start(self, genomes: np.ndarray, generation: int):
+        return self.node._start_episode(self.worker, genomes, generation)
+
+    def result(self, future, size: int) -> EpisodeResult:
+        res = future.result().result if future.exception() is None else None
+        if res is None:
+            raise WorkerFault(f"its episode failed: {future.exception()}")
+        if not res.success:
+            raise WorkerFault(f"its episode failed: {res.message}")
+        if len(res.result.fitness) != size:
+            raise WorkerFault(
+                f"it returned {len(res.result.fitness)} fitnesses for {size} genomes"
+            )
+        diverged = res.result.diverged if len(res.result.diverged) == size else None
+        return EpisodeResult(
+            np.asarray(res.result.fitness), np.asarray(res.result.distance), diverged
+        )
 
 
 def _param(name: str, value) -> Parameter:
@@ -198,6 +198,17 @@ class EvolutionNode(Node):
                     ),
                 )
             )
+        self.pool = WorkerPool(
+            [_Link(self, w) for w in self.workers],
+            self.config.chunks(),
+            self.config.episode_timeout,
+            graph=self.get_node_names_and_namespaces,
+            warn=lambda line: self.get_logger().warning(line),
+            cut_short=self._cut_short,
+            absent_grace=ABSENT_GRACE,
+            wait_slice=WAIT_SLICE_S,
+        )
+        self.guard = GraphGuard(os.environ.get("ROS_DOMAIN_ID", "0"))
         # Parameters of the workers' nodes changed by anyone but this run (from /parameter_events,
         # where every ROS node announces its parameter changes): the run stops at the generation.
         self._set_by_run: dict[
@@ -380,59 +391,30 @@ class EvolutionNode(Node):
         self._refuse_shared_graph()
 
     def _refuse_renamed(self, w: Worker) -> None:
-        """A simulator (controller) serving this worker's namespace under another node name:
-        its parameter services, which the run configures it through, are not where the run
-        looks. Refused in one line, with the names found there."""
-        names = self.get_node_names_and_namespaces()
-        here = sorted(n for n, ns in names if ns == w.ns and not n.endswith("_lockstep"))
-        for node, serving in (
-            ("fluid_sim", w.episode.server_is_ready()),
-            ("ann_controller", w.genomes.service_is_ready()),
-        ):
-            if serving and node not in here:
-                what = "run_episode" if node == "fluid_sim" else "set_genomes"
-                full = w.ns.rstrip("/") + "/" + node
-                raise RunFailed(
-                    f"a node serves {what} in namespace {w.ns} but none there is named {node} "
-                    "(nodes "
-                    f"there: {', '.join(here) or 'none'}); the run configures its worker through "
-                    f"{full}: "
-                    "start the simulator and the controller under their own names (no -r "
-                    "__node:=...)"
-                )
+        """A worker pair serving under other node names: refused in one line (GraphGuard)."""
+        self.guard.refuse_renamed(
+            self.get_node_names_and_namespaces(),
+            w.ns,
+            w.episode.server_is_ready(),
+            w.genomes.service_is_ready(),
+        )
 
     def _refuse_shared_graph(self) -> None:
-        """Refuse to start where another run could interfere: a second evolution node in this
-        namespace, or two simulators or controllers answering one worker namespace (their
-        episodes and commands would mix silently)."""
-        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        """Refuse to start where another run could interfere (GraphGuard)."""
         # Discovery of the rest of the graph takes a moment (longer on a loaded machine): look
         # for 1.5 s, for another evolution node by name or by a second publisher of this
         # namespace's statistics, before the run touches a worker.
         deadline = time.monotonic() + 1.5
         while True:
             names = self.get_node_names_and_namespaces()
-            own = sum(1 for n, ns in names if n == "evolution" and ns == self.get_namespace())
-            if own > 1 or self.count_publishers(self.stats_pub.topic_name) > 1:
-                raise RunFailed(
-                    f"another evolution node runs in namespace {self.get_namespace()} of "
-                    "ROS_DOMAIN_ID "
-                    f"{domain}; two runs would corrupt each other: stop it, or use another "
-                    "namespace "
-                    "or domain"
-                )
+            self.guard.refuse_another_run(
+                names, self.get_namespace(), self.count_publishers(self.stats_pub.topic_name)
+            )
             if time.monotonic() > deadline:
                 break
             time.sleep(0.1)
         for w in self.workers:
-            for node in ("fluid_sim", "ann_controller"):
-                count = sum(1 for n, ns in names if n == node and ns == w.ns)
-                if count > 1:
-                    raise RunFailed(
-                        f"{count} {node} nodes answer in namespace {w.ns} of ROS_DOMAIN_ID "
-                        f"{domain}; stop the extra ones (a worker pair must be alone in its "
-                        "namespace)"
-                    )
+            self.guard.refuse_shared_worker(names, w.ns)
 
     def _wait_for_watchers(self) -> None:
         """Wait for `wait_for_watchers` subscribers on the statistics and every recorded stream."""
@@ -524,88 +506,11 @@ class EvolutionNode(Node):
             )
         return pub
 
-    def _evaluate(self, genomes: np.ndarray, generation: int):
-        """Fitness, distance, divergence flags (population order) and the worker faults of one
-        generation; each slice of the population is evaluated exactly once (see the docstring)."""
-        c = self.config
-        P = len(genomes)
-        fitness, distance = np.full(P, np.nan), np.full(P, np.nan)
-        diverged = np.zeros(P, dtype=bool)
+    def _evaluate(self, genomes: np.ndarray, generation: int) -> Evaluation:
+        """One generation on the worker pool (workers.WorkerPool), dropped workers that are back
+        taking part again."""
         self._revive(generation)
-        todo = deque(enumerate(c.chunks()))  # (slice index, (start, stop))
-        running: dict[int, tuple] = {}  # worker index -> (slice, start, stop, future, deadline)
-        faults = 0
-        names, seen_at = set(), -1.0
-        # Woken by a finished episode (each result future sets it), else every 0.25 s for the
-        # graph, the deadlines and a signal: no polling while the episodes run (a 5 ms poll
-        # cost this process 6 % of a core that the simulator and the controller share).
-        wake = threading.Event()
-        while todo or running:
-            if self._cut_short():
-                raise RunFailed(f"generation {generation} interrupted")
-            if (
-                time.monotonic() - seen_at > 0.25
-            ):  # the graph query is not free: 4 a second is plenty
-                names, seen_at = set(self.get_node_names_and_namespaces()), time.monotonic()
-            for k, w in enumerate(self.workers):  # hand out slices: own slice first, then any
-                if not todo or k in running or not w.alive:
-                    continue
-                # Its own slice, else one whose worker was dropped (a busy worker keeps its own).
-                item = next((t for t in todo if t[0] == k), None) or next(
-                    (t for t in todo if not self.workers[t[0]].alive), None
-                )
-                if item is None:
-                    continue
-                todo.remove(item)
-                i, (a, b) = item
-                try:
-                    fut = self._start_episode(w, genomes[a:b], generation)
-                except WorkerFault as exc:
-                    faults += self._drop(w, generation, str(exc), b - a)
-                    todo.appendleft(item)
-                    continue
-                fut.add_done_callback(lambda _f: wake.set())
-                running[k] = (i, a, b, fut, time.monotonic() + c.episode_timeout)
-            if not self._alive():
-                raise RunFailed(
-                    f"generation {generation}: every worker failed (see the warnings above); "
-                    "start the sim/controller pairs again and rerun with --resume"
-                )
-            wake.wait(WAIT_SLICE_S if todo else 0.25)
-            wake.clear()
-            for k, (i, a, b, fut, deadline) in list(running.items()):
-                w = self.workers[k]
-                reason = None
-                if fut.done():
-                    res = fut.result().result if fut.exception() is None else None
-                    if res is None:
-                        reason = f"its episode failed: {fut.exception()}"
-                    elif not res.success:
-                        reason = f"its episode failed: {res.message}"
-                    elif len(res.result.fitness) != b - a:
-                        reason = (
-                            f"it returned {len(res.result.fitness)} fitnesses for {b - a} genomes"
-                        )
-                    else:
-                        fitness[a:b], distance[a:b] = res.result.fitness, res.result.distance
-                        if len(res.result.diverged) == b - a:
-                            diverged[a:b] = res.result.diverged
-                        del running[k]
-                        continue
-                elif w.gone(names, time.monotonic()):
-                    reason = (
-                        f"its fluid_sim or ann_controller left the graph ({ABSENT_GRACE:.0f} s)"
-                    )
-                elif time.monotonic() > deadline:
-                    reason = f"no episode result within episode_timeout = {c.episode_timeout} s"
-                if reason is not None:
-                    del running[k]
-                    faults += self._drop(w, generation, reason, b - a)
-                    todo.appendleft((i, (a, b)))
-        return fitness, distance, diverged, faults
-
-    def _alive(self) -> list:
-        return [w for w in self.workers if w.alive]
+        return self.pool.evaluate(genomes, generation)
 
     def _start_episode(self, w: Worker, genomes: np.ndarray, generation: int):
         """Genomes to w's controller, the episode goal to its simulator; the result future."""
@@ -641,24 +546,19 @@ class EvolutionNode(Node):
             )
         return handle.get_result_async()
 
-    def _drop(self, w: Worker, generation: int, reason: str, count: int) -> int:
-        """Mark w failed; log it; 1 (the fault counted in the generation's statistics)."""
-        w.alive = False
-        others = ", ".join(o.ns for o in self._alive()) or "no worker"
-        self.get_logger().warning(
-            f"generation {generation}: worker {w.ns} dropped ({reason}); "
-            f"its {count} genomes go to {others}"
-        )
-        return 1
-
     def _revive(self, generation: int) -> None:
         """Dropped workers whose nodes are back: configure them again and use them."""
-        dead = [w for w in self.workers if not w.alive]
+        dead = [k for k, state in enumerate(self.pool.states) if not state.alive]
         if not dead:
             return
         names = set(self.get_node_names_and_namespaces())
-        for w in dead:
-            if w.present(names) and w.episode.server_is_ready() and w.genomes.service_is_ready():
+        for k in dead:
+            w = self.workers[k]
+            if (
+                self.pool.states[k].present(names)
+                and w.episode.server_is_ready()
+                and w.genomes.service_is_ready()
+            ):
                 try:
                     self._configure_worker(w, w.batch or 1)
                 except RunFailed as exc:
@@ -666,7 +566,7 @@ class EvolutionNode(Node):
                         f"worker {w.ns} is back but refused its configuration: {exc}"
                     )
                     continue
-                w.alive, w.absent_since = True, None
+                self.pool.revived(k)
                 self.get_logger().info(
                     f"generation {generation}: worker {w.ns} is back and takes part again"
                 )
@@ -704,19 +604,19 @@ class EvolutionNode(Node):
 
     def _evaluation(self, genomes: np.ndarray, gen: int) -> Evaluation:
         """The run loop's evaluator: one generation on the worker pool."""
-        fitness, distance, diverged, faults = self._evaluate(genomes, gen)
+        ev = self._evaluate(genomes, gen)
         if self._foreign:
             raise RunFailed(
                 f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "
                 f"client during the run (a run's fluid, body and controller are fixed); the "
                 f"results hold generations 0..{gen - 1}. Undo the change and continue with resume"
             )
-        if diverged.any():
+        if ev.diverged.any():
             self.get_logger().warning(
-                f"generation {gen}: {int(diverged.sum())} fish diverged (genomes "
-                f"{np.flatnonzero(diverged).tolist()}); scored worst, the run goes on"
+                f"generation {gen}: {int(ev.diverged.sum())} fish diverged (genomes "
+                f"{np.flatnonzero(ev.diverged).tolist()}); scored worst, the run goes on"
             )
-        return Evaluation.of(fitness, distance, diverged, faults)
+        return ev
 
     def _progress(self, first: int, start: float, g: Generation) -> None:
         """The run loop's progress observer: the log line of each finished generation."""

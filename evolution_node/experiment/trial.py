@@ -81,19 +81,14 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     records = [r.to_dict() for r in outcome.generations]
     best = outcome.best_genome
     sim = config.sim_config(batch_size=1)
-    result = {
-        "condition": asdict(c),
-        "name": c.name,
-        "trial": spec.index,
-        "seed": spec.seed,
-        "generations": spec.generations,
-        "population": spec.population,
-        "best_fitness": outcome.best_fitness,
-        **episode_measures(sim, best, spec.steps),
-        "best_so_far": [r["best_fitness_so_far"] for r in records],
-        "evaluations": [r["evaluations"] for r in records],
-        "physics_version": PHYSICS_VERSION,
-    }
+    result = _result(
+        spec,
+        sim,
+        best,
+        outcome.best_fitness,
+        [r["best_fitness_so_far"] for r in records],
+        [r["evaluations"] for r in records],
+    )
     write_trial_bag(folder / "bag", sim, spec, records, best)
     atomic_json(done, result)
     return result
@@ -156,22 +151,37 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
     shutil.copy(folder / "ros" / "best_genome.json", folder / "best_genome.json")
     _, best = load_genome_file(folder / "best_genome.json")
     sim = config_of(spec).sim_config(batch_size=1)
-    result = {
+    result = _result(
+        spec,
+        sim,
+        best,
+        float(stats[-1].best_fitness_so_far),
+        [float(m.best_fitness_so_far) for m in stats],
+        [int(m.evaluations) for m in stats],
+    )
+    result["via_ros"] = True
+    atomic_json(folder / "result.json", result)
+    return result
+
+
+def _result(
+    spec: TrialSpec, sim, best, best_fitness: float, best_so_far: list, evaluations: list
+) -> dict:
+    """result.json of a finished trial: its plan, the final best fish's numbers, its curve."""
+    c = spec.condition
+    return {
         "condition": asdict(c),
         "name": c.name,
         "trial": spec.index,
         "seed": spec.seed,
         "generations": spec.generations,
         "population": spec.population,
-        "best_fitness": float(stats[-1].best_fitness_so_far),
+        "best_fitness": best_fitness,
         **episode_measures(sim, best, spec.steps),
-        "best_so_far": [float(m.best_fitness_so_far) for m in stats],
-        "evaluations": [int(m.evaluations) for m in stats],
+        "best_so_far": best_so_far,
+        "evaluations": evaluations,
         "physics_version": PHYSICS_VERSION,
-        "via_ros": True,
     }
-    atomic_json(folder / "result.json", result)
-    return result
 
 
 def config_of(spec: TrialSpec):
