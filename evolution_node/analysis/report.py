@@ -16,6 +16,8 @@ Nothing here runs physics or statistics: those are in analysis/replication.py.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import json
 from pathlib import Path
 
@@ -126,16 +128,72 @@ def _order(name: str) -> tuple:
 
 
 def values(s: dict) -> dict:
-    """Every `{field}` of the template, from the summaries."""
-    full, red, pyb = s["full"], s["reduced"], s["pybullet"]
-    run = full["run"]
-    plan = run["plan"]
-    timing = s["full_timing"]
+    """Every `{field}` of the template, from the summaries: claim by claim, each part of the
+    file filled by a function of its own over the same summaries (`_Summaries`)."""
+    x = _Summaries.of(s)
     v: dict = {}
-    fc, rc = full["conditions"], red["conditions"]
-    dens = [d for d in DENSITIES if f"rho{d}-j2" in fc]
+    for part in (
+        _the_run,
+        _the_engines,
+        _claim_1,
+        _claim_2,
+        _claim_3,
+        _claim_4,
+        _claim_5,
+        _torque_study,
+        _baselines,
+    ):
+        part(x, v)
+    return v
 
-    # --- the run -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Summaries:
+    """The summaries REPLICATION.md is rendered from, and what more than one part reads of them."""
+
+    s: dict
+    full: dict  # the paper's scale (MuJoCo)
+    red: dict  # the reduced run (PyBullet)
+    pyb: dict  # the paper's scale on PyBullet, partial
+    run: dict
+    plan: dict
+    timing: dict
+    fc: dict  # the full grid's conditions
+    rc: dict  # the reduced run's conditions
+    dens: list  # the densities of the full grid
+    rplan: dict  # the reduced run's experiment.json
+    air: dict | None
+    water: dict
+    d32: int  # claim 5's directions in the full grid: 3 vs 2 joints, 2 vs 5 (_direction)
+    d25: int
+
+    @classmethod
+    def of(cls, s: dict) -> "_Summaries":
+        full, red = s["full"], s["reduced"]
+        run, fc = full["run"], full["conditions"]
+        tests = {(t["a"], t["b"]): t for t in full["claims"]["5"]}
+        return cls(
+            s,
+            full,
+            red,
+            s["pybullet"],
+            run,
+            run["plan"],
+            s["full_timing"],
+            fc,
+            red["conditions"],
+            [d for d in DENSITIES if f"rho{d}-j2" in fc],
+            s["reduced_plan"],
+            fc.get("rho1.2-j2"),
+            fc[f"rho{WATER}-j2"],
+            _direction(tests, 3, 2),
+            _direction(tests, 2, 5),
+        )
+
+
+def _the_run(x: _Summaries, v: dict) -> None:
+    """The fields of the run."""
+    run, plan, timing, fc, rplan = x.run, x.plan, x.timing, x.fc, x.rplan
     n_done, n_plan = run["trials_finished"], run["trials_planned"]
     v["full_scale"] = (
         f"{plan['trials']} trials x {plan['generations']} generations x {plan['population']}"
@@ -170,13 +228,15 @@ def values(s: dict) -> dict:
     )
     v["full_projection"] = f"{n_plan / timing['trials_per_hour']:.1f}"
     v["full_goal_met"] = "met" if n_plan / timing["trials_per_hour"] < 2 else "**not met**"
-    rplan = s["reduced_plan"]
     v["reduced_plan"] = rplan
     v["reduced_scale"] = (
         f"{rplan['trials']} trials x {rplan['generations']} generations x {rplan['population']}"
     )
 
-    # --- the engines -----------------------------------------------------------------------------
+
+def _the_engines(x: _Summaries, v: dict) -> None:
+    """The fields of the engines."""
+    full, pyb, fc, rc, rplan = x.full, x.pyb, x.fc, x.rc, x.rplan
     v["engines_table"] = _engines_table(full, pyb)
     pyb_n = sum(c["trials"] for c in pyb["conditions"].values())
     v["pybullet_trials"] = str(pyb_n)
@@ -194,7 +254,10 @@ def values(s: dict) -> dict:
     ]
     v["still_improving"] = _list([_label(n) for n in later]) if later else "no condition"
 
-    # --- claim 1 ---------------------------------------------------------------------------------
+
+def _claim_1(x: _Summaries, v: dict) -> None:
+    """The fields of claim 1."""
+    full, red, fc, dens, air, water = x.full, x.red, x.fc, x.dens, x.air, x.water
     c1 = full["claims"]["1"]
     meds = [fc[f"rho{d}-j2"]["distance"]["median"] for d in dens]
     monotone = all(a > b for a, b in zip(meds, meds[1:]))
@@ -233,7 +296,6 @@ def values(s: dict) -> dict:
         f"{len(gains)} fluids"
     )
     v["c1_verdict"] = verdict([c1["spearman_rho"] < 0 and c1["p"] < ALPHA, monotone])
-    air, water = fc.get("rho1.2-j2"), fc[f"rho{WATER}-j2"]
     v["c1_water_gait"] = (
         f"{water['frequency_hz'][0]['median']:.2f} Hz, "
         f"±{water['amplitude_deg'][0]['median']:.0f}° "
@@ -249,7 +311,10 @@ def values(s: dict) -> dict:
     else:
         v["c1_air_gait"] = "(no air trials)"
 
-    # --- claim 2 ---------------------------------------------------------------------------------
+
+def _claim_2(x: _Summaries, v: dict) -> None:
+    """The fields of claim 2."""
+    full, red, fc, dens, air, water = x.full, x.red, x.fc, x.dens, x.air, x.water
     c2, r2 = full["claims"]["2"], red["claims"]["2"]
     v["c2_n"] = str(c2["lag_s"]["n"])
     v["c2_lag"] = f"{_miqr(c2['lag_s'])}"
@@ -337,7 +402,10 @@ def values(s: dict) -> dict:
     else:
         v["c2_j5"] = ""
 
-    # --- claim 3 ---------------------------------------------------------------------------------
+
+def _claim_3(x: _Summaries, v: dict) -> None:
+    """The fields of claim 3."""
+    full, red, fc, dens, water = x.full, x.red, x.fc, x.dens, x.water
     c3, r3 = full["claims"]["3"], red["claims"]["3"]
     k = len(c3["unbend_over_bend"])
     names = [
@@ -372,7 +440,10 @@ def values(s: dict) -> dict:
         ]
     )
 
-    # --- claim 4 ---------------------------------------------------------------------------------
+
+def _claim_4(x: _Summaries, v: dict) -> None:
+    """The fields of claim 4."""
+    full = x.full
     c4 = full["claims"]["4"]
     v["c4_curves"] = "; ".join(
         f"{_label(n)} {c4[n]['first']:.1f} → {c4[n]['last']:.1f}" for n in sorted(c4, key=_order)
@@ -393,7 +464,10 @@ def values(s: dict) -> dict:
         [c4[n]["last"] > c4[n]["first"] and c4[n]["share_rising"] > 0.5 for n in c4]
     )
 
-    # --- claim 5 ---------------------------------------------------------------------------------
+
+def _claim_5(x: _Summaries, v: dict) -> None:
+    """The fields of claim 5."""
+    full, red, fc, d32, d25 = x.full, x.red, x.fc, x.d32, x.d25
     topo = {n: fc.get(f"rho{WATER}-j{n}") for n in (2, 3, 5)}
     v["c5_table"] = (
         "| joints | 2 | 3 | 5 |\n|---|---|---|---|\n| distance, median [IQR] (m) | "
@@ -403,7 +477,6 @@ def values(s: dict) -> dict:
     tests = {(t["a"], t["b"]): t for t in full["claims"]["5"]}
     v["c5_n"] = "/".join(str(topo[n]["trials"]) for n in (2, 3, 5))
     v["c5_tests"] = _tests_text(tests)
-    d32, d25 = _direction(tests, 3, 2), _direction(tests, 2, 5)
     v["c5_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[d32]
     v["c5_5v2"] = {
         1: "holds",
@@ -423,7 +496,10 @@ def values(s: dict) -> dict:
     r5 = {(t["a"], t["b"]): t for t in red["claims"]["5"]}
     v["c5_reduced"] = f"Holm p = {_g(r5[(2, 5)]['p_holm'])}" if (2, 5) in r5 else "not tested"
 
-    # --- the sensitivity study: the torque per joint ---------------------------------------------
+
+def _torque_study(x: _Summaries, v: dict) -> None:
+    """The fields of the sensitivity study: the torque per joint."""
+    s, fc, d32, d25 = x.s, x.fc, x.d32, x.d25
     tq = s["torque"]
     tplan, tc = tq["run"]["plan"], tq["conditions"]
     budget = tplan["total_torque"]
@@ -501,7 +577,10 @@ def values(s: dict) -> dict:
         )
         v["t_both"] = ""
 
-    # --- baselines (the reduced run) ------------------------------------------------------------
+
+def _baselines(x: _Summaries, v: dict) -> None:
+    """The fields of baselines (the reduced run)."""
+    rc, rplan = x.rc, x.rplan
     cma, rga, paper = (
         rc.get(f"rho{WATER}-j2-cmaes"),
         rc[f"rho{WATER}-j2"],
@@ -558,7 +637,6 @@ def values(s: dict) -> dict:
             else ""
         )
     )
-    return v
 
 
 def _tests_text(tests: dict) -> str:
