@@ -178,3 +178,41 @@ def test_flags_take_their_range_and_help_from_the_parameter_declaration(command,
     sub = build_parser()._subparsers._group_actions[0].choices[command]
     (action,) = [a for a in sub._actions if flag in a.option_strings]
     assert action.help.startswith(spec.description.split(" (")[0][:20])
+
+
+def test_a_simulator_setting_a_run_owns_is_declared_once_and_reaches_the_whole_run():
+    """Every simulator field declared run=True (fluid_sim_node.config) is, from that declaration
+    alone: an evolution node parameter with the same default, range and choices, a flag of
+    `fluidfish evolve`, a parameter the run sets on every simulator, and a field of the run's
+    config.json (the resume check)."""
+    from dataclasses import asdict
+
+    from evolution_node.cli import build_parser
+    from evolution_node.config import RUN_SETTINGS, EvolutionConfig
+    from fluid_sim_node.config import RUN_FIELDS, RUN_NODE_FIELDS, SimNodeConfig
+    from fluidfish.params import param_specs
+
+    assert {"fluid_density", "joints", "engine", "max_torque"} <= set(RUN_FIELDS)
+    assert set(RUN_NODE_FIELDS) == set(RUN_FIELDS) | {"steps"}
+    sim = {s.name: s for s in param_specs(SimNodeConfig)}
+    run = {s.name: s for s in param_specs(EvolutionConfig)}
+    evolve = next(
+        a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "evolve"
+    )[1]
+    flags = {o for a in evolve._actions for o in a.option_strings}
+    config = EvolutionConfig()
+    for name in RUN_NODE_FIELDS:
+        assert (run[name].default, run[name].range, run[name].choices) == (
+            sim[name].default,
+            sim[name].range,
+            sim[name].choices,
+        ), name
+        assert "--" + name.replace("_", "-") in flags, name
+        assert name in asdict(config)
+    assert set(config.worker_parameters(7)) == set(RUN_NODE_FIELDS) | {"batch_size"}
+    assert set(RUN_SETTINGS) >= set(RUN_NODE_FIELDS) | {
+        "population",
+        "generations",
+        "algorithm",
+        "seed",
+    }
