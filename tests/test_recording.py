@@ -301,12 +301,13 @@ def test_analyze_plots_the_bags_data(recorded, tmp_path):
         "fig10_15_joint_angles.png",
         "fig16_bend_unbend.png",
         "fig18_20_fitness.png",
-        "fig23_topology.png",
         "summary.md",
         "summary.csv",
         "bag_best.gif",
     ):
         assert (out / name).stat().st_size > 1000 or name.endswith((".md", ".csv")), name
+    # One bag is one joint count: its number is in the table, but there is no topology to draw.
+    assert not (out / "fig23_topology.png").exists()
     # Independent read of the bag (rosbags AnyReader, the bag's own definitions).
     stats, js, poses = [], [], []
     with AnyReader([bag]) as r:

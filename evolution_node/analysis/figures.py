@@ -1,13 +1,15 @@
 """`fluidfish analyze`: bags -> the paper's figures (PNG), their numbers (CSV + Markdown), a GIF.
 
-Figures (one line, bar group or panel per bag):
+Figures (one line, bar group or panel per bag), drawn by the same functions as an experiment's
+(`paper_figures`, one per figure of the paper):
 
 - fig09_position.png: the best individual's forward displacement x(t) (paper Fig. 9);
 - fig10_15_joint_angles.png: its joint angles over time (Fig. 10-15);
 - fig16_bend_unbend.png: mean |omega| while bending (|theta| growing) and unbending, per joint
-(Fig. 16);
+  (Fig. 16);
 - fig18_20_fitness.png: best and mean fitness over generations (Fig. 18, 20);
-- fig23_topology.png: the best individual's distance by joint count (Fig. 23);
+- fig23_topology.png: the best individual's distance by joint count (Fig. 23), when the bags
+  hold more than one joint count (fig23_topology.csv always);
 - <bag>_best.gif: the best individual swimming, side view (x-z), drawn from the bag's poses.
 
 "Best individual" = the recorded episode of the generation with the highest best fitness.
@@ -25,6 +27,17 @@ import numpy as np
 from fluid_sim_node.fluid import quat_to_matrix
 
 from ..bags.reader import RunBag
+from .paper_figures import (
+    Curve,
+    FitnessPanel,
+    JointPanel,
+    SpeedBar,
+    fig09_position,
+    fig10_15_joint_angles,
+    fig16_bend_unbend,
+    fig18_20_fitness,
+    fig23_topology,
+)
 
 __all__ = ["analyze", "bag_series", "bend_unbend_speeds", "wave_lag"]
 
@@ -100,86 +113,54 @@ def wave_lag(front: np.ndarray, back: np.ndarray, dt: float) -> float:
 
 def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
     """Write every figure, table and GIF for `bags` into `out`; return the plotted numbers."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out.mkdir(parents=True, exist_ok=True)
     series = [bag_series(b) for b in bags]
     with_ep = [s for s in series if s["episode_generation"] is not None]
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for s in with_ep:
-        ax.plot(s["t"], s["x"], label=s["label"])
-    ax.set(
-        xlabel="time [s]",
-        ylabel="forward displacement x [m]",
-        title="Best individual's position (paper Fig. 9)",
+    fig09_position(
+        [Curve(s["label"], s["t"], s["x"]) for s in with_ep],
+        out / "fig09_position.png",
+        "Best individual's position (paper Fig. 9)",
     )
-    _save(fig, ax, out / "fig09_position.png")
-
-    n = max(1, len(with_ep))
-    fig, axes = plt.subplots(n, 1, figsize=(7, 2.2 * n + 0.5), squeeze=False)
-    for ax, s in zip(axes[:, 0], with_ep):
-        for i in range(s["theta_deg"].shape[1]):
-            ax.plot(s["t_joints"], s["theta_deg"][:, i], label=f"theta_{i + 1}")
-        ax.set(ylabel="angle [deg]", title=s["label"], ylim=(-35, 35))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=5)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("Joint angles of the best individual (paper Fig. 10-15)")
-    fig.tight_layout()
-    fig.savefig(out / "fig10_15_joint_angles.png", dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    pos, ticks = 0, []
-    for s in with_ep:
-        for i, (b, u) in enumerate(zip(s["bend_speed"], s["unbend_speed"])):
-            ax.bar(pos, b, color="tab:blue", label="bending" if pos == 0 else None)
-            ax.bar(pos + 0.8, u, color="tab:orange", label="unbending" if pos == 0 else None)
-            ticks.append((pos + 0.4, f"{Path(s['path']).name}\njoint {i + 1}"))
-            pos += 2
-        pos += 1
-    ax.set_xticks([t for t, _ in ticks], [label for _, label in ticks], fontsize=6)
-    ax.set(
-        ylabel="mean |omega| [rad/s]", title="Bending vs unbending speed (paper Fig. 16, eq. 9)"
+    fig10_15_joint_angles(
+        [JointPanel(s["label"], s["t_joints"], s["theta_deg"]) for s in with_ep],
+        out / "fig10_15_joint_angles.png",
+        "Joint angles of the best individual (paper Fig. 10-15)",
+        35,
     )
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "fig16_bend_unbend.png", dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig16_bend_unbend(
+        [
+            [
+                SpeedBar(f"{Path(s['path']).name}\njoint {i + 1}", b, u)
+                for i, (b, u) in enumerate(zip(s["bend_speed"], s["unbend_speed"]))
+            ]
+            for s in with_ep
+        ],
+        out / "fig16_bend_unbend.png",
+        "Bending vs unbending speed (paper Fig. 16, eq. 9)",
+    )
+    lines = []
     for k, s in enumerate(series):
         color = f"C{k % 10}"
-        ax.plot(s["generation"], s["best_fitness"], color=color, label=f"best, {s['label']}")
-        ax.plot(
-            s["generation"], s["mean_fitness"], color=color, ls="--", label=f"mean, {s['label']}"
+        lines.append(Curve(f"best, {s['label']}", s["generation"], s["best_fitness"], color=color))
+        lines.append(
+            Curve(
+                f"mean, {s['label']}",
+                s["generation"],
+                s["mean_fitness"],
+                color=color,
+                style={"ls": "--"},
+            )
         )
-    ax.set(
-        xlabel="generation",
-        ylabel="fitness (eq. 11) [m]",
-        title="Fitness over generations (paper Fig. 18, 20)",
+    fig18_20_fitness(
+        [FitnessPanel("Fitness over generations (paper Fig. 18, 20)", lines)],
+        out / "fig18_20_fitness.png",
+        None,
     )
-    _save(fig, ax, out / "fig18_20_fitness.png")
-
     topo: dict = {}
     for s in with_ep:
         topo.setdefault(int(s["run"].get("sim", {}).get("joints", 0)), []).append(s["distance"])
-    joints = sorted(topo)
-    fig, ax = plt.subplots(figsize=(5, 4))
-    means = [float(np.mean(topo[j])) for j in joints]
-    stds = [float(np.std(topo[j])) for j in joints]
-    ax.bar([str(j) for j in joints], means, yerr=stds, capsize=4, color="tab:green")
-    ax.set(
-        xlabel="joints", ylabel="best individual's distance [m]", title="Topology (paper Fig. 23)"
-    )
-    fig.tight_layout()
-    fig.savefig(out / "fig23_topology.png", dpi=120)
-    plt.close(fig)
-
+    if len(topo) > 1:  # a figure of topologies needs more than one
+        fig23_topology(topo, out / "fig23_topology.png", "Distance by topology (paper Fig. 23)")
     _tables(series, with_ep, topo, out)
     if gif:
         for s in with_ep:
@@ -327,15 +308,4 @@ def _gif(s: dict, path: Path) -> None:
         return lines
 
     FuncAnimation(fig, draw, frames=frames, blit=False).save(path, writer=PillowWriter(fps=20))
-    plt.close(fig)
-
-
-def _save(fig, ax, path: Path) -> None:
-    """Grid, legend, tight layout, save at 120 dpi, close: the end of a one-axes figure."""
-    import matplotlib.pyplot as plt
-
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -29,6 +29,17 @@ from pathlib import Path
 import numpy as np
 
 from ..bags.reader import read_bag
+from .paper_figures import (
+    Curve,
+    FitnessPanel,
+    JointPanel,
+    SpeedBar,
+    fig09_position,
+    fig10_15_joint_angles,
+    fig16_bend_unbend,
+    fig18_20_fitness,
+    fig23_topology,
+)
 from .replication import experiment_suffix, grid_name
 
 __all__ = ["experiment_figures"]
@@ -104,31 +115,25 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     densities = [f"rho{d:g}-j2" for d in PAPER_DENSITIES if f"rho{d:g}-j2" in by]
 
     # Fig. 9
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    rows = []
+    curves, rows = [], []
     for k, name in enumerate(densities):
         trials = by[name]
         xs = np.array([t.x for t in trials])
         q1, q3 = np.percentile(xs, [25, 75], axis=0)
         med = _median_trial(trials)
         color = plt.cm.viridis(k / max(1, len(densities) - 1))
-        ax.fill_between(med.t, q1, q3, color=color, alpha=0.2)
-        ax.plot(med.t, med.x, color=color, label=f"{name} (n={len(trials)})")
+        curves.append(Curve(f"{name} (n={len(trials)})", med.t, med.x, (q1, q3), color))
         rows += [
             [name, f"{t:.6f}", repr(float(x)), repr(float(a)), repr(float(b))]
             for t, x, a, b in zip(med.t, med.x, q1, q3)
         ]
-    ax.set(
-        xlabel="time [s]",
-        ylabel="forward displacement x [m]",
-        title="Final best fish, median trial and IQR over trials (paper Fig. 9)",
+    made.append(
+        fig09_position(
+            curves,
+            figdir / "fig09_position.png",
+            "Final best fish, median trial and IQR over trials (paper Fig. 9)",
+        )
     )
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    made.append(figdir / "fig09_position.png")
-    fig.savefig(made[-1], dpi=120)
-    plt.close(fig)
     _csv(
         figdir / "fig09_position.csv",
         ["condition", "t_s", "x_median_trial_m", "x_q1_m", "x_q3_m"],
@@ -136,31 +141,24 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     )
 
     # Fig. 10-15
-    n = max(1, len(densities))
-    fig, axes = plt.subplots(n, 1, figsize=(7.5, 1.9 * n + 0.6), squeeze=False, sharex=True)
-    rows = []
-    for ax, name in zip(axes[:, 0], densities):
+    panels, rows = [], []
+    for name in densities:
         med = _median_trial(by[name])
         th = np.degrees(med.theta)
-        for i in range(th.shape[1]):
-            ax.plot(med.t_joints, th[:, i], label=f"theta_{i + 1}")
-        ax.set(
-            ylabel="deg",
-            title=f"{name}, median trial ({med.result['distance']:.3f} m)",
-            ylim=(-50, 50),
+        panels.append(
+            JointPanel(f"{name}, median trial ({med.result['distance']:.3f} m)", med.t_joints, th)
         )
-        ax.title.set_fontsize(8)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=6, ncol=5, loc="upper right")
         rows += [
             [name, f"{t:.6f}", *[repr(float(v)) for v in r]] for t, r in zip(med.t_joints, th)
         ]
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("Joint angles of each density's median trial (paper Fig. 10-15)")
-    fig.tight_layout()
-    made.append(figdir / "fig10_15_joint_angles.png")
-    fig.savefig(made[-1], dpi=120)
-    plt.close(fig)
+    made.append(
+        fig10_15_joint_angles(
+            panels,
+            figdir / "fig10_15_joint_angles.png",
+            "Joint angles of each density's median trial (paper Fig. 10-15)",
+            50,
+        )
+    )
     _csv(
         figdir / "fig10_15_joint_angles.csv",
         ["condition", "t_s", "theta_1_deg", "theta_2_deg"],
@@ -168,42 +166,34 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     )
 
     # Fig. 16
-    fig, ax = plt.subplots(figsize=(8, 4))
-    rows, ticks, pos = [], [], 0.0
+    groups, rows = [], []
     for name in densities:
         res = [t.result for t in by[name]]
+        group = []
         for j in range(len(res[0]["bend_speed"])):
             b = np.array([r["bend_speed"][j] for r in res], dtype=float)
             u = np.array([r["unbend_speed"][j] for r in res], dtype=float)
-            for off, vals, color, label in (
-                (0, b, "tab:blue", "bending"),
-                (0.8, u, "tab:orange", "unbending"),
-            ):
-                q1, med, q3 = np.nanpercentile(vals, [25, 50, 75])
-                ax.bar(
-                    pos + off,
-                    med,
-                    yerr=[[med - q1], [q3 - med]],
-                    color=color,
-                    capsize=2,
-                    label=label if pos == 0 else None,
+            (bq1, bm, bq3), (uq1, um, uq3) = (np.nanpercentile(x, [25, 50, 75]) for x in (b, u))
+            group.append(
+                SpeedBar(
+                    f"{name.split('-')[0]}\nj{j + 1}",
+                    bm,
+                    um,
+                    (bm - bq1, bq3 - bm),
+                    (um - uq1, uq3 - um),
                 )
+            )
             rows.append(
                 [name, j + 1, *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))]]
             )
-            ticks.append((pos + 0.4, f"{name.split('-')[0]}\nj{j + 1}"))
-            pos += 2
-        pos += 1
-    ax.set_xticks([t for t, _ in ticks], [label for _, label in ticks], fontsize=6)
-    ax.set(
-        ylabel="mean |omega| [rad/s]",
-        title="Bending vs unbending speed, median and IQR over trials (paper Fig. 16)",
+        groups.append(group)
+    made.append(
+        fig16_bend_unbend(
+            groups,
+            figdir / "fig16_bend_unbend.png",
+            "Bending vs unbending speed, median and IQR over trials (paper Fig. 16)",
+        )
     )
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    made.append(figdir / "fig16_bend_unbend.png")
-    fig.savefig(made[-1], dpi=120)
-    plt.close(fig)
     _csv(
         figdir / "fig16_bend_unbend.csv",
         ["condition", "joint", "median_bend_rad_s", "median_unbend_rad_s"],
@@ -211,33 +201,35 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     )
 
     # Fig. 18 / 20
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
-    rows = []
-    for ax, name, title in zip(
-        axes, ("rho1.2-j2", f"rho{WATER_DENSITY:g}-j2"), ("air (Fig. 18)", "water (Fig. 20)")
+    fpanels, rows = [], []
+    for name, title in (
+        ("rho1.2-j2", "air (Fig. 18)"),
+        (f"rho{WATER_DENSITY:g}-j2", "water (Fig. 20)"),
     ):
         if name not in by:
-            ax.set_visible(False)
+            fpanels.append(FitnessPanel(title, []))
             continue
         curves = np.array([t.best_so_far for t in by[name]])
         gen = by[name][0].generation
         q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
-        ax.fill_between(gen, q1, q3, alpha=0.25)
-        ax.plot(gen, med, label=f"median best so far (n={len(curves)})")
-        for c in curves:
-            ax.plot(gen, c, color="grey", lw=0.4, alpha=0.5)
-        ax.set(xlabel="generation", ylabel="fitness (eq. 11) [m]", title=title)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        lines = [
+            Curve(f"median best so far (n={len(curves)})", gen, med, (q1, q3), band_alpha=0.25)
+        ]
+        lines += [
+            Curve(None, gen, c, color="grey", style={"lw": 0.4, "alpha": 0.5}) for c in curves
+        ]
+        fpanels.append(FitnessPanel(title, lines))
         rows += [
             [name, int(g), repr(float(a)), repr(float(m)), repr(float(b))]
             for g, a, m, b in zip(gen, q1, med, q3)
         ]
-    fig.suptitle("Best-so-far fitness over generations, median and IQR over trials")
-    fig.tight_layout()
-    made.append(figdir / "fig18_20_fitness.png")
-    fig.savefig(made[-1], dpi=120)
-    plt.close(fig)
+    made.append(
+        fig18_20_fitness(
+            fpanels,
+            figdir / "fig18_20_fitness.png",
+            "Best-so-far fitness over generations, median and IQR over trials",
+        )
+    )
     _csv(figdir / "fig18_20_fitness.csv", ["condition", "generation", "q1", "median", "q3"], rows)
 
     # Fig. 23-25
@@ -245,26 +237,15 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         (n, f"rho{WATER_DENSITY:g}-j{n}") for n in (2, 3, 5) if f"rho{WATER_DENSITY:g}-j{n}" in by
     ]
     if topo:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-        dists = [[t.result["distance"] for t in by[name]] for _, name in topo]
-        axes[0].boxplot(dists, tick_labels=[str(n) for n, _ in topo])
-        for k, d in enumerate(dists, start=1):
-            axes[0].plot(np.full(len(d), k), d, "o", ms=3, alpha=0.6)
-        axes[0].set(
-            xlabel="joints",
-            ylabel="final best fish's distance [m]",
-            title="Water: distance by topology (Fig. 23)",
+        medians = [(n, _median_trial(by[name])) for n, name in topo]
+        made.append(
+            fig23_topology(
+                {n: [t.result["distance"] for t in by[name]] for n, name in topo},
+                figdir / "fig23_25_topology.png",
+                "Water: distance by topology (Fig. 23)",
+                [Curve(f"{n} joints, median trial", med.t, med.x) for n, med in medians],
+            )
         )
-        for n, name in topo:
-            med = _median_trial(by[name])
-            axes[1].plot(med.t, med.x, label=f"{n} joints, median trial")
-        axes[1].set(xlabel="time [s]", ylabel="x [m]", title="Median trials' x(t) (Fig. 24-25)")
-        axes[1].grid(alpha=0.3)
-        axes[1].legend(fontsize=7)
-        fig.tight_layout()
-        made.append(figdir / "fig23_25_topology.png")
-        fig.savefig(made[-1], dpi=120)
-        plt.close(fig)
         _csv(
             figdir / "fig23_25_topology.csv",
             ["joints", "trial", "distance_m"],
