@@ -500,6 +500,7 @@ def _tiny_disk(path: Path, size: str) -> bool:
 def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_generation(tmp_path):
     from controller_node import GenomeLayout
     from evolution_node.bags.writer import BagError, BagRecorder
+    from evolution_node.loop import Evaluation, Generation, GenerationRecord
     from evolution_node.results import ResultsError, ResultsWriter
     from fluid_sim_node import SimConfig, streams
 
@@ -522,23 +523,17 @@ def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_gen
             )
             try:
                 rec.generation(gen, stats, best, genome, np.zeros(3))
-                res.generation(
-                    {
-                        c: gen
-                        for c in (
-                            "generation",
-                            "evaluations",
-                            "best_fitness",
-                            "mean_fitness",
-                            "worst_fitness",
-                            "best_distance",
-                            "best_fitness_so_far",
-                            "diverged",
-                            "worker_faults",
-                        )
-                    },
-                    genome[0],
-                    0.0,
+                res(
+                    Generation(
+                        GenerationRecord(
+                            gen, gen, 0.0, 0.0, 0.0, 0.0, 0.0, tuple(genome[0].tolist())
+                        ),
+                        genome,
+                        Evaluation.of(np.zeros(3), np.zeros(3)),
+                        genome[0],
+                        0.0,
+                        200,
+                    )
                 )
             except (BagError, ResultsError) as exc:
                 error = str(exc)
