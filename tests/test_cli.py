@@ -216,3 +216,17 @@ def test_a_simulator_setting_a_run_owns_is_declared_once_and_reaches_the_whole_r
         "algorithm",
         "seed",
     }
+
+
+@pytest.mark.parametrize(
+    "command",
+    ["episode", "evolve", "worker", "experiment", "analyze", "replay", "report", "bench", "soak"],
+)
+def test_every_subcommands_help_prints(command, capsys):
+    """--help formats every flag's help (a declaration's text with a '%' once broke argparse)."""
+    from evolution_node.cli import build_parser
+
+    with pytest.raises(SystemExit) as done:
+        build_parser().parse_args([command, "--help"])
+    assert done.value.code == 0
+    assert "usage: fluidfish " + command in capsys.readouterr().out

@@ -14,7 +14,6 @@ __all__ = [
     "positive_float",
     "positive_int",
     "field_flag",
-    "add_physics_flags",
 ]
 
 
@@ -73,7 +72,8 @@ def field_flag(
     (spec,) = [s for s in param_specs(cls) if s.name == name]
     flag = flag or "--" + name.replace("_", "-")
     default = spec.default if with_default else None
-    text = (help or spec.description) + note + f" (default {spec.default})"
+    # argparse formats help with %: a declaration's "~1 %" would break --help.
+    text = ((help or spec.description) + note + f" (default {spec.default})").replace("%", "%%")
     if spec.choices:
         return parser.add_argument(flag, choices=spec.choices, default=default, help=text)
     kind = type(spec.default)
@@ -92,27 +92,3 @@ def field_flag(
 
     check.__name__ = kind.__name__
     return parser.add_argument(flag, type=check, default=default, help=text)
-
-
-def add_physics_flags(parser, with_defaults: bool = True) -> None:
-    """--drag-model, --substeps, --engine, --max-torque: the physics choices of `episode` and
-    `evolve`,
-    from the simulator's declarations (defaults, or None to leave them to a params file)."""
-    from fluid_sim_node import SimConfig
-
-    field_flag(
-        parser,
-        SimConfig,
-        "drag_model",
-        with_defaults,
-        help="drag law: pressure (per face) or paper (eq. 2 literally, the control)",
-    )
-    field_flag(parser, SimConfig, "substeps", with_defaults)
-    field_flag(
-        parser,
-        SimConfig,
-        "engine",
-        with_defaults,
-        help="physics engine: pybullet (default) or mujoco (the same model, several times faster)",
-    )
-    field_flag(parser, SimConfig, "max_torque", with_defaults)

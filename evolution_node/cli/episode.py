@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import UserError, add_physics_flags, field_flag
+from fluid_sim_node.config import RUN_FIELDS
+
+from .common import UserError, field_flag
 
 __all__ = ["register", "resolve_genome", "cmd_episode"]
 
@@ -52,15 +54,9 @@ def cmd_episode(args) -> int:
         raise UserError("--gait and --genome are alternatives: give one")
     joints, genome, desc = resolve_genome(args.genome or "zeros", args.joints)
     try:
+        physics = {name: getattr(args, name) for name in RUN_FIELDS if name != "joints"}
         sim = SimConfig(
-            fluid_density=args.fluid_density,
-            body_density=args.body_density or None,
-            joints=joints,
-            drag_model=args.drag_model,
-            substeps=args.substeps,
-            engine=args.engine,
-            max_torque=args.max_torque,
-            batch_size=1,
+            **physics | {"body_density": args.body_density or None}, joints=joints, batch_size=1
         )
     except ConfigError as exc:
         raise UserError(str(exc)) from None
@@ -124,8 +120,9 @@ def register(sub) -> None:
     from evolution_node.config import EvolutionConfig
     from fluid_sim_node import SimConfig
 
-    field_flag(ep, SimConfig, "fluid_density")
-    field_flag(ep, SimConfig, "body_density")
+    for name in RUN_FIELDS:  # the physics a run owns, as the simulator declares it
+        if name != "joints":
+            field_flag(ep, SimConfig, name)
     field_flag(
         ep, SimConfig, "joints", with_default=False, note="; a genome file's own when not given"
     )
@@ -143,5 +140,4 @@ def register(sub) -> None:
     ep.add_argument(
         "--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)"
     )
-    add_physics_flags(ep)
     ep.set_defaults(func=cmd_episode)

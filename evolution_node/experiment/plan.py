@@ -63,19 +63,7 @@ def plan(
                 "or choose another --out (results are never overwritten)"
             )
         saved = json.loads(meta.read_text())
-        fixed = (
-            "kind",
-            "generations",
-            "population",
-            "seed",
-            "algorithm",
-            "drag_model",
-            "baselines",
-            "densities",
-            "physics_version",
-            "engine",
-            "total_torque",
-        )
+        fixed = [k for k in request if k != "trials"]  # only --trials may grow
         saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
         saved.setdefault("total_torque", None)  # ... and before the torque budget
         differ = [
