@@ -37,6 +37,7 @@ __all__ = [
     "Evaluate",
     "Observer",
     "statistics",
+    "best_index",
     "optimize",
     "replay",
     "InProcessEvaluator",
@@ -93,11 +94,6 @@ class Generation:
     best_genome: np.ndarray  # the run's best so far
     best_fitness: float  # ... and its fitness
     generations: int  # of the run
-
-    @property
-    def best_index(self) -> int:
-        """The index of this generation's best genome (a NaN fitness scores worst)."""
-        return best_index(self.evaluation.fitness)
 
 
 @dataclass

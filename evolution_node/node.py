@@ -506,12 +506,6 @@ class EvolutionNode(Node):
             )
         return pub
 
-    def _evaluate(self, genomes: np.ndarray, generation: int) -> Evaluation:
-        """One generation on the worker pool (workers.WorkerPool), dropped workers that are back
-        taking part again."""
-        self._revive(generation)
-        return self.pool.evaluate(genomes, generation)
-
     def _start_episode(self, w: Worker, genomes: np.ndarray, generation: int):
         """Genomes to w's controller, the episode goal to its simulator; the result future."""
         c = self.config
@@ -593,7 +587,7 @@ class EvolutionNode(Node):
         # the results and the bag keep those generations.
         outcome = optimize(
             opt,
-            self._evaluation,
+            self._evaluate,
             c.generations,
             observers,
             self.results.saved if self.results is not None else (),
@@ -602,9 +596,12 @@ class EvolutionNode(Node):
             f"done: best fitness {outcome.best_fitness:.6g} after {opt.evaluations} evaluations"
         )
 
-    def _evaluation(self, genomes: np.ndarray, gen: int) -> Evaluation:
-        """The run loop's evaluator: one generation on the worker pool."""
-        ev = self._evaluate(genomes, gen)
+    def _evaluate(self, genomes: np.ndarray, gen: int) -> Evaluation:
+        """The run loop's evaluator: one generation on the worker pool (workers.WorkerPool),
+        dropped workers that are back taking part again; discarded if another client changed
+        the workers' parameters meanwhile."""
+        self._revive(gen)
+        ev = self.pool.evaluate(genomes, gen)
         if self._foreign:
             raise RunFailed(
                 f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "

@@ -161,13 +161,7 @@ class MujocoWorld(BatchWorld):
     ) -> None:
         """Give every fish a base velocity (m/s, rad/s, world) and joint speeds (rad/s); the
         joint angles are kept (see `PyBulletWorld.set_velocity`)."""
-        lin = np.broadcast_to(np.asarray(linear, dtype=float), (self.N, 3))
-        ang = np.broadcast_to(np.asarray(angular, dtype=float), (self.N, 3))
-        qd = (
-            np.zeros((self.N, self.n))
-            if joint_velocities is None
-            else np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n))
-        )
+        lin, ang, qd = self._velocities(linear, angular, joint_velocities)
         R0 = self._R[:, 0]
         self._qvel[:, :3] = lin
         self._qvel[:, 3:6] = np.einsum(

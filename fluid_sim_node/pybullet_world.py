@@ -124,13 +124,7 @@ class PyBulletWorld(BatchWorld):
         are kept.
         """
         cid = self._client
-        lin = np.broadcast_to(np.asarray(linear, dtype=float), (self.N, 3))
-        ang = np.broadcast_to(np.asarray(angular, dtype=float), (self.N, 3))
-        qd = (
-            np.zeros((self.N, self.n))
-            if joint_velocities is None
-            else np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n))
-        )
+        lin, ang, qd = self._velocities(linear, angular, joint_velocities)
         for k, body in enumerate(self._bodies):
             pb.resetBaseVelocity(body, lin[k].tolist(), ang[k].tolist(), physicsClientId=cid)
             for j in range(self.n):

@@ -129,6 +129,19 @@ class BatchWorld:
         self.steps_taken += 1
         self._check_divergence()
 
+    def _velocities(self, linear, angular, joint_velocities):
+        """`set_velocity`'s arguments as arrays over the fish: base linear (N, 3) and angular
+        (N, 3) velocity, joint speeds (N, n) (zero when not given)."""
+        lin = np.broadcast_to(np.asarray(linear, dtype=float), (self.N, 3))
+        ang = np.broadcast_to(np.asarray(angular, dtype=float), (self.N, 3))
+        if joint_velocities is None:
+            return lin, ang, np.zeros((self.N, self.n))
+        return (
+            lin,
+            ang,
+            np.broadcast_to(np.asarray(joint_velocities, dtype=float), (self.N, self.n)),
+        )
+
     def _check_divergence(self) -> None:
         """Mark fish whose state is non-finite or faster than `runaway_speed` as diverged, and
         hold every diverged fish at the start pose, at rest: its bodies are independent of the

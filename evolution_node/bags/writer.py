@@ -47,6 +47,7 @@ from fluid_sim_node import BatchWorld, PHYSICS_VERSION, SimConfig, open_world
 from fluid_sim_node import streams
 
 from ..evaluator import run_episode
+from ..loop import best_index
 
 __all__ = [
     "BagRecorder",
@@ -376,8 +377,7 @@ class BagRecorder:
                 idx = np.arange(len(genomes))
                 prefix = "/population/"
             else:
-                f = np.where(np.isnan(fitness), -np.inf, fitness)
-                idx = np.array([int(np.argmax(f))])
+                idx = np.array([best_index(fitness)])
                 prefix = "/best/"
             world = self._worlds.get(idx.size)
             if world is None:
