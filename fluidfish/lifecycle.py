@@ -16,6 +16,9 @@ the other fails:
   thread, so a recorder sees every signal (measured: with the mask, a Ctrl-C taken by one of
   pytest's threads was raised inside concurrent.futures' wait).
 
+Ending: `stop_within` makes sure a node asked to stop is gone a few seconds later, with one line
+and every thread's stack if something held it up.
+
 Restoring: `default_signals` gives a child the default actions back, unheld (an ignored
 disposition and a signal mask both survive exec). Dying with the parent: `die_with_parent`
 (PR_SET_PDEATHSIG), so that no node or trial outlives a `fluidfish` killed with SIGKILL.
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 
 __all__ = [
@@ -37,6 +41,7 @@ __all__ = [
     "default_signals",
     "die_with_parent",
     "default_signals_and_die_with_parent",
+    "stop_within",
 ]
 
 #: The signals a user stops a process with.
@@ -110,3 +115,34 @@ def default_signals_and_die_with_parent() -> None:
     worker, the experiment): the child takes both again and stops cleanly when its parent dies."""
     default_signals()
     die_with_parent()
+
+
+_deadline_armed = threading.Event()
+
+
+def stop_within(seconds: float, code: int, name: str) -> None:
+    """Make sure the process ends `seconds` after a stop was asked (the first call arms it; later
+    calls do nothing): if it is still alive then, whatever holds it up (a thread that does not
+    leave, a middleware that does not return from its shutdown), it writes one line and every
+    thread's stack to stderr and exits with `code` at once. A daemon thread: a process that
+    ends in time never hears of it."""
+    if _deadline_armed.is_set():
+        return
+    _deadline_armed.set()
+
+    def expire() -> None:
+        import faulthandler
+        import time
+
+        time.sleep(seconds)
+        print(
+            f"{name}: still stopping {seconds:g} s after the signal; exiting now (exit code "
+            f"{code}; where every thread was follows, please report it)",
+            file=sys.stderr,
+            flush=True,
+        )
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        os._exit(code)
+
+    threading.Thread(target=expire, name="stop-deadline", daemon=True).start()

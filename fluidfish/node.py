@@ -7,6 +7,7 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from pathlib import Path
 
 import rclpy
 from rclpy.action import ActionClient
@@ -23,7 +24,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import uninstall_signal_handlers
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .lifecycle import release_signals
+from .lifecycle import release_signals, stop_within
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
 __all__ = [
@@ -49,6 +50,9 @@ COMMAND_QOS = QoSProfile(
 )
 #: s, the GIL switch interval of a node process (see run_node).
 SWITCH_INTERVAL = 0.0005
+
+#: Seconds a node has to end after Ctrl-C or SIGTERM (`lifecycle.stop_within`).
+STOP_DEADLINE = 10.0
 
 
 class LockedActionClient(ActionClient):
@@ -217,6 +221,8 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     without a traceback: exit code 0, or what the node's `on_interrupt(130 | 143)` says (the
     evolution node: 130 / 143 when its run was cut short). A signal before the node is built
     exits 0, or with `interrupted_while_starting(130 | 143)` when given (a node with a run).
+    Whatever happens, the process is gone STOP_DEADLINE seconds after the first signal
+    (`lifecycle.stop_within`: one line and every thread's stack if something held it up).
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
@@ -232,7 +238,9 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     # before rclpy.init): the first signal names the exit code, whichever way the shutdown
     # reaches the code below (a KeyboardInterrupt, or an RCLError of the invalid context).
     received: list[int] = []
-    _record_signals(received)
+    _record_signals(
+        received, STOP_DEADLINE, (lambda c: c) if interrupted_while_starting else (lambda c: 0)
+    )
     try:
         try:
             rclpy.init(args=args)
@@ -306,16 +314,23 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
             uninstall_signal_handlers()
 
 
-def _record_signals(received: list[int]) -> None:
+def _record_signals(received: list[int], deadline: float, stopped_code) -> None:
     """Python handlers for Ctrl-C (records it, then raises KeyboardInterrupt as Python's own
-    does) and SIGTERM (records it; rclpy's handler, installed over it, shuts the context down)."""
+    does) and SIGTERM (records it; rclpy's handler, installed over it, shuts the context down).
+    The first signal also gives the process `deadline` seconds to end (`stop_within`; exit code
+    `stopped_code(130 | 143)`)."""
+
+    def record(signum):
+        received.append(signum)
+        code = _interrupt_code(received, 143)
+        stop_within(deadline, stopped_code(code), Path(sys.argv[0]).name or "node")
 
     def on_int(signum, frame):
-        received.append(signum)
+        record(signum)
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, on_int)
-    signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
+    signal.signal(signal.SIGTERM, lambda signum, frame: record(signum))
 
 
 def _interrupt_code(received: list[int], fallback: int) -> int:

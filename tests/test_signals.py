@@ -140,16 +140,57 @@ def test_ctrl_c_to_the_evolution_node_reports_an_interrupted_run(procs, tmp_path
     assert "Traceback" not in log and "crashed" not in log and "done:" not in log
 
 
+def _before_the_entry(sig: int, rc: int, text: str) -> bool:
+    """Whether a signal ended the process before its console script's first line held the
+    signals (`<package>/entry.py`): the interpreter still starting or importing the entry. What
+    Python itself does then: SIGTERM kills it silently (rc -15); Ctrl-C prints a
+    KeyboardInterrupt traceback of the start-up imports (rc -2 or 1; seen at 0.06-0.25 s on a
+    loaded machine). Never a frame of a node: the first line of every entry holds the signals,
+    and rclpy's start-up and the node's build come later."""
+    if sig == signal.SIGTERM:
+        return rc == -signal.SIGTERM and text == ""
+    frames = [line for line in text.splitlines() if line.lstrip().startswith('File "')]
+    return (
+        rc in (-signal.SIGINT, 1)
+        and text.rstrip().endswith("KeyboardInterrupt")
+        and not any("node.py" in f or "rclpy" in f for f in frames)
+    )
+
+
+def _stacks_of(p: subprocess.Popen, log: Path) -> str:
+    """A process that did not end: its threads' native stacks (gdb, when installed) and Python
+    stacks (faulthandler on SIGABRT, enabled by PYTHONFAULTHANDLER), for the failure message."""
+    native = ""
+    try:
+        native = subprocess.run(
+            ["gdb", "-p", str(p.pid), "-batch", "-ex", "thread apply all bt"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        ).stdout[-6000:]
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+    p.send_signal(signal.SIGABRT)
+    try:
+        p.wait(10)
+    except subprocess.TimeoutExpired:
+        pass
+    return f"log:\n{log.read_text()[-6000:]}\nnative stacks:\n{native}"
+
+
 @pytest.mark.parametrize("exe", ["fluid_sim_node", "controller_node", "evolution_node"])
 def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
     """Ctrl-C and SIGTERM at moments drawn from 0.05 to 2 s after the start (imports, rclpy's
     start-up, the node's build, spinning): exit 0 for the simulator and controller, 130 / 143
-    for the evolution node (its run was cut short), never a traceback or an abort. Half of
-    the moments fall in 0.25-0.75 s, where the node's build ends and its executor is made
-    (a signal there left "failed to create guard_condition" tracebacks, 7 in 40 under load)."""
+    for the evolution node (its run was cut short), never a traceback or an abort, and never
+    the stop deadline's line (`fluidfish.lifecycle.stop_within`: something held the process
+    up). Half of the moments fall in 0.25-0.75 s, where the node's build ends and its executor
+    is made (a signal there left "failed to create guard_condition" tracebacks, 7 in 40 under
+    load). A process still alive 20 s after its signal fails with its threads' stacks."""
     import random
 
     rng = random.Random(f"signals-{exe}")
+    env = dict(os.environ, PYTHONFAULTHANDLER="1")
     for k in range(12):
         sig = (signal.SIGINT, signal.SIGTERM)[k % 2]
         delay = rng.uniform(0.05, 2.0) if k < 6 else rng.uniform(0.25, 0.75)
@@ -159,20 +200,24 @@ def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
             stdout=open(log, "w"),
             stderr=subprocess.STDOUT,
             start_new_session=True,
+            env=env,
         )
         try:
             time.sleep(delay)
             p.send_signal(sig)
-            rc = p.wait(20)
+            try:
+                rc = p.wait(20)
+            except subprocess.TimeoutExpired:
+                pytest.fail(
+                    f"{exe} alive 20 s after {sig!r} at {delay:.2f} s; {_stacks_of(p, log)}"
+                )
         finally:
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGKILL)
         text = log.read_text()
         want = 0 if exe != "evolution_node" else (130 if sig == signal.SIGINT else 143)
-        if rc == -signal.SIGTERM and sig == signal.SIGTERM and text == "":
-            # Killed by SIGTERM's default action before the interpreter ran the first line that
-            # holds the signals (seen at 0.063 s on a loaded machine): nothing had started.
-            continue
+        if _before_the_entry(sig, rc, text):
+            continue  # nothing of the node had started
         assert rc == want and "Traceback" not in text and "terminate called" not in text, (
             k,
             sig,
@@ -180,3 +225,26 @@ def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
             rc,
             text,
         )
+        assert "still stopping" not in text, (k, sig, delay, text)
+
+
+def test_a_process_held_up_after_a_stop_is_ended_by_the_deadline_with_its_stacks(tmp_path):
+    """stop_within: a process whose exit waits on a thread that never leaves (what a middleware
+    stuck in its shutdown looks like) is gone after the deadline, with the given exit code, one
+    line saying so and every thread's stack."""
+    script = (
+        "import threading, time\n"
+        "from fluidfish.lifecycle import stop_within\n"
+        "def stuck():\n"
+        "    while True:\n"
+        "        time.sleep(0.05)\n"
+        "threading.Thread(target=stuck, name='stuck').start()\n"
+        "stop_within(0.5, 7, 'demo_node')\n"
+        "stop_within(60.0, 3, 'demo_node')  # a second call changes nothing\n"
+    )
+    t = time.monotonic()
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 7 and time.monotonic() - t < 30
+    first = p.stderr.splitlines()[0]
+    assert first.startswith("demo_node: still stopping 0.5 s after the signal; exiting now")
+    assert "in stuck" in p.stderr  # the stuck thread's stack
