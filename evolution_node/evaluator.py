@@ -8,7 +8,7 @@ F = sum_{t=0}^{steps} x(t) with x(0) = 0, and the distance is x(steps).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -48,15 +48,45 @@ class EpisodeOutcome:
 
 
 class Evaluator:
-    """Evaluates batches of genomes in one reusable world of `batch_size` fish."""
+    """Evaluates batches of genomes in one reusable world of `batch_size` fish.
 
-    def __init__(self, sim: SimConfig, steps: int = 300) -> None:
+    On the MuJoCo world with the default fluid (`world.compiled`) an episode of networks runs
+    as one compiled call without the GIL (`episode_kernel`), and `threads` > 1 splits the batch
+    over that many worlds stepped on as many threads at once: a fish moves bit for bit as it
+    does alone, so the fitnesses do not depend on the split. Elsewhere the episode steps in
+    Python, on one thread (`threads` > 1 is refused there).
+    """
+
+    def __init__(self, sim: SimConfig, steps: int = 300, threads: int = 1) -> None:
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be a positive integer, got {threads!r}")
         self.sim = sim
         self.steps = steps
         self.layout = GenomeLayout(sim.joints)
         self.world = open_world(sim)
+        self._parts: list = []
+        self._pool = None
+        threads = min(threads, sim.batch_size)
+        if threads > 1:
+            if not self.world.compiled:
+                self.world.close()
+                raise ValueError(
+                    "threads > 1 needs the compiled MuJoCo world (engine mujoco, drag_model "
+                    f"pressure, no skin friction), not engine {sim.engine} with drag_model "
+                    f"{sim.drag_model}"
+                )
+            from concurrent.futures import ThreadPoolExecutor
+
+            sizes = [len(a) for a in np.array_split(np.arange(sim.batch_size), threads)]
+            self._parts = [open_world(replace(sim, batch_size=k)) for k in sizes]
+            self._pool = ThreadPoolExecutor(threads, thread_name_prefix="episode")
+
+    @property
+    def threads(self) -> int:
+        """Threads an episode of networks runs on."""
+        return max(1, len(self._parts))
 
     def evaluate(self, genomes, record: bool = False) -> EpisodeOutcome:
         """Run one episode with genomes (N, size), N = the world's batch size."""
@@ -65,15 +95,34 @@ class Evaluator:
             raise ValueError(
                 f"got {genomes.shape[0]} genomes for a batch of {self.sim.batch_size} fish"
             )
-        return run_episode(
-            self.world,
-            Network(self.sim.joints, genomes, self.sim.target_limit_deg),
-            self.steps,
-            record,
-        )
+        limit = self.sim.target_limit_deg
+        if not record and self.world.compiled:
+            from .episode_kernel import run_compiled  # numba: only where it runs
+        if not record and self._parts:
+            cuts = np.cumsum([0] + [w.N for w in self._parts])
+            jobs = [
+                self._pool.submit(
+                    run_compiled, w, Network(self.sim.joints, genomes[a:b], limit), self.steps
+                )
+                for w, a, b in zip(self._parts, cuts[:-1], cuts[1:])
+            ]
+            fitness, distance, diverged = (
+                np.concatenate(x) for x in zip(*[j.result() for j in jobs])
+            )
+            return EpisodeOutcome(fitness, distance, None, diverged)
+        network = Network(self.sim.joints, genomes, limit)
+        if not record and self.world.compiled:
+            fitness, distance, diverged = run_compiled(self.world, network, self.steps)
+            return EpisodeOutcome(fitness, distance, None, diverged)
+        return run_episode(self.world, network, self.steps, record)
 
     def close(self) -> None:
-        """Release the physics world."""
+        """Release the physics worlds (and the threads)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+        for w in self._parts:
+            w.close()
         self.world.close()
 
     def __enter__(self) -> "Evaluator":

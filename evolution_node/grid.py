@@ -118,3 +118,6 @@ class TrialSpec:
     population: int
     steps: int = 300
     via_ros: bool = False
+    #: Threads of the trial's evaluator (the compiled MuJoCo world only; results do not depend
+    #: on it): `fluidfish experiment` chooses them with the processes (`pool.cores_per_trial`).
+    threads: int = 1

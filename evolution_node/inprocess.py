@@ -16,12 +16,17 @@ __all__ = ["evolve", "GenerationRecord", "RunOutcome"]
 
 
 def evolve(
-    config: EvolutionConfig, observers: Iterable[Observer] = (), saved: Sequence[Evaluation] = ()
+    config: EvolutionConfig,
+    observers: Iterable[Observer] = (),
+    saved: Sequence[Evaluation] = (),
+    threads: int = 1,
 ) -> RunOutcome:
     """Run `config.generations` generations in-process, each observer called after each. To
-    continue a run, pass the evaluations `saved` of its finished generations."""
+    continue a run, pass the evaluations `saved` of its finished generations. `threads` > 1
+    splits each generation over that many threads (the compiled MuJoCo world only; the same
+    result)."""
     opt = make_optimizer(
         config.algorithm, GenomeLayout(config.joints), config.ga_config(), config.seed
     )
-    with InProcessEvaluator(config.sim_config(), config.steps) as evaluate:
+    with InProcessEvaluator(config.sim_config(), config.steps, threads) as evaluate:
         return optimize(opt, evaluate, config.generations, observers, saved)

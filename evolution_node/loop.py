@@ -188,8 +188,8 @@ class InProcessEvaluator:
     """The in-process batch as an evaluator: one world of the whole population (the
     evaluator the runs through the nodes are checked against)."""
 
-    def __init__(self, sim, steps: int) -> None:
-        self._ev = Evaluator(sim, steps=steps)
+    def __init__(self, sim, steps: int, threads: int = 1) -> None:
+        self._ev = Evaluator(sim, steps=steps, threads=threads)
 
     def __call__(self, genomes: np.ndarray, generation: int) -> Evaluation:
         out = self._ev.evaluate(genomes)

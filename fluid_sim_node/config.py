@@ -199,6 +199,12 @@ class SimConfig:
         return self.time_step / self.substeps
 
     @property
+    def compiled(self) -> bool:
+        """Whether its world runs whole control steps compiled, without the GIL: the MuJoCo
+        world with the default fluid (pressure drag, no skin friction)."""
+        return self.engine == "mujoco" and self.drag_model == "pressure" and not self.skin_friction
+
+    @property
     def rho_body(self) -> float:
         """Body density in kg/m^3 (the fluid's when not set)."""
         return self.fluid_density if self.body_density is None else self.body_density

@@ -23,6 +23,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from fluidfish import native
+from fluidfish.native import call2, call_solve
+
+native.fresh_cache(__file__)  # the kernels inline native's intrinsics
+
 __all__ = [
     "pressure_drag",
     "servo_problem",
@@ -365,3 +370,141 @@ def com_law(
             v_target = vcom0[k, i] + dt * accel
             qpos[k * (7 + n) + i] += com0[k, i] + dt * v_target - com[k, i]
             qvel[k * (6 + n) + i] += v_target - vcom[k, i]
+
+
+# --------------------------------------------------------------------------- the whole step
+# `engine_step` and `control_step` are `MujocoWorld._engine_step` and `BatchWorld.step` (with
+# its divergence check) with MuJoCo's own functions called by address (fluidfish.native), so
+# that a control step is one call with no Python and the GIL released: the kernels above in the
+# same order, the same arithmetic, hence the same result bit for bit (tests/test_engines.py).
+# Their arguments are the world's arrays, gathered once by `MujocoWorld._kernel_args`.
+
+# Indices of the float settings `s` and of MuJoCo's functions `fns` (native.MUJOCO_FUNCTIONS).
+S_GAIN, S_MAX_SPEED, S_DT, S_TORQUE_LIMIT, S_GRAVITY, S_BOX, S_FISH_MASS = range(7)
+S_BUOYANCY_Z, S_RUNAWAY, S_HALF_CD_RHO, S_TARGET_LIMIT = range(7, 11)
+F_STEP1, F_STEP2, F_FWD_ACCELERATION, F_SOLVE_M, F_STEP = range(5)
+
+
+@njit(cache=True, nogil=True)
+def engine_step(
+    passive, fluid, m, d, fns, s, n, com_correction,
+    R, v, w, accel, g, a_pair, M_diag, F, T, xfrc, qfrc_joints,
+    targets, q, qpos, qvel, qacc_smooth, minv, units, pinned, sign, A, b, tau,
+    com0, vcom0, com_new, vcom_new,
+    xipos, ximat, xquat, cvel, subtree_com, root, pos, quat, qd,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One engine step of every fish (MujocoWorld._engine_step); returns the number of fish whose
+    servo did not settle."""
+    B = n + 1
+    dt = s[S_DT]
+    nb = F.shape[0]
+    if fluid:
+        pressure_drag(R, v, w, accel, g, a_pair, M_diag, s[S_HALF_CD_RHO], dt, F, T)
+        wrenches(F, T, s[S_BUOYANCY_Z], xfrc, B)
+    else:
+        for i in range(nb):
+            for j in range(3):
+                F[i, j] = 0.0
+                T[i, j] = 0.0
+            for j in range(6):
+                xfrc[i, j] = 0.0
+    N = qfrc_joints.shape[0]
+    for k in range(N):
+        for j in range(n):
+            qfrc_joints[k, j] = 0.0
+    unsettled = 0
+    if not passive and s[S_TORQUE_LIMIT] > 0:
+        call2(fns[F_FWD_ACCELERATION], m, d)
+        call_solve(fns[F_SOLVE_M], m, d, minv.ctypes.data, units.ctypes.data, units.shape[0])
+        servo_problem(targets, q, qvel, qacc_smooth, minv, s[S_GAIN], s[S_MAX_SPEED], dt, A, b)
+        unsettled = servo_torques(A, b, s[S_TORQUE_LIMIT], pinned, sign, tau)
+        for k in range(N):
+            for j in range(n):
+                qfrc_joints[k, j] = tau[k, j]
+    if com_correction:
+        centres_of_mass(pos, v, B, com0, vcom0)
+    call2(fns[F_STEP2], m, d)
+    if com_correction:
+        fish_centres(qpos, qvel, n, s[S_BOX], com_new, vcom_new)
+        com_law(
+            com0, vcom0, com_new, vcom_new, xfrc, s[S_GRAVITY], dt, s[S_FISH_MASS], B,
+            qpos, qvel, n,
+        )  # fmt: skip
+    call2(fns[F_STEP1], m, d)
+    read_state(
+        xipos, ximat, xquat, cvel, subtree_com, root, qpos, qvel, n, pos, R, quat, v, w, q, qd
+    )
+    return unsettled
+
+
+@njit(cache=True, nogil=True)
+def hold_diverged(
+    m, d, fns, s, diverged, qpos, qvel, start_qpos, pinned, sign,
+    pos, quat, v, w, q, qd, R, rest_pos, rest_quat, rest_v, rest_w, rest_q, rest_qd, rest_R,
+):  # fmt: skip  # pragma: no cover - compiled
+    """`BatchWorld._check_divergence` of the MuJoCo world: flag every fish whose state is not
+    finite or one of whose boxes is faster than the runaway speed (|v| summed as numpy's norm
+    sums), and hold every flagged fish at the start pose, at rest (its engine state and the
+    world's rows; the other fish's rows are not re-read). Returns how many fish are held."""
+    N, n = q.shape
+    B = n + 1
+    runaway = s[S_RUNAWAY]
+    held = 0
+    for k in range(N):
+        if not diverged[k]:
+            finite = True
+            fast = False
+            for b in range(k * B, (k + 1) * B):
+                for i in range(3):
+                    if not (np.isfinite(pos[b, i]) and np.isfinite(v[b, i])):
+                        finite = False
+                    if not np.isfinite(w[b, i]):
+                        finite = False
+                speed = np.sqrt(v[b, 0] * v[b, 0] + v[b, 1] * v[b, 1] + v[b, 2] * v[b, 2])
+                if not speed <= runaway:
+                    fast = True
+            for j in range(n):
+                if not (np.isfinite(q[k, j]) and np.isfinite(qd[k, j])):
+                    finite = False
+            diverged[k] = (not finite) or fast
+        if diverged[k]:
+            held += 1
+    if held == 0:
+        return 0
+    nq, nv = qpos.shape[0] // N, qvel.shape[0] // N
+    for k in range(N):
+        if diverged[k]:
+            for i in range(nq):
+                qpos[k * nq + i] = start_qpos[i]
+            for i in range(nv):
+                qvel[k * nv + i] = 0.0
+            for j in range(n):
+                pinned[k, j] = False
+                sign[k, j] = 0.0
+    call2(fns[F_STEP1], m, d)
+    for k in range(N):
+        if diverged[k]:
+            for bb in range(B):
+                b = k * B + bb
+                for i in range(3):
+                    pos[b, i] = rest_pos[bb, i]
+                    v[b, i] = rest_v[bb, i]
+                    w[b, i] = rest_w[bb, i]
+                    for j in range(3):
+                        R[b, i, j] = rest_R[bb, i, j]
+                for i in range(4):
+                    quat[b, i] = rest_quat[bb, i]
+            for j in range(n):
+                q[k, j] = rest_q[j]
+                qd[k, j] = rest_qd[j]
+    return held
+
+
+@njit(cache=True, nogil=True)
+def control_step(substeps, passive, fluid, step_args, hold_args):  # pragma: no cover - compiled
+    """`BatchWorld.step` after the targets are set: `substeps` engine steps, then the divergence
+    check. Returns (fish whose servo did not settle, fish held)."""
+    unsettled = 0
+    for _ in range(substeps):
+        unsettled += engine_step(passive, fluid, *step_args)
+    return unsettled, hold_diverged(*hold_args)

@@ -53,6 +53,8 @@ from .world import BatchWorld
 
 __all__ = ["MujocoWorld"]
 
+_UNSETTLED = "servo: the torque-limited joint speeds did not settle (report this)"
+
 
 def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
     sx = float(c.box_size[0])
@@ -123,7 +125,9 @@ class MujocoWorld(BatchWorld):
         self._com_new, self._vcom_new = np.zeros((N, 3)), np.zeros((N, 3))
         self._A, self._b, self._tau = np.zeros((N, n, n)), np.zeros((N, n)), np.zeros((N, n))
         # The default fluid (pressure law, no skin friction) runs compiled; the others numpy.
-        self._compiled_drag = config.drag_model == "pressure" and not config.skin_friction
+        # The default fluid: the whole control step runs compiled (`kernels.control_step`), and
+        # whole episodes can (`kernel_arrays`, evolution_node/episode_kernel.py).
+        self._compiled_drag = self.compiled = config.compiled
         self._accel_all = np.ascontiguousarray(np.broadcast_to(self._accel, (N * B, 3)))
         if self._compiled_drag:
             dr = self._drag
@@ -136,6 +140,62 @@ class MujocoWorld(BatchWorld):
             )
         self.reset()
 
+    def _kernel_args(self) -> tuple[tuple, tuple]:
+        """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's
+        and the world's arrays, which stay where they are for the world's life."""
+        from fluidfish import native
+
+        c, d, dr = self.config, self.data, self._drag
+        s = np.zeros(11)
+        s[kernels.S_GAIN] = c.position_gain
+        s[kernels.S_MAX_SPEED] = c.max_joint_speed
+        s[kernels.S_DT] = c.engine_step
+        s[kernels.S_TORQUE_LIMIT] = c.torque_limit
+        s[kernels.S_GRAVITY] = c.gravity
+        s[kernels.S_BOX] = c.box_size[0]
+        s[kernels.S_FISH_MASS] = self.B * self.box_mass
+        s[kernels.S_BUOYANCY_Z] = self._buoyancy_force[2]
+        s[kernels.S_RUNAWAY] = c.runaway_speed
+        s[kernels.S_HALF_CD_RHO] = 0.5 * dr.cd * dr.rho
+        s[kernels.S_TARGET_LIMIT] = np.radians(c.target_limit_deg)
+        m_, d_, fns = self.model._address, d._address, native.mujoco_functions()
+        flat = (self._pos.reshape(-1, 3), self._quat.reshape(-1, 4), self._v.reshape(-1, 3))
+        w, R = self._w.reshape(-1, 3), self._R.reshape(-1, 3, 3)
+        step = (
+            m_, d_, fns, s, self.n, bool(c.com_correction),
+            R, flat[2], w, self._accel_all, dr._g, dr._a_pair, np.diag(dr._M).copy(),
+            self._F, self._T, self._xfrc, self._qfrc_joints,
+            self._targets, self._q, d.qpos, d.qvel, d.qacc_smooth, self._minv, self._units,
+            self._pinned, self._sign, self._A, self._b, self._tau,
+            self._com0_step, self._vcom0_step, self._com_new, self._vcom_new,
+            d.xipos, d.ximat, d.xquat, d.cvel, d.subtree_com, self._root_com,
+            flat[0], flat[1], self._qd,
+        )  # fmt: skip
+        hold = (
+            m_, d_, fns, s, self.diverged, d.qpos, d.qvel, self._start_qpos,
+            self._pinned, self._sign, flat[0], flat[1], flat[2], w, self._q, self._qd, R,
+            *self._rest,
+        )  # fmt: skip
+        return step, hold
+
+    def kernel_arrays(self) -> dict:
+        """What a compiled episode steps this world with, after `reset()`: the control step's
+        arguments (`step_args`, `hold_args`) and the arrays it reads and writes in place: joint
+        angles `q` and speeds `qd` (N, n), the clipped `targets` (N, n), every box's centre of
+        mass `pos` (N B, 3), each fish's start x `com0x` (N,), the `diverged` flags (N,)."""
+        if not self.compiled:
+            raise RuntimeError("this world's control step is not compiled (a non-default fluid)")
+        return {
+            "step_args": self._step_args,
+            "hold_args": self._hold_args,
+            "q": self._q,
+            "qd": self._qd,
+            "targets": self._targets,
+            "pos": self._pos.reshape(-1, 3),
+            "com0x": np.ascontiguousarray(self._com0[:, 0]),
+            "diverged": self.diverged,
+        }
+
     # ----------------------------------------------------------------- episode
     def reset(self) -> None:
         """Every fish back at the start pose, straight, at rest; step counter to 0."""
@@ -146,6 +206,8 @@ class MujocoWorld(BatchWorld):
         self._pinned[:] = False
         self._sign[:] = 0.0
         self._start_episode()
+        if self._compiled_drag:  # the episode's fresh arrays (targets, flags, rest state)
+            self._step_args, self._hold_args = self._kernel_args()
 
     def _clear_last_drag(self) -> None:
         """The last step's drag is a view of the buffers the engine step fills: zeroed."""
@@ -180,6 +242,17 @@ class MujocoWorld(BatchWorld):
         self._mj.mj_step1(self.model, self.data)
 
     # ----------------------------------------------------------------- stepping
+    def _control_step(self, passive: bool, fluid: bool) -> None:
+        """The whole control step in one compiled call (`kernels.control_step`) for the default
+        fluid; the other fluids step engine step by engine step (`_engine_step`)."""
+        if not self._compiled_drag:
+            return super()._control_step(passive, fluid)
+        unsettled, _ = kernels.control_step(
+            self.config.substeps, passive, fluid, self._step_args, self._hold_args
+        )
+        if unsettled:
+            raise RuntimeError(_UNSETTLED)
+
     def _engine_step(self, passive: bool, fluid: bool) -> None:
         """One engine step: fluid forces, servo, integrate, state, centre-of-mass law."""
         c, mj, m, d = self.config, self._mj, self.model, self.data
@@ -254,9 +327,7 @@ class MujocoWorld(BatchWorld):
         if kernels.servo_torques(
             self._A, self._b, float(c.torque_limit), self._pinned, self._sign, self._tau
         ):
-            raise RuntimeError(
-                "servo: the torque-limited joint speeds did not settle (report this)"
-            )
+            raise RuntimeError(_UNSETTLED)
         return self._tau
 
     def _read_state(self) -> None:

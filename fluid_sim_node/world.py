@@ -52,6 +52,9 @@ class BatchWorld:
     ===========================  ==============  ======================================
     """
 
+    #: Whether the engine runs whole control steps compiled, without the GIL (MujocoWorld).
+    compiled = False
+
     def __init__(self, config: SimConfig) -> None:
         self.config = config
         self.n = config.joints
@@ -123,10 +126,15 @@ class BatchWorld:
             if not np.all(np.isfinite(targets)):
                 raise ValueError("joint targets must be finite")
             limit = math.radians(c.target_limit_deg)
-            self._targets = np.clip(targets, -limit, limit)
-        for _ in range(c.substeps):
-            self._engine_step(passive, fluid)
+            self._targets[:] = np.clip(targets, -limit, limit)  # in place: kernels hold it
+        self._control_step(passive, fluid)
         self.steps_taken += 1
+
+    def _control_step(self, passive: bool, fluid: bool) -> None:
+        """`substeps` engine steps from the targets set, then the divergence check (an engine may
+        run the whole of it compiled: `MujocoWorld`)."""
+        for _ in range(self.config.substeps):
+            self._engine_step(passive, fluid)
         self._check_divergence()
 
     def _velocities(self, linear, angular, joint_velocities):

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +120,65 @@ def evaluator_profile(repeats: int) -> dict:
         "fluid": t_fluid / total,
         "engine": t_engine / total,
     }
+
+
+def engine_ceiling(joints: int, repeats: int) -> dict:
+    """Fish control steps (1/60 s, `substeps` engine steps) per second of the MuJoCo world at
+    30 fish: MuJoCo's raw stepping of the world's own batch model (`mj_step`, no fluid, no
+    servo, no network, called from compiled code: no Python per step) against an evaluator's
+    episode of networks with everything (fluid, servo, centre-of-mass law, divergence), each on
+    one thread and on two (the batch split into two models of 15, stepped at once)."""
+    import threading
+
+    from numba import njit
+
+    from controller_node import GenomeLayout
+    from evolution_node import Evaluator
+    from fluid_sim_node import SimConfig, open_world
+    from fluid_sim_node.kernels import F_STEP
+    from fluidfish.native import call2, mujoco_functions
+
+    @njit(nogil=True)
+    def raw(fn, m, d, count):  # pragma: no cover - compiled
+        for _ in range(count):
+            call2(fn, m, d)
+
+    sim = SimConfig(batch_size=30, engine="mujoco", joints=joints)
+    fn, engine_steps = int(mujoco_functions()[F_STEP]), 300 * sim.substeps
+
+    def raw_rate(parts: int) -> float:
+        worlds = [open_world(replace(sim, batch_size=30 // parts)) for _ in range(parts)]
+        raw(fn, worlds[0].model._address, worlds[0].data._address, 1)  # compile
+        best = 0.0
+        for _ in range(repeats):
+            for w in worlds:
+                w.reset()
+            threads = [
+                threading.Thread(
+                    target=raw, args=(fn, w.model._address, w.data._address, engine_steps)
+                )
+                for w in worlds
+            ]
+            t = time.perf_counter()
+            for th in threads:
+                th.start()
+            for th in threads:
+                th.join()
+            best = max(best, 30 * 300 / (time.perf_counter() - t))
+        for w in worlds:
+            w.close()
+        return best
+
+    genomes = GenomeLayout(joints).random(np.random.default_rng(0), 30)
+    out = {}
+    for threads in (1, 2):
+        out[("raw", threads)] = raw_rate(threads)
+        with Evaluator(sim, steps=300, threads=threads) as ev:
+            ev.evaluate(genomes)  # the kernels load
+            out[("world", threads)] = (
+                30 * 300 / min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
+            )
+    return out
 
 
 def _timed(fn) -> float:
@@ -463,6 +523,20 @@ def main(quick: bool = False) -> int:
             f"s/gen {grid['gen_s'][2]:.3f} / {grid['gen_s'][3]:.3f} / {grid['gen_s'][5]:.3f} "
             "(2/3/5 joints) -> "
             f"{grid['grid_h_2cores']:.2f} h on 2 cores at perfect scaling (goal < 2 h)"
+        )
+    print(
+        "   the MuJoCo world at the engine's ceiling (30 fish; fish control steps of 1/60 s per "
+        "second; raw = MuJoCo's mj_step of the same batch model, no fluid, servo or network):"
+    )
+    for joints in (2, 5):
+        ce = engine_ceiling(joints, repeats)
+        one, two = ce[("world", 1)], ce[("world", 2)]
+        print(
+            f"   {joints} joints: raw {ce[('raw', 1)]:.0f} on 1 core, {ce[('raw', 2)]:.0f} on 2; "
+            f"the world with everything {one:.0f} on 1 core, {two:.0f} on 2 = "
+            f"{one / ce[('raw', 1)]:.2f}x the raw engine per core (goal >= 0.6x), "
+            f"{two / one:.2f}x from the second core (goal >= 1.8x; the raw engine's own: "
+            f"{ce[('raw', 2)] / ce[('raw', 1)]:.2f}x)"
         )
     print("   (the MuJoCo world from here on: the engine of the replication)")
     cz = two_core_ceiling(2 if quick else 3, "mujoco")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -66,11 +67,13 @@ def cmd_experiment(args) -> int:
         args.total_torque,
     )
     total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
+    jobs, threads = cores_per_trial(args, conds, len(specs))
+    specs = [replace(s, threads=threads) for s in specs]
     print(
         f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of "
         f"{args.generations} "
-        f"generations x {args.population}; {len(specs)} trial(s) to run on {args.jobs} "
-        "process(es); "
+        f"generations x {args.population}; {len(specs)} trial(s) to run on {jobs} "
+        f"process(es) x {threads} thread(s); "
         f"results in {out}",
         flush=True,
     )
@@ -79,7 +82,7 @@ def cmd_experiment(args) -> int:
         print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
     previous = signal.signal(signal.SIGTERM, raise_terminated)
     try:
-        run_experiment(specs, args.jobs, total)
+        run_experiment(specs, jobs, total)
     except ExperimentError as exc:
         write_summary(out)
         raise UserError(str(exc)) from None
@@ -107,6 +110,35 @@ def cmd_experiment(args) -> int:
         flush=True,
     )
     return 0
+
+
+def cores_per_trial(args, conds, trials: int) -> tuple[int, int]:
+    """(processes, threads per trial): `--jobs` processes, never more than trials to run, and
+    the cores left over as threads of each trial's evaluator where its world runs compiled (the
+    MuJoCo world, default fluid; `--threads` overrides), so that processes x threads is the
+    machine's cores: a 2-core machine runs 2 trials of 1 thread, or 1 trial of 2."""
+    cores = os.cpu_count() or 1
+    jobs = max(1, min(args.jobs, trials))
+    from fluid_sim_node import SimConfig
+
+    compiled = not args.via_ros and all(
+        SimConfig(engine=c.engine, drag_model=c.drag_model).compiled for c in conds
+    )
+    if args.threads is not None and args.threads > 1 and not compiled:
+        raise UserError(
+            "--threads > 1 needs trials on the compiled MuJoCo world (--engine mujoco, "
+            "--drag-model pressure, in-process)"
+        )
+    threads = args.threads if args.threads is not None else max(1, cores // jobs)
+    threads = threads if compiled else 1
+    if jobs * threads > cores:
+        print(
+            f"fluidfish experiment: note: {jobs} processes x {threads} threads on {cores} "
+            "cores: they will share them",
+            file=sys.stderr,
+            flush=True,
+        )
+    return jobs, threads
 
 
 def densities_arg(text: str) -> list[float]:
@@ -152,7 +184,14 @@ def register(sub) -> None:
         "--jobs",
         type=positive_int,
         default=os.cpu_count() or 1,
-        help="parallel trial processes (default: all cores)",
+        help="parallel trial processes (default: all cores; never more than trials to run)",
+    )
+    xp.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        help="threads of each trial's evaluator, on the compiled MuJoCo world (the same "
+        "results; default: the cores left per process, cores // processes)",
     )
     field_flag(xp, EvolutionConfig, "algorithm")
     field_flag(

@@ -75,7 +75,7 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
         observers = [results] + (
             [lambda g: progress(spec, g.record.generation)] if progress is not None else []
         )
-        outcome = evolve(config, observers, results.saved)
+        outcome = evolve(config, observers, results.saved, spec.threads)
     finally:
         results.close()
     records = [r.to_dict() for r in outcome.generations]
