@@ -189,6 +189,31 @@ def declare_config(node: Node, cls, read_only: bool = False) -> None:
             node.declare_parameter(spec.name, Parameter.Type.STRING_ARRAY, desc)
         else:
             node.declare_parameter(spec.name, spec.default, desc)
+    _check_given_names(node)
+
+
+def _check_given_names(node: Node) -> None:
+    """A value given for a parameter the node does not have (`-p`, --params-file) is ignored by
+    rclpy without a word, so a typo ran the default (`fluid_densty:=1.2` evolved in water).
+    A name close to one of the node's parameters is refused (ConfigError: the one-line bad
+    parameter error, exit 2); any other unknown name, which a params file shared by several nodes
+    (`/**:`) can carry, is ignored with a warning that says so."""
+    import difflib
+
+    declared = sorted(node._parameters)
+    given = getattr(node, "_parameter_overrides", {})
+    for name in sorted(set(given) - set(declared)):
+        if name.startswith("qos_overrides."):
+            continue  # rclpy declares these with the publishers that accept them
+        close = difflib.get_close_matches(name, declared, n=1, cutoff=0.75)
+        if close:
+            raise ConfigError(
+                f"{name!r} is not a parameter of {node.get_name()} (did you mean {close[0]!r}?)"
+            )
+        node.get_logger().warning(
+            f"ignoring the value given for {name!r}: {node.get_name()} has no such parameter "
+            "(`ros2 param list` names them)"
+        )
 
 
 def read_config(node: Node, cls, overrides: dict | None = None):

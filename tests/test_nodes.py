@@ -254,6 +254,32 @@ def test_bad_start_parameter_exits_with_one_line(procs):
     assert p.wait(30) == 2 and "drag_model" in log_of(p)
 
 
+def test_a_misspelt_parameter_is_refused_and_a_foreign_one_named(procs, ros, tmp_path):
+    """rclpy drops values for parameters a node does not have; a misspelt name ran the default
+    (`fluid_densty:=1.2` evolved in water). Now a name close to one of the node's is refused
+    in one line (exit 2), by -p and in a params file alike; a name of another node's (a shared
+    `/**:` file) is named in a warning and the node runs with what it has."""
+    p = procs.start("fluid_sim_node", "-p", "fluid_densty:=1.2", name="typo")
+    assert p.wait(30) == 2
+    lines = log_of(p).strip().splitlines()
+    assert lines == [
+        "error: bad parameter: 'fluid_densty' is not a parameter of fluid_sim "
+        "(did you mean 'fluid_density'?)"
+    ]
+    yaml = tmp_path / "typo.yaml"
+    yaml.write_text("/**/evolution:\n  ros__parameters:\n    populaton: 12\n")
+    p = procs.start("evolution_node", "--params-file", str(yaml), name="typo_evo")
+    assert p.wait(30) == 2 and "did you mean 'population'?" in log_of(p)
+    ns = namespace()
+    shared = tmp_path / "shared.yaml"
+    shared.write_text("/**:\n  ros__parameters:\n    generations: 3\n    batch_size: 5\n")
+    procs.start("controller_node", "-r", f"__ns:={ns}", "--params-file", str(shared), name="c")
+    wait_for(lambda: "waiting for genomes" in log_of(procs.items[-1][0]), 30, "the controller")
+    log = log_of(procs.items[-1][0])
+    assert "ignoring the value given for 'generations': ann_controller has no such" in log
+    assert procs.items[-1][0].poll() is None
+
+
 def test_params_file_and_dash_p_at_start(procs, ros, tmp_path):
     ns = namespace()
     yaml = tmp_path / "params.yaml"

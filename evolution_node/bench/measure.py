@@ -181,6 +181,28 @@ def engine_ceiling(joints: int, repeats: int) -> dict:
     return out
 
 
+def ceiling_rows(repeats: int) -> int:
+    """Print the engine-ceiling rows (`fluidfish bench --engine-ceiling`, and section 2 of
+    `make bench`)."""
+    print(
+        "   the MuJoCo world at the engine's ceiling (30 fish; fish control steps of 1/60 s per "
+        "second; raw = MuJoCo's mj_step of the same batch model, no fluid, servo or network):",
+        flush=True,
+    )
+    for joints in (2, 5):
+        ce = engine_ceiling(joints, repeats)
+        one, two = ce[("world", 1)], ce[("world", 2)]
+        print(
+            f"   {joints} joints: raw {ce[('raw', 1)]:.0f} on 1 core, {ce[('raw', 2)]:.0f} on 2; "
+            f"the world with everything {one:.0f} on 1 core, {two:.0f} on 2 = "
+            f"{one / ce[('raw', 1)]:.2f}x the raw engine per core (goal >= 0.6x), "
+            f"{two / one:.2f}x from the second core (goal >= 1.8x; the raw engine's own: "
+            f"{ce[('raw', 2)] / ce[('raw', 1)]:.2f}x)",
+            flush=True,
+        )
+    return 0
+
+
 def _timed(fn) -> float:
     t = time.perf_counter()
     fn()
@@ -524,20 +546,7 @@ def main(quick: bool = False) -> int:
             "(2/3/5 joints) -> "
             f"{grid['grid_h_2cores']:.2f} h on 2 cores at perfect scaling (goal < 2 h)"
         )
-    print(
-        "   the MuJoCo world at the engine's ceiling (30 fish; fish control steps of 1/60 s per "
-        "second; raw = MuJoCo's mj_step of the same batch model, no fluid, servo or network):"
-    )
-    for joints in (2, 5):
-        ce = engine_ceiling(joints, repeats)
-        one, two = ce[("world", 1)], ce[("world", 2)]
-        print(
-            f"   {joints} joints: raw {ce[('raw', 1)]:.0f} on 1 core, {ce[('raw', 2)]:.0f} on 2; "
-            f"the world with everything {one:.0f} on 1 core, {two:.0f} on 2 = "
-            f"{one / ce[('raw', 1)]:.2f}x the raw engine per core (goal >= 0.6x), "
-            f"{two / one:.2f}x from the second core (goal >= 1.8x; the raw engine's own: "
-            f"{ce[('raw', 2)] / ce[('raw', 1)]:.2f}x)"
-        )
+    ceiling_rows(repeats)
     print("   (the MuJoCo world from here on: the engine of the replication)")
     cz = two_core_ceiling(2 if quick else 3, "mujoco")
     print(

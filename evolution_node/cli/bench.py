@@ -13,7 +13,11 @@ __all__ = ["register", "cmd_bench", "cmd_soak"]
 def cmd_bench(args) -> int:
     from evolution_node.bench import measure as bench
 
-    return bench.substeps_table() if args.substeps_table else bench.main(args.quick)
+    if args.substeps_table:
+        return bench.substeps_table()
+    if args.engine_ceiling:
+        return bench.ceiling_rows(2 if args.quick else 3)
+    return bench.main(args.quick)
 
 
 def cmd_soak(args) -> int:
@@ -73,5 +77,10 @@ def register(sub) -> None:
         "--substeps-table",
         action="store_true",
         help="the table the default substeps were chosen from (drift, accuracy, cost)",
+    )
+    be.add_argument(
+        "--engine-ceiling",
+        action="store_true",
+        help="only the MuJoCo world against MuJoCo's raw stepping, on 1 and 2 cores",
     )
     be.set_defaults(func=cmd_bench)
