@@ -79,6 +79,35 @@ def test_episode_reads_a_genome_file_and_zeros_hold_straight(tmp_path):
     assert json.loads(p.stdout)["fitness"] == 0.0 and all(float(r["theta_1"]) == 0.0 for r in rows)
 
 
+def test_episode_of_a_runs_genome_runs_in_that_runs_physics_unless_told(tmp_path):
+    """A best_genome.json beside its run's config.json (an air run, 3 joints' worth of torque
+    changed too) re-runs in that run's fluid, said in one line; a flag overrides it, said too;
+    the fitness is the evaluator's in the physics each names."""
+    g = GenomeLayout(2).random(np.random.default_rng(5))
+    save_genome_file(tmp_path / "best_genome.json", 2, g)
+    (tmp_path / "config.json").write_text(
+        json.dumps({"fluid_density": 1.2, "max_torque": 0.02, "joints": 2, "seed": 4})
+    )
+    p = run("episode", "--genome", str(tmp_path / "best_genome.json"), "--steps", "40")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert (out["fluid_density"], out["max_torque"]) == (1.2, 0.02)
+    assert p.stderr.strip().splitlines() == [
+        f"fluidfish episode: the genome's run ({tmp_path / 'config.json'}) had fluid_density "
+        "1.2, max_torque 0.02: the episode runs in it (a flag overrides)"
+    ]
+    with Evaluator(SimConfig(fluid_density=1.2, max_torque=0.02), steps=40) as ev:
+        assert ev.evaluate(g[None]).fitness[0] == out["fitness"]
+    p = run(
+        "episode", "--genome", str(tmp_path / "best_genome.json"), "--steps", "40",
+        "--fluid-density", "998.2",
+    )  # fmt: skip
+    out = json.loads(p.stdout)
+    assert (out["fluid_density"], out["max_torque"]) == (998.2, 0.02)
+    assert "not the physics the genome evolved in" in p.stderr
+    assert "fluid_density 1.2 there, 998.2 here" in p.stderr
+
+
 @pytest.mark.parametrize(
     "args, words",
     [

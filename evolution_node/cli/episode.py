@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,52 @@ def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]
     return file_joints, genome, spec
 
 
+def episode_physics(args, sim_cls) -> dict:
+    """The episode's physics: each flag given; else, for a genome file in a results folder, the
+    run's own (its config.json: a fish evolved in air re-runs in air, said in one line); else the
+    simulator's default. A flag that differs from the run's is said too."""
+    from fluidfish.params import param_specs
+
+    defaults = {s.name: s.default for s in param_specs(sim_cls)}
+    names = [n for n in RUN_FIELDS if n != "joints"]
+    run, where = {}, None
+    if args.genome and args.genome.endswith(".json") and args.gait is None:
+        where = Path(args.genome).parent / "config.json"
+        try:
+            saved = json.loads(where.read_text())
+            run = {n: saved[n] for n in names if n in saved} if isinstance(saved, dict) else {}
+        except (OSError, ValueError):
+            run = {}
+    physics, taken, overridden = {}, [], []
+    for n in names:
+        given = getattr(args, n)
+        if given is not None:
+            physics[n] = given
+            if n in run and run[n] != given:
+                overridden.append(f"{n} {run[n]!r} there, {given!r} here")
+        elif n in run:
+            physics[n] = run[n]
+            if run[n] != defaults[n]:
+                taken.append(f"{n} {run[n]!r}")
+        else:
+            physics[n] = defaults[n]
+    if taken:
+        print(
+            f"fluidfish episode: the genome's run ({where}) had {', '.join(taken)}: "
+            "the episode runs in it (a flag overrides)",
+            file=sys.stderr,
+            flush=True,
+        )
+    if overridden:
+        print(
+            f"fluidfish episode: note: not the physics the genome evolved in ({where}): "
+            + "; ".join(overridden),
+            file=sys.stderr,
+            flush=True,
+        )
+    return physics
+
+
 def cmd_episode(args) -> int:
     """Run one episode in-process; write its trajectory CSV; print one JSON line."""
     from controller_node import GaitError, Network, parse_gait
@@ -54,7 +101,7 @@ def cmd_episode(args) -> int:
         raise UserError("--gait and --genome are alternatives: give one")
     joints, genome, desc = resolve_genome(args.genome or "zeros", args.joints)
     try:
-        physics = {name: getattr(args, name) for name in RUN_FIELDS if name != "joints"}
+        physics = episode_physics(args, SimConfig)
         sim = SimConfig(
             **physics | {"body_density": args.body_density or None}, joints=joints, batch_size=1
         )
@@ -121,8 +168,8 @@ def register(sub) -> None:
     from fluid_sim_node import SimConfig
 
     for name in RUN_FIELDS:  # the physics a run owns, as the simulator declares it
-        if name != "joints":
-            field_flag(ep, SimConfig, name)
+        if name != "joints":  # not given: the genome's run's (config.json beside it), else default
+            field_flag(ep, SimConfig, name, with_default=False)
     field_flag(
         ep, SimConfig, "joints", with_default=False, note="; a genome file's own when not given"
     )
