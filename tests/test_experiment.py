@@ -155,6 +155,35 @@ def test_seeds_depend_on_experiment_seed_and_index_only():
     assert len(names) == len(set(names)) == 10 and names.count("rho998.2-j2") == 1
 
 
+def test_the_printed_resume_hint_alone_continues_the_experiment(uninterrupted, tmp_path):
+    """`fluidfish experiment --resume --out DIR`, as an interrupted experiment prints it, with
+    no other flag: kind and settings come from DIR/experiment.json (here non-default ones), the
+    trials to run are planned from them, and a third trial grows the experiment like it."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(uninterrupted, out)
+    before = (out / "summary.json").read_text()
+    p = subprocess.run(
+        [str(FLUIDFISH), "experiment", "--resume", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "2 conditions x 2 trials of 3 generations x 6; 0 trial(s) to run" in p.stdout
+    assert (out / "summary.json").read_text() == before
+    p = subprocess.run(
+        [str(FLUIDFISH), "experiment", "--resume", "--out", str(out), "--trials", "3"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "2 conditions x 3 trials of 3 generations x 6; 2 trial(s) to run" in p.stdout
+    assert json.loads((out / "rho1.2-j2" / "trial-02" / "result.json").read_text())["trial"] == 2
+
+
 def test_resume_with_other_settings_is_refused(uninterrupted):
     with pytest.raises(ExperimentError, match="generations 3 -> 4"):
         plan(uninterrupted, "density", 2, 4, 6, 1, "rcga", "pressure", False, True, [1.2, 998.2])

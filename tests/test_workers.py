@@ -141,7 +141,9 @@ def test_a_killed_evolution_resumes_to_the_same_run(procs, ros, tmp_path):
 
 def test_fluidfish_evolve_with_two_workers_then_interrupted_and_resumed(tmp_path):
     """`fluidfish evolve --workers 2` gives the 1-worker numbers; a run stopped with Ctrl-C and
-    continued with --resume ends as the uninterrupted one (every column of generations.csv)."""
+    continued with the printed `--resume --out DIR` alone (no other flag: every setting other
+    than the defaults comes from the run's config.json) ends as the uninterrupted one (every
+    column of generations.csv); a flag that contradicts the run is refused."""
     import subprocess
     import sys
     from pathlib import Path
@@ -173,13 +175,13 @@ def test_fluidfish_evolve_with_two_workers_then_interrupted_and_resumed(tmp_path
         wait_for(lambda: rows() >= 2, 120, "two finished generations")
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
-        assert p.returncode == 130 and "--resume" in err, err
+        assert p.returncode == 130 and f"--resume --out {b}" in err, err
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
     assert rows() < 5
-    again = subprocess.run(
-        [fluidfish, "evolve", *flags, "--resume", "--out", str(b)],
+    again = subprocess.run(  # the hint as printed: the run's settings come from its config.json
+        [fluidfish, "evolve", "--resume", "--out", str(b)],
         capture_output=True,
         text=True,
         timeout=300,

@@ -20,9 +20,21 @@ __all__ = ["register", "cmd_evolve", "cmd_worker"]
 def effective_run(params_file: str | None, given: dict):
     """The evolution node's settings as it will see them: its defaults, then the params file's
     values for it (`/**`, `/**/evolution`, `evolution` or `/evolution`), then the flags given."""
-    import yaml
-
     from evolution_node.config import EvolutionConfig
+
+    values = params_file_values(params_file)
+    values.update(given)
+    known = set(EvolutionConfig.__dataclass_fields__)
+    try:
+        return EvolutionConfig(**{k: v for k, v in values.items() if k in known})
+    except (ValueError, TypeError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def params_file_values(params_file: str | None) -> dict:
+    """The values a params file gives the evolution node (`/**`, `/**/evolution`, `evolution`
+    or `/evolution`, in that order)."""
+    import yaml
 
     values: dict = {}
     if params_file:
@@ -34,12 +46,25 @@ def effective_run(params_file: str | None, given: dict):
             section = data.get(key) if isinstance(data, dict) else None
             if isinstance(section, dict) and isinstance(section.get("ros__parameters"), dict):
                 values.update(section["ros__parameters"])
-    values.update(given)
-    known = set(EvolutionConfig.__dataclass_fields__)
+    return values
+
+
+def saved_settings(out: Path, flags: dict, params_file: str | None) -> dict:
+    """For `--resume`: the run's own settings (OUT/config.json) for every run setting that no
+    flag and no params file gives, so that `--resume --out DIR`, as the interrupted run prints
+    it, continues any run; what is given is still checked against the run by the node."""
+    import json
+
     try:
-        return EvolutionConfig(**{k: v for k, v in values.items() if k in known})
-    except (ValueError, TypeError) as exc:
-        raise UserError(str(exc)) from None
+        saved = json.loads((out / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise UserError(f"cannot read {out / 'config.json'}: {exc}") from None
+    from_file = params_file_values(params_file)
+    return {
+        k: saved[k]
+        for k, v in flags.items()
+        if v is None and k not in from_file and isinstance(saved, dict) and k in saved
+    }
 
 
 def finished_generations(out: Path) -> int:
@@ -81,6 +106,8 @@ def cmd_evolve(args) -> int:
     from evolution_node.config import RUN_SETTINGS
 
     flags = {name: getattr(args, name) for name in RUN_SETTINGS}  # the run's settings, as declared
+    if args.resume:
+        flags.update(saved_settings(out, flags, args.params_file))
     bag = None
     if args.bag is not None:
         bag = Path(args.bag)
@@ -163,7 +190,7 @@ def cmd_evolve(args) -> int:
         print(
             f"fluidfish evolve: interrupted after generation {finished_generations(out)} of "
             f"{run.generations}; every node stopped; the finished generations are in {out} "
-            f"(continue with --resume --out {out})",
+            f"(continue with: fluidfish evolve --resume --out {out})",
             file=sys.stderr,
         )
         return code

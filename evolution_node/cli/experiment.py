@@ -32,12 +32,18 @@ def cmd_experiment(args) -> int:
     )
     from evolution_node.analysis.replication import write_summary
 
+    if args.kind is None and args.out is None:
+        raise UserError(
+            "which experiment? give its kind (density, topology, all), or --resume --out DIR "
+            "to continue one"
+        )
     out = (
         Path(args.out)
         if args.out
         else Path("runs")
         / datetime.now(timezone.utc).strftime(f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
     )
+    fill_settings(args, out)
     try:
         specs = plan(
             out,
@@ -92,7 +98,7 @@ def cmd_experiment(args) -> int:
         print(
             "fluidfish experiment: interrupted; every worker stopped, the finished generations "
             "are "
-            f"saved. Continue with --resume --out {out}",
+            f"saved. Continue with: fluidfish experiment --resume --out {out}",
             file=sys.stderr,
         )
         # Out now, past the interpreter's exit hooks: concurrent.futures' one joins the process
@@ -110,6 +116,50 @@ def cmd_experiment(args) -> int:
         flush=True,
     )
     return 0
+
+
+def fill_settings(args, out: Path) -> None:
+    """The experiment's settings that no flag gives: on `--resume`, the experiment's own
+    (OUT/experiment.json), so that `--resume --out DIR`, as an interrupted experiment prints it,
+    continues any experiment; else the defaults. A flag given is still checked against the
+    experiment by `plan` (only --trials may grow)."""
+    import json
+
+    from evolution_node.config import EvolutionConfig
+    from fluid_sim_node import SimConfig
+    from fluidfish.params import param_specs
+
+    declared = {s.name: s.default for s in param_specs(EvolutionConfig)}
+    defaults = {
+        "trials": 30,
+        "generations": declared["generations"],
+        "population": declared["population"],
+        "seed": declared["seed"],
+        "algorithm": declared["algorithm"],
+        "drag_model": SimConfig.drag_model,
+        "engine": "mujoco",
+        "baselines": False,
+        "densities": None,
+        "total_torque": None,
+    }
+    saved: dict = {}
+    if args.resume and (out / "experiment.json").is_file():
+        try:
+            saved = json.loads((out / "experiment.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise UserError(f"cannot read {out / 'experiment.json'}: {exc}") from None
+        saved = saved if isinstance(saved, dict) else {}
+        saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
+    for name, default in defaults.items():
+        if getattr(args, name) is None:
+            setattr(args, name, saved.get(name, default))
+    if args.kind is None:
+        args.kind = saved.get("kind")
+    if args.kind is None:
+        raise UserError(
+            "which experiment? give its kind (density, topology, all), or --resume --out DIR "
+            "to continue one"
+        )
 
 
 def cores_per_trial(args, conds, trials: int) -> tuple[int, int]:
@@ -169,17 +219,24 @@ def register(sub) -> None:
     xp = sub.add_parser("experiment", help="the paper's experiments: trials, statistics per claim")
     xp.add_argument(
         "kind",
+        nargs="?",
         choices=KINDS,
-        help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all",
+        help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all (with --resume: "
+        "the experiment's own when not given)",
     )
+    # The flags of the experiment's request default to None: `fill_settings` takes a resumed
+    # experiment's own values for those not given, else the defaults their help states.
     xp.add_argument(
-        "--trials", type=positive_int, default=30, help="trials per condition (paper 30)"
+        "--trials",
+        type=positive_int,
+        default=None,
+        help="trials per condition (default 30, the paper's)",
     )
     from evolution_node.config import EvolutionConfig
     from fluid_sim_node import SimConfig
 
-    field_flag(xp, EvolutionConfig, "generations", note=", per trial")
-    field_flag(xp, EvolutionConfig, "population")
+    field_flag(xp, EvolutionConfig, "generations", with_default=False, note=", per trial")
+    field_flag(xp, EvolutionConfig, "population", with_default=False)
     xp.add_argument(
         "--jobs",
         type=positive_int,
@@ -193,11 +250,12 @@ def register(sub) -> None:
         help="threads of each trial's evaluator, on the compiled MuJoCo world (the same "
         "results; default: the cores left per process, cores // processes)",
     )
-    field_flag(xp, EvolutionConfig, "algorithm")
+    field_flag(xp, EvolutionConfig, "algorithm", with_default=False)
     field_flag(
         xp,
         SimConfig,
         "drag_model",
+        with_default=False,
         help="drag law: pressure (per face) or paper (eq. 2 literally, the control)",
     )
     from fluid_sim_node import ENGINES
@@ -205,7 +263,7 @@ def register(sub) -> None:
     xp.add_argument(
         "--engine",
         choices=ENGINES,
-        default="mujoco",
+        default=None,
         help="physics engine (default mujoco here, pybullet for the nodes: the same fish, fluid "
         "and "
         "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
@@ -224,6 +282,7 @@ def register(sub) -> None:
     xp.add_argument(
         "--baselines",
         action="store_true",
+        default=None,
         help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints",
     )
     xp.add_argument(
@@ -233,7 +292,9 @@ def register(sub) -> None:
         help="comma-separated fluid densities, kg/m^3, for the density grid "
         "(default Table 3's six)",
     )
-    field_flag(xp, EvolutionConfig, "seed", note="; trial k is seeded from it and k")
+    field_flag(
+        xp, EvolutionConfig, "seed", with_default=False, note="; trial k is seeded from it and k"
+    )
     xp.add_argument(
         "--out", default=None, help="experiment folder (default runs/experiment-<kind>-<UTC time>)"
     )
