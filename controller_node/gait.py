@@ -43,6 +43,7 @@ class Gait:
     joints: int
     dt: float
     batch: int = 1
+    limit_deg: float = 30.0  # the target limit: actions are the angles over it
     _k: int = field(default=0, init=False, repr=False)  # calls since reset()
 
     @property
@@ -55,9 +56,18 @@ class Gait:
         self._k = 0
 
     def angles(self, t) -> np.ndarray:
-        """Targets (..., joints) in rad at times t (s)."""
+        """Targets (..., joints) in rad at times t (s): the target limit (rad) times `actions(t)`,
+        so that a gait given as actions to the Gymnasium environment (which multiplies them by
+        the same limit) drives the fish exactly as here. At the default amplitude (the limit)
+        the actions' amplitude is 1.0 and the angles are AMP x the profile, as they always were."""
+        return math.radians(self.limit_deg) * self.actions(t)
+
+    def actions(self, t) -> np.ndarray:
+        """The targets at times t (s) as fractions of the target limit (..., joints): what the
+        Gymnasium environment takes as its action (1 = the limit; above 1 is clipped there,
+        as the servo clips the angle)."""
         t = np.asarray(t, dtype=float)[..., None]
-        amp = math.radians(self.amp_deg)
+        amp = self.amp_deg / self.limit_deg
         j = np.arange(self.joints)
         if self.kind == "sine":
             return amp * np.sin(2 * math.pi * self.freq_hz * t - j * math.radians(self.shape))
@@ -79,8 +89,9 @@ class Gait:
         return np.broadcast_to(self.angles(t), (self.batch, self.joints)).copy()
 
 
-def parse_gait(spec: str, joints: int, dt: float, batch: int = 1) -> Gait:
-    """`sine:FREQ:PHASE_DEG[:AMP_DEG]` or `stroke:FREQ:RATIO[:AMP_DEG]` into a Gait."""
+def parse_gait(spec: str, joints: int, dt: float, batch: int = 1, limit_deg: float = 30.0) -> Gait:
+    """`sine:FREQ:PHASE_DEG[:AMP_DEG]` or `stroke:FREQ:RATIO[:AMP_DEG]` into a Gait (for a fish
+    whose target limit is `limit_deg`)."""
     parts = spec.split(":")
     kind = parts[0]
     if kind not in ("sine", "stroke") or len(parts) not in (3, 4):
@@ -106,4 +117,4 @@ def parse_gait(spec: str, joints: int, dt: float, batch: int = 1) -> Gait:
         )
     if not 0 <= amp <= 90:
         raise GaitError(f"gait {spec!r}: AMP_DEG must be in [0, 90], got {amp:g}")
-    return Gait(kind, freq, shape, amp, joints, dt, batch)
+    return Gait(kind, freq, shape, amp, joints, dt, batch, limit_deg)

@@ -50,7 +50,12 @@ class Network:
 
     def targets(self, theta, omega) -> np.ndarray:
         """Joint target angles (P, n) in rad, in [-30 deg, 30 deg], for states theta, omega (P,
-        n)."""
+        n): the target limit (rad) times `actions`."""
+        return self.scale * self.actions(theta, omega)
+
+    def actions(self, theta, omega) -> np.ndarray:
+        """The outputs f(.) in (-1, 1) (P, n): the targets as fractions of the target limit, what
+        the Gymnasium environment takes as its action (and multiplies by the same limit)."""
         theta = np.asarray(theta, dtype=float)
         omega = np.asarray(omega, dtype=float)
         P, n = self.count, self.layout.joints
@@ -66,4 +71,4 @@ class Network:
         o = self.W2[:, :, 0] * h[:, 0:1]
         for j in range(1, self.layout.hidden):
             o = o + self.W2[:, :, j] * h[:, j : j + 1]
-        return self.scale * transfer(o, self.alpha, self.beta)
+        return transfer(o, self.alpha, self.beta)

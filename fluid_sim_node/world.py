@@ -175,14 +175,27 @@ class BatchWorld:
         self.diverged |= ~finite | fast
         if not self.diverged.any():
             return
-        held = np.flatnonzero(self.diverged)
-        self._hold_at_start(held)
-        # Only the held fish's rows change: re-reading every fish would round the others' state
-        # differently from a world without the diverged fish (measured: 2e-16 m at the first step).
+        self._put_at_start(np.flatnonzero(self.diverged))
+
+    def _put_at_start(self, fish: np.ndarray) -> None:
+        """The fish `fish` at the start pose, at rest, in the engine and in the world's rows."""
+        self._hold_at_start(fish)
+        # Only these fish's rows change: re-reading every fish would round the others' state
+        # differently from a world without them (measured: 2e-16 m at the first step).
         for arr, rest in zip(
             (self._pos, self._quat, self._v, self._w, self._q, self._qd, self._R), self._rest
         ):
-            arr[held] = rest
+            arr[fish] = rest
+
+    def restart(self, fish) -> None:
+        """Start the episode of the fish `fish` (indices) again, the others going on: each at the
+        start pose, at rest, its divergence flag cleared (the vector environment's autoreset).
+        The start is every fish's, so its forward displacement counts from 0 again."""
+        fish = np.asarray(fish, dtype=int).reshape(-1)
+        if fish.size:
+            self._put_at_start(fish)
+            self.diverged[fish] = False
+            self._targets[fish] = 0.0
 
     def _com_shift(
         self, com0: np.ndarray, vcom0: np.ndarray, external: np.ndarray | None

@@ -181,6 +181,37 @@ def engine_ceiling(joints: int, repeats: int) -> dict:
     return out
 
 
+def vector_env_speed(engine: str, repeats: int) -> tuple[float, float]:
+    """Fish control steps per second at 30 fish x 300 steps: the Gymnasium vector environment
+    (actions given, as a learner's would be) and the in-process evaluator's episode of 30
+    networks, on the same fish and engine."""
+    import gymnasium as gym
+
+    import fluid_sim_node.gym_env  # noqa: F401  (registers the environment)
+    from controller_node import GenomeLayout
+    from evolution_node import Evaluator
+    from fluid_sim_node import SimConfig
+
+    envs = gym.make_vec(
+        "fluidfish/Swim-v0", num_envs=30, vectorization_mode="vector_entry_point", engine=engine
+    )
+    actions = np.random.default_rng(0).uniform(-1, 1, (300, 30, 2))
+
+    def episode():
+        envs.reset(seed=0)
+        for a in actions:
+            envs.step(a)
+
+    episode()
+    vec = 9000 / min(_timed(episode) for _ in range(repeats))
+    envs.close()
+    genomes = GenomeLayout(2).random(np.random.default_rng(0), 30)
+    with Evaluator(SimConfig(batch_size=30, engine=engine), steps=300) as ev:
+        ev.evaluate(genomes)
+        inproc = 9000 / min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
+    return vec, inproc
+
+
 def ceiling_rows(repeats: int) -> int:
     """Print the engine-ceiling rows (`fluidfish bench --engine-ceiling`, and section 2 of
     `make bench`)."""
@@ -547,6 +578,14 @@ def main(quick: bool = False) -> int:
             f"{grid['grid_h_2cores']:.2f} h on 2 cores at perfect scaling (goal < 2 h)"
         )
     ceiling_rows(repeats)
+    for engine in ("pybullet", "mujoco"):
+        vec, inproc = vector_env_speed(engine, repeats)
+        print(
+            f"   the Gymnasium vector environment, 30 fish, {engine}: {vec:.0f} fish-steps/s "
+            f"against the in-process evaluator's {inproc:.0f} = {vec / inproc:.2f}x (goal >= "
+            "0.8x)",
+            flush=True,
+        )
     print("   (the MuJoCo world from here on: the engine of the replication)")
     cz = two_core_ceiling(2 if quick else 3, "mujoco")
     print(

@@ -109,7 +109,9 @@ def cmd_episode(args) -> int:
         raise UserError(str(exc)) from None
     if args.gait is not None:
         try:
-            controller = parse_gait(args.gait, joints, sim.time_step)
+            controller = parse_gait(
+                args.gait, joints, sim.time_step, limit_deg=sim.target_limit_deg
+            )
         except GaitError as exc:
             raise UserError(str(exc)) from None
         desc = None

@@ -1,0 +1,220 @@
+"""The fish as a Gymnasium environment: `gym.make("fluidfish/Swim-v0", **kwargs)`.
+
+Registered when this module is imported, and when `fluid_sim_node` is imported after
+gymnasium (so `gym.make("fluid_sim_node:fluidfish/Swim-v0")` works by Gymnasium's module form,
+and `import gymnasium, fluid_sim_node` then `gym.make("fluidfish/Swim-v0")`). The nodes never
+import gymnasium (it costs 0.4 s a process start).
+
+One fish, one episode of `steps` control steps of the paper's task (`task.SwimTask` over a
+world of either engine):
+
+=============  ==============================================================================
+keywords       the simulator's names and defaults: fluid_density, body_density, joints,
+               engine, drag_model, substeps, max_torque, steps (control steps an episode,
+               default 300), max_torque, render_mode (None only: no rendering yet). Any
+               other name, or a value the simulator refuses, fails at `make` in one line.
+observation    every joint's angle (rad) then every joint's speed (rad/s), float64, the
+               network's inputs: Box(-inf, inf, (2 n,)). The angles stay within the servo's
+               reach in practice (|theta| < pi: no joint limit exists, the boxes are free to
+               fold); the speeds within a few times the 12 rad/s motor cap.
+action         each joint's target as a fraction of the target limit (1 = 30 degrees),
+               Box(-1, 1, (n,)), float64; values beyond are clipped to it, as the servo clips
+               an angle. The target of step t is held from t dt to (t + 1) dt.
+reward         x(t + 1), the forward displacement of the centre of mass after the step (m), so
+               that the undiscounted return is the paper's fitness (eq. 11) to the bit.
+terminated     the fish's physics diverged (its state not finite, or faster than the runaway
+               speed): reward 0 from then, info["diverged"] True.
+truncated      the episode's `steps` are done.
+info           distance x(t) (m), com_speed (the centre of mass's x speed, m/s), diverged.
+=============  ==============================================================================
+
+Seeding: the physics is deterministic and the start pose fixed, so `reset(seed=...)` changes
+nothing of the episode; the seed seeds `np_random` (Gymnasium's convention) for a wrapper or
+learner that wants randomness.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .config import SimConfig
+from .engines import open_world
+from .task import SwimTask
+
+__all__ = ["ENV_ID", "SwimEnv", "SwimVectorEnv", "register_envs"]
+
+ENV_ID = "fluidfish/Swim-v0"
+
+
+def _sim_config(batch: int, steps, **physics) -> SimConfig:
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    return SimConfig(**physics, batch_size=batch)
+
+
+class SwimEnv(gym.Env):
+    """One fish of the paper's task (module docstring)."""
+
+    metadata = {"render_modes": [], "render_fps": 60}
+
+    def __init__(
+        self,
+        fluid_density: float = SimConfig.fluid_density,
+        body_density: float | None = None,
+        joints: int = SimConfig.joints,
+        engine: str = SimConfig.engine,
+        drag_model: str = SimConfig.drag_model,
+        substeps: int = SimConfig.substeps,
+        max_torque: float = SimConfig.max_torque,
+        steps: int = 300,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode must be None, got {render_mode!r}: the environment does not "
+                "render yet (the run's bag draws the fish: fluidfish analyze)"
+            )
+        self.sim = _sim_config(
+            1,
+            steps,
+            fluid_density=fluid_density,
+            body_density=body_density,
+            joints=joints,
+            engine=engine,
+            drag_model=drag_model,
+            substeps=substeps,
+            max_torque=max_torque,
+        )
+        self.steps, self.render_mode = steps, render_mode
+        n = self.sim.joints
+        self.observation_space = spaces.Box(-np.inf, np.inf, (2 * n,), np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float64)
+        self._limit = math.radians(self.sim.target_limit_deg)
+        self._world = open_world(self.sim)
+        self._task = SwimTask(self._world, steps)
+        self._ended = True
+
+    def _observation(self) -> np.ndarray:
+        w = self._world
+        return np.concatenate([w.joint_angles()[0], w.joint_velocities()[0]])
+
+    def _info(self) -> dict:
+        w = self._world
+        return {
+            "distance": float(w.forward_displacement()[0]),
+            "com_speed": float(w.com_velocity()[0, 0]),
+            "diverged": bool(w.diverged[0]),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._task.reset()
+        self._ended = False
+        return self._observation(), self._info()
+
+    def step(self, action):
+        if self._ended:
+            raise RuntimeError("the episode has ended (or not begun): call reset() first")
+        a = np.asarray(action, dtype=np.float64).reshape(self.sim.joints)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"the action must be finite, got {a.tolist()}")
+        x = self._task.step((np.clip(a, -1.0, 1.0) * self._limit)[None])
+        terminated = bool(self._world.diverged[0])
+        truncated = self._task.done and not terminated
+        self._ended = terminated or truncated
+        reward = 0.0 if terminated else float(x[0])
+        return self._observation(), reward, terminated, truncated, self._info()
+
+    def close(self) -> None:
+        self._world.close()
+
+
+class SwimVectorEnv(gym.vector.VectorEnv):
+    """`num_envs` fish in one batch world of either engine, stepped together: the native vector
+    environment (`gym.make_vec("fluidfish/Swim-v0", num_envs=N,
+    vectorization_mode="vector_entry_point")`). Each fish is a `SwimEnv` of its own: its
+    episode clock, its reward, its end; Gymnasium 1.x's next-step autoreset (the step after a
+    fish's episode ended starts its next one: its action is ignored, it returns the start
+    observation, reward 0, neither terminated nor truncated), the other fish going on. A fish
+    moves in the batch as it does alone (no contacts, the same start), so every fish's episodes
+    are the single environment's to the bit (tests/test_gym_env.py)."""
+
+    metadata = {"render_modes": [], "autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, steps: int = 300, render_mode=None, **physics) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None, got {render_mode!r}: no rendering yet")
+        single = SwimEnv(steps=steps, **physics)  # checks every keyword the single env does
+        single.close()
+        self.sim = single.sim.with_(batch_size=num_envs)
+        self.num_envs, self.steps = num_envs, steps
+        self.single_observation_space = single.observation_space
+        self.single_action_space = single.action_space
+        self.observation_space = gym.vector.utils.batch_space(single.observation_space, num_envs)
+        self.action_space = gym.vector.utils.batch_space(single.action_space, num_envs)
+        self._limit = single._limit
+        self._world = open_world(self.sim)
+        self._t = np.zeros(num_envs, dtype=int)
+        self._restart = np.zeros(num_envs, dtype=bool)
+
+    def _observation(self) -> np.ndarray:
+        w = self._world
+        return np.concatenate([w.joint_angles(), w.joint_velocities()], axis=1)
+
+    def _info(self) -> dict:
+        w = self._world
+        info = {
+            "distance": w.forward_displacement(),
+            "com_speed": w.com_velocity()[:, 0].copy(),
+            "diverged": w.diverged.copy(),
+        }
+        every = np.ones(self.num_envs, dtype=bool)
+        return info | {f"_{k}": every for k in list(info)}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._world.reset()
+        self._t[:] = 0
+        self._restart[:] = False
+        return self._observation(), self._info()
+
+    def step(self, actions):
+        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.sim.joints)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("the actions must be finite")
+        restart = self._restart.copy()
+        targets = np.clip(a, -1.0, 1.0) * self._limit
+        targets[restart] = 0.0
+        w = self._world
+        w.step(targets)
+        w.restart(np.flatnonzero(restart))  # their episode starts over: as if not stepped
+        self._t += 1
+        self._t[restart] = 0
+        x = w.forward_displacement()
+        terminated = w.diverged.copy()
+        truncated = (self._t >= self.steps) & ~terminated
+        reward = np.where(terminated | restart, 0.0, x)
+        self._restart = terminated | truncated
+        return self._observation(), reward, terminated, truncated, self._info()
+
+    def close_extras(self, **kwargs) -> None:
+        self._world.close()
+
+
+def register_envs() -> None:
+    """Register `fluidfish/Swim-v0` (once), with its native vector environment."""
+    if ENV_ID not in gym.registry:
+        gym.register(
+            id=ENV_ID,
+            entry_point="fluid_sim_node.gym_env:SwimEnv",
+            vector_entry_point="fluid_sim_node.gym_env:SwimVectorEnv",
+        )
+
+
+register_envs()

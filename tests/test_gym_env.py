@@ -1,0 +1,227 @@
+"""The fish as a Gymnasium environment (fluid_sim_node/gym_env.py): Gymnasium's own checker on
+both engines, the return equal to `fluidfish episode --gait`'s fitness and to the evaluator's
+fitness of a genome to the bit, the make-time refusals in one line, the registration forms."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import fluid_sim_node.gym_env  # noqa: F401  (registers fluidfish/Swim-v0)
+from controller_node import GenomeLayout, Network, parse_gait
+from evolution_node import Evaluator
+from fluid_sim_node import SimConfig
+
+FLUIDFISH = Path(sys.prefix) / "bin" / "fluidfish"
+
+
+def episode_return(env, policy) -> tuple[float, int, dict]:
+    """The undiscounted return of one episode, summed reward by reward from 0.0."""
+    obs, info = env.reset(seed=0)
+    total, steps, done = 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy(obs, steps))
+        total += reward
+        steps += 1
+        done = terminated or truncated
+    return total, steps, info
+
+
+@pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
+def test_gymnasiums_checker_passes_on_both_engines(engine):
+    """Its only remarks are the observation Box's infinite bounds, which are the truth: no joint
+    has a limit, and the fluid can spin a joint past the motor's cap."""
+    env = gym.make("fluidfish/Swim-v0", engine=engine, steps=40)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    remarks = {str(w.message) for w in seen}
+    assert all("infinity" in r for r in remarks), remarks
+    assert env.observation_space.shape == (4,) and env.action_space.shape == (2,)
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "gait, joints, density, engine",
+    [
+        ("sine:2:45", 3, 1.2, "pybullet"),
+        ("stroke:2:3", 2, 998.2, "pybullet"),
+        ("sine:1.5:60:20", 2, 400.0, "mujoco"),  # an amplitude below the limit
+        ("stroke:3:0.5:45", 5, 998.2, "mujoco"),  # above it: clipped, like the servo's
+    ],
+)
+def test_an_open_loop_gait_through_the_env_returns_fluidfish_episodes_fitness(
+    gait, joints, density, engine
+):
+    p = subprocess.run(
+        [
+            str(FLUIDFISH), "episode", "--gait", gait, "--joints", str(joints),
+            "--fluid-density", str(density), "--engine", engine, "--steps", "120",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    want = json.loads(p.stdout)
+    env = gym.make(
+        "fluidfish/Swim-v0", joints=joints, fluid_density=density, engine=engine, steps=120
+    )
+    g = parse_gait(gait, joints, env.unwrapped.sim.time_step)
+    total, steps, info = episode_return(env, lambda obs, k: g.actions(k * g.dt))
+    assert steps == 120 and total == want["fitness"] and info["distance"] == want["distance"]
+    env.close()
+
+
+def test_a_genomes_network_through_the_env_returns_the_evaluators_fitness_bit_for_bit():
+    """The observation is the network's input (angles, then speeds), the action its output as a
+    fraction of the limit (`Network.actions`): the same fish, step for step."""
+    genome = GenomeLayout(2).random(np.random.default_rng(11))
+    net = Network(2, genome[None])
+    with Evaluator(SimConfig(fluid_density=1.2, batch_size=1), steps=150) as ev:
+        want = ev.evaluate(genome[None])
+    env = gym.make("fluidfish/Swim-v0", fluid_density=1.2, steps=150)
+    total, steps, info = episode_return(
+        env, lambda obs, k: net.actions(obs[None, :2], obs[None, 2:])[0]
+    )
+    assert total == want.fitness[0] and info["distance"] == want.distance[0]
+    again, _, _ = episode_return(env, lambda obs, k: net.actions(obs[None, :2], obs[None, 2:])[0])
+    assert again == total  # reset gives the same episode (deterministic physics)
+    env.close()
+
+
+def test_a_diverging_fish_terminates_and_the_episode_length_truncates():
+    env = gym.make("fluidfish/Swim-v0", steps=30)
+    total, steps, info = episode_return(env, lambda obs, k: np.ones(2))
+    assert steps == 30 and not info["diverged"]
+    env.close()
+    env = gym.make("fluidfish/Swim-v0", steps=300, fluid_density=1.2, body_density=998.2)
+    env.unwrapped._world.config = env.unwrapped.sim.with_(runaway_speed=0.05)  # (the limit)
+    obs, _ = env.reset()
+    for k in range(300):
+        obs, reward, terminated, truncated, info = env.step(np.ones(2) * (-1) ** (k // 10))
+        if terminated:
+            break
+    assert terminated and not truncated and info["diverged"] and reward == 0.0
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(2))
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"fluid_density": -1}, "fluid_density must be in"),
+        ({"joints": 0}, "joints must be in"),
+        ({"engine": "bullet"}, "engine"),
+        ({"steps": 0}, "steps must be a positive integer"),
+        ({"colour": "red"}, "unexpected keyword argument 'colour'"),
+        ({"render_mode": "human"}, "render_mode must be None"),
+    ],
+)
+def test_a_bad_keyword_is_refused_at_make_in_one_line(kwargs, words):
+    with pytest.raises((ValueError, TypeError)) as e:
+        gym.make("fluidfish/Swim-v0", **kwargs)
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+def test_the_module_form_registers_the_env_and_the_nodes_never_load_gymnasium():
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('fluid_sim_node:fluidfish/Swim-v0', joints=3)\n"
+        "print(env.reset(seed=1)[0].shape, env.spec.id)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["(6,)", "fluidfish/Swim-v0"]
+    code = (
+        "import sys, fluid_sim_node; fluid_sim_node.SimConfig; print('gymnasium' in sys.modules)"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.stdout.strip() == "False"
+
+
+def _episodes_of_the_vector_env(engine: str, specs, steps: int, calls: int, runaway=None):
+    """Every fish's episodes (lists of (reward, observation)) over `calls` vector steps, each
+    fish playing its gait from its own episode's start."""
+    venv = gym.make_vec(
+        "fluidfish/Swim-v0",
+        num_envs=len(specs),
+        vectorization_mode="vector_entry_point",
+        engine=engine,
+        steps=steps,
+    )
+    if runaway is not None:
+        w = venv.unwrapped._world
+        w.config = w.config.with_(runaway_speed=runaway)
+    dt = venv.unwrapped.sim.time_step
+    gaits = [parse_gait(s, 2, dt) for s in specs]
+    obs, _ = venv.reset(seed=0)
+    clock = np.zeros(len(specs), dtype=int)
+    episodes = [[[]] for _ in specs]
+    restarting = np.zeros(len(specs), dtype=bool)
+    for _ in range(calls):
+        actions = np.stack([g.actions(k * dt) for g, k in zip(gaits, clock)])
+        obs, reward, terminated, truncated, info = venv.step(actions)
+        for i in range(len(specs)):
+            if restarting[i]:  # the autoreset step: the start again, nothing else
+                assert reward[i] == 0.0 and not (terminated[i] or truncated[i])
+                assert not obs[i].any() and info["distance"][i] == 0.0
+                episodes[i].append([])
+            else:
+                episodes[i][-1].append((reward[i], obs[i].copy(), terminated[i]))
+        clock = np.where(restarting, 0, clock + 1)
+        restarting = terminated | truncated
+    venv.close()
+    return episodes
+
+
+def _episode_of_the_single_env(engine, spec, steps, runaway=None):
+    env = gym.make("fluidfish/Swim-v0", engine=engine, steps=steps)
+    if runaway is not None:
+        w = env.unwrapped._world
+        w.config = w.config.with_(runaway_speed=runaway)
+    g = parse_gait(spec, 2, env.unwrapped.sim.time_step)
+    env.reset(seed=0)
+    out, done, k = [], False, 0
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(g.actions(k * g.dt))
+        out.append((reward, obs.copy(), terminated))
+        done, k = terminated or truncated, k + 1
+    env.close()
+    return out
+
+
+def _same(a, b) -> bool:
+    return len(a) == len(b) and all(
+        ra == rb and np.array_equal(oa, ob) and ta == tb
+        for (ra, oa, ta), (rb, ob, tb) in zip(a, b)
+    )
+
+
+@pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
+def test_the_vector_env_is_n_single_envs_bit_for_bit_autoreset_included(engine):
+    """Three fish: episodes truncated together, then, with a runaway speed that two of the gaits
+    exceed early (terminated, restarted at once while the third goes on), episodes out of phase:
+    every complete episode of every fish is the single environment's, to the bit."""
+    specs = ("sine:1:45:10", "stroke:3:0.5:90", "sine:2:45")
+    episodes = _episodes_of_the_vector_env(engine, specs, 15, 31)
+    for spec, eps in zip(specs, episodes):
+        single = _episode_of_the_single_env(engine, spec, 15)
+        assert len(eps) == 2 and _same(eps[0], single) and _same(eps[1], single)
+    episodes = _episodes_of_the_vector_env(engine, specs, 40, 95, runaway=0.06)
+    lengths = []
+    for spec, eps in zip(specs, episodes):
+        single = _episode_of_the_single_env(engine, spec, 40, runaway=0.06)
+        complete = eps[:-1]
+        assert complete and all(_same(e, single) for e in complete)
+        lengths.append(len(single))
+    assert lengths[0] == 40 and lengths[1] < 40 and lengths[2] < 40 and lengths[1] != lengths[2]
