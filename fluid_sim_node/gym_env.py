@@ -11,7 +11,8 @@ world of either engine):
 =============  ==============================================================================
 keywords       the simulator's names and defaults: fluid_density, body_density, joints,
                engine, drag_model, substeps, max_torque, steps (control steps an episode,
-               default 300), max_torque, render_mode (None only: no rendering yet). Any
+               default 300), max_torque, render_mode (None or "rgb_array": `render()` gives
+               the side view of the run's GIF, for `gymnasium.wrappers.RecordVideo`). Any
                other name, or a value the simulator refuses, fails at `make` in one line.
 observation    every joint's angle (rad) then every joint's speed (rad/s), float64, the
                network's inputs: Box(-inf, inf, (2 n,)). The angles stay within the servo's
@@ -59,7 +60,7 @@ def _sim_config(batch: int, steps, **physics) -> SimConfig:
 class SwimEnv(gym.Env):
     """One fish of the paper's task (module docstring)."""
 
-    metadata = {"render_modes": [], "render_fps": 60}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 60}
 
     def __init__(
         self,
@@ -73,10 +74,10 @@ class SwimEnv(gym.Env):
         steps: int = 300,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode is not None:
+        if render_mode not in (None, "rgb_array"):
             raise ValueError(
-                f"render_mode must be None, got {render_mode!r}: the environment does not "
-                "render yet (the run's bag draws the fish: fluidfish analyze)"
+                f"render_mode must be None or 'rgb_array', got {render_mode!r} (no display "
+                "window: record frames with gymnasium.wrappers.RecordVideo)"
             )
         self.sim = _sim_config(
             1,
@@ -97,6 +98,7 @@ class SwimEnv(gym.Env):
         self._world = open_world(self.sim)
         self._task = SwimTask(self._world, steps)
         self._ended = True
+        self._canvas = None
 
     def _observation(self) -> np.ndarray:
         w = self._world
@@ -128,6 +130,38 @@ class SwimEnv(gym.Env):
         self._ended = terminated or truncated
         reward = 0.0 if terminated else float(x[0])
         return self._observation(), reward, terminated, truncated, self._info()
+
+    def render(self):
+        """The side view the run's GIF draws (x forward, z up; the head orange), 480 x 240 RGB,
+        following the fish: a window 0.6 m wide centred on its centre of mass."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._canvas is None:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+
+            fig = Figure(figsize=(4.8, 2.4), dpi=100)
+            ax = fig.add_axes((0.14, 0.2, 0.82, 0.7))
+            ax.set(xlabel="x [m]", ylabel="z [m]", aspect="equal")
+            lines = [
+                ax.plot([], [], lw=5, color="tab:orange" if b == 0 else "tab:blue")[0]
+                for b in range(self.sim.joints + 1)
+            ]
+            self._canvas = (FigureCanvasAgg(fig), ax, lines, ax.set_title("", fontsize=9))
+        canvas, ax, lines, title = self._canvas
+        w = self._world
+        pos, q = w.body_positions()[0], w.body_orientations()[0]  # (B, 3), (B, 4) x, y, z, w
+        x, y, z, s = q.T
+        axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + z * s), 2 * (x * z - y * s)], 1)
+        half = axis * (self.sim.box_size[0] / 2)
+        for line, a, b in zip(lines, pos - half, pos + half):
+            line.set_data([a[0], b[0]], [a[2], b[2]])
+        cx, cz = w.com_position()[0, [0, 2]]
+        ax.set(xlim=(cx - 0.3, cx + 0.3), ylim=(cz - 0.12, cz + 0.12))
+        t, x_now = self._task.t * self.sim.time_step, w.forward_displacement()[0]
+        title.set_text(f"t = {t:.2f} s, x = {x_now:.3f} m")
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     def close(self) -> None:
         self._world.close()

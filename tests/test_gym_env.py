@@ -124,7 +124,7 @@ def test_a_diverging_fish_terminates_and_the_episode_length_truncates():
         ({"engine": "bullet"}, "engine"),
         ({"steps": 0}, "steps must be a positive integer"),
         ({"colour": "red"}, "unexpected keyword argument 'colour'"),
-        ({"render_mode": "human"}, "render_mode must be None"),
+        ({"render_mode": "ansi"}, "render_mode must be None or 'rgb_array'"),
     ],
 )
 def test_a_bad_keyword_is_refused_at_make_in_one_line(kwargs, words):
@@ -225,3 +225,30 @@ def test_the_vector_env_is_n_single_envs_bit_for_bit_autoreset_included(engine):
         assert complete and all(_same(e, single) for e in complete)
         lengths.append(len(single))
     assert lengths[0] == 40 and lengths[1] < 40 and lengths[2] < 40 and lengths[1] != lengths[2]
+
+
+def test_rgb_array_frames_show_the_fish_head_first_and_moving():
+    """render_mode="rgb_array": the side view (head orange, towards +x at the start), a frame a
+    step through Gymnasium's own frame wrapper (RenderCollection; RecordVideo writes the same
+    frames to a file where moviepy is installed)."""
+    from gymnasium.wrappers import RenderCollection
+
+    env = RenderCollection(gym.make("fluidfish/Swim-v0", render_mode="rgb_array", steps=30))
+    env.reset()
+    g = parse_gait("sine:2:45", 2, 1 / 60)
+    for k in range(30):
+        env.step(g.actions(k * g.dt))
+    frames = env.render()
+    assert len(frames) == 31 and frames[0].shape == (240, 480, 3) and frames[0].dtype == np.uint8
+    first = frames[0].astype(int)
+    orange = (
+        (first[..., 0] > 200)
+        & (first[..., 1] > 100)
+        & (first[..., 1] < 160)
+        & (first[..., 2] < 80)
+    )
+    blue = (first[..., 2] > 150) & (first[..., 0] < 80)
+    assert orange.sum() > 50 and blue.sum() > 100
+    assert np.nonzero(orange)[1].mean() > np.nonzero(blue)[1].mean()  # the head is ahead (+x)
+    assert (frames[-1] != frames[0]).any(axis=2).mean() > 0.01  # it moved
+    env.close()
