@@ -381,7 +381,7 @@ def com_law(
 
 # Indices of the float settings `s` and of MuJoCo's functions `fns` (native.MUJOCO_FUNCTIONS).
 S_GAIN, S_MAX_SPEED, S_DT, S_TORQUE_LIMIT, S_GRAVITY, S_BOX, S_FISH_MASS = range(7)
-S_BUOYANCY_Z, S_RUNAWAY, S_HALF_CD_RHO, S_TARGET_LIMIT = range(7, 11)
+S_BUOYANCY_Z, S_RUNAWAY, S_HALF_CD_RHO = range(7, 10)
 F_STEP1, F_STEP2, F_FWD_ACCELERATION, F_SOLVE_M, F_STEP = range(5)
 
 

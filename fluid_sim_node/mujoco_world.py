@@ -142,11 +142,13 @@ class MujocoWorld(BatchWorld):
 
     def _kernel_args(self) -> tuple[tuple, tuple]:
         """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's
-        and the world's arrays, which stay where they are for the world's life."""
+        and the world's arrays, gathered at every reset (the episode's targets, flags and rest
+        state are new arrays then). They hold raw addresses of the model and data: a closed
+        world never steps (`_control_step`)."""
         from fluidfish import native
 
         c, d, dr = self.config, self.data, self._drag
-        s = np.zeros(11)
+        s = np.zeros(10)
         s[kernels.S_GAIN] = c.position_gain
         s[kernels.S_MAX_SPEED] = c.max_joint_speed
         s[kernels.S_DT] = c.engine_step
@@ -157,7 +159,6 @@ class MujocoWorld(BatchWorld):
         s[kernels.S_BUOYANCY_Z] = self._buoyancy_force[2]
         s[kernels.S_RUNAWAY] = c.runaway_speed
         s[kernels.S_HALF_CD_RHO] = 0.5 * dr.cd * dr.rho
-        s[kernels.S_TARGET_LIMIT] = np.radians(c.target_limit_deg)
         m_, d_, fns = self.model._address, d._address, native.mujoco_functions()
         flat = (self._pos.reshape(-1, 3), self._quat.reshape(-1, 4), self._v.reshape(-1, 3))
         w, R = self._w.reshape(-1, 3), self._R.reshape(-1, 3, 3)
@@ -185,6 +186,8 @@ class MujocoWorld(BatchWorld):
         mass `pos` (N B, 3), each fish's start x `com0x` (N,), the `diverged` flags (N,)."""
         if not self.compiled:
             raise RuntimeError("this world's control step is not compiled (a non-default fluid)")
+        if self._closed:
+            raise RuntimeError("the world is closed")
         return {
             "step_args": self._step_args,
             "hold_args": self._hold_args,
@@ -247,6 +250,8 @@ class MujocoWorld(BatchWorld):
         fluid; the other fluids step engine step by engine step (`_engine_step`)."""
         if not self._compiled_drag:
             return super()._control_step(passive, fluid)
+        if self._closed:  # the kernels would step freed memory
+            raise RuntimeError("the world is closed")
         unsettled, _ = kernels.control_step(
             self.config.substeps, passive, fluid, self._step_args, self._hold_args
         )

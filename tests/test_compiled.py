@@ -183,3 +183,47 @@ def test_a_kernels_cache_goes_when_a_file_it_calls_into_changes(tmp_path):
     dep.write_text("y = 2\n")
     native.fresh_cache(str(module), str(dep))
     assert not any(f.exists() for f in cached) and other.exists()
+
+
+def test_a_fish_blowing_up_inside_the_compiled_step_is_held_and_the_others_go_on():
+    """A huge joint speed (MuJoCo warns of a bad acceleration and velocity, a warning its Python
+    callback takes from inside compiled code, here also without the GIL on a thread): that fish
+    is flagged and held, the others move as in a world without it."""
+    import threading
+
+    import mujoco
+
+    sim = SimConfig(engine="mujoco", batch_size=3)
+    targets = np.full((3, 2), 0.3)
+    with open_world(sim) as w, open_world(sim) as calm:
+        w.step(targets)
+        calm.step(targets)
+        w.data.qvel[8 + 6] = 1e30  # fish 1's first joint
+        for _ in range(3):
+            w.step(targets)
+            calm.step(targets)
+
+        def more():
+            for _ in range(10):
+                w.step(targets)
+                calm.step(targets)
+
+        t = threading.Thread(target=more)
+        t.start()
+        t.join()
+        warned = w.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number
+        assert warned > 0 and w.diverged.tolist() == [False, True, False]
+        assert not calm.diverged.any()
+        for k in (0, 2):
+            assert np.array_equal(w.body_positions()[k], calm.body_positions()[k])
+        assert np.array_equal(w.body_positions()[1], w._rest[0])  # held at the start
+
+
+def test_a_closed_world_refuses_to_step_rather_than_touch_freed_memory():
+    w = open_world(SimConfig(engine="mujoco", batch_size=2))
+    w.step(np.zeros((2, 2)))
+    w.close()
+    with pytest.raises(RuntimeError, match="^the world is closed$"):
+        w.step(np.zeros((2, 2)))
+    with pytest.raises(RuntimeError, match="^the world is closed$"):
+        w.kernel_arrays()
