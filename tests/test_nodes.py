@@ -478,6 +478,14 @@ def test_two_simulators_in_one_worker_namespace_are_refused(procs, ros):
     ns = namespace()
     start_pair(procs, ns)
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim2")
+    # Both simulators in the graph first: the node looks for 1.5 s once its workers answer, and
+    # a second simulator still importing then (a fresh clone's first start: 3 processes
+    # compiling their bytecode at once) is one that joins later, which no check can foresee.
+    wait_for(
+        lambda: ros.get_node_names_and_namespaces().count(("fluid_sim", ns)) == 2,
+        60,
+        "two simulators in the graph",
+    )
     evo = procs.start(
         "evolution_node",
         "-r",
