@@ -95,7 +95,7 @@ def run_compiled(world, network, steps: int):
     if done == _NOT_FINITE:
         raise ValueError("joint targets must be finite")
     if done == _UNSETTLED:
-        raise RuntimeError("servo: the torque-limited joint speeds did not settle (report this)")
+        raise RuntimeError(fluid_sim_node.kernels.UNSETTLED)
     world.steps_taken = steps
     diverged = world.diverged.copy()
     return fitness, np.where(diverged, np.nan, x), diverged

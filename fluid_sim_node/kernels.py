@@ -384,6 +384,9 @@ S_GAIN, S_MAX_SPEED, S_DT, S_TORQUE_LIMIT, S_GRAVITY, S_BOX, S_FISH_MASS = range
 S_BUOYANCY_Z, S_RUNAWAY, S_HALF_CD_RHO = range(7, 10)
 F_STEP1, F_STEP2, F_FWD_ACCELERATION, F_SOLVE_M, F_STEP = range(5)
 
+#: What a servo that did not settle raises (`servo_torques` returns how many).
+UNSETTLED = "servo: the torque-limited joint speeds did not settle (report this)"
+
 
 @njit(cache=True, nogil=True)
 def engine_step(

@@ -53,7 +53,7 @@ from .world import BatchWorld
 
 __all__ = ["MujocoWorld"]
 
-_UNSETTLED = "servo: the torque-limited joint speeds did not settle (report this)"
+_UNSETTLED = kernels.UNSETTLED
 
 
 def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
