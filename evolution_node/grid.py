@@ -11,9 +11,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fluid_sim_node.config import PAPER_DENSITIES, SimConfig, WATER_DENSITY
+from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY, ConfigError, SimConfig
 
-__all__ = ["KINDS", "ExperimentError", "Condition", "conditions", "trial_seed", "TrialSpec"]
+__all__ = [
+    "KINDS",
+    "ExperimentError",
+    "Variant",
+    "VARIANTS",
+    "VARIANT_NAMES",
+    "Condition",
+    "conditions",
+    "check_variants",
+    "trial_seed",
+    "TrialSpec",
+]
 
 KINDS = ("density", "topology", "all")
 
@@ -22,24 +33,82 @@ class ExperimentError(RuntimeError):
     """An experiment folder or request that cannot be used; the message says why."""
 
 
+#: Episode length, s: the paper's 300 control steps at 60 Hz; a faster control rate keeps it.
+EPISODE_SECONDS = 5.0
+#: Engine steps per second of every condition (the simulator's 4 substeps at 60 Hz): a control
+#: rate variant changes how often the network acts, not the physics' resolution.
+ENGINE_RATE = 240.0
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One physics setting an experiment changes from the default in every condition (the
+    sensitivity and robustness studies of the claims): its `fluidfish experiment` flag, what it
+    means, and the suffix it adds to the condition's folder name ("-tau0.02")."""
+
+    name: str
+    suffix: str
+    unit: str
+    help: str
+
+
+#: The variants, in the order of their folder-name suffixes. A new one needs its line here and
+#: its mapping onto the simulator's settings in `Condition.physics`.
+VARIANTS = (
+    Variant(
+        "total_torque",
+        "tau",
+        "N_M",
+        "every fish's joints share this torque limit evenly, N m (0.02: 0.01 per joint for 2 "
+        "joints, 0.004 for 5); default: every joint has the simulator's 0.01 N m",
+    ),
+    Variant(
+        "max_joint_speed",
+        "wmax",
+        "RAD_S",
+        "the servo's joint speed cap, rad/s (default 12; 1000 = none: the servo's gain "
+        "commands at most 31 rad/s)",
+    ),
+    Variant(
+        "control_rate",
+        "hz",
+        "HZ",
+        "the network's control rate, Hz (default the paper's 60); the episode stays 5 s "
+        "(300 steps at 60 Hz) and the engine step 1/240 s",
+    ),
+    Variant(
+        "skin_friction",
+        "cf",
+        "C_F",
+        "tangential skin friction on every face, coefficient C_f (default 0: pressure drag "
+        "only; a flat plate at Re 1e4 has about 0.01)",
+    ),
+)
+VARIANT_NAMES = tuple(v.name for v in VARIANTS)
+
+
 @dataclass(frozen=True)
 class Condition:
-    """One cell of the grid."""
+    """One cell of the grid: a fluid and a body, the optimiser, the drag law and the engine, and
+    the physics variants (None: the default)."""
 
     fluid_density: float
     joints: int
     algorithm: str = "rcga"
     drag_model: str = "pressure"
     engine: str = "pybullet"  # the experiment's, the same in every cell (not in the name)
-    total_torque: float | None = (
-        None  # N m over all joints, split evenly; None: SimConfig's per joint
-    )
+    total_torque: float | None = None  # N m over all joints, split evenly
+    max_joint_speed: float | None = None  # rad/s
+    control_rate: float | None = None  # Hz
+    skin_friction: float | None = None  # C_f
 
     @property
     def name(self) -> str:
         extra = "" if self.algorithm == "rcga" else f"-{self.algorithm}"
         extra += "" if self.drag_model == "pressure" else f"-{self.drag_model}"
-        extra += "" if self.total_torque is None else f"-tau{self.total_torque:g}"
+        for v in VARIANTS:
+            value = getattr(self, v.name)
+            extra += "" if value is None else f"-{v.suffix}{value:g}"
         return f"rho{self.fluid_density:g}-j{self.joints}{extra}"
 
     @property
@@ -49,6 +118,54 @@ class Condition:
             SimConfig.max_torque if self.total_torque is None else self.total_torque / self.joints
         )
 
+    @property
+    def steps(self) -> int:
+        """Control steps of an episode: EPISODE_SECONDS at the control rate."""
+        return round(EPISODE_SECONDS * self.rate)
+
+    @property
+    def rate(self) -> float:
+        """The control rate, Hz."""
+        return 1.0 / SimConfig.time_step if self.control_rate is None else self.control_rate
+
+    def physics(self) -> dict:
+        """The simulator's settings of this condition (SimConfig's names; the rest default)."""
+        out = {
+            "fluid_density": self.fluid_density,
+            "joints": self.joints,
+            "drag_model": self.drag_model,
+            "engine": self.engine,
+            "max_torque": self.max_torque,
+        }
+        if self.max_joint_speed is not None:
+            out["max_joint_speed"] = self.max_joint_speed
+        if self.skin_friction is not None:
+            out["skin_friction"] = self.skin_friction
+        if self.control_rate is not None:
+            out["time_step"] = 1.0 / self.control_rate
+            out["substeps"] = max(1, round(ENGINE_RATE / self.control_rate))
+        return out
+
+
+def check_variants(variants: dict) -> None:
+    """ExperimentError naming the first variant value that no simulator takes."""
+    for v in VARIANTS:
+        value = variants.get(v.name)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+            raise ExperimentError(f"{v.name} must be a number >= 0, got {value!r}")
+    rate = variants.get("control_rate")
+    if rate is not None and not (1.0 <= rate <= ENGINE_RATE and ENGINE_RATE / rate % 1 == 0):
+        raise ExperimentError(
+            f"control_rate must divide the engine's {ENGINE_RATE:g} Hz (e.g. 30, 60, 120, 240), "
+            f"got {rate!r}"
+        )
+    try:
+        SimConfig(**Condition(WATER_DENSITY, 2, **variants).physics())
+    except ConfigError as exc:
+        raise ExperimentError(str(exc)) from None
+
 
 def conditions(
     kind: str,
@@ -57,37 +174,39 @@ def conditions(
     baselines: bool = False,
     densities=None,
     engine: str = "pybullet",
-    total_torque: float | None = None,
+    **variants,
 ) -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
     in water) or all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the
     grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints.
-    total_torque (N m): every fish's joints share it evenly (a sensitivity study of the torque
-    per joint, which the paper does not state); None: every joint has SimConfig's limit."""
+    variants (VARIANTS' names, None = the default): the physics every condition changes, e.g.
+    total_torque=0.02 (N m shared evenly by every fish's joints)."""
     if kind not in KINDS:
         raise ExperimentError(f"experiment must be one of {', '.join(KINDS)}, got {kind!r}")
+    unknown = sorted(set(variants) - set(VARIANT_NAMES))
+    if unknown:
+        raise ExperimentError(f"unknown physics variant(s) {', '.join(unknown)}")
+    check_variants(variants)
     water = WATER_DENSITY
     out = []
     if kind in ("density", "all"):
         out += [
-            Condition(float(rho), 2, algorithm, drag_model, engine, total_torque)
+            Condition(float(rho), 2, algorithm, drag_model, engine, **variants)
             for rho in (densities or PAPER_DENSITIES)
         ]
     if kind in ("topology", "all"):
-        out += [
-            Condition(water, n, algorithm, drag_model, engine, total_torque) for n in (2, 3, 5)
-        ]
+        out += [Condition(water, n, algorithm, drag_model, engine, **variants) for n in (2, 3, 5)]
     if baselines:
         other = "cmaes" if algorithm == "rcga" else "rcga"
         out += [
-            Condition(water, 2, other, drag_model, engine, total_torque),
+            Condition(water, 2, other, drag_model, engine, **variants),
             Condition(
                 water,
                 2,
                 algorithm,
                 "paper" if drag_model != "paper" else "pressure",
                 engine,
-                total_torque,
+                **variants,
             ),
         ]
     seen, unique = set(), []

@@ -16,12 +16,14 @@ import csv
 import json
 import os
 import shutil
+from dataclasses import fields
 from pathlib import Path
 
 from controller_node.genome import save_genome_file
 from fluidfish.params import StartupError
 
 from . import state
+from .config import EvolutionConfig
 from .loop import Evaluation, Generation
 
 __all__ = ["ResultsWriter", "ResultsError"]
@@ -35,6 +37,9 @@ RESUME_FREE = (
     "wait_for_watchers",
     "watch_rate",
 )
+
+#: Every run setting's declared default: what a run made before that setting existed had.
+_DECLARED = {f.name: f.default for f in fields(EvolutionConfig)}
 
 COLUMNS = [
     "generation",
@@ -99,6 +104,8 @@ class ResultsWriter:
             raise ResultsError(f"cannot resume {self.out}: {exc}") from None
         except (OSError, ValueError) as exc:
             raise ResultsError(f"cannot resume {self.out}: {exc}") from None
+        # A setting the run's config.json does not hold came after it: the run had its default.
+        old = {**_DECLARED, **old}
         differ = [
             f"{k} was {old.get(k)!r}, now {v!r}"
             for k, v in config.items()

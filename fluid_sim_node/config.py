@@ -73,13 +73,19 @@ class SimConfig:
         2, "pressure model: patches per face edge (k x k per face)", (1, 8)
     )
     skin_friction: float = param_field(
-        0.0, "pressure model: tangential skin-friction coefficient C_f (0 = off)", (0.0, 10.0)
+        0.0,
+        "pressure model: tangential skin-friction coefficient C_f (0 = off)",
+        (0.0, 10.0),
+        run=True,
     )
     gravity: float = param_field(
         9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0)
     )
     time_step: float = param_field(
-        1.0 / 60.0, "control step, s (paper 1/60): control, fitness and records", (1e-5, 0.1)
+        1.0 / 60.0,
+        "control step, s (paper 1/60): control, fitness and records",
+        (1e-5, 0.1),
+        run=True,
     )
     substeps: int = param_field(
         4,
@@ -105,7 +111,7 @@ class SimConfig:
         False, "multiply the torque limit by body_density/998.2"
     )
     max_joint_speed: float = param_field(
-        12.0, "commanded joint speed limit, rad/s", (1e-3, 1000.0)
+        12.0, "commanded joint speed limit, rad/s", (1e-3, 1000.0), run=True
     )
     position_gain: float = param_field(
         30.0, "servo P gain, 1/s: commanded speed = gain x angle error", (1e-3, 1e4)

@@ -601,3 +601,131 @@ def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
         timeout=60,
     )
     assert p.returncode == 2 and "positive" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_physics_variants_name_their_folders_and_reach_the_simulator(tmp_path):
+    """The robustness study's variants (the speed cap, the control rate, skin friction): each
+    condition's folder says them, a trial runs under them (its config.json, its bag and its
+    episode measures), the episode stays 5 s at another control rate, and a resume with another
+    variant is refused in one line."""
+    from evolution_node.bags.reader import read_bag
+    from evolution_node.experiment import TrialSpec, run_trial
+
+    (c,) = conditions(
+        "density", engine="mujoco", densities=[1.2], max_joint_speed=6, control_rate=120
+    )
+    assert c.name == "rho1.2-j2-wmax6-hz120" and c.steps == 600
+    physics = c.physics()
+    assert physics["time_step"] == 1 / 120 and physics["substeps"] == 2  # engine step 1/240 s
+    assert physics["max_joint_speed"] == 6
+    (f,) = conditions("density", densities=[998.2], skin_friction=0.01)
+    assert f.name == "rho998.2-j2-cf0.01" and f.physics()["skin_friction"] == 0.01
+    result = run_trial(TrialSpec(str(tmp_path / "t"), c, 0, trial_seed(1, 0), 2, 4, steps=c.steps))
+    config = json.loads((tmp_path / "t" / "config.json").read_text())
+    assert (config["max_joint_speed"], config["time_step"], config["steps"]) == (6, 1 / 120, 600)
+    run = read_bag(tmp_path / "t" / "bag").run
+    assert (run["sim"]["max_joint_speed"], run["sim"]["time_step"]) == (6, 1 / 120)
+    assert run["steps"] == 600
+    # In air the servo's cap binds: no joint of the best fish turns faster than 6 rad/s (its
+    # fastest bend and unbend are at most the cap, by the servo law omega = clip(30 e, +-cap)).
+    assert max(result["bend_speed"] + result["unbend_speed"]) <= 6 + 1e-9
+    with pytest.raises(ExperimentError, match="max_joint_speed 6 -> 12"):
+        out = tmp_path / "x"
+        plan(
+            out, "density", 1, 2, 4, 1, "rcga", "pressure", False, False, [1.2], max_joint_speed=6
+        )
+        plan(
+            out, "density", 1, 2, 4, 1, "rcga", "pressure", False, True, [1.2], max_joint_speed=12
+        )
+    with pytest.raises(ExperimentError, match="control_rate must divide the engine's 240 Hz"):
+        conditions("density", control_rate=70)
+    with pytest.raises(ExperimentError, match="max_joint_speed must be"):
+        conditions("density", max_joint_speed=1e6)
+
+
+def test_a_constant_command_moves_the_fish_alike_at_any_control_rate():
+    """At 120 Hz the network acts twice as often, but the physics is the same engine step
+    (1/240 s): a fish held at one target follows the same path, sampled twice as often, to
+    rounding (an independent reference: the control rate must not change the physics)."""
+    from evolution_node.evaluator import run_episode
+    from fluid_sim_node import SimConfig, open_world
+
+    class Hold:
+        def reset(self):
+            pass
+
+        def targets(self, theta, omega):
+            return np.full((1, 2), np.radians(20.0))
+
+    paths = []
+    for rate in (60, 120):
+        (c,) = conditions("density", engine="mujoco", densities=[998.2], control_rate=rate)
+        with open_world(SimConfig(**c.physics())) as w:
+            out = run_episode(w, Hold(), c.steps, record=True)
+        paths.append(out.trajectory.theta[:, 0])
+    slow, fast = paths
+    assert len(fast) - 1 == 2 * (len(slow) - 1)  # the start, then every step
+    assert np.allclose(fast[::2], slow, atol=1e-9, rtol=0)
+
+
+def test_a_trial_saved_before_a_setting_existed_resumes_at_its_default(tmp_path):
+    """A trial folder whose config.json predates a run setting (here the speed cap, the
+    control step and skin friction, run settings since the robustness study) resumes: the run
+    had the default, which the resume check assumes, and the trial ends where an uninterrupted
+    one does."""
+    from evolution_node.experiment import TrialSpec, run_trial
+
+    (c,) = conditions("density", engine="mujoco", densities=[998.2])
+    spec = TrialSpec(str(tmp_path / "whole"), c, 0, trial_seed(1, 0), 3, 4)
+    whole = run_trial(spec)
+    cut = tmp_path / "cut"
+    part = TrialSpec(str(cut), c, 0, trial_seed(1, 0), 3, 4)
+    run_trial(part)
+    (cut / "result.json").unlink()
+    saved_state_file = cut / saved_state.FILE
+    doc = json.loads(saved_state_file.read_text())
+    doc["generations"] = doc["generations"][:1]
+    saved_state_file.write_text(json.dumps(doc))
+    config = json.loads((cut / "config.json").read_text())
+    for name in ("max_joint_speed", "time_step", "skin_friction"):
+        del config[name]
+    (cut / "config.json").write_text(json.dumps(config))
+    assert run_trial(part)["distance"] == whole["distance"]
+
+
+def test_the_mid_run_elite_resimulated_from_the_trial_bag_is_the_one_the_run_evaluated(
+    tmp_path,
+):
+    """The paper's generation-100 elite (Fig. 17, 19): re-simulated from the trial's bag, under
+    the bag's physics, its fitness and distance are bit for bit those recorded in that
+    generation; `complete_mid_runs` gives it to every finished trial that ran past generation 99
+    (and to no shorter one), and the summary pairs it with the final elite (claim 7)."""
+    from evolution_node.analysis.replication import summarize
+    from evolution_node.experiment import TrialSpec, run_trial
+    from evolution_node.experiment.midrun import complete_mid_runs
+
+    out = tmp_path / "xp"
+    plan(out, "density", 2, 101, 4, 1, "rcga", "pressure", False, False, [1.2], engine="mujoco")
+    (c,) = conditions("density", engine="mujoco", densities=[1.2])
+    for k in range(2):
+        run_trial(TrialSpec(str(out / c.name / f"trial-{k:02d}"), c, k, trial_seed(1, k), 101, 4))
+    short = tmp_path / "short"
+    plan(short, "density", 1, 3, 4, 1, "rcga", "pressure", False, False, [1.2], engine="mujoco")
+    run_trial(TrialSpec(str(short / c.name / "trial-00"), c, 0, trial_seed(1, 0), 3, 4))
+    assert complete_mid_runs(short) == 0 and not list(short.glob("*/*/midrun.json"))
+    assert complete_mid_runs(out) == 2 and complete_mid_runs(out) == 0
+    for k in range(2):
+        trial = out / c.name / f"trial-{k:02d}"
+        mid = json.loads((trial / "midrun.json").read_text())
+        rows = (trial / "generations.csv").read_text().splitlines()
+        header, row = rows[0].split(","), rows[1 + 99].split(",")
+        recorded = dict(zip(header, row))
+        assert mid["generation"] == 99 and recorded["generation"] == "99"
+        assert mid["fitness"] == float(recorded["best_fitness"])  # bit for bit, as written
+        assert mid["distance"] == float(recorded["best_distance"])
+    seven = summarize(out)["claims"]["7"]["1.2"]
+    assert seven["n"] == 2 and seven["generation"] == 99
+    final = [json.loads(p.read_text())["distance"] for p in sorted(out.glob("*/*/result.json"))]
+    mids = [json.loads(p.read_text())["distance"] for p in sorted(out.glob("*/*/midrun.json"))]
+    assert seven["distance"]["final"]["median"] == pytest.approx(np.median(final))
+    assert seven["distance"]["mid"]["median"] == pytest.approx(np.median(mids))

@@ -35,6 +35,9 @@ def load_results(out: Path) -> dict[str, list[dict]]:
     suffix = experiment_suffix(out)
     for path in sorted(Path(out).glob("*/trial-*/result.json")):
         r = json.loads(path.read_text())
+        r["_folder"] = str(path.parent)
+        mid = path.parent / "midrun.json"  # experiment.midrun's, when recorded
+        r["_mid_run"] = json.loads(mid.read_text()) if mid.exists() else None
         by.setdefault(grid_name(r["name"], suffix), []).append(r)
     for rs in by.values():
         rs.sort(key=lambda r: r["trial"])
@@ -42,11 +45,15 @@ def load_results(out: Path) -> dict[str, list[dict]]:
 
 
 def experiment_suffix(out: Path) -> str:
-    """What an experiment-wide setting adds to every condition's folder name ("-tau0.02" for a
-    torque budget of 0.02 N m), from experiment.json; "" for none."""
+    """What the experiment's physics variants add to every condition's folder name ("-tau0.02"
+    for a torque budget of 0.02 N m), from experiment.json; "" for none."""
+    from ..grid import VARIANTS
+
     meta = Path(out) / "experiment.json"
-    budget = json.loads(meta.read_text()).get("total_torque") if meta.exists() else None
-    return "" if budget is None else f"-tau{budget:g}"
+    saved = json.loads(meta.read_text()) if meta.exists() else {}
+    return "".join(
+        f"-{v.suffix}{saved[v.name]:g}" for v in VARIANTS if saved.get(v.name) is not None
+    )
 
 
 def grid_name(name: str, suffix: str) -> str:
@@ -79,6 +86,45 @@ def holm(pvalues: list[float]) -> list[float]:
         running = max(running, min(1.0, (m - rank) * pvalues[i]))
         adjusted[i] = running
     return adjusted
+
+
+#: What summary.json keeps of every trial (result.json's names), for statistics over trials
+#: that the report makes (claims 6-8, the robustness table).
+PER_TRIAL = (
+    "distance",
+    "fitness",
+    "frequency_hz",
+    "amplitude_deg",
+    "lag_s",
+    "amplitude_ratio",
+    "unbend_over_bend",
+)
+
+
+def _best_distance_curve(result: dict) -> list[float]:
+    """The best individual's distance from the start in every generation (generations.csv)."""
+    import csv
+
+    with open(Path(result["_folder"]) / "generations.csv", newline="") as fh:
+        return [float(row["best_distance"]) for row in csv.DictReader(fh)]
+
+
+def _against_density(results: dict, pick) -> dict | None:
+    """Spearman's rank correlation of pick(trial) against the fluid's density over every
+    2-joint trial of Table 3's fluids (None with fewer than two fluids)."""
+    from scipy import stats
+
+    from fluid_sim_node.config import PAPER_DENSITIES
+
+    rho, x = [], []
+    for d in PAPER_DENSITIES:
+        for r in _cond(results, d, 2):
+            rho.append(d)
+            x.append(pick(r))
+    if len(set(rho)) < 2:
+        return None
+    res = stats.spearmanr(rho, x)
+    return {"spearman_rho": float(res.statistic), "p": float(res.pvalue), "n": len(rho)}
 
 
 def _cond(results: dict, rho: float, joints: int, suffix: str = "") -> list[dict]:
@@ -114,27 +160,28 @@ def summarize(out: Path) -> dict:
             ],
             "per_trial": {
                 "trial": [r["trial"] for r in rs],
-                "distance": [r["distance"] for r in rs],
+                **{key: [r[key] for r in rs] for key in PER_TRIAL},
             },
         }
+        mids = [r["_mid_run"] for r in rs]
+        if any(m is not None for m in mids):
+            entry["mid_run"] = {
+                "generation": next(m["generation"] for m in mids if m is not None),
+                "trial": [r["trial"] for r, m in zip(rs, mids) if m is not None],
+                **{
+                    key: [m[key] for m in mids if m is not None]
+                    for key in ("distance", "fitness", "frequency_hz", "amplitude_deg")
+                },
+            }
         gaits = Path(out) / rs[0]["name"] / "gaits.json"
         if gaits.exists():
             entry["best_sine_gait"] = json.loads(gaits.read_text())
         summary["conditions"][name] = entry
 
     # Claim 1: the lower the density, the farther (Spearman over every trial of Table 3).
-    rho, dist = [], []
-    for d in PAPER_DENSITIES:
-        for r in _cond(results, d, 2):
-            rho.append(d)
-            dist.append(r["distance"])
-    if len(set(rho)) >= 2:
-        res = stats.spearmanr(rho, dist)
-        summary["claims"]["1"] = {
-            "spearman_rho": float(res.statistic),
-            "p": float(res.pvalue),
-            "n": len(rho),
-        }
+    c1 = _against_density(results, lambda r: r["distance"])
+    if c1:
+        summary["claims"]["1"] = c1
 
     # Claims 2-3: front-to-back lag > 0, tail amplitude > front, unbend faster than bend.
     water2 = _cond(results, WATER_DENSITY, 2)
@@ -167,6 +214,13 @@ def summarize(out: Path) -> dict:
             "q3": q3.tolist(),
             "evaluations": rs[0]["evaluations"],
             "share_rising": float(np.mean(c[:, -1] > c[:, 0])),
+        }
+        d = np.array([_best_distance_curve(r) for r in rs])
+        q1, med, q3 = np.percentile(d, [25, 50, 75], axis=0)
+        curves[name]["best_distance"] = {
+            "median": med.tolist(),
+            "q1": q1.tolist(),
+            "q3": q3.tolist(),
         }
     summary["curves"] = curves
     if curves:
@@ -205,9 +259,100 @@ def summarize(out: Path) -> dict:
         for t, p in zip(tests, holm([t["p"] for t in tests])):
             t["p_holm"] = p
         summary["claims"]["5"] = tests
+    _claims_6_to_8(results, summary)
     summary["water_2_joint_trials"] = len(water2)
     summary["run"] = run_facts(out, results)
     return summary
+
+
+def _claims_6_to_8(results: dict, summary: dict) -> None:
+    """The claims the paper's text makes beyond the five (DESIGN.md section 8): 6, the lower
+    the density the faster the fish oscillates (Spearman of the front joint's frequency against
+    density over every trial of Table 3); 7, the mid-run elite (generation 100) against the
+    final one, in air and water (Wilcoxon signed-rank, paired by trial); 8, the 3-joint fish
+    swings wider and slower than the 5-joint fish (Mann-Whitney of the mean amplitude over the
+    joints and of the front joint's frequency, Holm over the two), and both show claims 2-3."""
+    from scipy import stats
+
+    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
+
+    c6 = _against_density(results, lambda r: r["frequency_hz"][0])
+    if c6:
+        summary["claims"]["6"] = c6 | {
+            "front_frequency_hz": {
+                f"{d:g}": describe([r["frequency_hz"][0] for r in _cond(results, d, 2)])
+                for d in PAPER_DENSITIES
+                if _cond(results, d, 2)
+            },
+        }
+
+    seven = {}
+    for d in (PAPER_DENSITIES[0], WATER_DENSITY):
+        pairs = [(r, m) for r in _cond(results, d, 2) if (m := r.get("_mid_run")) is not None]
+        if len(pairs) < 2:
+            continue
+        entry = {"n": len(pairs), "generation": pairs[0][1]["generation"]}
+        for key, pick in (
+            ("distance", lambda x: x["distance"]),
+            ("frequency_hz", lambda x: x["frequency_hz"][0]),
+        ):
+            final = np.array([pick(r) for r, _ in pairs])
+            mid = np.array([pick(m) for _, m in pairs])
+            diff = mid - final
+            changed = np.abs(diff) > 1e-9 * np.maximum(1.0, np.abs(final))
+            item = {  # a difference below rounding (the same elite, re-evaluated) is none
+                "mid": describe(mid),
+                "final": describe(final),
+                "difference": describe(diff),
+                "share_mid_greater": float(np.mean((diff > 0) & changed)),
+                "share_mid_less": float(np.mean((diff < 0) & changed)),
+                "share_equal": float(np.mean(~changed)),
+            }
+            if changed.sum() >= 1:
+                res = stats.wilcoxon(mid[changed], final[changed])
+                item |= {
+                    "W": float(res.statistic),
+                    "p": float(res.pvalue),
+                    "n_changed": int(changed.sum()),
+                }
+            entry[key] = item
+        seven[f"{d:g}"] = entry
+    if seven:
+        summary["claims"]["7"] = seven
+
+    j3, j5 = _cond(results, WATER_DENSITY, 3), _cond(results, WATER_DENSITY, 5)
+    if len(j3) >= 2 and len(j5) >= 2:
+        tests = {}
+        for key, pick in (
+            ("amplitude_deg", lambda r: float(np.mean(r["amplitude_deg"]))),
+            ("frequency_hz", lambda r: r["frequency_hz"][0]),
+        ):
+            a, b = [pick(r) for r in j3], [pick(r) for r in j5]
+            res = stats.mannwhitneyu(a, b, alternative="two-sided")
+            tests[key] = {
+                "median_3": float(np.median(a)),
+                "median_5": float(np.median(b)),
+                "U": float(res.statistic),
+                "p": float(res.pvalue),
+                "rank_biserial": float(2 * res.statistic / (len(a) * len(b)) - 1),  # + = 3 larger
+            }
+        for t, p in zip(tests.values(), holm([t["p"] for t in tests.values()])):
+            t["p_holm"] = p
+        shapes = {}
+        for n, rs in ((3, j3), (5, j5)):
+            shapes[str(n)] = {
+                "share_front_to_back": float(np.mean([r["lag_s"] > 0 for r in rs])),
+                "lag_s": describe([r["lag_s"] for r in rs]),
+                "share_tail_larger": float(np.mean([r["amplitude_ratio"] > 1 for r in rs])),
+                "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
+                "share_unbend_faster": [
+                    float(np.mean([r["unbend_over_bend"][j] > 1 for r in rs])) for j in range(n)
+                ],
+                "unbend_over_bend": [
+                    describe([r["unbend_over_bend"][j] for r in rs]) for j in range(n)
+                ],
+            }
+        summary["claims"]["8"] = {"tests": tests, "shapes": shapes}
 
 
 #: Two finished trials further apart than this, and than STOPPED_GAP_FACTOR times the median gap,
@@ -218,7 +363,7 @@ STOPPED_GAP_FACTOR = 5
 
 def run_facts(out: Path, results: dict | None = None) -> dict:
     """The experiment's plan (experiment.json) and the trials finished of those planned."""
-    from ..grid import conditions
+    from ..grid import VARIANT_NAMES, conditions
 
     results = load_results(out) if results is None else results
     plan = json.loads(Path(out, "experiment.json").read_text())
@@ -229,7 +374,7 @@ def run_facts(out: Path, results: dict | None = None) -> dict:
             plan.get("drag_model", "pressure"),
             plan.get("baselines", False),
             plan.get("densities"),
-            total_torque=plan.get("total_torque"),
+            **{name: plan.get(name) for name in VARIANT_NAMES},
         )
     )
     return {

@@ -30,7 +30,9 @@ def cmd_analyze(args) -> int:
     if len(args.bags) == 1 and (Path(args.bags[0]) / "experiment.json").is_file():
         from evolution_node.analysis.replication import write_summary
         from evolution_node.analysis.replication_figures import experiment_figures
+        from evolution_node.experiment.midrun import complete_mid_runs
 
+        complete_mid_runs(Path(args.bags[0]))  # trials finished before they recorded it
         try:
             made = experiment_figures(Path(args.bags[0]), Path(args.out))
         except OSError as exc:

@@ -31,6 +31,8 @@ def cmd_experiment(args) -> int:
         run_experiment,
     )
     from evolution_node.analysis.replication import write_summary
+    from evolution_node.experiment.midrun import complete_mid_runs
+    from evolution_node.grid import VARIANT_NAMES
 
     if args.kind is None and args.out is None:
         raise UserError(
@@ -44,6 +46,7 @@ def cmd_experiment(args) -> int:
         / datetime.now(timezone.utc).strftime(f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
     )
     fill_settings(args, out)
+    variants = {name: getattr(args, name) for name in VARIANT_NAMES}
     try:
         specs = plan(
             out,
@@ -59,19 +62,19 @@ def cmd_experiment(args) -> int:
             args.densities,
             args.via_ros,
             args.engine,
-            args.total_torque,
+            **variants,
+        )
+        conds = conditions(
+            args.kind,
+            args.algorithm,
+            args.drag_model,
+            args.baselines,
+            args.densities,
+            args.engine,
+            **variants,
         )
     except ExperimentError as exc:
         raise UserError(str(exc)) from None
-    conds = conditions(
-        args.kind,
-        args.algorithm,
-        args.drag_model,
-        args.baselines,
-        args.densities,
-        args.engine,
-        args.total_torque,
-    )
     total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
     jobs, threads = cores_per_trial(args, conds, len(specs))
     specs = [replace(s, threads=threads) for s in specs]
@@ -109,6 +112,7 @@ def cmd_experiment(args) -> int:
         os._exit(130 if isinstance(exc, KeyboardInterrupt) else 143)
     finally:
         signal.signal(signal.SIGTERM, previous)
+    complete_mid_runs(out)  # trials finished before trials recorded their mid-run elite
     write_summary(out)
     print(
         f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under "
@@ -140,8 +144,10 @@ def fill_settings(args, out: Path) -> None:
         "engine": "mujoco",
         "baselines": False,
         "densities": None,
-        "total_torque": None,
     }
+    from evolution_node.grid import VARIANT_NAMES
+
+    defaults |= {name: None for name in VARIANT_NAMES}
     saved: dict = {}
     if args.resume and (out / "experiment.json").is_file():
         try:
@@ -171,9 +177,7 @@ def cores_per_trial(args, conds, trials: int) -> tuple[int, int]:
     jobs = max(1, min(args.jobs, trials))
     from fluid_sim_node import SimConfig
 
-    compiled = not args.via_ros and all(
-        SimConfig(engine=c.engine, drag_model=c.drag_model).compiled for c in conds
-    )
+    compiled = not args.via_ros and all(SimConfig(**c.physics()).compiled for c in conds)
     if args.threads is not None and args.threads > 1 and not compiled:
         raise UserError(
             "--threads > 1 needs trials on the compiled MuJoCo world (--engine mujoco, "
@@ -269,16 +273,16 @@ def register(sub) -> None:
         "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
         "and runs the grid about 5x faster; README 'Two engines')",
     )
-    xp.add_argument(
-        "--total-torque",
-        type=positive_float,
-        default=None,
-        metavar="N_M",
-        help="a sensitivity study of the torque per joint, which the paper does not state: every "
-        "fish's "
-        "joints share this torque limit evenly, N m (0.02: 0.01 per joint for 2 joints, 0.004 "
-        "for 5); default: every joint has the simulator's 0.01 N m",
-    )
+    from evolution_node.grid import VARIANTS
+
+    for v in VARIANTS:  # the physics variants, each a flag (grid.VARIANTS declares them)
+        xp.add_argument(
+            "--" + v.name.replace("_", "-"),
+            type=positive_float,
+            default=None,
+            metavar=v.unit,
+            help=f"physics variant: {v.help} (folders named -{v.suffix}<value>)",
+        )
     xp.add_argument(
         "--baselines",
         action="store_true",

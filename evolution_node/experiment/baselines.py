@@ -18,20 +18,14 @@ from .plan import atomic_json
 __all__ = ["gait_baseline"]
 
 
-def gait_baseline(out: Path, condition: Condition, steps: int = 300) -> dict:
-    """The best sine gait of the sweep (analysis.gaits.SWEEP) for `condition`, saved as gaits.json
-    once."""
+def gait_baseline(out: Path, condition: Condition) -> dict:
+    """The best sine gait of the sweep (analysis.gaits.SWEEP) for `condition`, over its episode,
+    saved as gaits.json once."""
     path = Path(out) / condition.name / "gaits.json"
     if path.exists():
         return json.loads(path.read_text())
-    sim = SimConfig(
-        fluid_density=condition.fluid_density,
-        joints=condition.joints,
-        drag_model=condition.drag_model,
-        engine=condition.engine,
-        max_torque=condition.max_torque,
-    )
-    d = best_sine_gaits(sim, steps)
+    sim = SimConfig(**condition.physics())
+    d = best_sine_gaits(sim, condition.steps)
     k = int(np.argmax(d))
     f, p = SWEEP[k]
     result = {

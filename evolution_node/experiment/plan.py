@@ -9,7 +9,7 @@ from pathlib import Path
 
 from fluid_sim_node.config import PHYSICS_VERSION
 
-from ..grid import ExperimentError, TrialSpec, conditions, trial_seed
+from ..grid import VARIANT_NAMES, ExperimentError, TrialSpec, conditions, trial_seed
 
 __all__ = ["plan", "atomic_json"]
 
@@ -38,9 +38,11 @@ def plan(
     densities=None,
     via_ros: bool = False,
     engine: str = "pybullet",
-    total_torque: float | None = None,
+    **variants,
 ) -> list[TrialSpec]:
-    """Check or create OUT/experiment.json; the trials still to run (finished ones left out)."""
+    """Check or create OUT/experiment.json; the trials still to run (finished ones left out).
+    variants: the physics every condition changes (`grid.VARIANTS`' names; None = default)."""
+    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine, **variants)
     request = {
         "kind": kind,
         "trials": trials,
@@ -53,7 +55,7 @@ def plan(
         "densities": list(densities) if densities else None,
         "physics_version": PHYSICS_VERSION,
         "engine": engine,
-        "total_torque": total_torque,
+        **{name: variants.get(name) for name in VARIANT_NAMES},
     }
     meta = out / "experiment.json"
     if meta.exists():
@@ -65,7 +67,8 @@ def plan(
         saved = json.loads(meta.read_text())
         fixed = [k for k in request if k != "trials"]  # only --trials may grow
         saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
-        saved.setdefault("total_torque", None)  # ... and before the torque budget
+        for name in VARIANT_NAMES:  # ... and before each physics variant
+            saved.setdefault(name, None)
         differ = [
             f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]
         ]
@@ -83,7 +86,6 @@ def plan(
     out.mkdir(parents=True, exist_ok=True)
     atomic_json(meta, request)
     specs = []  # trial-major: a partial run has the same trials done in every condition
-    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine, total_torque)
     for k in range(request["trials"]):
         for c in conds:
             folder = out / c.name / f"trial-{k:02d}"
@@ -97,6 +99,7 @@ def plan(
                     trial_seed(seed, k),
                     generations,
                     population,
+                    steps=c.steps,
                     via_ros=via_ros,
                 )
             )

@@ -193,11 +193,7 @@ def config_of(spec: TrialSpec):
         generations=spec.generations,
         seed=spec.seed,
         steps=spec.steps,
-        fluid_density=c.fluid_density,
-        joints=c.joints,
-        drag_model=c.drag_model,
-        engine=c.engine,
-        max_torque=c.max_torque,
+        **c.physics(),
     )
 
 
