@@ -13,6 +13,7 @@ __all__ = [
     "ConfigError",
     "PAPER_DENSITIES",
     "DRAG_MODELS",
+    "MUJOCO_FLUID_MODELS",
     "ENGINES",
     "WATER_DENSITY",
     "PHYSICS_VERSION",
@@ -28,7 +29,11 @@ PHYSICS_VERSION = 2
 #: The paper's six fluids (Table 3), kg/m^3: air ... water.
 PAPER_DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
 WATER_DENSITY = 998.2
-DRAG_MODELS = ("pressure", "paper")
+DRAG_MODELS = ("pressure", "paper", "mujoco-box", "mujoco-ellipsoid")
+#: The drag models that are MuJoCo's own fluid models, computed by the engine (the MuJoCo world
+#: only): its inertia-box model and its ellipsoid model (fluid.py's docstring says how they are
+#: set up as the paper's fluid).
+MUJOCO_FLUID_MODELS = ("mujoco-box", "mujoco-ellipsoid")
 #: The physics engines a world can run on: the same fish, fluid law, servo law and centre-of-mass
 #: law (README "Two engines"); MuJoCo holds the batch in numpy arrays and runs several times
 #: faster.
@@ -64,8 +69,10 @@ class SimConfig:
     )
     drag_model: str = param_field(
         "pressure",
-        "drag model: pressure (normal pressure per face patch) or paper "
-        "(eq. 2 literally, along -v at each COM: the control, it cannot propel)",
+        "drag model: pressure (normal pressure per face patch), paper "
+        "(eq. 2 literally, along -v at each COM: the control, it cannot propel), or MuJoCo's "
+        "own fluid models on engine mujoco: mujoco-box (inertia box) or mujoco-ellipsoid "
+        "(drag, lift, added-mass terms)",
         choices=DRAG_MODELS,
         run=True,
     )
@@ -169,6 +176,16 @@ class SimConfig:
         if self.drag_model not in DRAG_MODELS:
             raise ConfigError(
                 f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}"
+            )
+        if self.drag_model in MUJOCO_FLUID_MODELS and self.engine != "mujoco":
+            raise ConfigError(
+                f"drag_model {self.drag_model} is MuJoCo's own fluid model: it needs engine "
+                f"mujoco, not {self.engine}"
+            )
+        if self.skin_friction and self.drag_model != "pressure":
+            raise ConfigError(
+                f"skin_friction is a term of the pressure model; drag_model {self.drag_model} "
+                "has none (set it to 0)"
             )
         for name, low, high in (
             ("joints", 1, 20),

@@ -25,6 +25,19 @@ Drag models
     across it, so no stroke of the body makes a net forward force (measured in PyBullet and
     MuJoCo alike: a travelling wave moves about -3 mm in 5 s).
 
+``mujoco-box``, ``mujoco-ellipsoid``
+    MuJoCo's own fluid models, computed by the engine in its passive forces (the MuJoCo world
+    only; nothing here). The inertia-box model is the pressure law's translation term exactly
+    (-1/2 rho A_i |v_i| v_i per body axis, C_D = 1: it is given C_D x rho as its medium, so that
+    its drag has the paper's C_D) and the exact integral of the pressure law for pure rotation
+    about each axis, applied separately (no cross terms: README "MuJoCo's fluid models"). The
+    ellipsoid model (the box's inscribed ellipsoid, the fluid's own density) adds slender drag,
+    Kutta and Magnus lift and the velocity-dependent added-mass terms; its blunt-drag
+    coefficient is set to 2 C_D / pi so that a plate moving broadside feels eq. 2 exactly, its
+    other coefficients are MuJoCo's defaults. Both are explicit in the engine step (the engine
+    integrates them as forces of the step's start), which this fish's drag allows at 1/240 s
+    (README).
+
 Integration (why not simply F(v))
 ---------------------------------
 Applied explicitly, quadratic drag reverses a light body's velocity in one step once
@@ -218,7 +231,7 @@ class DragIntegrator:
                 self._G, self._n_all, self._a_all = G, n, a
                 self._Ht = np.einsum("pki,pkl,plj->pij", G, tang, G)
             self._M = np.diag(np.concatenate([np.full(3, self.mass), self.inertia]))
-        elif model != "paper":
+        elif model not in ("paper", "mujoco-box", "mujoco-ellipsoid"):
             raise ValueError(f"unknown drag model {model!r}")
 
     def forces(
@@ -230,6 +243,8 @@ class DragIntegrator:
         accel: (B,3) the known acceleration the engine will add this step (gravity + buoyancy).
         """
         dt, m = self.dt, self.mass
+        if self.model.startswith("mujoco-"):  # the engine's own fluid model applies the drag
+            return np.zeros_like(v), np.zeros_like(v)
         v_pre = v + dt * accel  # where the engine would end without drag
         v_b = np.einsum("bji,bj->bi", R, v)
         if self.model == "paper":

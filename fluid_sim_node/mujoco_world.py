@@ -44,11 +44,12 @@ diverges is caught by `BatchWorld._check_divergence` like in PyBullet.
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
 from . import kernels
-from .config import SimConfig
+from .config import MUJOCO_FLUID_MODELS, SimConfig
 from .world import BatchWorld
 
 __all__ = ["MujocoWorld"]
@@ -56,10 +57,28 @@ __all__ = ["MujocoWorld"]
 _UNSETTLED = kernels.UNSETTLED
 
 
+#: MuJoCo's ellipsoid model's coefficients other than blunt drag (its defaults): slender drag,
+#: angular drag, Kutta lift, Magnus lift.
+ELLIPSOID_COEFFICIENTS = (0.25, 1.5, 1.0, 1.0)
+
+
 def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
     sx = float(c.box_size[0])
     ix, iy, iz = (float(i) for i in inertia)  # repr of a float is exact in MJCF
     inertial = f'<inertial pos="0 0 0" mass="{float(mass)!r}" diaginertia="{ix!r} {iy!r} {iz!r}"/>'
+    medium = ""
+    if c.drag_model == "mujoco-box":  # drag -1/2 rho' A |v| v per axis: rho' = C_D rho
+        medium = f' density="{c.drag_coefficient * c.fluid_density!r}" viscosity="0"'
+    elif c.drag_model == "mujoco-ellipsoid":
+        medium = f' density="{float(c.fluid_density)!r}" viscosity="0"'
+        hx, hy, hz = (float(h) / 2 for h in c.box_size)
+        coefs = " ".join(
+            repr(float(x)) for x in (2 * c.drag_coefficient / math.pi, *ELLIPSOID_COEFFICIENTS)
+        )
+        inertial += (
+            f'<geom type="box" size="{hx!r} {hy!r} {hz!r}" fluidshape="ellipsoid" '
+            f'fluidcoef="{coefs}" contype="0" conaffinity="0"/>'
+        )
     links = "".join(
         f'<body pos="{-sx!r} 0 0"><joint type="hinge" axis="0 1 0" pos="{sx / 2!r} 0 '
         f'0"/>{inertial}'
@@ -69,7 +88,7 @@ def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
     fish = f'<body pos="{float(head_x)!r} 0 0"><freejoint/>{inertial}{links}{closing}</body>'
     return (
         f'<mujoco><option timestep="{float(c.engine_step)!r}" gravity="0 0 {-float(c.gravity)!r}" '
-        f'integrator="Euler"><flag contact="disable" autoreset="disable"/></option>'
+        f'integrator="Euler"{medium}><flag contact="disable" autoreset="disable"/></option>'
         f"<worldbody>{fish * c.batch_size}</worldbody></mujoco>"
     )
 
@@ -128,6 +147,8 @@ class MujocoWorld(BatchWorld):
         # The default fluid: the whole control step runs compiled (`kernels.control_step`), and
         # whole episodes can (`kernel_arrays`, evolution_node/episode_kernel.py).
         self._compiled_drag = self.compiled = config.compiled
+        #: MuJoCo's own fluid model computes the drag (in its passive forces), not `_drag`.
+        self._engine_fluid = config.drag_model in MUJOCO_FLUID_MODELS
         self._accel_all = np.ascontiguousarray(np.broadcast_to(self._accel, (N * B, 3)))
         if self._compiled_drag:
             dr = self._drag
@@ -277,6 +298,8 @@ class MujocoWorld(BatchWorld):
             F[:] = 0.0
             T[:] = 0.0
             self._xfrc[:] = 0.0
+        if self._engine_fluid and not fluid:  # MuJoCo's own fluid forces (from mj_step1) off
+            d.qfrc_passive[:] = 0.0
         self._qfrc_joints[:] = 0.0  # (the servo's free step must not hold the last torques)
         if not passive and c.torque_limit > 0:
             self._qfrc_joints[:] = self._servo()  # non-finite torques come back as 0
@@ -288,6 +311,12 @@ class MujocoWorld(BatchWorld):
                 self._com0_step,
                 self._vcom0_step,
             )
+        external = self._xfrc
+        if self._engine_fluid:  # + the engine's fluid force on each fish: for a free-floating
+            # tree, the free joint's translational dofs of qfrc_passive are the sum of the forces
+            # on its bodies, world frame (their Jacobian is the identity)
+            external = self._xfrc.copy()
+            external[:: self.B, :3] += d.qfrc_passive.reshape(self.N, 6 + self.n)[:, :3]
         mj.mj_step2(m, d)
         if c.com_correction:  # the new centres from qpos/qvel, the base shifted, then kinematics
             kernels.fish_centres(
@@ -298,7 +327,7 @@ class MujocoWorld(BatchWorld):
                 self._vcom0_step,
                 self._com_new,
                 self._vcom_new,
-                self._xfrc,
+                external,
                 float(c.gravity),
                 float(c.engine_step),
                 self.B * self.box_mass,
