@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup lint test test-fast demo bench soak replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: setup lint test test-fast demo bench soak robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -59,11 +59,45 @@ replication-sensitivity-report: setup
 	cp runs/sensitivity-torque/summary.md runs/sensitivity-torque/summary.json runs/sensitivity-torque/timing.json docs/replication/sensitivity-torque/
 	$(MAKE) replication-md
 
+# Claims 6-8 (REPLICATION.md "Beyond the five"): the grid's run with every trial's full record
+# (runs/full-mujoco, continued by replication-full), its figures and summary into
+# docs/replication/text/.
+replication-text-report: setup
+	$(VENV)/bin/fluidfish analyze runs/full-mujoco --out docs/replication/text
+	cp runs/full-mujoco/summary.md runs/full-mujoco/summary.json runs/full-mujoco/timing.json docs/replication/text/
+	$(MAKE) replication-md
+
 # The same grid's partial run on PyBullet (runs/full, stopped at 55 trials when the MuJoCo world
 # came), which REPLICATION.md compares trial by trial.
 replication-pybullet-report: setup
 	$(VENV)/bin/fluidfish analyze runs/full --out docs/replication/full-pybullet
 	cp runs/full/summary.md runs/full/summary.json runs/full/timing.json docs/replication/full-pybullet/
+
+# The robustness study of the five verdicts (REPLICATION.md "Robustness"): the paper's grid at
+# ROBUST_SCALE under the default physics and under each variant, in runs/robust-NAME (resumable:
+# run it again to continue). `make robustness-NAME` runs one and draws its report into
+# docs/replication/robustness/NAME/; `make robustness` runs them all in the order below.
+ROBUST_SCALE := --trials 10 --generations 250 --population 30
+ROBUST_default :=
+ROBUST_mujoco-box := --drag-model mujoco-box
+ROBUST_wmax24 := --max-joint-speed 24
+ROBUST_hz120 := --control-rate 120
+ROBUST_mujoco-ellipsoid := --drag-model mujoco-ellipsoid
+ROBUST_wmax6 := --max-joint-speed 6
+ROBUST_wmax1000 := --max-joint-speed 1000
+ROBUST_cf0.013 := --skin-friction 0.013
+ROBUST_VARIANTS := default mujoco-box wmax24 hz120 mujoco-ellipsoid wmax6 wmax1000 cf0.013
+
+robustness: $(addprefix robustness-,$(ROBUST_VARIANTS))
+
+robustness-%: setup
+	nice -n 19 $(VENV)/bin/fluidfish experiment all $(ROBUST_$*) $(ROBUST_SCALE) --out runs/robust-$* --resume
+	$(MAKE) robustness-report-$*
+
+robustness-report-%: setup
+	$(VENV)/bin/fluidfish analyze runs/robust-$* --out docs/replication/robustness/$* --no-gif
+	cp runs/robust-$*/summary.md runs/robust-$*/summary.json runs/robust-$*/timing.json runs/robust-$*/experiment.json docs/replication/robustness/$*/
+	$(MAKE) replication-md
 
 # REPLICATION.md, rendered from its template and the summaries above (every number in it).
 replication-md: setup

@@ -729,3 +729,37 @@ def test_the_mid_run_elite_resimulated_from_the_trial_bag_is_the_one_the_run_eva
     mids = [json.loads(p.read_text())["distance"] for p in sorted(out.glob("*/*/midrun.json"))]
     assert seven["distance"]["final"]["median"] == pytest.approx(np.median(final))
     assert seven["distance"]["mid"]["median"] == pytest.approx(np.median(mids))
+
+
+def test_analyze_of_the_first_trials_leaves_the_experiments_own_summary(uninterrupted, tmp_path):
+    """`fluidfish analyze OUT --trials K`: figures and summary of trials 0 ... K-1 only, into
+    --out (a comparison at equal scale, as the robustness table's default row); the
+    experiment's own summary stays that of all its trials; bags refuse the flag in one line."""
+    own = (uninterrupted / "summary.json").read_text()
+    figs = tmp_path / "first"
+    p = subprocess.run(
+        [str(FLUIDFISH), "analyze", str(uninterrupted), "--trials", "1", "--out", str(figs)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    s = json.loads((figs / "summary.json").read_text())
+    assert {c["trials"] for c in s["conditions"].values()} == {1}
+    assert s["run"]["plan"]["trials"] == 1 and s["run"]["plan"]["trials_of_the_experiment"] == 2
+    assert s["run"]["trials_finished"] == s["run"]["trials_planned"] == 2
+    first = {
+        name: c["per_trial"]["distance"][0] for name, c in json.loads(own)["conditions"].items()
+    }
+    assert {name: c["per_trial"]["distance"][0] for name, c in s["conditions"].items()} == first
+    assert (uninterrupted / "summary.json").read_text() == own
+    bag = next(uninterrupted.glob("*/trial-00/bag"))
+    p = subprocess.run(
+        [str(FLUIDFISH), "analyze", str(bag), "--trials", "1", "--out", str(tmp_path / "b")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 2 and p.stderr.strip().endswith(
+        "--trials selects trials of an experiment folder; these are bags"
+    )

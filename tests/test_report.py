@@ -36,7 +36,7 @@ def test_the_committed_replication_md_is_the_rendering_of_the_committed_summarie
 def test_every_template_field_is_filled_and_no_brace_is_left(summaries):
     text = report.render(DOCS, TEMPLATE)
     assert "{" not in text.replace("{md,json}", "") and "}" not in text.replace("{md,json}", "")
-    assert text.count("— **") == 6  # a verdict per claim, and the sensitivity study's on claim 5
+    assert text.count("— **") == 9  # a verdict per claim (1-8), and the torque study's on claim 5
 
 
 def test_verdict_rule():
@@ -78,6 +78,42 @@ def test_claim_3_verdict_needs_every_joint_faster_unbending(summaries):
     assert report.values(s)["c3_verdict"] == "partly holds"
     s["full"]["claims"]["3"]["share_unbend_faster"][1] = 0.4
     assert report.values(s)["c3_verdict"] == "does not hold"
+
+
+def test_claim_7_verdict_follows_the_paired_tests(summaries):
+    """A part holds when its Wilcoxon p is below 0.05 and more trials move the claimed way."""
+    s = copy.deepcopy(summaries)
+    seven = s["text"]["claims"]["7"]
+    for fluid in ("1.2", "998.2"):
+        seven[fluid]["distance"].update(p=0.001, share_mid_less=0.9, share_mid_greater=0.0)
+    seven["1.2"]["frequency_hz"].update(p=0.001, share_mid_greater=0.8, share_mid_less=0.1)
+    assert report.values(s)["c7_verdict"] == "holds"
+    seven["1.2"]["frequency_hz"]["p"] = 0.2
+    v = report.values(s)
+    assert v["c7_verdict"] == "partly holds"
+    assert "air: the mid-run elite oscillates faster: does not hold" in v["c7_parts"]
+    seven["998.2"]["distance"].update(share_mid_less=0.1, share_mid_greater=0.8)  # farther
+    seven["1.2"]["distance"]["p"] = 0.5
+    assert report.values(s)["c7_verdict"] == "does not hold"
+
+
+def test_the_robustness_table_marks_what_differs_from_the_default(summaries):
+    """A row's verdict in bold where it differs from the default row's, naming the failing
+    parts; a variant still running is said to be."""
+    s = copy.deepcopy(summaries)
+    default = copy.deepcopy(s["full"])
+    default["run"]["trials_planned"] = default["run"]["trials_finished"]
+    variant = copy.deepcopy(default)
+    variant["claims"]["1"]["spearman_rho"] = 0.3
+    s["robustness"]["default"]["summary"] = default
+    s["robustness"]["wmax24"]["summary"] = variant
+    s["robustness"]["hz120"]["summary"] = None
+    table = report.values(s)["robust_table"].splitlines()
+    row = next(r for r in table if "robustness-wmax24" in r)
+    assert "**partly holds (not: ρ < 0 significantly)**" in row
+    base = next(r for r in table if "robustness-default" in r)
+    assert "**" not in base and base.count("holds") >= 5
+    assert "not yet complete (0 trials)" in next(r for r in table if "robustness-hz120" in r)
 
 
 def test_grid_projection_against_the_goal(summaries):

@@ -150,9 +150,14 @@ def fig16_bend_unbend(groups: list[list[SpeedBar]], path: Path, title: str) -> P
     return _write(fig, path)
 
 
-def fig18_20_fitness(panels: list[FitnessPanel], path: Path, title: str | None) -> Path:
-    """Paper Fig. 18 and 20: fitness (eq. 11) against the generation; one panel a fluid (or all
-    bags in one)."""
+def fig18_20_fitness(
+    panels: list[FitnessPanel],
+    path: Path,
+    title: str | None,
+    ylabel: str = "fitness (eq. 11) [m]",
+) -> Path:
+    """Paper Fig. 18 and 20: fitness (eq. 11), or the best individual's distance from the start
+    as the paper draws them, against the generation; one panel a fluid (or all bags in one)."""
     fig, axes = _plt().subplots(
         1, len(panels), figsize=(5 * len(panels) + 2 * (len(panels) == 1), 4), squeeze=False
     )
@@ -162,7 +167,7 @@ def fig18_20_fitness(panels: list[FitnessPanel], path: Path, title: str | None) 
             continue
         for c in panel.curves:
             _draw(ax, c)
-        ax.set(xlabel="generation", ylabel="fitness (eq. 11) [m]", title=panel.title)
+        ax.set(xlabel="generation", ylabel=ylabel, title=panel.title)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     if title:

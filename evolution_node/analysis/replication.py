@@ -26,15 +26,17 @@ __all__ = [
 ]
 
 
-def load_results(out: Path) -> dict[str, list[dict]]:
-    """{condition name: [trial results, by trial index]} of the finished trials in `out`. The
-    names are the grid's (rho998.2-j5): an experiment-wide setting that names its folders too
-    (the torque budget's "-tau0.02") is left out, as every condition has it (experiment.json
-    says it)."""
+def load_results(out: Path, trials: int | None = None) -> dict[str, list[dict]]:
+    """{condition name: [trial results, by trial index]} of the finished trials in `out` (of
+    trials 0 ... trials - 1 only, if given: a comparison at equal scale). The names are the
+    grid's (rho998.2-j5): an experiment-wide setting that names its folders too (the torque
+    budget's "-tau0.02") is left out, as every condition has it (experiment.json says it)."""
     by: dict[str, list[dict]] = {}
     suffix = experiment_suffix(out)
     for path in sorted(Path(out).glob("*/trial-*/result.json")):
         r = json.loads(path.read_text())
+        if trials is not None and r["trial"] >= trials:
+            continue
         r["_folder"] = str(path.parent)
         mid = path.parent / "midrun.json"  # experiment.midrun's, when recorded
         r["_mid_run"] = json.loads(mid.read_text()) if mid.exists() else None
@@ -131,13 +133,14 @@ def _cond(results: dict, rho: float, joints: int, suffix: str = "") -> list[dict
     return results.get(f"rho{rho:g}-j{joints}{suffix}", [])
 
 
-def summarize(out: Path) -> dict:
-    """Every number REPLICATION.md reports, from the trials finished so far."""
+def summarize(out: Path, trials: int | None = None) -> dict:
+    """Every number REPLICATION.md reports, from the trials finished so far (of the first
+    `trials` of each condition, if given)."""
     from scipy import stats
 
     from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
 
-    results = load_results(out)
+    results = load_results(out, trials)
     summary: dict = {"conditions": {}, "claims": {}}
     for name, rs in results.items():
         entry = {
@@ -261,7 +264,7 @@ def summarize(out: Path) -> dict:
         summary["claims"]["5"] = tests
     _claims_6_to_8(results, summary)
     summary["water_2_joint_trials"] = len(water2)
-    summary["run"] = run_facts(out, results)
+    summary["run"] = run_facts(out, results, trials)
     return summary
 
 
@@ -361,12 +364,15 @@ STOPPED_GAP_S = 10 * 60
 STOPPED_GAP_FACTOR = 5
 
 
-def run_facts(out: Path, results: dict | None = None) -> dict:
-    """The experiment's plan (experiment.json) and the trials finished of those planned."""
+def run_facts(out: Path, results: dict | None = None, trials: int | None = None) -> dict:
+    """The experiment's plan (experiment.json) and the trials finished of those planned (of
+    the first `trials` of each condition, if given: then `plan` says so too)."""
     from ..grid import VARIANT_NAMES, conditions
 
     results = load_results(out) if results is None else results
     plan = json.loads(Path(out, "experiment.json").read_text())
+    if trials is not None and trials < plan["trials"]:
+        plan = dict(plan, trials=trials, trials_of_the_experiment=plan["trials"])
     planned = len(
         conditions(
             plan["kind"],
@@ -427,12 +433,14 @@ def _fmt(d: dict, scale: float = 1.0, unit: str = "") -> str:
     )
 
 
-def write_summary(out: Path) -> dict:
-    """summarize(out) into OUT/summary.json and OUT/summary.md, run_timing(out) into
-    OUT/timing.json; returns the summary."""
-    s = summarize(out)
-    Path(out, "summary.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
-    Path(out, "timing.json").write_text(
+def write_summary(out: Path, trials: int | None = None, dest: Path | None = None) -> dict:
+    """summarize(out, trials) into DEST/summary.json and DEST/summary.md, run_timing(out) into
+    DEST/timing.json (DEST: the experiment folder unless given); returns the summary."""
+    s = summarize(out, trials)
+    dest = Path(out if dest is None else dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    Path(dest, "summary.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
+    Path(dest, "timing.json").write_text(
         json.dumps(run_timing(out), indent=1, sort_keys=True) + "\n"
     )
     lines = [
@@ -501,5 +509,45 @@ def write_summary(out: Path) -> dict:
             )
             + "."
         )
-    Path(out, "summary.md").write_text("\n".join(lines) + "\n")
+    lines += _claims_6_to_8_lines(cl)
+    Path(dest, "summary.md").write_text("\n".join(lines) + "\n")
     return s
+
+
+def _claims_6_to_8_lines(cl: dict) -> list[str]:
+    """summary.md's lines for the claims the paper's text makes beyond the five."""
+    lines = []
+    if "6" in cl:
+        lines.append(
+            f"6. Spearman ρ(density, front joint's frequency) = {cl['6']['spearman_rho']:.3f}, "
+            f"p = {cl['6']['p']:.3g} (n = {cl['6']['n']}); the paper: negative (lower density, "
+            "faster)."
+        )
+    for fluid, e in sorted(cl.get("7", {}).items()):
+        parts = []
+        for key, unit in (("distance", "m"), ("frequency_hz", "Hz")):
+            t = e.get(key)
+            if not t:
+                continue
+            test = f", Wilcoxon p = {t['p']:.3g} over {t['n_changed']} changed" if "p" in t else ""
+            parts.append(
+                f"{key} mid {_fmt(t['mid'])} vs final {_fmt(t['final'])} {unit}, mid less in "
+                f"{t['share_mid_less']:.0%}, greater in {t['share_mid_greater']:.0%}, the same "
+                f"elite in {t['share_equal']:.0%}{test}"
+            )
+        lines.append(
+            f"7. rho {fluid}, the generation-{e['generation']} elite against the final one "
+            f"({e['n']} trials): " + "; ".join(parts) + "."
+        )
+    if "8" in cl:
+        t = cl["8"]["tests"]
+        lines.append(
+            "8. 3 vs 5 joints, Mann–Whitney (Holm over two): "
+            + "; ".join(
+                f"{k}: medians {v['median_3']:.3g} / {v['median_5']:.3g}, p = {v['p']:.3g} "
+                f"(Holm {v['p_holm']:.3g}), rank-biserial {v['rank_biserial']:+.2f}"
+                for k, v in t.items()
+            )
+            + "."
+        )
+    return lines

@@ -1,4 +1,5 @@
-"""Figures like the paper's, drawn from an experiment folder's trial bags (no ROS, no physics).
+"""Figures like the paper's, drawn from an experiment folder's trial bags (no ROS; physics only
+to re-simulate the mid-run elites of Fig. 17/19 from their recorded genomes).
 
 `experiment_figures(OUT, FIGDIR)` reads every finished trial's bag (the final best episode and
 every generation's statistics) and draws, per condition, the median trial and the spread over
@@ -11,6 +12,10 @@ fig10_15_joint_angles.png  joint angles of each density's median trial
 fig16_bend_unbend.png      mean |omega| while bending and while unbending, per joint and density:
                            median over trials, interquartile bars
 fig18_20_fitness.png       best-so-far fitness against generations, air and water: median, IQR band
+fig18_20_distance.png      the generation's best individual's distance from the start (the paper's
+                           Fig. 18, 20): median, IQR band, every trial
+fig17_19_mid_run_elites.png  joint angles of the median trial's generation-100 elite (midrun.json)
+                           and final elite, air and water (the mid-run elite re-simulated)
 fig23_25_topology.png      water: distance by joint count (every trial), and the median trials'
 x(t)
 fig_baselines.png          RCGA against CMA-ES (best-so-far against evaluations) and the paper's
@@ -59,18 +64,29 @@ class TrialSeries:
     generation: np.ndarray  # (G,)
     evaluations: np.ndarray  # (G,)
     best_so_far: np.ndarray  # (G,) best fitness so far
+    best_distance: np.ndarray  # (G,) the generation's best individual's distance, m
+    mid_run: tuple | None  # (generation, its best genome) of midrun.json's elite, if recorded
+    sim: dict  # the trial's simulator settings (the bag's)
+    steps: int
 
 
-def _trials(out: Path) -> dict[str, list[TrialSeries]]:
-    """Every finished trial's series, by condition name."""
+def _trials(out: Path, trials: int | None = None) -> dict[str, list[TrialSeries]]:
+    """Every finished trial's series (of trials 0 ... trials - 1, if given), by condition."""
     by: dict[str, list[TrialSeries]] = {}
     suffix = experiment_suffix(out)
     for res_path in sorted(Path(out).glob("*/trial-*/result.json")):
         result = json.loads(res_path.read_text())
+        if trials is not None and result["trial"] >= trials:
+            continue
         bag = read_bag(res_path.parent / "bag")
         episodes = bag.episodes()
         e = episodes[max(episodes)]  # the final best fish (a run through ROS records more)
         stats = bag.stats()
+        mid_file = res_path.parent / "midrun.json"
+        mid = None
+        if mid_file.exists():
+            g = json.loads(mid_file.read_text())["generation"]
+            mid = (g, np.asarray(stats[g].best_genome.values, dtype=float))
         by.setdefault(grid_name(result["name"], suffix), []).append(
             TrialSeries(
                 result=result,
@@ -82,6 +98,10 @@ def _trials(out: Path) -> dict[str, list[TrialSeries]]:
                 generation=np.array([m.generation for m in stats]),
                 evaluations=np.array([m.evaluations for m in stats]),
                 best_so_far=np.array([m.best_fitness_so_far for m in stats]),
+                best_distance=np.array([m.best_distance for m in stats]),
+                mid_run=mid,
+                sim=bag.run["sim"],
+                steps=int(bag.run["steps"]),
             )
         )
     return by
@@ -99,8 +119,9 @@ def _csv(path: Path, header: list[str], rows) -> None:
         w.writerows(rows)
 
 
-def experiment_figures(out: Path, figdir: Path) -> list[Path]:
-    """Draw every figure of the module docstring for experiment folder `out` into `figdir`."""
+def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> list[Path]:
+    """Draw every figure of the module docstring for experiment folder `out` (its first
+    `trials` of each condition, if given) into `figdir`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -110,7 +131,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
 
     figdir = Path(figdir)
     figdir.mkdir(parents=True, exist_ok=True)
-    by = _trials(out)
+    by = _trials(out, trials)
     made = []
     densities = [f"rho{d:g}-j2" for d in PAPER_DENSITIES if f"rho{d:g}-j2" in by]
 
@@ -201,28 +222,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
     )
 
     # Fig. 18 / 20
-    fpanels, rows = [], []
-    for name, title in (
-        ("rho1.2-j2", "air (Fig. 18)"),
-        (f"rho{WATER_DENSITY:g}-j2", "water (Fig. 20)"),
-    ):
-        if name not in by:
-            fpanels.append(FitnessPanel(title, []))
-            continue
-        curves = np.array([t.best_so_far for t in by[name]])
-        gen = by[name][0].generation
-        q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
-        lines = [
-            Curve(f"median best so far (n={len(curves)})", gen, med, (q1, q3), band_alpha=0.25)
-        ]
-        lines += [
-            Curve(None, gen, c, color="grey", style={"lw": 0.4, "alpha": 0.5}) for c in curves
-        ]
-        fpanels.append(FitnessPanel(title, lines))
-        rows += [
-            [name, int(g), repr(float(a)), repr(float(m)), repr(float(b))]
-            for g, a, m, b in zip(gen, q1, med, q3)
-        ]
+    fpanels, rows = _generation_panels(by, "best_so_far", "median best so far")
     made.append(
         fig18_20_fitness(
             fpanels,
@@ -231,6 +231,7 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
         )
     )
     _csv(figdir / "fig18_20_fitness.csv", ["condition", "generation", "q1", "median", "q3"], rows)
+    made += _mid_run_figures(by, figdir)
 
     # Fig. 23-25
     topo = [
@@ -299,3 +300,113 @@ def experiment_figures(out: Path, figdir: Path) -> list[Path]:
             figdir / "fig_baselines.csv", ["algorithm", "evaluations", "q1", "median", "q3"], rows
         )
     return made
+
+
+def _elite_angles(t: TrialSeries) -> tuple[np.ndarray, np.ndarray]:
+    """(t, theta (S, J) rad) of the trial's mid-run elite, re-simulated under its physics: the
+    episode the run evaluated, bit for bit (tests/test_experiment.py)."""
+    from controller_node import Network
+    from fluid_sim_node import SimConfig, open_world
+
+    from ..evaluator import run_episode
+
+    sim = SimConfig(**t.sim).with_(batch_size=1)
+    with open_world(sim) as w:
+        out = run_episode(
+            w, Network(sim.joints, t.mid_run[1][None], sim.target_limit_deg), t.steps, record=True
+        )
+    return out.trajectory.t, out.trajectory.theta[:, 0]
+
+
+def _mid_run_figures(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Path]:
+    """Fig. 17/19 (the joint angles of the mid-run and the final elite of the median trial, air
+    and water) and Fig. 18/20 as the paper draws them (the best individual's distance from the
+    start against the generation, median and IQR over the trials)."""
+    from fluid_sim_node.config import WATER_DENSITY
+
+    made = []
+    fluids = [
+        (name, label)
+        for name, label in (("rho1.2-j2", "air"), (f"rho{WATER_DENSITY:g}-j2", "water"))
+        if name in by
+    ]
+    panels, rows = [], []
+    for name, label in fluids:
+        trials = [t for t in by[name] if t.mid_run is not None]
+        if not trials:
+            continue
+        med = _median_trial(trials)
+        g = med.mid_run[0]
+        t_mid, th_mid = _elite_angles(med)
+        mid_d = med.best_distance[g]
+        for tag, t, th, d in (
+            (f"generation {g + 1} (index {g})", t_mid, th_mid, mid_d),
+            ("final", med.t_joints, med.theta, med.result["distance"]),
+        ):
+            panels.append(
+                JointPanel(
+                    f"{label}, median trial {med.result['trial']}: elite of {tag}, {d:.3f} m",
+                    t,
+                    np.degrees(th),
+                )
+            )
+            rows += [
+                [name, tag, f"{a:.6f}", *[repr(float(v)) for v in np.degrees(r)]]
+                for a, r in zip(t, th)
+            ]
+    if panels:
+        made.append(
+            fig10_15_joint_angles(
+                panels,
+                figdir / "fig17_19_mid_run_elites.png",
+                "Mid-run and final elites' joint angles (paper Fig. 17 air, Fig. 19 water)",
+                50,
+            )
+        )
+        _csv(
+            figdir / "fig17_19_mid_run_elites.csv",
+            ["condition", "elite", "t_s", "theta_1_deg", "theta_2_deg"],
+            rows,
+        )
+    fpanels, rows = _generation_panels(by, "best_distance", "median")
+    made.append(
+        fig18_20_fitness(
+            fpanels,
+            figdir / "fig18_20_distance.png",
+            "The best individual's distance from the start against the generation (as the "
+            "paper draws Fig. 18, 20)",
+            ylabel="distance from the start in 5 s [m]",
+        )
+    )
+    _csv(figdir / "fig18_20_distance.csv", ["condition", "generation", "q1", "median", "q3"], rows)
+    return made
+
+
+def _generation_panels(
+    by: dict[str, list[TrialSeries]], series: str, label: str
+) -> tuple[list[FitnessPanel], list[list]]:
+    """Fig. 18 (air) and Fig. 20 (water): `series` of TrialSeries against the generation, the
+    median and IQR band over the trials and every trial; and the CSV rows of the band."""
+    from fluid_sim_node.config import WATER_DENSITY
+
+    panels, rows = [], []
+    for name, title in (
+        ("rho1.2-j2", "air (Fig. 18)"),
+        (f"rho{WATER_DENSITY:g}-j2", "water (Fig. 20)"),
+    ):
+        if name not in by:
+            panels.append(FitnessPanel(title, []))
+            continue
+        curves = np.array([getattr(t, series) for t in by[name]])
+        gen = by[name][0].generation
+        q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
+        lines = [Curve(f"{label} (n={len(curves)})", gen, med, (q1, q3), band_alpha=0.25)]
+        lines += [
+            Curve(None, gen, c, color="grey", style={"lw": 0.4, "alpha": 0.5}) for c in curves
+        ]
+        panels.append(FitnessPanel(title, lines))
+        rows += [
+            [name, int(g), repr(float(a)), repr(float(m)), repr(float(b))]
+            for g, a, m, b in zip(gen, q1, med, q3)
+        ]
+    return panels, rows

@@ -58,6 +58,14 @@ def load_summaries(docs: Path) -> dict:
             ) from None
         except (OSError, json.JSONDecodeError) as exc:
             raise ReportError(f"{path} cannot be read: {exc}") from None
+    out["text"] = _optional(docs / "text" / "summary.json")
+    out["robustness"] = {
+        name: {
+            "summary": _optional(docs / "robustness" / name / "summary.json"),
+            "plan": _optional(docs / "robustness" / name / "experiment.json"),
+        }
+        for name, _ in ROBUSTNESS
+    }
     if "run" not in out["full"] or "per_trial" not in next(
         iter(out["full"]["conditions"].values())
     ):
@@ -65,6 +73,31 @@ def load_summaries(docs: Path) -> dict:
             f"{files['full']} was written by an older `fluidfish analyze`; run it again"
         )
     return out
+
+
+#: The robustness study's rows (the Makefile's ROBUST_VARIANTS, docs/replication/robustness/NAME/):
+#: name, what the variant changes.
+ROBUSTNESS = (
+    ("default", "the default physics (the grid's first 10 trials)"),
+    ("mujoco-box", "MuJoCo's inertia-box fluid model"),
+    ("wmax24", "joint speed cap 24 rad/s (default 12)"),
+    ("hz120", "control at 120 Hz (default 60)"),
+    ("mujoco-ellipsoid", "MuJoCo's ellipsoid fluid model (lift, added-mass terms)"),
+    ("wmax6", "joint speed cap 6 rad/s"),
+    ("wmax1000", "no joint speed cap (1000 rad/s)"),
+    ("cf0.013", "skin friction C_f = 0.013 (Blasius, Re = 10^4)"),
+    ("tau0.02", "0.02 N m shared by a fish's joints (2 joints: the default)"),
+)
+
+
+def _optional(path: Path) -> dict | None:
+    """A summary that a study still running may not have yet (None then)."""
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ReportError(f"{path} cannot be read: {exc}") from None
 
 
 def verdict(parts: list[bool]) -> str:
@@ -127,6 +160,52 @@ def _order(name: str) -> tuple:
     return (int(j[1:]), float(rho[3:]), name)
 
 
+def claim_parts(full: dict) -> dict[str, list[tuple[str, bool]]]:
+    """The five claims' parts, each (what it says, whether it holds), from one experiment's
+    summary by the file's rules: the claims' verdicts here and in the robustness table."""
+    fc, c = full["conditions"], full["claims"]
+    dens = [d for d in DENSITIES if f"rho{d}-j2" in fc]
+    out: dict[str, list[tuple[str, bool]]] = {}
+    meds = [fc[f"rho{d}-j2"]["distance"]["median"] for d in dens]
+    out["1"] = [
+        ("ρ < 0 significantly", c["1"]["spearman_rho"] < 0 and c["1"]["p"] < ALPHA),
+        ("monotone medians", all(a > b for a, b in zip(meds, meds[1:]))),
+    ]
+    c2 = c["2"]
+    ratios = {d: fc[f"rho{d}-j2"]["amplitude_ratio"]["median"] for d in dens}
+    tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
+    out["2"] = [
+        ("periodic", all(fc[f"rho{d}-j2"]["frequency_hz"][0]["q1"] > 0 for d in dens)),
+        ("wave front to back", c2["lag_s"]["median"] > 0 and c2["share_front_to_back"] > 0.5),
+        (
+            "larger tail in every fluid",
+            c2["amplitude_ratio"]["median"] > 1
+            and c2["share_tail_larger"] > 0.5
+            and tail_from == dens[0],
+        ),
+    ]
+    c3 = c["3"]
+    out["3"] = [
+        (f"joint {j + 1}", u["median"] > 1 and sh > 0.5)
+        for j, (u, sh) in enumerate(zip(c3["unbend_over_bend"], c3["share_unbend_faster"]))
+    ]
+    c4 = c["4"]
+    out["4"] = [
+        (_label(n), c4[n]["last"] > c4[n]["first"] and c4[n]["share_rising"] > 0.5)
+        for n in sorted(c4, key=_order)
+    ]
+    tests = {(t["a"], t["b"]): t for t in c.get("5", [])}
+    out["5"] = [
+        ("3 > 2", bool(tests) and _direction(tests, 3, 2) == 1),
+        ("5 < 2", bool(tests) and _direction(tests, 2, 5) == 1),
+    ]
+    return out
+
+
+def _claim_verdict(x: "_Summaries", claim: str) -> str:
+    return verdict([ok for _, ok in claim_parts(x.full)[claim]])
+
+
 def values(s: dict) -> dict:
     """Every `{field}` of the template, from the summaries: claim by claim, each part of the
     file filled by a function of its own over the same summaries (`_Summaries`)."""
@@ -142,6 +221,10 @@ def values(s: dict) -> dict:
         _claim_5,
         _torque_study,
         _baselines,
+        _claim_6,
+        _claim_7,
+        _claim_8,
+        _robustness,
     ):
         part(x, v)
     return v
@@ -295,7 +378,7 @@ def _claim_1(x: _Summaries, v: dict) -> None:
         else f"the evolved fish beat the best sine gait in {sum(g > 0 for g in gains)} of "
         f"{len(gains)} fluids"
     )
-    v["c1_verdict"] = verdict([c1["spearman_rho"] < 0 and c1["p"] < ALPHA, monotone])
+    v["c1_verdict"] = _claim_verdict(x, "1")
     v["c1_water_gait"] = (
         f"{water['frequency_hz'][0]['median']:.2f} Hz, "
         f"±{water['amplitude_deg'][0]['median']:.0f}° "
@@ -381,7 +464,7 @@ def _claim_2(x: _Summaries, v: dict) -> None:
         else "Not every evolved fish oscillates (a quarter or more of some fluid's trials have no "
         "dominant frequency)"
     )
-    v["c2_verdict"] = verdict([periodic, wave, tail])
+    v["c2_verdict"] = _claim_verdict(x, "2")
     v["c2_reduced"] = (
         f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
         f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}"
@@ -433,12 +516,7 @@ def _claim_3(x: _Summaries, v: dict) -> None:
         + ", above 1 in "
         + " and ".join(_pct(x) for x in r3["share_unbend_faster"])
     )
-    v["c3_verdict"] = verdict(
-        [
-            u["median"] > 1 and sh > 0.5
-            for u, sh in zip(c3["unbend_over_bend"], c3["share_unbend_faster"])
-        ]
-    )
+    v["c3_verdict"] = _claim_verdict(x, "3")
 
 
 def _claim_4(x: _Summaries, v: dict) -> None:
@@ -460,9 +538,7 @@ def _claim_4(x: _Summaries, v: dict) -> None:
         "comes in the "
         "first 25 generations"
     )
-    v["c4_verdict"] = verdict(
-        [c4[n]["last"] > c4[n]["first"] and c4[n]["share_rising"] > 0.5 for n in c4]
-    )
+    v["c4_verdict"] = _claim_verdict(x, "4")
 
 
 def _claim_5(x: _Summaries, v: dict) -> None:
@@ -492,7 +568,7 @@ def _claim_5(x: _Summaries, v: dict) -> None:
     v["c5_5_range"] = f"{t5.min():.3f}-{t5.max():.3f}"
     v["c5_2_range"] = f"{t2.min():.3f}-{t2.max():.3f}"
     v["c5_3_range"] = f"{t3.min():.3f}-{t3.max():.3f}"
-    v["c5_verdict"] = verdict([d32 == 1, d25 == 1])
+    v["c5_verdict"] = _claim_verdict(x, "5")
     r5 = {(t["a"], t["b"]): t for t in red["claims"]["5"]}
     v["c5_reduced"] = f"Holm p = {_g(r5[(2, 5)]['p_holm'])}" if (2, 5) in r5 else "not tested"
 
@@ -683,6 +759,286 @@ def _share_by(curve: dict, generation: int) -> float:
     m = curve["median"]
     whole = m[-1] - m[0]
     return (m[min(generation, len(m)) - 1] - m[0]) / whole if whole > 0 else 1.0
+
+
+def text_claim_parts(text: dict) -> dict[str, list[tuple[str, bool]]]:
+    """Claims 6-8's parts (what each says, whether it holds) from the summary of the grid run
+    with the trials' full records, by the file's rules (a paired comparison holds when its
+    Wilcoxon p is below ALPHA and more trials move the claimed way than the other)."""
+    c = text["claims"]
+    out: dict[str, list[tuple[str, bool]]] = {}
+    if "6" in c:
+        dens = [d for d in DENSITIES if d in c["6"]["front_frequency_hz"]]
+        meds = [c["6"]["front_frequency_hz"][d]["median"] for d in dens]
+        out["6"] = [
+            ("ρ < 0 significantly", c["6"]["spearman_rho"] < 0 and c["6"]["p"] < ALPHA),
+            ("monotone medians", all(a > b for a, b in zip(meds, meds[1:]))),
+        ]
+    seven = c.get("7", {})
+
+    def paired(fluid: str, key: str, sign: int) -> bool:
+        t = seven.get(fluid, {}).get(key)
+        if not t or "p" not in t:
+            return False
+        more, less = t["share_mid_greater"], t["share_mid_less"]
+        return t["p"] < ALPHA and (more > less if sign > 0 else less > more)
+
+    if seven:
+        out["7"] = [
+            ("air: the mid-run elite oscillates faster", paired("1.2", "frequency_hz", +1)),
+            ("air: it moves less far", paired("1.2", "distance", -1)),
+            ("water: it moves less far", paired(WATER, "distance", -1)),
+        ]
+    if "8" in c:
+        t, sh = c["8"]["tests"], c["8"]["shapes"]
+        amp, frq = t["amplitude_deg"], t["frequency_hz"]
+        out["8"] = [
+            ("3 joints swing wider", amp["p_holm"] < ALPHA and amp["rank_biserial"] > 0),
+            ("5 joints oscillate faster", frq["p_holm"] < ALPHA and frq["rank_biserial"] < 0),
+        ]
+        for n in ("3", "5"):
+            x = sh[n]
+            out["8"] += [
+                (
+                    f"{n} joints: wave front to back",
+                    x["lag_s"]["median"] > 0 and x["share_front_to_back"] > 0.5,
+                ),
+                (
+                    f"{n} joints: larger tail",
+                    x["amplitude_ratio"]["median"] > 1 and x["share_tail_larger"] > 0.5,
+                ),
+                (
+                    f"{n} joints: faster unbending at every joint",
+                    all(
+                        u["median"] > 1 and f > 0.5
+                        for u, f in zip(x["unbend_over_bend"], x["share_unbend_faster"])
+                    ),
+                ),
+            ]
+    return out
+
+
+def _text_scale(text: dict) -> str:
+    plan, fc = text["run"]["plan"], text["conditions"]
+    per = sorted({c["trials"] for c in fc.values()})
+    done = text["run"]["trials_finished"] == text["run"]["trials_planned"]
+    return f"{plan['generations']} generations x {plan['population']}, " + (
+        f"all {plan['trials']} trials of every condition"
+        if done
+        else f"{text['run']['trials_finished']} of {text['run']['trials_planned']} trials "
+        f"finished so far ({per[0]}-{per[-1]} a condition)"
+    )
+
+
+def _claim_6(x: _Summaries, v: dict) -> None:
+    """The fields of claim 6 (the lower the density, the faster the oscillation)."""
+    text = _text_claim(x, v, "6", ["c6_table", "c6_stats", "c6_parts"])
+    if text is None:
+        return
+    c6 = text["claims"]["6"]
+    dens = [d for d in DENSITIES if d in c6["front_frequency_hz"]]
+    v["c6_table"] = "\n".join(
+        [
+            "| fluid (kg/m³) | " + " | ".join(dens) + " |",
+            "|---|" + "---|" * len(dens),
+            "| front joint's frequency, median [IQR] (Hz) | "
+            + " | ".join(_miqr(c6["front_frequency_hz"][d], ".2f") for d in dens)
+            + " |",
+            "| trials | " + " | ".join(str(c6["front_frequency_hz"][d]["n"]) for d in dens) + " |",
+        ]
+    )
+    v["c6_stats"] = (
+        f"Spearman ρ = {c6['spearman_rho']:.3f}, p = {_g(c6['p'])}, n = {c6['n']}".replace(
+            "= -", "= −"
+        )
+    )
+    _text_verdict(text, v, "6")
+
+
+def _claim_7(x: _Summaries, v: dict) -> None:
+    """The fields of claim 7 (the mid-run elite against the final one)."""
+    text = _text_claim(x, v, "7", ["c7_table", "c7_water_gap", "c7_parts"])
+    if text is None:
+        return
+    seven = text["claims"]["7"]
+    rows = [
+        "| fluid | trials | generation | distance, mid-run → final, median (m) | mid-run less far "
+        "/ farther / the same elite | Wilcoxon p | front frequency, mid-run → final (Hz) | "
+        "mid-run faster / slower | Wilcoxon p |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for fluid in ("1.2", WATER):
+        e = seven.get(fluid)
+        if not e:
+            continue
+        d, f = e["distance"], e["frequency_hz"]
+        rows.append(
+            f"| {_label(f'rho{fluid}-j2')} | {e['n']} | {e['generation'] + 1} | "
+            f"{d['mid']['median']:.4f} → {d['final']['median']:.4f} | "
+            f"{_pct(d['share_mid_less'])} / {_pct(d['share_mid_greater'])} / "
+            f"{_pct(d['share_equal'])} | {_g(d['p']) if 'p' in d else '–'} | "
+            f"{f['mid']['median']:.2f} → {f['final']['median']:.2f} | "
+            f"{_pct(f['share_mid_greater'])} / {_pct(f['share_mid_less'])} | "
+            f"{_g(f['p']) if 'p' in f else '–'} |"
+        )
+    v["c7_table"] = "\n".join(rows)
+    water = seven.get(WATER, {}).get("distance")
+    v["c7_water_gap"] = (
+        f"{1000 * (water['final']['median'] - water['mid']['median']):.1f} mm" if water else "–"
+    )
+    _text_verdict(text, v, "7")
+
+
+def _claim_8(x: _Summaries, v: dict) -> None:
+    """The fields of claim 8 (the 3-joint against the 5-joint fish)."""
+    text = _text_claim(x, v, "8", ["c8_tests", "c8_n", "c8_table", "c8_parts"])
+    if text is None:
+        return
+    c8 = text["claims"]["8"]
+    t, sh = c8["tests"], c8["shapes"]
+    fc = text["conditions"]
+    v["c8_tests"] = "; ".join(
+        f"{label}: 3 joints {t[k]['median_3']:{fmt}}, 5 joints {t[k]['median_5']:{fmt}} {unit}, "
+        f"U = {t[k]['U']:.0f}, p = {_g(t[k]['p'])} (Holm {_g(t[k]['p_holm'])}), rank-biserial "
+        f"{_signed(t[k]['rank_biserial'], '.2f')}"
+        for k, label, fmt, unit in (
+            ("amplitude_deg", "amplitude (mean over the joints)", ".1f", "°"),
+            ("frequency_hz", "front joint's frequency", ".2f", "Hz"),
+        )
+    )
+    v["c8_n"] = "/".join(str(fc[f"rho{WATER}-j{n}"]["trials"]) for n in (3, 5))
+    rows = [
+        "| fish | lag front → tail (s) | front to back | tail/front amplitude | tail larger | "
+        "unbend/bend per joint, median (share > 1) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for n in ("3", "5"):
+        z = sh[n]
+        rows.append(
+            f"| {n} joints | {_miqr(z['lag_s'])} | {_pct(z['share_front_to_back'])} | "
+            f"{_miqr(z['amplitude_ratio'], '.2f')} | {_pct(z['share_tail_larger'])} | "
+            + ", ".join(
+                f"{u['median']:.2f} ({_pct(f)})"
+                for u, f in zip(z["unbend_over_bend"], z["share_unbend_faster"])
+            )
+            + " |"
+        )
+    v["c8_table"] = "\n".join(rows)
+    _text_verdict(text, v, "8")
+
+
+def _text_claim(x: _Summaries, v: dict, claim: str, fields: list[str]) -> dict | None:
+    """The summary of claims 6-8, or None (and `fields` saying so) while the conditions of
+    `claim` have no finished trial."""
+    text = x.s["text"]
+    v["text_scale"] = _text_scale(text)
+    if claim in text["claims"]:
+        return text
+    for name in fields:
+        v[name] = "(no finished trials yet)"
+    v[f"c{claim}_verdict"] = "not yet tested"
+    return None
+
+
+def _text_verdict(text: dict, v: dict, claim: str) -> None:
+    parts = text_claim_parts(text)[claim]
+    v[f"c{claim}_parts"] = _parts_text(parts)
+    v[f"c{claim}_verdict"] = verdict([ok for _, ok in parts])
+
+
+def _parts_text(parts: list[tuple[str, bool]]) -> str:
+    return "; ".join(f"{name}: {'holds' if ok else 'does not hold'}" for name, ok in parts)
+
+
+def _robust_row(summary: dict) -> tuple[dict, str]:
+    """A robustness row's verdict per claim (with the failing parts) and its gaits cell."""
+    cells = {}
+    for claim, parts in claim_parts(summary).items():
+        cell = verdict([ok for _, ok in parts])
+        failing = [name for name, ok in parts if not ok]
+        if failing and cell != "does not hold":
+            cell += " (not: " + ", ".join(failing) + ")"
+        cells[claim] = cell
+    fc = summary["conditions"]
+    beat = [
+        c["distance"]["median"] > c["best_sine_gait"]["distance"]
+        for c in fc.values()
+        if "best_sine_gait" in c
+    ]
+    return cells, f"{sum(beat)} of {len(beat)}"
+
+
+def _robust_scale(summary: dict) -> str:
+    run = summary["run"]
+    plan = run["plan"]
+    scale = f"{plan['trials']} x {plan['generations']} x {plan['population']}"
+    if run["trials_finished"] < run["trials_planned"]:
+        scale += f", {run['trials_finished']} of {run['trials_planned']} trials"
+    return scale
+
+
+def _robustness(x: _Summaries, v: dict) -> None:
+    """The robustness table: the five verdicts under every variant of the physics."""
+    rob = x.s["robustness"]
+    head = (
+        "| variant | scale | claim 1 | claim 2 | claim 3 | claim 4 | claim 5 | evolved beats the "
+        "best sine gait (conditions) |\n|---|---|---|---|---|---|---|---|"
+    )
+    rows, default = [head], None
+    for name, what in ROBUSTNESS:
+        if name == "tau0.02":
+            row = _shared_torque_row(x, rob)
+            if row:
+                rows.append(row)
+            continue
+        summary = rob[name]["summary"]
+        if summary is None or summary["run"]["trials_finished"] < summary["run"]["trials_planned"]:
+            done = summary["run"]["trials_finished"] if summary else 0
+            rows.append(
+                f"| {what} (`make robustness-{name}`) | not yet complete ({done} trials) "
+                "| | | | | | |"
+            )
+            continue
+        cells, beat = _robust_row(summary)
+        if name == "default":
+            default = cells
+        marked = [
+            f"**{cells[k]}**"
+            if default is not None and name != "default" and cells[k] != default[k]
+            else cells[k]
+            for k in "12345"
+        ]
+        rows.append(
+            f"| {what} (`make robustness-{name}`) | {_robust_scale(summary)} | "
+            + " | ".join(marked)
+            + f" | {beat} |"
+        )
+    v["robust_table"] = "\n".join(rows)
+
+
+def _shared_torque_row(x: _Summaries, rob: dict) -> str | None:
+    """The shared torque needs no run of its own for 2 joints (0.02 N m over 2 joints is the
+    default 0.01 a joint, bit for bit): its 2-joint conditions are the default row's, its 3 and
+    5 joints the sensitivity study's (10 trials of each), merged into one grid."""
+    default = rob["default"]["summary"]
+    if default is None or default["run"]["trials_finished"] < default["run"]["trials_planned"]:
+        return None
+    torque = x.s["torque"]
+    merged = {
+        "conditions": {**default["conditions"], **torque["conditions"]},
+        "claims": {
+            **default["claims"],
+            "4": {**default["claims"]["4"], **torque["claims"]["4"]},
+            "5": torque["claims"]["5"],
+        },
+    }
+    base, _ = _robust_row(default)
+    cells, beat = _robust_row(merged)
+    marked = [f"**{cells[k]}**" if cells[k] != base[k] else cells[k] for k in "12345"]
+    return (
+        "| 0.02 N m shared by a fish's joints (2 joints: the default row's trials; 3 and 5: "
+        "the sensitivity study) | 10 x 250 x 30 | " + " | ".join(marked) + f" | {beat} |"
+    )
 
 
 def render(docs: Path, template: Path) -> str:

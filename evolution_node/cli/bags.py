@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UserError
+from .common import UserError, positive_int
 
 __all__ = ["register", "cmd_analyze", "cmd_report", "cmd_replay"]
 
@@ -32,17 +32,23 @@ def cmd_analyze(args) -> int:
         from evolution_node.analysis.replication_figures import experiment_figures
         from evolution_node.experiment.midrun import complete_mid_runs
 
-        complete_mid_runs(Path(args.bags[0]))  # trials finished before they recorded it
+        out = Path(args.bags[0])
+        complete_mid_runs(out)  # trials finished before they recorded it
+        # Of the first --trials only, the summary goes with the figures: the experiment's own
+        # summary stays that of all its trials.
+        dest = out if args.trials is None else Path(args.out)
         try:
-            made = experiment_figures(Path(args.bags[0]), Path(args.out))
+            made = experiment_figures(out, Path(args.out), args.trials)
+            write_summary(out, args.trials, dest)
         except OSError as exc:
             raise UserError(f"cannot write into --out {args.out}: {exc.strerror}") from None
-        write_summary(Path(args.bags[0]))
         print(
             f"fluidfish analyze: {len(made)} experiment figures (and their CSVs) in {args.out}; "
-            f"statistics in {Path(args.bags[0]) / 'summary.md'}"
+            f"statistics in {dest / 'summary.md'}"
         )
         return 0
+    if args.trials is not None:
+        raise UserError("--trials selects trials of an experiment folder; these are bags")
     bags = [_read(p) for p in args.bags]
     empty = [str(b.path) for b in bags if not b.messages.get("/generation_stats")]
     if empty:
@@ -164,6 +170,14 @@ def register(sub) -> None:
     )
     an.add_argument("--out", required=True, help="folder for the figures and tables")
     an.add_argument("--no-gif", action="store_true", help="skip the animations")
+    an.add_argument(
+        "--trials",
+        type=positive_int,
+        default=None,
+        metavar="K",
+        help="of an experiment folder, only trials 0 ... K-1 of each condition (a comparison "
+        "at equal scale); the summary then goes into --out",
+    )
     an.set_defaults(func=cmd_analyze)
 
     rep = sub.add_parser(
