@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup lint test test-fast demo bench soak robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -102,6 +102,13 @@ robustness-report-%: setup
 # REPLICATION.md, rendered from its template and the summaries above (every number in it).
 replication-md: setup
 	$(VENV)/bin/fluidfish report --docs docs/replication --template docs/replication/REPLICATION.template.md --out REPLICATION.md
+
+# A Dask worker of this environment for `fluidfish experiment --scheduler` (README "Beyond one
+# machine"): make dask-worker SCHEDULER=tcp://HOST:8786 [NWORKERS=2]
+NWORKERS ?= $(shell nproc)
+dask-worker: setup
+	@test -n "$(SCHEDULER)" || { echo "make dask-worker: give SCHEDULER=tcp://HOST:8786 (the scheduler's address)" >&2; exit 2; }
+	$(VENV)/bin/dask worker $(SCHEDULER) --nworkers $(NWORKERS) --nthreads 1
 
 bench: setup
 	$(VENV)/bin/fluidfish bench

@@ -763,3 +763,25 @@ def test_analyze_of_the_first_trials_leaves_the_experiments_own_summary(uninterr
     assert p.returncode == 2 and p.stderr.strip().endswith(
         "--trials selects trials of an experiment folder; these are bags"
     )
+
+
+def test_a_variant_trials_bag_records_its_physics_and_re_simulates_exactly(tmp_path):
+    """A trial under MuJoCo's box model with a speed cap: its bag's metadata holds that
+    physics, and `fluidfish replay --resimulate` reproduces its recorded episode exactly from
+    the bag alone."""
+    from evolution_node.experiment import TrialSpec, run_trial
+
+    (c,) = conditions(
+        "density", "rcga", "mujoco-box", densities=[998.2], engine="mujoco", max_joint_speed=6
+    )
+    assert c.name == "rho998.2-j2-mujoco-box-wmax6"
+    run_trial(TrialSpec(str(tmp_path / "t"), c, 0, trial_seed(1, 0), 2, 4))
+    p = subprocess.run(
+        [str(FLUIDFISH), "replay", str(tmp_path / "t" / "bag"), "--resimulate"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    result = json.loads(p.stdout)
+    assert result["episodes"] == 1 and result["max_deviation"] == 0.0

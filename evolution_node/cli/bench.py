@@ -17,6 +17,8 @@ def cmd_bench(args) -> int:
         return bench.substeps_table()
     if args.engine_ceiling:
         return bench.ceiling_rows(2 if args.quick else 3)
+    if args.cluster:
+        return bench.cluster_rows(2 if args.quick else 3)
     return bench.main(args.quick)
 
 
@@ -82,5 +84,10 @@ def register(sub) -> None:
         "--engine-ceiling",
         action="store_true",
         help="only the MuJoCo world against MuJoCo's raw stepping, on 1 and 2 cores",
+    )
+    be.add_argument(
+        "--cluster",
+        action="store_true",
+        help="only the experiment on two Dask workers against --jobs 2 (a local cluster)",
     )
     be.set_defaults(func=cmd_bench)

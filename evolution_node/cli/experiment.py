@@ -46,6 +46,7 @@ def cmd_experiment(args) -> int:
         / datetime.now(timezone.utc).strftime(f"experiment-{args.kind}-%Y%m%dT%H%M%SZ")
     )
     fill_settings(args, out)
+    client = _cluster_client(args)  # before the experiment folder: a refused cluster leaves none
     variants = {name: getattr(args, name) for name in VARIANT_NAMES}
     try:
         specs = plan(
@@ -74,15 +75,24 @@ def cmd_experiment(args) -> int:
             **variants,
         )
     except ExperimentError as exc:
+        if client is not None:
+            client.close()
         raise UserError(str(exc)) from None
     total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
-    jobs, threads = cores_per_trial(args, conds, len(specs))
-    specs = [replace(s, threads=threads) for s in specs]
+    if client is not None:
+        specs = [replace(s, threads=1) for s in specs]  # each Dask worker thread runs one trial
+        where = f"the Dask cluster at {args.scheduler}"
+    else:
+        jobs, threads = cores_per_trial(args, conds, len(specs))
+        specs = [replace(s, threads=threads) for s in specs]
+        where = f"{jobs} process(es) x {threads} thread(s)"
+    again = f"fluidfish experiment --resume --out {out}" + (
+        f" --scheduler {args.scheduler}" if client is not None else ""
+    )
     print(
         f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of "
         f"{args.generations} "
-        f"generations x {args.population}; {len(specs)} trial(s) to run on {jobs} "
-        f"process(es) x {threads} thread(s); "
+        f"generations x {args.population}; {len(specs)} trial(s) to run on {where}; "
         f"results in {out}",
         flush=True,
     )
@@ -90,8 +100,21 @@ def cmd_experiment(args) -> int:
         g = gait_baseline(out, c)
         print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
     previous = signal.signal(signal.SIGTERM, raise_terminated)
+    failed: list[str] = []
     try:
-        run_experiment(specs, jobs, total)
+        if client is None:
+            run_experiment(specs, jobs, total)
+        else:
+            from evolution_node.experiment.cluster import SchedulerLost, run_on_cluster
+
+            try:
+                _, failed = run_on_cluster(client, specs, out, total, args.shared_out)
+            except SchedulerLost:
+                write_summary(out)
+                raise UserError(
+                    f"the Dask scheduler at {args.scheduler} went away; the finished trials are "
+                    f"saved in {out}. Continue with: {again}"
+                ) from None
     except ExperimentError as exc:
         write_summary(out)
         raise UserError(str(exc)) from None
@@ -101,7 +124,7 @@ def cmd_experiment(args) -> int:
         print(
             "fluidfish experiment: interrupted; every worker stopped, the finished generations "
             "are "
-            f"saved. Continue with: fluidfish experiment --resume --out {out}",
+            f"saved. Continue with: {again}",
             file=sys.stderr,
         )
         # Out now, past the interpreter's exit hooks: concurrent.futures' one joins the process
@@ -112,14 +135,51 @@ def cmd_experiment(args) -> int:
         os._exit(130 if isinstance(exc, KeyboardInterrupt) else 143)
     finally:
         signal.signal(signal.SIGTERM, previous)
+    if client is not None:
+        client.close()
     complete_mid_runs(out)  # trials finished before trials recorded their mid-run elite
     write_summary(out)
+    if failed:
+        for line in failed:
+            print(f"fluidfish experiment: {line}", file=sys.stderr)
+        raise UserError(
+            f"{len(failed)} trial(s) failed (above); the others are done. Run them again "
+            f"with: {again}"
+        )
     print(
         f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under "
         f"{out}/<condition>/",
         flush=True,
     )
     return 0
+
+
+def _cluster_client(args):
+    """A client of `--scheduler`'s Dask cluster (None without the flag), its logging quiet: a
+    lost scheduler is reported in one line, not Dask's reconnection messages."""
+    if args.scheduler is None:
+        if any((args.tls_ca_file, args.tls_cert, args.tls_key)):
+            raise UserError(
+                "--tls-ca-file, --tls-cert and --tls-key go with --scheduler tls://..."
+            )
+        return None
+    import logging
+
+    from evolution_node.experiment import ExperimentError
+    from evolution_node.experiment.cluster import connect
+
+    tls = None
+    given = [args.tls_ca_file, args.tls_cert, args.tls_key]
+    if any(given):
+        if not all(given):
+            raise UserError("a TLS client needs all three of --tls-ca-file, --tls-cert, --tls-key")
+        tls = {"ca_file": args.tls_ca_file, "cert": args.tls_cert, "key": args.tls_key}
+    for name in ("distributed", "tornado"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    try:
+        return connect(args.scheduler, tls)
+    except ExperimentError as exc:
+        raise UserError(str(exc)) from None
 
 
 def fill_settings(args, out: Path) -> None:
@@ -308,4 +368,22 @@ def register(sub) -> None:
         action="store_true",
         help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)",
     )
+    cluster = xp.add_argument_group(
+        "a Dask cluster (README 'Beyond one machine')",
+        "trials as tasks of a running Dask scheduler, on workers started from this environment "
+        "with `dask worker ADDRESS --nworkers N --nthreads 1`; the same results as a local run",
+    )
+    cluster.add_argument(
+        "--scheduler", default=None, metavar="ADDRESS", help="tcp://HOST:8786 or tls://HOST:8786"
+    )
+    cluster.add_argument(
+        "--shared-out",
+        choices=("auto", "yes", "no"),
+        default="auto",
+        help="whether --out is visible to the workers at the same path (auto: detected); "
+        "shared, trials write in place and keep their per-generation state",
+    )
+    cluster.add_argument("--tls-ca-file", default=None, help="TLS: the cluster's CA certificate")
+    cluster.add_argument("--tls-cert", default=None, help="TLS: this client's certificate")
+    cluster.add_argument("--tls-key", default=None, help="TLS: this client's private key")
     xp.set_defaults(func=cmd_experiment)

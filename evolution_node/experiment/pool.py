@@ -18,7 +18,7 @@ from .. import state
 from ..grid import ExperimentError, TrialSpec
 from .trial import run_trial
 
-__all__ = ["run_experiment"]
+__all__ = ["run_experiment", "progress_bars"]
 
 
 def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=None) -> list[dict]:
@@ -44,17 +44,8 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     received: list[int] = []
     recorded = record_signals(received)
     try:
-        with (
-            tqdm(
-                total=total_trials,
-                initial=total_trials - len(specs),
-                desc="trials",
-                unit="trial",
-                file=out,
-                position=0,
-            ) as tbar,
-            tqdm(total=gens_left, desc="generations", unit="gen", file=out, position=1) as gbar,
-        ):
+        tbar, gbar = progress_bars(total_trials, len(specs), gens_left, out)
+        with tbar, gbar:
             pending = {pool.submit(_worker, s) for s in specs}
             while pending:
                 if received:
@@ -93,6 +84,22 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     pool.shutdown()
     restore_handlers(recorded)  # (a signal during the last wait: the run is complete anyway)
     return results
+
+
+def progress_bars(total_trials: int, to_run: int, generations: int, stream=None) -> tuple:
+    """The experiment's two bars, trials done of all and generations to run: a local run's and
+    a cluster's alike."""
+    return (
+        tqdm(
+            total=total_trials,
+            initial=total_trials - to_run,
+            desc="trials",
+            unit="trial",
+            file=stream,
+            position=0,
+        ),
+        tqdm(total=generations, desc="generations", unit="gen", file=stream, position=1),
+    )
 
 
 def _stop_pool(pool, grace: float = 10.0) -> None:
