@@ -6,7 +6,10 @@ import fcntl
 import tempfile
 from pathlib import Path
 
-__all__ = ["claim_domain"]
+__all__ = ["claim_domain", "domain_id_problem"]
+
+#: The largest ROS_DOMAIN_ID whose DDS ports fit (7400 + 250 x id + offsets <= 65535).
+MAX_DOMAIN_ID = 232
 
 
 def claim_domain(first: int, count: int):
@@ -22,3 +25,21 @@ def claim_domain(first: int, count: int):
     raise RuntimeError(
         f"no free ROS domain in {first}..{first + count - 1}: too many concurrent runs"
     )
+
+
+def domain_id_problem(value: str | None) -> str | None:
+    """What is wrong with a ROS_DOMAIN_ID value, in one line, or None (unset and '' are the
+    default domain 0)."""
+    if value is None or value.strip() == "":
+        return None
+    try:
+        domain = int(value)
+    except ValueError:
+        domain = None
+    if domain is None or not 0 <= domain <= MAX_DOMAIN_ID:
+        return (
+            f"ROS_DOMAIN_ID={value} is not a ROS domain: DDS maps domain d to UDP ports "
+            f"7400 + 250 d, so it must be an integer 0-{MAX_DOMAIN_ID} (0-101 keeps clear of "
+            "Linux's ephemeral ports)"
+        )
+    return None

@@ -4,6 +4,7 @@ parameters, running it, and the lockstep QoS. The only module here that imports 
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -266,6 +267,12 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     _record_signals(
         received, STOP_DEADLINE, (lambda c: c) if interrupted_while_starting else (lambda c: 0)
     )
+    from .domain import domain_id_problem
+
+    problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID"))
+    if problem:
+        print(f"error: {problem}", file=sys.stderr, flush=True)
+        return 2
     try:
         try:
             rclpy.init(args=args)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +16,8 @@ from controller_node import GenomeLayout, save_genome_file
 from evolution_node import Evaluator
 from fluid_sim_node import SimConfig
 
-FLUIDFISH = str(Path(sys.prefix) / "bin" / "fluidfish")
+BIN = Path(sys.prefix) / "bin"
+FLUIDFISH = str(BIN / "fluidfish")
 
 
 def run(*args):
@@ -259,3 +261,24 @@ def test_every_subcommands_help_prints(command, capsys):
         build_parser().parse_args([command, "--help"])
     assert done.value.code == 0
     assert "usage: fluidfish " + command in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("value", ["300", "-1", "w1"])
+def test_a_ros_domain_id_that_is_not_one_is_refused_before_anything_starts(value, tmp_path):
+    """ROS_DOMAIN_ID outside 0-232 (DDS's port mapping), for the CLI and a node alike: one line,
+    exit 2, no results folder made."""
+    env = dict(os.environ, ROS_DOMAIN_ID=value)
+    out = tmp_path / "run"
+    for cmd in (
+        [str(BIN / "fluidfish"), "evolve", "--generations", "1", "--out", str(out)],
+        [str(BIN / "fluid_sim_node")],
+    ):
+        p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=60)
+        assert p.returncode == 2, p.stderr
+        (line,) = p.stderr.strip().splitlines()
+        assert line.endswith(
+            f"ROS_DOMAIN_ID={value} is not a ROS domain: DDS maps domain d to UDP ports "
+            "7400 + 250 d, so it must be an integer 0-232 (0-101 keeps clear of Linux's "
+            "ephemeral ports)"
+        )
+    assert not out.exists()

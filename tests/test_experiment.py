@@ -785,3 +785,62 @@ def test_a_variant_trials_bag_records_its_physics_and_re_simulates_exactly(tmp_p
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout)
     assert result["episodes"] == 1 and result["max_deviation"] == 0.0
+
+
+def test_a_damaged_storage_file_is_named_with_what_it_lost(tmp_path):
+    """Bytes overwritten inside a bag's .mcap (not a torn end): `analyze` goes on with what it
+    can read and says, against metadata.yaml's count of that file, how many messages it lost."""
+    import shutil
+
+    import yaml
+
+    from evolution_node.experiment import TrialSpec, run_trial
+
+    (c,) = conditions("density", engine="mujoco", densities=[998.2])
+    run_trial(TrialSpec(str(tmp_path / "t"), c, 0, trial_seed(1, 0), 3, 4))
+    bag = tmp_path / "bag"
+    shutil.copytree(tmp_path / "t" / "bag", bag)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    (entry,) = meta["files"]
+    storage = bag / entry["path"]
+    data = bytearray(storage.read_bytes())
+    third = len(data) // 3
+    data[third : third + 2000] = (
+        np.random.default_rng(5).integers(0, 256, 2000, np.uint8).tobytes()
+    )
+    storage.write_bytes(bytes(data))
+    p = subprocess.run(
+        [str(FLUIDFISH), "analyze", str(bag), "--out", str(tmp_path / "fig"), "--no-gif"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    lost = [line for line in p.stderr.splitlines() if "messages metadata.yaml lists" in line]
+    assert len(lost) == 1, p.stderr
+    assert f"of the {entry['message_count']} messages metadata.yaml lists could be read" in lost[0]
+    assert lost[0].startswith(f"fluidfish: warning: {bag}: {storage.name}: ")
+
+
+def test_an_experiment_on_a_read_only_filesystem_is_refused_in_one_line(tmp_path):
+    """--out on a read-only filesystem (a tmpfs mounted ro; root only): one line, exit 2."""
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a read-only filesystem needs root")
+    m = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(ro)])
+    if m.returncode != 0:
+        pytest.skip("this machine does not allow mounting a tmpfs")
+    try:
+        p = subprocess.run(
+            [str(FLUIDFISH), *SMALL, "--out", str(ro / "xp")],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        subprocess.run(["umount", str(ro)])
+    assert p.returncode == 2
+    assert p.stderr.strip() == (
+        f"fluidfish experiment: error: cannot write the experiment into {ro / 'xp'}: "
+        "Read-only file system"
+    )

@@ -138,13 +138,13 @@ def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
-    schemas, channels, count = {}, {}, 0
+    schemas, channels, count, bad = {}, {}, 0, 0
     with open(path, "rb") as fh:
         records = iter(StreamReader(fh, skip_magic=False).records)
         while True:
-            # Only the reading of the file's records is guarded: a torn or damaged file keeps
-            # what was read and says what was not. A failure to decode a message that was read
-            # whole is not damage (it would be a bug here) and is raised.
+            # A torn or damaged file keeps what was read and says what was not: records that
+            # cannot be read end the file, messages whose bytes do not decode as their type
+            # (damage inside a record) are skipped and counted.
             try:
                 record = next(records)
             except StopIteration:
@@ -160,12 +160,22 @@ def _read_mcap(path: Path, out: dict, problems: list, store) -> None:
             elif isinstance(record, Channel):
                 channels[record.id] = (record.topic, schemas[record.schema_id])
             elif isinstance(record, Message):
+                if record.channel_id not in channels:
+                    bad += 1
+                    continue
                 topic, typename = channels[record.channel_id]
-                out.setdefault(topic, []).append(
-                    (record.log_time, _decode(store, record.data, typename))
-                )
+                try:
+                    message = _decode(store, record.data, typename)
+                except Exception:  # noqa: BLE001 - rosbags raises several kinds on bad bytes
+                    bad += 1
+                    continue
+                out.setdefault(topic, []).append((record.log_time, message))
                 out.setdefault("__types__", {})[topic] = typename
                 count += 1
+    if bad:
+        problems.append(
+            f"{path.name}: {bad} damaged message(s) that do not decode as their type; skipped"
+        )
 
 
 def _read_db3(path: Path, out: dict, problems: list, store) -> None:
@@ -245,7 +255,14 @@ def read_bag(path: str | Path, raw: bool = False) -> RunBag:
         files = [only]
     store = None if raw else streams.typestore()
     messages: dict = {}
+    # What metadata.yaml says each storage file holds: a file that yields fewer is damaged.
+    listed = {
+        str(e.get("path")): e.get("message_count")
+        for e in meta.get("files") or []
+        if isinstance(e, dict)
+    }
     for f in files:
+        before = sum(len(v) for k, v in messages.items() if k != "__types__")
         if not f.is_file():
             problems.append(f"{f.name}: listed in metadata.yaml but missing; skipped")
         elif f.suffix == ".mcap":
@@ -254,6 +271,13 @@ def read_bag(path: str | Path, raw: bool = False) -> RunBag:
             _read_db3(f, messages, problems, store)
         else:
             problems.append(f"{f.name}: unknown storage file; skipped")
+        got = sum(len(v) for k, v in messages.items() if k != "__types__") - before
+        expected = listed.get(f.relative_to(path).as_posix())
+        if isinstance(expected, int) and got < expected:
+            problems.append(
+                f"{f.name}: {got} of the {expected} messages metadata.yaml lists could be read "
+                "(the file is damaged); the rest skipped"
+            )
     types = messages.pop("__types__", {})
     for msgs in messages.values():
         msgs.sort(key=lambda x: x[0])

@@ -97,7 +97,10 @@ def cmd_experiment(args) -> int:
         flush=True,
     )
     for c in conds:
-        g = gait_baseline(out, c)
+        try:
+            g = gait_baseline(out, c)
+        except OSError as exc:
+            raise UserError(f"cannot write into {out}: {exc.strerror or exc}") from None
         print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
     previous = signal.signal(signal.SIGTERM, raise_terminated)
     failed: list[str] = []
@@ -118,6 +121,11 @@ def cmd_experiment(args) -> int:
     except ExperimentError as exc:
         write_summary(out)
         raise UserError(str(exc)) from None
+    except OSError as exc:  # a trial could not write its folder (read-only, full, removed)
+        raise UserError(
+            f"a trial cannot write into {out}: {exc.strerror or exc}; the finished "
+            f"generations are saved. Continue with: {again}"
+        ) from None
     except (KeyboardInterrupt, Terminated) as exc:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second signal must not cut the summary
         write_summary(out)

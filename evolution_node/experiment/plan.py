@@ -83,8 +83,13 @@ def plan(
         raise ExperimentError(
             f"{out} exists and is not an experiment folder; choose another --out"
         )
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_json(meta, request)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_json(meta, request)
+    except OSError as exc:
+        raise ExperimentError(
+            f"cannot write the experiment into {out}: {exc.strerror or exc}"
+        ) from None
     specs = []  # trial-major: a partial run has the same trials done in every condition
     for k in range(request["trials"]):
         for c in conds:
