@@ -46,7 +46,7 @@ from msgs_spec.action import RunEpisode
 from msgs_spec.msg import GenerationStats, Genome
 from msgs_spec.srv import SetGenomes
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.parameter import parameter_value_to_python
 from rclpy.serialization import serialize_message
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -99,8 +99,8 @@ class Worker:
     """One sim/controller pair: the clients that drive it."""
 
     ns: str
-    sim_params: Client  # SetParameters of its fluid_sim
-    ctl_params: Client  # SetParameters of its ann_controller
+    sim_params: Client  # SetParametersAtomically of its fluid_sim
+    ctl_params: Client  # SetParametersAtomically of its ann_controller
     genomes: Client  # SetGenomes
     episode: LockedActionClient  # RunEpisode
     sim_get: Client  # GetParameters of its fluid_sim
@@ -171,13 +171,13 @@ class EvolutionNode(Node):
                 Worker(
                     ns=self.get_namespace() if not ns else ("/" + ns.strip("/")),
                     sim_params=self.create_client(
-                        SetParameters,
-                        prefix + "fluid_sim/set_parameters",
+                        SetParametersAtomically,
+                        prefix + "fluid_sim/set_parameters_atomically",
                         callback_group=self._group,
                     ),
                     ctl_params=self.create_client(
-                        SetParameters,
-                        prefix + "ann_controller/set_parameters",
+                        SetParametersAtomically,
+                        prefix + "ann_controller/set_parameters_atomically",
                         callback_group=self._group,
                     ),
                     genomes=self.create_client(
@@ -215,7 +215,7 @@ class EvolutionNode(Node):
             tuple[str, str], object
         ] = {}  # (node, name) -> the value this run set
         self._foreign: list[str] = []
-        self._node_of = {}  # id(SetParameters client) -> the node's full name
+        self._node_of = {}  # id(SetParametersAtomically client) -> the node's full name
         for w in self.workers:
             self._node_of[id(w.sim_params)] = w.ns.rstrip("/") + "/fluid_sim"
             self._node_of[id(w.ctl_params)] = w.ns.rstrip("/") + "/ann_controller"
@@ -283,16 +283,16 @@ class EvolutionNode(Node):
                     self._foreign.append(f"{event.node} parameter {p.name} {kind} to {value!r}")
 
     def _set_parameters(self, client, node_name: str, values: dict) -> None:
+        """Set `values` on a node at once (all or none: a simulator owned by the run checks a
+        change against the run_owner in the same set)."""
         node = self._node_of[id(client)]
         for k, v in values.items():  # before the call: its event may come before the answer
             self._set_by_run[(node, k)] = v
-        req = SetParameters.Request(parameters=[_param(k, v) for k, v in values.items()])
+        req = SetParametersAtomically.Request(parameters=[_param(k, v) for k, v in values.items()])
         res = self._wait(client.call_async(req), 30.0, f"{client.srv_name}")
-        for (name, _), r in zip(values.items(), res.results):
-            if not r.successful:
-                raise RunFailed(
-                    f"{node_name} refused parameter {name}={values[name]!r}: {r.reason}"
-                )
+        if not res.result.successful:
+            given = ", ".join(f"{k}={v!r}" for k, v in values.items())
+            raise RunFailed(f"{node_name} refused the parameters {given}: {res.result.reason}")
 
     # ------------------------------------------------------------ the run
     def on_interrupt(self, code: int) -> int:
@@ -444,7 +444,11 @@ class EvolutionNode(Node):
     def _configure_worker(self, w: Worker, batch: int) -> None:
         """Push the run's fluid, body and batch to one pair (RunFailed if it refuses)."""
         c = self.config
-        self._set_parameters(w.sim_params, "fluid_sim", c.worker_parameters(batch))
+        self._set_parameters(
+            w.sim_params,
+            "fluid_sim",
+            {**c.worker_parameters(batch), "run_owner": self.get_fully_qualified_name()},
+        )
         # What both ends must agree on: the body's joints and the target limit (the sim clips
         # with it, the controller scales its outputs by it).
         self._set_parameters(
@@ -511,7 +515,11 @@ class EvolutionNode(Node):
         c = self.config
         try:
             if w.batch != len(genomes):
-                self._set_parameters(w.sim_params, "fluid_sim", {"batch_size": len(genomes)})
+                self._set_parameters(
+                    w.sim_params,
+                    "fluid_sim",
+                    {"batch_size": len(genomes), "run_owner": self.get_fully_qualified_name()},
+                )
                 w.batch = len(genomes)
             req = SetGenomes.Request(
                 genomes=[Genome(joints=c.joints, values=g.tolist()) for g in genomes],

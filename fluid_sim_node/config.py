@@ -279,6 +279,11 @@ class SimNodeConfig(SimConfig):
     stream_every: int = param_field(
         1, "publish poses, fluid forces and markers every k-th step (when watched)", (1, 10**6)
     )
+    run_owner: str = param_field(
+        "",
+        "the node whose run owns this simulator ('' = none; an evolution node sets itself): "
+        "while it is in the graph, a parameter set from anyone else is refused",
+    )
     marker_lane_spacing: float = param_field(
         0.0,
         "m between fish lanes in the markers (0: the markers sit on "

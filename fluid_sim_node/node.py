@@ -176,6 +176,13 @@ class FluidSimNode(Node):
                     successful=False,
                     reason="an episode is running; change parameters between episodes",
                 )
+            owner = self.config.run_owner
+            if owner and all(p.name != "run_owner" for p in params) and self._in_graph(owner):
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"the run of {owner} owns this simulator (run_owner); its settings "
+                    "change only with it, or once it has left the graph",
+                )
             try:
                 new = read_config(self, SimNodeConfig, {p.name: p.value for p in params})
             except (ConfigError, ValueError, TypeError) as exc:
@@ -189,9 +196,26 @@ class FluidSimNode(Node):
                     )
                 self.world.close()
                 self.world = world
+            changed = (
+                new.sim_config() != self.config.sim_config() or new.steps != self.config.steps
+            )
             self.config = new
             self._prepare_messages()
+        if changed:
+            c = new
+            self.get_logger().info(
+                f"configured by {c.run_owner or 'a parameter set'}: {c.batch_size} fish x "
+                f"{c.joints} joints, rho = {c.fluid_density} kg/m^3, drag model {c.drag_model}, "
+                f"engine {c.engine}, {c.steps} steps of {c.time_step:.6g} s"
+            )
         return SetParametersResult(successful=True)
+
+    def _in_graph(self, name: str) -> bool:
+        """Whether the node of fully qualified `name` (e.g. /evolution) is in the graph."""
+        for node, ns in self.get_node_names_and_namespaces():
+            if (ns.rstrip("/") + "/" + node) == name:
+                return True
+        return False
 
     # ------------------------------------------------------------ messages
     def _prepare_messages(self) -> None:

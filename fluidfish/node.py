@@ -4,6 +4,7 @@ parameters, running it, and the lockstep QoS. The only module here that imports 
 
 from __future__ import annotations
 
+import _thread
 import os
 import signal
 import sys
@@ -25,6 +26,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import uninstall_signal_handlers
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from .domain import domain_id_problem
 from .lifecycle import release_signals, stop_within
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
@@ -260,6 +262,10 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     # at 5 ms a generation through the nodes took 1.39-1.45x the time without sim time; at
     # 0.5 ms, 0.99-1.24x (2026-12-15, quiet machine, README Performance).
     sys.setswitchinterval(SWITCH_INTERVAL)
+    problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID"))
+    if problem:  # before anything joins a graph (Fast DDS's own errors would follow)
+        print(f"error: {problem}", file=sys.stderr, flush=True)
+        return 2
     # rclpy's own handlers shut the context down and then call these (the handlers installed
     # before rclpy.init): the first signal names the exit code, whichever way the shutdown
     # reaches the code below (a KeyboardInterrupt, or an RCLError of the invalid context).
@@ -267,12 +273,6 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     _record_signals(
         received, STOP_DEADLINE, (lambda c: c) if interrupted_while_starting else (lambda c: 0)
     )
-    from .domain import domain_id_problem
-
-    problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID"))
-    if problem:
-        print(f"error: {problem}", file=sys.stderr, flush=True)
-        return 2
     try:
         try:
             rclpy.init(args=args)
@@ -357,12 +357,31 @@ def _record_signals(received: list[int], deadline: float, stopped_code) -> None:
         code = _interrupt_code(received, 143)
         stop_within(deadline, stopped_code(code), Path(sys.argv[0]).name or "node")
 
+    deferred: list[int] = []
+
     def on_int(signum, frame):
+        if deferred:  # the Ctrl-C put off below, now raised where it can land
+            deferred.clear()
+            raise KeyboardInterrupt
         record(signum)
+        if _in_weakref_callback(frame):
+            # Raised inside a weakref callback (importlib's module-lock `cb`, as an import ends),
+            # a KeyboardInterrupt is "ignored" with a traceback on stderr and lost: raise it
+            # again a moment later, from the frame the interpreter returns to.
+            deferred.append(signum)
+            threading.Timer(0.001, _thread.interrupt_main, (signal.SIGINT,)).start()
+            return
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, on_int)
     signal.signal(signal.SIGTERM, lambda signum, frame: record(signum))
+
+
+def _in_weakref_callback(frame) -> bool:
+    """Whether a signal handler's `frame` is importlib's module-lock weakref callback, where an
+    exception cannot propagate."""
+    code = getattr(frame, "f_code", None)
+    return code is not None and code.co_name == "cb" and "importlib" in code.co_filename
 
 
 def _interrupt_code(received: list[int], fallback: int) -> int:

@@ -95,8 +95,10 @@ def namespace() -> str:
 
 
 def start_pair(procs, ns, *sim_args):
-    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", *sim_args, name="sim")
+    """A fluid_sim and an ann_controller in namespace ns; the simulator's process."""
+    sim = procs.start("fluid_sim_node", "-r", f"__ns:={ns}", *sim_args, name="sim")
     procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
+    return sim
 
 
 def in_process(population: int, generations: int, steps: int, seed: int = 1) -> list:

@@ -218,15 +218,17 @@ def test_a_short_soak_keeps_memory_flat_and_leaves_no_process():
 def test_a_parameter_changed_by_another_client_stops_the_run_before_its_numbers_mix(
     procs, ros, tmp_path
 ):
-    """`fluid_density := 1.2` set on the run's simulator from outside, between episodes: the run
-    stops with one line naming the change, and every generation it kept is the water run's."""
+    """`fluid_density := 1.2` set on the run's simulator from outside: refused while the run
+    owns it, with the reason (run_owner), and the simulator logs the run's configuration. Set
+    with run_owner (a deliberate takeover), between episodes, it is accepted, and the run stops
+    with one line naming the change; every generation it kept is the water run's."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 
     from tests.rosutil import call
 
     ns = namespace()
-    start_pair(procs, ns)
+    sim = start_pair(procs, ns)
     out = tmp_path / "run"
     evo, got = run_evolution(
         procs, ros, ns, [], "generations:=400", "population:=4", "steps:=60", f"out_dir:={out}"
@@ -237,18 +239,45 @@ def test_a_parameter_changed_by_another_client_stops_the_run_before_its_numbers_
         name="fluid_density",
         value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=1.2),
     )
+    refused = call(client, SetParameters.Request(parameters=[air])).results[0]
+    assert not refused.successful
+    owned = f"the run of {ns}/evolution owns this simulator (run_owner)"
+    assert refused.reason.startswith(owned) or (
+        refused.reason == "an episode is running; change parameters between episodes"
+    ), refused.reason
+    wait_for(
+        lambda: (
+            "owns this simulator"
+            in call(client, SetParameters.Request(parameters=[air])).results[0].reason
+        ),
+        60,
+        "a refusal between episodes, for the run's ownership",
+    )
+    assert evo.poll() is None  # the run goes on
+    takeover = Parameter(
+        name="run_owner", value=ParameterValue(type=ParameterType.PARAMETER_STRING)
+    )
     # Refused while an episode runs ("during an episode"); accepted in a gap between two.
     wait_for(
-        lambda: call(client, SetParameters.Request(parameters=[air])).results[0].successful,
+        lambda: (
+            call(client, SetParameters.Request(parameters=[takeover, air])).results[1].successful
+        ),
         60,
         "a gap between episodes",
     )
     assert evo.wait(60) == 1
     log = log_of(evo)
-    assert "fluid_sim parameter fluid_density changed to 1.2 by another client" in log, log
+    assert (
+        "fluid_sim parameter run_owner changed to '' by another client" in log
+        or "fluid_sim parameter fluid_density changed to 1.2 by another client" in log
+    ), log
     rows = list(csv.DictReader(open(out / "generations.csv")))
     ref = in_process(4, len(rows), 60)
     assert [float(r["best_fitness"]) for r in rows] == [float(f.max()) for f in ref]
+    sim_log = log_of(sim)
+    assert f"configured by {ns}/evolution: 4 fish x 2 joints, rho = 998.2 kg/m^3" in sim_log, (
+        sim_log
+    )
 
 
 @pytest.mark.parametrize(
