@@ -844,3 +844,34 @@ def test_an_experiment_on_a_read_only_filesystem_is_refused_in_one_line(tmp_path
         f"fluidfish experiment: error: cannot write the experiment into {ro / 'xp'}: "
         "Read-only file system"
     )
+
+
+def test_two_bags_of_one_folder_name_are_told_apart_in_analyze(tmp_path):
+    """Two bags both named `bag` (every trial's, the demo's): the summary's rows and the files
+    named after a bag carry as many parent folders as tell them apart."""
+    from evolution_node.analysis.figures import unique_names
+    from evolution_node.experiment import TrialSpec, run_trial
+
+    assert unique_names(["/r/demo-1/bag", "/r/demo-2/bag", "/x/other"]) == [
+        "demo-1/bag",
+        "demo-2/bag",
+        "other",
+    ]
+    (c,) = conditions("density", engine="mujoco", densities=[998.2])
+    for k in range(2):
+        run_trial(TrialSpec(str(tmp_path / f"trial-{k}"), c, k, trial_seed(1, k), 2, 4))
+    p = subprocess.run(
+        [
+            str(FLUIDFISH),
+            "analyze",
+            str(tmp_path / "trial-0" / "bag"),
+            str(tmp_path / "trial-1" / "bag"),
+        ]
+        + ["--out", str(tmp_path / "fig"), "--no-gif"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    rows = (tmp_path / "fig" / "summary.md").read_text()
+    assert "| trial-0/bag |" in rows and "| trial-1/bag |" in rows

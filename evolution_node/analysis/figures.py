@@ -10,7 +10,8 @@ Figures (one line, bar group or panel per bag), drawn by the same functions as a
 - fig18_20_fitness.png: best and mean fitness over generations (Fig. 18, 20);
 - fig23_topology.png: the best individual's distance by joint count (Fig. 23), when the bags
   hold more than one joint count (fig23_topology.csv always);
-- <bag>_best.gif: the best individual swimming, side view (x-z), drawn from the bag's poses.
+- <bag>_best.gif: the best individual swimming, side view (x-z), drawn from the bag's poses
+  (<bag>: the bag's folder name, with its parents as far as two bags of one name need them).
 
 "Best individual" = the recorded episode of the generation with the highest best fitness.
 Every number plotted is returned by `analyze()` and written to the CSV files.
@@ -39,7 +40,22 @@ from .paper_figures import (
     fig23_topology,
 )
 
-__all__ = ["analyze", "bag_series", "bend_unbend_speeds", "wave_lag"]
+__all__ = ["analyze", "bag_series", "bend_unbend_speeds", "wave_lag", "unique_names"]
+
+
+def unique_names(paths: list[str]) -> list[str]:
+    """Each bag's folder name, with as many parent folders as tell it from the others
+    (`demo-1/bag`, `demo-2/bag` for two folders both named `bag`)."""
+    parts = [Path(p).resolve().parts for p in paths]
+    names = []
+    for i, mine in enumerate(parts):
+        k = 1
+        while k < len(mine) and any(
+            j != i and other[-k:] == mine[-k:] for j, other in enumerate(parts)
+        ):
+            k += 1
+        names.append("/".join(mine[-k:]))
+    return names
 
 
 def bag_series(bag: RunBag) -> dict:
@@ -115,6 +131,8 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
     """Write every figure, table and GIF for `bags` into `out`; return the plotted numbers."""
     out.mkdir(parents=True, exist_ok=True)
     series = [bag_series(b) for b in bags]
+    for s, name in zip(series, unique_names([s["path"] for s in series])):
+        s["name"] = name
     with_ep = [s for s in series if s["episode_generation"] is not None]
     fig09_position(
         [Curve(s["label"], s["t"], s["x"]) for s in with_ep],
@@ -130,7 +148,7 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
     fig16_bend_unbend(
         [
             [
-                SpeedBar(f"{Path(s['path']).name}\njoint {i + 1}", b, u)
+                SpeedBar(f"{s['name']}\njoint {i + 1}", b, u)
                 for i, (b, u) in enumerate(zip(s["bend_speed"], s["unbend_speed"]))
             ]
             for s in with_ep
@@ -164,7 +182,7 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
     _tables(series, with_ep, topo, out)
     if gif:
         for s in with_ep:
-            _gif(s, out / f"{Path(s['path']).name}_best.gif")
+            _gif(s, out / f"{s['name'].replace('/', '_')}_best.gif")
     return {"series": series, "topology": topo}
 
 
@@ -262,14 +280,12 @@ def _tables(series, with_ep, topo, out: Path) -> None:
             )
             amp = ", ".join(f"{a:.1f}" for a in s["amplitude_deg"])
             lines.append(
-                f"| {Path(s['path']).name} | {s['label']} | {gens} | {best} | {s['distance']:.4g} "
+                f"| {s['name']} | {s['label']} | {gens} | {best} | {s['distance']:.4g} "
                 f"| {speeds} "
                 f"| {amp} | {s['tail_lag_s']:.3f} |"
             )
         else:
-            lines.append(
-                f"| {Path(s['path']).name} | {s['label']} | {gens} | {best} | - | - | - | - |"
-            )
+            lines.append(f"| {s['name']} | {s['label']} | {gens} | {best} | - | - | - | - |")
     (out / "summary.md").write_text("# Fluid Fish analysis\n\n" + "\n".join(lines) + "\n")
 
 
