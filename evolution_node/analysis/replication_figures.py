@@ -237,7 +237,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     topo = [
         (n, f"rho{WATER_DENSITY:g}-j{n}") for n in (2, 3, 5) if f"rho{WATER_DENSITY:g}-j{n}" in by
     ]
-    if topo:
+    if len(topo) > 1:  # a figure of topologies needs more than one
         medians = [(n, _median_trial(by[name])) for n, name in topo]
         made.append(
             fig23_topology(
