@@ -413,6 +413,11 @@ class EvolutionNode(Node):
             if time.monotonic() > deadline:
                 break
             time.sleep(0.1)
+        self._refuse_shared_workers(names)
+
+    def _refuse_shared_workers(self, names=None) -> None:
+        """RunFailed if a worker namespace holds a second simulator or controller."""
+        names = self.get_node_names_and_namespaces() if names is None else names
         for w in self.workers:
             self.guard.refuse_shared_worker(names, w.ns)
 
@@ -609,7 +614,15 @@ class EvolutionNode(Node):
         dropped workers that are back taking part again; discarded if another client changed
         the workers' parameters meanwhile."""
         self._revive(gen)
+        # The start's look at the graph again around the first generation: discovery under
+        # load takes seconds. Not later: a killed worker's nodes linger in the graph for a while
+        # after its restarted ones join, which is no second pair (the worker pool's faults).
+        first = gen == self.resume_at
+        if first:
+            self._refuse_shared_workers()
         ev = self.pool.evaluate(genomes, gen)
+        if first:
+            self._refuse_shared_workers()
         if self._foreign:
             raise RunFailed(
                 f"generation {gen} discarded and the run stopped: {self._foreign[0]} by another "

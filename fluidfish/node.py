@@ -254,7 +254,7 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     """
     from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 
-    node = None
+    node = executor = None
     # Every node runs callbacks on more than one thread (its executor and the lockstep's, or an
     # executor's pool). A thread woken by a message waits for the GIL until the running thread
     # blocks or the switch interval ends: 5 ms by default, as long as a whole lockstep step.
@@ -344,6 +344,22 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
             # Always, also when a signal already shut the context down (rclpy's own handler
             # does that, and try_shutdown then leaves the handlers installed).
             uninstall_signal_handlers()
+            _release_pool(executor)
+
+
+def _release_pool(executor) -> None:
+    """Tell the worker threads of a multi-threaded executor's pool to end. The interpreter's
+    exit wakes only the pool threads it registered, and a Ctrl-C landing inside the pool's
+    `submit`, between a new thread's start and its registration, leaves that thread waiting on
+    the pool's queue for ever, and the exit joining it (seen once in the any-moment signal
+    test: the stop deadline ended it 10 s later). A None on the queue ends every worker."""
+    pool = getattr(executor, "_executor", None)
+    if pool is None:
+        return
+    try:
+        pool.shutdown(wait=False, cancel_futures=True)
+    except Exception:  # noqa: BLE001 - the process is ending; the deadline still holds
+        pass
 
 
 def _record_signals(received: list[int], deadline: float, stopped_code) -> None:
