@@ -202,11 +202,11 @@ class FluidSimNode(Node):
             self.config = new
             self._prepare_messages()
         if changed:
-            c = new
             self.get_logger().info(
-                f"configured by {c.run_owner or 'a parameter set'}: {c.batch_size} fish x "
-                f"{c.joints} joints, rho = {c.fluid_density} kg/m^3, drag model {c.drag_model}, "
-                f"engine {c.engine}, {c.steps} steps of {c.time_step:.6g} s"
+                f"configured by {new.run_owner or 'a parameter set'}: {new.batch_size} fish x "
+                f"{new.joints} joints, rho = {new.fluid_density} kg/m^3, drag model "
+                f"{new.drag_model}, engine {new.engine}, {new.steps} steps of "
+                f"{new.time_step:.6g} s"
             )
         return SetParametersResult(successful=True)
 
