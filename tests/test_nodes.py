@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 import threading
 import time
 
@@ -565,16 +566,18 @@ def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_th
     )
     assert evo.wait(60) == 1
     line = [x for x in log_of(evo).splitlines() if "ERROR" in x]
-    assert (
-        len(line) == 1
-        and "none there is named fluid_sim (nodes there: ctl, evolution, sim)" in line[0]
-    ), line
+    # The list is the evolution node's view of the graph at that moment: under load its own
+    # name or a test client's may or may not be there yet, the renamed pair always is.
+    there = re.search(
+        r"none there is named fluid_sim \(nodes there: ([^)]*)\)", line[0] if line else ""
+    )
+    assert len(line) == 1 and there, line
+    assert {"ctl", "sim"} <= set(there.group(1).split(", ")) and "fluid_sim" not in there.group(1)
 
 
 def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs, ros):
     """The README's `ros2 topic echo /generation_stats ...` line, as the subscription ros2cli makes
     of its flags, joined after some generations: it gets every generation from 0 on, in order."""
-    import re
     from pathlib import Path
 
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
