@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: optimisers optimisers-ppo optimisers-report optimisers-pilot rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -98,6 +98,32 @@ robustness-report-%: setup
 	$(VENV)/bin/fluidfish analyze runs/robust-$* --out docs/replication/robustness/$* --no-gif
 	cp runs/robust-$*/summary.md runs/robust-$*/summary.json runs/robust-$*/timing.json runs/robust-$*/experiment.json docs/replication/robustness/$*/
 	$(MAKE) replication-md
+
+# The field's optimisers on the paper's task at its budget (REPLICATION.md "The field's
+# optimisers"): RCGA, CMA-ES, ARS and OpenAI-ES, 10 seeds of 250 x 30 each in water with 2 joints
+# (resumable), then its report; `make optimisers-ppo` adds PPO (stable-baselines3 and torch,
+# installed by `make rl-setup`: about 3 GB of wheels). `make optimisers-pilot` re-runs the pilot
+# that chose the evolution strategies' settings.
+OPT_SCALE := --trials 10 --generations 250 --population 30
+optimisers: setup
+	nice -n 19 $(VENV)/bin/fluidfish experiment optimisers $(OPT_SCALE) --out runs/optimisers --resume
+	$(MAKE) optimisers-report
+
+optimisers-ppo: rl-setup
+	nice -n 19 $(VENV)/bin/fluidfish experiment optimisers --ppo $(OPT_SCALE) --out runs/optimisers --resume
+	$(MAKE) optimisers-report
+
+optimisers-report: setup
+	$(VENV)/bin/fluidfish analyze runs/optimisers --out docs/replication/optimisers --no-gif
+	cp runs/optimisers/summary.md runs/optimisers/summary.json runs/optimisers/timing.json runs/optimisers/experiment.json docs/replication/optimisers/
+	$(MAKE) replication-md
+
+optimisers-pilot: setup
+	mkdir -p docs/replication/optimisers
+	$(PY) tools/optimiser_pilot.py docs/replication/optimisers/pilot.csv
+
+rl-setup: setup
+	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[rl]"
 
 # REPLICATION.md, rendered from its template and the summaries above (every number in it).
 replication-md: setup

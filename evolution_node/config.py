@@ -19,7 +19,7 @@ from .optim import GAConfig
 
 __all__ = ["EvolutionConfig", "ALGORITHMS", "RUN_SETTINGS"]
 
-ALGORITHMS = ("rcga", "cmaes")
+ALGORITHMS = ("rcga", "cmaes", "ars", "openes")
 
 #: The simulator's settings as the run's own fields (set on every simulator it drives).
 _RunPhysics = make_dataclass(
@@ -34,7 +34,10 @@ class EvolutionConfig(_RunPhysics, GAConfig):
     """The paper's GA settings, the run's seed, the body and fluid it passes on, the workers."""
 
     algorithm: str = param_field(
-        "rcga", "optimiser: rcga (the paper's) or cmaes (baseline)", choices=ALGORITHMS, run=True
+        "rcga",
+        "optimiser: rcga (the paper's), or a baseline: cmaes, ars, openes (evosax)",
+        choices=ALGORITHMS,
+        run=True,
     )
     seed: int = param_field(1, "seed of the run's random generator", (0, 2**31 - 1), run=True)
     workers: tuple = param_field(

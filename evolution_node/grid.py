@@ -15,6 +15,8 @@ from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY, ConfigError, S
 
 __all__ = [
     "KINDS",
+    "OPTIMISERS",
+    "LEARNERS",
     "ExperimentError",
     "Variant",
     "VARIANTS",
@@ -26,7 +28,12 @@ __all__ = [
     "TrialSpec",
 ]
 
-KINDS = ("density", "topology", "all")
+KINDS = ("density", "topology", "all", "optimisers")
+
+#: The ask/tell optimisers of the `optimisers` experiment (evolution_node.optim), and the learner
+#: it adds with ppo=True (evolution_node.experiment.ppo, through the Gymnasium vector env).
+OPTIMISERS = ("rcga", "cmaes", "ars", "openes")
+LEARNERS = ("ppo",)
 
 
 class ExperimentError(RuntimeError):
@@ -174,10 +181,12 @@ def conditions(
     baselines: bool = False,
     densities=None,
     engine: str = "pybullet",
+    ppo: bool = False,
     **variants,
 ) -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
-    in water) or all (both, sharing 2 joints in water). baselines adds CMA-ES (or RCGA, if the
+    in water), all (both, sharing 2 joints in water) or optimisers (water, 2 joints, under each
+    of OPTIMISERS; ppo adds PPO). baselines adds CMA-ES (or RCGA, if the
     grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints.
     variants (VARIANTS' names, None = the default): the physics every condition changes, e.g.
     total_torque=0.02 (N m shared evenly by every fish's joints)."""
@@ -196,6 +205,18 @@ def conditions(
         ]
     if kind in ("topology", "all"):
         out += [Condition(water, n, algorithm, drag_model, engine, **variants) for n in (2, 3, 5)]
+    if kind == "optimisers":
+        if ppo and any(v is not None for v in variants.values()):
+            raise ExperimentError(
+                "ppo runs the Gymnasium environment's physics, which has no physics variants; "
+                "run the optimisers with PPO under the default physics"
+            )
+        out += [
+            Condition(water, 2, a, drag_model, engine, **variants)
+            for a in OPTIMISERS + (LEARNERS if ppo else ())
+        ]
+    elif ppo:
+        raise ExperimentError("ppo is a condition of the optimisers experiment only")
     if baselines:
         other = "cmaes" if algorithm == "rcga" else "rcga"
         out += [

@@ -1,4 +1,5 @@
-"""Optimisers behind one ask/tell interface: the paper's real-coded GA and a CMA-ES baseline.
+"""Optimisers behind one ask/tell interface: the paper's real-coded GA, a CMA-ES baseline, and
+the field's evolution strategies ARS and OpenAI-ES from evosax (the `optimisers` extra).
 
 The optimiser never calls the objective (pycma's `ask()` / `tell()` style), so the same loop runs
 in-process or over ROS. Fitness is maximised (paper eq. 11); a NaN fitness scores worst.
@@ -23,7 +24,7 @@ import numpy as np
 
 from fluidfish.params import ConfigError, check_fields, param_field
 
-__all__ = ["GAConfig", "RCGA", "CMAES", "make_optimizer", "OptimizerError"]
+__all__ = ["GAConfig", "RCGA", "CMAES", "EvosaxES", "make_optimizer", "OptimizerError"]
 
 
 class OptimizerError(RuntimeError):
@@ -54,6 +55,20 @@ class GAConfig:
     )
     cma_sigma0: float = param_field(
         0.3, "CMA-ES initial sigma, fraction of the initial range", (0.0, 10.0)
+    )
+    # ARS and OpenAI-ES, in units of each gene's initial range (EvosaxES); the defaults are the
+    # best of a pilot (`make optimisers-pilot`, README "As a Gymnasium environment").
+    ars_sigma: float = param_field(
+        0.3, "ARS noise std, fraction of each gene's initial range", (0.0, 10.0)
+    )
+    ars_step: float = param_field(
+        0.2, "ARS step size (a plain gradient step), in initial ranges", (0.0, 10.0)
+    )
+    openes_sigma: float = param_field(
+        0.1, "OpenAI-ES noise std, fraction of each gene's initial range", (0.0, 10.0)
+    )
+    openes_learning_rate: float = param_field(
+        0.2, "OpenAI-ES Adam learning rate, in initial ranges", (0.0, 10.0)
     )
 
     def __post_init__(self) -> None:
@@ -242,12 +257,118 @@ class CMAES:
         )
 
 
+class EvosaxES:
+    """ARS (Mania et al. 2018) or OpenAI-ES (Salimans et al. 2017), evosax's implementations,
+    behind the same ask/tell interface and budget as the RCGA.
+
+    The search runs in genome coordinates scaled per gene by the initial range (u = (x - x0) /
+    (init_high - init_low)), from the centre x0 of the initial distribution (as the CMA-ES),
+    with its noise std and step in those units: ARS (`ars_sigma`, `ars_step`) with a plain
+    gradient step and evosax's fixed top half of its `population / 2` antithetic directions;
+    OpenAI-ES (`openes_sigma`, `openes_learning_rate`) with antithetic sampling, centred-rank
+    fitness and Adam. Asked genomes are clipped
+    to the genome box (the clipped genome is what is evaluated and recorded); evosax is told the
+    fitness of the point it sampled. evosax minimises: fitness is negated inside, and a failed
+    evaluation (NaN) gets the worst fitness of its generation. Generation g's random key is
+    folded from the seed and g, so the run is a deterministic function of its seed and the
+    fitnesses told (telling them again continues it identically: the one resume). JAX runs on
+    the CPU in float64.
+    """
+
+    NAMES = {"ars": "ARS", "openes": "Open_ES"}
+
+    def __init__(
+        self, algorithm: str, low, high, config: GAConfig, seed: int, init_low=None, init_high=None
+    ) -> None:
+        if config.population % 2:
+            raise ConfigError(
+                f"population must be even for {algorithm} (antithetic pairs), got "
+                f"{config.population}"
+            )
+        try:
+            import jax
+
+            jax.config.update("jax_enable_x64", True)
+            jax.config.update("jax_platforms", "cpu")
+            import evosax.algorithms as algorithms
+            import optax
+        except ImportError as exc:
+            raise ConfigError(
+                f"algorithm {algorithm} needs evosax ({exc.name} is not installed): "
+                "pip install -e '.[optimisers]' (make setup does)"
+            ) from None
+        self.algorithm = algorithm
+        self.low, self.high = np.asarray(low, float), np.asarray(high, float)
+        il = self.low if init_low is None else np.asarray(init_low, float)
+        ih = self.high if init_high is None else np.asarray(init_high, float)
+        self.x0, self.scale = (il + ih) / 2, ih - il
+        self.config = config
+        self.seed = int(seed)
+        self._jax = jax
+        cls = getattr(algorithms, self.NAMES[algorithm])
+        zero = jax.numpy.zeros(self.low.size)
+        if algorithm == "ars":
+            step, sigma = optax.sgd(config.ars_step), config.ars_sigma
+        else:
+            step, sigma = optax.adam(config.openes_learning_rate), config.openes_sigma
+        self.es = cls(
+            config.population, zero, optimizer=step, std_schedule=optax.constant_schedule(sigma)
+        )
+        self.params = self.es.default_params
+        self._key = jax.random.key(self.seed)
+        self.state = self.es.init(jax.random.fold_in(self._key, 2**31 - 1), zero, self.params)
+        self.generation = 0
+        self.evaluations = 0
+        self.best_genome: np.ndarray | None = None
+        self.best_fitness = -np.inf
+        self.fitness: np.ndarray | None = None
+        self._asked = None
+
+    def _keys(self):
+        return self._jax.random.split(self._jax.random.fold_in(self._key, self.generation))
+
+    def ask(self) -> np.ndarray:
+        if self._asked is not None:
+            raise OptimizerError("ask() called twice without tell()")
+        key, _ = self._keys()
+        u, self.state = self.es.ask(key, self.state, self.params)
+        self._asked = u
+        return np.clip(self.x0 + self.scale * np.asarray(u, float), self.low, self.high)
+
+    def tell(self, fitness) -> None:
+        if self._asked is None:
+            raise OptimizerError("tell() called before ask()")
+        f = _clean(fitness, self.config.population)
+        self.fitness = f
+        finite = f[np.isfinite(f)]
+        loss = -np.where(np.isfinite(f), f, finite.min() if finite.size else 0.0)
+        _, key = self._keys()
+        self.state, _ = self.es.tell(key, self._asked, loss, self.state, self.params)
+        i = int(np.argmax(f))
+        if f[i] > self.best_fitness or self.best_genome is None:
+            genome = self.x0 + self.scale * np.asarray(self._asked[i], float)
+            self.best_fitness, self.best_genome = float(f[i]), np.clip(genome, self.low, self.high)
+        self._asked = None
+        self.generation += 1
+        self.evaluations += f.size
+
+    def stop(self) -> dict:
+        return (
+            {"generations": self.config.generations}
+            if self.generation >= self.config.generations
+            else {}
+        )
+
+
 def make_optimizer(algorithm: str, layout, config: GAConfig, seed: int):
-    """An RCGA or CMA-ES over the genome box of `layout` (a controller_node GenomeLayout)."""
+    """An RCGA, CMA-ES, ARS or OpenAI-ES over the genome box of `layout` (a controller_node
+    GenomeLayout)."""
     low, high = layout.bounds()
     il, ih = layout.init_bounds()
     if algorithm == "rcga":
         return RCGA(low, high, config, seed, il, ih)
     if algorithm == "cmaes":
         return CMAES(low, high, config, seed, il, ih)
-    raise ValueError(f"algorithm must be 'rcga' or 'cmaes', got {algorithm!r}")
+    if algorithm in EvosaxES.NAMES:
+        return EvosaxES(algorithm, low, high, config, seed, il, ih)
+    raise ValueError(f"algorithm must be 'rcga', 'cmaes', 'ars' or 'openes', got {algorithm!r}")

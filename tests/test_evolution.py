@@ -36,7 +36,7 @@ def test_same_seed_bit_identical_and_other_seed_differs():
     assert not np.array_equal(a.population, c.population)
 
 
-@pytest.mark.parametrize("algorithm", ["rcga", "cmaes"])
+@pytest.mark.parametrize("algorithm", ["rcga", "cmaes", "ars", "openes"])
 def test_the_one_resume_continues_identically_through_state_json(algorithm, tmp_path):
     """A run stopped after 17 of 40 generations, its evaluations saved to state.json and read
     back (evolution_node.state), continues in a new optimiser of the same seed (loop.optimize
@@ -68,7 +68,7 @@ def test_the_one_resume_continues_identically_through_state_json(algorithm, tmp_
         np.array_equal(again.best_genome, whole.best_genome)
         and again.best_fitness == whole.best_fitness
     )
-    if algorithm == "rcga":
+    if algorithm != "cmaes":
         assert np.array_equal(resumed.ask(), straight.ask())
     else:  # (pycma draws its samples from numpy's global generator: compare its distribution)
         assert (
@@ -192,7 +192,7 @@ def test_rcga_and_cmaes_get_the_same_budget_and_their_best_rescores_identically(
     assert runs["rcga"].evaluations == runs["cmaes"].evaluations == 90
 
 
-@pytest.mark.parametrize("algorithm", ["rcga", "cmaes"])
+@pytest.mark.parametrize("algorithm", ["rcga", "cmaes", "ars", "openes"])
 def test_an_infinite_or_nan_fitness_is_never_the_best(algorithm):
     from controller_node import GenomeLayout
     from evolution_node import GAConfig, make_optimizer
@@ -275,3 +275,45 @@ def test_a_results_folder_of_the_first_state_format_resumes_and_a_damaged_state_
         with pytest.raises(ResultsError, match=words) as err:
             ResultsWriter(tmp_path / "r", 2, cfg, resume=True)
         assert "\n" not in str(err.value) and "state.json" in str(err.value)
+
+
+@pytest.mark.parametrize("algorithm", ["ars", "openes"])
+def test_the_evolution_strategies_climb_a_linear_slope_and_keep_to_the_box(algorithm):
+    """On f(x) = w . x the ES mean must move along the ascent w (scaled per gene by the initial
+    range, the units it searches in), whatever the library does inside; every asked genome
+    stays in the genome box, and the best genome is the one evaluated (clipped)."""
+    cfg = GAConfig(population=30, generations=40)
+    opt = make_optimizer(algorithm, LAYOUT, cfg, seed=3)
+    low, high = LAYOUT.bounds()
+    w = np.random.default_rng(0).standard_normal(LAYOUT.size)
+    start = np.asarray(opt.state.mean, float).copy()
+    best, best_row = -np.inf, None
+    for _ in range(40):
+        pop = opt.ask()
+        assert np.all(pop >= low) and np.all(pop <= high)
+        f = pop @ w
+        opt.tell(f)
+        if f.max() > best:
+            best, best_row = f.max(), pop[np.argmax(f)]
+        assert opt.best_fitness == best
+    moved = np.asarray(opt.state.mean, float) - start
+    il, ih = LAYOUT.init_bounds()
+    ascent = w * (ih - il)
+    cosine = moved @ ascent / np.linalg.norm(moved) / np.linalg.norm(ascent)
+    assert cosine > 0.7, cosine
+    assert np.array_equal(opt.best_genome, best_row)
+
+
+def test_the_evolution_strategies_refuse_an_odd_population_and_calls_out_of_order():
+    from fluidfish.params import ConfigError
+
+    with pytest.raises(ConfigError, match="population must be even for ars"):
+        make_optimizer("ars", LAYOUT, GAConfig(population=7), 1)
+    opt = make_optimizer("openes", LAYOUT, GAConfig(population=6), 1)
+    with pytest.raises(OptimizerError, match="before ask"):
+        opt.tell(np.zeros(6))
+    opt.ask()
+    with pytest.raises(OptimizerError, match="twice"):
+        opt.ask()
+    with pytest.raises(OptimizerError, match="got 5 fitnesses for 6"):
+        opt.tell(np.zeros(5))

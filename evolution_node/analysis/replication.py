@@ -263,9 +263,64 @@ def summarize(out: Path, trials: int | None = None) -> dict:
             t["p_holm"] = p
         summary["claims"]["5"] = tests
     _claims_6_to_8(results, summary)
+    _optimisers(results, summary)
     summary["water_2_joint_trials"] = len(water2)
     summary["run"] = run_facts(out, results, trials)
     return summary
+
+
+#: The optimisers experiment's labels, by algorithm (grid.OPTIMISERS and LEARNERS).
+OPTIMISER_LABELS = {
+    "rcga": "RCGA (the paper's)",
+    "cmaes": "CMA-ES (pycma)",
+    "ars": "ARS (evosax)",
+    "openes": "OpenAI-ES (evosax)",
+    "ppo": "PPO (stable-baselines3)",
+}
+
+
+def _optimisers(results: dict, summary: dict) -> None:
+    """The optimisers on the paper's task (water, 2 joints): every optimiser's final distance,
+    best fitness and wall time per trial, and a two-sided Mann-Whitney test of its distances
+    against the RCGA's, Holm-corrected over the optimisers; only when an optimiser other than
+    the RCGA and CMA-ES ran (the optimisers experiment)."""
+    from scipy import stats
+
+    from fluid_sim_node.config import WATER_DENSITY
+
+    base = f"rho{WATER_DENSITY:g}-j2"
+    present = {
+        a: results[base if a == "rcga" else f"{base}-{a}"]
+        for a in OPTIMISER_LABELS
+        if (base if a == "rcga" else f"{base}-{a}") in results
+    }
+    if "rcga" not in present or not set(present) - {"rcga", "cmaes"}:
+        return
+    reference = [r["distance"] for r in present["rcga"]]
+    rows, tested = {}, []
+    for a, rs in present.items():
+        d = [r["distance"] for r in rs]
+        walls = [r["wall_s"] for r in rs if "wall_s" in r and not r.get("resumed")]
+        row = {
+            "label": OPTIMISER_LABELS[a],
+            "trials": len(rs),
+            "episodes": rs[0]["evaluations"][-1],
+            "distance": describe(d),
+            "fitness": describe([r["best_fitness"] for r in rs]),
+            "wall_s": describe(walls),
+        }
+        if a != "rcga" and len(d) >= 2 and len(reference) >= 2:
+            res = stats.mannwhitneyu(d, reference, alternative="two-sided")
+            row |= {
+                "U": float(res.statistic),
+                "p": float(res.pvalue),
+                "rank_biserial": float(2 * res.statistic / (len(d) * len(reference)) - 1),
+            }
+            tested.append(a)
+        rows[a] = row
+    for a, p in zip(tested, holm([rows[a]["p"] for a in tested])):
+        rows[a]["p_holm"] = p
+    summary["optimisers"] = rows
 
 
 def _claims_6_to_8(results: dict, summary: dict) -> None:
@@ -510,8 +565,31 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
             + "."
         )
     lines += _claims_6_to_8_lines(cl)
+    lines += _optimiser_lines(s.get("optimisers"))
     Path(dest, "summary.md").write_text("\n".join(lines) + "\n")
     return s
+
+
+def _optimiser_lines(rows: dict | None) -> list[str]:
+    """summary.md's table of the optimisers experiment."""
+    if not rows:
+        return []
+    lines = [
+        "",
+        "## Optimisers (water, 2 joints)",
+        "",
+        "| optimiser | trials | episodes | final distance [m] | best fitness | vs RCGA: "
+        "Mann–Whitney p (Holm), rank-biserial | wall time per trial [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows.values():
+        test = f"{r['p']:.3g} ({r['p_holm']:.3g}), {r['rank_biserial']:+.2f}" if "p" in r else "–"
+        wall = f"{r['wall_s']['median']:.0f}" if r["wall_s"]["n"] else "–"
+        lines.append(
+            f"| {r['label']} | {r['trials']} | {r['episodes']} | {_fmt(r['distance'])} | "
+            f"{_fmt(r['fitness'])} | {test} | {wall} |"
+        )
+    return lines
 
 
 def _claims_6_to_8_lines(cl: dict) -> list[str]:

@@ -20,6 +20,9 @@ fig23_25_topology.png      water: distance by joint count (every trial), and the
 x(t)
 fig_baselines.png          RCGA against CMA-ES (best-so-far against evaluations) and the paper's
                            literal drag law, against the best sine gait of each condition
+fig_optimisers.png         the optimisers experiment: every optimiser's best-so-far fitness
+                           against episodes used (median, IQR band) and its final distances
+                           (from result.json: PPO's trials have no bag)
 =========================  =======================================================================
 Each figure has a CSV of the numbers drawn.
 """
@@ -78,6 +81,8 @@ def _trials(out: Path, trials: int | None = None) -> dict[str, list[TrialSeries]
         result = json.loads(res_path.read_text())
         if trials is not None and result["trial"] >= trials:
             continue
+        if not (res_path.parent / "bag").is_dir():  # a learner's trial (PPO): no genome, no bag
+            continue
         bag = read_bag(res_path.parent / "bag")
         episodes = bag.episodes()
         e = episodes[max(episodes)]  # the final best fish (a run through ROS records more)
@@ -132,6 +137,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     figdir = Path(figdir)
     figdir.mkdir(parents=True, exist_ok=True)
     by = _trials(out, trials)
+    first = trials
     made = []
     densities = [f"rho{d:g}-j2" for d in PAPER_DENSITIES if f"rho{d:g}-j2" in by]
 
@@ -299,7 +305,66 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         _csv(
             figdir / "fig_baselines.csv", ["algorithm", "evaluations", "q1", "median", "q3"], rows
         )
+    made += _optimiser_figure(out, figdir, first)
     return made
+
+
+def _optimiser_figure(out: Path, figdir: Path, trials: int | None) -> list[Path]:
+    """fig_optimisers.png, when the experiment ran an optimiser beyond the RCGA and CMA-ES."""
+    import matplotlib.pyplot as plt
+
+    from fluid_sim_node.config import WATER_DENSITY
+
+    from .replication import OPTIMISER_LABELS, load_results
+
+    results = load_results(out, trials)
+    base = f"rho{WATER_DENSITY:g}-j2"
+    present = [
+        (a, results[n])
+        for a in OPTIMISER_LABELS
+        for n in [base if a == "rcga" else f"{base}-{a}"]
+        if n in results
+    ]
+    if not {a for a, _ in present} - {"rcga", "cmaes"}:
+        return []
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    rows = []
+    for a, rs in present:
+        curves = np.array([r["best_so_far"] for r in rs], dtype=float)
+        ev = np.asarray(rs[0]["evaluations"])
+        q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
+        axes[0].fill_between(ev, q1, q3, alpha=0.2)
+        axes[0].plot(ev, med, label=f"{OPTIMISER_LABELS[a]} (n={len(rs)})")
+        rows += [
+            [a, int(e), repr(float(x)), repr(float(m)), repr(float(y))]
+            for e, x, m, y in zip(ev, q1, med, q3)
+        ]
+    axes[0].set(
+        xlabel="episodes used",
+        ylabel="best-so-far fitness (return) [m]",
+        title="The optimisers on the paper's task (water, 2 joints)",
+    )
+    axes[0].grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    axes[1].boxplot(
+        [[r["distance"] for r in rs] for _, rs in present],
+        tick_labels=[OPTIMISER_LABELS[a].split(" (")[0] for a, _ in present],
+    )
+    gait_file = Path(out) / (base + experiment_suffix(out)) / "gaits.json"
+    if gait_file.exists():
+        g = json.loads(gait_file.read_text())
+        axes[1].axhline(
+            g["distance"], color="k", ls="--", lw=0.8, label=f"best sine gait {g['gait']}"
+        )
+        axes[1].legend(fontsize=7)
+    axes[1].set(ylabel="final fish's distance in 5 s [m]", title="Final distance per trial")
+    axes[1].grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    path = figdir / "fig_optimisers.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    _csv(figdir / "fig_optimisers.csv", ["algorithm", "episodes", "q1", "median", "q3"], rows)
+    return [path]
 
 
 def _elite_angles(t: TrialSeries) -> tuple[np.ndarray, np.ndarray]:

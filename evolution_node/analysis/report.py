@@ -59,6 +59,10 @@ def load_summaries(docs: Path) -> dict:
         except (OSError, json.JSONDecodeError) as exc:
             raise ReportError(f"{path} cannot be read: {exc}") from None
     out["text"] = _optional(docs / "text" / "summary.json")
+    out["optimisers"] = {
+        "summary": _optional(docs / "optimisers" / "summary.json"),
+        "plan": _optional(docs / "optimisers" / "experiment.json"),
+    }
     out["robustness"] = {
         name: {
             "summary": _optional(docs / "robustness" / name / "summary.json"),
@@ -225,6 +229,7 @@ def values(s: dict) -> dict:
         _claim_7,
         _claim_8,
         _robustness,
+        _optimisers,
     ):
         part(x, v)
     return v
@@ -652,6 +657,61 @@ def _torque_study(x: _Summaries, v: dict) -> None:
             "not yet tested",
         )
         v["t_both"] = ""
+
+
+def _optimisers(x: "_Summaries", v: dict) -> None:
+    """The optimisers on the paper's task: the table and its reading (`make optimisers`)."""
+    summary, plan = x.s["optimisers"]["summary"], x.s["optimisers"]["plan"]
+    rows = (summary or {}).get("optimisers")
+    if not rows or plan is None:
+        v["opt_scale"] = "not run yet"
+        v["opt_table"] = "Not run yet: `make optimisers` (and `make optimisers-ppo`)."
+        v["opt_reading"] = ""
+        return
+    v["opt_scale"] = (
+        f"{plan['trials']} seeds x {plan['generations']} generations x {plan['population']} "
+        f"({plan['generations'] * plan['population']} episodes each), "
+        f"{plan.get('engine', 'pybullet')}"
+    )
+    lines = [
+        "| optimiser | trials | episodes | final distance [m], median [IQR] | best return "
+        "(fitness) | vs RCGA: Mann–Whitney p, Holm | rank-biserial | wall time per trial |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows.values():
+        test = (
+            (f"{r['p']:.2g}, {r['p_holm']:.2g}", f"{r['rank_biserial']:+.2f}")
+            if "p" in r
+            else ("–", "–")
+        )
+        wall = f"{r['wall_s']['median'] / 60:.1f} min" if r["wall_s"]["n"] else "–"
+        lines.append(
+            f"| {r['label']} | {r['trials']} | {r['episodes']} | {_miqr(r['distance'])} | "
+            f"{_miqr(r['fitness'], '.1f')} | {test[0]} | {test[1]} | {wall} |"
+        )
+    v["opt_table"] = "\n".join(lines)
+    ranked = sorted(rows, key=lambda a: -rows[a]["distance"]["median"])
+    worse = [
+        rows[a]["label"]
+        for a in rows
+        if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] < 0
+    ]
+    better = [
+        rows[a]["label"]
+        for a in rows
+        if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] > 0
+    ]
+    v["opt_reading"] = (
+        f"By median final distance: {', '.join(rows[a]['label'] for a in ranked)}. "
+        + (f"Significantly farther than the RCGA: {', '.join(better)}. " if better else "")
+        + (f"Significantly less far: {', '.join(worse)}. " if worse else "")
+        + (
+            "No optimiser differs significantly from the RCGA. "
+            if not better and not worse
+            else ""
+        )
+        + ("PPO not run yet (`make optimisers-ppo`)." if "ppo" not in rows else "")
+    ).strip()
 
 
 def _baselines(x: _Summaries, v: dict) -> None:

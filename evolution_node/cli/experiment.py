@@ -36,8 +36,8 @@ def cmd_experiment(args) -> int:
 
     if args.kind is None and args.out is None:
         raise UserError(
-            "which experiment? give its kind (density, topology, all), or --resume --out DIR "
-            "to continue one"
+            "which experiment? give its kind (density, topology, all, optimisers), or --resume "
+            "--out DIR to continue one"
         )
     out = (
         Path(args.out)
@@ -63,6 +63,7 @@ def cmd_experiment(args) -> int:
             args.densities,
             args.via_ros,
             args.engine,
+            args.ppo,
             **variants,
         )
         conds = conditions(
@@ -72,6 +73,7 @@ def cmd_experiment(args) -> int:
             args.baselines,
             args.densities,
             args.engine,
+            args.ppo,
             **variants,
         )
     except ExperimentError as exc:
@@ -212,6 +214,7 @@ def fill_settings(args, out: Path) -> None:
         "engine": "mujoco",
         "baselines": False,
         "densities": None,
+        "ppo": False,
     }
     from evolution_node.grid import VARIANT_NAMES
 
@@ -231,8 +234,8 @@ def fill_settings(args, out: Path) -> None:
         args.kind = saved.get("kind")
     if args.kind is None:
         raise UserError(
-            "which experiment? give its kind (density, topology, all), or --resume --out DIR "
-            "to continue one"
+            "which experiment? give its kind (density, topology, all, optimisers), or --resume "
+            "--out DIR to continue one"
         )
 
 
@@ -293,8 +296,9 @@ def register(sub) -> None:
         "kind",
         nargs="?",
         choices=KINDS,
-        help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all (with --resume: "
-        "the experiment's own when not given)",
+        help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all (both), "
+        "optimisers (RCGA, CMA-ES, ARS, OpenAI-ES in water, 2 joints; with --resume: the "
+        "experiment's own when not given)",
     )
     # The flags of the experiment's request default to None: `fill_settings` takes a resumed
     # experiment's own values for those not given, else the defaults their help states.
@@ -356,6 +360,13 @@ def register(sub) -> None:
         action="store_true",
         default=None,
         help="add CMA-ES and the paper's literal drag law (eq. 2) in water, 2 joints",
+    )
+    xp.add_argument(
+        "--ppo",
+        action="store_true",
+        default=None,
+        help="optimisers experiment: add PPO (stable-baselines3, `make rl-setup`) through the "
+        "Gymnasium vector env; may be added on --resume",
     )
     xp.add_argument(
         "--densities",

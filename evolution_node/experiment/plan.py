@@ -38,11 +38,13 @@ def plan(
     densities=None,
     via_ros: bool = False,
     engine: str = "pybullet",
+    ppo: bool = False,
     **variants,
 ) -> list[TrialSpec]:
     """Check or create OUT/experiment.json; the trials still to run (finished ones left out).
-    variants: the physics every condition changes (`grid.VARIANTS`' names; None = default)."""
-    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine, **variants)
+    variants: the physics every condition changes (`grid.VARIANTS`' names; None = default).
+    Only --trials may grow on resume, and ppo may be added (its trials are new conditions)."""
+    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine, ppo, **variants)
     request = {
         "kind": kind,
         "trials": trials,
@@ -55,6 +57,7 @@ def plan(
         "densities": list(densities) if densities else None,
         "physics_version": PHYSICS_VERSION,
         "engine": engine,
+        "ppo": ppo,
         **{name: variants.get(name) for name in VARIANT_NAMES},
     }
     meta = out / "experiment.json"
@@ -67,6 +70,9 @@ def plan(
         saved = json.loads(meta.read_text())
         fixed = [k for k in request if k != "trials"]  # only --trials may grow
         saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
+        saved.setdefault("ppo", False)
+        if ppo and not saved["ppo"]:
+            saved["ppo"] = True  # PPO's trials are added, nothing run changes
         for name in VARIANT_NAMES:  # ... and before each physics variant
             saved.setdefault(name, None)
         differ = [

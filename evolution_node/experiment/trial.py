@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -26,13 +27,13 @@ from ..analysis.rhythm import joint_rhythm
 from ..bags.reader import read_bag
 from ..config import RUN_SETTINGS, EvolutionConfig
 from ..evaluator import run_episode
-from ..grid import ExperimentError, TrialSpec
+from ..grid import LEARNERS, ExperimentError, TrialSpec
 from ..inprocess import evolve
 from ..results import ResultsWriter
 from .plan import atomic_json
 from .trialbag import write_trial_bag
 
-__all__ = ["run_trial", "episode_measures", "config_of"]
+__all__ = ["run_trial", "episode_measures", "trajectory_measures", "config_of"]
 
 
 def run_trial(spec: TrialSpec, progress=None) -> dict:
@@ -44,9 +45,14 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())
+    if spec.condition.algorithm in LEARNERS:
+        from .ppo import run_ppo_trial  # stable-baselines3 and torch only for its trials
+
+        return run_ppo_trial(spec, progress)
+    started = time.perf_counter()
     if spec.via_ros:
         folder.mkdir(parents=True, exist_ok=True)
-        return _run_trial_via_ros(spec, progress)
+        return _run_trial_via_ros(spec, progress, started)
     c = spec.condition
     config = config_of(spec)
     if (folder / state.FILE).exists() and not (folder / "config.json").exists():
@@ -60,6 +66,7 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
             flush=True,
         )
         shutil.rmtree(folder)
+    resumed = (folder / "config.json").exists()
     results = ResultsWriter(
         folder,
         c.joints,
@@ -89,12 +96,14 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
         [r["best_fitness_so_far"] for r in records],
         [r["evaluations"] for r in records],
     )
+    result["wall_s"] = time.perf_counter() - started
+    result["resumed"] = resumed
     write_trial_bag(folder / "bag", sim, spec, records, best)
     atomic_json(done, result)
     return result
 
 
-def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
+def _run_trial_via_ros(spec: TrialSpec, progress=None, started: float = 0.0) -> dict:
     """The trial through the three nodes (`fluidfish evolve`, in a ROS domain of its own),
     recorded as a bag holding every generation's statistics and the last generation's best
     episode. An interrupted trial continues (`fluidfish evolve --resume`: the one resume)."""
@@ -160,6 +169,8 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None) -> dict:
         [int(m.evaluations) for m in stats],
     )
     result["via_ros"] = True
+    result["wall_s"] = time.perf_counter() - started
+    result["resumed"] = resume
     atomic_json(folder / "result.json", result)
     return result
 
@@ -204,13 +215,25 @@ def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
         out = run_episode(
             w, Network(sim.joints, genome[None], sim.target_limit_deg), steps, record=True
         )
-    th, om = out.trajectory.theta[:, 0], out.trajectory.omega[:, 0]
-    freq, amp = joint_rhythm(th, sim.time_step)
+    return trajectory_measures(
+        out.trajectory.theta[:, 0],
+        out.trajectory.omega[:, 0],
+        sim.time_step,
+        float(out.distance[0]),
+        float(out.fitness[0]),
+    )
+
+
+def trajectory_measures(
+    th: np.ndarray, om: np.ndarray, time_step: float, distance: float, fitness: float
+) -> dict:
+    """episode_measures' numbers of an episode's joint angles and speeds, (steps, joints)."""
+    freq, amp = joint_rhythm(th, time_step)
     bend, unbend = bend_unbend_speeds(th, om)
     return {
-        "distance": float(out.distance[0]),
-        "fitness": float(out.fitness[0]),
-        "lag_s": wave_lag(th[:, 0], th[:, -1], sim.time_step),
+        "distance": distance,
+        "fitness": fitness,
+        "lag_s": wave_lag(th[:, 0], th[:, -1], time_step),
         "amplitude_deg": amp.tolist(),
         "frequency_hz": freq.tolist(),
         "amplitude_ratio": float(amp[-1] / amp[0]) if amp[0] > 0 else math.nan,
