@@ -40,7 +40,14 @@ from .paper_figures import (
     fig23_topology,
 )
 
-__all__ = ["analyze", "bag_series", "bend_unbend_speeds", "wave_lag", "unique_names"]
+__all__ = [
+    "analyze",
+    "bag_series",
+    "bend_unbend_speeds",
+    "wave_lag",
+    "trajectory_measures",
+    "unique_names",
+]
 
 
 def unique_names(paths: list[str]) -> list[str]:
@@ -325,3 +332,24 @@ def _gif(s: dict, path: Path) -> None:
 
     FuncAnimation(fig, draw, frames=frames, blit=False).save(path, writer=PillowWriter(fps=20))
     plt.close(fig)
+
+
+def trajectory_measures(
+    th: np.ndarray, om: np.ndarray, time_step: float, distance: float, fitness: float
+) -> dict:
+    """episode_measures' numbers of an episode's joint angles and speeds, (steps, joints)."""
+    from .rhythm import joint_rhythm
+
+    freq, amp = joint_rhythm(th, time_step)
+    bend, unbend = bend_unbend_speeds(th, om)
+    return {
+        "distance": distance,
+        "fitness": fitness,
+        "lag_s": wave_lag(th[:, 0], th[:, -1], time_step),
+        "amplitude_deg": amp.tolist(),
+        "frequency_hz": freq.tolist(),
+        "amplitude_ratio": float(amp[-1] / amp[0]) if amp[0] > 0 else math.nan,
+        "bend_speed": bend.tolist(),
+        "unbend_speed": unbend.tolist(),
+        "unbend_over_bend": (unbend / bend).tolist(),
+    }

@@ -76,7 +76,7 @@ def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
     gym, sb3, torch, DummyVecEnv, VecNormalize = _imports()
     from fluid_sim_node.gym_env import ENV_ID
 
-    from .trial import trajectory_measures
+    from ..analysis.figures import trajectory_measures
 
     folder = Path(spec.folder)
     kwargs = env_kwargs(spec)

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -22,8 +21,7 @@ from fluidfish.domain import claim_domain
 from fluidfish.lifecycle import default_signals_and_die_with_parent
 
 from .. import state
-from ..analysis.figures import bend_unbend_speeds, wave_lag
-from ..analysis.rhythm import joint_rhythm
+from ..analysis.figures import trajectory_measures
 from ..bags.reader import read_bag
 from ..config import RUN_SETTINGS, EvolutionConfig
 from ..evaluator import run_episode
@@ -33,7 +31,7 @@ from ..results import ResultsWriter
 from .plan import atomic_json
 from .trialbag import write_trial_bag
 
-__all__ = ["run_trial", "episode_measures", "trajectory_measures", "config_of"]
+__all__ = ["run_trial", "episode_measures", "config_of"]
 
 
 def run_trial(spec: TrialSpec, progress=None) -> dict:
@@ -222,22 +220,3 @@ def episode_measures(sim, genome: np.ndarray, steps: int) -> dict:
         float(out.distance[0]),
         float(out.fitness[0]),
     )
-
-
-def trajectory_measures(
-    th: np.ndarray, om: np.ndarray, time_step: float, distance: float, fitness: float
-) -> dict:
-    """episode_measures' numbers of an episode's joint angles and speeds, (steps, joints)."""
-    freq, amp = joint_rhythm(th, time_step)
-    bend, unbend = bend_unbend_speeds(th, om)
-    return {
-        "distance": distance,
-        "fitness": fitness,
-        "lag_s": wave_lag(th[:, 0], th[:, -1], time_step),
-        "amplitude_deg": amp.tolist(),
-        "frequency_hz": freq.tolist(),
-        "amplitude_ratio": float(amp[-1] / amp[0]) if amp[0] > 0 else math.nan,
-        "bend_speed": bend.tolist(),
-        "unbend_speed": unbend.tolist(),
-        "unbend_over_bend": (unbend / bend).tolist(),
-    }
