@@ -875,3 +875,91 @@ def test_two_bags_of_one_folder_name_are_told_apart_in_analyze(tmp_path):
     assert p.returncode == 0, p.stderr
     rows = (tmp_path / "fig" / "summary.md").read_text()
     assert "| trial-0/bag |" in rows and "| trial-1/bag |" in rows
+
+
+def test_the_optimisers_experiment_plans_each_optimiser_on_the_same_seeds_and_ppo_may_grow(
+    tmp_path,
+):
+    out = tmp_path / "opt"
+    args = (2, 3, 6, 1, "rcga", "pressure", False)
+    specs = plan(out, "optimisers", *args, False, engine="mujoco")
+    names = sorted({s.condition.name for s in specs})
+    assert names == [f"rho998.2-j2{x}" for x in ("", "-ars", "-cmaes", "-openes")]
+    seeds = {s.condition.algorithm: [] for s in specs}
+    for s in specs:
+        seeds[s.condition.algorithm].append(s.seed)
+    assert len({tuple(v) for v in seeds.values()}) == 1  # trial k: one seed for every optimiser
+    grown = plan(out, "optimisers", *args, True, engine="mujoco", ppo=True)
+    assert sorted({s.condition.algorithm for s in grown}) == [
+        "ars",
+        "cmaes",
+        "openes",
+        "ppo",
+        "rcga",
+    ]
+    with pytest.raises(ExperimentError, match="ppo True -> False"):
+        plan(out, "optimisers", *args, True, engine="mujoco", ppo=False)
+    with pytest.raises(ExperimentError, match="optimisers experiment only"):
+        conditions("density", ppo=True)
+    with pytest.raises(ExperimentError, match="no physics variants"):
+        conditions("optimisers", ppo=True, max_joint_speed=24.0)
+
+
+def test_the_optimisers_statistics_match_a_hand_computation(tmp_path):
+    """`fluidfish experiment optimisers` end to end at a toy scale: the four optimisers' trials,
+    and their table's medians, Mann-Whitney U against the RCGA and Holm correction recomputed
+    here from the trials' result.json files (the U statistic by counting pairs)."""
+    out = tmp_path / "opt"
+    p = subprocess.run(
+        [
+            str(FLUIDFISH),
+            "experiment",
+            "optimisers",
+            "--trials",
+            "3",
+            "--generations",
+            "2",
+            "--population",
+            "6",
+            "--out",
+            str(out),
+            "--jobs",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((out / "summary.json").read_text())["optimisers"]
+    assert sorted(summary) == ["ars", "cmaes", "openes", "rcga"]
+    dist = {
+        a: [
+            json.loads(
+                (
+                    out
+                    / f"rho998.2-j2{'' if a == 'rcga' else '-' + a}"
+                    / f"trial-{k:02d}"
+                    / "result.json"
+                ).read_text()
+            )["distance"]
+            for k in range(3)
+        ]
+        for a in summary
+    }
+    raw = []
+    for a in ("cmaes", "ars", "openes"):
+        row = summary[a]
+        assert row["distance"]["median"] == sorted(dist[a])[1] and row["episodes"] == 12
+        u = sum((x > y) + 0.5 * (x == y) for x in dist[a] for y in dist["rcga"])
+        assert row["U"] == u
+        assert row["rank_biserial"] == pytest.approx(2 * u / 9 - 1)
+        raw.append(row["p"])
+    order = np.argsort(raw)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (3 - rank) * raw[i]))
+        assert summary[("cmaes", "ars", "openes")[i]]["p_holm"] == pytest.approx(running)
+    assert all(r["wall_s"]["n"] == 3 for r in summary.values())
+    table = (out / "summary.md").read_text()
+    assert "| ARS (evosax) | 3 | 12 |" in table and "| OpenAI-ES (evosax) | 3 | 12 |" in table

@@ -662,7 +662,10 @@ def _torque_study(x: _Summaries, v: dict) -> None:
 def _optimisers(x: "_Summaries", v: dict) -> None:
     """The optimisers on the paper's task: the table and its reading (`make optimisers`)."""
     summary, plan = x.s["optimisers"]["summary"], x.s["optimisers"]["plan"]
-    rows = (summary or {}).get("optimisers")
+    from .replication import OPTIMISER_LABELS
+
+    saved = (summary or {}).get("optimisers") or {}
+    rows = {a: saved[a] for a in OPTIMISER_LABELS if a in saved}  # the file's order
     if not rows or plan is None:
         v["opt_scale"] = "not run yet"
         v["opt_table"] = "Not run yet: `make optimisers` (and `make optimisers-ppo`)."

@@ -1,7 +1,7 @@
 """fluidfish: evolve swimming fish, run the paper's experiments, analyse and replay their bags.
 
 One module a subcommand: episode, evolve and worker, experiment, analyze and replay (bags),
-soak and bench.
+soak and bench, and the inspection verbs node, topic, param and bag (graph).
 
 Every user error ends in one line on stderr, `fluidfish <command>: error: <reason>`, and exit 2;
 tracebacks are for bugs.
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from . import bags, bench, episode, evolve, experiment
+from . import bags, bench, episode, evolve, experiment, graph
 from .common import Parser, UserError
 
 __all__ = ["main", "build_parser", "UserError"]
@@ -20,7 +20,7 @@ __all__ = ["main", "build_parser", "UserError"]
 def build_parser() -> Parser:
     parser = Parser(prog="fluidfish", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for module in (episode, evolve, experiment, bags, bench):
+    for module in (episode, evolve, experiment, bags, bench, graph):
         module.register(sub)
     return parser
 

@@ -1,0 +1,394 @@
+"""The inspection client (`fluidfish node|topic|param ...`): one hidden rclpy node that reads the
+graph, subscribes and calls the parameter services, printing what the `ros2` verbs print.
+
+Its node is named `_fluidfish_probe_<pid>` (a leading underscore: hidden, as ros2cli's daemon
+is), it discovers the graph for `spin_time` seconds before it answers (ros2cli's
+`--spin-time`), and it never publishes or declares anything of its own.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import time
+from collections import deque
+
+import rclpy
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
+from rclpy.action.graph import (
+    get_action_client_names_and_types_by_node,
+    get_action_server_names_and_types_by_node,
+)
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import TYPE_NAMES, describe_value, message_class, message_to_yaml, parameter_value_of
+from . import value_of as plain_value
+
+__all__ = ["Probe", "ProbeError"]
+
+
+class ProbeError(ValueError):
+    """What the user asked for is not there (a node, a topic, a parameter): one line."""
+
+
+def _hidden(name: str) -> bool:
+    return any(part.startswith("_") for part in name.split("/") if part)
+
+
+def _full(name: str) -> str:
+    return name if name.startswith("/") else "/" + name
+
+
+class Probe:
+    """A hidden node in a context of its own, spun for `spin_time` s to discover the graph."""
+
+    def __init__(self, spin_time: float = 2.0) -> None:
+        from rclpy.signals import SignalHandlerOptions
+
+        self.context = rclpy.Context()
+        # Ctrl-C stays Python's KeyboardInterrupt (the end of echo and hz), not rclpy's
+        # shutdown of the context under a spin.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(
+            f"_fluidfish_probe_{os.getpid()}",
+            context=self.context,
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.settle(spin_time)
+
+    def _view(self) -> tuple:
+        n = self.node
+        return (
+            tuple(sorted(n.get_node_names_and_namespaces())),
+            tuple(sorted(t for t, _ in n.get_topic_names_and_types())),
+        )
+
+    def settle(self, spin_time: float) -> None:
+        """Discover for `spin_time` s, then on while the graph still changes (another node's
+        topics arrive after its name; on a loaded machine seconds after), up to 4 x spin_time."""
+        start = time.monotonic()
+        self.spin(spin_time)
+        last, changed = self._view(), time.monotonic()
+        while time.monotonic() - start < 4 * spin_time and time.monotonic() - changed < 1.0:
+            self.spin(0.1)
+            now = self._view()
+            if now != last:
+                last, changed = now, time.monotonic()
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> "Probe":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- nodes ------------------------------------------------------------------------------
+    def nodes(self, include_hidden: bool = False) -> list[str]:
+        names = {
+            (ns.rstrip("/") + "/" + n)
+            for n, ns in self.node.get_node_names_and_namespaces()
+            if include_hidden or not n.startswith("_")
+        }
+        return sorted(names)
+
+    def _split(self, full: str, wait: float = 5.0) -> tuple[str, str]:
+        full = _full(full)
+        end = time.monotonic() + wait
+        while full not in self.nodes(include_hidden=True) and time.monotonic() < end:
+            self.spin(0.1)
+        if full not in self.nodes(include_hidden=True):
+            raise ProbeError(
+                f"node {full} is not in the graph (nodes: {', '.join(self.nodes()) or 'none'})"
+            )
+        ns, _, name = full.rpartition("/")
+        return name, ns or "/"
+
+    def node_info(self, full: str, include_hidden: bool = False) -> str:
+        """`ros2 node info`'s text."""
+        name, ns = self._split(full)
+        n = self.node
+
+        def block(title: str, pairs) -> list[str]:
+            rows = [
+                f"    {topic}: {', '.join(types)}"
+                for topic, types in sorted(pairs)
+                if include_hidden or not _hidden(topic)
+            ]
+            return [f"  {title}:"] + rows
+
+        lines = [_full(full)]
+        lines += block("Subscribers", n.get_subscriber_names_and_types_by_node(name, ns))
+        lines += block("Publishers", n.get_publisher_names_and_types_by_node(name, ns))
+        lines += block("Service Servers", n.get_service_names_and_types_by_node(name, ns))
+        lines += block("Service Clients", n.get_client_names_and_types_by_node(name, ns))
+        lines += block("Action Servers", get_action_server_names_and_types_by_node(n, name, ns))
+        lines += block("Action Clients", get_action_client_names_and_types_by_node(n, name, ns))
+        return "\n".join(lines)
+
+    # --- topics -----------------------------------------------------------------------------
+    def _others(self, topic: str) -> bool:
+        """Whether a node other than this probe has an endpoint on `topic`."""
+        n = self.node
+        ends = n.get_publishers_info_by_topic(topic) + n.get_subscriptions_info_by_topic(topic)
+        return any(e.node_name != n.get_name() for e in ends)
+
+    def topics(self, include_hidden: bool = False) -> list[tuple[str, list[str]]]:
+        return sorted(
+            (t, types)
+            for t, types in self.node.get_topic_names_and_types()
+            if (include_hidden or not _hidden(t)) and self._others(t)
+        )
+
+    def topic_type(self, topic: str, wait: float = 0.0) -> str:
+        topic = _full(topic)
+        end = time.monotonic() + wait
+        while True:
+            types = dict(self.topics(include_hidden=True)).get(topic)
+            if types:
+                return types[0]
+            if time.monotonic() >= end:
+                raise ProbeError(
+                    f"topic {topic} is not in the graph (topics: "
+                    f"{', '.join(t for t, _ in self.topics()) or 'none'})"
+                )
+            self.spin(0.1)
+
+    def topic_info(self, topic: str, verbose: bool = False) -> str:
+        """`ros2 topic info [-v]`'s text."""
+        topic = _full(topic)
+        kind = self.topic_type(topic, wait=5.0)
+        pubs = self.node.get_publishers_info_by_topic(topic)
+        subs = [
+            s
+            for s in self.node.get_subscriptions_info_by_topic(topic)
+            if not s.node_name.startswith("_fluidfish_probe_")
+        ]
+        lines = [f"Type: {kind}", ""] if verbose else [f"Type: {kind}"]
+        for title, infos in (("Publisher", pubs), ("Subscription", subs)):
+            lines.append(f"{title} count: {len(infos)}")
+            if not verbose:
+                continue
+            lines.append("")
+            for i in infos:
+                q = i.qos_profile
+                lines += [
+                    f"Node name: {i.node_name}",
+                    f"Node namespace: {i.node_namespace}",
+                    f"Topic type: {i.topic_type}",
+                    f"Endpoint type: {i.endpoint_type.name}",
+                    f"GID: {'.'.join(f'{b:02x}' for b in i.endpoint_gid)}",
+                    "QoS profile:",
+                    f"  Reliability: {q.reliability.name}",
+                    f"  History (Depth): {q.history.name} ({q.depth})",
+                    f"  Durability: {q.durability.name}",
+                    "",
+                ]
+        return "\n".join(lines).rstrip("\n")
+
+    def _adapted_qos(self, topic: str, depth, durability, reliability) -> QoSProfile:
+        """The subscription echo and hz make: each policy given, else adapted to the
+        publishers' as `ros2 topic echo` does (transient-local and reliable when every
+        publisher offers it), with a depth that holds every stored message of a
+        transient-local publisher (1000) unless given."""
+        pubs = self.node.get_publishers_info_by_topic(topic)
+        if durability is None:
+            durability = (
+                "transient_local"
+                if pubs
+                and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+                else "volatile"
+            )
+        if reliability is None:
+            reliability = (
+                "reliable"
+                if pubs
+                and all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+                else "best_effort"
+            )
+        if depth is None:
+            depth = 1000 if durability == "transient_local" else 10
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=depth,
+            durability=(
+                DurabilityPolicy.TRANSIENT_LOCAL
+                if durability == "transient_local"
+                else DurabilityPolicy.VOLATILE
+            ),
+            reliability=(
+                ReliabilityPolicy.RELIABLE
+                if reliability == "reliable"
+                else ReliabilityPolicy.BEST_EFFORT
+            ),
+        )
+
+    def echo(
+        self,
+        topic: str,
+        depth=None,
+        durability=None,
+        reliability=None,
+        once: bool = False,
+        field: str | None = None,
+        wait: float = 5.0,
+        out=sys.stdout,
+    ) -> int:
+        """Print every message of `topic` as `ros2 topic echo` does, each followed by `---`;
+        until Ctrl-C, or the first with `once`. Returns the number printed."""
+        topic = _full(topic)
+        cls = message_class(self.topic_type(topic, wait))
+        if field:  # check the field before the first message
+            from . import message_field
+
+            message_field(cls(), field)
+        qos = self._adapted_qos(topic, depth, durability, reliability)
+        printed = [0]
+
+        def show(msg) -> None:
+            if once and printed[0]:
+                return
+            out.write(message_to_yaml(msg, field) + "---\n")
+            out.flush()
+            printed[0] += 1
+
+        self.node.create_subscription(cls, topic, show, qos)
+        while not (once and printed[0]):
+            self.executor.spin_once(timeout_sec=0.1)
+        return printed[0]
+
+    def hz(self, topic: str, window: int = 10000, wait: float = 5.0, out=sys.stdout) -> None:
+        """Print the receive rate of `topic` every second as `ros2 topic hz` does, until
+        Ctrl-C."""
+        topic = _full(topic)
+        cls = message_class(self.topic_type(topic, wait))
+        stamps: deque = deque(maxlen=window + 1)
+        self.node.create_subscription(
+            cls,
+            topic,
+            lambda _msg: stamps.append(time.monotonic()),
+            self._adapted_qos(topic, 100, "volatile", None),
+        )
+        next_print = time.monotonic() + 1.0
+        while True:
+            self.executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() < next_print:
+                continue
+            next_print += 1.0
+            if len(stamps) < 2:
+                out.write("no new messages\n")
+                out.flush()
+                continue
+            gaps = [b - a for a, b in zip(list(stamps), list(stamps)[1:])]
+            mean = sum(gaps) / len(gaps)
+            sd = statistics.pstdev(gaps)
+            out.write(
+                f"average rate: {1.0 / mean:.3f}\n"
+                f"\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s std dev: {sd:.5f}s "
+                f"window: {len(gaps)}\n"
+            )
+            out.flush()
+
+    # --- parameters -------------------------------------------------------------------------
+    def _call(self, full: str, service: str, srv_type, request, timeout: float = 5.0):
+        self._split(full)
+        client = self.node.create_client(srv_type, _full(full).rstrip("/") + "/" + service)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise ProbeError(f"node {_full(full)} offers no {service} service")
+            future = client.call_async(request)
+            end = time.monotonic() + timeout
+            while not future.done():
+                if time.monotonic() > end:
+                    raise ProbeError(f"node {_full(full)} did not answer {service} in {timeout} s")
+                self.executor.spin_once(timeout_sec=0.05)
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def parameter_names(self, full: str) -> list[str]:
+        res = self._call(full, "list_parameters", ListParameters, ListParameters.Request())
+        return sorted(res.result.names)
+
+    def _known(self, full: str, name: str) -> None:
+        names = self.parameter_names(full)
+        if name not in names:
+            import difflib
+
+            near = difflib.get_close_matches(name, names, n=1)
+            hint = f"; did you mean {near[0]}?" if near else ""
+            raise ProbeError(f"node {_full(full)} has no parameter {name!r}{hint}")
+
+    def get(self, full: str, name: str) -> str:
+        """`ros2 param get`'s line."""
+        self._known(full, name)
+        res = self._call(
+            full, "get_parameters", GetParameters, GetParameters.Request(names=[name])
+        )
+        return describe_value(res.values[0])
+
+    def set(self, full: str, name: str, text: str) -> tuple[bool, str]:
+        """(successful, `ros2 param set`'s line)."""
+        from rcl_interfaces.msg import Parameter
+
+        self._known(full, name)
+        request = SetParameters.Request(
+            parameters=[Parameter(name=name, value=parameter_value_of(text))]
+        )
+        r = self._call(full, "set_parameters", SetParameters, request).results[0]
+        if r.successful:
+            return True, "Set parameter successful"
+        return False, "Setting parameter failed" + (f": {r.reason}" if r.reason else "")
+
+    def describe(self, full: str, name: str) -> str:
+        """`ros2 param describe`'s text."""
+        self._known(full, name)
+        res = self._call(
+            full,
+            "describe_parameters",
+            DescribeParameters,
+            DescribeParameters.Request(names=[name]),
+        )
+        d = res.descriptors[0]
+        lines = [
+            f"Parameter name: {d.name}",
+            f"  Type: {TYPE_NAMES.get(d.type, d.type)}",
+        ]
+        if d.description:
+            lines.append(f"  Description: {d.description}")
+        constraints = []
+        if d.additional_constraints:
+            constraints.append(f"    {d.additional_constraints}")
+        for r in d.floating_point_range or d.integer_range:
+            constraints += [f"    Min value: {r.from_value}", f"    Max value: {r.to_value}"]
+            if r.step:
+                constraints.append(f"    Step: {r.step}")
+        if d.read_only:
+            constraints.append("    Read only: true")
+        if constraints:
+            lines += ["  Constraints:"] + constraints
+        return "\n".join(lines)
+
+    def dump(self, full: str) -> str:
+        """`ros2 param dump`'s YAML: the node's every parameter."""
+        import yaml
+
+        names = self.parameter_names(full)
+        res = self._call(full, "get_parameters", GetParameters, GetParameters.Request(names=names))
+        values = {n: plain_value(v) for n, v in zip(names, res.values)}
+        return yaml.safe_dump(
+            {_full(full): {"ros__parameters": values}}, default_flow_style=False, sort_keys=True
+        )

@@ -1,0 +1,165 @@
+"""`fluidfish node|topic|param|bag`: the inspection verbs against real node processes of a
+running evolution (in its own namespace of the session's domain), and `bag info` against the
+bag's metadata and the reference mcap reader."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.rosutil import namespace, start_pair, wait_for
+
+FLUIDFISH = str(Path(sys.prefix) / "bin" / "fluidfish")
+pytestmark = pytest.mark.ros
+
+
+def ff(*args, timeout=60) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [FLUIDFISH, *args], capture_output=True, text=True, timeout=timeout, env=os.environ
+    )
+
+
+def until_interrupted(args, seconds: float) -> subprocess.CompletedProcess:
+    """A verb that runs until Ctrl-C, given one after `seconds`."""
+    p = subprocess.Popen(
+        [FLUIDFISH, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    time.sleep(seconds)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+
+
+def rows(out: Path) -> int:
+    try:
+        with open(out / "generations.csv", newline="") as fh:
+            return max(0, sum(1 for _ in csv.reader(fh)) - 1)
+    except FileNotFoundError:
+        return 0
+
+
+@pytest.fixture
+def running(procs, tmp_path):
+    """A long evolution in namespace ns: (ns, its results folder)."""
+    ns = namespace()
+    start_pair(procs, ns)
+    out = tmp_path / "run"
+    procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        "generations:=100000",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=20",
+        "-p",
+        f"out_dir:={out}",
+        name="evo",
+    )
+    return ns, out
+
+
+def test_the_inspection_verbs_see_a_running_evolution_as_ros2_would(running):
+    ns, out = running
+    wait_for(lambda: rows(out) >= 21, 120, "generation 20 of the run")
+
+    # A late joiner of generation_stats gets every generation so far, from 0, in order.
+    echo = until_interrupted(
+        ["topic", "echo", f"{ns}/generation_stats", "--field", "generation"], 8
+    )
+    assert echo.returncode == 0, echo.stderr
+    got = [int(x) for x in echo.stdout.split("---") if x.strip()]
+    assert len(got) >= 21 and got == list(range(len(got))), got[:30]
+
+    nodes = ff("node", "list").stdout.split()
+    for n in ("fluid_sim", "ann_controller", "evolution"):
+        assert f"{ns}/{n}" in nodes, nodes
+    info = ff("node", "info", f"{ns}/fluid_sim")
+    assert info.returncode == 0, info.stderr
+    assert f"  Action Servers:\n    {ns}/run_episode: msgs_spec/action/RunEpisode" in info.stdout
+
+    topics = ff("topic", "list", "-t").stdout.splitlines()
+    assert f"{ns}/generation_stats [msgs_spec/msg/GenerationStats]" in topics
+    assert not any("/_action/" in t for t in topics)  # hidden, as ros2 hides them
+    tinfo = ff("topic", "info", f"{ns}/generation_stats", "-v").stdout
+    assert "Type: msgs_spec/msg/GenerationStats" in tinfo and "Publisher count: 1" in tinfo
+    assert "Durability: TRANSIENT_LOCAL" in tinfo and "Node name: evolution" in tinfo
+
+    once = ff("topic", "echo", f"{ns}/best_genome", "--once", "--field", "joints")
+    assert once.returncode == 0 and once.stdout == "2\n---\n", (once.stdout, once.stderr)
+
+    hz = until_interrupted(["topic", "hz", f"{ns}/clock"], 7)
+    assert hz.returncode == 0, hz.stderr
+    rates = [float(x.split(":")[1]) for x in hz.stdout.splitlines() if x.startswith("average")]
+    assert rates and all(r > 1 for r in rates), hz.stdout
+
+    sim = f"{ns}/fluid_sim"
+    assert ff("param", "get", sim, "fluid_density").stdout == "Double value is: 998.2\n"
+    assert "fluid_density" in ff("param", "list", sim).stdout.split()
+    described = ff("param", "describe", sim, "max_torque").stdout
+    assert "Type: double" in described and "Min value: 0.0" in described
+    dumped = yaml.safe_load(ff("param", "dump", f"{ns}/ann_controller").stdout)
+    assert dumped[f"{ns}/ann_controller"]["ros__parameters"]["joints"] == 2
+
+    typo = ff("param", "get", sim, "fluid_densty")
+    assert typo.returncode == 2 and typo.stderr.strip().splitlines() == [
+        f"fluidfish param: error: node {sim} has no parameter 'fluid_densty'; did you mean "
+        "fluid_density?"
+    ]
+    refused = ff("param", "set", sim, "fluid_density", "500.0")
+    assert refused.returncode == 1 and refused.stderr.startswith("Setting parameter failed: ")
+    assert ff("param", "get", sim, "fluid_density").stdout == "Double value is: 998.2\n"
+    missing = ff("node", "info", f"{ns}/nobody", "--spin-time", "0.5")
+    assert missing.returncode == 2 and "is not in the graph" in missing.stderr
+
+
+def test_bag_info_agrees_with_the_metadata_and_the_mcap_reader(procs, tmp_path):
+    from mcap.reader import make_reader
+
+    bag = tmp_path / "bag"
+    p = ff(
+        "evolve",
+        "--generations",
+        "2",
+        "--population",
+        "4",
+        "--steps",
+        "20",
+        "--out",
+        str(tmp_path / "run"),
+        "--bag",
+        str(bag),
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    text = ff("bag", "info", str(bag)).stdout
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts: dict[str, int] = {}
+    for f in meta["relative_file_paths"]:
+        with open(bag / f, "rb") as fh:
+            for _, channel, _ in make_reader(fh).iter_messages():
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert f"Messages:          {sum(counts.values())}\n" in text
+    assert sum(counts.values()) == meta["message_count"]
+    for t in meta["topics_with_message_count"]:
+        name = t["topic_metadata"]["name"]
+        assert (
+            f"Topic: {name} | Type: {t['topic_metadata']['type']} | Count: {counts[name]} |"
+            in (text)
+        )
+    assert "Run:               rcga, seed 1, 2 generations x 4, 20 steps an episode" in text
+    assert "QoS: reliable, transient_local, keep_last 1000" in text  # /generation_stats
+    bad = ff("bag", "info", str(tmp_path))
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        f"fluidfish bag: error: {tmp_path} is not a rosbag2 bag (no metadata.yaml in it)"
+    ]
