@@ -747,3 +747,120 @@ def test_the_foxglove_layout_shows_what_a_bag_holds(recorded):
             if index:
                 value = value[int(index)]
         assert isinstance(value, float) and math.isfinite(value), path
+
+
+def _replay(bag, *args, **kw) -> subprocess.Popen:
+    return subprocess.Popen(
+        [str(BIN / "fluidfish"), "replay", str(bag), *args],
+        stdout=subprocess.PIPE,
+        stderr=kw.pop("stderr", subprocess.PIPE),
+        text=True,
+        **kw,
+    )
+
+
+def test_replay_from_an_offset_with_a_clock_of_its_own(recorded, ros):
+    """`--start-offset 1 --clock 40 --rate 2`: the messages from 1 s into the bag on, every one;
+    /clock at 40 Hz of wall time (not the bag's 60 Hz one) carrying the bag time playing, from
+    the offset on and never backwards."""
+    from rosgraph_msgs.msg import Clock
+
+    bag, _, _ = recorded
+    states, clocks = [], []
+    ros.create_subscription(
+        import_type(TOPICS["/best/joint_states"]), "/best/joint_states", states.append, DEEP
+    )
+    ros.create_subscription(Clock, "/clock", clocks.append, DEEP)
+    p = _replay(
+        bag,
+        "--rate",
+        "2",
+        "--start-offset",
+        "1",
+        "--clock",
+        "40",
+        "--topics",
+        "/best/joint_states",
+        "/clock",
+        "--wait-subscribers",
+        "20",
+        "--no-progress",
+    )
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert "waiting up to 20 s for a subscriber on each of /best/joint_states" in err
+    with Reader(bag) as r:
+        times = sorted(
+            t for c, t, _ in r.messages() if c.topic in ("/best/joint_states", "/clock")
+        )
+        wanted = sorted(t for c, t, _ in r.messages() if c.topic == "/best/joint_states")
+    t0 = times[0] + 10**9
+    wanted = [t for t in wanted if t >= t0]
+    wait_for(lambda: len(states) == len(wanted), 10, "every joint state from the offset on")
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in states] == wanted
+    ns = [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks]
+    wall = (times[-1] - t0) / 1e9 / 2
+    assert ns and ns[0] >= t0 and ns == sorted(ns) and ns[-1] <= times[-1]
+    assert 0.4 * 40 * wall <= len(ns) <= 1.6 * 40 * wall + 2, (len(ns), wall)
+
+
+def test_replay_ends_on_ctrl_c_with_130_and_a_bad_offset_is_one_line(recorded):
+    bag, _, _ = recorded
+    p = _replay(bag, "--rate", "0.02", "--no-progress")
+    time.sleep(6)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130 and "fluidfish replay: interrupted" in err, (p.returncode, err)
+    assert "Traceback" not in err
+    bad = _replay(bag, "--start-offset", "1000")
+    out, err = bad.communicate(timeout=60)
+    assert bad.returncode == 2 and err.strip().splitlines()[-1].startswith(
+        "fluidfish replay: error: --start-offset 1000 s is past the bag's last message"
+    ), err
+
+
+def test_replay_pauses_steps_and_resumes_from_the_keyboard(recorded, ros, tmp_path):
+    """On a terminal (a pty here): --start-paused publishes nothing until a key; `s` three times
+    publishes exactly the first three messages, in order; space plays the rest."""
+    import pty
+
+    bag, _, _ = recorded
+    got = []
+    topic = "/best/joint_states"
+    ros.create_subscription(import_type(TOPICS[topic]), topic, got.append, DEEP)
+    master, slave = pty.openpty()
+    log = tmp_path / "replay.err"
+    with open(log, "w") as err:
+        p = _replay(
+            bag,
+            "--start-paused",
+            "--topics",
+            topic,
+            "--wait-subscribers",
+            "20",
+            "--no-progress",
+            stdin=slave,
+            stderr=err,
+        )
+    try:
+        wait_for(lambda: "(space: pause/resume" in log.read_text(), 60, "the replay's start line")
+        time.sleep(1.0)
+        assert got == []  # paused
+        for _ in range(3):
+            os.write(master, b"s")
+            time.sleep(0.3)
+        wait_for(lambda: len(got) >= 3, 10, "three stepped messages")
+        time.sleep(1.0)
+        assert len(got) == 3
+        with Reader(bag) as r:
+            recorded_t = sorted(t for c, t, _ in r.messages() if c.topic == topic)
+        stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got]
+        assert stamps == recorded_t[:3]
+        os.write(master, b" ")
+        assert p.wait(60) == 0, log.read_text()
+        wait_for(lambda: len(got) == len(recorded_t), 10, "the rest after space")
+    finally:
+        if p.poll() is None:
+            p.kill()
+        os.close(master)
+        os.close(slave)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UserError, positive_int
+from .common import UserError, non_negative, positive_int
 
 __all__ = ["register", "cmd_analyze", "cmd_report", "cmd_replay"]
 
@@ -147,15 +147,37 @@ def cmd_replay(args) -> int:
                 f"--topics: {', '.join(unknown)} not in the bag (it has "
                 f"{', '.join(sorted(bag.messages))})"
             )
+    from evolution_node.bags.replay import Keys
     from evolution_node.bags.replay.node import replay
 
-    n = replay(
-        bag,
-        rate=args.rate,
-        loop=args.loop,
-        topics=args.topics,
-        wait_subscribers=args.wait_subscribers,
-    )
+    tty = sys.stderr.isatty()
+
+    def progress(line: str) -> None:
+        print(("\r" + line + "\x1b[K") if tty else line, end="" if tty else "\n", file=sys.stderr)
+        sys.stderr.flush()
+
+    keys = Keys()
+    try:
+        n = replay(
+            bag,
+            rate=args.rate,
+            loop=args.loop,
+            topics=args.topics,
+            wait_subscribers=args.wait_subscribers,
+            log=lambda line: print(line, file=sys.stderr, flush=True),
+            delay=args.delay,
+            start_offset=args.start_offset,
+            clock_hz=args.clock,
+            start_paused=args.start_paused,
+            progress=None if args.no_progress else progress,
+            keys=keys,
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        keys.close()
+        if tty and not args.no_progress:
+            print(file=sys.stderr)
     print(f"fluidfish replay: published {n} messages")
     return 0
 
@@ -214,6 +236,29 @@ def register(sub) -> None:
         metavar="S",
         help="wait up to S s for a subscriber on every topic before starting",
     )
+    rp.add_argument(
+        "--delay", type=non_negative, default=0.0, metavar="S", help="sleep S s before playing"
+    )
+    rp.add_argument(
+        "--start-offset",
+        type=non_negative,
+        default=0.0,
+        metavar="S",
+        help="start S s into the bag (its first message is 0)",
+    )
+    rp.add_argument(
+        "--clock",
+        type=non_negative,
+        default=0.0,
+        metavar="HZ",
+        help="publish /clock at HZ with the bag time playing, instead of the bag's own /clock",
+    )
+    rp.add_argument(
+        "--start-paused",
+        action="store_true",
+        help="start paused (on a terminal: space resumes, s or the right arrow steps)",
+    )
+    rp.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
     rp.add_argument(
         "--resimulate",
         action="store_true",

@@ -51,13 +51,28 @@ def replay(
     topics: list[str] | None = None,
     wait_subscribers: float = 0.0,
     log=print,
+    delay: float = 0.0,
+    start_offset: float = 0.0,
+    clock_hz: float = 0.0,
+    start_paused: bool = False,
+    progress=None,
+    keys=None,
 ) -> int:
-    """Publish the messages of `bag` (a raw RunBag); return how many were published."""
+    """Publish the messages of `bag` (a raw RunBag) from `start_offset` s into it; return how
+    many were published. clock_hz > 0: /clock is published at that rate with the bag time
+    playing (the bag's own /clock messages are left out), as `ros2 bag play --clock`.
+    progress(line) gets a progress line every second; keys (replay.Keys) pause, resume and
+    step. A Ctrl-C ends the replay (KeyboardInterrupt raised on, after the node is gone)."""
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+
+    from . import Schedule, progress_line
+
     events = sorted(
         (
             (t, topic, data)
             for topic, msgs in bag.messages.items()
-            if topics is None or topic in topics
+            if (topics is None or topic in topics) and not (clock_hz and topic == "/clock")
             for t, data in msgs
         ),
         key=lambda e: e[0],
@@ -65,7 +80,15 @@ def replay(
     if not events:
         log("fluidfish replay: nothing to publish (no message on the chosen topics)")
         return 0
-    rclpy.init()
+    t_first, t_last = events[0][0], events[-1][0]
+    span = (t_last - t_first) / 1e9
+    if start_offset > span:
+        raise ValueError(
+            f"--start-offset {start_offset:g} s is past the bag's last message ({span:.3f} s in)"
+        )
+    first = t_first + int(round(start_offset * 1e9))
+    events = [e for e in events if e[0] >= first]
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("fluidfish_replay")
     published = 0
     try:
@@ -74,30 +97,92 @@ def replay(
             pkg, kind, name = bag.types[topic].split("/")
             cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
             pubs[topic] = node.create_publisher(cls, topic, _qos(bag.offered_qos(topic)))
-        deadline = time.monotonic() + wait_subscribers
-        while time.monotonic() < deadline and not all(
-            p.get_subscription_count() for p in pubs.values()
-        ):
-            time.sleep(0.05)
+        clock = node.create_publisher(Clock, "/clock", QOS) if clock_hz else None
+        if wait_subscribers > 0:
+            log(
+                f"fluidfish replay: waiting up to {wait_subscribers:g} s for a subscriber on "
+                f"each of {', '.join(sorted(pubs))}"
+            )
+            deadline = time.monotonic() + wait_subscribers
+            while time.monotonic() < deadline and not all(
+                p.get_subscription_count() for p in pubs.values()
+            ):
+                time.sleep(0.05)
+            lonely = sorted(t for t, p in pubs.items() if not p.get_subscription_count())
+            if lonely:
+                log(
+                    f"fluidfish replay: no subscriber on {', '.join(lonely)} after "
+                    f"{wait_subscribers:g} s; playing anyway"
+                )
+        if delay > 0:
+            time.sleep(delay)
         log(
             f"fluidfish replay: {len(events)} messages on {len(pubs)} topics, rate {rate}"
+            + (f", from {start_offset:g} s" if start_offset else "")
+            + (f", /clock at {clock_hz:g} Hz" if clock_hz else "")
             + (", looping" if loop else "")
+            + (
+                " (space: pause/resume, s or the right arrow: step)"
+                if keys and keys.active
+                else ""
+            )
         )
         while True:
-            start, t_first = time.monotonic(), events[0][0]
-            for t, topic, data in events:
-                due = start + (t - t_first) / 1e9 / rate
-                pause = due - time.monotonic()
-                if pause > 0:
-                    time.sleep(pause)
-                pubs[topic].publish(data)
-                published += 1
+            sched = Schedule(t_first, rate, start_offset)
+            if start_paused:
+                sched.pause()
+            span_played = (t_last - sched.t0) / 1e9
+            next_clock = next_progress = time.monotonic()
+            i = 0
+            while i < len(events):
+                for key in keys.read() if keys is not None else ():
+                    if key == " ":
+                        sched.toggle()
+                    elif key in ("s", "right") and sched.paused:
+                        sched.step_to(events[i][0])
+                        pubs[events[i][1]].publish(events[i][2])
+                        published += 1
+                        i += 1
+                        if i == len(events):
+                            break
+                if i == len(events):
+                    break
+                now = time.monotonic()
+                t, topic, data = events[i]
+                if not sched.paused and now >= sched.due(t):
+                    pubs[topic].publish(data)
+                    published += 1
+                    i += 1
+                    continue
+                if clock is not None and now >= next_clock:
+                    ns = max(sched.bag_time(now), sched.t0)
+                    msg = Clock()
+                    msg.clock.sec, msg.clock.nanosec = divmod(ns, 10**9)
+                    clock.publish(msg)
+                    next_clock += 1.0 / clock_hz
+                if progress is not None and now >= next_progress:
+                    played_s = (min(sched.bag_time(now), t_last) - sched.t0) / 1e9
+                    progress(
+                        progress_line(
+                            published, len(events), played_s, span_played, rate, sched.paused
+                        )
+                    )
+                    next_progress += 1.0
+                wake = min(
+                    sched.due(t) if not sched.paused else now + 0.05,
+                    next_clock if clock is not None else now + 0.05,
+                    next_progress if progress is not None else now + 0.05,
+                    now + 0.05,
+                )
+                if wake > now:
+                    time.sleep(wake - now)
             if not loop:
                 break
+            start_paused = False
+        if progress is not None:
+            progress(progress_line(published, len(events), span_played, span_played, rate, False))
         for p in pubs.values():
             p.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
-    except KeyboardInterrupt:
-        pass
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
