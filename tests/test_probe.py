@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -163,3 +164,83 @@ def test_bag_info_agrees_with_the_metadata_and_the_mcap_reader(procs, tmp_path):
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
         f"fluidfish bag: error: {tmp_path} is not a rosbag2 bag (no metadata.yaml in it)"
     ]
+
+
+def _evolution(procs, ns, generations: int, tmp_path):
+    start_pair(procs, ns)
+    return procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        f"generations:={generations}",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=20",
+        "-p",
+        f"out_dir:={tmp_path / 'run'}",
+        name="evo",
+    )
+
+
+def test_watch_follows_a_run_to_its_end_in_plain_lines(procs, tmp_path):
+    """Not on a terminal: one line a generation, from 0 (a late joiner gets the history) to the
+    last, then `finished` and exit 0."""
+    ns = namespace()
+    _evolution(procs, ns, 60, tmp_path)
+    wait_for(lambda: rows(tmp_path / "run") >= 5, 120, "the run's first generations")
+    p = ff("watch", f"{ns}/evolution", timeout=240)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert lines[0].startswith(f"Fluid Fish evolution {ns}/evolution: rcga, seed 1, 4 x 60")
+    gens = [
+        int(x.split()[1].split("/")[0].rstrip(":")) for x in lines if x.startswith("generation")
+    ]
+    assert gens == list(range(60)) and lines[-1] == "fluidfish watch: finished"
+    last = next(x for x in lines if x.startswith("generation 59/59:"))
+    with open(tmp_path / "run" / "generations.csv", newline="") as fh:
+        final = list(csv.DictReader(fh))[-1]
+    assert f"best so far {float(final['best_fitness_so_far']):.6f}" in last
+
+
+@pytest.mark.skipif(not shutil.which("tmux"), reason="tmux is not installed (the screen test)")
+def test_watch_draws_its_dashboard_in_a_terminal(procs, tmp_path):
+    """The dashboard in a real terminal (a tmux pane, its screen read back)."""
+    ns = namespace()
+    _evolution(procs, ns, 100000, tmp_path)
+    wait_for(lambda: rows(tmp_path / "run") >= 3, 120, "the run's first generations")
+    session = f"watch{os.getpid()}"
+    env = " ".join(
+        f"{k}={os.environ[k]}"
+        for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "AMENT_PREFIX_PATH")
+    )
+    subprocess.run(
+        [
+            "tmux",
+            "new-session",
+            "-d",
+            "-s",
+            session,
+            "-x",
+            "140",
+            "-y",
+            "30",
+            f"env {env} {FLUIDFISH} watch {ns}/evolution; sleep 30",
+        ],
+        check=True,
+    )
+    try:
+
+        def screen():
+            return subprocess.run(
+                ["tmux", "capture-pane", "-t", session, "-p"], capture_output=True, text=True
+            ).stdout
+
+        wait_for(lambda: "time left" in screen(), 60, "the dashboard", screen)
+        text = screen()
+        assert f"Fluid Fish evolution {ns}/evolution: rcga" in text
+        assert "gen      best      mean" in text and "best so far" in text
+        assert "workers: the pair in its namespace" in text
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)

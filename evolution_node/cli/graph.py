@@ -9,6 +9,7 @@ machine without a ROS desktop (evolution_node.probe): the same verbs, flags and 
     fluidfish param list [NODE]         fluidfish param get|describe NODE NAME
     fluidfish param set NODE NAME VALUE fluidfish param dump NODE
     fluidfish bag info BAG
+    fluidfish watch [NODE] [--plain]    (a running evolution as a live dashboard)
 
 Echo and hz run until Ctrl-C (exit 0, as `ros2 topic echo` does), echo --once until its first
 message. Echo adapts its QoS to the publishers' where a flag is not given: a late joiner of
@@ -106,6 +107,11 @@ def cmd_param(args) -> int:
     return _run(args, act)
 
 
+def cmd_watch(args) -> int:
+    plain = args.plain or not sys.stdout.isatty()
+    return _run(args, lambda p: p.watch(args.node, plain))
+
+
 def cmd_bag(args) -> int:
     from evolution_node.probe.baginfo import BagInfoError, bag_info
 
@@ -127,7 +133,7 @@ def _spin(p) -> None:
 
 
 def register(sub) -> None:
-    """Add `node`, `topic`, `param` and `bag` to the `fluidfish` subparsers."""
+    """Add `node`, `topic`, `param`, `watch` and `bag` to the `fluidfish` subparsers."""
     node = sub.add_parser("node", help="the nodes of the graph, as `ros2 node`")
     verbs = node.add_subparsers(dest="verb", required=True)
     nl = verbs.add_parser("list", help="the running nodes")
@@ -186,6 +192,23 @@ def register(sub) -> None:
     for p in (pl, pg, pd, ps, pu):
         _spin(p)
     param.set_defaults(func=cmd_param)
+
+    watch = sub.add_parser(
+        "watch", help="a running evolution as a live terminal dashboard (or plain lines)"
+    )
+    watch.add_argument(
+        "node",
+        nargs="?",
+        default="/evolution",
+        help="the evolution node (default /evolution; /NS/evolution for a namespaced run)",
+    )
+    watch.add_argument(
+        "--plain",
+        action="store_true",
+        help="one line a generation (the default where stdout is not a terminal)",
+    )
+    _spin(watch)
+    watch.set_defaults(func=cmd_watch)
 
     bag = sub.add_parser("bag", help="a bag's contents, as `ros2 bag info`")
     verbs = bag.add_subparsers(dest="verb", required=True)

@@ -332,13 +332,25 @@ class Probe:
             hint = f"; did you mean {near[0]}?" if near else ""
             raise ProbeError(f"node {_full(full)} has no parameter {name!r}{hint}")
 
+    def values(self, full: str, names: list[str]) -> dict:
+        """{name: ParameterValue or None}. rclpy's service answers nothing at all when one of the
+        names is declared but holds no value (an empty string array: `workers`): those are
+        then asked one by one, and None."""
+        res = self._call(full, "get_parameters", GetParameters, GetParameters.Request(names=names))
+        if len(res.values) == len(names):
+            return dict(zip(names, res.values))
+        out = {}
+        for name in names:
+            request = GetParameters.Request(names=[name])
+            one = self._call(full, "get_parameters", GetParameters, request)
+            out[name] = one.values[0] if one.values else None
+        return out
+
     def get(self, full: str, name: str) -> str:
         """`ros2 param get`'s line."""
         self._known(full, name)
-        res = self._call(
-            full, "get_parameters", GetParameters, GetParameters.Request(names=[name])
-        )
-        return describe_value(res.values[0])
+        value = self.values(full, [name])[name]
+        return "Parameter not set." if value is None else describe_value(value)
 
     def set(self, full: str, name: str, text: str) -> tuple[bool, str]:
         """(successful, `ros2 param set`'s line)."""
@@ -386,9 +398,91 @@ class Probe:
         """`ros2 param dump`'s YAML: the node's every parameter."""
         import yaml
 
-        names = self.parameter_names(full)
-        res = self._call(full, "get_parameters", GetParameters, GetParameters.Request(names=names))
-        values = {n: plain_value(v) for n, v in zip(names, res.values)}
+        got = self.values(full, self.parameter_names(full))
+        values = {n: None if v is None else plain_value(v) for n, v in got.items()}
         return yaml.safe_dump(
             {_full(full): {"ros__parameters": values}}, default_flow_style=False, sort_keys=True
         )
+
+    # --- watch ------------------------------------------------------------------------------
+    def watch(self, full: str = "/evolution", plain: bool = False, out=sys.stdout) -> int:
+        """`fluidfish watch`: follow the evolution node `full` (its settings from its
+        parameters, every generation from its generation_stats) until its last generation
+        (0), or until it leaves the graph first (1)."""
+        from msgs_spec.msg import GenerationStats
+
+        from .dashboard import Dashboard, Row, Run, plain_line
+
+        full = _full(full)
+        names = [
+            "algorithm",
+            "seed",
+            "population",
+            "generations",
+            "fluid_density",
+            "joints",
+            "engine",
+            "workers",
+        ]
+        got = {
+            n: None if v is None else plain_value(v) for n, v in self.values(full, names).items()
+        }
+        if got.get("generations") is None:
+            raise ProbeError(f"node {full} is not an evolution node (it has no generations)")
+        run = Run(
+            full,
+            got["algorithm"],
+            got["seed"],
+            got["population"],
+            got["generations"],
+            got["fluid_density"],
+            got["joints"],
+            got["engine"],
+            tuple(got["workers"] or ()),
+        )
+        board = Dashboard(run)
+        ns = full.rpartition("/")[0]
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=1000,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            reliability=ReliabilityPolicy.RELIABLE,
+        )
+        fresh: list = []
+        self.node.create_subscription(
+            GenerationStats, ns + "/generation_stats", lambda m: fresh.append(Row.of(m)), qos
+        )
+        if plain:
+            out.write(run.title() + "\n")
+        live = None
+        if not plain:
+            from rich.console import Console
+            from rich.live import Live
+
+            live = Live(board.renderable(), console=Console(file=out), refresh_per_second=4)
+            live.start()
+        code, next_look = None, time.monotonic() + 1.0
+        try:
+            while code is None:
+                self.executor.spin_once(timeout_sec=0.1)
+                while fresh:
+                    row = fresh.pop(0)
+                    board.add(row)
+                    if plain:
+                        out.write(plain_line(run, row) + "\n")
+                        out.flush()
+                if board.rows and board.rows[-1].generation >= run.generations - 1:
+                    board.state, code = "finished", 0
+                elif time.monotonic() >= next_look:
+                    next_look += 1.0
+                    if full not in self.nodes(include_hidden=True):
+                        board.state, code = "the evolution node left before its end", 1
+                if live is not None:
+                    live.update(board.renderable())
+        finally:
+            if live is not None:
+                live.update(board.renderable())
+                live.stop()
+        if plain or code:
+            out.write(f"fluidfish watch: {board.state}\n")
+        return code
