@@ -282,3 +282,37 @@ def test_a_ros_domain_id_that_is_not_one_is_refused_before_anything_starts(value
             "ephemeral ports)"
         )
     assert not out.exists()
+
+
+def test_episode_draws_the_fish_as_a_gif_with_its_head_leading(tmp_path):
+    """`episode --gif`: a frame every third step (301 states -> 101 frames), the fish moving
+    between them, and the head (orange) drawn ahead of the rest of the body (blue) in +x, where
+    a swimming fish's head is."""
+    from PIL import Image
+
+    gif = tmp_path / "fish.gif"
+    p = run("episode", "--gait", "sine:2:45", "--engine", "mujoco", "--gif", str(gif))
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["gif"] == str(gif)
+    im = Image.open(gif)
+    assert im.n_frames == 101
+    frames = []
+    for k in (0, im.n_frames - 1):
+        im.seek(k)
+        frames.append(np.asarray(im.convert("RGB")).astype(int))
+    assert not np.array_equal(frames[0], frames[1])
+
+    def orange(rgb):
+        return (abs(rgb[..., 0] - 255) < 40) & (abs(rgb[..., 1] - 127) < 40) & (rgb[..., 2] < 60)
+
+    def blue(rgb):
+        return (rgb[..., 0] < 60) & (abs(rgb[..., 1] - 119) < 40) & (rgb[..., 2] > 150)
+
+    # The legend's swatch is the same in every frame, the fish has swum away from where it was:
+    # the pixels of the last frame that were not of that colour in the first are the fish's.
+    head_x = np.nonzero(orange(frames[1]) & ~orange(frames[0]))[1]
+    body_x = np.nonzero(blue(frames[1]) & ~blue(frames[0]))[1]
+    assert head_x.size > 20 and body_x.size > 20
+    assert head_x.mean() > body_x.mean()
+    bad = run("episode", "--gif", str(tmp_path / "no" / "fish.gif"))
+    assert bad.returncode == 2 and "folder" in bad.stderr and "does not exist" in bad.stderr

@@ -46,6 +46,7 @@ __all__ = [
     "bend_unbend_speeds",
     "wave_lag",
     "trajectory_measures",
+    "swim_gif",
     "unique_names",
 ]
 
@@ -297,11 +298,26 @@ def _tables(series, with_ep, topo, out: Path) -> None:
 
 
 def _gif(s: dict, path: Path) -> None:
+    body_length = float(s["run"].get("sim", {}).get("body_length", 0.3))
+    swim_gif(
+        s["positions"],
+        s["orientations"],
+        s["t"],
+        body_length,
+        lambda t: f"{s['label']}, generation {s['episode_generation']}, t = {t:.2f} s",
+        path,
+    )
+
+
+def swim_gif(positions, orientations, t, body_length: float, title, path: Path) -> None:
+    """The fish swimming, side view (x forward, z up), as an animated GIF at 20 frames/s (every
+    third step): each box a thick line, the head orange and labelled. positions (T, B, 3),
+    orientations (T, B, 4) of the boxes; title(t) the frame's title."""
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    pos, quat = s["positions"], s["orientations"]
-    box = float(s["run"].get("sim", {}).get("body_length", 0.3)) / (pos.shape[1])
+    pos, quat = np.asarray(positions), np.asarray(orientations)
+    box = body_length / pos.shape[1]
     R = quat_to_matrix(quat)  # (T, B, 3, 3)
     half = R[..., :, 0] * (box / 2)  # body x axis, half a box
     a, b = pos - half, pos + half
@@ -317,17 +333,22 @@ def _gif(s: dict, path: Path) -> None:
         aspect="equal",
     )
     lines = [
-        ax.plot([], [], lw=4, color="tab:orange" if j == 0 else "tab:blue")[0]
+        ax.plot(
+            [],
+            [],
+            lw=4,
+            color="tab:orange" if j == 0 else "tab:blue",
+            label="head" if j == 0 else None,
+        )[0]
         for j in range(pos.shape[1])
     ]
-    title = ax.set_title("")
+    ax.legend(loc="upper right", fontsize=7)
+    heading = ax.set_title("")
 
     def draw(k):
         for j, ln in enumerate(lines):
             ln.set_data([a[k, j, 0], b[k, j, 0]], [a[k, j, 2], b[k, j, 2]])
-        title.set_text(
-            f"{s['label']}, generation {s['episode_generation']}, t = {s['t'][k]:.2f} s"
-        )
+        heading.set_text(title(t[k]))
         return lines
 
     FuncAnimation(fig, draw, frames=frames, blit=False).save(path, writer=PillowWriter(fps=20))

@@ -117,10 +117,11 @@ def cmd_episode(args) -> int:
         desc = None
     else:
         controller = Network(joints, genome[None], sim.target_limit_deg)
-    if args.out is not None:
-        out_dir = Path(args.out).resolve().parent
-        if not out_dir.is_dir():
-            raise UserError(f"--out {args.out}: folder {out_dir} does not exist")
+    for flag, value in (("--out", args.out), ("--gif", args.gif)):
+        if value is not None:
+            out_dir = Path(value).resolve().parent
+            if not out_dir.is_dir():
+                raise UserError(f"{flag} {value}: folder {out_dir} does not exist")
     with open_world(sim) as world:
         outcome = run_episode(world, controller, args.steps, record=True)
     tr = outcome.trajectory
@@ -138,6 +139,21 @@ def cmd_episode(args) -> int:
                     w.writerow([repr(float(v)) for v in row])
         except OSError as exc:
             raise UserError(f"cannot write --out {args.out}: {exc.strerror}") from None
+    if args.gif is not None:
+        from evolution_node.analysis.figures import swim_gif
+
+        what = controller.spec if args.gait is not None else desc
+        try:
+            swim_gif(
+                tr.body_positions[:, 0],
+                tr.body_orientations[:, 0],
+                tr.t,
+                sim.body_length,
+                lambda t: f"{what}, {sim.fluid_density:g} kg/m^3, t = {t:.2f} s",
+                Path(args.gif),
+            )
+        except OSError as exc:
+            raise UserError(f"cannot write --gif {args.gif}: {exc.strerror}") from None
     freq, amp = joint_rhythm(tr.theta[:, 0], sim.time_step)
     print(
         json.dumps(
@@ -157,6 +173,7 @@ def cmd_episode(args) -> int:
                 "joint_frequency_hz": [round(float(f), 4) for f in freq],
                 "joint_amplitude_deg": [round(float(a), 3) for a in amp],
                 "out": args.out,
+                "gif": args.gif,
             }
         )
     )
@@ -188,5 +205,10 @@ def register(sub) -> None:
     )
     ep.add_argument(
         "--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)"
+    )
+    ep.add_argument(
+        "--gif",
+        default=None,
+        help="the fish swimming, side view, as an animated GIF (head orange)",
     )
     ep.set_defaults(func=cmd_episode)
