@@ -344,6 +344,16 @@ def test_analyze_plots_the_bags_data(recorded, tmp_path):
     rows = list(csv.DictReader(open(out / "fig16_bend_unbend.csv")))
     np.testing.assert_allclose([float(r["bend_speed"]) for r in rows], bend, rtol=1e-12)
     np.testing.assert_allclose([float(r["unbend_speed"]) for r in rows], unbend, rtol=1e-12)
+    # The amplitude, as `fluidfish episode` and the experiments define it: half the peak-to-peak
+    # range of the episode's second half, in degrees (not the standard deviation).
+    half = theta[theta.shape[0] // 2 :]
+    rows = list(csv.DictReader(open(out / "summary.csv")))
+    np.testing.assert_allclose(
+        [float(v) for v in rows[0]["amplitude_deg"].split()],
+        np.degrees(0.5 * (half.max(axis=0) - half.min(axis=0))),
+        rtol=1e-12,
+    )
+    assert "amplitude per joint [deg, half peak-to-peak]" in (out / "summary.md").read_text()
     rows = list(csv.DictReader(open(out / "fig23_topology.csv")))
     assert rows[0]["joints"] == "2" and float(rows[0]["mean_distance"]) == pytest.approx(
         com_x[-1] - com_x[0]

@@ -96,7 +96,11 @@ def bag_series(bag: RunBag) -> dict:
         )
         th, om = e.theta, e.omega
         out["bend_speed"], out["unbend_speed"] = bend_unbend_speeds(th, om)
-        out["amplitude_deg"] = np.degrees(th.std(axis=0))
+        from .rhythm import joint_rhythm
+
+        # One amplitude everywhere (episode, experiments, here): half the peak-to-peak range of
+        # the episode's second half (rhythm.joint_rhythm).
+        out["amplitude_deg"] = joint_rhythm(th, float(np.diff(e.t_joints[:2])[0]))[1]
         out["tail_lag_s"] = wave_lag(th[:, 0], th[:, -1], float(np.diff(e.t_joints[:2])[0]))
         out["distance"] = float(out["x"][-1])
     return out
@@ -135,9 +139,10 @@ def wave_lag(front: np.ndarray, back: np.ndarray, dt: float) -> float:
     return float(lags[int(np.argmax(corr))] * dt)
 
 
-def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
+def analyze(bags: list[RunBag], out: Path, gif: bool = True, log=lambda line: None) -> dict:
     """Write every figure, table and GIF for `bags` into `out`; return the plotted numbers."""
     out.mkdir(parents=True, exist_ok=True)
+    log(f"figures of {len(bags)} bag(s)")
     series = [bag_series(b) for b in bags]
     for s, name in zip(series, unique_names([s["path"] for s in series])):
         s["name"] = name
@@ -189,7 +194,8 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True) -> dict:
         fig23_topology(topo, out / "fig23_topology.png", "Distance by topology (paper Fig. 23)")
     _tables(series, with_ep, topo, out)
     if gif:
-        for s in with_ep:
+        for k, s in enumerate(with_ep):
+            log(f"GIF {k + 1} of {len(with_ep)}: {s['name']} (about 10 s each)")
             _gif(s, out / f"{s['name'].replace('/', '_')}_best.gif")
     return {"series": series, "topology": topo}
 
@@ -276,7 +282,7 @@ def _tables(series, with_ep, topo, out: Path) -> None:
     lines = [
         "| bag | condition | generations | best fitness | best distance [m] | bend / unbend speed "
         "per joint [rad/s] "
-        "| amplitude per joint [deg] | tail lag [s] |",
+        "| amplitude per joint [deg, half peak-to-peak] | tail lag [s] |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for s in series:

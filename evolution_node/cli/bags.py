@@ -33,6 +33,7 @@ def cmd_analyze(args) -> int:
         from evolution_node.experiment.midrun import complete_mid_runs
 
         out = Path(args.bags[0])
+        print(f"fluidfish analyze: the experiment in {out}", file=sys.stderr, flush=True)
         complete_mid_runs(out)  # trials finished before they recorded it
         # Of the first --trials only, the summary goes with the figures: the experiment's own
         # summary stays that of all its trials.
@@ -49,13 +50,20 @@ def cmd_analyze(args) -> int:
         return 0
     if args.trials is not None:
         raise UserError("--trials selects trials of an experiment folder; these are bags")
-    bags = [_read(p) for p in args.bags]
+
+    def log(line: str) -> None:
+        print(f"fluidfish analyze: {line}", file=sys.stderr, flush=True)
+
+    bags = []
+    for k, p in enumerate(args.bags):
+        log(f"reading {p} ({k + 1} of {len(args.bags)})")
+        bags.append(_read(p))
     empty = [str(b.path) for b in bags if not b.messages.get("/generation_stats")]
     if empty:
         raise UserError(f"no finished generation in {', '.join(empty)}")
     out = Path(args.out)
     try:
-        analyze(bags, out, gif=not args.no_gif)
+        analyze(bags, out, gif=not args.no_gif, log=log)
     except OSError as exc:
         raise UserError(f"cannot write into --out {out}: {exc.strerror}") from None
     print(
