@@ -905,6 +905,10 @@ def test_the_optimisers_experiment_plans_each_optimiser_on_the_same_seeds_and_pp
         conditions("optimisers", ppo=True, max_joint_speed=24.0)
 
 
+def dist_names(summary) -> list[str]:
+    return [f"rho998.2-j2{'' if a == 'rcga' else '-' + a}" for a in summary]
+
+
 def test_the_optimisers_statistics_match_a_hand_computation(tmp_path):
     """`fluidfish experiment optimisers` end to end at a toy scale: the four optimisers' trials,
     and their table's medians, Mann-Whitney U against the RCGA and Holm correction recomputed
@@ -960,6 +964,10 @@ def test_the_optimisers_statistics_match_a_hand_computation(tmp_path):
     for rank, i in enumerate(order):
         running = max(running, min(1.0, (3 - rank) * raw[i]))
         assert summary[("cmaes", "ars", "openes")[i]]["p_holm"] == pytest.approx(running)
-    assert all(r["wall_s"]["n"] == 3 for r in summary.values())
+    walls = json.loads((out / "timing.json").read_text())["wall_s_per_condition"]
+    assert all(walls[n]["n"] == 3 for n in dist_names(summary)), walls
+    assert all(
+        "wall_s" not in json.loads(p.read_text()) for p in out.glob("*/trial-*/result.json")
+    )
     table = (out / "summary.md").read_text()
     assert "| ARS (evosax) | 3 | 12 |" in table and "| OpenAI-ES (evosax) | 3 | 12 |" in table

@@ -85,8 +85,5 @@ def test_a_ppo_trial_keeps_the_budget_and_its_saved_policy_swims_its_result_agai
     assert info["distance"] == result["distance"] and ret == result["fitness"]
 
     _, again = _ppo_trial(tmp_path / "b")
-    drop = {"wall_s"}
-    assert {k: v for k, v in again.items() if k not in drop} == {
-        k: v for k, v in result.items() if k not in drop
-    }
+    assert again == result  # the wall time is in timing.json, not in the result
     assert json.loads((folder / "result.json").read_text())["distance"] == result["distance"]

@@ -37,6 +37,7 @@ def load_results(out: Path, trials: int | None = None) -> dict[str, list[dict]]:
         r = json.loads(path.read_text())
         if trials is not None and r["trial"] >= trials:
             continue
+        r.pop("wall_s", None), r.pop("resumed", None)  # timing, in results of 2026-12-18 only
         r["_folder"] = str(path.parent)
         mid = path.parent / "midrun.json"  # experiment.midrun's, when recorded
         r["_mid_run"] = json.loads(mid.read_text()) if mid.exists() else None
@@ -280,10 +281,11 @@ OPTIMISER_LABELS = {
 
 
 def _optimisers(results: dict, summary: dict) -> None:
-    """The optimisers on the paper's task (water, 2 joints): every optimiser's final distance,
-    best fitness and wall time per trial, and a two-sided Mann-Whitney test of its distances
-    against the RCGA's, Holm-corrected over the optimisers; only when an optimiser other than
-    the RCGA and CMA-ES ran (the optimisers experiment)."""
+    """The optimisers on the paper's task (water, 2 joints): every optimiser's final distance
+    and best fitness per trial (their wall times are run_timing's), and a two-sided
+    Mann-Whitney test of its distances against the RCGA's, Holm-corrected over the
+    optimisers; only when an optimiser other than the RCGA and CMA-ES ran (the optimisers
+    experiment)."""
     from scipy import stats
 
     from fluid_sim_node.config import WATER_DENSITY
@@ -300,14 +302,12 @@ def _optimisers(results: dict, summary: dict) -> None:
     rows, tested = {}, []
     for a, rs in present.items():
         d = [r["distance"] for r in rs]
-        walls = [r["wall_s"] for r in rs if "wall_s" in r and not r.get("resumed")]
         row = {
             "label": OPTIMISER_LABELS[a],
             "trials": len(rs),
             "episodes": rs[0]["evaluations"][-1],
             "distance": describe(d),
             "fitness": describe([r["best_fitness"] for r in rs]),
-            "wall_s": describe(walls),
         }
         if a != "rcga" and len(d) >= 2 and len(reference) >= 2:
             res = stats.mannwhitneyu(d, reference, alternative="two-sided")
@@ -446,6 +446,19 @@ def run_facts(out: Path, results: dict | None = None, trials: int | None = None)
     }
 
 
+def _trial_timing(trial: Path) -> dict | None:
+    """A finished trial's wall time: its timing.json (experiment.trial), or the wall_s that
+    result.json held before timing.json existed."""
+    for path, keys in ((trial / "timing.json", None), (trial / "result.json", ("wall_s",))):
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if keys is None or "wall_s" in data:
+            return {"wall_s": data["wall_s"], "resumed": data.get("resumed", False)}
+    return None
+
+
 def run_timing(out: Path) -> dict:
     """The experiment's running time, from the finishing times of its trials' result.json files:
     the span from the first to the last, less any gap longer than STOPPED_GAP_S and
@@ -470,8 +483,16 @@ def run_timing(out: Path) -> dict:
     for p in paths[1:]:  # the first trial's time is not in the span
         r = json.loads(p.read_text())
         steps += r["generations"] * r["population"] * steps_per_episode
+    walls: dict[str, list[float]] = {}
+    for p in paths:
+        t = _trial_timing(p.parent)
+        if t is not None and not t.get("resumed"):
+            walls.setdefault(grid_name(p.parent.parent.name, experiment_suffix(out)), []).append(
+                t["wall_s"]
+            )
     return {
         "trials": len(paths),
+        "wall_s_per_condition": {name: describe(w) for name, w in sorted(walls.items())},
         "running_s": running,
         "stops": int(stopped.sum()),
         "trials_per_hour": (len(paths) - 1) / running * 3600 if running > 0 else None,
@@ -495,9 +516,8 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
     dest = Path(out if dest is None else dest)
     dest.mkdir(parents=True, exist_ok=True)
     Path(dest, "summary.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
-    Path(dest, "timing.json").write_text(
-        json.dumps(run_timing(out), indent=1, sort_keys=True) + "\n"
-    )
+    timing = run_timing(out)
+    Path(dest, "timing.json").write_text(json.dumps(timing, indent=1, sort_keys=True) + "\n")
     lines = [
         "# Experiment summary",
         "",
@@ -565,13 +585,13 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
             + "."
         )
     lines += _claims_6_to_8_lines(cl)
-    lines += _optimiser_lines(s.get("optimisers"))
+    lines += _optimiser_lines(s.get("optimisers"), timing)
     Path(dest, "summary.md").write_text("\n".join(lines) + "\n")
     return s
 
 
-def _optimiser_lines(rows: dict | None) -> list[str]:
-    """summary.md's table of the optimisers experiment."""
+def _optimiser_lines(rows: dict | None, timing: dict) -> list[str]:
+    """summary.md's table of the optimisers experiment (the wall times: timing.json's)."""
     if not rows:
         return []
     lines = [
@@ -582,9 +602,13 @@ def _optimiser_lines(rows: dict | None) -> list[str]:
         "Mann–Whitney p (Holm), rank-biserial | wall time per trial [s] |",
         "|---|---|---|---|---|---|---|",
     ]
-    for r in rows.values():
+    from fluid_sim_node.config import WATER_DENSITY
+
+    base = f"rho{WATER_DENSITY:g}-j2"
+    for a, r in rows.items():
         test = f"{r['p']:.3g} ({r['p_holm']:.3g}), {r['rank_biserial']:+.2f}" if "p" in r else "–"
-        wall = f"{r['wall_s']['median']:.0f}" if r["wall_s"]["n"] else "–"
+        w = timing.get("wall_s_per_condition", {}).get(base if a == "rcga" else f"{base}-{a}")
+        wall = f"{w['median']:.0f}" if w and w["n"] else "–"
         lines.append(
             f"| {r['label']} | {r['trials']} | {r['episodes']} | {_fmt(r['distance'])} | "
             f"{_fmt(r['fitness'])} | {test} | {wall} |"

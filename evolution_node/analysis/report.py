@@ -62,6 +62,7 @@ def load_summaries(docs: Path) -> dict:
     out["optimisers"] = {
         "summary": _optional(docs / "optimisers" / "summary.json"),
         "plan": _optional(docs / "optimisers" / "experiment.json"),
+        "timing": _optional(docs / "optimisers" / "timing.json"),
     }
     out["robustness"] = {
         name: {
@@ -681,13 +682,15 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
         "(fitness) | vs RCGA: Mann–Whitney p, Holm | rank-biserial | wall time per trial |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows.values():
+    walls = (x.s["optimisers"]["timing"] or {}).get("wall_s_per_condition", {})
+    for a, r in rows.items():
         test = (
             (f"{r['p']:.2g}, {r['p_holm']:.2g}", f"{r['rank_biserial']:+.2f}")
             if "p" in r
             else ("–", "–")
         )
-        wall = f"{r['wall_s']['median'] / 60:.1f} min" if r["wall_s"]["n"] else "–"
+        w = walls.get(f"rho{WATER}-j2" if a == "rcga" else f"rho{WATER}-j2-{a}")
+        wall = f"{w['median'] / 60:.1f} min" if w and w["n"] else "–"
         lines.append(
             f"| {r['label']} | {r['trials']} | {r['episodes']} | {_miqr(r['distance'])} | "
             f"{_miqr(r['fitness'], '.1f')} | {test[0]} | {test[1]} | {wall} |"

@@ -77,6 +77,7 @@ def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
     from fluid_sim_node.gym_env import ENV_ID
 
     from ..analysis.figures import trajectory_measures
+    from .trial import write_trial_timing
 
     folder = Path(spec.folder)
     kwargs = env_kwargs(spec)
@@ -181,8 +182,7 @@ def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
         "evaluations": [r["evaluations"] for r in rows],
         "physics_version": PHYSICS_VERSION,
         "ppo": dict(PPO_SETTINGS, stable_baselines3=sb3.__version__, torch=torch.__version__),
-        "wall_s": time.perf_counter() - started,
-        "resumed": False,
     }
+    write_trial_timing(folder, time.perf_counter() - started, False)
     atomic_json(folder / "result.json", result)
     return result

@@ -31,7 +31,7 @@ from ..results import ResultsWriter
 from .plan import atomic_json
 from .trialbag import write_trial_bag
 
-__all__ = ["run_trial", "episode_measures", "config_of"]
+__all__ = ["run_trial", "episode_measures", "config_of", "write_trial_timing"]
 
 
 def run_trial(spec: TrialSpec, progress=None) -> dict:
@@ -94,9 +94,8 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
         [r["best_fitness_so_far"] for r in records],
         [r["evaluations"] for r in records],
     )
-    result["wall_s"] = time.perf_counter() - started
-    result["resumed"] = resumed
     write_trial_bag(folder / "bag", sim, spec, records, best)
+    write_trial_timing(folder, time.perf_counter() - started, resumed)
     atomic_json(done, result)
     return result
 
@@ -167,10 +166,16 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None, started: float = 0.0) -> 
         [int(m.evaluations) for m in stats],
     )
     result["via_ros"] = True
-    result["wall_s"] = time.perf_counter() - started
-    result["resumed"] = resume
+    write_trial_timing(folder, time.perf_counter() - started, resume)
     atomic_json(folder / "result.json", result)
     return result
+
+
+def write_trial_timing(folder: Path, wall_s: float, resumed: bool) -> None:
+    """The trial's timing.json: its wall time in this process (the machine's, not the run's:
+    kept out of result.json, which a rerun reproduces bit for bit), and whether it was resumed
+    (then the time is only its last part)."""
+    atomic_json(Path(folder) / "timing.json", {"wall_s": wall_s, "resumed": bool(resumed)})
 
 
 def _result(
