@@ -346,7 +346,17 @@ class EvolutionNode(Node):
         finally:
             self._finished = not self._cut_short()
             if self.results is not None:
+                if self.exit_code and self.results.discard_if_empty():
+                    self.get_logger().info(
+                        f"no generation finished: {self.config.out_dir} removed (start again "
+                        "with the same --out)"
+                    )
                 self.results.close()
+            if self.exit_code and self.recorder is not None and not self.config.resume:
+                try:  # a bag this run made and recorded nothing into: gone, as the results
+                    Path(self.config.bag).rmdir()
+                except OSError:
+                    pass
             if (
                 self.pacer is not None
             ):  # a finished run lets its watchers see the last episode whole

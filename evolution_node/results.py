@@ -66,6 +66,7 @@ class ResultsWriter:
         self.out = Path(out)
         self.joints = joints
         self.saved: list[Evaluation] = []  # per finished generation: what resume replays
+        self._fresh = False  # made by this writer, for this run (not a resumed one)
         if resume:
             self._resume(config)
             return
@@ -88,6 +89,24 @@ class ResultsWriter:
         self._csv = csv.writer(self._fh)
         self._csv.writerow(COLUMNS)
         self._fh.flush()
+        self._fresh, self._made_dir = True, created
+
+    def discard_if_empty(self) -> bool:
+        """A run that failed before its first generation (no worker came, a refused setting):
+        remove what this writer made (config.json, the header-only generations.csv, and the
+        folder if it made it), so that the same --out can be used again. True if it did."""
+        if not self._fresh or self.saved:
+            return False
+        self.close()
+        for name in ("generations.csv", "config.json", ".best_genome.json.tmp"):
+            (self.out / name).unlink(missing_ok=True)
+        if self._made_dir:
+            try:
+                self.out.rmdir()
+            except OSError:
+                pass
+        self._fresh = False
+        return True
 
     def _resume(self, config: dict) -> None:
         """Continue the run in out: its settings must match; keep its finished generations."""

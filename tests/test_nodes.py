@@ -738,3 +738,27 @@ def test_the_lockstep_taker_takes_in_order_never_calls_back_and_stops_with_its_c
         taker.take(0.05)
     taker.destroy()
     node.destroy_node()
+
+
+def test_a_run_that_fails_before_its_first_generation_leaves_no_half_made_folder(procs, tmp_path):
+    """No worker comes: exit 1 in one line, and the results folder and the bag it had made are
+    gone, so the same command can be run again (the second start fails for the same reason, not
+    for a folder that already exists)."""
+    out, bag = tmp_path / "run", tmp_path / "bag"
+    for attempt in range(2):
+        evo = procs.start(
+            "evolution_node",
+            "-p",
+            "workers:=[/nobody_here]",
+            "-p",
+            "server_wait:=2.0",
+            "-p",
+            f"out_dir:={out}",
+            "-p",
+            f"bag:={bag}",
+            name=f"evo{attempt}",
+        )
+        assert evo.wait(60) == 1
+        errors = [x for x in log_of(evo).splitlines() if "ERROR" in x]
+        assert len(errors) == 1 and "no /nobody_here/fluid_sim/" in errors[0], errors
+        assert not out.exists() and not bag.exists()
