@@ -1,11 +1,9 @@
 """The `fluid_sim_node` console script: Ctrl-C and SIGTERM held from the first line on
 (fluidfish.lifecycle), then the node."""
 
-from fluidfish.lifecycle import hold_signals
+from fluidfish.lifecycle import hold_signals, node_main
 
 
 def main() -> int:
     hold_signals()
-    from .node import main as run
-
-    return run()
+    return node_main("fluid_sim_node.node", "fluid_sim_node")()

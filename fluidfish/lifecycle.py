@@ -33,6 +33,7 @@ import threading
 
 __all__ = [
     "SIGNALS",
+    "node_main",
     "hold_signals",
     "release_signals",
     "record_signals",
@@ -146,3 +147,33 @@ def stop_within(seconds: float, code: int, name: str) -> None:
         os._exit(code)
 
     threading.Thread(target=expire, name="stop-deadline", daemon=True).start()
+
+
+def node_main(module: str, prog: str):
+    """The `main` of node module `module` (`fluid_sim_node.node`), imported. An rclpy that does
+    not load in this interpreter is said in one line, exit 1, where it comes from outside this
+    environment: a sourced ROS distribution puts its own rclpy, built for its Python (Jazzy:
+    3.12), on PYTHONPATH ahead of the venv's."""
+    import importlib
+    import importlib.util
+    from pathlib import Path
+
+    try:
+        return importlib.import_module(module).main
+    except ImportError as exc:
+        try:
+            spec = importlib.util.find_spec("rclpy")
+        except (ImportError, ValueError):
+            spec = None
+        origin = Path(spec.origin).resolve().parent if spec and spec.origin else None
+        if origin is None or origin.is_relative_to(Path(sys.prefix).resolve()):
+            raise
+        print(
+            f"{prog}: rclpy comes from {origin} (on PYTHONPATH: a sourced ROS distribution's?) "
+            f"and does not load in this environment's Python "
+            f"{sys.version_info.major}.{sys.version_info.minor} ({exc}); start the node without "
+            "it (env -u PYTHONPATH ...), or build the packages for that distribution (README "
+            "'Building it as a colcon workspace')",
+            file=sys.stderr,
+        )
+        raise SystemExit(1) from None

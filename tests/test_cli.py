@@ -316,3 +316,18 @@ def test_episode_draws_the_fish_as_a_gif_with_its_head_leading(tmp_path):
     assert head_x.mean() > body_x.mean()
     bad = run("episode", "--gif", str(tmp_path / "no" / "fish.gif"))
     assert bad.returncode == 2 and "folder" in bad.stderr and "does not exist" in bad.stderr
+
+
+@pytest.mark.parametrize("exe", ["fluid_sim_node", "controller_node", "evolution_node"])
+def test_a_foreign_rclpy_on_pythonpath_is_said_in_one_line(exe, tmp_path):
+    """A sourced ROS distribution puts its rclpy, built for its own Python, on PYTHONPATH
+    ahead of the venv's: here a stand-in that fails to load as such a build does. Each node says
+    where that rclpy comes from in one line and exits 1 (no traceback)."""
+    standin = tmp_path / "ros" / "lib" / "python3.12" / "site-packages" / "rclpy"
+    standin.mkdir(parents=True)
+    (standin / "__init__.py").write_text("from rclpy._rclpy_pybind11 import *  # noqa\n")
+    env = dict(os.environ, PYTHONPATH=str(standin.parent))
+    p = subprocess.run([str(BIN / exe)], capture_output=True, text=True, timeout=60, env=env)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 1 and len(lines) == 1, p.stderr
+    assert lines[0].startswith(f"{exe}: rclpy comes from {standin}") and "PYTHONPATH" in lines[0]
