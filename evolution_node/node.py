@@ -654,7 +654,7 @@ class EvolutionNode(Node):
         left = per_gen * (c.generations - gen - 1)
         f = g.evaluation.fitness
         self.get_logger().info(
-            f"generation {gen + 1}/{c.generations}: best {np.nanmax(f):.6g}  mean "
+            f"generation {gen} ({gen + 1} of {c.generations}): best {np.nanmax(f):.6g}  mean "
             f"{np.nanmean(f):.6g}  "
             f"best so far {g.best_fitness:.6g}  ({per_gen:.2f} s/gen, {left:.0f} s left)"
         )

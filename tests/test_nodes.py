@@ -454,7 +454,7 @@ def test_a_second_evolution_in_the_same_namespace_is_refused(procs, ros, tmp_pat
         f"out_dir:={tmp_path / 'a'}",
         name="evo_a",
     )
-    wait_for(lambda: "generation 1/500" in log_of(first), 60, "the first run to start")
+    wait_for(lambda: "generation 0 (1 of 500)" in log_of(first), 60, "the first run to start")
     second = procs.start(
         "evolution_node",
         "-r",
@@ -472,7 +472,7 @@ def test_a_second_evolution_in_the_same_namespace_is_refused(procs, ros, tmp_pat
     assert second.wait(60) == 1
     assert "another evolution node runs in namespace" in log_of(second)
     assert first.poll() is None  # the first run goes on
-    assert len((tmp_path / "b" / "generations.csv").read_text().splitlines()) == 1  # header only
+    assert not (tmp_path / "b").exists()  # refused before its first generation: nothing left
 
 
 def test_two_simulators_in_one_worker_namespace_are_refused(procs, ros):
@@ -607,7 +607,10 @@ def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs,
         name="evo",
     )
     wait_for(
-        lambda: "generation 8/400" in log_of(evo), 90, "generation 8", lambda: log_of(evo)[-300:]
+        lambda: "generation 7 (8 of 400)" in log_of(evo),
+        90,
+        "generation 8",
+        lambda: log_of(evo)[-300:],
     )
     got = []
     ros.create_subscription(GenerationStats, f"{ns}/generation_stats", got.append, qos)

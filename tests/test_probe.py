@@ -194,11 +194,9 @@ def test_watch_follows_a_run_to_its_end_in_plain_lines(procs, tmp_path):
     assert p.returncode == 0, p.stderr
     lines = p.stdout.splitlines()
     assert lines[0].startswith(f"Fluid Fish evolution {ns}/evolution: rcga, seed 1, 4 x 60")
-    gens = [
-        int(x.split()[1].split("/")[0].rstrip(":")) for x in lines if x.startswith("generation")
-    ]
+    gens = [int(x.split()[1]) for x in lines if x.startswith("generation")]
     assert gens == list(range(60)) and lines[-1] == "fluidfish watch: finished"
-    last = next(x for x in lines if x.startswith("generation 59/59:"))
+    last = next(x for x in lines if x.startswith("generation 59 (60 of 60):"))
     with open(tmp_path / "run" / "generations.csv", newline="") as fh:
         final = list(csv.DictReader(fh))[-1]
     assert f"best so far {float(final['best_fitness_so_far']):.6f}" in last

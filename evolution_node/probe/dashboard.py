@@ -81,7 +81,7 @@ class Row:
 
 def plain_line(run: Run, r: Row) -> str:
     """One generation as a line (numbered as the CSV and the topic: from 0)."""
-    of = f"/{run.generations - 1}" if run.generations else ""
+    of = f" ({r.generation + 1} of {run.generations})" if run.generations else ""
     return (
         f"generation {r.generation}{of}: best {r.best:.6f}  mean {r.mean:.6f}  best so far "
         f"{r.best_so_far:.6f}  best distance {r.best_distance:.4f} m"
@@ -129,8 +129,8 @@ class Dashboard:
         else:
             head.append(
                 Text(
-                    f"generation {last.generation}/{self.run.generations - 1}  evaluations "
-                    f"{last.evaluations}  "
+                    f"generation {last.generation} ({last.generation + 1} of "
+                    f"{self.run.generations})  evaluations {last.evaluations}  "
                     + (f"{per:.2f} s/gen  " if per else "")
                     + f"time left {self.time_left()}  [{self.state}]"
                 )
