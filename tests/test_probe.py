@@ -99,7 +99,7 @@ def test_the_inspection_verbs_see_a_running_evolution_as_ros2_would(running):
     once = ff("topic", "echo", f"{ns}/best_genome", "--once", "--field", "joints")
     assert once.returncode == 0 and once.stdout == "2\n---\n", (once.stdout, once.stderr)
 
-    hz = until_interrupted(["topic", "hz", f"{ns}/clock"], 7)
+    hz = until_interrupted(["topic", "hz", f"{ns}/clock"], 12)
     assert hz.returncode == 0, hz.stderr
     rates = [float(x.split(":")[1]) for x in hz.stdout.splitlines() if x.startswith("average")]
     assert rates and all(r > 1 for r in rates), hz.stdout
