@@ -54,9 +54,8 @@ def _run(args, action) -> int:
 def cmd_node(args) -> int:
     def act(p):
         if args.verb == "list":
-            print("\n".join(p.nodes(args.all)) if p.nodes(args.all) else "", end="")
-            if p.nodes(args.all):
-                print()
+            for name in p.nodes(args.all):
+                print(name)
         else:
             print(p.node_info(args.node, args.include_hidden))
 
