@@ -707,8 +707,39 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
         for a in rows
         if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] > 0
     ]
+    from math import comb
+
+    counts = {a: r["trials"] for a, r in rows.items()}
+    partial = ""
+    if min(counts.values()) < plan["trials"]:
+        n_ref = counts.get("rcga", 0)
+        floor = min(
+            (2 / comb(n + n_ref, n) for a, n in counts.items() if a != "rcga" and n and n_ref),
+            default=1.0,
+        )
+        so_far = ", ".join(f"{rows[a]['label'].split(' (')[0]} {n}" for a, n in counts.items())
+        partial = (
+            f"**Partial**: {so_far} "
+            f"of {plan['trials']} trials so far (`make optimisers-ppo` continues them). At "
+            f"these numbers the smallest p a two-sided Mann–Whitney test can give is "
+            f"{floor:.2g}, so a difference cannot be significant yet. "
+        )
+    ppo_note = ""
+    if "ppo" in rows and "rcga" in rows:
+        ppo, ref = rows["ppo"], rows["rcga"]
+        if ppo["distance"]["median"] < 0.1 * ref["distance"]["median"]:
+            ppo_note = (
+                f"PPO's final fish (its deterministic policy, the mean action) swims "
+                f"{1000 * ppo['distance']['median']:.1f} mm, although its best training episode "
+                f"(a stochastic one) returned {ppo['fitness']['median']:.1f} against the RCGA's "
+                f"{ref['fitness']['median']:.1f}: at this budget and these settings it does not "
+                "learn to swim (the fish of its training episodes moved with its exploration's "
+                "noise, which its mean action does not keep; not examined further yet). "
+            )
     v["opt_reading"] = (
-        f"By median final distance: {', '.join(rows[a]['label'] for a in ranked)}. "
+        partial
+        + ppo_note
+        + f"By median final distance: {', '.join(rows[a]['label'] for a in ranked)}. "
         + (f"Significantly farther than the RCGA: {', '.join(better)}. " if better else "")
         + (f"Significantly less far: {', '.join(worse)}. " if worse else "")
         + (
