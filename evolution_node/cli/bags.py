@@ -55,9 +55,9 @@ def cmd_analyze(args) -> int:
         print(f"fluidfish analyze: {line}", file=sys.stderr, flush=True)
 
     bags = []
-    for k, p in enumerate(args.bags):
-        log(f"reading {p} ({k + 1} of {len(args.bags)})")
+    for k, p in enumerate(args.bags):  # said once read: a bag that cannot be is one line alone
         bags.append(_read(p))
+        log(f"read {p} ({k + 1} of {len(args.bags)})")
     empty = [str(b.path) for b in bags if not b.messages.get("/generation_stats")]
     if empty:
         raise UserError(f"no finished generation in {', '.join(empty)}")

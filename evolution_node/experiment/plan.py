@@ -11,7 +11,7 @@ from fluid_sim_node.config import PHYSICS_VERSION
 
 from ..grid import VARIANT_NAMES, ExperimentError, TrialSpec, conditions, trial_seed
 
-__all__ = ["plan", "atomic_json"]
+__all__ = ["plan", "atomic_json", "write_trial_timing"]
 
 
 def atomic_json(path: Path, data) -> None:
@@ -22,6 +22,13 @@ def atomic_json(path: Path, data) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def write_trial_timing(folder: Path, wall_s: float, resumed: bool) -> None:
+    """The trial's timing.json: its wall time in this process (the machine's, not the run's:
+    kept out of result.json, which a rerun reproduces bit for bit), and whether it was resumed
+    (then the time is only its last part)."""
+    atomic_json(Path(folder) / "timing.json", {"wall_s": wall_s, "resumed": bool(resumed)})
 
 
 def plan(

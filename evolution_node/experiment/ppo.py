@@ -30,7 +30,7 @@ from fluid_sim_node.config import PHYSICS_VERSION, SimConfig
 
 from ..grid import ExperimentError, TrialSpec
 from ..results import COLUMNS
-from .plan import atomic_json
+from .plan import atomic_json, write_trial_timing
 
 __all__ = ["run_ppo_trial", "PPO_SETTINGS"]
 
@@ -77,7 +77,6 @@ def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
     from fluid_sim_node.gym_env import ENV_ID
 
     from ..analysis.figures import trajectory_measures
-    from .trial import write_trial_timing
 
     folder = Path(spec.folder)
     kwargs = env_kwargs(spec)

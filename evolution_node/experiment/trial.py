@@ -28,10 +28,10 @@ from ..evaluator import run_episode
 from ..grid import LEARNERS, ExperimentError, TrialSpec
 from ..inprocess import evolve
 from ..results import ResultsWriter
-from .plan import atomic_json
+from .plan import atomic_json, write_trial_timing
 from .trialbag import write_trial_bag
 
-__all__ = ["run_trial", "episode_measures", "config_of", "write_trial_timing"]
+__all__ = ["run_trial", "episode_measures", "config_of"]
 
 
 def run_trial(spec: TrialSpec, progress=None) -> dict:
@@ -169,13 +169,6 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None, started: float = 0.0) -> 
     write_trial_timing(folder, time.perf_counter() - started, resume)
     atomic_json(folder / "result.json", result)
     return result
-
-
-def write_trial_timing(folder: Path, wall_s: float, resumed: bool) -> None:
-    """The trial's timing.json: its wall time in this process (the machine's, not the run's:
-    kept out of result.json, which a rerun reproduces bit for bit), and whether it was resumed
-    (then the time is only its last part)."""
-    atomic_json(Path(folder) / "timing.json", {"wall_s": wall_s, "resumed": bool(resumed)})
 
 
 def _result(
