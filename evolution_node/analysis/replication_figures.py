@@ -269,15 +269,8 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         rows = []
         for name, label in ((water, "RCGA"), (f"{water}-cmaes", "CMA-ES")):
-            curves = np.array([t.best_so_far for t in by[name]])
-            ev = by[name][0].evaluations
-            q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
-            axes[0].fill_between(ev, q1, q3, alpha=0.25)
-            axes[0].plot(ev, med, label=f"{label} (n={len(curves)})")
-            rows += [
-                [label, int(e), repr(float(a)), repr(float(m)), repr(float(b))]
-                for e, a, m, b in zip(ev, q1, med, q3)
-            ]
+            curves = [t.best_so_far for t in by[name]]
+            rows += _band(axes[0], curves, by[name][0].evaluations, label, label, 0.25)
         axes[0].set(
             xlabel="evaluations",
             ylabel="best-so-far fitness [m]",
@@ -309,6 +302,19 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     return made
 
 
+def _band(ax, curves, evaluations, label: str, key: str, alpha: float) -> list[list]:
+    """Best-so-far curves (one per trial) as their median line and interquartile band on `ax`;
+    the CSV rows [key, evaluations, q1, median, q3] of what is drawn."""
+    ev = np.asarray(evaluations)
+    q1, med, q3 = np.percentile(np.asarray(curves, dtype=float), [25, 50, 75], axis=0)
+    ax.fill_between(ev, q1, q3, alpha=alpha)
+    ax.plot(ev, med, label=f"{label} (n={len(curves)})")
+    return [
+        [key, int(e), repr(float(x)), repr(float(m)), repr(float(y))]
+        for e, x, m, y in zip(ev, q1, med, q3)
+    ]
+
+
 def _optimiser_figure(out: Path, figdir: Path, trials: int | None) -> list[Path]:
     """fig_optimisers.png, when the experiment ran an optimiser beyond the RCGA and CMA-ES."""
     import matplotlib.pyplot as plt
@@ -330,15 +336,8 @@ def _optimiser_figure(out: Path, figdir: Path, trials: int | None) -> list[Path]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     rows = []
     for a, rs in present:
-        curves = np.array([r["best_so_far"] for r in rs], dtype=float)
-        ev = np.asarray(rs[0]["evaluations"])
-        q1, med, q3 = np.percentile(curves, [25, 50, 75], axis=0)
-        axes[0].fill_between(ev, q1, q3, alpha=0.2)
-        axes[0].plot(ev, med, label=f"{OPTIMISER_LABELS[a]} (n={len(rs)})")
-        rows += [
-            [a, int(e), repr(float(x)), repr(float(m)), repr(float(y))]
-            for e, x, m, y in zip(ev, q1, med, q3)
-        ]
+        curves = [r["best_so_far"] for r in rs]
+        rows += _band(axes[0], curves, rs[0]["evaluations"], OPTIMISER_LABELS[a], a, 0.2)
     axes[0].set(
         xlabel="episodes used",
         ylabel="best-so-far fitness (return) [m]",
