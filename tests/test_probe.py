@@ -242,3 +242,99 @@ def test_watch_draws_its_dashboard_in_a_terminal(procs, tmp_path):
         assert "workers: the pair in its namespace" in text
     finally:
         subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
+
+
+def _bag_messages(bag: Path) -> tuple[dict, dict]:
+    """The bag read by the reference mcap reader: {topic: [message bytes]} and {schema name:
+    its ros2msg text}."""
+    from mcap.reader import make_reader
+
+    msgs: dict = {}
+    schemas: dict = {}
+    for f in sorted(bag.glob("*.mcap")):
+        with open(f, "rb") as fh:
+            for schema, channel, message in make_reader(fh).iter_messages():
+                msgs.setdefault(channel.topic, []).append(message.data)
+                schemas[schema.name] = schema.data.decode()
+    return msgs, schemas
+
+
+def test_watch_serves_the_run_to_a_foxglove_client_as_the_bag_holds_it(procs, tmp_path):
+    """`fluidfish watch --foxglove 0`: a client of the Foxglove WebSocket protocol gets every
+    recorded topic advertised with the bag's own ros2msg schema, every generation from 0 (it
+    joins late), and the best fish's boxes and joint states as the very bytes the bag holds."""
+    from fluid_sim_node import streams
+    from tests.foxglove_client import FoxgloveClient
+
+    ns = namespace()
+    start_pair(procs, ns)
+    bag = tmp_path / "bag"
+    gens = 12
+    procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "-p",
+        f"generations:={gens}",
+        "-p",
+        "population:=4",
+        "-p",
+        "steps:=20",
+        "-p",
+        f"bag:={bag}",
+        "-p",
+        "watch_rate:=2.0",
+        "-p",
+        "wait_for_watchers:=1",  # starts once watch subscribes to every stream
+        "-p",
+        f"out_dir:={tmp_path / 'run'}",
+        name="evo",
+    )
+    watch = subprocess.Popen(
+        [FLUIDFISH, "watch", f"{ns}/evolution", "--plain", "--foxglove", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        first = watch.stdout.readline()
+        assert first.startswith("fluidfish watch: Foxglove WebSocket server on ws://127.0.0.1:")
+        url = first.split(" on ")[1].split()[0]
+        assert first.rstrip().endswith("evolution_node/config/foxglove_layout.json)")
+        wanted = [f"{ns}/generation_stats", f"{ns}/best/markers", f"{ns}/best/joint_states"]
+        time.sleep(3.0)  # joins late: the first generations are over
+        client = FoxgloveClient(url, wanted)
+        out, err = watch.communicate(timeout=240)
+        assert watch.returncode == 0, err
+        assert out.splitlines()[-1] == "fluidfish watch: finished"
+        assert client.wait_closed(30)  # the server stops with watch
+    finally:
+        if watch.poll() is None:
+            watch.kill()
+    recorded, schemas = _bag_messages(bag)
+    # Every recorded topic advertised, as foxglove_bridge would: CDR with the bag's schema.
+    assert set(client.channels) == {ns + t for t in recorded if t != "/clock"}
+    for topic, channel in client.channels.items():
+        assert channel["encoding"] == "cdr" and channel["schemaEncoding"] == "ros2msg"
+        assert channel["schema"] == schemas[channel["schemaName"]], topic
+    store = streams.typestore()
+    got = [
+        store.deserialize_cdr(data, "msgs_spec/msg/GenerationStats").generation
+        for data in client.of(f"{ns}/generation_stats")
+    ]
+    assert got == list(range(gens))  # the kept ones first, then each as it comes, once
+    for stream in ("/best/markers", "/best/joint_states"):
+        live = client.of(ns + stream)
+        assert len(live) >= 20, (stream, len(live))  # at least one whole episode
+        # The bytes the bag holds, as DDS carries them: padded with zeros to a multiple of 4.
+        bagged = {b + bytes(-len(b) % 4) for b in recorded[stream]}
+        assert all(data in bagged for data in live), stream
+    boxes = store.deserialize_cdr(
+        client.of(f"{ns}/best/markers")[-1], "visualization_msgs/msg/MarkerArray"
+    )
+    cubes = [m for m in boxes.markers if m.type == 1]
+    assert [(m.ns, m.id) for m in cubes] == [("fish0", 0), ("fish0", 1), ("fish0", 2)]
+    joints = store.deserialize_cdr(
+        client.of(f"{ns}/best/joint_states")[-1], "sensor_msgs/msg/JointState"
+    )
+    assert len(joints.position) == 2

@@ -874,3 +874,43 @@ def test_replay_pauses_steps_and_resumes_from_the_keyboard(recorded, ros, tmp_pa
             p.kill()
         os.close(master)
         os.close(slave)
+
+
+def test_replay_serves_the_bag_to_a_foxglove_client_and_a_taken_port_is_one_line(recorded):
+    """`fluidfish replay BAG --foxglove 0`: a client of the Foxglove WebSocket protocol that
+    connects during --delay gets every message of the topics it asks for, in the bag's order,
+    its bytes and its bag time as the log time. A port already taken is one line."""
+    import socket
+
+    from tests.foxglove_client import FoxgloveClient
+
+    bag, _, _ = recorded
+    p = _replay(bag, "--rate", "4", "--delay", "4", "--no-progress", "--foxglove", "0")
+    try:
+        first = p.stderr.readline()
+        assert first.startswith("fluidfish replay: Foxglove WebSocket server on ws://127.0.0.1:")
+        url = first.split(" on ")[1].split()[0]
+        wanted = ["/best/markers", "/generation_stats"]
+        client = FoxgloveClient(url, wanted)
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 0, err
+        assert client.wait_closed(30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    with Reader(bag) as r:
+        expected = [(c.topic, t, bytes(d)) for c, t, d in r.messages() if c.topic in wanted]
+    assert client.channels["/best/markers"]["schemaName"] == "visualization_msgs/msg/MarkerArray"
+    assert sorted(client.messages, key=lambda m: m[1]) == sorted(expected, key=lambda m: m[1])
+    assert [m[1] for m in client.messages] == sorted(m[1] for m in client.messages)
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        bad = _replay(bag, "--foxglove", str(port))
+        out, err = bad.communicate(timeout=60)
+    assert bad.returncode == 2 and err.strip().splitlines() == [
+        f"fluidfish replay: error: --foxglove {port}: cannot serve on 127.0.0.1: Failed to "
+        "bind port: Address already in use (os error 98)"
+    ], err

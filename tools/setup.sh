@@ -47,7 +47,7 @@ vver="$("$VENV/bin/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])
 pip_hash="$(hash_of "$ROOT/pyproject.toml")"
 if [[ "$(cat "$VENV/.stamp-pip" 2>/dev/null)" != "$pip_hash" ]]; then
   echo "setup: installing the distribution and its pinned dependencies (pip)"
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[build,test,bench,cluster,optimisers,colcon]"
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$ROOT[build,test,bench,cluster,optimisers,colcon,live]"
   echo "$pip_hash" > "$VENV/.stamp-pip"
   rm -f "$VENV/.stamp-msgs"   # new wheels may have brought unrepaired CMake files
 else

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from .common import UserError, non_negative, positive_int
+from .graph import foxglove_arguments
 
 __all__ = ["register", "cmd_analyze", "cmd_report", "cmd_replay"]
 
@@ -164,6 +165,20 @@ def cmd_replay(args) -> int:
         print(("\r" + line + "\x1b[K") if tty else line, end="" if tty else "\n", file=sys.stderr)
         sys.stderr.flush()
 
+    server = None
+    if args.foxglove is not None:
+        from evolution_node.probe.foxglove_server import LAYOUT, FoxgloveServer
+
+        try:
+            server = FoxgloveServer(args.foxglove, bag.types, host=args.foxglove_host)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        print(
+            f"fluidfish replay: Foxglove WebSocket server on {server.url()} (the Foxglove app: "
+            f"Open connection, Foxglove WebSocket; layout {LAYOUT})",
+            file=sys.stderr,
+            flush=True,
+        )
     keys = Keys()
     try:
         n = replay(
@@ -179,11 +194,14 @@ def cmd_replay(args) -> int:
             start_paused=args.start_paused,
             progress=None if args.no_progress else progress,
             keys=keys,
+            sink=None if server is None else server.log,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
     finally:
         keys.close()
+        if server is not None:
+            server.close()
         if tty and not args.no_progress:
             print(file=sys.stderr)
     print(f"fluidfish replay: published {n} messages")
@@ -267,6 +285,7 @@ def register(sub) -> None:
         help="start paused (on a terminal: space resumes, s or the right arrow steps)",
     )
     rp.add_argument("--no-progress", action="store_true", help="no progress line on stderr")
+    foxglove_arguments(rp)
     rp.add_argument(
         "--resimulate",
         action="store_true",

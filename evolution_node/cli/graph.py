@@ -9,7 +9,9 @@ machine without a ROS desktop (evolution_node.probe): the same verbs, flags and 
     fluidfish param list [NODE]         fluidfish param get|describe NODE NAME
     fluidfish param set NODE NAME VALUE fluidfish param dump NODE
     fluidfish bag info BAG
-    fluidfish watch [NODE] [--plain]    (a running evolution as a live dashboard)
+    fluidfish watch [NODE] [--plain] [--foxglove PORT]
+                                        (a running evolution as a live dashboard; and its
+                                        topics served to the Foxglove app)
 
 Echo and hz run until Ctrl-C (exit 0, as `ros2 topic echo` does), echo --once until its first
 message. Echo adapts its QoS to the publishers' where a flag is not given: a late joiner of
@@ -108,7 +110,12 @@ def cmd_param(args) -> int:
 
 def cmd_watch(args) -> int:
     plain = args.plain or not sys.stdout.isatty()
-    return _run(args, lambda p: p.watch(args.node, plain))
+    return _run(
+        args,
+        lambda p: p.watch(
+            args.node, plain, foxglove=args.foxglove, foxglove_host=args.foxglove_host
+        ),
+    )
 
 
 def cmd_bag(args) -> int:
@@ -119,6 +126,25 @@ def cmd_bag(args) -> int:
     except BagInfoError as exc:
         raise UserError(str(exc)) from None
     return 0
+
+
+def foxglove_arguments(p) -> None:
+    """--foxglove PORT and --foxglove-host, for watch and replay."""
+    p.add_argument(
+        "--foxglove",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="also serve the run's topics to the Foxglove app as a Foxglove WebSocket server "
+        "on this port (8765 is the app's default; 0: any free port), with the layout "
+        "evolution_node/config/foxglove_layout.json",
+    )
+    p.add_argument(
+        "--foxglove-host",
+        default="127.0.0.1",
+        help="the address the Foxglove server listens on (default %(default)s: this machine "
+        "only; 0.0.0.0: every interface)",
+    )
 
 
 def _spin(p) -> None:
@@ -206,6 +232,7 @@ def register(sub) -> None:
         action="store_true",
         help="one line a generation (the default where stdout is not a terminal)",
     )
+    foxglove_arguments(watch)
     _spin(watch)
     watch.set_defaults(func=cmd_watch)
 

@@ -405,10 +405,18 @@ class Probe:
         )
 
     # --- watch ------------------------------------------------------------------------------
-    def watch(self, full: str = "/evolution", plain: bool = False, out=sys.stdout) -> int:
+    def watch(
+        self,
+        full: str = "/evolution",
+        plain: bool = False,
+        out=sys.stdout,
+        foxglove: int | None = None,
+        foxglove_host: str = "127.0.0.1",
+    ) -> int:
         """`fluidfish watch`: follow the evolution node `full` (its settings from its
         parameters, every generation from its generation_stats) until its last generation
-        (0), or until it leaves the graph first (1)."""
+        (0), or until it leaves the graph first (1). foxglove: a port to serve the run's
+        topics on as a Foxglove WebSocket server (foxglove_server.py) meanwhile."""
         from msgs_spec.msg import GenerationStats
 
         from .dashboard import Dashboard, Row, Run, plain_line
@@ -452,6 +460,7 @@ class Probe:
         self.node.create_subscription(
             GenerationStats, ns + "/generation_stats", lambda m: fresh.append(Row.of(m)), qos
         )
+        server = None if foxglove is None else self._foxglove(ns, foxglove, foxglove_host, out)
         if plain:
             out.write(run.title() + "\n")
         live = None
@@ -479,10 +488,54 @@ class Probe:
                         board.state, code = "the evolution node left before its end", 1
                 if live is not None:
                     live.update(board.renderable())
+            if server is not None and code == 0:
+                self._drain(server)  # the last best fish, whole, before the server stops
         finally:
             if live is not None:
                 live.update(board.renderable())
                 live.stop()
+            if server is not None:
+                server.close()
         if plain or code:
             out.write(f"fluidfish watch: {board.state}\n")
         return code
+
+    def _foxglove(self, ns: str, port: int, host: str, out):
+        """A Foxglove WebSocket server fed by raw subscriptions to the run's recorded topics
+        under namespace `ns` (their CDR bytes as they arrive, at the time they arrive)."""
+        from .foxglove_server import FOXGLOVE_TOPICS, LAYOUT, FoxgloveServer, topic_qos
+
+        topics = {ns + topic: typename for topic, typename in FOXGLOVE_TOPICS.items()}
+        server = FoxgloveServer(port, topics, host=host)
+        for topic, typename in topics.items():
+            depth, durability = topic_qos(topic)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=depth,
+                durability=(
+                    DurabilityPolicy.TRANSIENT_LOCAL
+                    if durability == "transient_local"
+                    else DurabilityPolicy.VOLATILE
+                ),
+                reliability=ReliabilityPolicy.RELIABLE,
+            )
+
+            def forward(data, topic=topic) -> None:
+                server.log(topic, data, time.time_ns())
+                server.last_forwarded = time.monotonic()
+
+            self.node.create_subscription(message_class(typename), topic, forward, qos, raw=True)
+        out.write(
+            f"fluidfish watch: Foxglove WebSocket server on {server.url()} (the Foxglove app: "
+            f"Open connection, Foxglove WebSocket; layout {LAYOUT})\n"
+        )
+        out.flush()
+        server.last_forwarded = time.monotonic()
+        return server
+
+    def _drain(self, server, quiet: float = 1.5, limit: float = 60.0) -> None:
+        """Forward on until no message came for `quiet` s (the paced streams of the last
+        generation's best fish end after its statistics), at most `limit` s."""
+        end = time.monotonic() + limit
+        while time.monotonic() < end and time.monotonic() - server.last_forwarded < quiet:
+            self.executor.spin_once(timeout_sec=0.1)

@@ -14,6 +14,7 @@ import time
 
 import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 
 __all__ = ["replay"]
 
@@ -57,12 +58,15 @@ def replay(
     start_paused: bool = False,
     progress=None,
     keys=None,
+    sink=None,
 ) -> int:
     """Publish the messages of `bag` (a raw RunBag) from `start_offset` s into it; return how
     many were published. clock_hz > 0: /clock is published at that rate with the bag time
     playing (the bag's own /clock messages are left out), as `ros2 bag play --clock`.
     progress(line) gets a progress line every second; keys (replay.Keys) pause, resume and
-    step. A Ctrl-C ends the replay (KeyboardInterrupt raised on, after the node is gone)."""
+    step. sink(topic, data, t_ns): also gets every message published (its bag time t_ns; a
+    Foxglove server). A Ctrl-C ends the replay (KeyboardInterrupt raised on, after the node is
+    gone)."""
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
 
@@ -98,6 +102,12 @@ def replay(
             cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
             pubs[topic] = node.create_publisher(cls, topic, _qos(bag.offered_qos(topic)))
         clock = node.create_publisher(Clock, "/clock", QOS) if clock_hz else None
+
+        def emit(t: int, topic: str, data) -> None:
+            pubs[topic].publish(data)
+            if sink is not None:
+                sink(topic, data, t)
+
         if wait_subscribers > 0:
             log(
                 f"fluidfish replay: waiting up to {wait_subscribers:g} s for a subscriber on "
@@ -140,7 +150,7 @@ def replay(
                         sched.toggle()
                     elif key in ("s", "right") and sched.paused:
                         sched.step_to(events[i][0])
-                        pubs[events[i][1]].publish(events[i][2])
+                        emit(*events[i])
                         published += 1
                         i += 1
                         if i == len(events):
@@ -150,7 +160,7 @@ def replay(
                 now = time.monotonic()
                 t, topic, data = events[i]
                 if not sched.paused and now >= sched.due(t):
-                    pubs[topic].publish(data)
+                    emit(t, topic, data)
                     published += 1
                     i += 1
                     continue
@@ -159,6 +169,8 @@ def replay(
                     msg = Clock()
                     msg.clock.sec, msg.clock.nanosec = divmod(ns, 10**9)
                     clock.publish(msg)
+                    if sink is not None:
+                        sink("/clock", serialize_message(msg), ns)
                     next_clock += 1.0 / clock_hz
                 if progress is not None and now >= next_progress:
                     played_s = (min(sched.bag_time(now), t_last) - sched.t0) / 1e9
