@@ -50,12 +50,12 @@ def test_episode_writes_the_trajectory_and_prints_fitness(tmp_path):
         "vx",
         "vy",
         "vz",
+        "theta_0",
+        "omega_0",
         "theta_1",
         "omega_1",
         "theta_2",
         "omega_2",
-        "theta_3",
-        "omega_3",
     ]
     assert len(rows) == 91 and float(rows[-1]["t"]) == pytest.approx(1.5)
     x = np.array([float(r["x"]) for r in rows])
@@ -78,7 +78,7 @@ def test_episode_reads_a_genome_file_and_zeros_hold_straight(tmp_path):
     out = tmp_path / "z.csv"
     p = run("episode", "--genome", "zeros", "--steps", "30", "--out", str(out))
     rows = list(csv.DictReader(open(out)))
-    assert json.loads(p.stdout)["fitness"] == 0.0 and all(float(r["theta_1"]) == 0.0 for r in rows)
+    assert json.loads(p.stdout)["fitness"] == 0.0 and all(float(r["theta_0"]) == 0.0 for r in rows)
 
 
 def test_episode_of_a_runs_genome_runs_in_that_runs_physics_unless_told(tmp_path):

@@ -143,7 +143,7 @@ def test_trial_bag_reads_back_with_rosbags(uninterrupted):
                 connections=[c for c in reader.connections if c.topic == "/generation_stats"]
             )
         ]
-    assert counts["/generation_stats"] == 3 and counts["/best/joint_states"] == 300
+    assert counts["/generation_stats"] == 3 and counts["/best/joint_states"] == 301
     assert [m.generation for m in stats] == [0, 1, 2]
     result = json.loads((bag.parent / "result.json").read_text())
     assert stats[-1].best_fitness_so_far == result["best_fitness"]

@@ -113,8 +113,10 @@ def test_bag_opens_with_rosbags_and_counts_match_what_was_published(recorded):
     # The run published its topics under its namespace; the bag keeps the graph-independent names.
     for topic, published in counts.items():
         assert got[topic] == published, topic
-    assert got["/generation_stats"] == GENS and got["/best/joint_states"] == GENS * STEPS
-    assert got["/clock"] == GENS * (STEPS + 1)
+    # Every state of an episode, the final one too: as long as the poses (commands: one less).
+    assert got["/generation_stats"] == GENS and got["/best/joint_states"] == GENS * (STEPS + 1)
+    assert got["/clock"] == got["/best/fish_poses"] == GENS * (STEPS + 1)
+    assert got["/best/joint_commands"] == GENS * STEPS
     assert n == sum(got.values())
     assert meta["seed"] == 4 and meta["parameters"]["evolution"]["population"] == POP
     assert meta["parameters"]["fluid_sim"]["max_torque"] == 0.01 and "command_line" in meta
@@ -199,7 +201,7 @@ def test_replay_publishes_everything_in_order_with_scaled_spacing(recorded, ros)
     )
     assert p.returncode == 0, p.stderr
     wait_for(
-        lambda: len(received) == GENS * STEPS,
+        lambda: len(received) == GENS * (STEPS + 1),
         10,
         "every replayed message",
         lambda: f"got {len(received)}",
@@ -283,7 +285,7 @@ def test_sqlite3_storage_on_request(procs, tmp_path):
     assert evo.wait(120) == 0, log_of(evo)
     assert len(list(bag.glob("*.db3"))) == 2
     with Reader(bag) as r:
-        assert {c.topic: c.msgcount for c in r.connections}["/best/joint_states"] == 60
+        assert {c.topic: c.msgcount for c in r.connections}["/best/joint_states"] == 62
 
 
 def test_analyze_plots_the_bags_data(recorded, tmp_path):
@@ -334,7 +336,7 @@ def test_analyze_plots_the_bags_data(recorded, tmp_path):
     np.testing.assert_array_equal([float(r["x"]) for r in rows], com_x - com_x[0])
     rows = list(csv.DictReader(open(out / "fig10_15_joint_angles.csv")))
     np.testing.assert_allclose(
-        [float(r["theta_deg"]) for r in rows if r["joint"] == "2"],
+        [float(r["theta_deg"]) for r in rows if r["joint"] == "1"],
         np.degrees(theta[:, 1]),
         rtol=0,
         atol=1e-12,
@@ -490,9 +492,9 @@ def test_joint_states_are_in_the_world_frame_and_stamped_on_the_step(recorded):
         msgs = [(t, r.deserialize(raw, c.msgtype)) for c, t, raw in r.messages(connections=conns)]
     assert {m.header.frame_id for _, m in msgs} == {"world"}
     window = round((STEPS + 60) / 60 * 1e9)
-    for k, (t, m) in enumerate(msgs[:STEPS]):  # generation 0: step k at k dt
+    for k, (t, m) in enumerate(msgs[: STEPS + 1]):  # generation 0: step k at k dt, 0..STEPS
         assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t == round(k / 60 * 1e9)
-    assert msgs[STEPS][0] == window  # generation 1 starts its window
+    assert msgs[STEPS + 1][0] == window  # generation 1 starts its window
 
 
 def _tiny_disk(path: Path, size: str) -> bool:
@@ -685,9 +687,9 @@ def test_watch_rate_paces_the_live_streams_at_sim_speed_and_the_bag_keeps_everyt
         name="evo",
     )
     assert evo.wait(120) == 0, log_of(evo)
-    wait_for(lambda: len(got) >= STEPS, 10, "the last episode")
+    wait_for(lambda: len(got) >= STEPS + 1, 10, "the last episode")
     with Reader(bag) as r:
-        assert {c.topic: c.msgcount for c in r.connections}[topic] == 3 * STEPS
+        assert {c.topic: c.msgcount for c in r.connections}[topic] == 3 * (STEPS + 1)
     run = json.loads(
         yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"][
             "custom_data"
@@ -702,12 +704,12 @@ def test_watch_rate_paces_the_live_streams_at_sim_speed_and_the_bag_keeps_everyt
     for t, m in got:
         by_gen.setdefault(stamp(m) // window, []).append((t, m))
     last = by_gen[max(by_gen)]
-    assert max(by_gen) == 2 and len(last) == STEPS  # the newest episode, whole
+    assert max(by_gen) == 2 and len(last) == STEPS + 1  # the newest episode, whole
     assert [stamp(m) for _, m in last] == sorted(stamp(m) for _, m in last)
     for episode in by_gen.values():  # every one played is whole
-        assert len(episode) == STEPS
-        # Never faster than the fish swims: 59 steps of 1/60 s from first to last message.
-        assert episode[-1][0] - episode[0][0] >= (STEPS - 1) / 60.0 * 0.95
+        assert len(episode) == STEPS + 1
+        # Never faster than the fish swims: 60 steps of 1/60 s from first to last message.
+        assert episode[-1][0] - episode[0][0] >= STEPS / 60.0 * 0.95
 
 
 def _layout_ids(node):

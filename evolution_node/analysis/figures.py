@@ -161,7 +161,7 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True, log=lambda line: No
     fig16_bend_unbend(
         [
             [
-                SpeedBar(f"{s['name']}\njoint {i + 1}", b, u)
+                SpeedBar(f"{s['name']}\njoint {i}", b, u)
                 for i, (b, u) in enumerate(zip(s["bend_speed"], s["unbend_speed"]))
             ]
             for s in with_ep
@@ -214,7 +214,7 @@ def _tables(series, with_ep, topo, out: Path) -> None:
         for s in with_ep:
             for i in range(s["theta_deg"].shape[1]):
                 w.writerows(
-                    [s["path"], repr(float(t)), i + 1, repr(float(v))]
+                    [s["path"], repr(float(t)), i, repr(float(v))]
                     for t, v in zip(s["t_joints"], s["theta_deg"][:, i])
                 )
     with open(out / "fig16_bend_unbend.csv", "w", newline="") as fh:
@@ -222,7 +222,7 @@ def _tables(series, with_ep, topo, out: Path) -> None:
         w.writerow(["bag", "joint", "bend_speed", "unbend_speed"])
         for s in with_ep:
             w.writerows(
-                [s["path"], i + 1, repr(float(b)), repr(float(u))]
+                [s["path"], i, repr(float(b)), repr(float(u))]
                 for i, (b, u) in enumerate(zip(s["bend_speed"], s["unbend_speed"]))
             )
     with open(out / "fig18_20_fitness.csv", "w", newline="") as fh:

@@ -112,7 +112,7 @@ def fig10_15_joint_angles(
     fig, axes = _plt().subplots(n, 1, figsize=(7.5, 1.9 * n + 0.6), squeeze=False, sharex=True)
     for ax, p in zip(axes[:, 0], panels):
         for i in range(p.theta_deg.shape[1]):
-            ax.plot(p.t, p.theta_deg[:, i], label=f"theta_{i + 1}")
+            ax.plot(p.t, p.theta_deg[:, i], label=f"theta_{i}")
         ax.set(ylabel="deg", title=p.title, ylim=(-limit_deg, limit_deg))
         ax.title.set_fontsize(8)
         ax.grid(alpha=0.3)

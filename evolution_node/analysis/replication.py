@@ -556,7 +556,7 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
         lines.append(
             "3. ω_unbend/ω_bend per joint: "
             + "; ".join(
-                f"joint {j + 1}: {_fmt(d)}, > 1 in {sh:.0%}"
+                f"joint {j}: {_fmt(d)}, > 1 in {sh:.0%}"
                 for j, (d, sh) in enumerate(
                     zip(cl["3"]["unbend_over_bend"], cl["3"]["share_unbend_faster"])
                 )

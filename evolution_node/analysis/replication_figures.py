@@ -188,7 +188,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     )
     _csv(
         figdir / "fig10_15_joint_angles.csv",
-        ["condition", "t_s", "theta_1_deg", "theta_2_deg"],
+        ["condition", "t_s", "theta_0_deg", "theta_1_deg"],
         rows,
     )
 
@@ -203,16 +203,14 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
             (bq1, bm, bq3), (uq1, um, uq3) = (np.nanpercentile(x, [25, 50, 75]) for x in (b, u))
             group.append(
                 SpeedBar(
-                    f"{name.split('-')[0]}\nj{j + 1}",
+                    f"{name.split('-')[0]}\nj{j}",
                     bm,
                     um,
                     (bm - bq1, bq3 - bm),
                     (um - uq1, uq3 - um),
                 )
             )
-            rows.append(
-                [name, j + 1, *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))]]
-            )
+            rows.append([name, j, *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))]])
         groups.append(group)
     made.append(
         fig16_bend_unbend(
@@ -404,7 +402,7 @@ def _mid_run_figures(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Pat
         t_mid, th_mid = _elite_angles(med)
         mid_d = med.best_distance[g]
         for tag, t, th, d in (
-            (f"generation {g + 1} (index {g})", t_mid, th_mid, mid_d),
+            (f"generation {g}", t_mid, th_mid, mid_d),
             ("final", med.t_joints, med.theta, med.result["distance"]),
         ):
             panels.append(
@@ -429,7 +427,7 @@ def _mid_run_figures(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Pat
         )
         _csv(
             figdir / "fig17_19_mid_run_elites.csv",
-            ["condition", "elite", "t_s", "theta_1_deg", "theta_2_deg"],
+            ["condition", "elite", "t_s", "theta_0_deg", "theta_1_deg"],
             rows,
         )
     fpanels, rows = _generation_panels(by, "best_distance", "median")

@@ -191,7 +191,7 @@ def claim_parts(full: dict) -> dict[str, list[tuple[str, bool]]]:
     ]
     c3 = c["3"]
     out["3"] = [
-        (f"joint {j + 1}", u["median"] > 1 and sh > 0.5)
+        (f"joint {j}", u["median"] > 1 and sh > 0.5)
         for j, (u, sh) in enumerate(zip(c3["unbend_over_bend"], c3["share_unbend_faster"]))
     ]
     c4 = c["4"]
@@ -498,7 +498,7 @@ def _claim_3(x: _Summaries, v: dict) -> None:
     c3, r3 = full["claims"]["3"], red["claims"]["3"]
     k = len(c3["unbend_over_bend"])
     names = [
-        f"joint {j + 1}" + (" (front)" if j == 0 else " (the tail)" if j == k - 1 else "")
+        f"joint {j}" + (" (front)" if j == 0 else " (the tail)" if j == k - 1 else "")
         for j in range(k)
     ]
     v["c3_joints"] = "; ".join(
@@ -506,7 +506,7 @@ def _claim_3(x: _Summaries, v: dict) -> None:
         for n, d, sh in zip(names, c3["unbend_over_bend"], c3["share_unbend_faster"])
     )
     exceptions = [
-        f"joint {j + 1} at {d} kg/m³ ({u['median']:.2f})"
+        f"joint {j} at {d} kg/m³ ({u['median']:.2f})"
         for d in dens
         for j, u in enumerate(fc[f"rho{d}-j2"]["unbend_over_bend"])
         if u["median"] <= 1
@@ -970,7 +970,7 @@ def _claim_7(x: _Summaries, v: dict) -> None:
             continue
         d, f = e["distance"], e["frequency_hz"]
         rows.append(
-            f"| {_label(f'rho{fluid}-j2')} | {e['n']} | {e['generation'] + 1} | "
+            f"| {_label(f'rho{fluid}-j2')} | {e['n']} | {e['generation']} | "
             f"{d['mid']['median']:.4f} → {d['final']['median']:.4f} | "
             f"{_pct(d['share_mid_less'])} / {_pct(d['share_mid_greater'])} / "
             f"{_pct(d['share_equal'])} | {_g(d['p']) if 'p' in d else '–'} | "

@@ -53,6 +53,8 @@ def resimulate(bag) -> Resimulation:
         rerun = again.episodes(prefix)[gen]
         for key in ("theta", "omega", "positions", "orientations"):
             a, b = getattr(rerun, key), getattr(recorded, key)
+            if key in ("theta", "omega") and len(b) == len(a) - 1:
+                a = a[:-1]  # a bag of before the final joint state was recorded (fluidfish 0.1)
             if a.shape != b.shape:
                 raise ValueError(
                     f"generation {gen}: recorded {key} has shape {b.shape}, the re-run {a.shape}"

@@ -158,9 +158,12 @@ def episode_messages(
     len(genomes)) with the evaluator's
     own loop; return (messages, fitness, distance).
 
-    messages: list of (topic, typename, bag time ns, CDR bytes) in time order, the same streams
-    the fluid_sim node publishes (joint_states and joint_commands for t = 0..steps-1, the rest
-    for t = 0..steps).
+    messages: list of (topic, typename, bag time ns, CDR bytes) in time order, the streams the
+    fluid_sim node publishes, for t = 0..steps (steps + 1 states: the final one is the fish the
+    fitness scores), but joint_commands for t = 0..steps-1 (no command is due after the last
+    state). The simulator's own joint_states stops one state earlier, because each of its
+    messages asks the controller for a command; nobody answers the recorded /best/joint_states,
+    so it holds the final state too, as long as the poses.
     """
     sim = world.config
     out = run_episode(
@@ -174,15 +177,15 @@ def episode_messages(
         t_ns = timeline.step_ns(t0_ns, t, sim.time_step)
         pos, quat = tr.body_positions[t], tr.body_orientations[t]
         msgs.append(("/clock", TOPIC_TYPES["/clock"], t_ns, streams.clock(t_ns)))
-        if t < steps:
-            msgs.append(
-                (
-                    prefix + "joint_states",
-                    TOPIC_TYPES["joint_states"],
-                    t_ns,
-                    streams.joint_state(t_ns, jnames, tr.theta[t], tr.omega[t]),
-                )
+        msgs.append(
+            (
+                prefix + "joint_states",
+                TOPIC_TYPES["joint_states"],
+                t_ns,
+                streams.joint_state(t_ns, jnames, tr.theta[t], tr.omega[t]),
             )
+        )
+        if t < steps:
             msgs.append(
                 (
                     prefix + "joint_commands",

@@ -127,7 +127,7 @@ def cmd_episode(args) -> int:
     tr = outcome.trajectory
     if args.out is not None:
         header = ["t", "x", "y", "z", "vx", "vy", "vz"]
-        header += [f"{k}_{i + 1}" for i in range(joints) for k in ("theta", "omega")]
+        header += [f"{k}_{i}" for i in range(joints) for k in ("theta", "omega")]
         try:
             with open(args.out, "w", newline="") as fh:
                 w = csv.writer(fh)
@@ -204,7 +204,9 @@ def register(sub) -> None:
         "RATIO = bend time / unbend time)",
     )
     ep.add_argument(
-        "--out", default=None, help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i)"
+        "--out",
+        default=None,
+        help="trajectory CSV (t,x,y,z,vx,vy,vz,theta_i,omega_i for joint i from 0)",
     )
     ep.add_argument(
         "--gif",
