@@ -14,8 +14,12 @@ lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
+# The suite on TEST_JOBS processes (pytest-xdist; each claims a ROS domain of its own, and each
+# test file runs whole on one of them, so a module's fixtures are made once). 2 for this
+# 2-core machine; TEST_JOBS=auto on a bigger one, TEST_JOBS=0 for one process.
+TEST_JOBS ?= 2
 test: lint
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 test-fast: setup
 	$(PY) -m pytest -q -m "not ros" $(PYTEST_ARGS)

@@ -163,9 +163,11 @@ def test_short_evolution_in_water_beats_the_initial_population(seed):
     # 20 generations of 30 in water. Margin: the best of 600 evaluated genomes must beat the
     # best of the 30 random ones by 50 %. A pure random search with 20x the samples improves the
     # maximum of this heavy-tailed fitness by about 20-40 % on these seeds; selection must do more.
+    # On the MuJoCo world (the experiments' engine; the same physics, about 15x faster here): the
+    # ratios are 1.86, 2.38 and 3.70.
     cfg = GAConfig(population=30, generations=20)
     opt = make_optimizer("rcga", LAYOUT, cfg, seed=seed)
-    with Evaluator(SimConfig(batch_size=30), steps=300) as ev:
+    with Evaluator(SimConfig(batch_size=30, engine="mujoco"), steps=300) as ev:
         first = None
         while not opt.stop():
             out = ev.evaluate(opt.ask())

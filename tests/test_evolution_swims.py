@@ -1,6 +1,9 @@
 """Evolution finds real swimming: a rhythmic, travelling fish that nears the best sine gait.
 
-In water, under the default fish and limits (what `make demo` and the experiments run).
+In water, under the default fish and limits. The run evolves on the MuJoCo world (the
+experiments' engine, 20x faster here than PyBullet); every fish it finds is then measured on
+PyBullet (the nodes' engine, what `make demo` runs), so the tests also show that an evolved
+controller swims the same on both engines.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from fluid_sim_node import SimConfig, open_world
 
 @pytest.fixture(scope="module")
 def water_run():
-    return evolve(EvolutionConfig(generations=30, population=30, seed=1))
+    return evolve(EvolutionConfig(generations=30, population=30, seed=1, engine="mujoco"))
 
 
 def rhythm_of(genome, joints=2):

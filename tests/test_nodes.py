@@ -566,13 +566,15 @@ def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_th
     )
     assert evo.wait(60) == 1
     line = [x for x in log_of(evo).splitlines() if "ERROR" in x]
-    # The list is the evolution node's view of the graph at that moment: under load its own
-    # name or a test client's may or may not be there yet, the renamed pair always is.
+    # The list is the evolution node's view of the graph's node names at that moment, which come
+    # by another discovery path than the action server it found: under load any of them may not
+    # be there yet (seen: "evolution, sim" with two suites on the 2 cores). What is listed is
+    # the namespace's nodes, and never the name it looked for.
     there = re.search(
         r"none there is named fluid_sim \(nodes there: ([^)]*)\)", line[0] if line else ""
     )
     assert len(line) == 1 and there, line
-    assert {"ctl", "sim"} <= set(there.group(1).split(", ")) and "fluid_sim" not in there.group(1)
+    assert set(there.group(1).split(", ")) <= {"sim", "ctl", "evolution", "none"}, line
 
 
 def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs, ros):

@@ -10,6 +10,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -28,15 +29,25 @@ def ff(*args, timeout=60) -> subprocess.CompletedProcess:
     )
 
 
-def until_interrupted(args, seconds: float) -> subprocess.CompletedProcess:
-    """A verb that runs until Ctrl-C, given one after `seconds`."""
+def until_interrupted(args, seconds: float, enough=None) -> subprocess.CompletedProcess:
+    """A verb that runs until Ctrl-C, given one after `seconds`, or as soon as `enough(stdout
+    so far)` holds (then `seconds` is only the limit: a loaded machine may take long to start
+    the verb and discover the graph)."""
     p = subprocess.Popen(
         [FLUIDFISH, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    time.sleep(seconds)
+    lines: list = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(p.stdout.readline, "")))
+    reader.start()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and p.poll() is None:
+        if enough is not None and enough("".join(lines)):
+            break
+        time.sleep(0.1)
     p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=30)
-    return subprocess.CompletedProcess(p.args, p.returncode, out, err)
+    err = p.communicate(timeout=30)[1]
+    reader.join(10)
+    return subprocess.CompletedProcess(p.args, p.returncode, "".join(lines), err)
 
 
 def rows(out: Path) -> int:
@@ -76,7 +87,9 @@ def test_the_inspection_verbs_see_a_running_evolution_as_ros2_would(running):
 
     # A late joiner of generation_stats gets every generation so far, from 0, in order.
     echo = until_interrupted(
-        ["topic", "echo", f"{ns}/generation_stats", "--field", "generation"], 8
+        ["topic", "echo", f"{ns}/generation_stats", "--field", "generation"],
+        60,
+        enough=lambda out: out.count("---") >= 21,
     )
     assert echo.returncode == 0, echo.stderr
     got = [int(x) for x in echo.stdout.split("---") if x.strip()]
