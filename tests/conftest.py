@@ -84,21 +84,3 @@ def ros(ros_session):
     assert not raised, (
         f"{len(raised)} subscription/client callback(s) raised during the test: {raised[0]!r}"
     )
-
-
-#: The test files that take minutes, started first: `make test`'s workers take a file at a
-#: time, so a long file taken last keeps one worker busy while the other idles (seen: the
-#: suite's last 2 minutes were test_workers.py alone).
-LONG_FIRST = (
-    "test_cluster.py",
-    "test_workers.py",
-    "test_colcon.py",
-    "test_experiment.py",
-    "test_nodes.py",
-    "test_recording.py",
-)
-
-
-def pytest_collection_modifyitems(session, config, items):
-    rank = {name: i for i, name in enumerate(LONG_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: files stay whole
