@@ -718,11 +718,19 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
             default=1.0,
         )
         so_far = ", ".join(f"{rows[a]['label'].split(' (')[0]} {n}" for a, n in counts.items())
+        m = sum(1 for a in counts if a != "rcga")  # Holm: the smallest p times the tests
+        verdict = (
+            "so a difference cannot be significant yet"
+            if floor * m >= 0.05
+            else "so a difference can be significant, but the tests are provisional until "
+            "every optimiser has its planned trials"
+        )
         partial = (
             f"**Partial**: {so_far} "
             f"of {plan['trials']} trials so far (`make optimisers-ppo` continues them). At "
             f"these numbers the smallest p a two-sided Mann–Whitney test can give is "
-            f"{floor:.2g}, so a difference cannot be significant yet. "
+            f"{floor:.2g} ({floor * m:.2g} after Holm's correction over the {m} tests), "
+            f"{verdict}. "
         )
     ppo_note = ""
     if "ppo" in rows and "rcga" in rows:
