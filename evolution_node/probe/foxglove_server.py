@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import threading
+import time
 from pathlib import Path
 
 from ..bags.writer import STREAM_QOS, TOPIC_QOS, TOPIC_TYPES
@@ -106,6 +107,7 @@ class FoxgloveServer:
             reason = str(exc).removeprefix("FoxgloveError: ")
             raise FoxgloveError(f"--foxglove {port}: cannot serve on {host}: {reason}") from None
         self.host = host
+        self.last_logged = time.monotonic()  # when a message was last sent (or the start)
 
     @property
     def port(self) -> int:
@@ -124,6 +126,7 @@ class FoxgloveServer:
         if channel is None:
             return
         data = bytes(data)
+        self.last_logged = time.monotonic()
         kept = self._kept.get(topic)
         with self._lock:
             if kept is not None:

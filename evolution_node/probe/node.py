@@ -519,23 +519,23 @@ class Probe:
                 ),
                 reliability=ReliabilityPolicy.RELIABLE,
             )
-
-            def forward(data, topic=topic) -> None:
-                server.log(topic, data, time.time_ns())
-                server.last_forwarded = time.monotonic()
-
-            self.node.create_subscription(message_class(typename), topic, forward, qos, raw=True)
+            self.node.create_subscription(
+                message_class(typename),
+                topic,
+                lambda data, topic=topic: server.log(topic, data, time.time_ns()),
+                qos,
+                raw=True,
+            )
         out.write(
             f"fluidfish watch: Foxglove WebSocket server on {server.url()} (the Foxglove app: "
             f"Open connection, Foxglove WebSocket; layout {LAYOUT})\n"
         )
         out.flush()
-        server.last_forwarded = time.monotonic()
         return server
 
     def _drain(self, server, quiet: float = 1.5, limit: float = 60.0) -> None:
         """Forward on until no message came for `quiet` s (the paced streams of the last
         generation's best fish end after its statistics), at most `limit` s."""
         end = time.monotonic() + limit
-        while time.monotonic() < end and time.monotonic() - server.last_forwarded < quiet:
+        while time.monotonic() < end and time.monotonic() - server.last_logged < quiet:
             self.executor.spin_once(timeout_sec=0.1)
