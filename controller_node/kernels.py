@@ -94,14 +94,15 @@ class NetworkKernel:
             np.empty((P, H)),
         )
         self.count, self.joints = P, n
+        # The inputs are copied into arrays of the kernel's one compiled signature (writable,
+        # aligned, C order): a view into a message's bytes (read-only, maybe unaligned) would
+        # make numba compile another variant at the first step.
+        self._theta, self._omega = np.empty((P, n)), np.empty((P, n))
 
     def targets(self, theta, omega) -> np.ndarray:
-        """`Network.targets(theta, omega)`, compiled."""
+        """`Network.targets(theta, omega)`, compiled; theta and omega (P, n) or (P * n,)."""
+        self._theta[...] = np.reshape(theta, (self.count, self.joints))
+        self._omega[...] = np.reshape(omega, (self.count, self.joints))
         out = np.empty((self.count, self.joints))
-        network_targets(
-            np.ascontiguousarray(theta, dtype=float),
-            np.ascontiguousarray(omega, dtype=float),
-            *self.args,
-            out,
-        )
+        network_targets(self._theta, self._omega, *self.args, out)
         return out

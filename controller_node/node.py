@@ -39,7 +39,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from msgs_spec.msg import JointCommands
 
-from fluidfish import cdr
+from fluidfish import cdr, trace
 from fluidfish.node import (
     LOCKSTEP_QOS,
     MessageTaker,
@@ -51,6 +51,7 @@ from fluidfish.node import (
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout
+from .kernels import NetworkKernel
 from .network import Network
 
 __all__ = ["ControllerNode", "main", "IDLE_EPISODE_S"]
@@ -65,6 +66,7 @@ class _Active:
     """The genomes of one episode and what the lockstep thread has answered of it."""
 
     network: Network
+    kernel: NetworkKernel  # the same networks compiled (what each step runs)
     episode: int
     steps: int  # 0 = length not known
     command: cdr.JointCommandsWriter
@@ -109,8 +111,16 @@ class ControllerNode(Node):
                 raw=True,
             ),
             self.context,
+            woke=trace.CTL_WOKE,
+            took=trace.CTL_TOOK,
         )
         self._state_reader = cdr.JointStateReader()
+        # The compiled network loads (from numba's cache, or compiles) now, not at an
+        # episode's first state: the simulator would wait on it.
+        n = self.config.joints
+        NetworkKernel(Network(n, GenomeLayout(n).random(np.random.default_rng(0), 1))).targets(
+            np.zeros(n), np.zeros(n)
+        )
         self._hot_stop = False
         # Not a daemon: the interpreter's exit waits for it (it leaves within 0.1 s of the
         # context's shutdown, which run_node always does). A daemon thread still inside the
@@ -124,6 +134,7 @@ class ControllerNode(Node):
         # C++ executor while the process exits (that aborted it: "terminate called without an
         # active exception", 2-3 in 30 Ctrl-Cs 0.4 s after start).
         self._hot_thread.start()
+        trace.start("controller")
         self.get_logger().info(
             f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes"
         )
@@ -197,7 +208,11 @@ class ControllerNode(Node):
             self.get_logger().warning(response.message)
             return response
         command = cdr.JointCommandsWriter(request.episode_id, network.count, n, "world")
-        self._active = _Active(network, request.episode_id, request.steps, command)  # one swap
+        self._active = _Active(  # one swap
+            network, NetworkKernel(network), request.episode_id, request.steps, command
+        )
+        if trace.ON:
+            trace.point(trace.CTL_GENOMES_SET)
         response.success = True
         response.message = f"{network.count} genomes set for episode {request.episode_id}"
         return response
@@ -220,6 +235,8 @@ class ControllerNode(Node):
             # it was published before this subscription matched): the same answer again.
             self.cmd_pub.publish(active.last_command)
             return
+        if trace.ON:
+            trace.point(trace.CTL_READ)
         net = active.network
         P, n = net.count, net.layout.joints
         if pos.size != P * n or vel.size != P * n:
@@ -230,13 +247,19 @@ class ControllerNode(Node):
                 throttle_duration_sec=2.0,
             )
             return
-        targets = net.targets(pos.reshape(P, n), vel.reshape(P, n))
+        # Compiled, bit for bit `net.targets` (tests/test_compiled.py): 30 networks in ~10 us,
+        # against ~160 us in numpy, which was a tenth of a lockstep step on MuJoCo.
+        targets = active.kernel.targets(pos, vel)
+        if trace.ON:
+            trace.point(trace.CTL_COMPUTED)
         command = active.command.pack(stamp[0], stamp[1], active.answered, targets)
         active.answered += 1
         active.last_state = time.monotonic()
         active.last_stamp = stamp
         active.last_command = command
         self.cmd_pub.publish(command)
+        if trace.ON:
+            trace.point(trace.CTL_PUBLISHED)
 
 
 def main(args=None) -> int:

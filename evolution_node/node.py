@@ -58,7 +58,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
 from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig
-from fluidfish import timeline
+from fluidfish import timeline, trace
 from fluidfish.params import param_specs
 from fluidfish.node import LockedActionClient, declare_config, read_config, run_node
 
@@ -118,6 +118,8 @@ class _Link:
         return self.node._start_episode(self.worker, genomes, generation)
 
     def result(self, future, size: int) -> EpisodeResult:
+        if trace.ON:
+            trace.point(trace.EVO_RESULT)
         res = future.result().result if future.exception() is None else None
         if res is None:
             raise WorkerFault(f"its episode failed: {future.exception()}")
@@ -151,6 +153,7 @@ class EvolutionNode(Node):
 
     def __init__(self) -> None:
         super().__init__("evolution")
+        trace.start("evolution")
         # Read-only: a run's settings are fixed once it starts (a change would silently not apply).
         declare_config(self, EvolutionConfig, read_only=True)
         self.config: EvolutionConfig = read_config(self, EvolutionConfig)
@@ -528,6 +531,8 @@ class EvolutionNode(Node):
     def _start_episode(self, w: Worker, genomes: np.ndarray, generation: int):
         """Genomes to w's controller, the episode goal to its simulator; the result future."""
         c = self.config
+        if trace.ON:
+            trace.point(trace.EVO_SENDS_GENOMES)
         try:
             if w.batch != len(genomes):
                 self._set_parameters(
@@ -552,7 +557,11 @@ class EvolutionNode(Node):
             if not res.success:
                 raise RunFailed(f"controller in {w.ns} refused the genomes: {res.message}")
             goal = RunEpisode.Goal(episode_id=generation, steps=c.steps)
+            if trace.ON:
+                trace.point(trace.EVO_SENDS_GOAL)
             handle = self._wait(w.episode.send_goal_async(goal), 10.0, f"episode goal in {w.ns}")
+            if trace.ON:
+                trace.point(trace.EVO_GOAL_ACCEPTED)
         except RunFailed as exc:
             if "refused the genomes" in str(exc) and "is running" not in str(exc):
                 raise  # a bad genome is the run's fault, not the worker's

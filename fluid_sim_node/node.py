@@ -50,7 +50,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from fluidfish import cdr, timeline
+from fluidfish import cdr, timeline, trace
 from fluidfish.node import (
     COMMAND_QOS,
     LOCKSTEP_QOS,
@@ -142,7 +142,9 @@ class FluidSimNode(Node):
             COMMAND_QOS,
             raw=True,
         )
-        self._commands = MessageTaker(self._command_sub, self.context)
+        self._commands = MessageTaker(
+            self._command_sub, self.context, woke=trace.SIM_WOKE, took=trace.SIM_TOOK
+        )
         self._lockstep_lock = threading.Lock()  # held by whoever takes commands
         self.create_service(ResetEpisode, "reset_episode", self._on_reset)
         self._action = ActionServer(
@@ -159,6 +161,7 @@ class FluidSimNode(Node):
         self.create_timer(0.1, self._drain_idle, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._prepare_messages()
+        trace.start("simulator")
         self.get_logger().info(
             f"fluid_sim ready: {self.config.batch_size} fish x {self.config.joints} joints, "
             f"rho = {self.config.fluid_density} kg/m^3, drag model {self.config.drag_model}, "
@@ -237,6 +240,8 @@ class FluidSimNode(Node):
     def _publish_state(self, step: int, final: bool = False) -> None:
         """Publish the state of `step`. The final state goes to /clock and the streams only: a
         joint_states message asks the controller for a command, and none is due after the last."""
+        if trace.ON and not final:
+            trace.point(trace.SIM_PUBLISHES)
         stamp = self._stamp()
         self.clock_pub.publish(cdr.clock(stamp.sec, stamp.nanosec))
         clock = self.get_clock()
@@ -255,6 +260,8 @@ class FluidSimNode(Node):
             self.world.joint_velocities().ravel(),
         )
         self.state_pub.publish(self._state_msg)
+        if trace.ON:
+            trace.point(trace.SIM_PUBLISHED)
         if step % self.config.stream_every == 0:
             self._publish_streams(stamp, step)
 
@@ -327,7 +334,11 @@ class FluidSimNode(Node):
             return
         ep.awaiting = False
         task = ep.task
+        if trace.ON:
+            trace.point(trace.SIM_CHECKED)
         task.step(data.reshape(N, n))  # a diverging fish is flagged in the task, not raised
+        if trace.ON:
+            trace.point(trace.SIM_STEPPED)
         ep.step = task.t
         self._step = task.t
         ep.last_command = time.monotonic()
@@ -382,6 +393,8 @@ class FluidSimNode(Node):
         """Run one episode on this thread, spinning the private lockstep executor until the last
         step (or a timeout, a cancel, a physics failure). Services and parameters stay served by
         the main executor's other threads meanwhile (and refuse changes while this runs)."""
+        if trace.ON:
+            trace.point(trace.SIM_GOAL)
         goal = handle.request
         result = RunEpisode.Result()
         steps = goal.steps or self.config.steps

@@ -5,6 +5,7 @@ parameters, running it, and the lockstep QoS. The only module here that imports 
 from __future__ import annotations
 
 import _thread
+import gc
 import os
 import signal
 import sys
@@ -26,6 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import uninstall_signal_handlers
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from . import trace
 from .domain import domain_id_problem
 from .lifecycle import release_signals, stop_within
 from .params import ConfigError, StartupError, coerce_params, param_specs
@@ -114,8 +116,9 @@ class MessageTaker:
     Not thread safe: one thread takes.
     """
 
-    def __init__(self, subscription, context) -> None:
+    def __init__(self, subscription, context, woke: int = -1, took: int = -1) -> None:
         self._sub, self._context = subscription, context
+        self._woke, self._took = woke, took  # its trace points (fluidfish.trace), if traced
         self._wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
 
     def take(self, timeout_s: float):
@@ -132,7 +135,11 @@ class MessageTaker:
                 if not self._context.ok():
                     raise RuntimeError("the ROS context is shut down")
                 return None
+            if trace.ON:
+                trace.point(self._woke)
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if trace.ON:
+                trace.point(self._took)
         return None if taken is None else taken[0]
 
     def destroy(self) -> None:
@@ -304,6 +311,10 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
                 print(f"error: {exc}", file=sys.stderr, flush=True)
                 return 2
             raise  # anything else is a bug: its traceback says where
+        # Everything built so far (rclpy, numpy, numba, the engine: some 10^5-10^6 objects)
+        # lives as long as the process: out of the collector's reach, so that its full
+        # collections, which the lockstep's allocations trigger, no longer walk them.
+        gc.freeze()
         try:
             if not rclpy.ok():  # SIGTERM, delivered at the release: rclpy shut the context down
                 raise ExternalShutdownException()

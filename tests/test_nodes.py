@@ -652,7 +652,10 @@ def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subs
         "wait_for_watchers:=1",
         name="evo",
     )
-    wait_for(lambda: len(got) >= 1, 60, "the first generation")
+    # Up to 120 s, as for the run's end below: three node processes start, discover each other
+    # and load their kernels first, and on a fresh clone the other test worker is building
+    # msgs_spec with colcon meanwhile (once past 60 s there, 2026-12-18).
+    wait_for(lambda: len(got) >= 1, 120, "the first generation")
     subscribers = sorted(
         f"{i.node_namespace}/{i.node_name}".replace("//", "/")
         for i in ros.get_subscriptions_info_by_topic(f"{ns}/clock")

@@ -17,6 +17,10 @@ def cmd_bench(args) -> int:
         return bench.substeps_table()
     if args.engine_ceiling:
         return bench.ceiling_rows(2 if args.quick else 3)
+    if args.ros:
+        return bench.ros_rows(args.quick)
+    if args.lockstep_breakdown:
+        return bench.breakdown_rows()
     if args.cluster:
         return bench.cluster_rows(2 if args.quick else 3)
     return bench.main(args.quick)
@@ -84,6 +88,18 @@ def register(sub) -> None:
         "--engine-ceiling",
         action="store_true",
         help="only the MuJoCo world against MuJoCo's raw stepping, on 1 and 2 cores",
+    )
+    be.add_argument(
+        "--ros",
+        action="store_true",
+        help="only section 3: the ROS path against its goals (nodes vs in-process, the lockstep "
+        "vs the transport floor, 2 worker pairs vs 1)",
+    )
+    be.add_argument(
+        "--lockstep-breakdown",
+        action="store_true",
+        help="only where a lockstep step's time goes, from the nodes' trace points "
+        "(FLUIDFISH_TRACE)",
     )
     be.add_argument(
         "--cluster",
