@@ -76,6 +76,11 @@ class _ShuttingDown(Exception):
 
 #: s without an answer to the first state of an episode before it is sent again.
 RESEND_FIRST_STATE_S = 0.5
+#: The episode action's feedback (step, best x): at most every FEEDBACK_STEPS steps and every
+#: FEEDBACK_PERIOD_S s of wall time. Each feedback wakes the action client's executor (~1 ms of
+#: its process's CPU in rclpy); by steps alone a MuJoCo episode sent 10 in 0.3 s.
+FEEDBACK_STEPS = 30
+FEEDBACK_PERIOD_S = 0.25
 
 
 @dataclass
@@ -92,6 +97,7 @@ class _Episode:
     error: str | None = None  # why the episode failed (timeout), or None
     last_command: float = field(default_factory=time.monotonic)
     last_feedback: int = 0  # the step of the last action feedback
+    last_feedback_at: float = field(default_factory=time.monotonic)  # ... and when
     stamp: tuple[int, int] = (0, 0)  # (sec, nanosec) of the state awaiting its command
 
 
@@ -464,8 +470,11 @@ class FluidSimNode(Node):
                             f"{self.resolve_topic_name('joint_states')}?)"
                         )
                         break
-                    if ep.step - ep.last_feedback >= 30:
-                        ep.last_feedback = ep.step
+                    if (
+                        ep.step - ep.last_feedback >= FEEDBACK_STEPS
+                        and time.monotonic() - ep.last_feedback_at >= FEEDBACK_PERIOD_S
+                    ):
+                        ep.last_feedback, ep.last_feedback_at = ep.step, time.monotonic()
                         handle.publish_feedback(
                             RunEpisode.Feedback(
                                 step=ep.step, best_x=float(self.world.forward_displacement().max())

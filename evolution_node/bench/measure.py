@@ -806,14 +806,19 @@ def ros_rows(quick: bool = False) -> int:
             flush=True,
         )
     one, two = through_ros(generations), through_ros(generations, workers=2)
-    cz = two_core_ceiling(2, "pybullet")
+    cz = two_core_ceiling(3, "pybullet")
     if one is not None and two is not None:
         ceiling = 2 * cz["alone"] / cz["both"]
         print(
             f"   2 worker pairs vs 1 (30 fish, 300 steps, pybullet): {one:.3f} s / {two:.3f} s "
             f"per generation = {one / two:.2f}x (goal >= 1.5x: {_met(one / two >= 1.5)}); "
             f"this machine's 2-core ceiling (two evaluators at once vs one alone) "
-            f"{ceiling:.2f}x, so {one / two / ceiling:.0%} of it",
+            f"{ceiling:.2f}x, so {one / two / ceiling:.0%} of it"
+            + (
+                " (a ceiling above 2x: the machine's speed moved under the measurement)"
+                if ceiling > 2
+                else ""
+            ),
             flush=True,
         )
     pairs = [
