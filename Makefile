@@ -95,8 +95,15 @@ ROBUST_VARIANTS := default mujoco-box wmax24 hz120 mujoco-ellipsoid wmax6 wmax10
 robustness: $(addprefix robustness-,$(ROBUST_VARIANTS))
 
 robustness-%: setup
+	$(PY) tools/finished_trials.py restore docs/replication/robustness/$*/trials runs/robust-$*
 	nice -n 19 $(VENV)/bin/fluidfish experiment all $(ROBUST_$*) $(ROBUST_SCALE) --out runs/robust-$* --resume
-	$(MAKE) robustness-report-$*
+	$(MAKE) robustness-save-$* robustness-report-$*
+
+# The finished trials of a variant, kept in the repository (tools/finished_trials.py: results,
+# not bags), so that a variant longer than one session continues in the next; run it while the
+# variant runs to keep what has finished so far, and commit docs/replication/robustness/NAME.
+robustness-save-%: setup
+	$(PY) tools/finished_trials.py save runs/robust-$* docs/replication/robustness/$*/trials
 
 robustness-report-%: setup
 	$(VENV)/bin/fluidfish analyze runs/robust-$* --out docs/replication/robustness/$* --no-gif

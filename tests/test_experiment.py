@@ -184,6 +184,62 @@ def test_the_printed_resume_hint_alone_continues_the_experiment(uninterrupted, t
     assert json.loads((out / "rho1.2-j2" / "trial-02" / "result.json").read_text())["trial"] == 2
 
 
+def _finished_trials(*args: str) -> str:
+    """tools/finished_trials.py, as `make robustness-save-NAME` and `robustness-NAME` run it."""
+    tool = Path(__file__).resolve().parent.parent / "tools" / "finished_trials.py"
+    p = subprocess.run(
+        [sys.executable, str(tool), *args], capture_output=True, text=True, timeout=60
+    )
+    assert p.returncode == 0, p.stderr
+    return p.stdout
+
+
+def test_finished_trials_kept_in_the_repository_let_a_new_checkout_continue(
+    uninterrupted, tmp_path
+):
+    """Saved without bags or optimiser state, then restored into an empty folder (a new
+    machine's runs/): --resume counts every trial as done and gives the same statistics, a
+    third trial runs as it would have, and a restore never writes over a file already there."""
+    kept = tmp_path / "kept"
+    assert "4 finished trial(s)" in _finished_trials("save", str(uninterrupted), str(kept))
+    names = sorted(str(p.relative_to(kept)) for p in kept.rglob("*") if p.is_file())
+    trials = [f"{c}/trial-0{k}/{f}" for c in ("rho1.2-j2", "rho998.2-j2") for k in (0, 1)
+              for f in ("result.json", "generations.csv", "timing.json")]  # fmt: skip
+    assert names == sorted(
+        ["experiment.json", "rho1.2-j2/gaits.json", "rho998.2-j2/gaits.json", *trials]
+    )
+    new = tmp_path / "new"
+    (new / "rho1.2-j2" / "trial-00").mkdir(parents=True)
+    mine = new / "rho1.2-j2" / "trial-00" / "result.json"
+    mine.write_text((uninterrupted / "rho1.2-j2" / "trial-00" / "result.json").read_text())
+    mine.touch()
+    before = mine.stat().st_mtime_ns
+    assert "14 of 15 kept files (4 trials) restored" in _finished_trials(
+        "restore", str(kept), str(new)
+    )
+    assert mine.stat().st_mtime_ns == before  # not written over
+    p = subprocess.run(
+        [str(FLUIDFISH), "experiment", "--resume", "--out", str(new)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "0 trial(s) to run" in p.stdout
+    got, want = (json.loads((d / "summary.json").read_text()) for d in (new, uninterrupted))
+    assert got == want
+    p = subprocess.run(
+        [str(FLUIDFISH), "experiment", "--resume", "--out", str(new), "--trials", "3"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "2 trial(s) to run" in p.stdout
+    assert json.loads((new / "rho1.2-j2" / "trial-02" / "result.json").read_text())["trial"] == 2
+    assert "nothing kept" in _finished_trials("restore", str(tmp_path / "none"), str(new))
+
+
 def test_resume_with_other_settings_is_refused(uninterrupted):
     with pytest.raises(ExperimentError, match="generations 3 -> 4"):
         plan(uninterrupted, "density", 2, 4, 6, 1, "rcga", "pressure", False, True, [1.2, 998.2])
