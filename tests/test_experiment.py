@@ -42,6 +42,16 @@ def run(out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedPro
     )
 
 
+def resume(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    """`fluidfish experiment --resume --out OUT`, as an interrupted experiment prints it."""
+    return subprocess.run(
+        [str(FLUIDFISH), "experiment", "--resume", "--out", str(out), *extra],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("xp") / "a"
@@ -164,21 +174,11 @@ def test_the_printed_resume_hint_alone_continues_the_experiment(uninterrupted, t
     out = tmp_path / "copy"
     shutil.copytree(uninterrupted, out)
     before = (out / "summary.json").read_text()
-    p = subprocess.run(
-        [str(FLUIDFISH), "experiment", "--resume", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    p = resume(out)
     assert p.returncode == 0, p.stderr
     assert "2 conditions x 2 trials of 3 generations x 6; 0 trial(s) to run" in p.stdout
     assert (out / "summary.json").read_text() == before
-    p = subprocess.run(
-        [str(FLUIDFISH), "experiment", "--resume", "--out", str(out), "--trials", "3"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    p = resume(out, "--trials", "3")
     assert p.returncode == 0, p.stderr
     assert "2 conditions x 3 trials of 3 generations x 6; 2 trial(s) to run" in p.stdout
     assert json.loads((out / "rho1.2-j2" / "trial-02" / "result.json").read_text())["trial"] == 2
@@ -218,22 +218,12 @@ def test_finished_trials_kept_in_the_repository_let_a_new_checkout_continue(
         "restore", str(kept), str(new)
     )
     assert mine.stat().st_mtime_ns == before  # not written over
-    p = subprocess.run(
-        [str(FLUIDFISH), "experiment", "--resume", "--out", str(new)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    p = resume(new)
     assert p.returncode == 0, p.stderr
     assert "0 trial(s) to run" in p.stdout
     got, want = (json.loads((d / "summary.json").read_text()) for d in (new, uninterrupted))
     assert got == want
-    p = subprocess.run(
-        [str(FLUIDFISH), "experiment", "--resume", "--out", str(new), "--trials", "3"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    p = resume(new, "--trials", "3")
     assert p.returncode == 0, p.stderr
     assert "2 trial(s) to run" in p.stdout
     assert json.loads((new / "rho1.2-j2" / "trial-02" / "result.json").read_text())["trial"] == 2
