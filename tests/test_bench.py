@@ -86,8 +86,11 @@ def test_the_nodes_trace_every_step_of_a_real_run_and_the_bench_reads_its_times(
         assert z["usage"][2] > 0  # the controller waited (voluntary switches) for its states
     assert computed == 600  # one command computed per state, none twice
     assert all(bd.per_step[name] > 0 for name in trace.POINTS), bd.per_step
-    # Every point of the protocol between two episodes lies in the gap (their order varies: the
-    # goal's acceptance and the simulator's start race).
+    # Every point of the protocol between two episodes lies in the gap, in an order that
+    # varies, except the goal's acceptance: it races the simulator's start, and its answer can
+    # reach the evolution node after the first state went out. It is recorded once an episode.
     passed = {name for key in bd.between for name in key.split(" -> ")}
-    assert passed >= set(trace.EPISODE_POINTS), bd.between
+    assert passed >= set(trace.EPISODE_POINTS) - {"evo goal accepted"}, bd.between
+    with np.load(next(tmp_path.glob("evolution-*.npz"))) as z:
+        assert int((z["points"] == trace.EVO_GOAL_ACCEPTED).sum()) == 2
     assert bd.between_episodes == pytest.approx(sum(bd.between.values()), rel=1e-9)
