@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: optimisers optimisers-ppo optimisers-report optimisers-pilot rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -117,12 +117,19 @@ robustness-report-%: setup
 # that chose the evolution strategies' settings.
 OPT_SCALE := --trials 10 --generations 250 --population 30
 optimisers: setup
+	$(PY) tools/finished_trials.py restore docs/replication/optimisers/trials runs/optimisers
 	nice -n 19 $(VENV)/bin/fluidfish experiment optimisers $(OPT_SCALE) --out runs/optimisers --resume
-	$(MAKE) optimisers-report
+	$(MAKE) optimisers-save optimisers-report
 
 optimisers-ppo: rl-setup
+	$(PY) tools/finished_trials.py restore docs/replication/optimisers/trials runs/optimisers
 	nice -n 19 $(VENV)/bin/fluidfish experiment optimisers --ppo $(OPT_SCALE) --out runs/optimisers --resume
-	$(MAKE) optimisers-report
+	$(MAKE) optimisers-save optimisers-report
+
+# The study's finished trials kept in the repository, as for the robustness variants (run it
+# while the study runs, then commit docs/replication/optimisers/trials).
+optimisers-save: setup
+	$(PY) tools/finished_trials.py save runs/optimisers docs/replication/optimisers/trials
 
 optimisers-report: setup
 	$(VENV)/bin/fluidfish analyze runs/optimisers --out docs/replication/optimisers --no-gif
