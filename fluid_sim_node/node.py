@@ -14,6 +14,8 @@ fluid_forces             msgs_spec/FluidForces                  buoyancy, drag, 
 markers                  visualization_msgs/MarkerArray         boxes for RViz / Foxglove
 reset_episode (srv)      msgs_spec/srv/ResetEpisode             start pose, t = 0
 run_episode (action)     msgs_spec/action/RunEpisode            reset + one lockstep episode
+                                                                (feedback: step, best x, at most
+                                                                every 30 steps and every 0.25 s)
 =======================  =====================================  ==================================
 
 Lockstep: during an episode the node publishes the state of step t and advances to t + 1 only
