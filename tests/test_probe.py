@@ -95,9 +95,14 @@ def test_the_inspection_verbs_see_a_running_evolution_as_ros2_would(running):
     got = [int(x) for x in echo.stdout.split("---") if x.strip()]
     assert len(got) >= 21 and got == list(range(len(got))), got[:30]
 
-    nodes = ff("node", "list").stdout.split()
-    for n in ("fluid_sim", "ann_controller", "evolution"):
-        assert f"{ns}/{n}" in nodes, nodes
+    # Each `node list` is a new participant that discovers the graph within its spin time (2 s,
+    # then while it changes). On a fresh clone's loaded suite one run once missed the
+    # controller's participant altogether (2026-12-21), as `ros2 node list` can: asked again.
+    def all_listed() -> bool:
+        listed = ff("node", "list").stdout.split()
+        return all(f"{ns}/{n}" in listed for n in ("fluid_sim", "ann_controller", "evolution"))
+
+    wait_for(all_listed, 60, "the three nodes in `fluidfish node list`")
     info = ff("node", "info", f"{ns}/fluid_sim")
     assert info.returncode == 0, info.stderr
     assert f"  Action Servers:\n    {ns}/run_episode: msgs_spec/action/RunEpisode" in info.stdout
