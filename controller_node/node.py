@@ -247,8 +247,9 @@ class ControllerNode(Node):
                 throttle_duration_sec=2.0,
             )
             return
-        # Compiled, bit for bit `net.targets` (tests/test_compiled.py): 30 networks in ~10 us,
-        # against ~160 us in numpy, which was a tenth of a lockstep step on MuJoCo.
+        # Compiled, bit for bit `net.targets` (tests/test_compiled.py): 30 networks took 35-64 us
+        # a step here, against 160-183 us in numpy, a fifth of a MuJoCo lockstep step (README,
+        # "The ROS path, step by step").
         targets = active.kernel.targets(pos, vel)
         if trace.ON:
             trace.point(trace.CTL_COMPUTED)
