@@ -298,14 +298,18 @@ GENERATION_LINE = r"\[(\d+\.\d+)\] \[evolution\]: generation \d+ \(\d+ of \d+\)"
 def lockstep_breakdown(generations: int = 6, engine: str = "pybullet"):
     """The trace points of a run through the nodes (one pair), its per-step breakdown, and the
     in-process per-step time of the same run: (Breakdown, s per generation through the nodes,
-    s per generation in-process)."""
+    s per generation in-process); None, said in one line, when the run or its traces failed."""
     from evolution_node.bench.breakdown import read
 
     with tempfile.TemporaryDirectory() as tmp:
         nodes = through_ros(generations, engine=engine, trace_dir=tmp)
         if nodes is None:
             return None
-        bd = read(tmp, steps=300)
+        try:
+            bd = read(tmp, steps=300)
+        except ValueError as exc:  # a node that did not exit cleanly wrote no trace
+            print(f"   {engine}: the traces cannot be read: {exc}", flush=True)
+            return None
     return bd, nodes, in_process(generations, engine)
 
 
