@@ -45,10 +45,14 @@ class Breakdown:
     steps: int  # lockstep steps traced
     episodes: int
     per_step: dict[str, float]  # opening point -> mean s per step
-    between_episodes: float  # mean s from an episode's last step to the next one's first state
     between: dict[str, float]  # "point -> point" -> mean s per episode gap, in that gap
     other: float  # s per step out of the chain's order
     cpu: dict[str, dict]  # role -> {"cpu_s", "voluntary", "involuntary", "threads": {name: s}}
+
+    @property
+    def between_episodes(self) -> float:
+        """Mean s from an episode's last step to the next one's first state."""
+        return float(sum(self.between.values()))
 
     @property
     def work(self) -> float:
@@ -135,7 +139,6 @@ def read(directory: str | Path, steps: int) -> Breakdown:
         steps=total_steps,
         episodes=total_steps // steps,
         per_step=per_step,
-        between_episodes=float(dt[between].sum()) / closed if closed else 0.0,
         between={k: v / closed for k, v in gaps.items()} if closed else {},
         other=float(dt[~in_chain & ~between].sum()) / total_steps,
         cpu=cpu,
