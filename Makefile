@@ -90,7 +90,8 @@ ROBUST_mujoco-ellipsoid := --drag-model mujoco-ellipsoid
 ROBUST_wmax6 := --max-joint-speed 6
 ROBUST_wmax1000 := --max-joint-speed 1000
 ROBUST_cf0.013 := --skin-friction 0.013
-ROBUST_VARIANTS := default mujoco-box wmax24 hz120 mujoco-ellipsoid wmax6 wmax1000 cf0.013
+ROBUST_am1 := --added-mass 1
+ROBUST_VARIANTS := default mujoco-box wmax24 hz120 mujoco-ellipsoid wmax6 wmax1000 cf0.013 am1
 
 robustness: $(addprefix robustness-,$(ROBUST_VARIANTS))
 

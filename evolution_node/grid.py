@@ -90,6 +90,13 @@ VARIANTS = (
         "tangential skin friction on every face, coefficient C_f (default 0: pressure drag "
         "only; a flat plate at Re 1e4 has about 0.01)",
     ),
+    Variant(
+        "added_mass",
+        "am",
+        "C_A",
+        "the fluid the plates carry, as a multiple of strip theory's added mass (default 0: "
+        "none, as in the paper; 1: strip theory); engine mujoco",
+    ),
 )
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
 
@@ -108,6 +115,7 @@ class Condition:
     max_joint_speed: float | None = None  # rad/s
     control_rate: float | None = None  # Hz
     skin_friction: float | None = None  # C_f
+    added_mass: float | None = None  # C_a, a multiple of strip theory's
 
     @property
     def name(self) -> str:
@@ -148,14 +156,16 @@ class Condition:
             out["max_joint_speed"] = self.max_joint_speed
         if self.skin_friction is not None:
             out["skin_friction"] = self.skin_friction
+        if self.added_mass is not None:
+            out["added_mass"] = self.added_mass
         if self.control_rate is not None:
             out["time_step"] = 1.0 / self.control_rate
             out["substeps"] = max(1, round(ENGINE_RATE / self.control_rate))
         return out
 
 
-def check_variants(variants: dict) -> None:
-    """ExperimentError naming the first variant value that no simulator takes."""
+def check_variants(variants: dict, engine: str = "pybullet", drag_model: str = "pressure") -> None:
+    """ExperimentError naming the first variant value that no simulator of `engine` takes."""
     for v in VARIANTS:
         value = variants.get(v.name)
         if value is None:
@@ -169,7 +179,11 @@ def check_variants(variants: dict) -> None:
             f"got {rate!r}"
         )
     try:
-        SimConfig(**Condition(WATER_DENSITY, 2, **variants).physics())
+        SimConfig(
+            **Condition(
+                WATER_DENSITY, 2, drag_model=drag_model, engine=engine, **variants
+            ).physics()
+        )
     except ConfigError as exc:
         raise ExperimentError(str(exc)) from None
 
@@ -195,7 +209,7 @@ def conditions(
     unknown = sorted(set(variants) - set(VARIANT_NAMES))
     if unknown:
         raise ExperimentError(f"unknown physics variant(s) {', '.join(unknown)}")
-    check_variants(variants)
+    check_variants(variants, engine, drag_model)
     water = WATER_DENSITY
     out = []
     if kind in ("density", "all"):

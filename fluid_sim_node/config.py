@@ -85,6 +85,14 @@ class SimConfig:
         (0.0, 10.0),
         run=True,
     )
+    added_mass: float = param_field(
+        0.0,
+        "added mass of the plates, as a multiple of strip theory's (each box carries "
+        "rho pi w^2/4 per unit length broadside, and the matching rotational terms); 0 = off "
+        "(the paper's fluid); engine mujoco",
+        (0.0, 10.0),
+        run=True,
+    )
     gravity: float = param_field(
         9.807, "gravitational acceleration, m/s^2 (paper 9.807)", (0.0, 100.0)
     )
@@ -167,7 +175,7 @@ class SimConfig:
             positive(name)
         if self.body_density is not None:
             positive("body_density")
-        for name in ("gravity", "max_torque", "skin_friction"):
+        for name in ("gravity", "max_torque", "skin_friction", "added_mass"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -181,6 +189,16 @@ class SimConfig:
             raise ConfigError(
                 f"drag_model {self.drag_model} is MuJoCo's own fluid model: it needs engine "
                 f"mujoco, not {self.engine}"
+            )
+        if self.added_mass and self.engine != "mujoco":
+            raise ConfigError(
+                f"added_mass needs engine mujoco (its mass matrix takes the fluid's), not "
+                f"{self.engine}"
+            )
+        if self.added_mass and self.drag_model == "mujoco-ellipsoid":
+            raise ConfigError(
+                "added_mass with drag_model mujoco-ellipsoid would count the fluid twice: the "
+                "ellipsoid model has added-mass terms of its own (set added_mass to 0)"
             )
         if self.skin_friction and self.drag_model != "pressure":
             raise ConfigError(
@@ -225,7 +243,12 @@ class SimConfig:
     def compiled(self) -> bool:
         """Whether its world runs whole control steps compiled, without the GIL: the MuJoCo
         world with the default fluid (pressure drag, no skin friction)."""
-        return self.engine == "mujoco" and self.drag_model == "pressure" and not self.skin_friction
+        return (
+            self.engine == "mujoco"
+            and self.drag_model == "pressure"
+            and not self.skin_friction
+            and not self.added_mass
+        )
 
     @property
     def rho_body(self) -> float:

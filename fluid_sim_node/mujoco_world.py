@@ -93,6 +93,19 @@ def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
     )
 
 
+def _rotations(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrices exp([phi]x) (..., 3, 3) of rotation vectors phi (..., 3) (Rodrigues)."""
+    angle = np.linalg.norm(phi, axis=-1)[..., None, None]
+    K = np.zeros(phi.shape + (3,))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -phi[..., 2], phi[..., 1], -phi[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = phi[..., 2], -phi[..., 1], phi[..., 0]
+    small = angle < 1e-8
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / (safe * safe))
+    return np.eye(3) + a * K + b * (K @ K)
+
+
 def _engine_warning(text: str) -> None:
     """MuJoCo's warnings (a bad state of a diverging fish) go to the log, not stdout: the world
     flags and holds that fish itself."""
@@ -109,6 +122,7 @@ class MujocoWorld(BatchWorld):
         self._mj = mujoco
         mujoco.set_mju_user_warning(_engine_warning)
         head_x = config.body_length / 2 - config.box_size[0] / 2
+        self._set_added_mass()
         self.model = mujoco.MjModel.from_xml_string(
             _mjcf(config, self.box_mass, self.box_inertia, head_x)
         )
@@ -132,6 +146,11 @@ class MujocoWorld(BatchWorld):
         )  # servo joints at the torque limit, and its sign
         self._sign = np.zeros((N, n))
         self._make_drag()
+        if self.added_mass:  # the implicit drag predicts each box's speeds with its whole inertia
+            M = self._drag._M if hasattr(self._drag, "_M") else None
+            if M is not None:
+                M[2, 2] += self.added_mass
+                M[3:, 3:] += np.diag(self.added_inertia)
         # The state, forces and servo arrays, filled in place every engine step.
         self._pos, self._v, self._w = np.zeros((N, B, 3)), np.zeros((N, B, 3)), np.zeros((N, B, 3))
         self._quat, self._R = np.zeros((N, B, 4)), np.zeros((N, B, 3, 3))
@@ -160,6 +179,152 @@ class MujocoWorld(BatchWorld):
                 dr.dt,
             )
         self.reset()
+
+    # ----------------------------------------------------------------- added mass
+    def _set_added_mass(self) -> None:
+        """The fluid each box carries (README "Added mass"), strip theory times `added_mass`,
+        as a body-frame added-mass matrix diag(0, 0, m_a; I_x, I_y, 0): a plate of chord w (the
+        body's width) moving broadside (along its normal, body z) carries rho pi w^2 / 4 per
+        unit length, so a box of length a carries m_a = C_a rho pi w^2 a / 4; turning about its
+        length (body x) it carries I_x = C_a rho pi w^4 a / 128, and about its width (body y)
+        each strip moves broadside, I_y = m_a a^2 / 12; edgewise and about its normal nothing
+        (a thin plate). It is the fluid's, not a rigid body's (I_y can exceed I_x + I_z, which
+        the engine refuses for a body's inertia), so all of it goes into the mass matrix each
+        engine step (`_added_mass_step`)."""
+        c = self.config
+        a, w = float(c.box_size[0]), float(c.box_size[1])
+        ca, rho = float(c.added_mass), float(c.fluid_density)
+        self.added_mass = ca * rho * math.pi * w * w * a / 4.0  # kg per box, broadside
+        self.added_inertia = np.array(
+            [ca * rho * math.pi * w**4 * a / 128.0, self.added_mass * a * a / 12.0, 0.0]
+        )
+        self._added_t = np.array([0.0, 0.0, self.added_mass])  # body-frame diagonals
+        self._added_r = self.added_inertia
+        self._jac_last = None  # the last engine step's Jacobians, for Jdot
+        self._jac_fresh = np.ones(self.N, dtype=bool)  # fish with none yet (just started)
+        self._P, self._H = np.zeros((self.N, self.B, 3)), np.zeros((self.N, self.B, 3))
+
+    def _jacobians(self) -> tuple[np.ndarray, np.ndarray]:
+        """The translational and rotational Jacobians (N, B, 3, 6 + n) of every box's centre
+        of mass in its fish's velocities, world frame, from the engine's kinematics: the base's
+        linear speed, its spin (a free joint's is in body axes: R0 w), and the hinges of the
+        boxes before it (axis x (x_b - anchor), and the axis)."""
+        d, N, n, B = self.data, self.N, self.n, self.B
+        nv = 6 + n
+        x = d.xipos[1:].reshape(N, B, 3)
+        R0 = self._R[:, 0]  # (N, 3, 3)
+        Jp, Jr = np.zeros((N, B, 3, nv)), np.zeros((N, B, 3, nv))
+        Jp[:, :, :, :3] = np.eye(3)
+        r = x - d.xpos[1:].reshape(N, B, 3)[:, :1]  # from the base's origin
+        # w x r = -r x w, with w = R0 w_local: the columns of -[r]x R0
+        Jp[:, :, :, 3:6] = -np.cross(r[:, :, :, None], R0[:, None, :, :], axis=2)
+        Jr[:, :, :, 3:6] = R0[:, None]
+        anchors = d.xanchor.reshape(N, B, 3)[:, 1:]  # (N, n, 3): joint 0 is the free joint
+        axes = d.xaxis.reshape(N, B, 3)[:, 1:]
+        for j in range(n):
+            Jp[:, j + 1 :, :, 6 + j] = np.cross(
+                axes[:, j, None, :], x[:, j + 1 :] - anchors[:, j, None]
+            )
+            Jr[:, j + 1 :, :, 6 + j] = axes[:, j, None, :]
+        return Jp, Jr
+
+    def _added_mass_step(self, passive: bool) -> np.ndarray:
+        """Joint accelerations of one engine step with the fluid's added mass
+        (`_set_added_mass`) into `data.qacc`, the servo's torques included; the fluid's
+        reaction force on each box (N B, 3), world frame, returned for the centre-of-mass law.
+
+        The fluid's impulse of box b is P = R M_t R^T v and its angular impulse H = R M_r R^T w
+        (v, w the box's velocity and spin, M_t, M_r the diagonals above), and the fluid pushes
+        back with F = -dP/dt and the couple -dH/dt - v x P (Kirchhoff's equations of a body in
+        an ideal fluid; v x P is the Munk moment that turns a plate broadside). The step takes
+        each derivative between now and the step's end: there the box has turned by w dt (R')
+        and moves with J qd' + dt Jdot qd (Jdot from the last engine step's Jacobian). The part
+        in qdd, J^T R' M R'^T J, joins the engine's mass matrix; the rest is a known wrench.
+        The servo solves its joints against that whole matrix (A = dt (M + M_a)^-1), and the
+        step is integrated by the engine's own Euler step from qacc."""
+        mj, m, d, c = self._mj, self.model, self.data, self.config
+        N, n = self.N, self.n
+        nv, dt = 6 + n, float(c.engine_step)
+        Jp, Jr = self._jacobians()
+        qvel = d.qvel.reshape(N, nv)
+        if self._jac_last is None:
+            self._jac_last = (Jp, Jr)
+        bias_p = np.einsum("kbij,kj->kbi", Jp - self._jac_last[0], qvel)  # dt Jdot qd
+        bias_r = np.einsum("kbij,kj->kbi", Jr - self._jac_last[1], qvel)
+        bias_p[self._jac_fresh] = 0.0
+        bias_r[self._jac_fresh] = 0.0
+        self._jac_last = (Jp, Jr)
+        self._jac_fresh_before = self._jac_fresh.copy()
+        self._jac_fresh[:] = False
+        R, v, w = self._R, self._v, self._w
+        turned = np.einsum("kbij,kbjl->kbil", _rotations(w * dt), R)  # R' = exp([w dt]x) R
+
+        def world(Rm, diag):  # R diag R^T, (N, B, 3, 3)
+            return np.einsum("kbij,j,kblj->kbil", Rm, diag, Rm)
+
+        Mt1, Mr1 = world(turned, self._added_t), world(turned, self._added_r)
+        # The impulses now: those the last step ended with, as the step's force took them (so
+        # the forces telescope: the body's momentum and the fluid's impulse sum to a constant
+        # under no outside force, exactly), or from the state for a fish just started.
+        fresh = self._jac_fresh_before
+        if fresh.any():
+            self._P[fresh] = np.einsum("kbij,kbj->kbi", world(R, self._added_t), v)[fresh]
+            self._H[fresh] = np.einsum("kbij,kbj->kbi", world(R, self._added_r), w)[fresh]
+        P, H = self._P, self._H
+        F_known = (P - np.einsum("kbij,kbj->kbi", Mt1, v + bias_p)) / dt
+        T_known = (H - np.einsum("kbij,kbj->kbi", Mr1, w + bias_r)) / dt - np.cross(v, P)
+        # The engine's generalised forces (bias, passive, gravity, the applied wrenches), plus
+        # the fluid's known wrench, plus its added mass in the mass matrix.
+        mj.mj_fwdAcceleration(m, d)
+        f = (
+            d.qfrc_smooth.reshape(N, nv)
+            + np.einsum("kbij,kbi->kj", Jp, F_known)
+            + np.einsum("kbij,kbi->kj", Jr, T_known)
+        )
+        full = np.zeros((m.nv, m.nv))
+        mj.mj_fullM(m, d, full)
+        M = full.reshape(N, nv, N, nv)[np.arange(N), :, np.arange(N), :]
+        M = (
+            M
+            + np.einsum("kbia,kbij,kbjc->kac", Jp, Mt1, Jp)
+            + np.einsum("kbia,kbij,kbjc->kac", Jr, Mr1, Jr)
+        )
+        rhs = np.zeros((N, nv, 1 + n))
+        rhs[:, :, 0] = f
+        for j in range(n):
+            rhs[:, 6 + j, 1 + j] = 1.0
+        X = np.linalg.solve(M, rhs)
+        qacc = X[:, :, 0]
+        tau = np.zeros((N, n))
+        if not passive and c.torque_limit > 0:
+            minv = np.ascontiguousarray(X[:, :, 1:].transpose(2, 0, 1).reshape(n, N * nv))
+            kernels.servo_problem(
+                self._targets,
+                self._q,
+                d.qvel,
+                np.ascontiguousarray(qacc.reshape(-1)),
+                minv,
+                float(c.position_gain),
+                float(c.max_joint_speed),
+                dt,
+                self._A,
+                self._b,
+            )
+            if kernels.servo_torques(
+                self._A, self._b, float(c.torque_limit), self._pinned, self._sign, self._tau
+            ):
+                raise RuntimeError(_UNSETTLED)
+            tau = self._tau
+            qacc = qacc + np.einsum("kij,kj->ki", X[:, :, 1:], tau)
+        self._qfrc_joints[:] = tau
+        d.qacc[:] = qacc.reshape(-1)
+        # The impulses the step ends with, and the fluid's force on each box over the step:
+        # the known part and -R' M_t R'^T J qdd.
+        accel = np.einsum("kbij,kj->kbi", Jp, qacc)
+        spin = np.einsum("kbij,kj->kbi", Jr, qacc)
+        self._P = np.einsum("kbij,kbj->kbi", Mt1, v + bias_p + dt * accel)
+        self._H = np.einsum("kbij,kbj->kbi", Mr1, w + bias_r + dt * spin)
+        return (F_known - np.einsum("kbij,kbj->kbi", Mt1, accel)).reshape(-1, 3)
 
     def _kernel_args(self) -> tuple[tuple, tuple]:
         """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's
@@ -229,6 +394,7 @@ class MujocoWorld(BatchWorld):
         self._start_qpos = self._qpos[0].copy()
         self._pinned[:] = False
         self._sign[:] = 0.0
+        self._jac_fresh[:] = True
         self._start_episode()
         if self._compiled_drag:  # the episode's fresh arrays (targets, flags, rest state)
             self._step_args, self._hold_args = self._kernel_args()
@@ -254,6 +420,7 @@ class MujocoWorld(BatchWorld):
             "nji,nj->ni", R0, ang
         )  # a free joint's spin is in body axes
         self._qvel[:, 6:] = qd
+        self._jac_fresh[:] = True
         self._mj.mj_step1(self.model, self.data)
         self._read_state()
 
@@ -263,6 +430,7 @@ class MujocoWorld(BatchWorld):
         self._qvel[held] = 0.0
         self._pinned[held] = False
         self._sign[held] = 0.0
+        self._jac_fresh[held] = True
         self._mj.mj_step1(self.model, self.data)
 
     # ----------------------------------------------------------------- stepping
@@ -301,7 +469,7 @@ class MujocoWorld(BatchWorld):
         if self._engine_fluid and not fluid:  # MuJoCo's own fluid forces (from mj_step1) off
             d.qfrc_passive[:] = 0.0
         self._qfrc_joints[:] = 0.0  # (the servo's free step must not hold the last torques)
-        if not passive and c.torque_limit > 0:
+        if not passive and c.torque_limit > 0 and not self.added_mass:
             self._qfrc_joints[:] = self._servo()  # non-finite torques come back as 0
         if c.com_correction:
             kernels.centres_of_mass(
@@ -317,7 +485,13 @@ class MujocoWorld(BatchWorld):
             # on its bodies, world frame (their Jacobian is the identity)
             external = self._xfrc.copy()
             external[:: self.B, :3] += d.qfrc_passive.reshape(self.N, 6 + self.n)[:, :3]
-        mj.mj_step2(m, d)
+        if self.added_mass:  # the step's accelerations with the fluid's, the engine's Euler
+            reaction = self._added_mass_step(passive)
+            external = external.copy()
+            external[:, :3] += reaction
+            mj.mj_Euler(m, d)
+        else:
+            mj.mj_step2(m, d)
         if c.com_correction:  # the new centres from qpos/qvel, the base shifted, then kinematics
             kernels.fish_centres(
                 d.qpos, d.qvel, self.n, float(c.box_size[0]), self._com_new, self._vcom_new

@@ -666,6 +666,10 @@ def test_physics_variants_name_their_folders_and_reach_the_simulator(tmp_path):
     assert physics["max_joint_speed"] == 6
     (f,) = conditions("density", densities=[998.2], skin_friction=0.01)
     assert f.name == "rho998.2-j2-cf0.01" and f.physics()["skin_friction"] == 0.01
+    (a,) = conditions("density", engine="mujoco", densities=[998.2], added_mass=1.0)
+    assert a.name == "rho998.2-j2-am1" and a.physics()["added_mass"] == 1.0
+    with pytest.raises(ExperimentError, match="added_mass needs engine mujoco"):
+        conditions("density", engine="pybullet", densities=[998.2], added_mass=1.0)
     result = run_trial(TrialSpec(str(tmp_path / "t"), c, 0, trial_seed(1, 0), 2, 4, steps=c.steps))
     config = json.loads((tmp_path / "t" / "config.json").read_text())
     assert (config["max_joint_speed"], config["time_step"], config["steps"]) == (6, 1 / 120, 600)
@@ -733,7 +737,7 @@ def test_a_trial_saved_before_a_setting_existed_resumes_at_its_default(tmp_path)
     doc["generations"] = doc["generations"][:1]
     saved_state_file.write_text(json.dumps(doc))
     config = json.loads((cut / "config.json").read_text())
-    for name in ("max_joint_speed", "time_step", "skin_friction"):
+    for name in ("max_joint_speed", "time_step", "skin_friction", "added_mass"):
         del config[name]
     (cut / "config.json").write_text(json.dumps(config))
     assert run_trial(part)["distance"] == whole["distance"]

@@ -57,8 +57,9 @@ def _imports():
 def env_kwargs(spec: TrialSpec) -> dict:
     """The Gymnasium environment's keywords of the trial's condition."""
     c = spec.condition
-    if any(getattr(c, name) is not None for name in ("max_joint_speed", "control_rate")) or (
-        c.skin_friction is not None
+    if any(
+        getattr(c, name) is not None
+        for name in ("max_joint_speed", "control_rate", "skin_friction", "added_mass")
     ):
         raise ExperimentError("ppo runs the default physics only (the environment's keywords)")
     return {
