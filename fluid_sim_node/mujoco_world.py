@@ -93,19 +93,6 @@ def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
     )
 
 
-def _rotations(phi: np.ndarray) -> np.ndarray:
-    """Rotation matrices exp([phi]x) (..., 3, 3) of rotation vectors phi (..., 3) (Rodrigues)."""
-    angle = np.linalg.norm(phi, axis=-1)[..., None, None]
-    K = np.zeros(phi.shape + (3,))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -phi[..., 2], phi[..., 1], -phi[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = phi[..., 2], -phi[..., 1], phi[..., 0]
-    small = angle < 1e-8
-    safe = np.where(small, 1.0, angle)
-    a = np.where(small, 1.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / (safe * safe))
-    return np.eye(3) + a * K + b * (K @ K)
-
-
 def _engine_warning(text: str) -> None:
     """MuJoCo's warnings (a bad state of a diverging fish) go to the log, not stdout: the world
     flags and holds that fish itself."""
@@ -200,33 +187,28 @@ class MujocoWorld(BatchWorld):
         )
         self._added_t = np.array([0.0, 0.0, self.added_mass])  # body-frame diagonals
         self._added_r = self.added_inertia
-        self._jac_last = None  # the last engine step's Jacobians, for Jdot
+        N, B, nv = self.N, self.B, 6 + self.n
+        # The step's arrays (`kernels.added_mass_prepare`, `added_mass_finish`): Jacobians now
+        # and at the last engine step (for Jdot), the impulses the last step ended with, the
+        # turned frames' added mass, the known force, Jdot qd dt, the accelerations.
+        self._am = {
+            "Jp": np.zeros((N, B, 3, nv)),
+            "Jr": np.zeros((N, B, 3, nv)),
+            "Jp_last": np.zeros((N, B, 3, nv)),
+            "Jr_last": np.zeros((N, B, 3, nv)),
+            "P": np.zeros((N, B, 3)),
+            "H": np.zeros((N, B, 3)),
+            "Mt1": np.zeros((N, B, 3, 3)),
+            "Mr1": np.zeros((N, B, 3, 3)),
+            "Fk": np.zeros((N, B, 3)),
+            "Bp": np.zeros((N, B, 3)),
+            "Br": np.zeros((N, B, 3)),
+            "qacc_free": np.zeros((N, nv)),
+            "Xj": np.zeros((N, nv, self.n)),
+            "reaction": np.zeros((N * B, 3)),
+            "full": np.zeros((N * nv, N * nv)),
+        }
         self._jac_fresh = np.ones(self.N, dtype=bool)  # fish with none yet (just started)
-        self._P, self._H = np.zeros((self.N, self.B, 3)), np.zeros((self.N, self.B, 3))
-
-    def _jacobians(self) -> tuple[np.ndarray, np.ndarray]:
-        """The translational and rotational Jacobians (N, B, 3, 6 + n) of every box's centre
-        of mass in its fish's velocities, world frame, from the engine's kinematics: the base's
-        linear speed, its spin (a free joint's is in body axes: R0 w), and the hinges of the
-        boxes before it (axis x (x_b - anchor), and the axis)."""
-        d, N, n, B = self.data, self.N, self.n, self.B
-        nv = 6 + n
-        x = d.xipos[1:].reshape(N, B, 3)
-        R0 = self._R[:, 0]  # (N, 3, 3)
-        Jp, Jr = np.zeros((N, B, 3, nv)), np.zeros((N, B, 3, nv))
-        Jp[:, :, :, :3] = np.eye(3)
-        r = x - d.xpos[1:].reshape(N, B, 3)[:, :1]  # from the base's origin
-        # w x r = -r x w, with w = R0 w_local: the columns of -[r]x R0
-        Jp[:, :, :, 3:6] = -np.cross(r[:, :, :, None], R0[:, None, :, :], axis=2)
-        Jr[:, :, :, 3:6] = R0[:, None]
-        anchors = d.xanchor.reshape(N, B, 3)[:, 1:]  # (N, n, 3): joint 0 is the free joint
-        axes = d.xaxis.reshape(N, B, 3)[:, 1:]
-        for j in range(n):
-            Jp[:, j + 1 :, :, 6 + j] = np.cross(
-                axes[:, j, None, :], x[:, j + 1 :] - anchors[:, j, None]
-            )
-            Jr[:, j + 1 :, :, 6 + j] = axes[:, j, None, :]
-        return Jp, Jr
 
     def _added_mass_step(self, passive: bool) -> np.ndarray:
         """Joint accelerations of one engine step with the fluid's added mass
@@ -242,89 +224,37 @@ class MujocoWorld(BatchWorld):
         in qdd, J^T R' M R'^T J, joins the engine's mass matrix; the rest is a known wrench.
         The servo solves its joints against that whole matrix (A = dt (M + M_a)^-1), and the
         step is integrated by the engine's own Euler step from qacc."""
-        mj, m, d, c = self._mj, self.model, self.data, self.config
+        mj, m, d, c, am = self._mj, self.model, self.data, self.config, self._am
         N, n = self.N, self.n
         nv, dt = 6 + n, float(c.engine_step)
-        Jp, Jr = self._jacobians()
-        qvel = d.qvel.reshape(N, nv)
-        if self._jac_last is None:
-            self._jac_last = (Jp, Jr)
-        bias_p = np.einsum("kbij,kj->kbi", Jp - self._jac_last[0], qvel)  # dt Jdot qd
-        bias_r = np.einsum("kbij,kj->kbi", Jr - self._jac_last[1], qvel)
-        bias_p[self._jac_fresh] = 0.0
-        bias_r[self._jac_fresh] = 0.0
-        self._jac_last = (Jp, Jr)
-        self._jac_fresh_before = self._jac_fresh.copy()
-        self._jac_fresh[:] = False
-        R, v, w = self._R, self._v, self._w
-        turned = np.einsum("kbij,kbjl->kbil", _rotations(w * dt), R)  # R' = exp([w dt]x) R
-
-        def world(Rm, diag):  # R diag R^T, (N, B, 3, 3)
-            return np.einsum("kbij,j,kblj->kbil", Rm, diag, Rm)
-
-        Mt1, Mr1 = world(turned, self._added_t), world(turned, self._added_r)
-        # The impulses now: those the last step ended with, as the step's force took them (so
-        # the forces telescope: the body's momentum and the fluid's impulse sum to a constant
-        # under no outside force, exactly), or from the state for a fish just started.
-        fresh = self._jac_fresh_before
-        if fresh.any():
-            self._P[fresh] = np.einsum("kbij,kbj->kbi", world(R, self._added_t), v)[fresh]
-            self._H[fresh] = np.einsum("kbij,kbj->kbi", world(R, self._added_r), w)[fresh]
-        P, H = self._P, self._H
-        F_known = (P - np.einsum("kbij,kbj->kbi", Mt1, v + bias_p)) / dt
-        T_known = (H - np.einsum("kbij,kbj->kbi", Mr1, w + bias_r)) / dt - np.cross(v, P)
-        # The engine's generalised forces (bias, passive, gravity, the applied wrenches), plus
-        # the fluid's known wrench, plus its added mass in the mass matrix.
-        mj.mj_fwdAcceleration(m, d)
-        f = (
-            d.qfrc_smooth.reshape(N, nv)
-            + np.einsum("kbij,kbi->kj", Jp, F_known)
-            + np.einsum("kbij,kbi->kj", Jr, T_known)
-        )
-        full = np.zeros((m.nv, m.nv))
-        mj.mj_fullM(m, d, full)
-        M = full.reshape(N, nv, N, nv)[np.arange(N), :, np.arange(N), :]
-        M = (
-            M
-            + np.einsum("kbia,kbij,kbjc->kac", Jp, Mt1, Jp)
-            + np.einsum("kbia,kbij,kbjc->kac", Jr, Mr1, Jr)
-        )
-        rhs = np.zeros((N, nv, 1 + n))
-        rhs[:, :, 0] = f
-        for j in range(n):
-            rhs[:, 6 + j, 1 + j] = 1.0
-        X = np.linalg.solve(M, rhs)
-        qacc = X[:, :, 0]
-        tau = np.zeros((N, n))
+        mj.mj_fwdAcceleration(m, d)  # qfrc_smooth: bias, passive, gravity, applied wrenches
+        mj.mj_fullM(m, d, am["full"])
+        kernels.added_mass_prepare(
+            n, dt, self._R.reshape(-1, 3, 3), self._v.reshape(-1, 3), self._w.reshape(-1, 3),
+            d.xipos, d.xpos, d.xanchor, d.xaxis, d.qvel, d.qfrc_smooth, am["full"],
+            self._added_t, self._added_r, am["Jp"], am["Jr"], am["Jp_last"], am["Jr_last"],
+            self._jac_fresh, am["P"], am["H"], am["Mt1"], am["Mr1"], am["Fk"], am["Bp"],
+            am["Br"], am["qacc_free"], am["Xj"],
+        )  # fmt: skip
+        tau = self._tau
+        tau[:] = 0.0
         if not passive and c.torque_limit > 0:
-            minv = np.ascontiguousarray(X[:, :, 1:].transpose(2, 0, 1).reshape(n, N * nv))
+            minv = np.ascontiguousarray(am["Xj"].transpose(2, 0, 1).reshape(n, N * nv))
             kernels.servo_problem(
-                self._targets,
-                self._q,
-                d.qvel,
-                np.ascontiguousarray(qacc.reshape(-1)),
-                minv,
-                float(c.position_gain),
-                float(c.max_joint_speed),
-                dt,
-                self._A,
-                self._b,
-            )
+                self._targets, self._q, d.qvel, am["qacc_free"].reshape(-1), minv,
+                float(c.position_gain), float(c.max_joint_speed), dt, self._A, self._b,
+            )  # fmt: skip
             if kernels.servo_torques(
-                self._A, self._b, float(c.torque_limit), self._pinned, self._sign, self._tau
+                self._A, self._b, float(c.torque_limit), self._pinned, self._sign, tau
             ):
                 raise RuntimeError(_UNSETTLED)
-            tau = self._tau
-            qacc = qacc + np.einsum("kij,kj->ki", X[:, :, 1:], tau)
         self._qfrc_joints[:] = tau
-        d.qacc[:] = qacc.reshape(-1)
-        # The impulses the step ends with, and the fluid's force on each box over the step:
-        # the known part and -R' M_t R'^T J qdd.
-        accel = np.einsum("kbij,kj->kbi", Jp, qacc)
-        spin = np.einsum("kbij,kj->kbi", Jr, qacc)
-        self._P = np.einsum("kbij,kbj->kbi", Mt1, v + bias_p + dt * accel)
-        self._H = np.einsum("kbij,kbj->kbi", Mr1, w + bias_r + dt * spin)
-        return (F_known - np.einsum("kbij,kbj->kbi", Mt1, accel)).reshape(-1, 3)
+        kernels.added_mass_finish(
+            n, dt, am["qacc_free"], am["Xj"], tau, am["Jp"], am["Jr"], am["Mt1"], am["Mr1"],
+            am["Fk"], am["Bp"], am["Br"], self._v.reshape(-1, 3), self._w.reshape(-1, 3),
+            am["P"], am["H"], d.qacc, am["reaction"],
+        )  # fmt: skip
+        return am["reaction"]
 
     def _kernel_args(self) -> tuple[tuple, tuple]:
         """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's

@@ -219,3 +219,23 @@ def test_added_mass_needs_mujoco_and_no_second_model_of_it():
         SimConfig(engine="mujoco", added_mass=-1.0)
     assert SimConfig(engine="mujoco", drag_model="mujoco-box", added_mass=1.0).added_mass == 1.0
     assert not SimConfig(engine="mujoco", added_mass=1.0).compiled
+
+
+def test_the_kernels_jacobians_are_mujocos():
+    """The compiled step's Jacobian of every box's centre of mass (translation and spin, in its
+    fish's velocities) is MuJoCo's own (`mj_jacBodyCom`), for bent, turned, moving fish."""
+    import mujoco
+
+    w = world(batch_size=2, joints=3, added_mass=1.0, drag_coefficient=1.5, max_torque=0.01)
+    for t in range(40):
+        w.step(np.array([[0.5 * np.sin(0.3 * t), -0.4, 0.3], [0.2, 0.5 * np.cos(0.2 * t), -0.5]]))
+    w.set_velocity(linear=(0.1, 0.05, 0.2), angular=(0.5, -1.0, 0.3))
+    w._added_mass_step(passive=True)  # the Jacobians of this state
+    m, d, nv = w.model, w.data, 6 + w.n
+    for k in range(w.N):
+        for b in range(w.B):
+            jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+            mujoco.mj_jacBodyCom(m, d, jp, jr, 1 + k * w.B + b)
+            assert np.abs(jp[:, k * nv : (k + 1) * nv] - w._am["Jp"][k, b]).max() < 1e-12
+            assert np.abs(jr[:, k * nv : (k + 1) * nv] - w._am["Jr"][k, b]).max() < 1e-12
+            assert not jp[:, : k * nv].any() and not jp[:, (k + 1) * nv :].any()
