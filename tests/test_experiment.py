@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -650,7 +651,8 @@ def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
 
 
 def test_physics_variants_name_their_folders_and_reach_the_simulator(tmp_path):
-    """The robustness study's variants (the speed cap, the control rate, skin friction): each
+    """The robustness study's variants (the speed cap, the control rate, skin friction, added
+    mass): each
     condition's folder says them, a trial runs under them (its config.json, its bag and its
     episode measures), the episode stays 5 s at another control rate, and a resume with another
     variant is refused in one line."""
@@ -670,6 +672,10 @@ def test_physics_variants_name_their_folders_and_reach_the_simulator(tmp_path):
     assert a.name == "rho998.2-j2-am1" and a.physics()["added_mass"] == 1.0
     with pytest.raises(ExperimentError, match="added_mass needs engine mujoco"):
         conditions("density", engine="pybullet", densities=[998.2], added_mass=1.0)
+    trial = run_trial(TrialSpec(str(tmp_path / "am"), a, 0, trial_seed(1, 0), 2, 4))
+    assert json.loads((tmp_path / "am" / "config.json").read_text())["added_mass"] == 1.0
+    assert read_bag(tmp_path / "am" / "bag").run["sim"]["added_mass"] == 1.0
+    assert math.isfinite(trial["distance"])
     result = run_trial(TrialSpec(str(tmp_path / "t"), c, 0, trial_seed(1, 0), 2, 4, steps=c.steps))
     config = json.loads((tmp_path / "t" / "config.json").read_text())
     assert (config["max_joint_speed"], config["time_step"], config["steps"]) == (6, 1 / 120, 600)
