@@ -559,7 +559,7 @@ def _framed(R, diag, out):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def added_mass_prepare(
-    n, dt, R, v, w, xipos, xpos, xanchor, xaxis, qvel, qfrc_smooth, Mfull, at, ar,
+    n, dt, R, v, w, xipos, xpos, xanchor, xaxis, qvel, qfrc_smooth, columns, at, ar,
     Jp, Jr, Jp_last, Jr_last, fresh, P, H, Mt1, Mr1, Fk, Bp, Br, qacc_free, Xj,
 ):  # fmt: skip  # pragma: no cover - compiled
     """The added-mass step of every fish before its servo (`MujocoWorld._added_mass_step`):
@@ -584,7 +584,7 @@ def added_mass_prepare(
         for i in range(nv):
             f[i] = qfrc_smooth[k * nv + i]
             for j in range(nv):
-                M[i, j] = Mfull[k * nv + i, k * nv + j]
+                M[i, j] = columns[j, k * nv + i]  # the engine's M e_j, fish by fish
         for b in range(B):
             i_b = base + b
             x0, x1, x2 = xipos[1 + i_b, 0], xipos[1 + i_b, 1], xipos[1 + i_b, 2]

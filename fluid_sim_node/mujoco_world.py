@@ -187,6 +187,9 @@ class MujocoWorld(BatchWorld):
         )
         self._added_t = np.array([0.0, 0.0, self.added_mass])  # body-frame diagonals
         self._added_r = self.added_inertia
+        self._jac_fresh = np.ones(self.N, dtype=bool)  # fish with no last Jacobian (just started)
+        if not self.added_mass:
+            return
         N, B, nv = self.N, self.B, 6 + self.n
         # The step's arrays (`kernels.added_mass_prepare`, `added_mass_finish`): Jacobians now
         # and at the last engine step (for Jdot), the impulses the last step ended with, the
@@ -206,9 +209,11 @@ class MujocoWorld(BatchWorld):
             "qacc_free": np.zeros((N, nv)),
             "Xj": np.zeros((N, nv, self.n)),
             "reaction": np.zeros((N * B, 3)),
-            "full": np.zeros((N * nv, N * nv)),
+            # Velocity i of every fish at once, and the mass matrix's column i of every fish
+            # (the fish's blocks are independent: nv products, not the dense batch matrix).
+            "units": np.tile(np.eye(nv), (1, N)),
+            "columns": np.zeros((nv, N * nv)),
         }
-        self._jac_fresh = np.ones(self.N, dtype=bool)  # fish with none yet (just started)
 
     def _added_mass_step(self, passive: bool) -> np.ndarray:
         """Joint accelerations of one engine step with the fluid's added mass
@@ -228,10 +233,11 @@ class MujocoWorld(BatchWorld):
         N, n = self.N, self.n
         nv, dt = 6 + n, float(c.engine_step)
         mj.mj_fwdAcceleration(m, d)  # qfrc_smooth: bias, passive, gravity, applied wrenches
-        mj.mj_fullM(m, d, am["full"])
+        for i in range(nv):
+            mj.mj_mulM(m, d, am["columns"][i], am["units"][i])
         kernels.added_mass_prepare(
             n, dt, self._R.reshape(-1, 3, 3), self._v.reshape(-1, 3), self._w.reshape(-1, 3),
-            d.xipos, d.xpos, d.xanchor, d.xaxis, d.qvel, d.qfrc_smooth, am["full"],
+            d.xipos, d.xpos, d.xanchor, d.xaxis, d.qvel, d.qfrc_smooth, am["columns"],
             self._added_t, self._added_r, am["Jp"], am["Jr"], am["Jp_last"], am["Jr_last"],
             self._jac_fresh, am["P"], am["H"], am["Mt1"], am["Mr1"], am["Fk"], am["Bp"],
             am["Br"], am["qacc_free"], am["Xj"],
