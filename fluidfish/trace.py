@@ -1,13 +1,13 @@
 """Trace points on the lockstep's per-step path: where a step's time goes between two processes.
 
 Off unless a process starts with ``FLUIDFISH_TRACE=DIR`` in its environment; then every point
-records (point, CLOCK_MONOTONIC ns), and at exit the process writes ``DIR/<role>-<pid>.npz``
-with the points and its own CPU account from its first point on (user and system seconds,
-voluntary and involuntary context switches, its garbage collections: count, full ones,
-seconds), and each live thread's CPU seconds by name over its life. CLOCK_MONOTONIC is one
-clock for every process of the machine, so the simulator's and the controller's points
-interleave into one timeline (`evolution_node.bench.breakdown` reads them). Off, a point
-costs its call site one attribute read and a branch:
+records (point, CLOCK_MONOTONIC ns, the calling thread's CPU ns), and at exit the process
+writes ``DIR/<role>-<pid>.npz`` with the points and its own CPU account from its first point
+on (user and system seconds, voluntary and involuntary context switches, its garbage
+collections: count, full ones, seconds), and each live thread's CPU seconds by name over its
+life. CLOCK_MONOTONIC is one clock for every process of the machine, so the simulator's and the
+controller's points interleave into one timeline (`evolution_node.bench.breakdown` reads them).
+Off, a point costs its call site one attribute read and a branch:
 ``if trace.ON: trace.point(trace.SIM_WOKE)``.
 
 No rclpy here: the points sit in the nodes and in `fluidfish.node.MessageTaker`, and the
@@ -79,9 +79,11 @@ _DIR = os.environ.get("FLUIDFISH_TRACE") or None
 ON = _DIR is not None
 _points: list[int] = []
 _times: list[int] = []
+_cpu_times: list[int] = []  # the calling thread's CPU time at each point, ns
 _role = ["process"]
 _clock = time.clock_gettime_ns
 _MONOTONIC = time.CLOCK_MONOTONIC
+_THREAD_CPU = time.CLOCK_THREAD_CPUTIME_ID
 
 
 def point(code: int) -> None:
@@ -90,6 +92,7 @@ def point(code: int) -> None:
         _usage0[:] = _usage()
     _points.append(code)
     _times.append(_clock(_MONOTONIC))
+    _cpu_times.append(_clock(_THREAD_CPU))
 
 
 _usage0 = [0.0, 0.0, 0.0, 0.0]
@@ -149,6 +152,7 @@ def write() -> Path | None:
         path,
         points=np.array(_points, dtype=np.int8),
         times=np.array(_times, dtype=np.int64),
+        cpu_times=np.array(_cpu_times, dtype=np.int64),
         usage=usage,
         thread_names=np.array(names),
         thread_cpu=np.array(cpu),

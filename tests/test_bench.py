@@ -18,7 +18,8 @@ SIM_POINTS = {0, 1, 7, 8, 9, 10}
 def _hand_trace(tmp_path, episodes: int, steps: int, gap_us: int) -> int:
     """Write a simulator's and a controller's trace of `episodes` x `steps` lockstep steps,
     each segment HAND us long and `gap_us` between two episodes; the traced span in ns."""
-    sim, ctl, t = ([], []), ([], []), 0
+    sim, ctl, t = ([], [], []), ([], [], []), 0
+    cpu = 0  # the thread's CPU: 80 % of each segment's wall time
     for e in range(episodes):
         if e:
             t += gap_us * 1000 - HAND[10] * 1000  # the gap replaces the last step's bookkeeping
@@ -27,13 +28,16 @@ def _hand_trace(tmp_path, episodes: int, steps: int, gap_us: int) -> int:
                 side = sim if code in SIM_POINTS else ctl
                 side[0].append(code)
                 side[1].append(t)
+                side[2].append(cpu)
                 t += us * 1000
+                cpu += us * 800
     span = t - HAND[10] * 1000  # the last point is the last "sim stepped"
-    for role, (points, times) in (("simulator", sim), ("controller", ctl)):
+    for role, (points, times, cpu_times) in (("simulator", sim), ("controller", ctl)):
         np.savez(
             tmp_path / f"{role}-1.npz",
             points=np.array(points, dtype=np.int8),
             times=np.array(times, dtype=np.int64),
+            cpu_times=np.array(cpu_times, dtype=np.int64),
             usage=np.array([1.0, 0.5, 10.0, 2.0]),
             thread_names=np.array(["main"]),
             thread_cpu=np.array([1.5]),
@@ -55,6 +59,7 @@ def test_the_breakdown_of_a_hand_made_trace_is_its_segments(tmp_path):
     assert bd.between == {"sim stepped -> sim publishes": pytest.approx(2e-3, rel=1e-9)}
     assert bd.other == 0.0
     assert bd.work == pytest.approx((50 + 100) * 1e-6, rel=1e-9)  # networks, physics
+    assert bd.physics == pytest.approx((100e-6, 80e-6), rel=1e-9)  # its wall and CPU a step
     # Everything traced is accounted for, once.
     total = sum(bd.per_step.values()) * bd.steps + bd.between_episodes * 2 + bd.other * bd.steps
     assert total == pytest.approx(span * 1e-9, rel=1e-9)
@@ -94,3 +99,5 @@ def test_the_nodes_trace_every_step_of_a_real_run_and_the_bench_reads_its_times(
     with np.load(next(tmp_path.glob("evolution-*.npz"))) as z:
         assert int((z["points"] == trace.EVO_GOAL_ACCEPTED).sum()) == 2
     assert bd.between_episodes == pytest.approx(sum(bd.between.values()), rel=1e-9)
+    # The physics thread's CPU in its step is a CPU time: positive, never above the wall time.
+    assert 0 < bd.physics[1] <= bd.physics[0] * (1 + 1e-6)

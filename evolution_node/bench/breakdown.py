@@ -48,6 +48,9 @@ class Breakdown:
     between: dict[str, float]  # "point -> point" -> mean s per episode gap, in that gap
     other: float  # s per step out of the chain's order
     cpu: dict[str, dict]  # role -> {"cpu_s", "voluntary", "involuntary", "threads": {name: s}}
+    #: The physics step ("sim checked" -> "sim stepped", the simulator's episode thread): mean
+    #: wall s and mean CPU s of that thread a step (CPU below wall: it waited or was preempted).
+    physics: tuple[float, float]
 
     @property
     def between_episodes(self) -> float:
@@ -122,6 +125,14 @@ def read(directory: str | Path, steps: int) -> Breakdown:
     for code, name in enumerate(trace.POINTS):
         sel = in_chain & ~between & (a == code)
         per_step[name] = float(dt[sel].sum()) / total_steps
+    # The physics step from the simulator's own points: each "sim checked" and the next point,
+    # its "sim stepped" (same thread).
+    sp = sim["points"].astype(int)
+    opened = np.flatnonzero((sp[:-1] == trace.SIM_CHECKED) & (sp[1:] == trace.SIM_STEPPED))
+    physics = (
+        float(np.diff(sim["times"])[opened].mean()) * 1e-9,
+        float(np.diff(sim["cpu_times"])[opened].mean()) * 1e-9,
+    )
     cpu = {}
     roles = [("simulator", sim), ("controller", ctl)] + [
         ("evolution", z) for z in files.get("evolution", [])[:1]
@@ -142,4 +153,5 @@ def read(directory: str | Path, steps: int) -> Breakdown:
         between={k: v / closed for k, v in gaps.items()} if closed else {},
         other=float(dt[~in_chain & ~between].sum()) / total_steps,
         cpu=cpu,
+        physics=physics,
     )

@@ -298,7 +298,8 @@ GENERATION_LINE = r"\[(\d+\.\d+)\] \[evolution\]: generation \d+ \(\d+ of \d+\)"
 def lockstep_breakdown(generations: int = 6, engine: str = "pybullet"):
     """The trace points of a run through the nodes (one pair), its per-step breakdown, and the
     in-process per-step time of the same run: (Breakdown, s per generation through the nodes,
-    s per generation in-process); None, said in one line, when the run or its traces failed."""
+    s per generation in-process, its CPU s per generation); None, said in one line, when the run
+    or its traces failed."""
     from evolution_node.bench.breakdown import read
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -310,7 +311,8 @@ def lockstep_breakdown(generations: int = 6, engine: str = "pybullet"):
         except ValueError as exc:  # a node that did not exit cleanly wrote no trace
             print(f"   {engine}: the traces cannot be read: {exc}", flush=True)
             return None
-    return bd, nodes, in_process(generations, engine)
+    cpu: list = []
+    return bd, nodes, in_process(generations, engine, cpu), cpu[0]
 
 
 def breakdown_rows(generations: int = 6) -> int:
@@ -321,7 +323,7 @@ def breakdown_rows(generations: int = 6) -> int:
         if got is None:
             print(f"   {engine}: the run through the nodes failed; see `fluidfish evolve`")
             return 1
-        bd, nodes, inproc = got
+        bd, nodes, inproc, inproc_cpu = got
         step = bd.steps / bd.episodes
         print(
             f"   {engine}, 30 fish, {bd.episodes} episodes of {step:.0f} steps traced: a "
@@ -339,6 +341,13 @@ def breakdown_rows(generations: int = 6) -> int:
             f"{bd.between_episodes * 1e3:.1f} ms ({bd.between_episodes / step * 1e6:.1f} us a "
             "step)"
         )
+        wall, cpu = bd.physics
+        print(
+            f"     the physics step in the node: {wall * 1e6:.1f} us a step, its thread's CPU "
+            f"{cpu * 1e6:.1f} us ({cpu / wall:.0%}); in-process a whole step (networks and "
+            f"physics) {1e6 * inproc / 300:.1f} us, its CPU {1e6 * inproc_cpu / 300:.1f} us: "
+            "CPU near the wall time means the node's physics ran, not waited"
+        )
         for what, s in sorted(bd.between.items(), key=lambda kv: -kv[1])[:6]:
             print(f"       between episodes: {what:<45} {s * 1e3:6.2f} ms")
         for role, c in bd.cpu.items():
@@ -354,10 +363,11 @@ def breakdown_rows(generations: int = 6) -> int:
     return 0
 
 
-def in_process(generations: int, engine: str = "pybullet") -> float:
+def in_process(generations: int, engine: str = "pybullet", cpu: list | None = None) -> float:
     """Seconds per generation of the same run as `through_ros` (defaults, seed 1, 30 genomes: the
     same genomes every generation), evolved in-process, its results written to a folder as the
-    evolution node writes them (two fsyncs a generation); generation 0 left out as there."""
+    evolution node writes them (two fsyncs a generation); generation 0 left out as there. cpu:
+    a list that gets this thread's CPU seconds per generation too (the run is on it)."""
     from dataclasses import asdict
 
     from evolution_node.config import EvolutionConfig
@@ -365,13 +375,20 @@ def in_process(generations: int, engine: str = "pybullet") -> float:
     from evolution_node.results import ResultsWriter
 
     config = EvolutionConfig(generations=generations, population=30, seed=1, engine=engine)
-    times = []
+    times, cpus = [], []
+
+    def stamp(_generation) -> None:
+        times.append(time.perf_counter())
+        cpus.append(time.thread_time())
+
     with tempfile.TemporaryDirectory() as tmp:
         results = ResultsWriter(Path(tmp) / "run", config.joints, asdict(config))
         try:
-            evolve(config, [results, lambda _generation: times.append(time.perf_counter())])
+            evolve(config, [results, stamp])
         finally:
             results.close()
+    if cpu is not None:
+        cpu.append((cpus[-1] - cpus[0]) / (len(cpus) - 1))
     return (times[-1] - times[0]) / (len(times) - 1)
 
 
