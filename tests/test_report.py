@@ -157,6 +157,17 @@ def test_run_facts_count_running_time_without_the_stops(tmp_path):
     )  # the trials after the first
 
 
+def test_the_plan_of_a_variant_on_mujoco_is_read_back_under_its_engine(tmp_path):
+    """An experiment of MuJoCo's own drag model, or of added mass, is planned on the MuJoCo
+    engine; its report plans the grid again from experiment.json under that engine (on
+    PyBullet neither exists, and the report once refused its own experiment)."""
+    for physics in ({"drag_model": "mujoco-box"}, {"added_mass": 1.0}):
+        plan = {"kind": "density", "trials": 2, "densities": [998.2, 1.2], "engine": "mujoco"}
+        (tmp_path / "experiment.json").write_text(json.dumps({**plan, **physics}))
+        f = run_facts(tmp_path, results={})
+        assert (f["conditions_planned"], f["trials_planned"]) == (2, 4)
+
+
 def test_report_command_errors_are_one_line(tmp_path):
     def run(*args):
         return subprocess.run(

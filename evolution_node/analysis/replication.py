@@ -435,6 +435,7 @@ def run_facts(out: Path, results: dict | None = None, trials: int | None = None)
             plan.get("drag_model", "pressure"),
             plan.get("baselines", False),
             plan.get("densities"),
+            plan.get("engine", "pybullet"),
             **{name: plan.get(name) for name in VARIANT_NAMES},
         )
     )
