@@ -48,13 +48,16 @@ def load_results(out: Path, trials: int | None = None) -> dict[str, list[dict]]:
 
 
 def experiment_suffix(out: Path) -> str:
-    """What the experiment's physics variants add to every condition's folder name ("-tau0.02"
-    for a torque budget of 0.02 N m), from experiment.json; "" for none."""
+    """What the experiment's own drag model and physics variants add to every condition's
+    folder name ("-mujoco-box" for MuJoCo's box model, "-tau0.02" for a torque budget of
+    0.02 N m), from experiment.json; "" for none. (A baseline of another drag model keeps its
+    own: its name does not end so.)"""
     from ..grid import VARIANTS
 
     meta = Path(out) / "experiment.json"
     saved = json.loads(meta.read_text()) if meta.exists() else {}
-    return "".join(
+    drag = saved.get("drag_model", "pressure")
+    return ("" if drag == "pressure" else f"-{drag}") + "".join(
         f"-{v.suffix}{saved[v.name]:g}" for v in VARIANTS if saved.get(v.name) is not None
     )
 
