@@ -10,9 +10,10 @@ world of either engine):
 
 =============  ==============================================================================
 keywords       the simulator's names and defaults: fluid_density, body_density, joints,
-               engine, drag_model, substeps, max_torque, steps (control steps an episode,
-               default 300), max_torque, render_mode (None or "rgb_array": `render()` gives
-               the side view of the run's GIF, for `gymnasium.wrappers.RecordVideo`). Any
+               engine, drag_model, substeps, max_torque, added_mass (engine mujoco), steps
+               (control steps an episode, default 300), render_mode (None or "rgb_array":
+               `render()` gives the side view of the run's GIF, for
+               `gymnasium.wrappers.RecordVideo`). Any
                other name, or a value the simulator refuses, fails at `make` in one line.
 observation    every joint's angle (rad) then every joint's speed (rad/s), float64, the
                network's inputs: Box(-inf, inf, (2 n,)). The angles stay within the servo's
@@ -71,6 +72,7 @@ class SwimEnv(gym.Env):
         drag_model: str = SimConfig.drag_model,
         substeps: int = SimConfig.substeps,
         max_torque: float = SimConfig.max_torque,
+        added_mass: float = SimConfig.added_mass,
         steps: int = 300,
         render_mode: str | None = None,
     ) -> None:
@@ -89,6 +91,7 @@ class SwimEnv(gym.Env):
             drag_model=drag_model,
             substeps=substeps,
             max_torque=max_torque,
+            added_mass=added_mass,
         )
         self.steps, self.render_mode = steps, render_mode
         n = self.sim.joints

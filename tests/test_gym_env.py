@@ -50,21 +50,23 @@ def test_gymnasiums_checker_passes_on_both_engines(engine):
 
 
 @pytest.mark.parametrize(
-    "gait, joints, density, engine",
+    "gait, joints, density, engine, added_mass",
     [
-        ("sine:2:45", 3, 1.2, "pybullet"),
-        ("stroke:2:3", 2, 998.2, "pybullet"),
-        ("sine:1.5:60:20", 2, 400.0, "mujoco"),  # an amplitude below the limit
-        ("stroke:3:0.5:45", 5, 998.2, "mujoco"),  # above it: clipped, like the servo's
+        ("sine:2:45", 3, 1.2, "pybullet", 0.0),
+        ("stroke:2:3", 2, 998.2, "pybullet", 0.0),
+        ("sine:1.5:60:20", 2, 400.0, "mujoco", 0.0),  # an amplitude below the limit
+        ("stroke:3:0.5:45", 5, 998.2, "mujoco", 0.0),  # above it: clipped, like the servo's
+        ("sine:2:30", 2, 998.2, "mujoco", 1.0),  # with the plates' added mass
     ],
 )
 def test_an_open_loop_gait_through_the_env_returns_fluidfish_episodes_fitness(
-    gait, joints, density, engine
+    gait, joints, density, engine, added_mass
 ):
     p = subprocess.run(
         [
             str(FLUIDFISH), "episode", "--gait", gait, "--joints", str(joints),
             "--fluid-density", str(density), "--engine", engine, "--steps", "120",
+            "--added-mass", str(added_mass),
         ],
         capture_output=True,
         text=True,
@@ -73,7 +75,12 @@ def test_an_open_loop_gait_through_the_env_returns_fluidfish_episodes_fitness(
     assert p.returncode == 0, p.stderr
     want = json.loads(p.stdout)
     env = gym.make(
-        "fluidfish/Swim-v0", joints=joints, fluid_density=density, engine=engine, steps=120
+        "fluidfish/Swim-v0",
+        joints=joints,
+        fluid_density=density,
+        engine=engine,
+        steps=120,
+        added_mass=added_mass,
     )
     g = parse_gait(gait, joints, env.unwrapped.sim.time_step)
     total, steps, info = episode_return(env, lambda obs, k: g.actions(k * g.dt))
@@ -125,6 +132,7 @@ def test_a_diverging_fish_terminates_and_the_episode_length_truncates():
         ({"steps": 0}, "steps must be a positive integer"),
         ({"colour": "red"}, "unexpected keyword argument 'colour'"),
         ({"render_mode": "ansi"}, "render_mode must be None or 'rgb_array'"),
+        ({"added_mass": 1.0}, "added_mass needs engine mujoco"),
     ],
 )
 def test_a_bad_keyword_is_refused_at_make_in_one_line(kwargs, words):
