@@ -185,8 +185,7 @@ class MujocoWorld(BatchWorld):
         self.added_inertia = np.array(
             [ca * rho * math.pi * w**4 * a / 128.0, self.added_mass * a * a / 12.0, 0.0]
         )
-        self._added_t = np.array([0.0, 0.0, self.added_mass])  # body-frame diagonals
-        self._added_r = self.added_inertia
+        self._added_t = np.array([0.0, 0.0, self.added_mass])  # body-frame diagonal
         self._jac_fresh = np.ones(self.N, dtype=bool)  # fish with no last Jacobian (just started)
         if not self.added_mass:
             return
@@ -238,7 +237,7 @@ class MujocoWorld(BatchWorld):
         kernels.added_mass_prepare(
             n, dt, self._R.reshape(-1, 3, 3), self._v.reshape(-1, 3), self._w.reshape(-1, 3),
             d.xipos, d.xpos, d.xanchor, d.xaxis, d.qvel, d.qfrc_smooth, am["columns"],
-            self._added_t, self._added_r, am["Jp"], am["Jr"], am["Jp_last"], am["Jr_last"],
+            self._added_t, self.added_inertia, am["Jp"], am["Jr"], am["Jp_last"], am["Jr_last"],
             self._jac_fresh, am["P"], am["H"], am["Mt1"], am["Mr1"], am["Fk"], am["Bp"],
             am["Br"], am["qacc_free"], am["Xj"],
         )  # fmt: skip
