@@ -288,7 +288,7 @@ def test_watch_serves_the_run_to_a_foxglove_client_as_the_bag_holds_it(procs, tm
     start_pair(procs, ns)
     bag = tmp_path / "bag"
     gens = 12
-    procs.start(
+    evo = procs.start(
         "evolution_node",
         "-r",
         f"__ns:={ns}",
@@ -320,8 +320,16 @@ def test_watch_serves_the_run_to_a_foxglove_client_as_the_bag_holds_it(procs, tm
         url = first.split(" on ")[1].split()[0]
         assert first.rstrip().endswith("evolution_node/config/foxglove_layout.json)")
         wanted = [f"{ns}/generation_stats", f"{ns}/best/markers", f"{ns}/best/joint_states"]
-        time.sleep(3.0)  # joins late: the first generations are over
-        client = FoxgloveClient(url, wanted)
+        # Joins late: once the first generations are over, with the run held still (SIGSTOP)
+        # while the client connects, so that at least one episode (the last, which a finished
+        # run plays whole) starts after it has subscribed, however fast the machine runs.
+        while not watch.stdout.readline().startswith("generation 1 "):
+            assert watch.poll() is None, watch.stderr.read()
+        os.kill(evo.pid, signal.SIGSTOP)
+        try:
+            client = FoxgloveClient(url, wanted)
+        finally:
+            os.kill(evo.pid, signal.SIGCONT)
         out, err = watch.communicate(timeout=240)
         assert watch.returncode == 0, err
         assert out.splitlines()[-1] == "fluidfish watch: finished"
