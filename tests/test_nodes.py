@@ -656,11 +656,18 @@ def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subs
     # and load their kernels first, and on a fresh clone the other test worker is building
     # msgs_spec with colcon meanwhile (once past 60 s there, 2026-12-18).
     wait_for(lambda: len(got) >= 1, 120, "the first generation")
-    subscribers = sorted(
-        f"{i.node_namespace}/{i.node_name}".replace("//", "/")
-        for i in ros.get_subscriptions_info_by_topic(f"{ns}/clock")
-    )
-    assert subscribers == sorted([f"{ns}/ann_controller", f"{ns}/evolution"]), subscribers
+
+    def subscribers():
+        return sorted(
+            f"{i.node_namespace}/{i.node_name}".replace("//", "/")
+            for i in ros.get_subscriptions_info_by_topic(f"{ns}/clock")
+        )
+
+    # This node learns of each subscription by discovery, each on its own: a working run does
+    # not mean it has heard of them all yet (once only the evolution node's, 2026-12-21).
+    wanted = sorted([f"{ns}/ann_controller", f"{ns}/evolution"])
+    wait_for(lambda: set(wanted) <= set(subscribers()), 60, "both /clock users", subscribers)
+    assert subscribers() == wanted
     sim_get = ros.create_client(GetParameters, f"{ns}/fluid_sim/get_parameters")
     assert (
         call(sim_get, GetParameters.Request(names=["use_sim_time"])).values[0].bool_value is True
