@@ -174,19 +174,39 @@ class SwimVectorEnv(gym.vector.VectorEnv):
     """`num_envs` fish in one batch world of either engine, stepped together: the native vector
     environment (`gym.make_vec("fluidfish/Swim-v0", num_envs=N,
     vectorization_mode="vector_entry_point")`). Each fish is a `SwimEnv` of its own: its
-    episode clock, its reward, its end; Gymnasium 1.x's next-step autoreset (the step after a
-    fish's episode ended starts its next one: its action is ignored, it returns the start
-    observation, reward 0, neither terminated nor truncated), the other fish going on. A fish
-    moves in the batch as it does alone (no contacts, the same start), so every fish's episodes
-    are the single environment's to the bit (tests/test_gym_env.py)."""
+    episode clock, its reward, its end; Gymnasium 1.x's next-step autoreset by default (the step
+    after a fish's episode ended starts its next one: its action is ignored, it returns the start
+    observation, reward 0, neither terminated nor truncated), the other fish going on. With
+    `autoreset_mode="SameStep"` (or `gym.vector.AutoresetMode.SAME_STEP`) a fish whose episode
+    ends starts the next in the same step, as stable-baselines3's vector envs do: the step
+    returns its start observation, and its last observation and info in `info["final_obs"]`
+    and `info["final_info"]` (masked by `info["_final_obs"]`, `info["_final_info"]`), as
+    Gymnasium's own vector envs do in that mode. A fish moves in the batch as it does alone (no
+    contacts, the same start), so every fish's episodes are the single environment's to the bit
+    (tests/test_gym_env.py)."""
 
     metadata = {"render_modes": [], "autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, steps: int = 300, render_mode=None, **physics) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        steps: int = 300,
+        render_mode=None,
+        autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
+        **physics,
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if render_mode is not None:
             raise ValueError(f"render_mode must be None, got {render_mode!r}: no rendering yet")
+        modes = (gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP)
+        mode = next((m for m in modes if autoreset_mode in (m, m.value)), None)
+        if mode is None:
+            raise ValueError(
+                f"autoreset_mode must be 'NextStep' or 'SameStep', got {autoreset_mode!r}"
+            )
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self._same_step = mode is gym.vector.AutoresetMode.SAME_STEP
         single = SwimEnv(steps=steps, **physics)  # checks every keyword the single env does
         single.close()
         self.sim = single.sim.with_(batch_size=num_envs)
@@ -237,8 +257,24 @@ class SwimVectorEnv(gym.vector.VectorEnv):
         terminated = w.diverged.copy()
         truncated = (self._t >= self.steps) & ~terminated
         reward = np.where(terminated | restart, 0.0, x)
-        self._restart = terminated | truncated
-        return self._observation(), reward, terminated, truncated, self._info()
+        ended = terminated | truncated
+        if not self._same_step:
+            self._restart = ended
+            return self._observation(), reward, terminated, truncated, self._info()
+        obs, info = self._observation(), self._info()
+        if ended.any():
+            final = {k: v for k, v in info.items() if not k.startswith("_")}
+            last = {
+                "final_obs": np.where(ended[:, None], obs, np.zeros_like(obs)),
+                "final_info": {k: np.where(ended, v, np.zeros_like(v)) for k, v in final.items()}
+                | {f"_{k}": ended.copy() for k in final},
+                "_final_obs": ended.copy(),
+                "_final_info": ended.copy(),
+            }
+            w.restart(np.flatnonzero(ended))  # the next episode starts now
+            self._t[ended] = 0
+            obs, info = self._observation(), self._info() | last
+        return obs, reward, terminated, truncated, info
 
     def close_extras(self, **kwargs) -> None:
         self._world.close()

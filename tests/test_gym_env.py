@@ -260,3 +260,61 @@ def test_rgb_array_frames_show_the_fish_head_first_and_moving():
     assert np.nonzero(orange)[1].mean() > np.nonzero(blue)[1].mean()  # the head is ahead (+x)
     assert (frames[-1] != frames[0]).any(axis=2).mean() > 0.01  # it moved
     env.close()
+
+
+@pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
+def test_the_same_step_autoreset_starts_the_next_episode_at_once_with_the_last_kept(engine):
+    """`autoreset_mode="SameStep"` (stable-baselines3's way): every call steps every fish; a
+    fish whose episode ends returns its start observation at once, its last observation and info
+    in final_obs and final_info; its episodes are still the single environment's to the bit."""
+    specs = ("sine:1:45:10", "stroke:3:0.5:90", "sine:2:45")
+    venv = gym.make_vec(
+        "fluidfish/Swim-v0",
+        num_envs=len(specs),
+        vectorization_mode="vector_entry_point",
+        autoreset_mode="SameStep",
+        engine=engine,
+        steps=40,
+    )
+    assert venv.metadata["autoreset_mode"] is gym.vector.AutoresetMode.SAME_STEP
+    w = venv.unwrapped._world
+    w.config = w.config.with_(runaway_speed=0.06)
+    dt = venv.unwrapped.sim.time_step
+    gaits = [parse_gait(s, 2, dt) for s in specs]
+    venv.reset(seed=0)
+    clock = np.zeros(len(specs), dtype=int)
+    episodes, ended_at = [[[]] for _ in specs], [[] for _ in specs]
+    for _ in range(95):
+        actions = np.stack([g.actions(k * dt) for g, k in zip(gaits, clock)])
+        obs, reward, terminated, truncated, info = venv.step(actions)
+        ended = terminated | truncated
+        for i in range(len(specs)):
+            last = info["final_obs"][i] if ended[i] else obs[i]
+            episodes[i][-1].append((reward[i], last.copy(), terminated[i]))
+            if ended[i]:
+                assert info["_final_obs"][i] and info["final_info"]["_distance"][i]
+                assert not obs[i].any() and info["distance"][i] == 0.0  # the start, at once
+                ended_at[i].append(info["final_info"]["distance"][i])
+                episodes[i].append([])
+        if not ended.any():
+            assert "final_obs" not in info
+        clock = np.where(ended, 0, clock + 1)
+    venv.close()
+    for spec, eps, ends in zip(specs, episodes, ended_at):
+        single = _episode_of_the_single_env(engine, spec, 40, runaway=0.06)
+        complete = eps[:-1]
+        assert complete and all(_same(e, single) for e in complete)
+        assert len(ends) == len(complete)
+        for e, end in zip(complete, ends):  # a truncated episode's last reward is x at its end
+            assert e[-1][2] or e[-1][0] == end
+    assert len(episodes[1][0]) < 40 and len(episodes[0][0]) == 40
+
+
+def test_the_vector_env_refuses_an_autoreset_mode_it_does_not_have_in_one_line():
+    with pytest.raises(ValueError, match=r"^autoreset_mode must be 'NextStep' or 'SameStep', got"):
+        gym.make_vec(
+            "fluidfish/Swim-v0",
+            num_envs=2,
+            vectorization_mode="vector_entry_point",
+            autoreset_mode="Disabled",
+        )

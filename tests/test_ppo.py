@@ -41,6 +41,82 @@ def test_stable_baselines3s_checker_passes_with_one_remark(engine):
     env.close()
 
 
+def _single_envs(n, steps, runaway):
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    def one():
+        env = gym.make("fluidfish/Swim-v0", engine="mujoco", steps=steps)
+        w = env.unwrapped._world
+        w.config = w.config.with_(runaway_speed=runaway)
+        return Monitor(env)
+
+    return DummyVecEnv([one] * n)
+
+
+def _batch_envs(n, steps, runaway):
+    from evolution_node.experiment.ppo import swim_vec_env
+
+    venv = swim_vec_env(n, engine="mujoco", steps=steps)
+    w = venv.fish.unwrapped._world
+    w.config = w.config.with_(runaway_speed=runaway)
+    return venv
+
+
+def test_the_batch_world_as_a_vecenv_is_dummyvecenv_of_single_envs_step_for_step():
+    """Random actions (beyond the bounds too), four fish, episodes of 25 steps and a runaway
+    speed that ends some early: observations, float32 rewards, dones, the single environment's
+    info, `terminal_observation` and `TimeLimit.truncated` are DummyVecEnv's to the bit, and
+    the `episode` entry is Monitor's (which rounds the return to 6 decimals)."""
+    single, batch = _single_envs(4, 25, 0.08), _batch_envs(4, 25, 0.08)
+    rng = np.random.default_rng(3)
+    a, b = single.reset(), batch.reset()
+    assert a.dtype == b.dtype and np.array_equal(a, b)
+    ended = {"terminated": 0, "truncated": 0}
+    for _ in range(80):
+        actions = rng.uniform(-1.5, 1.5, (4, 2))
+        single.step_async(actions)
+        batch.step_async(actions)
+        (oa, ra, da, ia), (ob, rb, db, ib) = single.step_wait(), batch.step_wait()
+        assert np.array_equal(oa, ob) and ra.dtype == rb.dtype and np.array_equal(ra, rb)
+        assert np.array_equal(da, db)
+        for x, y in zip(ia, ib):
+            episode_a, episode_b = x.pop("episode", None), y.pop("episode", None)
+            terminal_a, terminal_b = (
+                x.pop("terminal_observation", 0),
+                y.pop("terminal_observation", 0),
+            )
+            assert x == y and np.array_equal(terminal_a, terminal_b)
+            assert (episode_a is None) == (episode_b is None)
+            if episode_a is not None:
+                assert round(episode_b["r"], 6) == episode_a["r"]
+                assert episode_b["l"] == episode_a["l"]
+                ended["truncated" if x["TimeLimit.truncated"] else "terminated"] += 1
+    assert ended["terminated"] and ended["truncated"]  # both ends were seen
+    assert (
+        batch.get_attr("render_mode") == [None] * 4 and batch.env_is_wrapped(object) == [False] * 4
+    )
+    single.close()
+    batch.close()
+
+
+def test_ppo_trains_the_same_policy_on_the_batch_world_as_on_single_envs():
+    """Two rollouts of PPO (seeded) through VecNormalize: every weight of the policy trained on
+    the batch world equals the one trained on DummyVecEnv of single environments."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    weights = []
+    for envs in (_single_envs(4, 30, 1e9), _batch_envs(4, 30, 1e9)):
+        venv = VecNormalize(envs, gamma=0.9999)
+        model = PPO("MlpPolicy", venv, n_steps=30, batch_size=40, seed=5, device="cpu")
+        model.learn(total_timesteps=240)
+        weights.append([p.detach().numpy().copy() for p in model.policy.parameters()])
+        venv.close()
+    assert len(weights[0]) == len(weights[1])
+    assert all(np.array_equal(x, y) for x, y in zip(*weights))
+
+
 def _ppo_trial(folder, generations=2):
     from evolution_node.experiment.ppo import run_ppo_trial
 
@@ -87,3 +163,34 @@ def test_a_ppo_trial_keeps_the_budget_and_its_saved_policy_swims_its_result_agai
     _, again = _ppo_trial(tmp_path / "b")
     assert again == result  # the wall time is in timing.json, not in the result
     assert json.loads((folder / "result.json").read_text())["distance"] == result["distance"]
+
+
+def test_the_credited_reward_returns_the_fitness_and_credits_each_step_with_its_stroke():
+    """Random actions, a runaway speed that ends some episodes early: every episode's credited
+    rewards sum to its fitness (the environment's return, Monitor's `episode`) to rounding,
+    diverged ones included; and a step's credited reward is (steps - t)(x(t+1) - x(t)), worked
+    out from the positions the environment reports."""
+    from evolution_node.experiment.ppo import credited_reward
+
+    steps = 25
+    venv = credited_reward(_batch_envs(4, steps, 0.08), steps)
+    rng = np.random.default_rng(8)
+    venv.reset()
+    sums, x, t = np.zeros(4), np.zeros(4), np.zeros(4, dtype=int)
+    seen = {"diverged": 0, "whole": 0}
+    for _ in range(120):
+        venv.step_async(rng.uniform(-1.5, 1.5, (4, 2)))
+        _, credited, dones, infos = venv.step_wait()
+        credited = credited.astype(np.float64)
+        for k, info in enumerate(infos):
+            if not info["diverged"]:
+                want = (steps - t[k]) * (info["distance"] - x[k])
+                assert credited[k] == pytest.approx(want, rel=1e-6, abs=1e-9)
+            sums[k] += credited[k]
+            x[k], t[k] = info["distance"], t[k] + 1
+            if dones[k]:
+                assert sums[k] == pytest.approx(info["episode"]["r"], rel=1e-5, abs=1e-5)
+                seen["diverged" if info["diverged"] else "whole"] += 1
+                sums[k], x[k], t[k] = 0.0, 0.0, 0
+    assert seen["diverged"] and seen["whole"]
+    venv.close()

@@ -9,10 +9,16 @@ fitness, eq. 11), the best one's distance and the best return so far. Settings: 
 Swimmer (gamma 0.9999, observations and rewards normalised by VecNormalize), one episode per
 environment per rollout (n_steps = steps), 10 epochs of 10 minibatches, everything else
 stable-baselines3's defaults; torch on the CPU with `threads` threads, seeded with the trial's
-seed. The trial's final fish is the deterministic policy (the mean action) after training, so
-its result's distance is that policy's; `best_fitness` is the best training episode's return,
-which a stochastic policy swam once. An interrupted PPO trial starts again from zero (torch's
-optimiser state is not replayed as the GA's evaluations are), to the same result.
+seed. The environments are the native vector environment's fish in one batch world
+(`SwimVecEnv`: stable-baselines3's VecEnv over `SwimVectorEnv` in its same-step autoreset),
+step for step what stable-baselines3's DummyVecEnv of as many single environments gives
+(tests/test_ppo.py), at the batch world's speed. PPO learns from the credited reward
+(`credited_reward`: the same return, each step credited with its own stroke), without which it
+does not learn to swim at all. The trial's final fish is the deterministic
+policy (the mean action) after training, so its result's distance is that policy's;
+`best_fitness` is the best training episode's return, which a stochastic policy swam once. An
+interrupted PPO trial starts again from zero (torch's optimiser state is not replayed as the
+GA's evaluations are), to the same result.
 """
 
 from __future__ import annotations
@@ -32,10 +38,10 @@ from ..grid import ExperimentError, TrialSpec
 from ..results import COLUMNS
 from .plan import atomic_json, write_trial_timing
 
-__all__ = ["run_ppo_trial", "PPO_SETTINGS"]
+__all__ = ["run_ppo_trial", "PPO_SETTINGS", "credited_reward", "swim_vec_env"]
 
 #: stable-baselines3 PPO's settings that are not its defaults (the module docstring).
-PPO_SETTINGS = {"gamma": 0.9999, "n_epochs": 10, "minibatches": 10}
+PPO_SETTINGS = {"gamma": 0.9999, "n_epochs": 10, "minibatches": 10, "reward": "credited"}
 
 
 def _imports():
@@ -52,6 +58,137 @@ def _imports():
     import fluid_sim_node.gym_env  # noqa: F401  (registers the environment)
 
     return gym, stable_baselines3, torch, DummyVecEnv, VecNormalize
+
+
+def swim_vec_env(num_envs: int, **kwargs):
+    """`num_envs` fish of `fluidfish/Swim-v0` (its keywords) in one batch world, as a
+    stable-baselines3 VecEnv: what `DummyVecEnv([gym.make(ENV_ID, **kwargs)] * num_envs)` gives,
+    step for step (float32 rewards, `terminal_observation`, `TimeLimit.truncated`, the single
+    environment's info), plus Monitor's `episode` (r: the episode's return summed in float64,
+    the fitness to the bit; l: its length; t: seconds since the start) in a finished episode's
+    info."""
+    gym, _, _, _, _ = _imports()
+    from stable_baselines3.common.vec_env import VecEnv
+
+    from fluid_sim_node.gym_env import ENV_ID
+
+    class SwimVecEnv(VecEnv):
+        def __init__(self) -> None:
+            self.fish = gym.make_vec(
+                ENV_ID,
+                num_envs=num_envs,
+                vectorization_mode="vector_entry_point",
+                autoreset_mode="SameStep",
+                **kwargs,
+            )
+            u = self.fish.unwrapped
+            super().__init__(num_envs, u.single_observation_space, u.single_action_space)
+            self._dtype = u.single_observation_space.dtype
+            self._actions = None
+            self._returns = np.zeros(num_envs)
+            self._lengths = np.zeros(num_envs, dtype=int)
+            self._started = time.perf_counter()
+
+        def reset(self):
+            seed = self._seeds[0]
+            obs, info = self.fish.reset(seed=seed)
+            self.reset_infos = [self._one(info, k) for k in range(self.num_envs)]
+            self._reset_seeds()
+            self._reset_options()
+            self._returns[:], self._lengths[:] = 0.0, 0
+            return obs.astype(self._dtype)
+
+        @staticmethod
+        def _one(info: dict, k: int) -> dict:
+            return {
+                "distance": float(info["distance"][k]),
+                "com_speed": float(info["com_speed"][k]),
+                "diverged": bool(info["diverged"][k]),
+            }
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = actions
+
+        def step_wait(self):
+            if self._actions is None:
+                raise RuntimeError("step_wait() without step_async(actions) first")
+            actions, self._actions = self._actions, None
+            obs, reward, terminated, truncated, info = self.fish.step(actions)
+            dones = terminated | truncated
+            self._returns += reward
+            self._lengths += 1
+            infos = []
+            for k in range(self.num_envs):
+                if not dones[k]:
+                    infos.append(self._one(info, k) | {"TimeLimit.truncated": False})
+                    continue
+                one = self._one(info["final_info"], k)
+                one["TimeLimit.truncated"] = bool(truncated[k] and not terminated[k])
+                one["terminal_observation"] = info["final_obs"][k].astype(self._dtype)
+                one["episode"] = {
+                    "r": float(self._returns[k]),
+                    "l": int(self._lengths[k]),
+                    "t": round(time.perf_counter() - self._started, 6),
+                }
+                self.reset_infos[k] = self._one(info, k)
+                self._returns[k], self._lengths[k] = 0.0, 0
+                infos.append(one)
+            return obs.astype(self._dtype), reward.astype(np.float32), dones, infos
+
+        def close(self) -> None:
+            self.fish.close()
+
+        def get_attr(self, attr_name: str, indices=None) -> list:
+            return [getattr(self.fish.unwrapped, attr_name)] * len(self._indices(indices))
+
+        def set_attr(self, attr_name: str, value, indices=None) -> None:
+            raise AttributeError(f"the fish of one batch world share {attr_name}: not settable")
+
+        def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
+            raise AttributeError(f"the fish of one batch world have no method {method_name} each")
+
+        def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+            return [False] * len(self._indices(indices))
+
+        def _indices(self, indices) -> list[int]:
+            if indices is None:
+                return list(range(self.num_envs))
+            return [indices] if isinstance(indices, int) else list(indices)
+
+    return SwimVecEnv()
+
+
+def credited_reward(venv, steps: int):
+    """`venv` (a stable-baselines3 VecEnv of the fish) with each step's reward x(t + 1)
+    replaced by the change of Phi_t = (the return so far) + (steps - t) x(t), what the episode
+    would still return if the fish stayed where it is: (steps - t)(x(t + 1) - x(t)) while it
+    swims, -(steps - t) x(t) when it diverges (its last reward is 0). Phi_0 = 0 and Phi at the
+    end is the return, so an episode's undiscounted return is still its fitness (to rounding);
+    but a step is credited with what its own stroke earned. The environment's reward credits a
+    step with the position, which every earlier step made and which the observation (joint
+    angles and speeds) does not hold: a critic cannot predict such a return, and PPO on it does
+    not learn to swim (README "As a Gymnasium environment"). The `episode` entry keeps the
+    environment's own return, the fitness to the bit."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class Credited(VecEnvWrapper):
+        def reset(self):
+            self._t = np.zeros(self.num_envs, dtype=int)
+            self._x = np.zeros(self.num_envs)
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, reward, dones, infos = self.venv.step_wait()
+            x = np.array([info["distance"] for info in infos])
+            diverged = np.array([info["diverged"] for info in infos])
+            left = steps - self._t
+            credited = np.where(diverged, -left * self._x, left * (x - self._x))
+            self._t += 1
+            self._x = x
+            self._t[dones], self._x[dones] = 0, 0.0
+            return obs, credited.astype(reward.dtype), dones, infos
+
+    return Credited(venv)
 
 
 def env_kwargs(spec: TrialSpec) -> dict:
@@ -74,7 +211,7 @@ def env_kwargs(spec: TrialSpec) -> dict:
 
 def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
     """Train PPO for the trial's budget; result.json (also returned) and generations.csv."""
-    gym, sb3, torch, DummyVecEnv, VecNormalize = _imports()
+    gym, sb3, torch, _, VecNormalize = _imports()
     from fluid_sim_node.gym_env import ENV_ID
 
     from ..analysis.figures import trajectory_measures
@@ -94,20 +231,16 @@ def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
     torch.set_num_threads(max(1, spec.threads))
     n = spec.population
     venv = VecNormalize(
-        DummyVecEnv([lambda: gym.make(ENV_ID, **kwargs) for _ in range(n)]),
-        gamma=PPO_SETTINGS["gamma"],
+        credited_reward(swim_vec_env(n, **kwargs), spec.steps), gamma=PPO_SETTINGS["gamma"]
     )
     rows: list[dict] = []
     episodes: list[tuple[float, float]] = []  # (return, distance) of finished episodes
 
-    returns = np.zeros(n)  # float64 sums of the raw rewards: the fitness to the bit
-
     class Rollouts(sb3.common.callbacks.BaseCallback):
         def _on_step(self) -> bool:
-            returns[:] += venv.get_original_reward()
             for k in np.flatnonzero(self.locals["dones"]):
-                episodes.append((float(returns[k]), float(self.locals["infos"][k]["distance"])))
-                returns[k] = 0.0
+                info = self.locals["infos"][k]  # the return: float64 sums, the fitness exactly
+                episodes.append((info["episode"]["r"], info["distance"]))
             return True
 
         def _on_rollout_end(self) -> None:
