@@ -114,6 +114,15 @@ def test_the_robustness_table_marks_what_differs_from_the_default(summaries):
     base = next(r for r in table if "robustness-default" in r)
     assert "**" not in base and base.count("holds") >= 5
     assert "not yet complete (0 trials)" in next(r for r in table if "robustness-hz120" in r)
+    # Claim by claim: the changed verdict named with its variant and figure, the rest the same.
+    claims = report.values(s)["robust_claims"].splitlines()
+    one = next(c for c in claims if c.startswith("- **Claim 1**"))
+    assert "changed under joint speed cap 24 rad/s (default 12): partly holds (not: ρ < 0" in one
+    assert "(docs/replication/robustness/wmax24/fig09_position.png)" in one
+    two = next(c for c in claims if c.startswith("- **Claim 2**"))
+    assert "joint speed cap 24 rad/s" in two.split("changed under")[0]
+    assert two.endswith("changed under none.")
+    assert "control at 120 Hz (default 60)" in claims[-1] and "Not yet complete" in claims[-1]
 
 
 def test_grid_projection_against_the_goal(summaries):

@@ -1092,11 +1092,16 @@ def _robustness(x: _Summaries, v: dict) -> None:
         "best sine gait (conditions) |\n|---|---|---|---|---|---|---|---|"
     )
     rows, default = [head], None
+    complete: dict[str, tuple[str, dict, str]] = {}
+    pending: list[str] = []
     for name, what in ROBUSTNESS:
         if name == "tau0.02":
             row = _shared_torque_row(x, rob)
             if row:
-                rows.append(row)
+                rows.append(row[0])
+                complete[name] = (what, row[1], "docs/replication/sensitivity-torque")
+            else:
+                pending.append(what)
             continue
         summary = rob[name]["summary"]
         if summary is None or summary["run"]["trials_finished"] < summary["run"]["trials_planned"]:
@@ -1105,8 +1110,10 @@ def _robustness(x: _Summaries, v: dict) -> None:
                 f"| {what} (`make robustness-{name}`) | not yet complete ({done} trials) "
                 "| | | | | | |"
             )
+            pending.append(what)
             continue
         cells, beat = _robust_row(summary)
+        complete[name] = (what, cells, f"docs/replication/robustness/{name}")
         if name == "default":
             default = cells
         marked = [
@@ -1121,12 +1128,56 @@ def _robustness(x: _Summaries, v: dict) -> None:
             + f" | {beat} |"
         )
     v["robust_table"] = "\n".join(rows)
+    v["robust_claims"] = _robust_claims(complete, pending)
 
 
-def _shared_torque_row(x: _Summaries, rob: dict) -> str | None:
+#: The five claims in a few words, and the figure that shows each (a variant's report has them).
+ROBUST_CLAIMS = {
+    "1": ("the lower the density, the farther", "fig09_position.png"),
+    "2": ("periodic angles, a wave, the larger tail", "fig10_15_joint_angles.png"),
+    "3": ("unbending faster than bending", "fig16_bend_unbend.png"),
+    "4": ("fitness rises over the generations", "fig18_20_fitness.png"),
+    "5": ("in water 3 joints farther than 2, 5 less far", "fig23_25_topology.png"),
+}
+
+
+def _robust_claims(cells: dict, pending: list[str]) -> str:
+    """Per claim, the complete variants that keep the default's verdict and those that change
+    it (with the verdict and the figure that shows it), and the variants not yet complete.
+    `cells`: {variant name: (its label, its verdicts per claim, its report folder)}, the
+    default first."""
+    if "default" not in cells:
+        return "The default row is not complete yet: no variant can be compared with it."
+    _, base, _ = cells["default"]
+    lines = []
+    for k, (words, fig) in ROBUST_CLAIMS.items():
+        same = [
+            label for name, (label, c, _) in cells.items() if name != "default" and c[k] == base[k]
+        ]
+        other = [
+            f"{label}: {c[k]} ([figure]({folder}/{fig}))"
+            for name, (label, c, folder) in cells.items()
+            if name != "default" and c[k] != base[k]
+        ]
+        line = f"- **Claim {k}** ({words}), by default {base[k]}: "
+        line += (
+            f"the same under {len(same)} of {len(cells) - 1} complete variants"
+            + (f" ({'; '.join(same)})" if same else "")
+            if same
+            else f"the same under none of the {len(cells) - 1} complete variants"
+        )
+        line += f"; changed under {'; '.join(other)}." if other else "; changed under none."
+        lines.append(line)
+    if pending:
+        lines.append(f"- Not yet complete, so not counted: {'; '.join(pending)}.")
+    return "\n".join(lines)
+
+
+def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[str, dict] | None:
     """The shared torque needs no run of its own for 2 joints (0.02 N m over 2 joints is the
     default 0.01 a joint, bit for bit): its 2-joint conditions are the default row's, its 3 and
-    5 joints the sensitivity study's (10 trials of each), merged into one grid."""
+    5 joints the sensitivity study's (10 trials of each), merged into one grid. The row and its
+    verdicts per claim."""
     default = rob["default"]["summary"]
     if default is None or default["run"]["trials_finished"] < default["run"]["trials_planned"]:
         return None
@@ -1145,7 +1196,7 @@ def _shared_torque_row(x: _Summaries, rob: dict) -> str | None:
     return (
         "| 0.02 N m shared by a fish's joints (2 joints: the default row's trials; 3 and 5: "
         "the sensitivity study) | 10 x 250 x 30 | " + " | ".join(marked) + f" | {beat} |"
-    )
+    ), cells
 
 
 def render(docs: Path, template: Path) -> str:
