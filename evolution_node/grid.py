@@ -100,6 +100,10 @@ VARIANTS = (
 )
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
 
+#: stable-baselines3 PPO's settings that are not its defaults (evolution_node/experiment/ppo.py
+#: says why), recorded in every PPO trial's result.json and checked when an experiment resumes.
+PPO_SETTINGS = {"gamma": 0.9999, "n_epochs": 10, "minibatches": 10, "reward": "credited"}
+
 
 @dataclass(frozen=True)
 class Condition:

@@ -955,6 +955,22 @@ def test_the_optimisers_experiment_plans_each_optimiser_on_the_same_seeds_and_pp
     ]
     with pytest.raises(ExperimentError, match="ppo True -> False"):
         plan(out, "optimisers", *args, True, engine="mujoco", ppo=False)
+    # A finished PPO trial of today's settings is left out; one trained otherwise (before the
+    # credited reward) stops the resume in one line, naming it.
+    from evolution_node.grid import PPO_SETTINGS
+
+    done = next(s for s in grown if s.condition.algorithm == "ppo")
+    Path(done.folder).mkdir(parents=True)
+    result = Path(done.folder) / "result.json"
+    result.write_text(json.dumps({"ppo": dict(PPO_SETTINGS, torch="2.15.0")}))
+    again = plan(out, "optimisers", *args, True, engine="mujoco", ppo=True)
+    assert done.folder not in {s.folder for s in again} and len(again) == len(grown) - 1
+    result.write_text(json.dumps({"ppo": {"gamma": 0.9999, "n_epochs": 10, "minibatches": 10}}))
+    with pytest.raises(ExperimentError) as refused:
+        plan(out, "optimisers", *args, True, engine="mujoco", ppo=True)
+    message = str(refused.value)
+    assert "\n" not in message and message.startswith(done.folder)
+    assert "other PPO settings (reward None -> 'credited')" in message
     with pytest.raises(ExperimentError, match="optimisers experiment only"):
         conditions("density", ppo=True)
     with pytest.raises(ExperimentError, match="no physics variants"):

@@ -9,7 +9,14 @@ from pathlib import Path
 
 from fluid_sim_node.config import PHYSICS_VERSION
 
-from ..grid import VARIANT_NAMES, ExperimentError, TrialSpec, conditions, trial_seed
+from ..grid import (
+    PPO_SETTINGS,
+    VARIANT_NAMES,
+    ExperimentError,
+    TrialSpec,
+    conditions,
+    trial_seed,
+)
 
 __all__ = ["plan", "atomic_json", "write_trial_timing"]
 
@@ -108,6 +115,8 @@ def plan(
         for c in conds:
             folder = out / c.name / f"trial-{k:02d}"
             if (folder / "result.json").exists():
+                if c.algorithm == "ppo":
+                    _check_ppo_trial(folder)
                 continue
             specs.append(
                 TrialSpec(
@@ -122,3 +131,20 @@ def plan(
                 )
             )
     return specs
+
+
+def _check_ppo_trial(folder: Path) -> None:
+    """A finished PPO trial was trained with today's settings, or the resume stops: a table
+    that mixed two ways of training PPO would compare neither."""
+    try:
+        saved = json.loads((folder / "result.json").read_text()).get("ppo") or {}
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ExperimentError(f"cannot read {folder / 'result.json'}: {exc}") from None
+    differ = [
+        f"{k} {saved.get(k)!r} -> {v!r}" for k, v in PPO_SETTINGS.items() if saved.get(k) != v
+    ]
+    if differ:
+        raise ExperimentError(
+            f"{folder} was trained with other PPO settings ({'; '.join(differ)}): move the ppo "
+            "folder away to train it again, or choose another --out"
+        )

@@ -34,14 +34,11 @@ import numpy as np
 
 from fluid_sim_node.config import PHYSICS_VERSION, SimConfig
 
-from ..grid import ExperimentError, TrialSpec
+from ..grid import PPO_SETTINGS, ExperimentError, TrialSpec
 from ..results import COLUMNS
 from .plan import atomic_json, write_trial_timing
 
 __all__ = ["run_ppo_trial", "PPO_SETTINGS", "credited_reward", "swim_vec_env"]
-
-#: stable-baselines3 PPO's settings that are not its defaults (the module docstring).
-PPO_SETTINGS = {"gamma": 0.9999, "n_epochs": 10, "minibatches": 10, "reward": "credited"}
 
 
 def _imports():
