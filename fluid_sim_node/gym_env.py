@@ -23,7 +23,10 @@ action         each joint's target as a fraction of the target limit (1 = 30 deg
                Box(-1, 1, (n,)), float64; values beyond are clipped to it, as the servo clips
                an angle. The target of step t is held from t dt to (t + 1) dt.
 reward         x(t + 1), the forward displacement of the centre of mass after the step (m), so
-               that the undiscounted return is the paper's fitness (eq. 11) to the bit.
+               that the undiscounted return is the paper's fitness (eq. 11) to the bit. It is
+               not a function of the observation (the position and the time left are not
+               in it): a learner with a critic wants the same return credited step by step,
+               as PPO's trials get it (evolution_node/experiment/ppo.py, credited_reward).
 terminated     the fish's physics diverged (its state not finite, or faster than the runaway
                speed): reward 0 from then, info["diverged"] True.
 truncated      the episode's `steps` are done.
