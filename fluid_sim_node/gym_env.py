@@ -11,10 +11,11 @@ world of either engine):
 =============  ==============================================================================
 keywords       the simulator's names and defaults: fluid_density, body_density, joints,
                engine, drag_model, substeps, max_torque, added_mass (engine mujoco), steps
-               (control steps an episode, default 300), render_mode (None or "rgb_array":
+               (control steps an episode, default 300), render_mode (None; "rgb_array":
                `render()` gives the side view of the run's GIF, for
-               `gymnasium.wrappers.RecordVideo`). Any
-               other name, or a value the simulator refuses, fails at `make` in one line.
+               `gymnasium.wrappers.RecordVideo`; "human": that view in a window, drawn at
+               every reset and step at the control rate, which needs a display and pygame).
+               Any other name, or a value the simulator refuses, fails at `make` in one line.
 observation    every joint's angle (rad) then every joint's speed (rad/s), float64, the
                network's inputs: Box(-inf, inf, (2 n,)). The angles stay within the servo's
                reach in practice (|theta| < pi: no joint limit exists, the boxes are free to
@@ -41,6 +42,8 @@ learner that wants randomness.
 from __future__ import annotations
 
 import math
+import os
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -64,7 +67,7 @@ def _sim_config(batch: int, steps, **physics) -> SimConfig:
 class SwimEnv(gym.Env):
     """One fish of the paper's task (module docstring)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 60}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 60}
 
     def __init__(
         self,
@@ -79,11 +82,12 @@ class SwimEnv(gym.Env):
         steps: int = 300,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
+        if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(
-                f"render_mode must be None or 'rgb_array', got {render_mode!r} (no display "
-                "window: record frames with gymnasium.wrappers.RecordVideo)"
+                f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}"
             )
+        if render_mode == "human":
+            _check_display()
         self.sim = _sim_config(
             1,
             steps,
@@ -105,6 +109,7 @@ class SwimEnv(gym.Env):
         self._task = SwimTask(self._world, steps)
         self._ended = True
         self._canvas = None
+        self._window = None
 
     def _observation(self) -> np.ndarray:
         w = self._world
@@ -122,6 +127,8 @@ class SwimEnv(gym.Env):
         super().reset(seed=seed)
         self._task.reset()
         self._ended = False
+        if self.render_mode == "human":
+            self._show()
         return self._observation(), self._info()
 
     def step(self, action):
@@ -135,13 +142,34 @@ class SwimEnv(gym.Env):
         truncated = self._task.done and not terminated
         self._ended = terminated or truncated
         reward = 0.0 if terminated else float(x[0])
+        if self.render_mode == "human":
+            self._show()
         return self._observation(), reward, terminated, truncated, self._info()
 
     def render(self):
         """The side view the run's GIF draws (x forward, z up; the head orange), 480 x 240 RGB,
-        following the fish: a window 0.6 m wide centred on its centre of mass."""
+        following the fish: a window 0.6 m wide centred on its centre of mass. In "human" mode
+        the window already shows it (drawn at every reset and step): None, as Gymnasium's."""
         if self.render_mode != "rgb_array":
             return None
+        return self._frame()
+
+    def _show(self) -> None:
+        """The frame in the window (made at the first), at the control rate."""
+        import pygame
+
+        frame = self._frame()
+        if self._window is None:
+            pygame.display.init()
+            self._window = pygame.display.set_mode(frame.shape[1::-1])
+            pygame.display.set_caption(ENV_ID)
+            self._clock = pygame.time.Clock()
+        self._window.blit(pygame.surfarray.make_surface(frame.swapaxes(0, 1)), (0, 0))
+        pygame.event.pump()
+        pygame.display.flip()
+        self._clock.tick(self.metadata["render_fps"])
+
+    def _frame(self) -> np.ndarray:
         if self._canvas is None:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure
@@ -170,7 +198,32 @@ class SwimEnv(gym.Env):
         return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     def close(self) -> None:
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            self._window = None
         self._world.close()
+
+
+def _check_display() -> None:
+    """render_mode="human" needs pygame and a display (X11, Wayland, or SDL_VIDEODRIVER set,
+    e.g. to "dummy"): said in one line at `make`, not at the first frame."""
+    if not any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")):
+        raise ValueError(
+            "render_mode='human' needs a display (DISPLAY is not set): record frames with "
+            "render_mode='rgb_array' and gymnasium.wrappers.RecordVideo instead"
+        )
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    try:
+        with warnings.catch_warnings():  # pygame 2.6's own use of setuptools' pkg_resources
+            warnings.filterwarnings("ignore", message="pkg_resources is deprecated")
+            import pygame  # noqa: F401
+    except ImportError:
+        raise ValueError(
+            "render_mode='human' needs pygame (`make setup` installs it; or pip install "
+            "pygame==2.6.1)"
+        ) from None
 
 
 class SwimVectorEnv(gym.vector.VectorEnv):

@@ -36,9 +36,11 @@ def episode_return(env, policy) -> tuple[float, int, dict]:
 
 
 @pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
-def test_gymnasiums_checker_passes_on_both_engines(engine):
+def test_gymnasiums_checker_passes_on_both_engines(engine, monkeypatch):
     """Its only remarks are the observation Box's infinite bounds, which are the truth: no joint
-    has a limit, and the fluid can spin a joint past the motor's cap."""
+    has a limit, and the fluid can spin a joint past the motor's cap. (It makes the env in every
+    render mode, "human" too: SDL's dummy display stands in for a screen.)"""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     env = gym.make("fluidfish/Swim-v0", engine=engine, steps=40)
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
@@ -131,7 +133,7 @@ def test_a_diverging_fish_terminates_and_the_episode_length_truncates():
         ({"engine": "bullet"}, "engine"),
         ({"steps": 0}, "steps must be a positive integer"),
         ({"colour": "red"}, "unexpected keyword argument 'colour'"),
-        ({"render_mode": "ansi"}, "render_mode must be None or 'rgb_array'"),
+        ({"render_mode": "ansi"}, "render_mode must be None, 'rgb_array' or 'human'"),
         ({"added_mass": 1.0}, "added_mass needs engine mujoco"),
     ],
 )
@@ -260,6 +262,39 @@ def test_rgb_array_frames_show_the_fish_head_first_and_moving():
     assert np.nonzero(orange)[1].mean() > np.nonzero(blue)[1].mean()  # the head is ahead (+x)
     assert (frames[-1] != frames[0]).any(axis=2).mean() > 0.01  # it moved
     env.close()
+
+
+def test_human_mode_shows_the_rgb_frames_in_a_window_and_needs_a_display(monkeypatch):
+    """render_mode="human": a pygame window (SDL's dummy video driver here, the same surface a
+    display would show) holds, after every reset and step, the frame rgb_array gives at that
+    step; render() returns None, as Gymnasium's human mode does. Without a display it is
+    refused at `make`, in one line."""
+    import pygame
+
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
+    with pytest.raises(ValueError, match=r"^render_mode='human' needs a display") as e:
+        gym.make("fluidfish/Swim-v0", render_mode="human")
+    assert "\n" not in str(e.value)
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    human = gym.make("fluidfish/Swim-v0", render_mode="human", steps=5)
+    frames = gym.make("fluidfish/Swim-v0", render_mode="rgb_array", steps=5)
+    g = parse_gait("sine:2:45", 2, 1 / 60)
+    human.reset()
+    frames.reset()
+    shown = [pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)]
+    wanted = [frames.render()]
+    for k in range(5):
+        human.step(g.actions(k * g.dt))
+        frames.step(g.actions(k * g.dt))
+        shown.append(pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1))
+        wanted.append(frames.render())
+    assert human.render() is None
+    assert all(np.array_equal(a, b) for a, b in zip(shown, wanted))
+    assert not np.array_equal(shown[0], shown[-1])  # it moved
+    human.close()
+    assert pygame.display.get_surface() is None  # the window closes with the env
+    frames.close()
 
 
 @pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
