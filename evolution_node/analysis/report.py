@@ -92,7 +92,7 @@ ROBUSTNESS = (
     ("wmax1000", "no joint speed cap (1000 rad/s)"),
     ("cf0.013", "skin friction C_f = 0.013 (Blasius, Re = 10^4)"),
     ("am1", "the plates' added mass, strip theory's (C_a = 1)"),
-    ("tau0.02", "0.02 N m shared by a fish's joints (2 joints: the default)"),
+    ("tau0.02", "the torque shared, 0.02 N m a fish (default 0.01 N m a joint)"),
 )
 
 
