@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -115,7 +115,8 @@ robustness-report-%: setup
 # optimisers"): RCGA, CMA-ES, ARS and OpenAI-ES, 10 seeds of 250 x 30 each in water with 2 joints
 # (resumable), then its report; `make optimisers-ppo` adds PPO (stable-baselines3 and torch,
 # installed by `make rl-setup`: about 3 GB of wheels). `make optimisers-pilot` re-runs the pilot
-# that chose the evolution strategies' settings.
+# that chose the evolution strategies' settings, `make optimisers-ppo-rewards` the comparison of
+# PPO's rewards (a few minutes).
 OPT_SCALE := --trials 10 --generations 250 --population 30
 optimisers: setup
 	$(PY) tools/finished_trials.py restore docs/replication/optimisers/trials runs/optimisers
@@ -140,6 +141,10 @@ optimisers-report: setup
 optimisers-pilot: setup
 	mkdir -p docs/replication/optimisers
 	$(PY) tools/optimiser_pilot.py docs/replication/optimisers/pilot.csv
+
+optimisers-ppo-rewards: rl-setup
+	mkdir -p docs/replication/optimisers
+	$(PY) tools/ppo_rewards.py docs/replication/optimisers/ppo_rewards.csv
 
 rl-setup: setup
 	$(PY) -m pip install --quiet --disable-pip-version-check -e ".[rl]"

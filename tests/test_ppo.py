@@ -165,32 +165,52 @@ def test_a_ppo_trial_keeps_the_budget_and_its_saved_policy_swims_its_result_agai
     assert json.loads((folder / "result.json").read_text())["distance"] == result["distance"]
 
 
-def test_the_credited_reward_returns_the_fitness_and_credits_each_step_with_its_stroke():
-    """Random actions, a runaway speed that ends some episodes early: every episode's credited
-    rewards sum to its fitness (the environment's return, Monitor's `episode`) to rounding,
-    diverged ones included; and a step's credited reward is (steps - t)(x(t+1) - x(t)), worked
-    out from the positions the environment reports."""
-    from evolution_node.experiment.ppo import credited_reward
+@pytest.mark.parametrize("reward", ["credited", "speed"])
+def test_the_reshaped_rewards_credit_each_step_with_its_stroke(reward):
+    """Random actions, a runaway speed that ends some episodes early. The credited reward: a
+    step's is (steps - t)(x(t+1) - x(t)), worked out from the positions the environment
+    reports, and an episode's sum to its fitness (the environment's return, Monitor's
+    `episode`) to rounding, diverged ones included. Swimmer's speed reward, for the comparison
+    of PPO's rewards: a step's is x(t+1) - x(t), an episode's sum to the final distance, 0 for
+    a fish that diverged (its position counts as 0)."""
+    from evolution_node.experiment.ppo import REWARDS
 
     steps = 25
-    venv = credited_reward(_batch_envs(4, steps, 0.08), steps)
+    venv = REWARDS[reward](_batch_envs(4, steps, 0.08), steps)
     rng = np.random.default_rng(8)
     venv.reset()
     sums, x, t = np.zeros(4), np.zeros(4), np.zeros(4, dtype=int)
     seen = {"diverged": 0, "whole": 0}
     for _ in range(120):
         venv.step_async(rng.uniform(-1.5, 1.5, (4, 2)))
-        _, credited, dones, infos = venv.step_wait()
-        credited = credited.astype(np.float64)
+        _, shaped, dones, infos = venv.step_wait()
+        shaped = shaped.astype(np.float64)
         for k, info in enumerate(infos):
             if not info["diverged"]:
-                want = (steps - t[k]) * (info["distance"] - x[k])
-                assert credited[k] == pytest.approx(want, rel=1e-6, abs=1e-9)
-            sums[k] += credited[k]
+                weight = steps - t[k] if reward == "credited" else 1
+                want = weight * (info["distance"] - x[k])
+                assert shaped[k] == pytest.approx(want, rel=1e-6, abs=1e-9)
+            sums[k] += shaped[k]
             x[k], t[k] = info["distance"], t[k] + 1
             if dones[k]:
-                assert sums[k] == pytest.approx(info["episode"]["r"], rel=1e-5, abs=1e-5)
+                if reward == "credited":
+                    want = info["episode"]["r"]
+                else:
+                    want = 0.0 if info["diverged"] else info["distance"]
+                assert sums[k] == pytest.approx(want, rel=1e-5, abs=1e-5)
                 seen["diverged" if info["diverged"] else "whole"] += 1
                 sums[k], x[k], t[k] = 0.0, 0.0, 0
     assert seen["diverged"] and seen["whole"]
     venv.close()
+
+
+def test_an_unknown_ppo_reward_is_refused_in_one_line(tmp_path):
+    from evolution_node.experiment.ppo import run_ppo_trial
+    from evolution_node.grid import Condition, ExperimentError, TrialSpec
+
+    spec = TrialSpec(str(tmp_path / "t"), Condition(998.2, 2, "ppo", engine="mujoco"), 0, 1, 1, 2)
+    with pytest.raises(
+        ExperimentError, match=r"^unknown PPO reward 'distance': one of credited, position, speed$"
+    ):
+        run_ppo_trial(spec, reward="distance")
+    assert not (tmp_path / "t").exists()

@@ -38,7 +38,14 @@ from ..grid import PPO_SETTINGS, ExperimentError, TrialSpec
 from ..results import COLUMNS
 from .plan import atomic_json, write_trial_timing
 
-__all__ = ["run_ppo_trial", "PPO_SETTINGS", "credited_reward", "swim_vec_env"]
+__all__ = [
+    "run_ppo_trial",
+    "PPO_SETTINGS",
+    "REWARDS",
+    "credited_reward",
+    "speed_reward",
+    "swim_vec_env",
+]
 
 
 def _imports():
@@ -166,9 +173,22 @@ def credited_reward(venv, steps: int):
     angles and speeds) does not hold: a critic cannot predict such a return, and PPO on it does
     not learn to swim (README "As a Gymnasium environment"). The `episode` entry keeps the
     environment's own return, the fitness to the bit."""
+    return _reshaped(venv, steps, lambda left: left)
+
+
+def speed_reward(venv, steps: int):
+    """`venv` with each step's reward the step's forward speed times dt, x(t + 1) - x(t)
+    (-x(t) when the fish diverges): Swimmer's reward, whose return is the final distance, not
+    the fitness. Only for the comparison of PPO's rewards (`tools/ppo_rewards.py`)."""
+    return _reshaped(venv, steps, lambda left: np.ones_like(left))
+
+
+def _reshaped(venv, steps: int, weight):
+    """`venv` with the reward weight(steps - t) (x(t + 1) - x(t)), -weight(steps - t) x(t) at
+    a divergence (a diverged fish's position counts as 0 from then on)."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    class Credited(VecEnvWrapper):
+    class Reshaped(VecEnvWrapper):
         def reset(self):
             self._t = np.zeros(self.num_envs, dtype=int)
             self._x = np.zeros(self.num_envs)
@@ -178,14 +198,23 @@ def credited_reward(venv, steps: int):
             obs, reward, dones, infos = self.venv.step_wait()
             x = np.array([info["distance"] for info in infos])
             diverged = np.array([info["diverged"] for info in infos])
-            left = steps - self._t
-            credited = np.where(diverged, -left * self._x, left * (x - self._x))
+            w = weight(steps - self._t)
+            shaped = np.where(diverged, -w * self._x, w * (x - self._x))
             self._t += 1
             self._x = x
             self._t[dones], self._x[dones] = 0, 0.0
-            return obs, credited.astype(reward.dtype), dones, infos
+            return obs, shaped.astype(reward.dtype), dones, infos
 
-    return Credited(venv)
+    return Reshaped(venv)
+
+
+#: PPO's rewards (`run_ppo_trial`'s `reward`): the credited one (PPO_SETTINGS, the experiment's),
+#: the environment's own (the position x(t + 1)) and Swimmer's speed.
+REWARDS = {
+    "credited": credited_reward,
+    "position": lambda venv, steps: venv,
+    "speed": speed_reward,
+}
 
 
 def env_kwargs(spec: TrialSpec) -> dict:
@@ -206,8 +235,12 @@ def env_kwargs(spec: TrialSpec) -> dict:
     }
 
 
-def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
-    """Train PPO for the trial's budget; result.json (also returned) and generations.csv."""
+def run_ppo_trial(spec: TrialSpec, progress=None, reward: str = PPO_SETTINGS["reward"]) -> dict:
+    """Train PPO for the trial's budget; result.json (also returned) and generations.csv.
+    `reward`: which of REWARDS PPO learns from (the experiment's is PPO_SETTINGS'); the
+    result's `ppo` records it."""
+    if reward not in REWARDS:
+        raise ExperimentError(f"unknown PPO reward {reward!r}: one of {', '.join(REWARDS)}")
     gym, sb3, torch, _, VecNormalize = _imports()
     from fluid_sim_node.gym_env import ENV_ID
 
@@ -228,7 +261,7 @@ def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
     torch.set_num_threads(max(1, spec.threads))
     n = spec.population
     venv = VecNormalize(
-        credited_reward(swim_vec_env(n, **kwargs), spec.steps), gamma=PPO_SETTINGS["gamma"]
+        REWARDS[reward](swim_vec_env(n, **kwargs), spec.steps), gamma=PPO_SETTINGS["gamma"]
     )
     rows: list[dict] = []
     episodes: list[tuple[float, float]] = []  # (return, distance) of finished episodes
@@ -311,7 +344,9 @@ def run_ppo_trial(spec: TrialSpec, progress=None) -> dict:
         "best_so_far": [r["best_fitness_so_far"] for r in rows],
         "evaluations": [r["evaluations"] for r in rows],
         "physics_version": PHYSICS_VERSION,
-        "ppo": dict(PPO_SETTINGS, stable_baselines3=sb3.__version__, torch=torch.__version__),
+        "ppo": dict(
+            PPO_SETTINGS, reward=reward, stable_baselines3=sb3.__version__, torch=torch.__version__
+        ),
     }
     write_trial_timing(folder, time.perf_counter() - started, False)
     atomic_json(folder / "result.json", result)
