@@ -125,6 +125,34 @@ def test_the_robustness_table_marks_what_differs_from_the_default(summaries):
     assert "control at 120 Hz (default 60)" in claims[-1] and "Not yet complete" in claims[-1]
 
 
+def test_the_limit_sweeps_put_each_variants_measures_side_by_side(summaries):
+    """A complete variant's row: its medians in air, at 200 kg/m^3 and in water, rho, the front
+    joint's frequencies and the shares; a variant with trials still to run is said to be."""
+    s = copy.deepcopy(summaries)
+    cap = copy.deepcopy(s["full"])
+    cap["run"]["trials_planned"] = cap["run"]["trials_finished"]
+    c = cap["conditions"]
+    c["rho1.2-j2"]["distance"]["median"] = 0.4354
+    c["rho200-j2"]["distance"]["median"] = 0.4226
+    c["rho998.2-j2"]["distance"]["median"] = 0.3291
+    c["rho1.2-j2"]["frequency_hz"][0]["median"] = 3.164
+    c["rho998.2-j2"]["frequency_hz"][0]["median"] = 1.9
+    cap["claims"]["1"]["spearman_rho"] = -0.9771
+    cap["claims"]["2"]["share_tail_larger"] = 0.3
+    cap["claims"]["3"]["share_unbend_faster"] = [0.9833, 0.4333]
+    s["robustness"]["wmax6"]["summary"] = cap
+    running = copy.deepcopy(cap)
+    running["run"]["trials_finished"] = 7
+    s["robustness"]["wmax1000"]["summary"] = running
+    rows = report.values(s)["robust_limits"].splitlines()
+    assert (
+        "| speed cap 6 rad/s | 0.435 | 0.423 | 0.329 | -0.977 | 3.16 / 1.90 | 30% | 98% / 43% |"
+        in rows
+    )
+    assert "| no speed cap (1000 rad/s) | not yet complete (7 trials) | | | | | | |" in rows
+    assert len(rows) == 2 + len(report.ROBUST_LIMITS)
+
+
 def test_grid_projection_against_the_goal(summaries):
     s = copy.deepcopy(summaries)
     s["full"]["run"]["trials_planned"] = 240

@@ -1129,6 +1129,50 @@ def _robustness(x: _Summaries, v: dict) -> None:
         )
     v["robust_table"] = "\n".join(rows)
     v["robust_claims"] = _robust_claims(complete, pending)
+    v["robust_limits"] = _robust_limits(rob)
+
+
+#: The limit sweeps behind claims 1 and 2 (the issue's "limit sweeps"): the speed cap's values
+#: and the control rate's, each a robustness variant (the default row is 12 rad/s and 60 Hz).
+ROBUST_LIMITS = (
+    ("wmax6", "speed cap 6 rad/s"),
+    ("default", "speed cap 12 rad/s, control at 60 Hz (the default)"),
+    ("wmax24", "speed cap 24 rad/s"),
+    ("wmax1000", "no speed cap (1000 rad/s)"),
+    ("hz120", "control at 120 Hz"),
+)
+
+
+def _robust_limits(rob: dict) -> str:
+    """The limit sweeps side by side: per variant the median distance in air, at 200 kg/m^3 and
+    in water (2 joints), the density effect's Spearman rho, the front joint's frequency in air
+    and water, and the shares of trials with the larger tail and with the faster unbending per
+    joint (claims 1, 2 and 3's measures)."""
+    head = (
+        "| the limit | air [m] | 200 kg/m³ [m] | water [m] | ρ(density, distance) | front "
+        "joint's frequency, air / water [Hz] | tail larger (trials) | unbending faster, joint "
+        "0 / 1 (trials) |\n|---|---|---|---|---|---|---|---|"
+    )
+    rows = [head]
+    for name, what in ROBUST_LIMITS:
+        summary = rob[name]["summary"]
+        if summary is None or summary["run"]["trials_finished"] < summary["run"]["trials_planned"]:
+            done = summary["run"]["trials_finished"] if summary else 0
+            rows.append(f"| {what} | not yet complete ({done} trials) | | | | | | |")
+            continue
+        c, claims = summary["conditions"], summary["claims"]
+        air, thin, water = (c[f"rho{r}-j2"] for r in ("1.2", "200", "998.2"))
+        shares = claims["3"]["share_unbend_faster"]
+        rows.append(
+            f"| {what} | "
+            + " | ".join(f"{x['distance']['median']:.3f}" for x in (air, thin, water))
+            + f" | {claims['1']['spearman_rho']:.3f} | "
+            f"{air['frequency_hz'][0]['median']:.2f} / {water['frequency_hz'][0]['median']:.2f} | "
+            f"{claims['2']['share_tail_larger']:.0%} | "
+            + " / ".join(f"{x:.0%}" for x in shares)
+            + " |"
+        )
+    return "\n".join(rows)
 
 
 #: The five claims in a few words, and the figure that shows each (a variant's report has them).
