@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -105,6 +105,11 @@ robustness-%: setup
 # variant runs to keep what has finished so far, and commit docs/replication/robustness/NAME.
 robustness-save-%: setup
 	$(PY) tools/finished_trials.py save runs/robust-$* docs/replication/robustness/$*/trials
+
+# What the fish evolved under MuJoCo's ellipsoid model swims by: two of its genomes swum again
+# with the model's lift terms off and under the other fluid models (README "MuJoCo's fluid models").
+robustness-ellipsoid-gaits: setup
+	$(PY) tools/ellipsoid_gaits.py docs/replication/robustness/mujoco-ellipsoid/ellipsoid_gaits.csv
 
 robustness-report-%: setup
 	$(VENV)/bin/fluidfish analyze runs/robust-$* --out docs/replication/robustness/$* --no-gif
