@@ -105,9 +105,10 @@ def test_the_robustness_table_marks_what_differs_from_the_default(summaries):
     default["run"]["trials_planned"] = default["run"]["trials_finished"]
     variant = copy.deepcopy(default)
     variant["claims"]["1"]["spearman_rho"] = 0.3
+    for name in s["robustness"]:  # only these two complete, whatever has been run since
+        s["robustness"][name]["summary"] = None
     s["robustness"]["default"]["summary"] = default
     s["robustness"]["wmax24"]["summary"] = variant
-    s["robustness"]["hz120"]["summary"] = None
     table = report.values(s)["robust_table"].splitlines()
     row = next(r for r in table if "robustness-wmax24" in r)
     assert "**partly holds (not: ρ < 0 significantly)**" in row
