@@ -225,7 +225,8 @@ def test_a_signal_at_any_moment_of_a_nodes_life_ends_it_cleanly(exe, tmp_path):
             rc,
             text,
         )
-        assert "still stopping" not in text, (k, sig, delay, text)
+        if "still stopping" in text:  # pytest.fail keeps the whole text: every thread's stack
+            pytest.fail(f"{exe} held up after {sig!r} at {delay:.2f} s (k = {k}):\n{text}")
 
 
 def test_a_process_held_up_after_a_stop_is_ended_by_the_deadline_with_its_stacks(tmp_path):
