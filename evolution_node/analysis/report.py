@@ -1084,6 +1084,14 @@ def _robust_scale(summary: dict) -> str:
     return scale
 
 
+def _complete(summary: dict | None) -> bool:
+    """A robustness variant's summary with every planned trial finished (None: not run yet)."""
+    return (
+        summary is not None
+        and summary["run"]["trials_finished"] >= summary["run"]["trials_planned"]
+    )
+
+
 def _robustness(x: _Summaries, v: dict) -> None:
     """The robustness table: the five verdicts under every variant of the physics."""
     rob = x.s["robustness"]
@@ -1104,7 +1112,7 @@ def _robustness(x: _Summaries, v: dict) -> None:
                 pending.append(what)
             continue
         summary = rob[name]["summary"]
-        if summary is None or summary["run"]["trials_finished"] < summary["run"]["trials_planned"]:
+        if not _complete(summary):
             done = summary["run"]["trials_finished"] if summary else 0
             rows.append(
                 f"| {what} (`make robustness-{name}`) | not yet complete ({done} trials) "
@@ -1156,7 +1164,7 @@ def _robust_limits(rob: dict) -> str:
     rows = [head]
     for name, what in ROBUST_LIMITS:
         summary = rob[name]["summary"]
-        if summary is None or summary["run"]["trials_finished"] < summary["run"]["trials_planned"]:
+        if not _complete(summary):
             done = summary["run"]["trials_finished"] if summary else 0
             rows.append(f"| {what} | not yet complete ({done} trials) | | | | | | |")
             continue
@@ -1223,7 +1231,7 @@ def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[str, dict] | None:
     5 joints the sensitivity study's (10 trials of each), merged into one grid. The row and its
     verdicts per claim."""
     default = rob["default"]["summary"]
-    if default is None or default["run"]["trials_finished"] < default["run"]["trials_planned"]:
+    if not _complete(default):
         return None
     torque = x.s["torque"]
     merged = {
