@@ -8,8 +8,8 @@ divergence hold), then x(t + 1) added to the fitness, NaN for a diverged fish. P
 per episode (reset and read-out), never per step. Without the GIL, episodes of separate worlds
 run on threads at once (`Evaluator(threads=...)`).
 
-Only where the world's control step is compiled (`MujocoWorld.compiled`: the default fluid);
-`run_compiled` returns None elsewhere and the caller steps in Python.
+Only where the world's control step is compiled (`MujocoWorld.compiled`: the pressure law, with
+or without skin friction); `run_compiled` returns None elsewhere and the caller steps in Python.
 """
 
 from __future__ import annotations

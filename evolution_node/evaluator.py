@@ -50,11 +50,11 @@ class EpisodeOutcome:
 class Evaluator:
     """Evaluates batches of genomes in one reusable world of `batch_size` fish.
 
-    On the MuJoCo world with the default fluid (`world.compiled`) an episode of networks runs
-    as one compiled call without the GIL (`episode_kernel`), and `threads` > 1 splits the batch
-    over that many worlds stepped on as many threads at once: a fish moves bit for bit as it
-    does alone, so the fitnesses do not depend on the split. Elsewhere the episode steps in
-    Python, on one thread (`threads` > 1 is refused there).
+    On the MuJoCo world with the pressure law (`world.compiled`: with or without skin friction)
+    an episode of networks runs as one compiled call without the GIL (`episode_kernel`), and
+    `threads` > 1 splits the batch over that many worlds stepped on as many threads at once:
+    a fish moves bit for bit as it does alone, so the fitnesses do not depend on the split.
+    Elsewhere the episode steps in Python, on one thread (`threads` > 1 is refused there).
     """
 
     def __init__(self, sim: SimConfig, steps: int = 300, threads: int = 1) -> None:

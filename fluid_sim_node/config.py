@@ -242,13 +242,8 @@ class SimConfig:
     @property
     def compiled(self) -> bool:
         """Whether its world runs whole control steps compiled, without the GIL: the MuJoCo
-        world with the default fluid (pressure drag, no skin friction)."""
-        return (
-            self.engine == "mujoco"
-            and self.drag_model == "pressure"
-            and not self.skin_friction
-            and not self.added_mass
-        )
+        world with the pressure law (skin friction or not), without added mass."""
+        return self.engine == "mujoco" and self.drag_model == "pressure" and not self.added_mass
 
     @property
     def rho_body(self) -> float:

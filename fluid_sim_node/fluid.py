@@ -221,15 +221,15 @@ class DragIntegrator:
             # n, which adds nothing to r x n: one g per pair, and un- = -un+.
             self._g = np.concatenate([n_plus, np.cross(r[plus], n_plus)], axis=1)  # (Q,6)
             self._gg = np.einsum("qi,qj->qij", self._g, self._g)  # (Q,6,6)
-            if cf:
-                # u_p = G_p x, G_p = [I, -[r_p]x]; tangential damping G_p^T (I - n n^T) G_p.
-                G = np.zeros((len(a), 3, 6))
-                G[:, :, :3] = np.eye(3)
-                for p, (rx, ry, rz) in enumerate(r):
-                    G[p, :, 3:] = -np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
-                tang = np.eye(3)[None] - np.einsum("pi,pj->pij", n, n)
-                self._G, self._n_all, self._a_all = G, n, a
-                self._Ht = np.einsum("pki,pkl,plj->pij", G, tang, G)
+            # Skin friction (used where cf > 0; the compiled drag reads them always):
+            # u_p = G_p x, G_p = [I, -[r_p]x]; tangential damping G_p^T (I - n n^T) G_p.
+            G = np.zeros((len(a), 3, 6))
+            G[:, :, :3] = np.eye(3)
+            for p, (rx, ry, rz) in enumerate(r):
+                G[p, :, 3:] = -np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
+            tang = np.eye(3)[None] - np.einsum("pi,pj->pij", n, n)
+            self._G, self._n_all, self._a_all = G, np.ascontiguousarray(n), a
+            self._Ht = np.einsum("pki,pkl,plj->pij", G, tang, G)
             self._M = np.diag(np.concatenate([np.full(3, self.mass), self.inertia]))
         elif model not in ("paper", "mujoco-box", "mujoco-ellipsoid"):
             raise ValueError(f"unknown drag model {model!r}")

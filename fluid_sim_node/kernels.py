@@ -1,8 +1,8 @@
 """Compiled per-body loops of the MuJoCo world's hot path (numba), each the same algebra as a
 numpy statement of it, which stays the reference the tests check by hand:
 
-- `pressure_drag`: `fluid.DragIntegrator.forces` for the pressure model without skin friction
-  (the default fluid), checked against it to rounding
+- `pressure_drag`: `fluid.DragIntegrator.forces` for the pressure model (the default fluid,
+  with or without skin friction), checked against it to rounding
   (tests/test_engines.py::test_the_compiled_drag_is_the_numpy_law);
 - `servo_problem`, `servo_torques`: the box-bounded velocity motor of `mujoco_world.MujocoWorld`
   (its docstring), solved fish by fish with its own active set;
@@ -48,17 +48,21 @@ __all__ = [
 
 @njit(cache=True, fastmath=False)
 def pressure_drag(
-    R, v, w, accel, g, a_pair, M_diag, half_cd_rho, dt, F, T
+    R, v, w, accel, g, a_pair, G, n_all, a_all, Ht, M_diag, half_cd_rho, half_cf_rho, dt, F, T
 ):  # pragma: no cover - compiled
-    """Drag force F (B,3) and torque T (B,3), world frame, of `DragIntegrator.forces` (pressure,
-    no skin friction): damping D = sum_q c_q g_q g_q^T with c_q = 1/2 C_D rho a_q |g_q . x|,
-    then (M + dt D) x' = M x_h solved by Cholesky, impulse M (x' - x_h) / dt."""
+    """Drag force F (B,3) and torque T (B,3), world frame, of `DragIntegrator.forces` (the
+    pressure model): damping D = sum_q c_q g_q g_q^T with c_q = 1/2 C_D rho a_q |g_q . x|, plus,
+    where half_cf_rho > 0, the skin friction's sum_p c_p Ht_p with c_p = 1/2 C_f rho a_p |u_t|
+    (u_p = G_p x, u_t its part along the patch), then (M + dt D) x' = M x_h solved by Cholesky,
+    impulse M (x' - x_h) / dt."""
     B = R.shape[0]
     Q = g.shape[0]
+    P = a_all.shape[0] if half_cf_rho != 0.0 else 0
     x = np.empty(6)
     xh = np.empty(6)
     A = np.empty((6, 6))
     y = np.empty(6)
+    u = np.empty(3)
     for b in range(B):
         for i in range(3):
             s_v = 0.0
@@ -81,11 +85,28 @@ def pressure_drag(
             for i in range(6):
                 un += g[q, i] * x[i]
             c = dt * half_cd_rho * a_pair[q] * abs(un)
-            if c != 0.0:
+            if c != 0.0:  # the lower triangle: all the Cholesky below reads
                 for i in range(6):
                     ci = c * g[q, i]
-                    for j in range(6):
+                    for j in range(i + 1):
                         A[i, j] += ci * g[q, j]
+        for p in range(P):
+            un = 0.0
+            for i in range(3):
+                s = 0.0
+                for j in range(6):
+                    s += G[p, i, j] * x[j]
+                u[i] = s
+                un += s * n_all[p, i]
+            ut2 = 0.0
+            for i in range(3):
+                t = u[i] - un * n_all[p, i]
+                ut2 += t * t
+            c = dt * half_cf_rho * a_all[p] * np.sqrt(ut2)
+            if c != 0.0:
+                for i in range(6):
+                    for j in range(i + 1):
+                        A[i, j] += c * Ht[p, i, j]
         # Cholesky A = L L^T in place (lower triangle), then solve L L^T x' = M x_h.
         for j in range(6):
             s = A[j, j]
@@ -387,7 +408,7 @@ def com_law(
 
 # Indices of the float settings `s` and of MuJoCo's functions `fns` (native.MUJOCO_FUNCTIONS).
 S_GAIN, S_MAX_SPEED, S_DT, S_TORQUE_LIMIT, S_GRAVITY, S_BOX, S_FISH_MASS = range(7)
-S_BUOYANCY_Z, S_RUNAWAY, S_HALF_CD_RHO = range(7, 10)
+S_BUOYANCY_Z, S_RUNAWAY, S_HALF_CD_RHO, S_HALF_CF_RHO = range(7, 11)
 F_STEP1, F_STEP2, F_FWD_ACCELERATION, F_SOLVE_M, F_STEP = range(5)
 
 #: What a servo that did not settle raises (`servo_torques` returns how many).
@@ -397,7 +418,7 @@ UNSETTLED = "servo: the torque-limited joint speeds did not settle (report this)
 @njit(cache=True, nogil=True)
 def engine_step(
     passive, fluid, m, d, fns, s, n, com_correction,
-    R, v, w, accel, g, a_pair, M_diag, F, T, xfrc, qfrc_joints,
+    R, v, w, accel, g, a_pair, G, n_all, a_all, Ht, M_diag, F, T, xfrc, qfrc_joints,
     targets, q, qpos, qvel, qacc_smooth, minv, units, pinned, sign, A, b, tau,
     com0, vcom0, com_new, vcom_new,
     xipos, ximat, xquat, cvel, subtree_com, root, pos, quat, qd,
@@ -408,7 +429,10 @@ def engine_step(
     dt = s[S_DT]
     nb = F.shape[0]
     if fluid:
-        pressure_drag(R, v, w, accel, g, a_pair, M_diag, s[S_HALF_CD_RHO], dt, F, T)
+        pressure_drag(
+            R, v, w, accel, g, a_pair, G, n_all, a_all, Ht, M_diag,
+            s[S_HALF_CD_RHO], s[S_HALF_CF_RHO], dt, F, T,
+        )  # fmt: skip
         wrenches(F, T, s[S_BUOYANCY_Z], xfrc, B)
     else:
         for i in range(nb):

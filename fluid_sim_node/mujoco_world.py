@@ -149,8 +149,8 @@ class MujocoWorld(BatchWorld):
         self._com0_step, self._vcom0_step = np.zeros((N, 3)), np.zeros((N, 3))
         self._com_new, self._vcom_new = np.zeros((N, 3)), np.zeros((N, 3))
         self._A, self._b, self._tau = np.zeros((N, n, n)), np.zeros((N, n)), np.zeros((N, n))
-        # The default fluid (pressure law, no skin friction) runs compiled; the others numpy.
-        # The default fluid: the whole control step runs compiled (`kernels.control_step`), and
+        # The pressure law (with or without skin friction) runs compiled; the others numpy.
+        # The pressure law: the whole control step runs compiled (`kernels.control_step`), and
         # whole episodes can (`kernel_arrays`, evolution_node/episode_kernel.py).
         self._compiled_drag = self.compiled = config.compiled
         #: MuJoCo's own fluid model computes the drag (in its passive forces), not `_drag`.
@@ -159,10 +159,10 @@ class MujocoWorld(BatchWorld):
         if self._compiled_drag:
             dr = self._drag
             self._drag_args = (
-                dr._g,
-                dr._a_pair,
+                *self._drag_arrays(),
                 np.diag(dr._M).copy(),
                 0.5 * dr.cd * dr.rho,
+                0.5 * dr.cf * dr.rho,
                 dr.dt,
             )
         self.reset()
@@ -261,6 +261,12 @@ class MujocoWorld(BatchWorld):
         )  # fmt: skip
         return am["reaction"]
 
+    def _drag_arrays(self) -> tuple:
+        """The pressure law's arrays `kernels.pressure_drag` reads: the patch pairs' g and
+        areas, then the skin friction's per-patch G, normals, areas and tangential damping."""
+        dr = self._drag
+        return dr._g, dr._a_pair, dr._G, dr._n_all, dr._a_all, dr._Ht
+
     def _kernel_args(self) -> tuple[tuple, tuple]:
         """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's
         and the world's arrays, gathered at every reset (the episode's targets, flags and rest
@@ -269,7 +275,7 @@ class MujocoWorld(BatchWorld):
         from fluidfish import native
 
         c, d, dr = self.config, self.data, self._drag
-        s = np.zeros(10)
+        s = np.zeros(11)
         s[kernels.S_GAIN] = c.position_gain
         s[kernels.S_MAX_SPEED] = c.max_joint_speed
         s[kernels.S_DT] = c.engine_step
@@ -280,12 +286,13 @@ class MujocoWorld(BatchWorld):
         s[kernels.S_BUOYANCY_Z] = self._buoyancy_force[2]
         s[kernels.S_RUNAWAY] = c.runaway_speed
         s[kernels.S_HALF_CD_RHO] = 0.5 * dr.cd * dr.rho
+        s[kernels.S_HALF_CF_RHO] = 0.5 * dr.cf * dr.rho
         m_, d_, fns = self.model._address, d._address, native.mujoco_functions()
         flat = (self._pos.reshape(-1, 3), self._quat.reshape(-1, 4), self._v.reshape(-1, 3))
         w, R = self._w.reshape(-1, 3), self._R.reshape(-1, 3, 3)
         step = (
             m_, d_, fns, s, self.n, bool(c.com_correction),
-            R, flat[2], w, self._accel_all, dr._g, dr._a_pair, np.diag(dr._M).copy(),
+            R, flat[2], w, self._accel_all, *self._drag_arrays(), np.diag(dr._M).copy(),
             self._F, self._T, self._xfrc, self._qfrc_joints,
             self._targets, self._q, d.qpos, d.qvel, d.qacc_smooth, self._minv, self._units,
             self._pinned, self._sign, self._A, self._b, self._tau,
@@ -306,7 +313,9 @@ class MujocoWorld(BatchWorld):
         angles `q` and speeds `qd` (N, n), the clipped `targets` (N, n), every box's centre of
         mass `pos` (N B, 3), each fish's start x `com0x` (N,), the `diverged` flags (N,)."""
         if not self.compiled:
-            raise RuntimeError("this world's control step is not compiled (a non-default fluid)")
+            raise RuntimeError(
+                "this world's control step is not compiled (a fluid other than the pressure law)"
+            )
         if self._closed:
             raise RuntimeError("the world is closed")
         return {

@@ -71,6 +71,7 @@ CASES = {
     "air, neutral, 5 joints": dict(joints=5, fluid_density=1.2),
     "air, heavy body, 3 joints": dict(joints=3, fluid_density=1.2, body_density=998.2),
     "diverging": dict(joints=2, runaway_speed=0.02),
+    "water, skin friction, 3 joints": dict(joints=3, skin_friction=0.05),
 }
 
 
@@ -139,6 +140,33 @@ def test_a_compiled_episode_is_the_python_episode_bit_for_bit(case):
         assert np.isfinite(got[0]).all()
 
 
+@pytest.mark.parametrize("rho", [1.2, 998.2])
+def test_a_world_with_skin_friction_steps_as_the_numpy_law_to_rounding(rho):
+    """The compiled world with skin friction against the same world stepping the numpy law
+    (`DragIntegrator.forces`, what tests/test_fluid_physics.py checks by hand) engine step by
+    engine step: the same fish to rounding after 120 control steps of random targets, and
+    visibly apart from the fish without skin friction (the coefficient reaches the kernel)."""
+    rng = np.random.default_rng(11)
+    plan = rng.uniform(-0.7, 0.7, (120, 4, 3))
+    ends = {}
+    for label, cf, compiled in (("kernel", 0.05, True), ("numpy", 0.05, False), ("none", 0, True)):
+        sim = SimConfig(
+            batch_size=4, engine="mujoco", joints=3, fluid_density=rho, skin_friction=cf
+        )
+        with open_world(sim) as w:
+            assert w.compiled
+            if not compiled:
+                w._compiled_drag = False  # the numpy law, engine step by engine step
+                w.reset()
+            for targets in plan:
+                w.step(targets)
+            ends[label] = (w.body_positions(), w.joint_angles(), w.body_velocities())
+    for k, n in zip(ends["kernel"], ends["numpy"]):
+        np.testing.assert_allclose(k, n, rtol=1e-7, atol=1e-9)
+    apart = np.abs(ends["kernel"][0] - ends["none"][0]).max()
+    assert apart > 1e-4
+
+
 def test_the_batch_split_over_threads_gives_the_fitness_of_one_world():
     sim = SimConfig(batch_size=7, engine="mujoco", joints=3)
     genomes = _genomes(3, 7, seed=3)
@@ -162,7 +190,7 @@ def test_threads_are_refused_where_the_world_is_not_compiled_in_one_line():
         with pytest.raises(ValueError, match="^threads > 1 needs the compiled MuJoCo world") as e:
             Evaluator(sim, steps=10, threads=2)
         assert "\n" not in str(e.value)
-    assert not SimConfig(engine="mujoco", skin_friction=0.01).compiled
+    assert SimConfig(engine="mujoco", skin_friction=0.01).compiled
     assert SimConfig(engine="mujoco").compiled and not SimConfig().compiled
 
 

@@ -81,10 +81,13 @@ def test_an_unknown_engine_is_refused_with_one_line():
         SimConfig(engine="ode")
 
 
-def test_the_compiled_drag_is_the_numpy_law():
+@pytest.mark.parametrize("cf", [0.0, 0.013, 0.5])
+def test_the_compiled_drag_is_the_numpy_law(cf):
     """The MuJoCo world's compiled drag (fluid_sim_node.kernels) against DragIntegrator.forces,
     the law as the hand checks of tests/test_fluid_physics.py see it: random poses, velocities
-    and accelerations of 200 boxes, air and water, equal to rounding."""
+    and accelerations of 200 boxes, air and water, without and with skin friction (0.5: a
+    friction as large as the pressure drag, so that a wrong tangential term cannot hide),
+    equal to rounding."""
     from scipy.spatial.transform import Rotation
 
     from fluid_sim_node import kernels
@@ -96,13 +99,15 @@ def test_the_compiled_drag_is_the_numpy_law():
     v, w, a = rng.normal(0, 2, (B, 3)), rng.normal(0, 20, (B, 3)), rng.normal(0, 10, (B, 3))
     for rho in (1.2, 998.2):
         d = DragIntegrator(
-            (0.1, 0.1, 0.01), 0.1 * rho / 998.2, [8.4e-5, 8.4e-5, 1.7e-4], rho, 1.5, 1 / 240
-        )
+            (0.1, 0.1, 0.01), 0.1 * rho / 998.2, [8.4e-5, 8.4e-5, 1.7e-4], rho, 1.5, 1 / 240,
+            cf=cf,
+        )  # fmt: skip
         F_ref, T_ref = d.forces(R, v, w, a)
         F, T = np.empty((B, 3)), np.empty((B, 3))
         kernels.pressure_drag(
-            R, v, w, a, d._g, d._a_pair, np.diag(d._M).copy(), 0.5 * d.cd * d.rho, d.dt, F, T
-        )
+            R, v, w, a, d._g, d._a_pair, d._G, d._n_all, d._a_all, d._Ht,
+            np.diag(d._M).copy(), 0.5 * d.cd * d.rho, 0.5 * d.cf * d.rho, d.dt, F, T,
+        )  # fmt: skip
         np.testing.assert_allclose(F, F_ref, rtol=1e-10, atol=1e-12 * np.abs(F_ref).max())
         np.testing.assert_allclose(T, T_ref, rtol=1e-10, atol=1e-12 * np.abs(T_ref).max())
 

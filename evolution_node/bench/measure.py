@@ -181,6 +181,34 @@ def engine_ceiling(joints: int, repeats: int) -> dict:
     return out
 
 
+#: The fluids `fluid_costs` times beside the default (the robustness study's variants that
+#: change how the drag is computed): a label and the SimConfig fields that make it.
+FLUID_COSTS = (
+    ("skin friction C_f = 0.013 (compiled)", {"skin_friction": 0.013}),
+    ("MuJoCo's inertia-box model", {"drag_model": "mujoco-box"}),
+    ("added mass C_a = 1", {"added_mass": 1.0}),
+)
+
+
+def fluid_costs(repeats: int) -> tuple[float, list[tuple[str, float]]]:
+    """Seconds per generation (30 fish, 300 steps, 2 joints, one thread) of the MuJoCo world's
+    evaluator under the default fluid and under each of `FLUID_COSTS`, timed one after the
+    other in this run: (default, [(label, its seconds)])."""
+    from controller_node import GenomeLayout
+    from evolution_node import Evaluator
+    from fluid_sim_node import SimConfig
+
+    genomes = GenomeLayout(2).random(np.random.default_rng(0), 30)
+
+    def seconds(**fields) -> float:
+        with Evaluator(SimConfig(batch_size=30, engine="mujoco", **fields), steps=300) as ev:
+            ev.evaluate(genomes)  # the kernels load
+            return min(_timed(lambda: ev.evaluate(genomes)) for _ in range(repeats))
+
+    default = seconds()
+    return default, [(label, seconds(**fields)) for label, fields in FLUID_COSTS]
+
+
 def vector_env_speed(engine: str, repeats: int) -> tuple[float, float]:
     """Fish control steps per second at 30 fish x 300 steps: the Gymnasium vector environment
     (actions given, as a learner's would be) and the in-process evaluator's episode of 30
@@ -231,6 +259,12 @@ def ceiling_rows(repeats: int) -> int:
             f"{ce[('raw', 2)] / ce[('raw', 1)]:.2f}x)",
             flush=True,
         )
+    default, others = fluid_costs(repeats)
+    print(
+        f"   the fluids' cost (30 fish, 2 joints, 1 core): the default {default:.3f} s a "
+        "generation; " + "; ".join(f"{label} {t / default:.2f}x" for label, t in others),
+        flush=True,
+    )
     return 0
 
 

@@ -242,7 +242,7 @@ def fill_settings(args, out: Path) -> None:
 def cores_per_trial(args, conds, trials: int) -> tuple[int, int]:
     """(processes, threads per trial): `--jobs` processes, never more than trials to run, and
     the cores left over as threads of each trial's evaluator where its world runs compiled (the
-    MuJoCo world, default fluid; `--threads` overrides), so that processes x threads is the
+    MuJoCo world, pressure law; `--threads` overrides), so that processes x threads is the
     machine's cores: a 2-core machine runs 2 trials of 1 thread, or 1 trial of 2."""
     cores = os.cpu_count() or 1
     jobs = max(1, min(args.jobs, trials))
