@@ -185,6 +185,32 @@ def test_coasting_decays_as_the_exact_solution(model, v0, axis):
     np.testing.assert_allclose(v, exact, rtol=0.01)
 
 
+@pytest.mark.parametrize("axis", [0, 1])
+def test_coasting_with_skin_friction_decays_as_the_exact_solution(axis):
+    # The same law with the tangential term: a box sliding along x (or y) at v feels pressure
+    # on its leading face, 1/2 C_D rho W T v^2 (x) or 1/2 C_D rho lb T v^2 (y), and skin friction
+    # 1/2 C_f rho a v^2 on the four faces the flow slides along: along x both plate faces
+    # (lb W) and both y faces (lb T), along y both plate faces and both x faces (W T). So still
+    # m dv/dt = -k v^2 with k = 1/2 rho (C_D A_lead + C_f A_slide); C_f = 0.05 makes the skin
+    # term 73 % of the pressure term either way, so leaving it out fails by far.
+    rho, cf, v0 = 998.2, 0.05, 2.0
+    lb = L / 3
+    lead = [W * T, lb * T][axis]
+    slide = [2 * (lb * W + lb * T), 2 * (lb * W + W * T)][axis]
+    k_over_m = 0.5 * rho * (CD * lead + cf * slide) / (rho * lb * W * T)
+    vel = np.zeros(3)
+    vel[axis] = v0
+    with world(fluid_density=rho, skin_friction=cf) as w:
+        w.set_velocity(vel)
+        v = []
+        for _ in range(300):
+            w.step(np.zeros((1, 2)))
+            v.append(w.com_velocity()[0, axis])
+    t = DT * np.arange(1, 301)
+    exact = v0 / (1 + k_over_m * v0 * t)
+    np.testing.assert_allclose(v, exact, rtol=0.01)
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_drag_never_reverses_or_grows_a_velocity(model):
     # Gravity off: any change of a lone box's velocity in a step is drag's alone.
