@@ -172,9 +172,15 @@ def test_coasting_decays_as_the_exact_solution(model, v0, axis):
     lb = L / 3
     area = [W * T, lb * T, lb * W][axis]
     k_over_m = 0.5 * CD * rho * area / (rho * lb * W * T)
+    _assert_coasts_as_the_exact_solution(v0, axis, k_over_m, fluid_density=rho, drag_model=model)
+
+
+def _assert_coasts_as_the_exact_solution(v0: float, axis: int, k_over_m: float, **kw) -> None:
+    """A fish set moving at v0 along `axis`, motors at rest, 300 control steps: its velocity
+    is v0 / (1 + k v0 t / m) within 1 %."""
     vel = np.zeros(3)
     vel[axis] = v0
-    with world(fluid_density=rho, drag_model=model) as w:
+    with world(**kw) as w:
         w.set_velocity(vel)
         v = []
         for _ in range(300):
@@ -198,17 +204,7 @@ def test_coasting_with_skin_friction_decays_as_the_exact_solution(axis):
     lead = [W * T, lb * T][axis]
     slide = [2 * (lb * W + lb * T), 2 * (lb * W + W * T)][axis]
     k_over_m = 0.5 * rho * (CD * lead + cf * slide) / (rho * lb * W * T)
-    vel = np.zeros(3)
-    vel[axis] = v0
-    with world(fluid_density=rho, skin_friction=cf) as w:
-        w.set_velocity(vel)
-        v = []
-        for _ in range(300):
-            w.step(np.zeros((1, 2)))
-            v.append(w.com_velocity()[0, axis])
-    t = DT * np.arange(1, 301)
-    exact = v0 / (1 + k_over_m * v0 * t)
-    np.testing.assert_allclose(v, exact, rtol=0.01)
+    _assert_coasts_as_the_exact_solution(v0, axis, k_over_m, fluid_density=rho, skin_friction=cf)
 
 
 @pytest.mark.parametrize("model", MODELS)
