@@ -1,8 +1,8 @@
 """Compiled per-body loops of the MuJoCo world's hot path (numba), each the same algebra as a
 numpy statement of it, which stays the reference the tests check by hand:
 
-- `pressure_drag`: `fluid.DragIntegrator.forces` for the pressure model (the default fluid,
-  with or without skin friction), checked against it to rounding
+- `pressure_drag`: `fluid.DragIntegrator.forces` for the pressure model (the default fluid;
+  also with skin friction), checked against it to rounding
   (tests/test_engines.py::test_the_compiled_drag_is_the_numpy_law);
 - `servo_problem`, `servo_torques`: the box-bounded velocity motor of `mujoco_world.MujocoWorld`
   (its docstring), solved fish by fish with its own active set;
