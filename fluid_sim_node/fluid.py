@@ -228,7 +228,7 @@ class DragIntegrator:
             for p, (rx, ry, rz) in enumerate(r):
                 G[p, :, 3:] = -np.array([[0, -rz, ry], [rz, 0, -rx], [-ry, rx, 0]])
             tang = np.eye(3)[None] - np.einsum("pi,pj->pij", n, n)
-            self._G, self._n_all, self._a_all = G, np.ascontiguousarray(n), a
+            self._G, self._n_all, self._a_all = G, n, a
             self._Ht = np.einsum("pki,pkl,plj->pij", G, tang, G)
             self._M = np.diag(np.concatenate([np.full(3, self.mass), self.inertia]))
         elif model not in ("paper", "mujoco-box", "mujoco-ellipsoid"):

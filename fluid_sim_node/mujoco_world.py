@@ -160,7 +160,6 @@ class MujocoWorld(BatchWorld):
             dr = self._drag
             self._drag_args = (
                 *self._drag_arrays(),
-                np.diag(dr._M).copy(),
                 0.5 * dr.cd * dr.rho,
                 0.5 * dr.cf * dr.rho,
                 dr.dt,
@@ -263,9 +262,10 @@ class MujocoWorld(BatchWorld):
 
     def _drag_arrays(self) -> tuple:
         """The pressure law's arrays `kernels.pressure_drag` reads: the patch pairs' g and
-        areas, then the skin friction's per-patch G, normals, areas and tangential damping."""
+        areas, the skin friction's per-patch G, normals, areas and tangential damping, and the
+        box's mass matrix diagonal."""
         dr = self._drag
-        return dr._g, dr._a_pair, dr._G, dr._n_all, dr._a_all, dr._Ht
+        return dr._g, dr._a_pair, dr._G, dr._n_all, dr._a_all, dr._Ht, np.diag(dr._M).copy()
 
     def _kernel_args(self) -> tuple[tuple, tuple]:
         """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's
@@ -292,7 +292,7 @@ class MujocoWorld(BatchWorld):
         w, R = self._w.reshape(-1, 3), self._R.reshape(-1, 3, 3)
         step = (
             m_, d_, fns, s, self.n, bool(c.com_correction),
-            R, flat[2], w, self._accel_all, *self._drag_arrays(), np.diag(dr._M).copy(),
+            R, flat[2], w, self._accel_all, *self._drag_arrays(),
             self._F, self._T, self._xfrc, self._qfrc_joints,
             self._targets, self._q, d.qpos, d.qvel, d.qacc_smooth, self._minv, self._units,
             self._pinned, self._sign, self._A, self._b, self._tau,
