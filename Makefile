@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -115,6 +115,23 @@ robustness-report-%: setup
 	$(VENV)/bin/fluidfish analyze runs/robust-$* --out docs/replication/robustness/$* --no-gif
 	cp runs/robust-$*/summary.md runs/robust-$*/summary.json runs/robust-$*/timing.json runs/robust-$*/experiment.json docs/replication/robustness/$*/
 	$(MAKE) replication-md
+
+# The actuator's limits swept (docs/replication/RULES.md section 6): each joint's torque limit x
+# the six densities, and the speed cap x three torques in air and water, 10 trials x 250 x 30 a
+# cell (resumable; its finished trials kept in docs/replication/limits/trials, as the
+# robustness variants'); `make replication-limits-save` while it runs, then commit.
+LIMITS_SCALE := --trials 10 --generations 250 --population 30
+replication-limits: setup
+	$(PY) tools/finished_trials.py restore docs/replication/limits/trials runs/limits
+	nice -n 19 $(VENV)/bin/fluidfish experiment limits $(LIMITS_SCALE) --out runs/limits --resume
+	$(MAKE) replication-limits-save replication-limits-report
+
+replication-limits-save: setup
+	$(PY) tools/finished_trials.py save runs/limits docs/replication/limits/trials
+
+replication-limits-report: setup
+	$(VENV)/bin/fluidfish analyze runs/limits --out docs/replication/limits --no-gif
+	cp runs/limits/summary.md runs/limits/summary.json runs/limits/timing.json runs/limits/experiment.json docs/replication/limits/
 
 # The field's optimisers on the paper's task at its budget (REPLICATION.md "The field's
 # optimisers"): RCGA, CMA-ES, ARS and OpenAI-ES, 10 seeds of 250 x 30 each in water with 2 joints

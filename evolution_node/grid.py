@@ -15,6 +15,9 @@ from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY, ConfigError, S
 
 __all__ = [
     "KINDS",
+    "LIMIT_TORQUES",
+    "LIMIT_SPEEDS",
+    "LIMIT_SPEED_TORQUES",
     "OPTIMISERS",
     "LEARNERS",
     "ExperimentError",
@@ -28,7 +31,7 @@ __all__ = [
     "TrialSpec",
 ]
 
-KINDS = ("density", "topology", "all", "optimisers")
+KINDS = ("density", "topology", "all", "optimisers", "limits")
 
 #: The ask/tell optimisers of the `optimisers` experiment (evolution_node.optim), and the learner
 #: it adds with ppo=True (evolution_node.experiment.ppo, through the Gymnasium vector env).
@@ -70,6 +73,13 @@ VARIANTS = (
         "joints, 0.004 for 5); default: every joint has the simulator's 0.01 N m",
     ),
     Variant(
+        "joint_torque",
+        "tj",
+        "N_M",
+        "every joint's torque limit, N m (default the simulator's 0.01; the limits experiment "
+        "sweeps it)",
+    ),
+    Variant(
         "max_joint_speed",
         "wmax",
         "RAD_S",
@@ -100,6 +110,20 @@ VARIANTS = (
 )
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
 
+#: The limits experiment (docs/replication/RULES.md section 6): each joint's torque limit, N m,
+#: from one that binds in every fluid (1e-5: a 2-joint fish in air then has water's default
+#: torque per unit of density) to one that binds in none (10: in water the air's default per unit
+#: of density), at the simulator's speed cap across the six densities; and the speed cap, rad/s
+#: (1000: none), against three of those torques in air and in water. With the body as dense as
+#: the fluid, a fish's motion depends on the torque only through tau / rho (the servo commands
+#: speeds, and inertia, drag and added buoyancy all scale with rho), so the six densities times
+#: five torques sample that ratio over nine decades.
+LIMIT_TORQUES = (1e-5, 3e-4, 1e-2, 0.3, 10.0)
+LIMIT_SPEEDS = (6.0, 24.0, 1000.0)
+LIMIT_SPEED_TORQUES = (3e-4, 1e-2, 0.3)
+#: The limits experiment's own variants: a run of it may not set them.
+LIMIT_VARIANTS = ("total_torque", "joint_torque", "max_joint_speed")
+
 #: stable-baselines3 PPO's settings that are not its defaults (evolution_node/experiment/ppo.py
 #: says why), recorded in every PPO trial's result.json and checked when an experiment resumes.
 PPO_SETTINGS = {"gamma": 0.9999, "n_epochs": 10, "minibatches": 10, "reward": "credited"}
@@ -116,6 +140,7 @@ class Condition:
     drag_model: str = "pressure"
     engine: str = "pybullet"  # the experiment's, the same in every cell (not in the name)
     total_torque: float | None = None  # N m over all joints, split evenly
+    joint_torque: float | None = None  # N m, each joint's
     max_joint_speed: float | None = None  # rad/s
     control_rate: float | None = None  # Hz
     skin_friction: float | None = None  # C_f
@@ -133,6 +158,8 @@ class Condition:
     @property
     def max_torque(self) -> float:
         """The torque limit of each joint, N m."""
+        if self.joint_torque is not None:
+            return self.joint_torque
         return (
             SimConfig.max_torque if self.total_torque is None else self.total_torque / self.joints
         )
@@ -176,6 +203,8 @@ def check_variants(variants: dict, engine: str = "pybullet", drag_model: str = "
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
             raise ExperimentError(f"{v.name} must be a number >= 0, got {value!r}")
+    if variants.get("total_torque") is not None and variants.get("joint_torque") is not None:
+        raise ExperimentError("give total_torque or joint_torque, not both")
     rate = variants.get("control_rate")
     if rate is not None and not (1.0 <= rate <= ENGINE_RATE and ENGINE_RATE / rate % 1 == 0):
         raise ExperimentError(
@@ -203,8 +232,9 @@ def conditions(
     **variants,
 ) -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
-    in water), all (both, sharing 2 joints in water) or optimisers (water, 2 joints, under each
-    of OPTIMISERS; ppo adds PPO). baselines adds CMA-ES (or RCGA, if the
+    in water), all (both, sharing 2 joints in water), limits (LIMIT_TORQUES x the densities,
+    LIMIT_SPEEDS x LIMIT_SPEED_TORQUES in air and water; 2 joints) or optimisers (water,
+    2 joints, under each of OPTIMISERS; ppo adds PPO). baselines adds CMA-ES (or RCGA, if the
     grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints.
     variants (VARIANTS' names, None = the default): the physics every condition changes, e.g.
     total_torque=0.02 (N m shared evenly by every fish's joints)."""
@@ -223,6 +253,34 @@ def conditions(
         ]
     if kind in ("topology", "all"):
         out += [Condition(water, n, algorithm, drag_model, engine, **variants) for n in (2, 3, 5)]
+    if kind == "limits":
+        given = [name for name in LIMIT_VARIANTS if variants.get(name) is not None]
+        if given:
+            raise ExperimentError(
+                f"the limits experiment sweeps the torque and the speed cap itself; drop "
+                f"--{given[0].replace('_', '-')}"
+            )
+        rest = {k: v for k, v in variants.items() if k not in LIMIT_VARIANTS}
+        out += [
+            Condition(float(rho), 2, algorithm, drag_model, engine, joint_torque=t, **rest)
+            for t in LIMIT_TORQUES
+            for rho in (densities or PAPER_DENSITIES)
+        ]
+        out += [
+            Condition(
+                float(rho),
+                2,
+                algorithm,
+                drag_model,
+                engine,
+                joint_torque=t,
+                max_joint_speed=w,
+                **rest,
+            )
+            for w in LIMIT_SPEEDS
+            for t in LIMIT_SPEED_TORQUES
+            for rho in (PAPER_DENSITIES[0], water)
+        ]
     if kind == "optimisers":
         if ppo and any(v is not None for v in variants.values()):
             raise ExperimentError(

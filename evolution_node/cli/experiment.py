@@ -36,8 +36,8 @@ def cmd_experiment(args) -> int:
 
     if args.kind is None and args.out is None:
         raise UserError(
-            "which experiment? give its kind (density, topology, all, optimisers), or --resume "
-            "--out DIR to continue one"
+            "which experiment? give its kind (density, topology, all, optimisers, limits), or "
+            "--resume --out DIR to continue one"
         )
     out = (
         Path(args.out)
@@ -234,8 +234,8 @@ def fill_settings(args, out: Path) -> None:
         args.kind = saved.get("kind")
     if args.kind is None:
         raise UserError(
-            "which experiment? give its kind (density, topology, all, optimisers), or --resume "
-            "--out DIR to continue one"
+            "which experiment? give its kind (density, topology, all, optimisers, limits), or "
+            "--resume --out DIR to continue one"
         )
 
 
@@ -297,7 +297,8 @@ def register(sub) -> None:
         nargs="?",
         choices=KINDS,
         help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all (both), "
-        "optimisers (RCGA, CMA-ES, ARS, OpenAI-ES in water, 2 joints; with --resume: the "
+        "optimisers (RCGA, CMA-ES, ARS, OpenAI-ES in water, 2 joints), limits (the torque per "
+        "joint x density, the speed cap x torque in air and water; with --resume: the "
         "experiment's own when not given)",
     )
     # The flags of the experiment's request default to None: `fill_settings` takes a resumed

@@ -184,6 +184,9 @@ def _result(
         "generations": spec.generations,
         "population": spec.population,
         "best_fitness": best_fitness,
+        # The actuator's limits the trial ran with (per joint, N m; rad/s): the limit sweeps'.
+        "max_torque": [float(sim.torque_limit)] * sim.joints,
+        "max_joint_speed": float(sim.max_joint_speed),
         **episode_measures(sim, best, spec.steps),
         "best_so_far": best_so_far,
         "evaluations": evaluations,
