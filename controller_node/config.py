@@ -17,6 +17,11 @@ class ControllerConfig:
     target_limit_deg: float = param_field(
         30.0, "output scale: targets in +-this, deg (paper 30)", (1e-3, 90.0)
     )
+    run_owner: str = param_field(
+        "",
+        "the node whose run owns this controller ('' = none; an evolution node sets itself): "
+        "while it is in the graph, a parameter set from anyone else is refused",
+    )
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -44,6 +44,8 @@ from fluidfish.node import (
     LOCKSTEP_QOS,
     MessageTaker,
     declare_config,
+    in_graph,
+    instance_id,
     lockstep_helper,
     read_config,
     run_node,
@@ -88,6 +90,7 @@ class ControllerNode(Node):
 
     def __init__(self) -> None:
         super().__init__("ann_controller")
+        self.instance_id = instance_id()
         declare_config(self, ControllerConfig)
         self.config: ControllerConfig = read_config(self, ControllerConfig)
         self._active: _Active | None = None
@@ -136,7 +139,8 @@ class ControllerNode(Node):
         self._hot_thread.start()
         trace.start("controller")
         self.get_logger().info(
-            f"ann_controller ready for {self.config.joints}-joint fish; waiting for genomes"
+            f"ann_controller ready (instance {self.instance_id:016x}) for "
+            f"{self.config.joints}-joint fish; waiting for genomes"
         )
 
     def _spin_hot(self) -> None:
@@ -162,11 +166,24 @@ class ControllerNode(Node):
         super().destroy_node()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        owner = self.config.run_owner
+        if owner and all(p.name != "run_owner" for p in params) and in_graph(self, owner):
+            return SetParametersResult(
+                successful=False,
+                reason=f"the run of {owner} owns this controller (run_owner); its settings "
+                "change only with it, or once it has left the graph",
+            )
+        active = self._active
+        if active is not None and active.running():
+            return SetParametersResult(
+                successful=False,
+                reason=f"episode {active.episode} is running (step {active.answered} of "
+                f"{active.steps}); change parameters between episodes",
+            )
         try:
             new = read_config(self, ControllerConfig, {p.name: p.value for p in params})
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        active = self._active
         if active is not None and new.joints != active.network.layout.joints:
             self._active = None  # genomes of another body; new ones must come through set_genomes
             self.get_logger().info(f"joints changed to {new.joints}: genomes cleared")
@@ -174,6 +191,7 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_set_genomes(self, request, response):
+        response.controller = self.instance_id
         n = self.config.joints
         active = self._active
         if active is not None and active.running():
@@ -207,7 +225,9 @@ class ControllerNode(Node):
             response.success, response.message = False, f"refused, previous genomes kept: {exc}"
             self.get_logger().warning(response.message)
             return response
-        command = cdr.JointCommandsWriter(request.episode_id, network.count, n, "world")
+        command = cdr.JointCommandsWriter(
+            request.episode_id, network.count, n, "world", sender=self.instance_id
+        )
         self._active = _Active(  # one swap
             network, NetworkKernel(network), request.episode_id, request.steps, command
         )

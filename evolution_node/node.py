@@ -21,6 +21,11 @@ run (a
 server missing at the start, a refused parameter or genome) is logged in one line and ends the
 node with exit code 1; a finished run exits 0.
 
+A worker is bound to the instance ids of its simulator and controller (drawn by each node at its
+start, carried by every episode's step-0 feedback and result, SetGenomes' answer and each joint
+command): a second node answering in a worker's namespace, whenever it joins, stops the run on
+its first message, in one line that names it, with the finished generations saved.
+
 Worker faults (evolution_node.workers.WorkerPool, with the ROS side here): slice k of the
 population goes to worker k (so 1, 2 or N workers give the same numbers); a worker that fails
 is dropped, its slice goes to the next free worker, every slice is counted once and each fault
@@ -37,7 +42,7 @@ import os
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +69,16 @@ from fluidfish.node import LockedActionClient, declare_config, read_config, run_
 
 from .config import EvolutionConfig
 from .loop import Evaluation, Generation, optimize
-from .workers import EpisodeResult, GraphGuard, RunFailed, WorkerFault, WorkerPool
+from .workers import (
+    CONTROLLER_NODE,
+    SIM_NODE,
+    EpisodeResult,
+    GraphGuard,
+    RunFailed,
+    SharedWorker,
+    WorkerFault,
+    WorkerPool,
+)
 from .optim import make_optimizer
 from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .results import ResultsError, ResultsWriter
@@ -90,6 +104,9 @@ RUN_FREE_PARAMETERS = ("batch_size", "use_sim_time")
 WAIT_SLICE_S = 0.1
 _UNSET = object()
 
+#: s a failed episode waits for the messages that would name a second node as its cause
+EVIDENCE_S = 2.0
+
 #: s a worker's nodes may be missing from the graph before it counts as gone
 ABSENT_GRACE = 3.0
 
@@ -106,6 +123,31 @@ class Worker:
     sim_get: Client  # GetParameters of its fluid_sim
     ctl_get: Client  # GetParameters of its ann_controller
     batch: int = 0  # the simulator's batch_size as last set
+    # The instance ids this worker is bound to (0: not yet; the first message of each node
+    # after the worker was configured binds it), and the first second instance seen.
+    sim_id: int = 0
+    ctl_id: int = 0
+    shared: Exception | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def second_server(self, kind: str, generation: int, guard) -> None:
+        """A second run_episode server answered this worker's `kind` request (LockedActionClient):
+        two simulators share its namespace, whatever their ids."""
+        with self.lock:
+            if self.shared is None:
+                self.shared = guard.second_server(SIM_NODE, self.ns, kind, generation)
+
+    def bind(self, role: str, seen: int, generation: int, guard) -> None:
+        """Bind `role` ("sim" or "ctl") to instance `seen`, or note a second instance."""
+        if not seen:  # a node without ids (an older build): nothing to bind
+            return
+        with self.lock:
+            bound = getattr(self, role + "_id")
+            if not bound:
+                setattr(self, role + "_id", seen)
+            elif seen != bound and self.shared is None:
+                node = SIM_NODE if role == "sim" else CONTROLLER_NODE
+                self.shared = guard.second_instance(node, self.ns, bound, seen, generation)
 
 
 class _Link:
@@ -113,18 +155,32 @@ class _Link:
 
     def __init__(self, node: "EvolutionNode", worker: Worker) -> None:
         self.node, self.worker, self.ns = node, worker, worker.ns
+        self.generation = 0
+        worker.episode.on_second_answer = lambda kind: worker.second_server(
+            kind, self.generation, node.guard
+        )
 
     def start(self, genomes: np.ndarray, generation: int):
+        self.generation = generation
         return self.node._start_episode(self.worker, genomes, generation)
 
     def result(self, future, size: int) -> EpisodeResult:
         if trace.ON:
             trace.point(trace.EVO_RESULT)
         res = future.result().result if future.exception() is None else None
+        w = self.worker
+        if res is not None:
+            w.bind("sim", res.result.simulator, self.generation, self.node.guard)
+            for c in res.result.controllers:
+                w.bind("ctl", c, self.generation, self.node.guard)
+        if w.shared is not None:
+            raise w.shared
         if res is None:
-            raise WorkerFault(f"its episode failed: {future.exception()}")
+            self.node._shared_or_fault(w, f"its episode failed: {future.exception()}")
         if not res.success:
-            raise WorkerFault(f"its episode failed: {res.message}")
+            self.node._shared_or_fault(
+                w, f"its episode failed: {res.message or 'no result (status unknown)'}"
+            )
         if len(res.result.fitness) != size:
             raise WorkerFault(
                 f"it returned {len(res.result.fitness)} fitnesses for {size} genomes"
@@ -472,9 +528,16 @@ class EvolutionNode(Node):
         self._set_parameters(
             w.ctl_params,
             "ann_controller",
-            {"joints": c.joints, "target_limit_deg": float(c.target_limit_deg)},
+            {
+                "joints": c.joints,
+                "target_limit_deg": float(c.target_limit_deg),
+                "run_owner": self.get_fully_qualified_name(),
+            },
         )
         w.batch = batch
+        with w.lock:  # (re)configured: the next messages bind it (a restarted pair has new ids)
+            w.sim_id = w.ctl_id = 0
+            w.shared = None
 
     def _get_parameters(self, client, cls) -> dict:
         names = [s.name for s in param_specs(cls)]
@@ -554,23 +617,51 @@ class EvolutionNode(Node):
                 if res.success or "is running" not in res.message or time.monotonic() > deadline:
                     break
                 time.sleep(0.1)
+            w.bind("ctl", res.controller, generation, self.guard)
+            if w.shared is not None:
+                raise w.shared
             if not res.success:
                 raise RunFailed(f"controller in {w.ns} refused the genomes: {res.message}")
             goal = RunEpisode.Goal(episode_id=generation, steps=c.steps)
             if trace.ON:
                 trace.point(trace.EVO_SENDS_GOAL)
-            handle = self._wait(w.episode.send_goal_async(goal), 10.0, f"episode goal in {w.ns}")
+            # Every simulator that takes the goal says so by its id at step 0 (feedback).
+            handle = self._wait(
+                w.episode.send_goal_async(
+                    goal,
+                    feedback_callback=lambda fb: w.bind(
+                        "sim", fb.feedback.simulator, generation, self.guard
+                    ),
+                ),
+                10.0,
+                f"episode goal in {w.ns}",
+            )
             if trace.ON:
                 trace.point(trace.EVO_GOAL_ACCEPTED)
         except RunFailed as exc:
+            if isinstance(exc, SharedWorker):
+                raise
             if "refused the genomes" in str(exc) and "is running" not in str(exc):
                 raise  # a bad genome is the run's fault, not the worker's
             raise WorkerFault(str(exc)) from None
         if not handle.accepted:
-            raise WorkerFault(
-                f"simulator in {w.ns} refused episode {generation} (another one running?)"
+            self._shared_or_fault(
+                w, f"simulator in {w.ns} refused episode {generation} (another one running?)"
             )
         return handle.get_result_async()
+
+    def _shared_or_fault(self, w: Worker, reason: str) -> None:
+        """A worker's episode went wrong: a second node in its namespace if that is the cause
+        (SharedWorker), else a WorkerFault. What a second simulator causes (a rejected goal, a
+        result from the server that did not run it) comes with the messages that name it (its
+        step-0 feedback, its second answer), which can be just behind: they are awaited up to
+        EVIDENCE_S, on this failure path only."""
+        deadline = time.monotonic() + EVIDENCE_S
+        while w.shared is None and time.monotonic() < deadline and not self._cut_short():
+            time.sleep(0.02)
+        if w.shared is not None:
+            raise w.shared
+        raise WorkerFault(reason)
 
     def _revive(self, generation: int) -> None:
         """Dropped workers whose nodes are back: configure them again and use them."""

@@ -27,6 +27,7 @@ from .loop import Evaluation
 __all__ = [
     "RunFailed",
     "WorkerFault",
+    "SharedWorker",
     "Slice",
     "EpisodeResult",
     "WorkerLink",
@@ -43,6 +44,11 @@ SIM_NODE, CONTROLLER_NODE = "fluid_sim", "ann_controller"
 
 class RunFailed(RuntimeError):
     """The run cannot go on; the message is the one line the user sees."""
+
+
+class SharedWorker(RunFailed):
+    """A second simulator or controller answers in a worker's namespace (by its instance id in
+    the lockstep's messages): the run stops, its finished generations saved."""
 
 
 class WorkerFault(RuntimeError):
@@ -247,9 +253,32 @@ class GraphGuard:
                 "namespace or domain"
             )
 
+    def second_instance(
+        self, node: str, ns: str, bound: int, other: int, generation: int
+    ) -> SharedWorker:
+        """The one line for a second `node` in `ns` seen by its instance id in a message of
+        `generation` (the protocol's guard; refuse_shared_worker is the look at the graph)."""
+        return self._shared(
+            node, ns, f"instances {bound:016x} and {other:016x}, seen in", generation
+        )
+
+    def second_server(self, node: str, ns: str, kind: str, generation: int) -> SharedWorker:
+        """The one line for two servers answering one `kind` request of a worker."""
+        return self._shared(node, ns, f"two answered the {kind} request of", generation)
+
+    def _shared(self, node: str, ns: str, how: str, generation: int) -> SharedWorker:
+        kept = f"0..{generation - 1}" if generation > 0 else "none yet"
+        return SharedWorker(
+            f"2 {node} nodes answer in namespace {ns} of ROS_DOMAIN_ID {self.domain} ({how} "
+            f"generation {generation}); the run stopped, generation {generation} discarded "
+            f"(saved: {kept}): stop the extra one (a worker pair must be alone in its "
+            "namespace), then continue with resume"
+        )
+
     def refuse_shared_worker(self, names, ns: str) -> None:
-        """Two simulators or controllers answering one worker namespace: their episodes and
-        commands would mix silently."""
+        """Two simulators or controllers in one worker namespace, as the graph shows them at the
+        start: an early courtesy only. The safeguard is the protocol (second_instance,
+        second_server): every reply names its sender, whenever a second node joins."""
         for node in (SIM_NODE, CONTROLLER_NODE):
             count = sum(1 for n, space in names if n == node and space == ns)
             if count > 1:

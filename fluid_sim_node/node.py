@@ -60,6 +60,8 @@ from fluidfish.node import (
     check_choices,
     declare_config,
     lockstep_helper,
+    in_graph,
+    instance_id,
     read_config,
     run_node,
 )
@@ -101,6 +103,7 @@ class _Episode:
     last_feedback: int = 0  # the step of the last action feedback
     last_feedback_at: float = field(default_factory=time.monotonic)  # ... and when
     stamp: tuple[int, int] = (0, 0)  # (sec, nanosec) of the state awaiting its command
+    controllers: set = field(default_factory=set)  # senders of this episode's joint commands
 
 
 # ---------------------------------------------------------------- the node
@@ -109,6 +112,7 @@ class FluidSimNode(Node):
 
     def __init__(self) -> None:
         super().__init__("fluid_sim")
+        self.instance_id = instance_id()
         declare_config(self, SimNodeConfig)
         self.config: SimNodeConfig = read_config(self, SimNodeConfig)
         self.world = open_world(self.config.sim_config())
@@ -171,7 +175,8 @@ class FluidSimNode(Node):
         self._prepare_messages()
         trace.start("simulator")
         self.get_logger().info(
-            f"fluid_sim ready: {self.config.batch_size} fish x {self.config.joints} joints, "
+            f"fluid_sim ready (instance {self.instance_id:016x}): {self.config.batch_size} fish x "
+            f"{self.config.joints} joints, "
             f"rho = {self.config.fluid_density} kg/m^3, drag model {self.config.drag_model}, "
             f"engine {self.config.engine}"
         )
@@ -188,7 +193,7 @@ class FluidSimNode(Node):
                     reason="an episode is running; change parameters between episodes",
                 )
             owner = self.config.run_owner
-            if owner and all(p.name != "run_owner" for p in params) and self._in_graph(owner):
+            if owner and all(p.name != "run_owner" for p in params) and in_graph(self, owner):
                 return SetParametersResult(
                     successful=False,
                     reason=f"the run of {owner} owns this simulator (run_owner); its settings "
@@ -220,13 +225,6 @@ class FluidSimNode(Node):
                 f"{new.time_step:.6g} s"
             )
         return SetParametersResult(successful=True)
-
-    def _in_graph(self, name: str) -> bool:
-        """Whether the node of fully qualified `name` (e.g. /evolution) is in the graph."""
-        for node, ns in self.get_node_names_and_namespaces():
-            if (ns.rstrip("/") + "/" + node) == name:
-                return True
-        return False
 
     # ------------------------------------------------------------ messages
     def _prepare_messages(self) -> None:
@@ -305,10 +303,15 @@ class FluidSimNode(Node):
     def _on_command(self, raw: bytes) -> None:
         """One joint command, as the CDR bytes of a msgs_spec/JointCommands (fluidfish.cdr)."""
         try:
-            stamp, episode, step, fish, joints, data = cdr.read_joint_commands(raw)
+            stamp, episode, step, fish, joints, data, sender = cdr.read_joint_commands(raw)
         except cdr.CDRError as exc:
             self.get_logger().warning(f"refused joint command: {exc}", throttle_duration_sec=1.0)
             return
+        ep = self._episode
+        if ep is not None and episode == ep.episode:
+            # Whoever answers this episode, valid or not: the result names them, and a run
+            # that bound this worker to one controller stops on a second (evolution node).
+            ep.controllers.add(sender)
         N, n = self.world.N, self.world.n
         if data.size != N * n or (fish, joints) != (N, n):
             self.get_logger().warning(
@@ -323,7 +326,6 @@ class FluidSimNode(Node):
                 "refused joint command: NaN or inf values", throttle_duration_sec=1.0
             )
             return
-        ep = self._episode
         if ep is None or not ep.awaiting or ep.done:
             self.get_logger().warning(
                 "refused joint command: no episode step is waiting for one",
@@ -405,6 +407,7 @@ class FluidSimNode(Node):
             trace.point(trace.SIM_GOAL)
         goal = handle.request
         result = RunEpisode.Result()
+        result.result.simulator = self.instance_id  # every result says whose it is
         steps = goal.steps or self.config.steps
         with self._lockstep_lock:
             try:
@@ -430,6 +433,12 @@ class FluidSimNode(Node):
                 ):
                     self._take_command(0.01)
                 self._episode = ep = _Episode(goal.episode_id, task)
+                # Feedback at step 0, before the first state: the run learns on its first
+                # message which simulator took its goal (a second one in the namespace took it
+                # too, and says so by its own id).
+                handle.publish_feedback(
+                    RunEpisode.Feedback(step=0, best_x=0.0, simulator=self.instance_id)
+                )
                 self._publish_state(0)
                 resent = time.monotonic()
                 while not ep.done:
@@ -479,7 +488,9 @@ class FluidSimNode(Node):
                         ep.last_feedback, ep.last_feedback_at = ep.step, time.monotonic()
                         handle.publish_feedback(
                             RunEpisode.Feedback(
-                                step=ep.step, best_x=float(self.world.forward_displacement().max())
+                                step=ep.step,
+                                best_x=float(self.world.forward_displacement().max()),
+                                simulator=self.instance_id,
                             )
                         )
                 if ep.error:
@@ -498,6 +509,8 @@ class FluidSimNode(Node):
                     fitness=task.fitness.tolist(),
                     distance=task.distance.tolist(),
                     diverged=task.diverged.tolist(),
+                    simulator=self.instance_id,
+                    controllers=sorted(ep.controllers),
                 )
                 return result
             except Exception:

@@ -32,6 +32,7 @@ __all__ = [
 
 _HEADER = b"\x00\x01\x00\x00"  # CDR little-endian
 _U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
 _STAMP = struct.Struct("<iI")
 
 
@@ -50,6 +51,12 @@ class _Buffer:
         self.align(4)
         at = len(self.b)
         self.b += _U32.pack(v)
+        return at
+
+    def u64(self, v: int) -> int:
+        self.align(8)
+        at = len(self.b)
+        self.b += _U64.pack(v)
         return at
 
     def string(self, s: str) -> None:
@@ -153,9 +160,12 @@ class JointStateReader:
 
 
 class JointCommandsWriter:
-    """msgs_spec/JointCommands of one episode's batch: pack(stamp, step, targets) -> bytes."""
+    """msgs_spec/JointCommands of one episode's batch: pack(stamp, step, targets) -> bytes;
+    `sender` is the answering controller's instance id (0: none)."""
 
-    def __init__(self, episode: int, fish: int, joints: int, frame_id: str = "world") -> None:
+    def __init__(
+        self, episode: int, fish: int, joints: int, frame_id: str = "world", sender: int = 0
+    ) -> None:
         buf = _Buffer()
         buf.b += _STAMP.pack(0, 0)
         buf.string(frame_id)
@@ -163,6 +173,7 @@ class JointCommandsWriter:
         self._step = buf.u32(0)
         buf.u32(fish)
         buf.u32(joints)
+        buf.u64(sender)
         self.count = fish * joints
         self._targets = buf.doubles(self.count)
         self._template = bytes(buf.b)
@@ -178,8 +189,11 @@ class JointCommandsWriter:
         return bytes(b)
 
 
-def read_joint_commands(data: bytes) -> tuple[tuple[int, int], int, int, int, int, np.ndarray]:
-    """bytes -> (stamp (sec, nanosec), episode, step, fish, joints, targets (a numpy view))."""
+def read_joint_commands(
+    data: bytes,
+) -> tuple[tuple[int, int], int, int, int, int, np.ndarray, int]:
+    """bytes -> (stamp (sec, nanosec), episode, step, fish, joints, targets (a numpy view),
+    sender)."""
     if data[:4] != _HEADER:
         raise CDRError("not little-endian CDR")
     _check(data, 12, "JointCommands")
@@ -189,5 +203,8 @@ def read_joint_commands(data: bytes) -> tuple[tuple[int, int], int, int, int, in
     step, at = _u32(data, at, "JointCommands step")
     fish, at = _u32(data, at, "JointCommands fish")
     joints, at = _u32(data, at, "JointCommands joints")
-    targets, _ = _doubles(data, at, "JointCommands targets")
-    return stamp, episode, step, fish, joints, targets
+    at += -(at - 4) % 8
+    _check(data, at + 8, "JointCommands sender")
+    sender = _U64.unpack_from(data, at)[0]
+    targets, _ = _doubles(data, at + 8, "JointCommands targets")
+    return stamp, episode, step, fish, joints, targets, sender

@@ -7,6 +7,7 @@ from __future__ import annotations
 import _thread
 import gc
 import os
+import secrets
 import signal
 import sys
 import threading
@@ -44,6 +45,8 @@ __all__ = [
     "read_config",
     "check_choices",
     "run_node",
+    "instance_id",
+    "in_graph",
 ]
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
@@ -53,6 +56,21 @@ LOCKSTEP_QOS = QoSProfile(
 COMMAND_QOS = QoSProfile(
     depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST
 )
+
+
+def instance_id() -> int:
+    """A node's identity in the lockstep's messages (JointCommands.sender, EpisodeResult and
+    RunEpisode feedback's simulator, SetGenomes' controller): 64 bits from the OS's entropy,
+    drawn once at the node's start, never 0 (which means none). Not from the run's seed: two
+    nodes of one run must differ, and it is no part of any result."""
+    return secrets.randbits(64) or 1
+
+
+def in_graph(node: Node, name: str) -> bool:
+    """Whether the node of fully qualified `name` (e.g. /evolution) is in `node`'s graph."""
+    return any(ns.rstrip("/") + "/" + n == name for n, ns in node.get_node_names_and_namespaces())
+
+
 #: s, the GIL switch interval of a node process (see run_node).
 SWITCH_INTERVAL = 0.0005
 
@@ -65,10 +83,16 @@ class LockedActionClient(ActionClient):
     the future its response completes. When an executor thread takes the response in between,
     it is dropped ("Ignoring unexpected goal response") and the future never completes: seen
     as a 10 s goal timeout that dropped a healthy worker. Sending and registering happen here
-    under one lock that the response handling also takes."""
+    under one lock that the response handling also takes.
 
-    def __init__(self, *args, **kwargs) -> None:
+    A response to a request already answered is a second action server answering (two
+    servers of one name, e.g. two simulators in one namespace): rclpy would only warn ("Ignoring
+    unexpected goal response"); here it is dropped quietly and `on_second_answer(kind)` is
+    called ("goal", "result" or "cancel"), so that the client's owner can say who."""
+
+    def __init__(self, *args, on_second_answer=None, **kwargs) -> None:
         self._request_lock = threading.RLock()
+        self.on_second_answer = on_second_answer
         super().__init__(*args, **kwargs)
 
     def send_goal_async(self, *args, **kwargs):
@@ -85,6 +109,17 @@ class LockedActionClient(ActionClient):
 
     async def execute(self, taken_data):
         with self._request_lock:
+            for kind, pending in (
+                ("goal", self._pending_goal_requests),
+                ("result", self._pending_result_requests),
+                ("cancel", self._pending_cancel_requests),
+            ):
+                if kind in taken_data:
+                    future = pending.get(taken_data[kind][0])
+                    if future is None or future.done():
+                        taken_data = {k: v for k, v in taken_data.items() if k != kind}
+                        if self.on_second_answer is not None:
+                            self.on_second_answer(kind)
             return await super().execute(taken_data)
 
 

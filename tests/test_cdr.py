@@ -30,7 +30,7 @@ def _rb_state(t_ns, names, theta, omega):
     )
 
 
-def _rb_command(t_ns, episode, step, targets):
+def _rb_command(t_ns, episode, step, targets, sender=0):
     N, n = targets.shape
     return streams.serialize(
         streams.make(
@@ -40,6 +40,7 @@ def _rb_command(t_ns, episode, step, targets):
             step=step,
             fish=N,
             joints=n,
+            sender=sender,
             targets=np.asarray(targets, float).ravel(),
         )
     )
@@ -64,9 +65,12 @@ def test_joint_state_writer_equals_rosbags_bytes(fish, joints):
 @pytest.mark.parametrize("fish,joints", [(1, 1), (30, 2), (7, 5)])
 def test_joint_commands_writer_equals_rosbags_bytes(fish, joints):
     targets = np.random.default_rng(3).normal(size=(fish, joints))
-    writer = cdr.JointCommandsWriter(41, fish, joints)
-    for step in (0, 1, 299, 2**32 - 1):
-        assert writer.pack(3, 250, step, targets) == _rb_command(_ns(3, 250), 41, step, targets)
+    for sender in (0, 1, 2**64 - 1):
+        writer = cdr.JointCommandsWriter(41, fish, joints, sender=sender)
+        for step in (0, 1, 299, 2**32 - 1):
+            assert writer.pack(3, 250, step, targets) == _rb_command(
+                _ns(3, 250), 41, step, targets, sender
+            )
 
 
 def test_clock_equals_rosbags_bytes():
@@ -112,9 +116,10 @@ def test_joint_state_reader_takes_unequal_lengths_and_reports_them():
 
 def test_read_joint_commands_reads_what_rosbags_wrote():
     targets = np.arange(6.0).reshape(3, 2)
-    data = _rb_command(_ns(9, 10), 4, 17, targets)
-    stamp, episode, step, fish, joints, values = cdr.read_joint_commands(data)
+    data = _rb_command(_ns(9, 10), 4, 17, targets, sender=0xFEEDFACE12345678)
+    stamp, episode, step, fish, joints, values, sender = cdr.read_joint_commands(data)
     assert (stamp, episode, step, fish, joints) == ((9, 10), 4, 17, 3, 2)
+    assert sender == 0xFEEDFACE12345678
     assert values.tolist() == targets.ravel().tolist()
 
 
@@ -156,8 +161,11 @@ def test_rclpy_reads_the_written_bytes_and_the_readers_read_rclpys():
         and list(m.position) == theta.tolist()
         and list(m.velocity) == omega.tolist()
     )
-    c = deserialize_message(cdr.JointCommandsWriter(6, 30, 2).pack(4, 5, 7, theta), JointCommands)
+    c = deserialize_message(
+        cdr.JointCommandsWriter(6, 30, 2, sender=2**63 + 9).pack(4, 5, 7, theta), JointCommands
+    )
     assert (c.episode, c.step, c.fish, c.joints, list(c.targets)) == (6, 7, 30, 2, theta.tolist())
+    assert c.sender == 2**63 + 9
 
     typed = JointState(name=names)
     typed.header.frame_id, typed.header.stamp.sec, typed.header.stamp.nanosec = "base", 8, 9
@@ -167,9 +175,10 @@ def test_rclpy_reads_the_written_bytes_and_the_readers_read_rclpys():
     )
     stamp, pos, vel = cdr.JointStateReader().read(serialize_message(typed))
     assert stamp == (8, 9) and pos.tolist() == theta.tolist() and vel.tolist() == omega.tolist()
-    typed = JointCommands(episode=3, step=2, fish=30, joints=2)
+    typed = JointCommands(episode=3, step=2, fish=30, joints=2, sender=77)
     typed.header.stamp.sec, typed.targets = 1, array.array("d", theta.tobytes())
-    assert cdr.read_joint_commands(serialize_message(typed))[:5] == ((1, 0), 3, 2, 30, 2)
+    read = cdr.read_joint_commands(serialize_message(typed))
+    assert read[:5] == ((1, 0), 3, 2, 30, 2) and read[6] == 77
 
 
 def test_the_recorder_writes_the_live_bytes():

@@ -302,11 +302,12 @@ def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught
     procs, ros, tmp_path
 ):
     """A controller started with target_limit_deg 45 and a simulator with 30: the run's 20 is
-    pushed to both, and the run equals the in-process one at 20. Then a change of the
-    controller's limit from outside stops the run (the sim's clip and the controller's scale
-    would no longer agree)."""
+    pushed to both, and the run equals the in-process one at 20. A change of the controller's
+    limit from outside is refused (the run owns it); one forced past the owner (run_owner set
+    in the same request) stops the run (the sim's clip and the controller's scale would no
+    longer agree)."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
+    from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 
     from evolution_node.config import EvolutionConfig
     from evolution_node.inprocess import evolve
@@ -335,7 +336,18 @@ def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught
         name="target_limit_deg",
         value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=40.0),
     )
-    assert call(client, SetParameters.Request(parameters=[wider])).results[0].successful
+    refused = call(client, SetParameters.Request(parameters=[wider])).results[0]
+    assert not refused.successful and "owns this controller (run_owner)" in refused.reason
+    forced = Parameter(
+        name="run_owner",
+        value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value="/someone"),
+    )
+    atomic = ros.create_client(
+        SetParametersAtomically, f"{ns}/ann_controller/set_parameters_atomically"
+    )
+    req = SetParametersAtomically.Request(parameters=[wider, forced])
+    # Between two episodes (during one it is refused for that reason).
+    wait_for(lambda: call(atomic, req).result.successful, 60, "the forced set between episodes")
     assert evo.wait(60) == 1
     assert "ann_controller parameter target_limit_deg changed to 40.0 by another client" in log_of(
         evo

@@ -6,4 +6,5 @@ uint32 episode             # the episode the genomes were set for (SetGenomes.ep
 uint32 step                # the answered state's step within its episode (0 = the start pose)
 uint32 fish                # fish in the batch
 uint32 joints              # joints per fish
+uint64 sender              # the answering controller's instance id (drawn at its start; 0 = none, e.g. a bag's re-simulation)
 float64[] targets          # rad, fish-major: fish k, joint i at k * joints + i
