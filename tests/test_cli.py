@@ -271,6 +271,8 @@ def test_a_ros_domain_id_that_is_not_one_is_refused_before_anything_starts(value
     out = tmp_path / "run"
     for cmd in (
         [str(BIN / "fluidfish"), "evolve", "--generations", "1", "--out", str(out)],
+        [str(BIN / "fluidfish"), "replay", str(tmp_path / "any-bag")],
+        [str(BIN / "fluidfish"), "topic", "list"],
         [str(BIN / "fluid_sim_node")],
     ):
         p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=60)
@@ -331,3 +333,10 @@ def test_a_foreign_rclpy_on_pythonpath_is_said_in_one_line(exe, tmp_path):
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 1 and len(lines) == 1, p.stderr
     assert lines[0].startswith(f"{exe}: rclpy comes from {standin}") and "PYTHONPATH" in lines[0]
+
+
+def test_version_names_the_installed_distribution():
+    from importlib.metadata import version
+
+    p = subprocess.run([str(BIN / "fluidfish"), "--version"], capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout == f"fluidfish {version('fluidfish')}\n"

@@ -114,6 +114,22 @@ def test_the_inspection_verbs_see_a_running_evolution_as_ros2_would(running):
     assert "Type: msgs_spec/msg/GenerationStats" in tinfo and "Publisher count: 1" in tinfo
     assert "Durability: TRANSIENT_LOCAL" in tinfo and "Node name: evolution" in tinfo
 
+    # A closed stdout ends the verb quietly (no BrokenPipeError traceback), exit 0 or 141.
+    piped = subprocess.run(
+        [
+            "bash",
+            "-o",
+            "pipefail",
+            "-c",
+            f"{FLUIDFISH} topic echo {ns}/generation_stats | head -n 1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert piped.returncode in (0, 141), piped.stderr
+    assert piped.stdout.startswith("header:") and "Traceback" not in piped.stderr, piped.stderr
+
     once = ff("topic", "echo", f"{ns}/best_genome", "--once", "--field", "joints")
     assert once.returncode == 0 and once.stdout == "2\n---\n", (once.stdout, once.stderr)
 
@@ -138,8 +154,9 @@ def test_the_inspection_verbs_see_a_running_evolution_as_ros2_would(running):
     refused = ff("param", "set", sim, "fluid_density", "500.0")
     assert refused.returncode == 1 and refused.stderr.startswith("Setting parameter failed: ")
     assert ff("param", "get", sim, "fluid_density").stdout == "Double value is: 998.2\n"
-    missing = ff("node", "info", f"{ns}/nobody", "--spin-time", "0.5")
-    assert missing.returncode == 2 and "is not in the graph" in missing.stderr
+    missing = ff("node", "info", f"{ns}/nobody", "--spin-time", "0.5", "--timeout", "1")
+    assert missing.returncode == 2 and "is not in the graph after 1 s" in missing.stderr
+    assert missing.stderr.startswith(f"waiting for node {ns}/nobody (up to --timeout 1 s)")
 
 
 def test_bag_info_agrees_with_the_metadata_and_the_mcap_reader(procs, tmp_path):
@@ -180,8 +197,25 @@ def test_bag_info_agrees_with_the_metadata_and_the_mcap_reader(procs, tmp_path):
     assert "QoS: reliable, transient_local, keep_last 1000" in text  # /generation_stats
     bad = ff("bag", "info", str(tmp_path))
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
-        f"fluidfish bag: error: {tmp_path} is not a rosbag2 bag (no metadata.yaml in it)"
+        f"fluidfish bag: error: {tmp_path} is not a rosbag2 bag (no metadata.yaml in it; a bag "
+        "is a folder, or one .mcap file)"
     ]
+    # One storage file, as `ros2 bag info FILE.mcap` takes it: its own counts (the mcap reader's).
+    first = meta["relative_file_paths"][0]
+    with open(bag / first, "rb") as fh:
+        own = sum(1 for _ in make_reader(fh).iter_messages())
+    single = ff("bag", "info", str(bag / first))
+    assert single.returncode == 0, single.stderr
+    assert f"Messages:          {own}\n" in single.stdout
+    # The same bag with that file cut in half: named, exit 1, the info still printed.
+    torn = tmp_path / "torn"
+    shutil.copytree(bag, torn)
+    data = (torn / first).read_bytes()
+    (torn / first).write_bytes(data[: len(data) // 2])
+    hurt = ff("bag", "info", str(torn))
+    assert hurt.returncode == 1 and "Messages:" in hurt.stdout
+    lines = hurt.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"fluidfish bag: damaged: {first}: damaged, ")
 
 
 def _evolution(procs, ns, generations: int, tmp_path):
@@ -203,12 +237,22 @@ def _evolution(procs, ns, generations: int, tmp_path):
 
 
 def test_watch_follows_a_run_to_its_end_in_plain_lines(procs, tmp_path):
-    """Not on a terminal: one line a generation, from 0 (a late joiner gets the history) to the
-    last, then `finished` and exit 0."""
+    """Not on a terminal: one line a generation, from 0 to the last, then `finished` and exit
+    0. Started before the run: it waits for the node, as ros2's clients do (no discovery
+    window decides)."""
     ns = namespace()
-    _evolution(procs, ns, 60, tmp_path)
-    wait_for(lambda: rows(tmp_path / "run") >= 5, 120, "the run's first generations")
-    p = ff("watch", f"{ns}/evolution", timeout=240)
+    watch = subprocess.Popen(
+        [FLUIDFISH, "watch", f"{ns}/evolution", "--timeout", "180"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _evolution(procs, ns, 60, tmp_path)
+        out, err = watch.communicate(timeout=240)
+    finally:
+        watch.kill()
+    p = subprocess.CompletedProcess(watch.args, watch.returncode, out, err)
     assert p.returncode == 0, p.stderr
     lines = p.stdout.splitlines()
     assert lines[0].startswith(f"Fluid Fish evolution {ns}/evolution: rcga, seed 1, 4 x 60")
@@ -364,3 +408,24 @@ def test_watch_serves_the_run_to_a_foxglove_client_as_the_bag_holds_it(procs, tm
         client.of(f"{ns}/best/joint_states")[-1], "sensor_msgs/msg/JointState"
     )
     assert len(joints.position) == 2
+
+
+def test_a_verb_waits_for_the_node_it_names_and_says_so(procs):
+    """`param get` of a simulator that is not started yet says it waits, then answers once the
+    node comes (as ros2's clients wait), instead of failing on one discovery window."""
+    ns = namespace()
+    p = subprocess.Popen(
+        [FLUIDFISH, "param", "get", f"{ns}/fluid_sim", "fluid_density", "--timeout", "120"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        first = p.stderr.readline()  # blocks until the verb says it waits
+        assert first.startswith(f"waiting for node {ns}/fluid_sim (up to --timeout 120 s)"), first
+        procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim")
+        out, err = p.communicate(timeout=150)
+    finally:
+        p.kill()
+    assert p.returncode == 0, err
+    assert out == "Double value is: 998.2\n"

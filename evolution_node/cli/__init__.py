@@ -18,7 +18,14 @@ __all__ = ["main", "build_parser", "UserError"]
 
 
 def build_parser() -> Parser:
+    from importlib.metadata import PackageNotFoundError, version
+
     parser = Parser(prog="fluidfish", description=__doc__.splitlines()[0])
+    try:
+        mine = version("fluidfish")
+    except PackageNotFoundError:  # a checkout run without its install (`make setup`)
+        mine = "unknown (not installed)"
+    parser.add_argument("--version", action="version", version=f"fluidfish {mine}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for module in (episode, evolve, experiment, bags, bench, graph):
         module.register(sub)
@@ -50,3 +57,19 @@ def main(argv: list[str] | None = None, release=None) -> int:
     except (KeyboardInterrupt, Terminated) as exc:
         print(f"fluidfish {args.command}: interrupted", file=sys.stderr)
         return 130 if isinstance(exc, KeyboardInterrupt) else 143
+    except BrokenPipeError:
+        return _closed_stdout()
+
+
+def _closed_stdout() -> int:
+    """The reader of stdout went away (`fluidfish topic echo ... | head -n 1`): end quietly,
+    as a shell tool does, with 141 (128 + SIGPIPE). Python's exit would flush stdout again and
+    print the same error, so stdout is pointed at /dev/null first."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except OSError:
+        pass
+    return 141

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UserError, non_negative, positive_int
+from .common import UserError, checked_domain, non_negative, positive_int
 from .graph import foxglove_arguments
 
 __all__ = ["register", "cmd_analyze", "cmd_report", "cmd_replay"]
@@ -115,6 +115,8 @@ def cmd_replay(args) -> int:
 
     if args.rate <= 0:
         raise UserError(f"--rate must be > 0, got {args.rate}")
+    if not args.resimulate:
+        checked_domain()  # before anything joins ROS (rclpy's own error is a page of DDS's)
     if args.resimulate:
         bag = _read(args.bag)
         if not bag.run:

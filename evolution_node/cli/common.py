@@ -21,6 +21,17 @@ class UserError(Exception):
     """A mistake of the user's, reported as one line."""
 
 
+def checked_domain() -> None:
+    """The user's ROS_DOMAIN_ID, checked before anything joins ROS (one line if it is not one)."""
+    import os
+
+    from fluidfish.domain import domain_id_problem
+
+    problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID"))
+    if problem:
+        raise UserError(problem)
+
+
 class Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
         self.exit(2, f"{self.prog}: error: {message}\n")

@@ -12,7 +12,14 @@ from pathlib import Path
 
 from fluidfish.process import NodeProcesses, node_command
 
-from .common import Terminated, UserError, field_flag, positive_int, raise_terminated
+from .common import (
+    Terminated,
+    UserError,
+    checked_domain,
+    field_flag,
+    positive_int,
+    raise_terminated,
+)
 
 __all__ = ["register", "cmd_evolve", "cmd_worker"]
 
@@ -74,19 +81,10 @@ def finished_generations(out: Path) -> int:
         return 0
 
 
-def _checked_domain() -> None:
-    """The user's ROS_DOMAIN_ID, checked before any node starts (one line if it is not one)."""
-    from fluidfish.domain import domain_id_problem
-
-    problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID"))
-    if problem:
-        raise UserError(problem)
-
-
 def _discovery_env() -> dict:
     """The environment the nodes are started in: the user's, with discovery kept on this
     machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise."""
-    _checked_domain()
+    checked_domain()
     env = dict(os.environ)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -256,7 +254,7 @@ def cmd_worker(args) -> int:
     if args.params_file is not None and not Path(args.params_file).is_file():
         raise UserError(f"--params-file {args.params_file} does not exist")
     common = ["--params-file", str(Path(args.params_file).resolve())] if args.params_file else []
-    _checked_domain()
+    checked_domain()
     env = dict(os.environ)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     domain = env.get("ROS_DOMAIN_ID", "0")

@@ -20,23 +20,18 @@ message. Echo adapts its QoS to the publishers' where a flag is not given: a lat
 
 from __future__ import annotations
 
-import os
 import sys
 
-from .common import UserError, positive_float, positive_int
+from .common import UserError, checked_domain, positive_float, positive_int
 
 __all__ = ["register"]
 
 
 def _probe(args):
-    from fluidfish.domain import domain_id_problem
-
-    problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID"))
-    if problem:
-        raise UserError(problem)
+    checked_domain()
     from evolution_node.probe.node import Probe
 
-    return Probe(args.spin_time)
+    return Probe(args.spin_time, getattr(args, "timeout", 10.0))
 
 
 def _run(args, action) -> int:
@@ -79,10 +74,9 @@ def cmd_topic(args) -> int:
                 args.qos_reliability,
                 args.once,
                 args.field,
-                wait=args.wait,
             )
         else:
-            p.hz(args.topic, args.window, wait=args.wait)
+            p.hz(args.topic, args.window)
 
     return _run(args, act)
 
@@ -119,13 +113,17 @@ def cmd_watch(args) -> int:
 
 
 def cmd_bag(args) -> int:
-    from evolution_node.probe.baginfo import BagInfoError, bag_info
+    from evolution_node.probe.baginfo import BagInfoError, bag_info, damage
 
     try:
         print(bag_info(args.bag))
+        damaged = damage(args.bag)
     except BagInfoError as exc:
         raise UserError(str(exc)) from None
-    return 0
+    sys.stdout.flush()
+    for line in damaged:
+        print(f"fluidfish bag: damaged: {line}", file=sys.stderr)
+    return 1 if damaged else 0
 
 
 def foxglove_arguments(p) -> None:
@@ -147,7 +145,18 @@ def foxglove_arguments(p) -> None:
     )
 
 
-def _spin(p) -> None:
+def _spin(p, waits: bool = True) -> None:
+    """--spin-time, and --timeout for a verb that names a node or topic to wait for."""
+    if waits:
+        p.add_argument(
+            "--timeout",
+            "--wait",
+            dest="timeout",
+            type=positive_float,
+            default=10.0,
+            help="seconds to wait for the node, topic or service the verb names, saying so "
+            "(default 10)",
+        )
     p.add_argument(
         "--spin-time",
         type=positive_float,
@@ -166,8 +175,8 @@ def register(sub) -> None:
     ni = verbs.add_parser("info", help="a node's topics, services and actions")
     ni.add_argument("node", help="full node name, e.g. /fluid_sim")
     ni.add_argument("--include-hidden", action="store_true", help="hidden topics and services")
-    for p in (nl, ni):
-        _spin(p)
+    _spin(nl, waits=False)
+    _spin(ni)
     node.set_defaults(func=cmd_node)
 
     topic = sub.add_parser("topic", help="the topics of the graph, as `ros2 topic`")
@@ -188,14 +197,8 @@ def register(sub) -> None:
     th = verbs.add_parser("hz", help="a topic's receive rate")
     th.add_argument("topic")
     th.add_argument("--window", type=positive_int, default=10000, help="messages averaged over")
-    for p in (te, th):
-        p.add_argument(
-            "--wait",
-            type=positive_float,
-            default=5.0,
-            help="seconds to wait for the topic to appear (default 5)",
-        )
-    for p in (tl, ti, te, th):
+    _spin(tl, waits=False)
+    for p in (ti, te, th):
         _spin(p)
     topic.set_defaults(func=cmd_topic)
 
@@ -239,5 +242,5 @@ def register(sub) -> None:
     bag = sub.add_parser("bag", help="a bag's contents, as `ros2 bag info`")
     verbs = bag.add_subparsers(dest="verb", required=True)
     bi = verbs.add_parser("info", help="files, duration, messages per topic, QoS, the run")
-    bi.add_argument("bag", help="the bag's folder")
+    bi.add_argument("bag", help="the bag's folder, or one of its .mcap files")
     bag.set_defaults(func=cmd_bag)

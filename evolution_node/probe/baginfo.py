@@ -1,6 +1,8 @@
-"""`fluidfish bag info BAG`: what `ros2 bag info` prints, from the bag's metadata.yaml (as
-rosbag2 does: the storage files are not opened), with each topic's offered QoS and, for a bag of
-a run, the run's settings (`fluidfish.run` in its custom data)."""
+"""`fluidfish bag info BAG`: what `ros2 bag info` prints, from the bag's metadata.yaml, with each
+topic's offered QoS and, for a bag of a run, the run's settings (`fluidfish.run` in its custom
+data). Unlike rosbag2 it also opens each storage file and counts its messages against what the
+metadata lists (`damage`): a torn or truncated file is named, one line each. A single .mcap file
+is described from its own records, as `ros2 bag info FILE.mcap` does."""
 
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-__all__ = ["bag_info", "BagInfoError"]
+__all__ = ["bag_info", "damage", "BagInfoError"]
 
 
 class BagInfoError(ValueError):
@@ -42,12 +44,108 @@ def _qos(profiles) -> str:
     return "; ".join(out)
 
 
-def bag_info(path: str | Path) -> str:
-    """The text of `fluidfish bag info`."""
+def _count_mcap(path: Path) -> tuple[int, str | None, dict, list]:
+    """(messages read, why the file ended early or None, {channel id: (topic, type, count)},
+    [log times of the first and last message]) of one MCAP file, read record by record."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    count, schemas, channels, times = 0, {}, {}, []
+    with open(path, "rb") as fh:
+        records = iter(StreamReader(fh, skip_magic=False).records)
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return count, None, channels, times
+            except Exception as exc:  # noqa: BLE001 - mcap raises several kinds on a torn file
+                return count, type(exc).__name__, channels, times
+            if isinstance(record, Schema):
+                schemas[record.id] = record.name
+            elif isinstance(record, Channel):
+                channels[record.id] = [record.topic, schemas.get(record.schema_id, "?"), 0]
+            elif isinstance(record, Message):
+                count += 1
+                if record.channel_id in channels:
+                    channels[record.channel_id][2] += 1
+                times = [times[0] if times else record.log_time, record.log_time]
+
+
+def _count_db3(path: Path) -> tuple[int, str | None]:
+    import sqlite3
+
+    try:
+        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            return int(con.execute("SELECT COUNT(*) FROM messages").fetchone()[0]), None
+        finally:
+            con.close()
+    except sqlite3.Error as exc:
+        return 0, str(exc)
+
+
+def damage(path: str | Path) -> list[str]:
+    """One line per storage file of the bag at `path` that is missing, cannot be read whole,
+    or holds fewer messages than metadata.yaml lists for it ([] for a sound bag)."""
     path = Path(path)
+    if path.is_file():
+        got, why, _, _ = _count_mcap(path)
+        return [f"{path.name}: damaged after {got} messages ({why})"] if why else []
+    info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    listed = {
+        str(e.get("path")): e.get("message_count")
+        for e in info.get("files") or []
+        if isinstance(e, dict)
+    }
+    out = []
+    for name in info.get("relative_file_paths") or []:
+        f = path / name
+        if not f.is_file():
+            out.append(f"{name}: listed in metadata.yaml but missing")
+            continue
+        got, why = _count_mcap(f)[:2] if f.suffix == ".mcap" else _count_db3(f)
+        expected = listed.get(name)
+        if why or (isinstance(expected, int) and got < expected):
+            of = f" of the {expected} metadata.yaml lists" if isinstance(expected, int) else ""
+            out.append(
+                f"{name}: damaged, {got} messages{of} readable" + (f" ({why})" if why else "")
+            )
+    return out
+
+
+def _mcap_info(path: Path) -> str:
+    """`ros2 bag info FILE.mcap`: one MCAP file from its own records."""
+    got, why, channels, times = _count_mcap(path)
+    start, end = (times[0], times[1]) if times else (0, 0)
+    label = 19
+    lines = [
+        f"{'Files:':{label}}{path.name}",
+        f"{'Bag size:':{label}}{_size(path.stat().st_size)}",
+        f"{'Storage id:':{label}}mcap",
+        f"{'Duration:':{label}}{(end - start) // 10**9}.{(end - start) % 10**9:09d}s",
+        f"{'Start:':{label}}{_stamp(start)}",
+        f"{'End:':{label}}{_stamp(end)}",
+        f"{'Messages:':{label}}{got}",
+    ]
+    for k, (topic, typ, count) in enumerate(sorted(channels.values())):
+        lines.append(
+            f"{'Topic information:' if k == 0 else '':{label}}Topic: {topic} | Type: {typ} | "
+            f"Count: {count} | Serialization Format: cdr"
+        )
+    return "\n".join(lines)
+
+
+def bag_info(path: str | Path) -> str:
+    """The text of `fluidfish bag info` (a bag folder, or one .mcap file)."""
+    path = Path(path)
+    if path.is_file() and path.suffix == ".mcap":
+        return _mcap_info(path)
     meta_file = path / "metadata.yaml"
     if not meta_file.is_file():
-        raise BagInfoError(f"{path} is not a rosbag2 bag (no metadata.yaml in it)")
+        raise BagInfoError(
+            f"{path} is not a rosbag2 bag (no metadata.yaml in it; a bag is a folder, or one "
+            ".mcap file)"
+        )
     try:
         info = yaml.safe_load(meta_file.read_text())["rosbag2_bagfile_information"]
     except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:

@@ -44,8 +44,12 @@ def _full(name: str) -> str:
 class Probe:
     """A hidden node in a context of its own, spun for `spin_time` s to discover the graph."""
 
-    def __init__(self, spin_time: float = 2.0) -> None:
+    def __init__(self, spin_time: float = 2.0, timeout: float = 10.0, err=None) -> None:
         from rclpy.signals import SignalHandlerOptions
+
+        # s a verb waits for the node, topic or service it names (as ros2's clients wait),
+        # saying once on `err` that it waits.
+        self.timeout, self._err = timeout, err if err is not None else sys.stderr
 
         self.context = rclpy.Context()
         # Ctrl-C stays Python's KeyboardInterrupt (the end of echo and hz), not rclpy's
@@ -105,14 +109,21 @@ class Probe:
         }
         return sorted(names)
 
-    def _split(self, full: str, wait: float = 5.0) -> tuple[str, str]:
+    def _waiting(self, what: str) -> None:
+        print(f"waiting for {what} (up to --timeout {self.timeout:g} s) ...", file=self._err)
+        self._err.flush()
+
+    def _split(self, full: str, wait: float | None = None) -> tuple[str, str]:
         full = _full(full)
-        end = time.monotonic() + wait
+        end = time.monotonic() + (self.timeout if wait is None else wait)
+        if full not in self.nodes(include_hidden=True):
+            self._waiting(f"node {full}")
         while full not in self.nodes(include_hidden=True) and time.monotonic() < end:
             self.spin(0.1)
         if full not in self.nodes(include_hidden=True):
             raise ProbeError(
-                f"node {full} is not in the graph (nodes: {', '.join(self.nodes()) or 'none'})"
+                f"node {full} is not in the graph after {self.timeout:g} s (nodes: "
+                f"{', '.join(self.nodes()) or 'none'}); a longer --timeout waits longer"
             )
         ns, _, name = full.rpartition("/")
         return name, ns or "/"
@@ -153,24 +164,29 @@ class Probe:
             if (include_hidden or not _hidden(t)) and self._others(t)
         )
 
-    def topic_type(self, topic: str, wait: float = 0.0) -> str:
+    def topic_type(self, topic: str, wait: float | None = None) -> str:
         topic = _full(topic)
-        end = time.monotonic() + wait
+        wait = self.timeout if wait is None else wait
+        end, said = time.monotonic() + wait, False
         while True:
             types = dict(self.topics(include_hidden=True)).get(topic)
             if types:
                 return types[0]
             if time.monotonic() >= end:
                 raise ProbeError(
-                    f"topic {topic} is not in the graph (topics: "
-                    f"{', '.join(t for t, _ in self.topics()) or 'none'})"
+                    f"topic {topic} is not in the graph after {wait:g} s (topics: "
+                    f"{', '.join(t for t, _ in self.topics()) or 'none'}); a longer --timeout "
+                    "waits longer"
                 )
+            if not said:
+                self._waiting(f"topic {topic}")
+                said = True
             self.spin(0.1)
 
     def topic_info(self, topic: str, verbose: bool = False) -> str:
         """`ros2 topic info [-v]`'s text."""
         topic = _full(topic)
-        kind = self.topic_type(topic, wait=5.0)
+        kind = self.topic_type(topic)
         pubs = self.node.get_publishers_info_by_topic(topic)
         subs = [
             s
@@ -244,7 +260,7 @@ class Probe:
         reliability=None,
         once: bool = False,
         field: str | None = None,
-        wait: float = 5.0,
+        wait: float | None = None,
         out=sys.stdout,
     ) -> int:
         """Print every message of `topic` as `ros2 topic echo` does, each followed by `---`;
@@ -270,7 +286,9 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.1)
         return printed[0]
 
-    def hz(self, topic: str, window: int = 10000, wait: float = 5.0, out=sys.stdout) -> None:
+    def hz(
+        self, topic: str, window: int = 10000, wait: float | None = None, out=sys.stdout
+    ) -> None:
         """Print the receive rate of `topic` every second as `ros2 topic hz` does, until
         Ctrl-C."""
         topic = _full(topic)
@@ -303,7 +321,8 @@ class Probe:
             out.flush()
 
     # --- parameters -------------------------------------------------------------------------
-    def _call(self, full: str, service: str, srv_type, request, timeout: float = 5.0):
+    def _call(self, full: str, service: str, srv_type, request, timeout: float | None = None):
+        timeout = self.timeout if timeout is None else timeout
         self._split(full)
         client = self.node.create_client(srv_type, _full(full).rstrip("/") + "/" + service)
         try:
