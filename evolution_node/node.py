@@ -515,9 +515,40 @@ class EvolutionNode(Node):
         if c.bag:
             self._start_recording()
 
+    def _refuse_started_with(self, w: Worker, run_values: dict) -> None:
+        """A node of the pair that no run has configured yet (run_owner empty), started with a
+        run setting of its own (its section of a params file, or -p) that this run would set
+        otherwise: refused in one line naming the key, never silently replaced."""
+        for client, cls, node in (
+            (w.sim_get, SimNodeConfig, SIM_NODE),
+            (w.ctl_get, ControllerConfig, CONTROLLER_NODE),
+        ):
+            declared = {s.name: s.default for s in param_specs(cls)}
+            mine = {k: v for k, v in run_values[node].items() if k in declared}
+            now = self._get_parameters(client, cls)
+            if now.get("run_owner"):
+                continue  # configured by a run before (this one, resumed, or another)
+            for k, v in mine.items():
+                if now.get(k) != declared[k] and now.get(k) != v:
+                    raise RunFailed(
+                        f"{w.ns.rstrip('/')}/{node} was started with {k} = {now[k]!r} (its own "
+                        f"section of a params file, or -p), but this run sets {k} = {v!r}: give "
+                        f"{k} to the run (the evolution node's section, /**, or `fluidfish "
+                        f"evolve --{k.replace('_', '-')}`), or drop it from {node}'s"
+                    )
+
     def _configure_worker(self, w: Worker, batch: int) -> None:
         """Push the run's fluid, body and batch to one pair (RunFailed if it refuses)."""
         c = self.config
+        self._refuse_started_with(
+            w,
+            {
+                SIM_NODE: {
+                    k: v for k, v in c.worker_parameters(batch).items() if k != "batch_size"
+                },
+                CONTROLLER_NODE: {"joints": c.joints, "target_limit_deg": c.target_limit_deg},
+            },
+        )
         self._set_parameters(
             w.sim_params,
             "fluid_sim",

@@ -98,3 +98,40 @@ def test_a_running_run_owns_its_controllers_parameters(procs, ros, tmp_path):
     assert evo.poll() is None, log_of(evo)
     assert interrupt(evo) == 130
     ros.destroy_client(client)
+
+
+def test_a_params_file_means_what_it_says(procs, ros, tmp_path):
+    """Physics in the simulator's own section of a params file is not replaced by the run's
+    value without a word: the run refuses in one line naming the key and the node. In `/**`,
+    the section every node reads, it is the run's value too, and the run uses it."""
+    ns = namespace()
+    own = tmp_path / "own.yaml"
+    own.write_text("/**/fluid_sim:\n  ros__parameters:\n    fluid_density: 1.2\n")
+    start_pair(procs, ns, "--params-file", str(own))
+    evo = procs.start("evolution_node", "-r", f"__ns:={ns}", *ENDLESS, name="evo")
+    assert evo.wait(120) == 1, log_of(evo)
+    errors = [line for line in log_of(evo).splitlines() if "[ERROR]" in line]
+    assert len(errors) == 1, log_of(evo)
+    assert f"{ns}/fluid_sim was started with fluid_density = 1.2" in errors[0]
+    assert "but this run sets fluid_density = 998.2" in errors[0]
+
+    ns = namespace()
+    shared = tmp_path / "shared.yaml"
+    shared.write_text("/**:\n  ros__parameters:\n    fluid_density: 1.2\n")
+    start_pair(procs, ns, "--params-file", str(shared))
+    out = tmp_path / "run"
+    evo = procs.start(
+        "evolution_node",
+        "-r",
+        f"__ns:={ns}",
+        "--params-file",
+        str(shared),
+        *ENDLESS,
+        "-p",
+        f"out_dir:={out}",
+        name="evo2",
+    )
+    wait_for(lambda: rows(out) >= 1 or evo.poll() is not None, 120, "a generation")
+    assert evo.poll() is None, log_of(evo)
+    assert "rho = 1.2 kg/m^3" in log_of(evo)
+    assert interrupt(evo) == 130

@@ -301,8 +301,8 @@ def test_workers_is_a_validated_string_array(procs, value, words):
 def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught(
     procs, ros, tmp_path
 ):
-    """A controller started with target_limit_deg 45 and a simulator with 30: the run's 20 is
-    pushed to both, and the run equals the in-process one at 20. A change of the controller's
+    """A controller and a simulator started with their default target limit (30): the run's 20
+    is pushed to both, and the run equals the in-process one at 20. A change of the controller's
     limit from outside is refused (the run owns it); one forced past the owner (run_owner set
     in the same request) stops the run (the sim's clip and the controller's scale would no
     longer agree)."""
@@ -315,7 +315,7 @@ def test_the_run_owns_the_target_limit_on_both_ends_and_a_change_to_it_is_caught
 
     ns = namespace()
     procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim")
-    procs.start("controller_node", "-r", f"__ns:={ns}", "-p", "target_limit_deg:=45.0", name="ctl")
+    procs.start("controller_node", "-r", f"__ns:={ns}", name="ctl")
     out = tmp_path / "run"
     evo, got = run_evolution(
         procs,
