@@ -366,10 +366,14 @@ class EvolutionNode(Node):
             thread.join(5.0)
         if self._finished:
             return self.exit_code
+        done, total = self.generations_done, self.config.generations
+        how_far = (
+            f"after generation {done - 1} ({done} of {total} finished)"
+            if done
+            else "before its first generation finished"
+        )
         print(
-            f"evolution: interrupted after generation {self.generations_done} of "
-            f"{self.config.generations}; "
-            f"the results and bag hold the finished generations",
+            f"evolution: interrupted {how_far}; the results and bag hold the finished generations",
             file=sys.stderr,
             flush=True,
         )
@@ -851,7 +855,8 @@ def main(args=None) -> int:
 
 def _interrupted_while_starting(code: int) -> int:
     print(
-        "evolution: interrupted after generation 0, while starting; nothing was run or written",
+        "evolution: interrupted while starting, before its first generation; nothing was run "
+        "or written",
         file=sys.stderr,
         flush=True,
     )

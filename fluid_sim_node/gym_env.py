@@ -249,8 +249,15 @@ class SwimVectorEnv(gym.vector.VectorEnv):
         steps: int = 300,
         render_mode=None,
         autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
         **physics,
     ) -> None:
+        # (gym.make_vec passes the spec's limit; the env ends its episodes at `steps` itself)
+        if max_episode_steps is not None and max_episode_steps < steps:
+            raise ValueError(
+                f"steps={steps} is longer than max_episode_steps={max_episode_steps}: give "
+                f"both, gym.make_vec({ENV_ID!r}, steps={steps}, max_episode_steps={steps})"
+            )
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if render_mode is not None:
@@ -343,6 +350,10 @@ def register_envs() -> None:
             id=ENV_ID,
             entry_point="fluid_sim_node.gym_env:SwimEnv",
             vector_entry_point="fluid_sim_node.gym_env:SwimVectorEnv",
+            # The paper's episode, the env's default `steps` (what RL libraries read): an env
+            # made with a longer `steps` needs max_episode_steps too, else gymnasium's
+            # TimeLimit ends it at 300 (gym.make(ENV_ID, steps=600, max_episode_steps=600)).
+            max_episode_steps=300,
         )
 
 

@@ -281,7 +281,7 @@ def test_a_trial_that_raises_is_reported_and_the_others_go_on(cluster, tmp_path)
         for line in lines
     ), p.stderr
     assert lines[-1].endswith(
-        f"1 trial(s) failed (above); the others are done. Run them again with: fluidfish "
+        f"1 trial(s) failed (above); the others are done. Run them again with: {FLUIDFISH} "
         f"experiment --resume --out {out} --scheduler {c.address}"
     )
     assert (out / "rho998.2-j2" / "trial-00" / "result.json").exists()
@@ -305,7 +305,7 @@ def test_ctrl_c_on_the_client_stops_every_trial_and_exits_130(cluster, tmp_path)
         stderr.strip()
         .splitlines()[-1]
         .endswith(
-            f"Continue with: fluidfish experiment --resume --out {out} --scheduler {c.address}"
+            f"Continue with: {FLUIDFISH} experiment --resume --out {out} --scheduler {c.address}"
         )
     )
     time.sleep(3)  # a generation under way finishes, then the trial sees the stop
@@ -331,7 +331,7 @@ def test_a_scheduler_that_goes_away_ends_the_client_in_one_line(cluster, tmp_pat
     assert last == (
         f"fluidfish experiment: error: the Dask scheduler at {c.address} went away; the "
         f"finished "
-        f"trials are saved in {out}. Continue with: fluidfish experiment --resume --out {out} "
+        f"trials are saved in {out}. Continue with: {FLUIDFISH} experiment --resume --out {out} "
         f"--scheduler {c.address}"
     )
 

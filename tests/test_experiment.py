@@ -318,6 +318,18 @@ def test_a_trial_through_ros_equals_the_in_process_trial(uninterrupted, tmp_path
     assert (out / "rho998.2-j2" / "trial-00" / "generations.csv").read_text().splitlines()[1:] == (
         uninterrupted / "rho998.2-j2" / "trial-00" / "generations.csv"
     ).read_text().splitlines()[1:]
+    # --via-ros is the experiment's (experiment.json): `--resume --out DIR`, as an interrupted
+    # experiment prints it, runs the trials it adds through the nodes too.
+    assert json.loads((out / "experiment.json").read_text())["via_ros"] is True
+    more = subprocess.run(
+        [str(FLUIDFISH), "experiment", "--resume", "--out", str(out), "--trials", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert more.returncode == 0, more.stderr
+    added = json.loads((out / "rho998.2-j2" / "trial-01" / "result.json").read_text())
+    assert added.get("via_ros") is True
 
 
 def test_resimulate_reproduces_a_trial_bag_and_refuses_other_physics(uninterrupted, tmp_path):
@@ -455,6 +467,7 @@ def test_a_signal_to_the_experiment_leaves_no_worker_behind(tmp_path, sig, group
         else:
             assert p.returncode == (143 if sig == signal.SIGTERM else 130), err
             assert "interrupted" in err and "--resume" in err and "Traceback" not in err
+            assert "leaked semaphore" not in err, err
             assert (out / "summary.json").exists()
     finally:
         if p.poll() is None:

@@ -55,7 +55,7 @@ def test_ros2_run_resolves_and_starts_each_node(package, executable, node_name, 
         assert p.wait(15) == (130 if package == "evolution_node" else 0)
         assert "Traceback" not in log.read_text()
         if package == "evolution_node":
-            assert "interrupted after generation 0" in log.read_text()
+            assert "interrupted before its first generation finished" in log.read_text()
     finally:
         if p.poll() is None:
             p.kill()

@@ -353,3 +353,15 @@ def test_the_vector_env_refuses_an_autoreset_mode_it_does_not_have_in_one_line()
             vectorization_mode="vector_entry_point",
             autoreset_mode="Disabled",
         )
+
+
+def test_the_spec_states_the_papers_episode_and_a_longer_one_needs_its_limit():
+    env = gym.make("fluidfish/Swim-v0")
+    assert env.spec.max_episode_steps == 300
+    env.close()
+    with pytest.raises(ValueError, match="longer than max_episode_steps=300: give both"):
+        gym.make_vec("fluidfish/Swim-v0", 2, vectorization_mode="vector_entry_point", steps=400)
+    env = gym.make("fluidfish/Swim-v0", steps=400, max_episode_steps=400)
+    _, steps, _ = episode_return(env, lambda obs, k: np.zeros(2))
+    assert steps == 400
+    env.close()

@@ -429,3 +429,7 @@ def test_a_verb_waits_for_the_node_it_names_and_says_so(procs):
         p.kill()
     assert p.returncode == 0, err
     assert out == "Double value is: 998.2\n"
+    # An integer typed for a double parameter is the double (as the node declares it).
+    sim = f"{ns}/fluid_sim"
+    assert ff("param", "set", sim, "fluid_density", "1000").returncode == 0
+    assert ff("param", "get", sim, "fluid_density").stdout == "Double value is: 1000.0\n"

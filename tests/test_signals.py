@@ -79,7 +79,8 @@ def test_signal_to_evolve_stops_every_node_and_says_how_far(sig, code, tmp_path)
         _, err = p.communicate(timeout=60)
         assert p.returncode == code, err
         done = generations_written(out)
-        assert f"interrupted after generation {done} of 200" in err and "Traceback" not in err
+        assert f"interrupted after generation {done - 1} ({done} of 200 finished)" in err
+        assert "Traceback" not in err
         wait_for(lambda: not any(alive(k) for k in kids), 10, "every node to exit")
     finally:
         if p.poll() is None:
@@ -136,7 +137,7 @@ def test_ctrl_c_to_the_evolution_node_reports_an_interrupted_run(procs, tmp_path
     assert evo.wait(30) == 130
     log = Path(evo.log).read_text()
     done = generations_written(out)
-    assert f"interrupted after generation {done} of 200" in log
+    assert f"interrupted after generation {done - 1} ({done} of 200 finished)" in log
     assert "Traceback" not in log and "crashed" not in log and "done:" not in log
 
 
@@ -249,3 +250,75 @@ def test_a_process_held_up_after_a_stop_is_ended_by_the_deadline_with_its_stacks
     first = p.stderr.splitlines()[0]
     assert first.startswith("demo_node: still stopping 0.5 s after the signal; exiting now")
     assert "in stuck" in p.stderr  # the stuck thread's stack
+
+
+def _hint(err: str) -> list[str]:
+    """The command an interrupted `fluidfish evolve` prints to continue with."""
+    import re
+    import shlex
+
+    m = re.search(r"\(continue with: ([^)]*)\)", err)
+    assert m, err
+    return shlex.split(m.group(1))
+
+
+def test_every_printed_hint_works_as_printed(tmp_path):
+    """The resume hint of a run with a bag (every `make demo`), run exactly as printed, from
+    the directory the user was in, continues the run to its end; the done line's command to
+    watch the best swim works as printed; Ctrl-C before the first generation says nothing was
+    written and leaves nothing."""
+    out, bag = tmp_path / "run", tmp_path / "run" / "bag"
+    cmd = [
+        str(FLUIDFISH),
+        "evolve",
+        "--generations",
+        "40",
+        "--population",
+        "4",
+        "--steps",
+        "20",
+        "--out",
+        str(out),
+        "--bag",
+        str(bag),
+    ]
+    p = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        wait_for(lambda: generations_written(out) >= 2, 120, "two finished generations")
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    again = subprocess.run(_hint(err), capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert generations_written(out) == 40
+    watch = again.stdout.strip().splitlines()[-1].split("Watch the best swim: ")[1]
+    import shlex
+
+    shown = subprocess.run(shlex.split(watch), capture_output=True, text=True, timeout=120)
+    assert shown.returncode == 0, shown.stderr
+    assert (out / "best.gif").stat().st_size > 0
+
+    early = tmp_path / "early"
+    p = subprocess.Popen(
+        cmd[:-4] + ["--out", str(early)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        wait_for(lambda: len(children_of(p.pid)) == 3, 60, "the three nodes started")
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    if generations_written(early) == 0:  # (a fast machine may have finished one already)
+        assert "interrupted before its first generation finished" in err, err
+        assert "nothing was written" in err and not early.exists()

@@ -4,6 +4,7 @@ parser that prints one line, SIGTERM as an exception, and the physics flags."""
 from __future__ import annotations
 
 import argparse
+import sys
 import math
 
 __all__ = [
@@ -19,6 +20,31 @@ __all__ = [
 
 class UserError(Exception):
     """A mistake of the user's, reported as one line."""
+
+
+def me() -> str:
+    """`fluidfish` as the user can type it in a printed hint: the bare name where it is on PATH
+    (and is this program), else the path this process was started by (.venv/bin/fluidfish
+    after `make demo`, which puts nothing on PATH)."""
+    import os
+    import shutil
+
+    argv0 = sys.argv[0] if sys.argv and sys.argv[0] else "fluidfish"
+    found = shutil.which("fluidfish")
+    try:
+        if found and os.path.samefile(found, argv0):
+            return "fluidfish"
+    except OSError:
+        pass
+    return argv0 if os.path.sep in argv0 else "fluidfish"
+
+
+def generation_count(done: int, total: int) -> str:
+    """How far a run got, numbered as its log numbers generations (from 0): "after generation
+    3 (4 of 12 finished)"; "before its first generation finished" for none."""
+    if done <= 0:
+        return "before its first generation finished"
+    return f"after generation {done - 1} ({done} of {total} finished)"
 
 
 def checked_domain() -> None:

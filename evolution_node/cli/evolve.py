@@ -17,6 +17,8 @@ from .common import (
     UserError,
     checked_domain,
     field_flag,
+    generation_count,
+    me,
     positive_int,
     raise_terminated,
 )
@@ -74,6 +76,20 @@ def saved_settings(out: Path, flags: dict, params_file: str | None) -> dict:
     }
 
 
+def _resume_bag(args, out: Path) -> None:
+    """--resume without --bag continues the run's own bag (OUT/config.json), as its recording
+    settings: `--resume --out DIR`, as an interrupted run prints it, continues a run with a bag
+    too (the node checks a --bag given against the run's)."""
+    import json
+
+    saved = json.loads((out / "config.json").read_text())
+    if args.bag is None and isinstance(saved, dict) and saved.get("bag"):
+        args.bag = saved["bag"]
+        for name in ("bag_storage", "record_every", "watch_rate"):
+            if getattr(args, name) is None and name in saved:
+                setattr(args, name, saved[name])
+
+
 def finished_generations(out: Path) -> int:
     try:
         return max(0, len((out / "generations.csv").read_text().splitlines()) - 1)
@@ -116,6 +132,7 @@ def cmd_evolve(args) -> int:
     flags = {name: getattr(args, name) for name in RUN_SETTINGS}  # the run's settings, as declared
     if args.resume:
         flags.update(saved_settings(out, flags, args.params_file))
+        _resume_bag(args, out)
     bag = None
     if args.bag is not None:
         bag = Path(args.bag)
@@ -195,10 +212,17 @@ def cmd_evolve(args) -> int:
                 time.sleep(0.1)
     except (KeyboardInterrupt, Terminated) as exc:
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143
+        done = finished_generations(out)
+        if done and (out / "config.json").is_file():
+            what = (
+                f"the finished generations are in {out} (continue with: {me()} evolve "
+                f"--resume --out {out})"
+            )
+        else:
+            what = "nothing was written (start it again with the same command)"
         print(
-            f"fluidfish evolve: interrupted after generation {finished_generations(out)} of "
-            f"{run.generations}; every node stopped; the finished generations are in {out} "
-            f"(continue with: fluidfish evolve --resume --out {out})",
+            f"fluidfish evolve: interrupted {generation_count(done, run.generations)}; every "
+            f"node stopped; {what}",
             file=sys.stderr,
         )
         return code
@@ -206,8 +230,8 @@ def cmd_evolve(args) -> int:
         signal.signal(signal.SIGTERM, previous)
     if rc in (130, 143, -2, -15):
         print(
-            f"fluidfish evolve: the evolution node was interrupted after generation "
-            f"{finished_generations(out)} of {run.generations}; results in {out}",
+            f"fluidfish evolve: the evolution node was interrupted "
+            f"{generation_count(finished_generations(out), run.generations)}; results in {out}",
             file=sys.stderr,
         )
         return 130 if rc in (130, -2) else 143
@@ -221,7 +245,7 @@ def cmd_evolve(args) -> int:
     print(
         f"fluidfish evolve: done. Results: {out}/generations.csv (one row per generation), "
         f"{out}/best_genome.json" + (f", bag {bag}" if bag else "") + ". Watch the best swim: "
-        f"fluidfish episode --genome {out}/best_genome.json --out best.csv",
+        f"{me()} episode --genome {out}/best_genome.json --gif {out}/best.gif",
         flush=True,
     )
     return 0

@@ -13,6 +13,7 @@ from .common import (
     Terminated,
     UserError,
     field_flag,
+    me,
     positive_float,
     positive_int,
     raise_terminated,
@@ -88,7 +89,7 @@ def cmd_experiment(args) -> int:
         jobs, threads = cores_per_trial(args, conds, len(specs))
         specs = [replace(s, threads=threads) for s in specs]
         where = f"{jobs} process(es) x {threads} thread(s)"
-    again = f"fluidfish experiment --resume --out {out}" + (
+    again = f"{me()} experiment --resume --out {out}" + (
         f" --scheduler {args.scheduler}" if client is not None else ""
     )
     print(
@@ -215,6 +216,7 @@ def fill_settings(args, out: Path) -> None:
         "baselines": False,
         "densities": None,
         "ppo": False,
+        "via_ros": False,
     }
     from evolution_node.grid import VARIANT_NAMES
 
@@ -386,7 +388,9 @@ def register(sub) -> None:
     xp.add_argument(
         "--via-ros",
         action="store_true",
-        help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its own)",
+        default=None,
+        help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its "
+        "own); kept in experiment.json, so a resume runs the same way",
     )
     cluster = xp.add_argument_group(
         "a Dask cluster (README 'Beyond one machine')",

@@ -72,6 +72,7 @@ def plan(
         "physics_version": PHYSICS_VERSION,
         "engine": engine,
         "ppo": ppo,
+        "via_ros": bool(via_ros),  # kept: a resume runs its trials the same way
         **{name: variants.get(name) for name in VARIANT_NAMES},
     }
     meta = out / "experiment.json"
@@ -85,6 +86,7 @@ def plan(
         fixed = [k for k in request if k != "trials"]  # only --trials may grow
         saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
         saved.setdefault("ppo", False)
+        saved.setdefault("via_ros", False)  # experiments from before it was kept
         if ppo and not saved["ppo"]:
             saved["ppo"] = True  # PPO's trials are added, nothing run changes
         for name in VARIANT_NAMES:  # ... and before each physics variant

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue as queue_mod
 import signal
 import threading
@@ -29,6 +30,15 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     when it is SIGKILLed (PR_SET_PDEATHSIG), and ignore Ctrl-C and SIGTERM themselves: this
     process decides. A worker that dies otherwise ends the run with an ExperimentError."""
     ctx = mp.get_context("spawn")  # each worker builds its own engine; nothing inherited
+    # An interrupted experiment leaves by os._exit with the workers killed (cli/experiment.py),
+    # so the queue's and the pool's semaphores are not unlinked by this process: the resource
+    # tracker (a process of its own, started with the next semaphore) unlinks them, which is its
+    # job, and warns that it did ("leaked semaphore objects"). Nothing leaks: its warning only.
+    quiet = "ignore:resource_tracker:UserWarning"
+    if quiet not in os.environ.get("PYTHONWARNINGS", ""):
+        os.environ["PYTHONWARNINGS"] = ",".join(
+            w for w in (os.environ.get("PYTHONWARNINGS"), quiet) if w
+        )
     gens_left = 0
     for s in specs:
         gens_left += s.generations - (0 if s.via_ros else state.finished(s.folder))

@@ -375,10 +375,21 @@ class Probe:
         """(successful, `ros2 param set`'s line)."""
         from rcl_interfaces.msg import Parameter
 
+        from rcl_interfaces.msg import ParameterType
+
         self._known(full, name)
-        request = SetParameters.Request(
-            parameters=[Parameter(name=name, value=parameter_value_of(text))]
-        )
+        value = parameter_value_of(text)
+        now = self.values(full, [name])[name]
+        if (
+            now is not None
+            and now.type == ParameterType.PARAMETER_DOUBLE
+            and value.type == ParameterType.PARAMETER_INTEGER
+        ):  # `1000` for a double parameter is 1000.0, not an integer stored in it
+            value.type, value.double_value = (
+                ParameterType.PARAMETER_DOUBLE,
+                float(value.integer_value),
+            )
+        request = SetParameters.Request(parameters=[Parameter(name=name, value=value)])
         r = self._call(full, "set_parameters", SetParameters, request).results[0]
         if r.successful:
             return True, "Set parameter successful"
