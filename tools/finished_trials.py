@@ -24,7 +24,14 @@ import shutil
 import sys
 from pathlib import Path
 
-TRIAL_FILES = ("result.json", "generations.csv", "timing.json", "midrun.json")
+TRIAL_FILES = (
+    "result.json",
+    "generations.csv",
+    "timing.json",
+    "midrun.json",
+    "best_genome.json",  # the final best fish: its gait measured again (analysis/limits.py)
+    "rules_measures.json",  # ... and those measures, cached
+)
 
 
 def kept(run: Path) -> list[Path]:

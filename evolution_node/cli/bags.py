@@ -26,6 +26,8 @@ def _read(path, raw=False):
 
 def cmd_analyze(args) -> int:
     """Bags -> figures, tables, GIFs; or an experiment folder -> the replication figures."""
+    import json
+
     from evolution_node.analysis.figures import analyze
 
     if len(args.bags) == 1 and (Path(args.bags[0]) / "experiment.json").is_file():
@@ -39,8 +41,14 @@ def cmd_analyze(args) -> int:
         # Of the first --trials only, the summary goes with the figures: the experiment's own
         # summary stays that of all its trials.
         dest = out if args.trials is None else Path(args.out)
+        kind = json.loads((out / "experiment.json").read_text()).get("kind")
         try:
-            made = experiment_figures(out, Path(args.out), args.trials)
+            if kind == "limits":  # its own figures: the verdicts per cell, the collapse
+                from evolution_node.analysis.limits import write_limits
+
+                made = write_limits(out, Path(args.out))
+            else:
+                made = experiment_figures(out, Path(args.out), args.trials)
             write_summary(out, args.trials, dest)
         except OSError as exc:
             raise UserError(f"cannot write into --out {args.out}: {exc.strerror}") from None

@@ -1,0 +1,118 @@
+"""The measures and tests of docs/replication/RULES.md, against numbers worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from evolution_node.analysis import rules, wave
+
+DT = 1.0 / 60.0
+
+
+def _angles(lags_deg, f=2.0, amps=None, seconds=5.0):
+    """Joint angles of a travelling wave: joint j at phase -sum(lags[:j]) behind the front."""
+    t = np.arange(int(seconds / DT)) * DT
+    phases = np.concatenate([[0.0], np.cumsum(np.radians(lags_deg))])
+    amps = amps or [0.3] * len(phases)
+    return np.stack([a * np.sin(2 * math.pi * f * t - p) for a, p in zip(amps, phases)], axis=1)
+
+
+@pytest.mark.parametrize("lags", [[30.0], [172.0], [-122.0], [45.0, 60.0, -20.0, 90.0]])
+def test_the_phase_lag_of_a_sine_wave_is_its_phase(lags):
+    # A wave at 2 Hz whose joint j+1 lags joint j by lags[j]: the cross-spectrum's phase at f0.
+    f0, got = wave.phase_lags(_angles(lags), DT)
+    assert f0 == pytest.approx(2.0, abs=0.02)
+    np.testing.assert_allclose(got, lags, atol=1.0)
+
+
+def test_a_lag_of_238_degrees_is_minus_122_the_wave_from_tail_to_head():
+    # The issue's case: 5 joints, a cross-correlation lag of -0.15 s at 2.25 Hz is -122 deg,
+    # which is the same phase as +238: as a phase on (-180, 180] it is -122 (tail to head).
+    _, got = wave.phase_lags(_angles([238.0], f=2.25), DT)
+    assert got[0] == pytest.approx(-122.0, abs=1.0)
+
+
+def test_amplitude_periodicity_and_a_still_joint():
+    th = _angles([0.0], amps=[0.3, 0.6])
+    m = wave.gait_measures(th, DT)
+    # Half the 5-95 % range of a*sin: a * sin(pi/2 * 0.9) = 0.98769 a (the 95th percentile of
+    # a uniform phase is at 0.45 of the half period from the crest's one side).
+    half = math.sin(0.45 * math.pi)
+    assert m["amplitude_5_95_deg"] == pytest.approx(
+        [math.degrees(0.3) * half, math.degrees(0.6) * half], rel=0.01
+    )
+    assert m["periodicity"] > 0.95  # a sine repeats itself after a period
+    noise = np.random.default_rng(1).normal(size=(300, 2)) * 0.2
+    assert wave.gait_measures(noise, DT)["periodicity"] < 0.5
+    still = np.full((300, 2), 0.1) + np.radians(0.2) * np.sin(np.arange(300) * DT * 12)[:, None]
+    assert wave.gait_measures(still, DT)["f0_hz"] == [0.0, 0.0]
+
+
+def test_the_sign_test_counts_ties_against_the_claim():
+    # 20 of 30 beyond the margin: P(X >= 20 | 30, 1/2) = 0.0494 by the binomial sum.
+    values = [2.0] * 20 + [0.5] * 10  # margin 1: the ten within it are ties, against
+    t = rules.sign_test("x", values, 0.0, 1.0)
+    assert t.p == pytest.approx(sum(math.comb(30, i) for i in range(20, 31)) / 2**30)
+    assert t.p == pytest.approx(0.04937, abs=1e-5) and t.holds(t.p)
+    t = rules.sign_test("x", [2.0] * 19 + [0.5] * 11, 0.0, 1.0)
+    assert not t.holds(t.p)  # 19 of 30: p = 0.1002
+    # 10 trials need 9: P(X >= 9 | 10) = 11/1024.
+    assert rules.sign_test("x", [5.0] * 9 + [0.0], 0.0, 1.0).p == pytest.approx(11 / 1024)
+    assert rules.sign_test("x", [5.0] * 8 + [0.0] * 2, 0.0, 1.0).p == pytest.approx(56 / 1024)
+    # Below the null by more than the margin in most trials: contradicted, not merely "none".
+    t = rules.sign_test("x", [-3.0] * 30, 0.0, 1.0)
+    assert rules.judge([t]) == ["contradicted"]
+
+
+def test_holm_and_the_claims_verdict():
+    assert rules.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert rules.verdict(["holds", "holds"]) == "holds"
+    assert rules.verdict(["holds", "none"]) == "partly holds"
+    assert rules.verdict(["none", "contradicted"]) == "contradicted"
+    assert rules.verdict(["none"]) == "does not hold"
+
+
+def test_the_dimensionless_torque_by_hand():
+    from evolution_node.analysis.limits import pi_group
+
+    # 2 joints: boxes 0.1 x 0.1 m, C_D 1.5; water, 0.01 N m, cap 12 rad/s:
+    # 0.01 / (998.2 * 1.5 * (0.1 * 0.1) * 0.1^3 * 12^2) = 0.0046379.
+    assert pi_group(0.01, 998.2, 12.0) == pytest.approx(0.01 / 2.15613, rel=1e-5)
+    # No cap (1000 rad/s): the servo's fastest command, 30/s x 60 deg = 31.416 rad/s, drives it.
+    assert pi_group(0.01, 998.2, 1000.0) == pytest.approx(
+        0.01 / (998.2 * 1.5 * 0.01 * 1e-3 * (30 * math.radians(60)) ** 2), rel=1e-9
+    )
+
+
+def test_a_kept_sweep_trial_re_runs_from_its_result_to_its_recorded_fitness(tmp_path):
+    """A trial of the committed limit sweeps, run again from what its result.json records (its
+    condition, seed, generations, population), gives its recorded best fitness and distance bit
+    for bit: the sweeps are reproducible from the repository alone."""
+    import json
+    from pathlib import Path
+
+    from evolution_node.experiment.trial import run_trial
+    from evolution_node.grid import Condition, TrialSpec
+
+    trials = Path(__file__).parents[1] / "docs/replication/limits/trials"
+    kept = sorted(trials.glob("*tj0.3*/trial-00/result.json"))
+    assert kept, "no kept trial of the limit sweeps (docs/replication/limits/trials)"
+    r = json.loads(kept[0].read_text())
+    cond = Condition(**r["condition"])
+    spec = TrialSpec(
+        str(tmp_path / "again"),
+        cond,
+        r["trial"],
+        r["seed"],
+        r["generations"],
+        r["population"],
+        steps=cond.steps,
+    )
+    again = run_trial(spec)
+    assert again["best_fitness"] == r["best_fitness"]
+    assert again["distance"] == r["distance"]
+    assert again["max_torque"] == r["max_torque"] == [cond.joint_torque] * cond.joints
+    assert again["max_joint_speed"] == r["max_joint_speed"]
