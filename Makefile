@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -20,6 +20,12 @@ lint: setup
 TEST_JOBS ?= 2
 test: lint
 	$(PY) -m pytest -q -n $(TEST_JOBS) --dist loadfile $(PYTEST_ARGS)
+
+# The suite under load, as CI must survive it: a fresh clone, one core kept busy, another run
+# on its own domain, RUNS suites in a row (tools/busy_suite.sh; about 15-20 min a suite).
+RUNS ?= 5
+test-busy:
+	RUNS=$(RUNS) bash tools/busy_suite.sh
 
 test-fast: setup
 	$(PY) -m pytest -q -m "not ros" $(PYTEST_ARGS)

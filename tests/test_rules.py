@@ -78,12 +78,13 @@ def test_holm_and_the_claims_verdict():
 def test_the_dimensionless_torque_by_hand():
     from evolution_node.analysis.limits import pi_group
 
-    # 2 joints: boxes 0.1 x 0.1 m, C_D 1.5; water, 0.01 N m, cap 12 rad/s:
-    # 0.01 / (998.2 * 1.5 * (0.1 * 0.1) * 0.1^3 * 12^2) = 0.0046379.
-    assert pi_group(0.01, 998.2, 12.0) == pytest.approx(0.01 / 2.15613, rel=1e-5)
-    # No cap (1000 rad/s): the servo's fastest command, 30/s x 60 deg = 31.416 rad/s, drives it.
-    assert pi_group(0.01, 998.2, 1000.0) == pytest.approx(
-        0.01 / (998.2 * 1.5 * 0.01 * 1e-3 * (30 * math.radians(60)) ** 2), rel=1e-9
+    # 2 joints: boxes 0.1 x 0.1 m, C_D 1.5; water, 0.01 N m, reference 12 rad/s:
+    # 0.01 / (998.2 * 1.5 * (0.1 * 0.1) * 0.1^3 * 12^2) = 0.0046379; in air 832 times that.
+    assert pi_group(0.01, 998.2) == pytest.approx(0.01 / 2.15613, rel=1e-5)
+    assert pi_group(0.01, 1.2) == pytest.approx(pi_group(0.01, 998.2) * 998.2 / 1.2)
+    # 5 joints: boxes of 0.05 m: S l^3 = 0.05 * 0.1 * 0.05^3.
+    assert pi_group(0.01, 998.2, joints=5) == pytest.approx(
+        0.01 / (998.2 * 1.5 * 0.005 * 0.05**3 * 144), rel=1e-9
     )
 
 
@@ -116,3 +117,47 @@ def test_a_kept_sweep_trial_re_runs_from_its_result_to_its_recorded_fitness(tmp_
     assert again["distance"] == r["distance"]
     assert again["max_torque"] == r["max_torque"] == [cond.joint_torque] * cond.joints
     assert again["max_joint_speed"] == r["max_joint_speed"]
+
+
+def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
+    """A small grid (2 trials, 3 generations): every claim the grid can speak to gets a verdict
+    of RULES section 5 and its parts, each trial's gait measured again from its genome."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from evolution_node.analysis.verdicts import write_verdicts
+
+    out = tmp_path / "grid"
+    p = subprocess.run(
+        [
+            str(Path(sys.prefix) / "bin" / "fluidfish"),
+            "experiment",
+            "all",
+            "--trials",
+            "2",
+            "--generations",
+            "3",
+            "--population",
+            "6",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    write_verdicts(out, tmp_path / "docs")
+    judged = json.loads((tmp_path / "docs" / "rules.json").read_text())
+    assert set(judged["claims"]) == {"1", "2", "3", "4", "5", "6", "8"}  # 7: no generation 100
+    for c in judged["claims"].values():
+        assert c["verdict"] in rules.VERDICTS or c["verdict"].startswith("not yet judged")
+    # Claim 2: three parts in each of the six fluids; 3: each of the two joints in each.
+    assert len(judged["claims"]["2"]["parts"]) == 18 and len(judged["claims"]["3"]["parts"]) == 12
+    # With 2 trials no sign-test part can hold (it needs 6 of 6 at least): none is called held.
+    for claim in ("2", "3", "4"):
+        assert all(p["outcome"] != "holds" for p in judged["claims"][claim]["parts"])
+    cached = sorted(out.glob("rho998.2-j2/trial-*/rules_measures.json"))
+    assert len(cached) == 2 and "phase_lag_deg" in json.loads(cached[0].read_text())

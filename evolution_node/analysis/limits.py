@@ -10,10 +10,12 @@ pressure drag torque of a box face swung at the cap, rho C_D S l^3 omega_max^2 (
 face, l the box length; the plate's inertial torque I omega_max^2 differs from it by the body's
 fixed proportions only), and
 
-    Pi = tau / (rho C_D S l^3 omega_max^2).
+    Pi = tau / (rho C_D S l^3 omega_ref^2),   omega_ref = 12 rad/s (the default cap).
 
-Pi < 1: the torque binds (the joint cannot swing the plate at the cap); Pi >> 1: the cap binds.
-omega_max is the cap, or the servo's fastest command where the cap is above it (`pi_group`).
+The reference speed is fixed, not each cell's cap: where the torque binds, the cap does not
+act, and the sweeps show every cap's fish on one curve of Pi; where the torque does not bind,
+the cap (and, above about 24 rad/s, the servo and the 60 Hz controller) sets a plateau of its
+own. Pi ~ 1 is the torque that swings a plate at the reference speed against its drag.
 
 Each trial's gait measures (RULES section 4) come from its best genome swum again for one
 episode (`trial_measures`, cached beside it as rules_measures.json)."""
@@ -34,16 +36,17 @@ MEASURES = "rules_measures.json"
 CAP_DEFAULT = 12.0
 
 
-def pi_group(tau: float, rho: float, cap: float, joints: int = 2) -> float:
-    """The dimensionless torque of the module docstring, for the default fish's boxes. The
-    speed a joint is driven at is the cap, or, where the cap is above it, the fastest the servo
-    commands: its gain times the largest angle error (two target limits), 31.4 rad/s."""
+#: rad/s, the reference speed of Pi (the simulator's default speed cap).
+OMEGA_REF = 12.0
+
+
+def pi_group(tau: float, rho: float, joints: int = 2) -> float:
+    """The dimensionless torque of the module docstring, for the default fish's boxes."""
     from fluid_sim_node.config import SimConfig
 
     c = SimConfig()
     box = c.body_length / (joints + 1)
-    omega = min(cap, c.position_gain * 2 * math.radians(c.target_limit_deg))
-    return tau / (rho * c.drag_coefficient * box * c.body_width * box**3 * omega**2)
+    return tau / (rho * c.drag_coefficient * box * c.body_width * box**3 * OMEGA_REF**2)
 
 
 def trial_measures(folder: Path, result: dict) -> dict:
@@ -168,7 +171,7 @@ def judge_cells(cells: dict) -> dict:
                     "fluid_density": rho,
                     "trials": len(trials),
                     "distance": {"median": med, "q1": q1, "q3": q3},
-                    "pi": pi_group(tau, rho, cap),
+                    "pi": pi_group(tau, rho),
                     "f0_hz": float(np.median([t["f0_hz"][0] for t in trials])),
                     "phase_lag_deg": _circ(
                         [float(np.nanmean(t["phase_lag_deg"])) for t in trials]
@@ -301,7 +304,7 @@ def _figures(judged: dict, dest: Path) -> list[Path]:
             alpha=0.7,
         )
     ax.set_xscale("log")
-    ax.set_xlabel("Pi = tau / (rho C_D S l^3 omega_max^2)")
+    ax.set_xlabel("Pi = tau / (rho C_D S l^3 omega_ref^2), omega_ref = 12 rad/s")
     ax.set_ylabel("distance after 5 s, m")
     for rho in rhos:
         ax.scatter([], [], color=cmap(rhos.index(rho) / max(1, len(rhos) - 1)), label=f"{rho:g}")
@@ -309,7 +312,6 @@ def _figures(judged: dict, dest: Path) -> list[Path]:
         ax.scatter([], [], color="k", marker=markers[w], label=f"cap {w:g} rad/s")
     ax.legend(fontsize=7, ncol=2, title="density kg/m^3 / speed cap", title_fontsize=7)
     ax.set_title("Every trial of the limit sweeps against the dimensionless torque", fontsize=10)
-    ax.axvline(1.0, color="0.6", lw=0.8, ls="--")
     fig.tight_layout()
     fig.savefig(dest / "fig_limits_collapse.png", dpi=110)
     plt.close(fig)

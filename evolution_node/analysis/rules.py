@@ -69,22 +69,22 @@ def sign_test(what: str, values, null: float, margin: float, sign: int = +1) -> 
 
 
 def trend(what: str, x, y, margin: float, sign: int, effect: float) -> Test:
-    """Spearman's rank correlation of y against x, the claimed direction `sign` (-1: y falls
-    as x rises); `effect` is the claimed-positive difference of medians (lowest x's minus the
-    highest's, times -sign... as the caller states it) that must exceed `margin`."""
+    """Spearman's rank correlation of y against x (two-sided p), the claimed direction `sign`
+    (-1: y falls as x rises); `effect`, signed so that the claim's direction is positive (for
+    "falls with density": the lowest density's median minus the highest's), must exceed
+    `margin`."""
     from scipy import stats
 
     res = stats.spearmanr(x, y)
     rho = float(res.statistic)
     p2 = float(res.pvalue)
     toward = sign * rho > 0
-    p = p2 / 2 if toward else 1 - p2 / 2
     return Test(
         what,
         len(x),
         effect,
-        p,
-        1 - p,
+        p2 if toward else 1.0,
+        p2 if not toward else 1.0,
         bool(effect > margin),
         bool(effect < -margin),
         f"Spearman rho = {rho:.3f}",
