@@ -9,6 +9,8 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 RUNS="${RUNS:-5}"
 DIR="${BUSY_DIR:-$(mktemp -d /tmp/fluidfish-busy-XXXXXX)}"
 mkdir -p "$DIR"
+# The clone's own environment, not this checkout's (make exports VENV and AMENT_PREFIX_PATH).
+unset VENV AMENT_PREFIX_PATH MAKEFLAGS MAKELEVEL MFLAGS
 git clone -q "$ROOT" "$DIR/clone"
 cd "$DIR/clone"
 make setup > "$DIR/setup.log" 2>&1 || { tail -n 20 "$DIR/setup.log"; exit 1; }
