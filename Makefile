@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: replication-rules test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -56,6 +56,13 @@ replication-full: setup
 replication-full-report: setup
 	$(VENV)/bin/fluidfish analyze runs/full-mujoco --out docs/replication/full
 	cp runs/full-mujoco/summary.md runs/full-mujoco/summary.json runs/full-mujoco/timing.json docs/replication/full/
+	$(MAKE) replication-md
+
+# Claims 1-8 judged by docs/replication/RULES.md on the paper's scale: every trial's gait measured
+# again from its genome (runs/full-mujoco, made by replication-full), into docs/replication/full/
+# rules.{json,md}; then REPLICATION.md.
+replication-rules: setup
+	$(PY) -m evolution_node.analysis.verdicts runs/full-mujoco docs/replication/full
 	$(MAKE) replication-md
 
 # A sensitivity study of an unstated parameter behind claim 5 (5 joints less far than 2): the

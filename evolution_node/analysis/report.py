@@ -59,6 +59,8 @@ def load_summaries(docs: Path) -> dict:
         except (OSError, json.JSONDecodeError) as exc:
             raise ReportError(f"{path} cannot be read: {exc}") from None
     out["text"] = _optional(docs / "text" / "summary.json")
+    out["rules"] = _optional(docs / "full" / "rules.json")  # RULES.md's verdicts (verdicts.py)
+    out["limits"] = _optional(docs / "limits" / "limits.json")  # the sweeps (limits.py)
     out["optimisers"] = {
         "summary": _optional(docs / "optimisers" / "summary.json"),
         "plan": _optional(docs / "optimisers" / "experiment.json"),
@@ -234,7 +236,72 @@ def values(s: dict) -> dict:
         _optimisers,
     ):
         part(x, v)
+    _by_the_rules(s.get("rules"), v)
+    _limits(s.get("limits"), v)
     return v
+
+
+def _by_the_rules(judged: dict | None, v: dict) -> None:
+    """The claims' verdicts under docs/replication/RULES.md (analysis/verdicts.py's rules.json),
+    beside the verdicts of the older rules above."""
+    if not judged:
+        v["rules_block"] = (
+            "Not yet computed: the grid's trials are to be measured from their genomes "
+            "(`make replication-rules`)."
+        )
+        return
+    trials = ", ".join(f"{k} {n}" for k, n in sorted(judged["trials"].items()))
+    rows = [
+        f"Trials: {trials}.",
+        "",
+        "| claim | verdict by RULES.md | verdict by the older rules (above) | parts that do not "
+        "hold |",
+        "|---|---|---|---|",
+    ]
+    for claim in sorted(judged["claims"], key=int):
+        c = judged["claims"][claim]
+        failing = [
+            f"{p['part']} ({p['condition']}: {p['outcome']})"
+            for p in c["parts"]
+            if p["outcome"] != "holds"
+        ]
+        rows.append(
+            f"| {claim} | {c['verdict']} | {v.get(f'c{claim}_verdict', '-')} | "
+            f"{'; '.join(failing) or 'none'} |"
+        )
+    v["rules_block"] = "\n".join(rows)
+
+
+def _limits(judged: dict | None, v: dict) -> None:
+    """The actuator-limit sweeps (analysis/limits.py's limits.json): claim 1 per row, claims
+    2-3 per cell, counted."""
+    if not judged:
+        v["limits_block"] = "Not yet run (`make replication-limits`)."
+        return
+    rows = [
+        "| torque per joint, N m | speed cap, rad/s | trials a cell | claim 1 | claim 2 holds in "
+        "| claim 3 holds in | distance air / water, m |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in judged["rows"]:
+        cells = [
+            c
+            for c in judged["cells"]
+            if (c["joint_torque"], c["max_joint_speed"])
+            == (r["joint_torque"], r["max_joint_speed"])
+        ]
+        air = next((c for c in cells if c["fluid_density"] == 1.2), None)
+        water = next((c for c in cells if c["fluid_density"] == 998.2), None)
+        n = sorted({c["trials"] for c in cells})
+        rows.append(
+            f"| {r['joint_torque']:g} | {r['max_joint_speed']:g} | "
+            f"{'-'.join(str(k) for k in (n[0], n[-1]) if k) if len(n) > 1 else n[0]} | "
+            f"{r['claim1']} | {sum(c['claim2'] == 'holds' for c in cells)} of {len(cells)} | "
+            f"{sum(c['claim3'] == 'holds' for c in cells)} of {len(cells)} | "
+            f"{air['distance']['median'] if air else float('nan'):.3f} / "
+            f"{water['distance']['median'] if water else float('nan'):.3f} |"
+        )
+    v["limits_block"] = "\n".join(rows)
 
 
 @dataclass(frozen=True)

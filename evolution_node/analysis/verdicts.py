@@ -270,3 +270,24 @@ def write_verdicts(out: Path, dest: Path) -> list[Path]:
     )
     (dest / "rules.md").write_text(_markdown(judged, trials))
     return [dest / "rules.json", dest / "rules.md"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m evolution_node.analysis.verdicts EXPERIMENT DEST` (make replication-rules)."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 2 or not (Path(args[0]) / "experiment.json").is_file():
+        print(
+            "usage: python -m evolution_node.analysis.verdicts EXPERIMENT_FOLDER DEST "
+            "(an experiment folder of the paper's grid, with its trials' genomes and bags)",
+            file=sys.stderr,
+        )
+        return 2
+    for path in write_verdicts(Path(args[0]), Path(args[1])):
+        print(f"verdicts: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
