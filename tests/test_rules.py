@@ -161,3 +161,35 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
         assert all(p["outcome"] != "holds" for p in judged["claims"][claim]["parts"])
     cached = sorted(out.glob("rho998.2-j2/trial-*/rules_measures.json"))
     assert len(cached) == 2 and "phase_lag_deg" in json.loads(cached[0].read_text())
+
+
+def test_the_strouhal_number_and_stride_by_hand():
+    # A fish moving at 0.1 m/s whose trailing edge swings +-2 cm at 2 Hz: St = 2 * 0.04 / 0.1
+    # = 0.8; stride 0.1 / (2 * 0.3) = 1/6 body length a beat. Sampled at 60 Hz, the crest falls
+    # half a sample from the nearest one: the excursion read is 0.04 cos(pi / 30).
+    t = np.arange(300) * DT
+    got = wave.swimming_numbers(0.1 * t, 0.02 * np.sin(2 * math.pi * 2 * t), 2.0, DT, 0.3)
+    seen = 0.04 * math.cos(math.pi / 30)
+    assert got["speed_m_s"] == pytest.approx(0.1)
+    assert got["tail_excursion_m"] == pytest.approx(seen, rel=1e-9)
+    assert got["strouhal"] == pytest.approx(2 * seen / 0.1, rel=1e-9)
+    assert got["stride_body_lengths"] == pytest.approx(1 / 6)
+    assert math.isnan(wave.swimming_numbers(-0.1 * t, t, 2.0, DT, 0.3)["strouhal"])
+
+
+def test_the_tail_edge_of_a_straight_fish_at_rest_is_its_tail_box_rear_face():
+    from fluid_sim_node import SimConfig, open_world
+
+    from evolution_node.analysis.limits import tail_edge_z
+
+    sim = SimConfig(engine="mujoco")
+    with open_world(sim) as w:
+        w.reset()
+
+        class T:  # one step's record, as the evaluator's trajectory holds it
+            body_positions = w.body_positions()[None]
+            body_orientations = w.body_orientations()[None]
+
+        z0 = float(w.body_positions()[0, -1, 2])
+    # Straight and level: the rear face is at the tail box's own height.
+    assert tail_edge_z(T, sim)[0] == pytest.approx(z0, abs=1e-12)

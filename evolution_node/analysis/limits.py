@@ -53,13 +53,15 @@ def trial_measures(folder: Path, result: dict) -> dict:
     """RULES' gait measures of a finished trial's best fish (cached in the trial folder)."""
     cache = Path(folder) / MEASURES
     if cache.is_file():
-        return json.loads(cache.read_text())
+        kept = json.loads(cache.read_text())
+        if "strouhal" in kept:
+            return kept
     from controller_node import Network, load_genome_file
     from fluid_sim_node import SimConfig, open_world
 
     from ..evaluator import run_episode
     from ..grid import Condition
-    from .wave import gait_measures
+    from .wave import gait_measures, swimming_numbers
 
     cond = Condition(**result["condition"])
     sim = SimConfig(**cond.physics(), batch_size=1)
@@ -68,12 +70,27 @@ def trial_measures(folder: Path, result: dict) -> dict:
         out = run_episode(
             w, Network(sim.joints, genome[None], sim.target_limit_deg), cond.steps, record=True
         )
-    m = gait_measures(out.trajectory.theta[:, 0], sim.time_step)
+    tr = out.trajectory
+    m = gait_measures(tr.theta[:, 0], sim.time_step)
     m["distance"] = float(out.distance[0])
+    m |= swimming_numbers(
+        tr.x[:, 0], tail_edge_z(tr, sim), m["f0_hz"][-1], sim.time_step, sim.body_length
+    )
     tmp = cache.with_name("." + cache.name + ".tmp")
     tmp.write_text(json.dumps(m))
     tmp.replace(cache)
     return m
+
+
+def tail_edge_z(trajectory, sim) -> np.ndarray:
+    """(T,) m: the height of fish 0's trailing edge, the tail box's rear face centre (its COM
+    less half a box length along its own axis; the head points to +x)."""
+    from fluid_sim_node.fluid import quat_to_matrix
+
+    pos = trajectory.body_positions[:, 0, -1]
+    R = quat_to_matrix(trajectory.body_orientations[:, 0, -1])
+    half = sim.box_size[0] / 2
+    return pos[:, 2] - half * R[:, 2, 0]
 
 
 def load_cells(out: Path) -> dict:
@@ -173,6 +190,7 @@ def judge_cells(cells: dict) -> dict:
                     "distance": {"median": med, "q1": q1, "q3": q3},
                     "pi": pi_group(tau, rho),
                     "f0_hz": float(np.median([t["f0_hz"][0] for t in trials])),
+                    **swimming_medians(trials),
                     "phase_lag_deg": _circ(
                         [float(np.nanmean(t["phase_lag_deg"])) for t in trials]
                     ),
@@ -184,6 +202,15 @@ def judge_cells(cells: dict) -> dict:
                 }
             )
     return {"cells": out_cells, "rows": out_rows}
+
+
+def swimming_medians(trials: list) -> dict:
+    """The median Strouhal number and stride of a condition's trials (NaN-free medians)."""
+    out = {}
+    for key in ("strouhal", "stride_body_lengths"):
+        x = [t[key] for t in trials if not math.isnan(t.get(key, math.nan))]
+        out[key] = float(np.median(x)) if x else math.nan
+    return out
 
 
 def _circ(deg: list) -> dict:
@@ -334,8 +361,9 @@ def _markdown(judged: dict) -> str:
     lines += [
         "",
         "| torque | cap | density | trials | Pi | distance, m: median [IQR] | front joint, Hz | "
-        "phase lag, deg (circular mean, SD) | claim 2 | claim 3 |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "phase lag, deg (circular mean, SD) | Strouhal | stride, body lengths | claim 2 | "
+        "claim 3 |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in judged["cells"]:
         d = c["distance"]
@@ -343,8 +371,8 @@ def _markdown(judged: dict) -> str:
         lines.append(
             f"| {c['joint_torque']:g} | {c['max_joint_speed']:g} | {c['fluid_density']:g} | "
             f"{c['trials']} | {c['pi']:.3g} | {d['median']:.3f} [{d['q1']:.3f}, {d['q3']:.3f}] "
-            f"| {c['f0_hz']:.2f} | {lag['mean']:+.0f} ({lag['sd']:.0f}) | {c['claim2']} | "
-            f"{c['claim3']} |"
+            f"| {c['f0_hz']:.2f} | {lag['mean']:+.0f} ({lag['sd']:.0f}) | {c['strouhal']:.2f} | "
+            f"{c['stride_body_lengths']:.2f} | {c['claim2']} | {c['claim3']} |"
         )
     return "\n".join(lines) + "\n"
 

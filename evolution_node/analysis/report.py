@@ -269,6 +269,18 @@ def _by_the_rules(judged: dict | None, v: dict) -> None:
             f"| {claim} | {c['verdict']} | {v.get(f'c{claim}_verdict', '-')} | "
             f"{'; '.join(failing) or 'none'} |"
         )
+    rows += [
+        "",
+        "How the evolved fish swim against the biological range (Taylor, Nudds & Thomas 2003: "
+        "efficient swimmers and flyers cruise at a Strouhal number St = f A / U of 0.2-0.4, A the "
+        "trailing edge's peak-to-peak excursion, U the speed); the stride is the distance a tail "
+        "beat in body lengths (medians over the trials):",
+        "",
+        "| condition | Strouhal number | stride, body lengths |",
+        "|---|---|---|",
+    ]
+    for name, m in judged.get("swimming", {}).items():
+        rows.append(f"| {name} | {m['strouhal']:.2f} | {m['stride_body_lengths']:.2f} |")
     v["rules_block"] = "\n".join(rows)
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from . import rules
-from .limits import trial_measures
+from .limits import swimming_medians, trial_measures
 
 __all__ = ["load_grid", "judge_grid", "write_verdicts", "MID_MEASURES"]
 
@@ -264,7 +264,13 @@ def write_verdicts(out: Path, dest: Path) -> list[Path]:
     trials = {k: len(v) for k, v in grid.items()}
     (dest / "rules.json").write_text(
         json.dumps(
-            {"trials": {f"rho{k[0]:g}-j{k[1]}": v for k, v in trials.items()}, "claims": judged},
+            {
+                "trials": {f"rho{k[0]:g}-j{k[1]}": v for k, v in trials.items()},
+                "claims": judged,
+                "swimming": {
+                    f"rho{k[0]:g}-j{k[1]}": swimming_medians(v) for k, v in sorted(grid.items())
+                },
+            },
             indent=1,
         )
     )

@@ -19,7 +19,18 @@ import math
 
 import numpy as np
 
-__all__ = ["WINDOW_S", "gait_measures", "dominant_frequency", "phase_lags", "periodicity"]
+__all__ = [
+    "WINDOW_S",
+    "gait_measures",
+    "dominant_frequency",
+    "phase_lags",
+    "periodicity",
+    "swimming_numbers",
+    "STROUHAL_RANGE",
+]
+
+#: Where efficient swimmers and flyers cruise: Taylor, Nudds & Thomas, Nature 425:707 (2003).
+STROUHAL_RANGE = (0.2, 0.4)
 
 #: s: the part of an episode the measures read (its end).
 WINDOW_S = 4.0
@@ -90,4 +101,26 @@ def gait_measures(theta: np.ndarray, dt: float) -> dict:
         "amplitude_5_95_deg": np.degrees(0.5 * (hi - lo)).tolist(),
         "periodicity": periodicity(th[:, 0], dt, f0),
         "phase_lag_deg": lags.tolist(),
+    }
+
+
+def swimming_numbers(
+    x: np.ndarray, tail_z: np.ndarray, tail_f0: float, dt: float, body_length: float
+) -> dict:
+    """The Strouhal number and the stride of a swimming fish over the episode's last 4 s:
+    x (T,) its forward displacement, tail_z (T,) the height of its trailing edge, tail_f0 the tail
+    joint's dominant frequency (Hz). St = f A / U with A the trailing edge's peak-to-peak
+    excursion and U the mean forward speed (Taylor et al. 2003); the stride U / (f L) is the
+    distance per tail beat in body lengths. NaN where the fish does not beat or does not move
+    forward."""
+    k = max(2, int(round(WINDOW_S / dt)))
+    xs, zs = np.asarray(x, float)[-k:], np.asarray(tail_z, float)[-k:]
+    speed = (xs[-1] - xs[0]) / ((xs.size - 1) * dt)
+    excursion = float(zs.max() - zs.min())
+    ok = tail_f0 > 0 and speed > 0
+    return {
+        "speed_m_s": float(speed),
+        "tail_excursion_m": excursion,
+        "strouhal": tail_f0 * excursion / speed if ok else math.nan,
+        "stride_body_lengths": speed / (tail_f0 * body_length) if ok else math.nan,
     }
