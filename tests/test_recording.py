@@ -336,7 +336,7 @@ def test_analyze_plots_the_bags_data(recorded, tmp_path):
     np.testing.assert_array_equal([float(r["x"]) for r in rows], com_x - com_x[0])
     rows = list(csv.DictReader(open(out / "fig10_15_joint_angles.csv")))
     np.testing.assert_allclose(
-        [float(r["theta_deg"]) for r in rows if r["joint"] == "1"],
+        [float(r["theta_deg"]) for r in rows if r["joint"] == "joint2_tail"],
         np.degrees(theta[:, 1]),
         rtol=0,
         atol=1e-12,

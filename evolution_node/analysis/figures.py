@@ -38,6 +38,8 @@ from .paper_figures import (
     fig16_bend_unbend,
     fig18_20_fitness,
     fig23_topology,
+    joint_column,
+    joint_name,
 )
 
 __all__ = [
@@ -161,7 +163,7 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True, log=lambda line: No
     fig16_bend_unbend(
         [
             [
-                SpeedBar(f"{s['name']}\njoint {i}", b, u)
+                SpeedBar(f"{s['name']}\n{joint_name(i, len(s['bend_speed']))}", b, u)
                 for i, (b, u) in enumerate(zip(s["bend_speed"], s["unbend_speed"]))
             ]
             for s in with_ep
@@ -212,17 +214,19 @@ def _tables(series, with_ep, topo, out: Path) -> None:
         w = csv.writer(fh)
         w.writerow(["bag", "t", "joint", "theta_deg"])
         for s in with_ep:
-            for i in range(s["theta_deg"].shape[1]):
+            n = s["theta_deg"].shape[1]
+            for i in range(n):
                 w.writerows(
-                    [s["path"], repr(float(t)), i, repr(float(v))]
+                    [s["path"], repr(float(t)), joint_column(i, n), repr(float(v))]
                     for t, v in zip(s["t_joints"], s["theta_deg"][:, i])
                 )
     with open(out / "fig16_bend_unbend.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["bag", "joint", "bend_speed", "unbend_speed"])
         for s in with_ep:
+            n = len(s["bend_speed"])
             w.writerows(
-                [s["path"], i, repr(float(b)), repr(float(u))]
+                [s["path"], joint_column(i, n), repr(float(b)), repr(float(u))]
                 for i, (b, u) in enumerate(zip(s["bend_speed"], s["unbend_speed"]))
             )
     with open(out / "fig18_20_fitness.csv", "w", newline="") as fh:

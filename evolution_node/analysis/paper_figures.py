@@ -21,6 +21,8 @@ __all__ = [
     "FitnessPanel",
     "fig09_position",
     "fig10_15_joint_angles",
+    "joint_name",
+    "joint_column",
     "fig16_bend_unbend",
     "fig18_20_fitness",
     "fig23_topology",
@@ -104,6 +106,18 @@ def fig09_position(curves: list[Curve], path: Path, title: str) -> Path:
     return _write(fig, path)
 
 
+def joint_name(i: int, n: int) -> str:
+    """Joint i (0-based, from the head) of n, as every figure, CSV and report names it: joints
+    are numbered from 1 at the head, the first marked front and the last tail."""
+    mark = " (front)" if i == 0 and n > 1 else " (tail)" if i == n - 1 and n > 1 else ""
+    return f"joint {i + 1}{mark}"
+
+
+def joint_column(i: int, n: int) -> str:
+    """joint_name as a CSV column or value: joint1_front, joint2, joint3_tail."""
+    return joint_name(i, n).replace(" (", "_").replace(")", "").replace(" ", "")
+
+
 def fig10_15_joint_angles(
     panels: list[JointPanel], path: Path, title: str, limit_deg: float
 ) -> Path:
@@ -111,8 +125,9 @@ def fig10_15_joint_angles(
     n = max(1, len(panels))
     fig, axes = _plt().subplots(n, 1, figsize=(7.5, 1.9 * n + 0.6), squeeze=False, sharex=True)
     for ax, p in zip(axes[:, 0], panels):
-        for i in range(p.theta_deg.shape[1]):
-            ax.plot(p.t, p.theta_deg[:, i], label=f"theta_{i}")
+        n = p.theta_deg.shape[1]
+        for i in range(n):
+            ax.plot(p.t, p.theta_deg[:, i], label=joint_name(i, n))
         ax.set(ylabel="deg", title=p.title, ylim=(-limit_deg, limit_deg))
         ax.title.set_fontsize(8)
         ax.grid(alpha=0.3)
@@ -192,7 +207,7 @@ def fig23_topology(
     if curves:
         for c in curves:
             _draw(axes[0, 1], c)
-        axes[0, 1].set(xlabel="time [s]", ylabel="x [m]", title="Median trials' x(t) (Fig. 24-25)")
+        axes[0, 1].set(xlabel="time [s]", ylabel="x [m]", title="Median trials' x(t) (as Fig. 23)")
         axes[0, 1].grid(alpha=0.3)
         axes[0, 1].legend(fontsize=7)
     return _write(fig, path)

@@ -47,6 +47,8 @@ from .paper_figures import (
     fig16_bend_unbend,
     fig18_20_fitness,
     fig23_topology,
+    joint_column,
+    joint_name,
 )
 from .replication import experiment_suffix, grid_name
 
@@ -188,7 +190,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     )
     _csv(
         figdir / "fig10_15_joint_angles.csv",
-        ["condition", "t_s", "theta_0_deg", "theta_1_deg"],
+        ["condition", "t_s", *[f"theta_{joint_column(j, 2)}_deg" for j in range(2)]],
         rows,
     )
 
@@ -203,14 +205,20 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
             (bq1, bm, bq3), (uq1, um, uq3) = (np.nanpercentile(x, [25, 50, 75]) for x in (b, u))
             group.append(
                 SpeedBar(
-                    f"{name.split('-')[0]}\nj{j}",
+                    f"{name.split('-')[0]}\n{joint_name(j, len(res[0]['bend_speed']))}",
                     bm,
                     um,
                     (bm - bq1, bq3 - bm),
                     (um - uq1, uq3 - um),
                 )
             )
-            rows.append([name, j, *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))]])
+            rows.append(
+                [
+                    name,
+                    joint_column(j, len(res[0]["bend_speed"])),
+                    *[repr(float(v)) for v in (np.nanmedian(b), np.nanmedian(u))],
+                ]
+            )
         groups.append(group)
     made.append(
         fig16_bend_unbend(
@@ -243,11 +251,13 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     ]
     if len(topo) > 1:  # a figure of topologies needs more than one
         medians = [(n, _median_trial(by[name])) for n, name in topo]
+        made += _paper_topology_figures(medians, figdir)
         made.append(
             fig23_topology(
                 {n: [t.result["distance"] for t in by[name]] for n, name in topo},
                 figdir / "fig23_25_topology.png",
-                "Water: distance by topology (Fig. 23)",
+                "Water: final distance by topology, every trial (Fig. 23's x(t): "
+                "fig23_position.png)",
                 [Curve(f"{n} joints, median trial", med.t, med.x) for n, med in medians],
             )
         )
@@ -297,6 +307,55 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
             figdir / "fig_baselines.csv", ["algorithm", "evaluations", "q1", "median", "q3"], rows
         )
     made += _optimiser_figure(out, figdir, first)
+    return made
+
+
+def _paper_topology_figures(medians: list, figdir: Path) -> list[Path]:
+    """The paper's own Fig. 23 (x(t) of each topology's best fish, here the median trial's, in
+    water), Fig. 24 (the 3-joint best's joint angles) and Fig. 25 (the 5-joint's), with their
+    CSVs fig23_position.csv, fig24_joint_angles.csv, fig25_joint_angles.csv."""
+    made = [
+        fig09_position(
+            [Curve(f"{n} joints, median trial {m.result['trial']}", m.t, m.x) for n, m in medians],
+            figdir / "fig23_position.png",
+            "Water: x(t) of each topology's best fish, median trial (paper Fig. 23)",
+        )
+    ]
+    _csv(
+        figdir / "fig23_position.csv",
+        ["joints", "trial", "t_s", "x_m"],
+        [
+            [n, m.result["trial"], f"{t:.6f}", repr(float(x))]
+            for n, m in medians
+            for t, x in zip(m.t, m.x)
+        ],
+    )
+    for fig, joints in ((24, 3), (25, 5)):
+        m = next((m for n, m in medians if n == joints), None)
+        if m is None:
+            continue
+        th = np.degrees(m.theta)
+        made.append(
+            fig10_15_joint_angles(
+                [
+                    JointPanel(
+                        f"{joints} joints in water, median trial {m.result['trial']} "
+                        f"({m.result['distance']:.3f} m)",
+                        m.t_joints,
+                        th,
+                    )
+                ],
+                figdir / f"fig{fig}_joint_angles.png",
+                f"Joint angles of the {joints}-joint best fish (paper Fig. {fig}); joint 1 is "
+                "behind the head",
+                50,
+            )
+        )
+        _csv(
+            figdir / f"fig{fig}_joint_angles.csv",
+            ["t_s", *[f"theta_{joint_column(j, joints)}_deg" for j in range(joints)]],
+            [[f"{t:.6f}", *[repr(float(v)) for v in r]] for t, r in zip(m.t_joints, th)],
+        )
     return made
 
 
@@ -427,7 +486,7 @@ def _mid_run_figures(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Pat
         )
         _csv(
             figdir / "fig17_19_mid_run_elites.csv",
-            ["condition", "elite", "t_s", "theta_0_deg", "theta_1_deg"],
+            ["condition", "elite", "t_s", *[f"theta_{joint_column(j, 2)}_deg" for j in range(2)]],
             rows,
         )
     fpanels, rows = _generation_panels(by, "best_distance", "median")
