@@ -193,3 +193,46 @@ def test_the_tail_edge_of_a_straight_fish_at_rest_is_its_tail_box_rear_face():
         z0 = float(w.body_positions()[0, -1, 2])
     # Straight and level: the rear face is at the tail box's own height.
     assert tail_edge_z(T, sim)[0] == pytest.approx(z0, abs=1e-12)
+
+
+def test_figs_23_to_25_are_the_papers_own(tmp_path):
+    """Fig. 23 is x(t) of each topology's median trial (ending at that trial's distance),
+    Figs. 24 and 25 the joint angles of the 3- and 5-joint fish, joints named from the head."""
+    import csv
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    fluidfish = str(Path(sys.prefix) / "bin" / "fluidfish")
+    out, figs = tmp_path / "grid", tmp_path / "figs"
+    topology = ["experiment", "topology", "--trials", "3", "--generations", "3"]
+    p = subprocess.run(
+        [fluidfish, *topology, "--population", "6", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    p = subprocess.run(
+        [fluidfish, "analyze", str(out), "--out", str(figs), "--no-gif"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, p.stderr
+    rows = list(csv.DictReader(open(figs / "fig23_position.csv")))
+    for n in (2, 3, 5):
+        dist = sorted(
+            json.loads((out / f"rho998.2-j{n}" / f"trial-{k:02d}" / "result.json").read_text())[
+                "distance"
+            ]
+            for k in range(3)
+        )
+        last = [float(r["x_m"]) for r in rows if r["joints"] == str(n)][-1]
+        assert last == pytest.approx(dist[1], abs=1e-12)  # the median of 3
+    for fig, n in ((24, 3), (25, 5)):
+        header = next(csv.reader(open(figs / f"fig{fig}_joint_angles.csv")))
+        assert header[1] == "theta_joint1_front_deg" and header[-1] == f"theta_joint{n}_tail_deg"
+        assert len(header) == n + 1
+        assert (figs / f"fig{fig}_joint_angles.png").stat().st_size > 10_000
