@@ -205,7 +205,8 @@ def test_finished_trials_kept_in_the_repository_let_a_new_checkout_continue(
     assert "4 finished trial(s)" in _finished_trials("save", str(uninterrupted), str(kept))
     names = sorted(str(p.relative_to(kept)) for p in kept.rglob("*") if p.is_file())
     trials = [f"{c}/trial-0{k}/{f}" for c in ("rho1.2-j2", "rho998.2-j2") for k in (0, 1)
-              for f in ("result.json", "generations.csv", "timing.json")]  # fmt: skip
+              for f in ("result.json", "generations.csv", "timing.json",
+                        "best_genome.json")]  # fmt: skip
     assert names == sorted(
         ["experiment.json", "rho1.2-j2/gaits.json", "rho998.2-j2/gaits.json", *trials]
     )
@@ -215,7 +216,7 @@ def test_finished_trials_kept_in_the_repository_let_a_new_checkout_continue(
     mine.write_text((uninterrupted / "rho1.2-j2" / "trial-00" / "result.json").read_text())
     mine.touch()
     before = mine.stat().st_mtime_ns
-    assert "14 of 15 kept files (4 trials) restored" in _finished_trials(
+    assert "18 of 19 kept files (4 trials) restored" in _finished_trials(
         "restore", str(kept), str(new)
     )
     assert mine.stat().st_mtime_ns == before  # not written over

@@ -19,6 +19,8 @@ __all__ = ["load_grid", "judge_grid", "write_verdicts", "MID_MEASURES"]
 
 MID_MEASURES = "rules_midrun.json"
 DENSITIES = (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)
+#: The paper's "generation 100" (of 250), counted from 0 (as experiment/midrun.py's).
+MID_RUN_GENERATION = 99
 WATER, AIR = 998.2, 1.2
 
 
@@ -33,13 +35,19 @@ def _mid_measures(folder: Path) -> dict | None:
     from controller_node import Network
     from fluid_sim_node import open_world
 
+    from fluid_sim_node import SimConfig
+
+    from ..bags.reader import read_bag
     from ..evaluator import run_episode
-    from ..experiment.midrun import MID_RUN_GENERATION, elite_genome
     from .wave import gait_measures
 
     if result.get("generations", 0) <= MID_RUN_GENERATION:
         return None  # a run shorter than the paper's has no mid-run elite
-    sim, steps, genome, _, _ = elite_genome(Path(folder), MID_RUN_GENERATION)
+    bag = read_bag(Path(folder) / "bag")  # every generation's best genome (its statistics)
+    m = {s.generation: s for s in bag.stats()}[MID_RUN_GENERATION]
+    sim = SimConfig(**bag.run["sim"]).with_(batch_size=1)
+    steps = int(bag.run["steps"])
+    genome = np.asarray(m.best_genome.values, dtype=float)
     with open_world(sim) as w:
         out = run_episode(
             w, Network(sim.joints, genome[None], sim.target_limit_deg), steps, record=True
