@@ -18,11 +18,11 @@ pids=()
 cleanup() { for p in "${pids[@]}"; do kill -- -"$p" 2>/dev/null || kill "$p" 2>/dev/null || true; done; }
 trap cleanup EXIT
 setsid python3 -c 'while True: pass' & pids+=($!)
-( export ROS_DOMAIN_ID=211; k=0
-  while :; do k=$((k + 1))
+# In sessions of their own (setsid), so that the exit takes their whole process groups along.
+ROS_DOMAIN_ID=211 DIR="$DIR" setsid bash -c 'k=0; while :; do k=$((k + 1))
     .venv/bin/fluidfish evolve --generations 100000 --population 10 --out "$DIR/load-$k" \
       > "$DIR/load.log" 2>&1 || sleep 1
-  done ) & pids+=($!)
+  done' & pids+=($!)
 echo "test-busy: $RUNS suites of $(git log --oneline -1) in $DIR/clone, under a spinning core and an evolve on domain 211"
 for k in $(seq 1 "$RUNS"); do
   start=$(date +%s)
