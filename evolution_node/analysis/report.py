@@ -238,7 +238,101 @@ def values(s: dict) -> dict:
         part(x, v)
     _by_the_rules(s.get("rules"), v)
     _limits(s.get("limits"), v)
+    _paper_beside(x, s.get("rules"), v)
     return v
+
+
+#: The paper's results, sentence by sentence (RULES.md section 1 quotes them whole): its
+#: figure, the claim, and what this replication measures for it.
+PAPER_SENTENCES = (
+    (
+        "1",
+        "Fig. 9",
+        "the smaller the density, the farther the model moves forward",
+        "final distance, Spearman over the six fluids",
+    ),
+    (
+        "2",
+        "Fig. 10-15",
+        "bodies oscillate periodically, the angle propagates from front to "
+        "back, the tail oscillates much more",
+        "wave and tail/front amplitude over the fluids",
+    ),
+    (
+        "3",
+        "Fig. 16",
+        "unbending (omega_2, omega_4) is faster than bending (omega_1, omega_3)",
+        "unbend/bend speed per joint, water",
+    ),
+    (
+        "4",
+        "Fig. 18, 20",
+        "evolution acquires the behaviour: the best rises over the generations",
+        "median best-so-far fitness, first to last generation",
+    ),
+    (
+        "5",
+        "Fig. 23",
+        "3 joints move farther than 2; 5 joints do not move farther than 2",
+        "final distance in water, 2 / 3 / 5 joints",
+    ),
+    (
+        "6",
+        "text, Fig. 9-15",
+        "the smaller the density, the faster the body oscillates",
+        "front joint's frequency, Spearman over the fluids",
+    ),
+    (
+        "7",
+        "Fig. 17-20",
+        "the mid-run elite oscillates faster in air yet moves less far; in "
+        "water too it moves less far",
+        "generation-100 elite against the final, paired",
+    ),
+    (
+        "8",
+        "text, Fig. 24-25",
+        "3 joints oscillate widely and slowly, 5 joints narrowly and "
+        "fast; both keep the wave, the larger tail, the faster unbending",
+        "amplitude and frequency, 3 against 5 joints, water",
+    ),
+)
+
+
+def _paper_beside(x: "_Summaries", judged: dict | None, v: dict) -> None:
+    """One table: each result sentence of the paper, the measure here, its numbers, both
+    verdicts (the older rules', and RULES.md's where the grid has been measured for it)."""
+    full = x.full["conditions"]
+
+    def dist(name: str) -> str:
+        return _miqr(full[name]["distance"]) + " m" if name in full else "-"
+
+    numbers = {
+        "1": f"air {dist('rho1.2-j2')}, water {dist(f'rho{WATER}-j2')}; Spearman ρ = "
+        f"{v.get('c1_rho', '-')}, p = {v.get('c1_p', '-')}",
+        "2": f"front to back in {v.get('c2_ftb', '-')} of the trials; tail/front amplitude "
+        f"{v.get('c2_ratio', '-')}",
+        "3": f"unbend/bend in water, front / tail joint: {v.get('c3_water', '-')}",
+        "4": v.get("c4_curves", "-"),
+        "5": f"2 / 3 / 5 joints: {dist(f'rho{WATER}-j2')} / {dist(f'rho{WATER}-j3')} / "
+        f"{dist(f'rho{WATER}-j5')}",
+        "6": v.get("c6_stats", "-"),
+        "7": f"water: the final elite {v.get('c7_water_gap', '-')} farther (median)",
+        "8": v.get("c8_tests", "-"),
+    }
+    rows = [
+        "| # | paper | the paper says | measured here as | numbers (median [IQR]) | verdict "
+        "(older rules) | verdict (RULES.md) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    claims = (judged or {}).get("claims", {})
+    for claim, fig, says, measure in PAPER_SENTENCES:
+        by_rules = claims.get(claim, {}).get("verdict", "not yet measured")
+        rows.append(
+            f"| {claim} | {fig} | {says} | {measure} | {numbers[claim]} | "
+            f"{v.get(f'c{claim}_verdict', '-')} | {by_rules} |"
+        )
+    v["paper_beside"] = "\n".join(rows)
 
 
 def _by_the_rules(judged: dict | None, v: dict) -> None:
