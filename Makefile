@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: replication-rules test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -64,6 +64,12 @@ replication-full-report: setup
 replication-rules: setup
 	$(PY) -m evolution_node.analysis.verdicts runs/full-mujoco docs/replication/full
 	$(MAKE) replication-md
+
+# The sine baseline over a grid that contains its optimum (frequencies to the controller's
+# Nyquist rate, waves either way, amplitudes to the joint limit), per condition of the grid:
+# docs/replication/controls/sine_grid.{csv,md} (a minute).
+replication-sine-grid: setup
+	$(PY) -m evolution_node.analysis.controls docs/replication/controls
 
 # A sensitivity study of an unstated parameter behind claim 5 (5 joints less far than 2): the
 # torque per joint. Here the fish's joints share 0.02 N m (2 joints: 0.01 each, as in the grid).

@@ -236,3 +236,21 @@ def test_figs_23_to_25_are_the_papers_own(tmp_path):
         assert header[1] == "theta_joint1_front_deg" and header[-1] == f"theta_joint{n}_tail_deg"
         assert len(header) == n + 1
         assert (figs / f"fig{fig}_joint_angles.png").stat().st_size > 10_000
+
+
+def test_the_wide_sine_grid_contains_the_old_one_and_its_optimum():
+    """WIDE_SWEEP holds every gait of SWEEP (the same gaits give the same distances, fish by
+    fish of one batch), reaches the controller's Nyquist rate, and its best water gait lies
+    inside its frequency range."""
+    from fluid_sim_node import SimConfig
+
+    from evolution_node.analysis import gaits
+
+    assert {(f, p, 30.0) for f, p in gaits.SWEEP} <= set(gaits.WIDE_SWEEP)
+    assert max(f for f, _, _ in gaits.WIDE_SWEEP) == 30.0  # 60 Hz control: its Nyquist rate
+    sim = SimConfig(engine="mujoco")
+    old, wide = gaits.best_sine_gaits(sim), gaits.wide_sine_gaits(sim)
+    where = {g: k for k, g in enumerate(gaits.WIDE_SWEEP)}
+    np.testing.assert_array_equal(old, [wide[where[(f, p, 30.0)]] for f, p in gaits.SWEEP])
+    f_best = gaits.WIDE_SWEEP[int(np.argmax(wide))][0]
+    assert gaits.WIDE_FREQUENCIES[0] < f_best < gaits.WIDE_FREQUENCIES[-1]
