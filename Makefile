@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: replication-controls replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -62,8 +62,18 @@ replication-full-report: setup
 # again from its genome (runs/full-mujoco, made by replication-full), into docs/replication/full/
 # rules.{json,md}; then REPLICATION.md.
 replication-rules: setup
-	$(PY) -m evolution_node.analysis.verdicts runs/full-mujoco docs/replication/full
+	$(PY) -m evolution_node.analysis.verdicts runs/full-mujoco docs/replication/full runs/controls
 	$(MAKE) replication-md
+
+# The controls of RULES.md section 6 that evolve: random search of the RCGA's budget in air and
+# water (claim 4b), and the paper's literal setting (its drag law, one engine step of 1/60 s, no
+# centre-of-mass law) across the six densities, on PyBullet (the engine whose joint-coordinate
+# integrator drifts as PhysX's), 10 trials x 250 x 30 (resumable; about an hour on 2 cores).
+CONTROLS_SCALE := --trials 10 --generations 250 --population 30
+replication-controls: setup
+	$(PY) tools/finished_trials.py restore docs/replication/controls/trials runs/controls
+	nice -n 19 $(VENV)/bin/fluidfish experiment controls --engine pybullet $(CONTROLS_SCALE) --out runs/controls --resume
+	$(PY) tools/finished_trials.py save runs/controls docs/replication/controls/trials
 
 # The sine baseline over a grid that contains its optimum (frequencies to the controller's
 # Nyquist rate, waves either way, amplitudes to the joint limit), per condition of the grid:

@@ -19,7 +19,7 @@ from .optim import GAConfig
 
 __all__ = ["EvolutionConfig", "ALGORITHMS", "RUN_SETTINGS"]
 
-ALGORITHMS = ("rcga", "cmaes", "ars", "openes")
+ALGORITHMS = ("rcga", "cmaes", "ars", "openes", "random")
 
 #: The simulator's settings as the run's own fields (set on every simulator it drives).
 _RunPhysics = make_dataclass(
@@ -35,7 +35,8 @@ class EvolutionConfig(_RunPhysics, GAConfig):
 
     algorithm: str = param_field(
         "rcga",
-        "optimiser: rcga (the paper's), or a baseline: cmaes, ars, openes (evosax)",
+        "optimiser: rcga (the paper's), or a baseline: cmaes, ars, openes (evosax), random "
+        "(random search from the RCGA's initial distribution: the control of claim 4)",
         choices=ALGORITHMS,
         run=True,
     )

@@ -31,7 +31,7 @@ __all__ = [
     "TrialSpec",
 ]
 
-KINDS = ("density", "topology", "all", "optimisers", "limits")
+KINDS = ("density", "topology", "all", "optimisers", "limits", "controls")
 
 #: The ask/tell optimisers of the `optimisers` experiment (evolution_node.optim), and the learner
 #: it adds with ppo=True (evolution_node.experiment.ppo, through the Gymnasium vector env).
@@ -145,11 +145,15 @@ class Condition:
     control_rate: float | None = None  # Hz
     skin_friction: float | None = None  # C_f
     added_mass: float | None = None  # C_a, a multiple of strip theory's
+    #: The paper's literal setting as a PhysX user ran it: its drag law (drag_model "paper"),
+    #: one engine step of 1/60 s a control step, and no centre-of-mass law.
+    literal: bool = False
 
     @property
     def name(self) -> str:
         extra = "" if self.algorithm == "rcga" else f"-{self.algorithm}"
         extra += "" if self.drag_model == "pressure" else f"-{self.drag_model}"
+        extra += "-literal" if self.literal else ""
         for v in VARIANTS:
             value = getattr(self, v.name)
             extra += "" if value is None else f"-{v.suffix}{value:g}"
@@ -192,6 +196,8 @@ class Condition:
         if self.control_rate is not None:
             out["time_step"] = 1.0 / self.control_rate
             out["substeps"] = max(1, round(ENGINE_RATE / self.control_rate))
+        if self.literal:
+            out["substeps"], out["com_correction"] = 1, False
         return out
 
 
@@ -233,7 +239,8 @@ def conditions(
 ) -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
     in water), all (both, sharing 2 joints in water), limits (LIMIT_TORQUES x the densities,
-    LIMIT_SPEEDS x LIMIT_SPEED_TORQUES in air and water; 2 joints) or optimisers (water,
+    LIMIT_SPEEDS x LIMIT_SPEED_TORQUES in air and water; 2 joints), controls (random search in
+    air and water, the paper's literal setting across the densities) or optimisers (water,
     2 joints, under each of OPTIMISERS; ppo adds PPO). baselines adds CMA-ES (or RCGA, if the
     grid runs CMA-ES) and the paper's literal drag law (eq. 2) in water with 2 joints.
     variants (VARIANTS' names, None = the default): the physics every condition changes, e.g.
@@ -280,6 +287,17 @@ def conditions(
             for w in LIMIT_SPEEDS
             for t in LIMIT_SPEED_TORQUES
             for rho in (PAPER_DENSITIES[0], water)
+        ]
+    if kind == "controls":
+        # Random search of the RCGA's budget in air and water (claim 4b), and the paper's
+        # literal setting across the densities (does evolution exploit its integrator?).
+        out += [
+            Condition(rho, 2, "random", drag_model, engine, **variants)
+            for rho in (PAPER_DENSITIES[0], water)
+        ]
+        out += [
+            Condition(float(rho), 2, algorithm, "paper", engine, literal=True, **variants)
+            for rho in (densities or PAPER_DENSITIES)
         ]
     if kind == "optimisers":
         if ppo and any(v is not None for v in variants.values()):

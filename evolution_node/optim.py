@@ -360,15 +360,69 @@ class EvosaxES:
         )
 
 
+class RandomSearch:
+    """Random search, ask/tell: every generation a fresh population drawn from the RCGA's own
+    initial distribution (uniform in the genome layout's initial box), no selection and no
+    variation. The control of claim 4 (RULES.md): with the same budget, what evolution adds is
+    what the RCGA finds beyond the best of as many random draws. A function of its seed alone."""
+
+    algorithm = "random"
+
+    def __init__(
+        self, low, high, config: GAConfig, seed: int, init_low=None, init_high=None
+    ) -> None:
+        self.low, self.high = np.asarray(low, float), np.asarray(high, float)
+        self.il = self.low if init_low is None else np.asarray(init_low, float)
+        self.ih = self.high if init_high is None else np.asarray(init_high, float)
+        self.config, self.seed = config, int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.generation = self.evaluations = 0
+        self.best_genome: np.ndarray | None = None
+        self.best_fitness = -np.inf
+        self.fitness: np.ndarray | None = None
+        self._asked: np.ndarray | None = None
+
+    def ask(self) -> np.ndarray:
+        if self._asked is not None:
+            raise OptimizerError("ask() called twice without tell()")
+        self._asked = self.rng.uniform(
+            self.il, self.ih, size=(self.config.population, self.il.size)
+        )
+        return self._asked.copy()
+
+    def tell(self, fitness) -> None:
+        if self._asked is None:
+            raise OptimizerError("tell() called before ask()")
+        f = _clean(fitness, self.config.population)
+        self.fitness = f
+        i = int(np.argmax(f))
+        if f[i] > self.best_fitness or self.best_genome is None:
+            self.best_fitness, self.best_genome = float(f[i]), self._asked[i].copy()
+        self._asked = None
+        self.generation += 1
+        self.evaluations += f.size
+
+    def stop(self) -> dict:
+        return (
+            {"generations": self.config.generations}
+            if self.generation >= self.config.generations
+            else {}
+        )
+
+
 def make_optimizer(algorithm: str, layout, config: GAConfig, seed: int):
-    """An RCGA, CMA-ES, ARS or OpenAI-ES over the genome box of `layout` (a controller_node
-    GenomeLayout)."""
+    """An RCGA, CMA-ES, ARS, OpenAI-ES or random search over the genome box of `layout` (a
+    controller_node GenomeLayout)."""
     low, high = layout.bounds()
     il, ih = layout.init_bounds()
     if algorithm == "rcga":
         return RCGA(low, high, config, seed, il, ih)
+    if algorithm == "random":
+        return RandomSearch(low, high, config, seed, il, ih)
     if algorithm == "cmaes":
         return CMAES(low, high, config, seed, il, ih)
     if algorithm in EvosaxES.NAMES:
         return EvosaxES(algorithm, low, high, config, seed, il, ih)
-    raise ValueError(f"algorithm must be 'rcga', 'cmaes', 'ars' or 'openes', got {algorithm!r}")
+    raise ValueError(
+        f"algorithm must be 'rcga', 'cmaes', 'ars', 'openes' or 'random', got {algorithm!r}"
+    )

@@ -112,6 +112,7 @@ class SimConfig:
         True,
         "keep the whole fish's centre of mass on Newton's law each engine step "
         "(removes the joint-coordinate integrator's drift)",
+        run=True,
     )
     joints: int = param_field(
         2, "hinge actuators n; the fish has n+1 equal boxes (paper 2; 3 and 5)", (1, 20), run=True

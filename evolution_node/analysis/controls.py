@@ -13,7 +13,39 @@ import numpy as np
 
 from .gaits import WIDE_FREQUENCIES, WIDE_SWEEP, wide_sine_gaits
 
-__all__ = ["CONDITIONS", "sine_grid", "write_sine_grid"]
+__all__ = ["CONDITIONS", "sine_grid", "write_sine_grid", "vacuum_distance"]
+
+#: kg/m^3: "vacuum", the smallest fluid density the simulator takes. The body keeps its own
+#: density and gravity is off, so no force acts on the fish from outside (drag and buoyancy
+#: 1e-9 of the fluid's): a fish that moves there moves by its integrator alone.
+VACUUM = 1e-6
+
+
+def vacuum_distance(folder: Path) -> float:
+    """The distance (m) a trial's best fish covers in vacuum under the trial's own integrator
+    settings (its substeps, its centre-of-mass law): zero for an integrator without drift, the
+    drift itself otherwise (the paper's literal setting: does evolution exploit it?)."""
+    import json
+
+    from controller_node import Network, load_genome_file
+    from fluid_sim_node import SimConfig, open_world
+
+    from ..evaluator import run_episode
+    from ..grid import Condition
+
+    r = json.loads((Path(folder) / "result.json").read_text())
+    cond = Condition(**r["condition"])
+    physics = cond.physics() | {
+        "fluid_density": VACUUM,
+        "body_density": cond.fluid_density,
+        "gravity": 0.0,
+    }
+    sim = SimConfig(**physics, batch_size=1)
+    _, genome = load_genome_file(Path(folder) / "best_genome.json")
+    with open_world(sim) as w:
+        out = run_episode(w, Network(sim.joints, genome[None], sim.target_limit_deg), cond.steps)
+    return float(out.distance[0])
+
 
 #: (density, joints) of the paper's grid.
 CONDITIONS = [(rho, 2) for rho in (1.2, 200.0, 400.0, 600.0, 800.0, 998.2)] + [

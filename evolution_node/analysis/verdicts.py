@@ -151,8 +151,18 @@ def _claim(parts: list[tuple[str, str, rules.Test, str]]) -> dict:
     }
 
 
-def judge_grid(grid: dict) -> dict:
-    """Claims 1-8 by RULES.md: {claim: {"verdict", "parts": [...]}} (JSON-ready)."""
+def load_random(out: Path | None) -> dict:
+    """{density: [final distances]} of the random-search trials of a controls experiment."""
+    found: dict = {}
+    for path in sorted(Path(out).glob("rho*-j2-random/trial-*/result.json")) if out else []:
+        r = json.loads(path.read_text())
+        found.setdefault(r["condition"]["fluid_density"], []).append(r["distance"])
+    return found
+
+
+def judge_grid(grid: dict, random: dict | None = None) -> dict:
+    """Claims 1-8 by RULES.md: {claim: {"verdict", "parts": [...]}} (JSON-ready). `random`:
+    the random search's final distances by density (load_random), claim 4b's control."""
     out: dict = {}
     two = [(rho, 2) for rho in DENSITIES if (rho, 2) in grid]
 
@@ -182,12 +192,26 @@ def judge_grid(grid: dict) -> dict:
             four.append(
                 ("4a best distance rises", name((rho, 2)), rules.sign_test("4a", d, 0.0, margin))
             )
+    for rho in (AIR, WATER):
+        evolved = [t["distance"] for t in grid.get((rho, 2), [])]
+        drawn = (random or {}).get(rho, [])
+        if len(evolved) >= 2 and len(drawn) >= 2:
+            margin = 0.01 * float(np.median(evolved))
+            four.append(
+                (
+                    "4b evolution beats random search of its budget",
+                    name((rho, 2)),
+                    _mwu("4b", evolved, drawn, margin, +1),
+                )
+            )
     if four:
         outcomes = rules.judge([t for *_, t in four])
         parts = [(w, c, t, o) for (w, c, t), o in zip(four, outcomes)]
-        out["4"] = _claim(parts) | {
-            "verdict": "not yet judged (4b, random search of the same budget, is to run)",
-        }
+        out["4"] = _claim(parts)
+        if not any(w.startswith("4b") for w, *_ in four):
+            out["4"]["verdict"] = (
+                "not yet judged (4b, random search of the same budget: make replication-controls)"
+            )
     water = {n: grid.get((WATER, n), []) for n in (2, 3, 5)}
     if all(len(v) >= 2 for v in water.values()):
         d = {n: [t["distance"] for t in v] for n, v in water.items()}
@@ -263,12 +287,13 @@ def _markdown(judged: dict, trials: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_verdicts(out: Path, dest: Path) -> list[Path]:
-    """rules.json and rules.md of the grid in experiment folder `out`, into `dest`."""
+def write_verdicts(out: Path, dest: Path, controls: Path | None = None) -> list[Path]:
+    """rules.json and rules.md of the grid in experiment folder `out` (and of the controls
+    experiment in `controls`, if given), into `dest`."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     grid = load_grid(out)
-    judged = judge_grid(grid)
+    judged = judge_grid(grid, load_random(controls))
     trials = {k: len(v) for k, v in grid.items()}
     (dest / "rules.json").write_text(
         json.dumps(
@@ -291,14 +316,16 @@ def main(argv: list[str] | None = None) -> int:
     import sys
 
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 2 or not (Path(args[0]) / "experiment.json").is_file():
+    if len(args) not in (2, 3) or not (Path(args[0]) / "experiment.json").is_file():
         print(
             "usage: python -m evolution_node.analysis.verdicts EXPERIMENT_FOLDER DEST "
-            "(an experiment folder of the paper's grid, with its trials' genomes and bags)",
+            "[CONTROLS_FOLDER] (the paper's grid with its trials' genomes and bags; the "
+            "controls experiment, for claim 4b)",
             file=sys.stderr,
         )
         return 2
-    for path in write_verdicts(Path(args[0]), Path(args[1])):
+    controls = Path(args[2]) if len(args) == 3 and Path(args[2]).is_dir() else None
+    for path in write_verdicts(Path(args[0]), Path(args[1]), controls):
         print(f"verdicts: {path}")
     return 0
 
