@@ -1233,7 +1233,12 @@ def _parts_text(parts: list[tuple[str, bool]]) -> str:
 def _robust_row(summary: dict) -> tuple[dict, str]:
     """A robustness row's verdict per claim (with the failing parts) and its gaits cell."""
     cells = {}
-    for claim, parts in claim_parts(summary).items():
+    parts_of = claim_parts(summary) | text_claim_parts(summary)  # claims 1-5, then 6-8
+    for claim in "12345678":
+        if claim not in parts_of:
+            cells[claim] = "–"
+            continue
+        parts = parts_of[claim]
         cell = verdict([ok for _, ok in parts])
         failing = [name for name, ok in parts if not ok]
         if failing and cell != "does not hold":
@@ -1269,8 +1274,9 @@ def _robustness(x: _Summaries, v: dict) -> None:
     """The robustness table: the five verdicts under every variant of the physics."""
     rob = x.s["robustness"]
     head = (
-        "| variant | scale | claim 1 | claim 2 | claim 3 | claim 4 | claim 5 | evolved beats the "
-        "best sine gait (conditions) |\n|---|---|---|---|---|---|---|---|"
+        "| variant | scale | claim 1 | claim 2 | claim 3 | claim 4 | claim 5 | claim 6 | claim 7 "
+        "| claim 8 | evolved beats the best sine gait (conditions) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|"
     )
     rows, default = [head], None
     complete: dict[str, tuple[str, dict, str]] = {}
@@ -1289,7 +1295,7 @@ def _robustness(x: _Summaries, v: dict) -> None:
             done = summary["run"]["trials_finished"] if summary else 0
             rows.append(
                 f"| {what} (`make robustness-{name}`) | not yet complete ({done} trials) "
-                "| | | | | | |"
+                "| | | | | | | | | |"
             )
             pending.append(what)
             continue
@@ -1301,7 +1307,7 @@ def _robustness(x: _Summaries, v: dict) -> None:
             f"**{cells[k]}**"
             if default is not None and name != "default" and cells[k] != default[k]
             else cells[k]
-            for k in "12345"
+            for k in "12345678"
         ]
         rows.append(
             f"| {what} (`make robustness-{name}`) | {_robust_scale(summary)} | "
@@ -1356,13 +1362,16 @@ def _robust_limits(rob: dict) -> str:
     return "\n".join(rows)
 
 
-#: The five claims in a few words, and the figure that shows each (a variant's report has them).
+#: The eight claims in a few words, and the figure that shows each (a variant's report has them).
 ROBUST_CLAIMS = {
     "1": ("the lower the density, the farther", "fig09_position.png"),
     "2": ("periodic angles, a wave, the larger tail", "fig10_15_joint_angles.png"),
     "3": ("unbending faster than bending", "fig16_bend_unbend.png"),
     "4": ("fitness rises over the generations", "fig18_20_fitness.png"),
     "5": ("in water 3 joints farther than 2, 5 less far", "fig23_25_topology.png"),
+    "6": ("the lower the density, the faster the oscillation", "fig10_15_joint_angles.png"),
+    "7": ("the mid-run elite faster (air), less far (air, water)", "fig17_19_mid_run_elites.png"),
+    "8": ("3 joints wide and slow, 5 narrow and fast, both waving", "fig23_25_topology.png"),
 }
 
 
@@ -1417,7 +1426,7 @@ def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[str, dict] | None:
     }
     base, _ = _robust_row(default)
     cells, beat = _robust_row(merged)
-    marked = [f"**{cells[k]}**" if cells[k] != base[k] else cells[k] for k in "12345"]
+    marked = [f"**{cells[k]}**" if cells[k] != base[k] else cells[k] for k in "12345678"]
     return (
         "| 0.02 N m shared by a fish's joints (2 joints: the default row's trials; 3 and 5: "
         "the sensitivity study) | 10 x 250 x 30 | " + " | ".join(marked) + f" | {beat} |"
