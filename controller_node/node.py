@@ -44,8 +44,8 @@ from fluidfish.node import (
     LOCKSTEP_QOS,
     MessageTaker,
     declare_config,
-    in_graph,
     instance_id,
+    owner_refusal,
     lockstep_helper,
     read_config,
     run_node,
@@ -166,13 +166,9 @@ class ControllerNode(Node):
         super().destroy_node()
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        owner = self.config.run_owner
-        if owner and all(p.name != "run_owner" for p in params) and in_graph(self, owner):
-            return SetParametersResult(
-                successful=False,
-                reason=f"the run of {owner} owns this controller (run_owner); its settings "
-                "change only with it, or once it has left the graph",
-            )
+        refused = owner_refusal(self, self.config.run_owner, params, "controller")
+        if refused:
+            return SetParametersResult(successful=False, reason=refused)
         active = self._active
         if active is not None and active.running():
             return SetParametersResult(

@@ -120,7 +120,19 @@ def gaussian_mutation(rng, x: np.ndarray, rate: float, sigma: np.ndarray) -> np.
     return x + mask * rng.normal(0.0, 1.0, x.size) * sigma
 
 
-class RCGA:
+class _Budget:
+    """The generation budget every optimiser here stops on (`config.generations`)."""
+
+    def stop(self) -> dict:
+        """Reasons to stop (empty while the run should go on)."""
+        return (
+            {"generations": self.config.generations}
+            if self.generation >= self.config.generations
+            else {}
+        )
+
+
+class RCGA(_Budget):
     """Real-coded GA, ask/tell. A deterministic function of its seed and the fitnesses told:
     telling them again continues a run identically (the one resume, loop.replay)."""
 
@@ -183,16 +195,8 @@ class RCGA:
                 children.append(np.clip(child, self.low, self.high))
         return np.array(children)
 
-    def stop(self) -> dict:
-        """Reasons to stop (empty while the run should go on)."""
-        return (
-            {"generations": self.config.generations}
-            if self.generation >= self.config.generations
-            else {}
-        )
 
-
-class CMAES:
+class CMAES(_Budget):
     """CMA-ES (pycma) baseline behind the same ask/tell interface and budget as the RCGA.
 
     Same population size and number of generations, hence the same number of evaluations.
@@ -249,15 +253,8 @@ class CMAES:
         self.generation += 1
         self.evaluations += f.size
 
-    def stop(self) -> dict:
-        return (
-            {"generations": self.config.generations}
-            if self.generation >= self.config.generations
-            else {}
-        )
 
-
-class EvosaxES:
+class EvosaxES(_Budget):
     """ARS (Mania et al. 2018) or OpenAI-ES (Salimans et al. 2017), evosax's implementations,
     behind the same ask/tell interface and budget as the RCGA.
 
@@ -352,15 +349,8 @@ class EvosaxES:
         self.generation += 1
         self.evaluations += f.size
 
-    def stop(self) -> dict:
-        return (
-            {"generations": self.config.generations}
-            if self.generation >= self.config.generations
-            else {}
-        )
 
-
-class RandomSearch:
+class RandomSearch(_Budget):
     """Random search, ask/tell: every generation a fresh population drawn from the RCGA's own
     initial distribution (uniform in the genome layout's initial box), no selection and no
     variation. The control of claim 4 (RULES.md): with the same budget, what evolution adds is
@@ -401,13 +391,6 @@ class RandomSearch:
         self._asked = None
         self.generation += 1
         self.evaluations += f.size
-
-    def stop(self) -> dict:
-        return (
-            {"generations": self.config.generations}
-            if self.generation >= self.config.generations
-            else {}
-        )
 
 
 def make_optimizer(algorithm: str, layout, config: GAConfig, seed: int):

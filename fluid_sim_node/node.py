@@ -60,8 +60,8 @@ from fluidfish.node import (
     check_choices,
     declare_config,
     lockstep_helper,
-    in_graph,
     instance_id,
+    owner_refusal,
     read_config,
     run_node,
 )
@@ -192,13 +192,9 @@ class FluidSimNode(Node):
                     successful=False,
                     reason="an episode is running; change parameters between episodes",
                 )
-            owner = self.config.run_owner
-            if owner and all(p.name != "run_owner" for p in params) and in_graph(self, owner):
-                return SetParametersResult(
-                    successful=False,
-                    reason=f"the run of {owner} owns this simulator (run_owner); its settings "
-                    "change only with it, or once it has left the graph",
-                )
+            refused = owner_refusal(self, self.config.run_owner, params, "simulator")
+            if refused:
+                return SetParametersResult(successful=False, reason=refused)
             try:
                 new = read_config(self, SimNodeConfig, {p.name: p.value for p in params})
             except (ConfigError, ValueError, TypeError) as exc:

@@ -47,6 +47,7 @@ __all__ = [
     "run_node",
     "instance_id",
     "in_graph",
+    "owner_refusal",
 ]
 
 #: Lockstep streams: reliable, keep-last 1 (DESIGN.md section 5), on both ends.
@@ -64,6 +65,18 @@ def instance_id() -> int:
     drawn once at the node's start, never 0 (which means none). Not from the run's seed: two
     nodes of one run must differ, and it is no part of any result."""
     return secrets.randbits(64) or 1
+
+
+def owner_refusal(node: Node, owner: str, params, what: str) -> str | None:
+    """Why a parameter set is refused because a run owns `node` (its `run_owner` parameter),
+    or None: refused while the owner is in the graph, unless the set names run_owner itself
+    (the run configuring it, or a user taking it over on purpose)."""
+    if owner and all(p.name != "run_owner" for p in params) and in_graph(node, owner):
+        return (
+            f"the run of {owner} owns this {what} (run_owner); its settings change only with "
+            "it, or once it has left the graph"
+        )
+    return None
 
 
 def in_graph(node: Node, name: str) -> bool:

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .replication import holm
+
 __all__ = ["ALPHA", "Test", "sign_test", "trend", "holm", "judge", "verdict", "VERDICTS"]
 
 ALPHA = 0.05
@@ -89,17 +91,6 @@ def trend(what: str, x, y, margin: float, sign: int, effect: float) -> Test:
         bool(effect < -margin),
         f"Spearman rho = {rho:.3f}",
     )
-
-
-def holm(pvalues: list[float]) -> list[float]:
-    """Holm-Bonferroni adjusted p-values, in the input order."""
-    m = len(pvalues)
-    order = sorted(range(m), key=lambda i: pvalues[i])
-    adjusted, running = [0.0] * m, 0.0
-    for rank, i in enumerate(order):
-        running = max(running, min(1.0, (m - rank) * pvalues[i]))
-        adjusted[i] = running
-    return adjusted
 
 
 def judge(tests: list[Test]) -> list[str]:
