@@ -214,9 +214,10 @@ def cmd_evolve(args) -> int:
         code = 130 if isinstance(exc, KeyboardInterrupt) else 143
         done = finished_generations(out)
         if done and (out / "config.json").is_file():
+            workers = f" --workers {args.workers}" if args.workers > 1 else ""
             what = (
                 f"the finished generations are in {out} (continue with: {me()} evolve "
-                f"--resume --out {out})"
+                f"--resume --out {out}{workers})"
             )
         else:
             what = "nothing was written (start it again with the same command)"
