@@ -407,7 +407,41 @@ def _limits(judged: dict | None, v: dict) -> None:
             f"{air['distance']['median'] if air else float('nan'):.3f} / "
             f"{water['distance']['median'] if water else float('nan'):.3f} |"
         )
-    v["limits_block"] = "\n".join(rows)
+    v["limits_block"] = "\n".join(rows) + "\n\n" + _density_claim_sentence(judged)
+
+
+def _density_claim_sentence(judged: dict) -> str:
+    """What the paper's density claim becomes at the default speed cap, in one sentence from
+    the sweep's rows: the torques where claim 1 holds and those where it does not, with the
+    dimensionless torque Pi of their water and air fish."""
+    rows = [r for r in judged["rows"] if r["max_joint_speed"] == 12.0]
+    pi = {
+        (c["joint_torque"], c["fluid_density"]): c["pi"]
+        for c in judged["cells"]
+        if c["max_joint_speed"] == 12.0
+    }
+
+    def spans(rs):
+        return ", ".join(
+            f"{r['joint_torque']:g} N m (Π {pi.get((r['joint_torque'], 998.2), float('nan')):.2g}"
+            f" in water to {pi.get((r['joint_torque'], 1.2), float('nan')):.2g} in air)"
+            for r in rs
+        )
+
+    held = [r for r in rows if r["claim1"] == "holds"]
+    not_held = [r for r in rows if r["claim1"] != "holds"]
+    if not rows:
+        return ""
+    return (
+        "**What the density claim becomes.** With the body as dense as the fluid, a fish's "
+        "motion depends on the torque only through τ/ρ (inertia, drag and buoyancy all scale "
+        "with ρ; tests/test_fluid_physics.py checks it to 1e-9 m), so every fluid's fish lie on "
+        "one curve of Π = τ/(ρ C_D S l³ ω_ref²) (fig_limits_collapse.png), and at the default "
+        f"speed cap claim 1 holds at {spans(held) or 'no torque'} and not at "
+        f"{spans(not_held) or 'no torque'}: the lower the density the farther the fish only "
+        "where the six fluids' Π straddle the rise of that curve, that is where one torque "
+        "limits the denser fluids' fish and not the lighter ones'."
+    )
 
 
 @dataclass(frozen=True)
