@@ -340,3 +340,19 @@ def test_version_names_the_installed_distribution():
 
     p = subprocess.run([str(BIN / "fluidfish"), "--version"], capture_output=True, text=True)
     assert p.returncode == 0 and p.stdout == f"fluidfish {version('fluidfish')}\n"
+
+
+def test_a_boolean_run_setting_is_a_true_or_false_flag():
+    """com_correction (a run setting since the paper's literal setting is a control): its flag
+    takes true/false as ROS reads a boolean, and refuses anything else in one line."""
+    from evolution_node.cli import build_parser
+
+    args = build_parser().parse_args(["evolve", "--com-correction", "false"])
+    assert args.com_correction is False
+    assert build_parser().parse_args(["evolve", "--com-correction", "True"]).com_correction
+    p = subprocess.run(
+        [str(BIN / "fluidfish"), "evolve", "--com-correction", "maybe"],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 2 and "'maybe' is not true or false" in p.stderr

@@ -124,6 +124,18 @@ def field_flag(
     if spec.choices:
         return parser.add_argument(flag, choices=spec.choices, default=default, help=text)
     kind = type(spec.default)
+    if kind is bool:  # true/false, as ROS reads a boolean parameter
+        words = {"true": True, "false": False, "1": True, "0": False, "yes": True, "no": False}
+
+        def boolean(value_text: str) -> bool:
+            if value_text.lower() not in words:
+                raise argparse.ArgumentTypeError(f"{value_text!r} is not true or false")
+            return words[value_text.lower()]
+
+        boolean.__name__ = "bool"
+        return parser.add_argument(
+            flag, type=boolean, default=default, metavar="true|false", help=text
+        )
     low, high = spec.range if spec.range else (-math.inf, math.inf)
 
     def check(value_text: str):
