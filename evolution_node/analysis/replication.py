@@ -1,4 +1,5 @@
-"""Statistics of an experiment folder, claim by claim (DESIGN.md section 8), with scipy.
+"""Statistics of an experiment folder, claim by claim (docs/replication/RULES.md section 1
+quotes the claims), with scipy.
 
 Reads every finished trial's result.json (and each condition's gaits.json, the sine-gait
 baseline) and returns plain numbers; `write_summary` also writes them as summary.json and
@@ -327,7 +328,7 @@ def _optimisers(results: dict, summary: dict) -> None:
 
 
 def _claims_6_to_8(results: dict, summary: dict) -> None:
-    """The claims the paper's text makes beyond the five (DESIGN.md section 8): 6, the lower
+    """The claims the paper's text makes beyond the five (RULES.md section 1): 6, the lower
     the density the faster the fish oscillates (Spearman of the front joint's frequency against
     density over every trial of Table 3); 7, the mid-run elite (generation 100) against the
     final one, in air and water (Wilcoxon signed-rank, paired by trial); 8, the 3-joint fish
