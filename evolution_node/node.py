@@ -106,6 +106,8 @@ _UNSET = object()
 
 #: s a failed episode waits for the messages that would name a second node as its cause
 EVIDENCE_S = 2.0
+#: s the graph is looked at again for another run when a worker is busy at the start
+BUSY_LOOK_S = 5.0
 
 #: s a worker's nodes may be missing from the graph before it counts as gone
 ABSENT_GRACE = 3.0
@@ -472,13 +474,15 @@ class EvolutionNode(Node):
             w.genomes.service_is_ready(),
         )
 
-    def _refuse_shared_graph(self) -> None:
+    def _refuse_shared_graph(self, seconds: float = 1.5) -> None:
         """Refuse to start where another run could interfere (GraphGuard)."""
         # Discovery of the rest of the graph takes a moment (longer on a loaded machine): look
         # for 1.5 s, for another evolution node by name or by a second publisher of this
-        # namespace's statistics, before the run touches a worker.
-        deadline = time.monotonic() + 1.5
-        while True:
+        # namespace's statistics, before the run touches a worker (an early courtesy: a busy
+        # worker at the start is looked into again, _configure).
+        deadline = time.monotonic() + seconds
+        names = self.get_node_names_and_namespaces()
+        while not self._cut_short():
             names = self.get_node_names_and_namespaces()
             self.guard.refuse_another_run(
                 names, self.get_namespace(), self.count_publishers(self.stats_pub.topic_name)
@@ -515,7 +519,25 @@ class EvolutionNode(Node):
         time_step = self._get_parameters(self.workers[0].sim_get, SimNodeConfig)["time_step"]
         self._window_ns = timeline.window_ns(c.steps, time_step)
         for w, (a, b) in zip(self.workers, c.chunks()):
-            self._configure_worker(w, b - a)
+            try:
+                self._configure_worker(w, b - a)
+            except RunFailed as exc:
+                if "episode is running" not in str(exc):
+                    raise
+                # Before this run's first episode its simulator runs one: another run uses the
+                # worker (or a killed run's last episode, which ends within its steps). Look
+                # again, longer, for the other run (its node, its statistics' publisher), and
+                # say which it is; else try once more after an episode's length.
+                self._refuse_shared_graph(BUSY_LOOK_S)
+                time.sleep(min(c.episode_timeout, self._window_ns / 1e9))
+                try:
+                    self._configure_worker(w, b - a)
+                except RunFailed as again:
+                    raise RunFailed(
+                        f"{again}; the simulator in {w.ns} runs episodes this run did not "
+                        "start: another evolution node uses this worker (stop it, or use "
+                        "another namespace or domain)"
+                    ) from None
         if c.bag:
             self._start_recording()
 
@@ -763,7 +785,12 @@ class EvolutionNode(Node):
         # load takes seconds. Not later: a killed worker's nodes linger in the graph for a while
         # after its restarted ones join, which is no second pair (the worker pool's faults).
         first = gen == self.resume_at
-        if first:
+        if first:  # the graph has had the configuration's time to be discovered
+            self.guard.refuse_another_run(
+                self.get_node_names_and_namespaces(),
+                self.get_namespace(),
+                self.count_publishers(self.stats_pub.topic_name),
+            )
             self._refuse_shared_workers()
         ev = self.pool.evaluate(genomes, gen)
         if first:
