@@ -81,7 +81,7 @@ from .workers import (
 )
 from .optim import make_optimizer
 from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
-from .results import ResultsError, ResultsWriter
+from .results import ResultsError, ResultsWriter, generation_count
 from .watch import Pacer
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
@@ -368,12 +368,7 @@ class EvolutionNode(Node):
             thread.join(5.0)
         if self._finished:
             return self.exit_code
-        done, total = self.generations_done, self.config.generations
-        how_far = (
-            f"after generation {done - 1} ({done} of {total} finished)"
-            if done
-            else "before its first generation finished"
-        )
+        how_far = generation_count(self.generations_done, self.config.generations)
         print(
             f"evolution: interrupted {how_far}; the results and bag hold the finished generations",
             file=sys.stderr,

@@ -26,7 +26,16 @@ from . import state
 from .config import EvolutionConfig
 from .loop import Evaluation, Generation
 
-__all__ = ["ResultsWriter", "ResultsError"]
+__all__ = ["ResultsWriter", "ResultsError", "generation_count"]
+
+
+def generation_count(done: int, total: int) -> str:
+    """How far a run got, numbered as its log numbers generations (from 0): "after generation
+    3 (4 of 12 finished)"; "before its first generation finished" for none."""
+    if done <= 0:
+        return "before its first generation finished"
+    return f"after generation {done - 1} ({done} of {total} finished)"
+
 
 #: Parameters that may differ between a run and its resumption (they do not change the numbers).
 RESUME_FREE = (

@@ -39,14 +39,6 @@ def me() -> str:
     return argv0 if os.path.sep in argv0 else "fluidfish"
 
 
-def generation_count(done: int, total: int) -> str:
-    """How far a run got, numbered as its log numbers generations (from 0): "after generation
-    3 (4 of 12 finished)"; "before its first generation finished" for none."""
-    if done <= 0:
-        return "before its first generation finished"
-    return f"after generation {done - 1} ({done} of {total} finished)"
-
-
 def checked_domain() -> None:
     """The user's ROS_DOMAIN_ID, checked before anything joins ROS (one line if it is not one)."""
     import os

@@ -17,7 +17,6 @@ from .common import (
     UserError,
     checked_domain,
     field_flag,
-    generation_count,
     me,
     positive_int,
     raise_terminated,
@@ -109,6 +108,8 @@ def _discovery_env() -> dict:
 
 def cmd_evolve(args) -> int:
     """Start N fluid_sim/ann_controller pairs and the evolution node; wait for the run."""
+    from evolution_node.results import generation_count
+
     if args.params_file is not None and not Path(args.params_file).is_file():
         raise UserError(f"--params-file {args.params_file} does not exist")
     out = (
