@@ -145,3 +145,15 @@ def test_the_graph_guard_refuses_in_one_line_naming_what_it_found():
         RunFailed, match=r"none there is named fluid_sim \(nodes there: ann_controller, sim\)"
     ):
         guard.refuse_renamed(names, "/w0", sim_serving=True, controller_serving=True)
+
+
+def test_a_second_instance_is_said_in_one_line_with_what_was_kept():
+    guard = GraphGuard("7")
+    e = guard.second_instance("fluid_sim", "/w0", 0xA, 0xB, 5)
+    assert isinstance(e, RunFailed) and "\n" not in str(e)
+    assert str(e).startswith(
+        "2 fluid_sim nodes answer in namespace /w0 of ROS_DOMAIN_ID 7 (instances "
+        "000000000000000a and 000000000000000b, seen in generation 5); the run stopped, "
+        "generation 5 discarded (saved: 0..4)"
+    )
+    assert "(saved: none yet)" in str(guard.second_server("fluid_sim", "/w0", "goal", 0))
