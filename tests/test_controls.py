@@ -61,13 +61,13 @@ def test_the_controls_grid_and_the_literal_setting():
 def test_a_fish_in_vacuum_is_moved_by_its_integrator_only(tmp_path, literal):
     """In vacuum no force acts on the fish from outside: by Newton's law its centre of mass
     cannot move, whatever its joints do. With the centre-of-mass law it does not (to rounding);
-    under the paper's literal setting on PyBullet what it moves is its integrator's drift."""
+    under the paper's literal setting what it moves is its integrator's drift."""
     from evolution_node.analysis.controls import vacuum_distance
 
     kind = ["controls", "--densities", "998.2"] if literal else ["density", "--densities", "998.2"]
     out = tmp_path / "x"
     p = subprocess.run(
-        [FLUIDFISH, "experiment", *kind, "--engine", "pybullet", "--trials", "1",
+        [FLUIDFISH, "experiment", *kind, "--engine", "mujoco", "--trials", "1",
          "--generations", "3", "--population", "6", "--out", str(out)],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
