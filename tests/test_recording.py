@@ -183,6 +183,7 @@ def test_replay_publishes_everything_in_order_with_scaled_spacing(recorded, ros)
     ros.create_subscription(
         import_type(TOPICS[topic]), topic, lambda m: received.append((time.monotonic(), m)), DEEP
     )
+    started = time.monotonic()
     p = subprocess.run(
         [
             str(BIN / "fluidfish"),
@@ -200,6 +201,7 @@ def test_replay_publishes_everything_in_order_with_scaled_spacing(recorded, ros)
         timeout=120,
     )
     assert p.returncode == 0, p.stderr
+    took = time.monotonic() - started
     wait_for(
         lambda: len(received) == GENS * (STEPS + 1),
         10,
@@ -212,13 +214,15 @@ def test_replay_publishes_everything_in_order_with_scaled_spacing(recorded, ros)
     assert stamps == sorted(recorded_t)  # all, in recorded order
     arrival = np.array([t for t, _ in received]) - received[0][0]
     expected = (np.array(stamps) - stamps[0]) / 1e9 / rate
-    # The replay keeps an absolute schedule (it sleeps until each message is due), so the whole
-    # span is the recorded one / rate. Arrival times are the receiving thread's, and a loaded
-    # 2-core machine can stall it for half a second (seen: 0.6 s, then a catch-up burst), so
-    # no bound is put on single arrivals: only the span, which a replay ignoring the rate (all
-    # at once: ~0.01 x) or misapplying it (x rate^2 = 16 x, or 1 / rate) cannot meet.
+    # The replay keeps an absolute schedule (it sleeps until each message is due), so it cannot
+    # end before the recorded span / rate: a replay ignoring the rate (all at once: ~0.01 x)
+    # fails that, whatever the machine's load. Arrival times are the receiving thread's, which a
+    # loaded 2-core machine can stall (seen: 0.6 s, then a catch-up burst; a late first arrival
+    # shortened the span to 0.86 x once), so they only bound it from above, far from the rate
+    # misapplied (x rate^2 = 16 x, or 1 / rate).
+    assert took >= expected[-1], (took, expected[-1])
     span = arrival[-1] / expected[-1]
-    assert 0.9 < span < 2.5, span
+    assert span < 2.5, span
     assert expected[-1] > 1.0
 
 
