@@ -187,12 +187,20 @@ class Probe:
         """`ros2 topic info [-v]`'s text."""
         topic = _full(topic)
         kind = self.topic_type(topic)
-        pubs = self.node.get_publishers_info_by_topic(topic)
-        subs = [
-            s
-            for s in self.node.get_subscriptions_info_by_topic(topic)
-            if not s.node_name.startswith("_fluidfish_probe_")
-        ]
+        # An endpoint is discovered before the node that owns it ("_NODE_NAME_UNKNOWN_" until
+        # its participant's node names arrive): wait for the names, up to --timeout.
+        end = time.monotonic() + self.timeout
+        while True:
+            pubs = self.node.get_publishers_info_by_topic(topic)
+            subs = [
+                s
+                for s in self.node.get_subscriptions_info_by_topic(topic)
+                if not s.node_name.startswith("_fluidfish_probe_")
+            ]
+            unknown = any(e.node_name == "_NODE_NAME_UNKNOWN_" for e in pubs + subs)
+            if not unknown or time.monotonic() > end:
+                break
+            self.spin(0.1)
         lines = [f"Type: {kind}", ""] if verbose else [f"Type: {kind}"]
         for title, infos in (("Publisher", pubs), ("Subscription", subs)):
             lines.append(f"{title} count: {len(infos)}")
