@@ -308,12 +308,16 @@ def test_ctrl_c_on_the_client_stops_every_trial_and_exits_130(cluster, tmp_path)
             f"Continue with: {FLUIDFISH} experiment --resume --out {out} --scheduler {c.address}"
         )
     )
-    time.sleep(3)  # a generation under way finishes, then the trial sees the stop
+
+    # A generation under way finishes, then the trial sees the stop: the cluster goes idle
+    # (however long that generation takes on a loaded machine), and nothing writes after.
+    def idle() -> bool:
+        with c.client() as cl:
+            return all(not keys for keys in cl.processing().values())
+
+    _wait_for(idle, 120, "the cluster idle after the stop")
     before = _trial_rows(out)
-    time.sleep(5)
-    assert _trial_rows(out) == before
-    with c.client() as cl:
-        assert all(not keys for keys in cl.processing().values())
+    assert idle() and _trial_rows(out) == before
 
 
 def test_a_scheduler_that_goes_away_ends_the_client_in_one_line(cluster, tmp_path):

@@ -29,6 +29,12 @@ def ff(*args, timeout=60) -> subprocess.CompletedProcess:
     )
 
 
+def said(p: subprocess.CompletedProcess) -> list[str]:
+    """A verb's stderr lines without its "waiting for ..." line: whether a verb has to wait for
+    discovery depends on the machine's load, what it then says does not."""
+    return [line for line in p.stderr.strip().splitlines() if not line.startswith("waiting for ")]
+
+
 def until_interrupted(args, seconds: float, enough=None) -> subprocess.CompletedProcess:
     """A verb that runs until Ctrl-C, given one after `seconds`, or as soon as `enough(stdout
     so far)` holds (then `seconds` is only the limit: a loaded machine may take long to start
@@ -147,12 +153,12 @@ def test_the_inspection_verbs_see_a_running_evolution_as_ros2_would(running):
     assert dumped[f"{ns}/ann_controller"]["ros__parameters"]["joints"] == 2
 
     typo = ff("param", "get", sim, "fluid_densty")
-    assert typo.returncode == 2 and typo.stderr.strip().splitlines() == [
+    assert typo.returncode == 2 and said(typo) == [
         f"fluidfish param: error: node {sim} has no parameter 'fluid_densty'; did you mean "
         "fluid_density?"
     ]
     refused = ff("param", "set", sim, "fluid_density", "500.0")
-    assert refused.returncode == 1 and refused.stderr.startswith("Setting parameter failed: ")
+    assert refused.returncode == 1 and said(refused)[0].startswith("Setting parameter failed: ")
     assert ff("param", "get", sim, "fluid_density").stdout == "Double value is: 998.2\n"
     missing = ff("node", "info", f"{ns}/nobody", "--spin-time", "0.5", "--timeout", "1")
     assert missing.returncode == 2 and "is not in the graph after 1 s" in missing.stderr
