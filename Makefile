@@ -212,7 +212,7 @@ dask-worker: setup
 	$(VENV)/bin/dask worker $(SCHEDULER) --nworkers $(NWORKERS) --nthreads 1
 
 bench: setup
-	$(VENV)/bin/fluidfish bench
+	$(VENV)/bin/fluidfish bench --record docs/bench.md
 
 # 300 paper-length episodes through the three nodes: memory per process, no process left after.
 soak: setup

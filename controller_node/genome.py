@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidfish.files import atomic_write
+
 __all__ = ["GenomeLayout", "GenomeError", "load_genome_file", "save_genome_file"]
 
 WEIGHT_BOUND = 5.0
@@ -204,4 +206,4 @@ def save_genome_file(path: str | Path, joints: int, genome, **extra) -> None:
     metadata)."""
     genome = GenomeLayout(joints).validate(genome)[0]
     data = {"joints": joints, "genome": [float(x) for x in genome], **extra}
-    Path(path).write_text(json.dumps(data, indent=1) + "\n")
+    atomic_write(path, json.dumps(data, indent=1) + "\n")

@@ -13,6 +13,7 @@ reads it
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import shutil
@@ -20,6 +21,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from controller_node.genome import save_genome_file
+from fluidfish.files import atomic_write
 from fluidfish.params import StartupError
 
 from . import state
@@ -150,10 +152,9 @@ class ResultsWriter:
                 "generations of state.json"
             )
         try:  # a row written after the last state (killed in between) is redone
-            tmp = self.out / ".generations.csv.tmp"
-            with open(tmp, "w", newline="") as fh:
-                csv.writer(fh).writerows(rows[: k + 1])
-            os.replace(tmp, self.out / "generations.csv")
+            kept = io.StringIO(newline="")
+            csv.writer(kept).writerows(rows[: k + 1])
+            atomic_write(self.out / "generations.csv", kept.getvalue())
             self._fh = open(self.out / "generations.csv", "a", newline="")
         except OSError as exc:
             raise ResultsError(f"cannot write results into {self.out}: {exc.strerror}") from None
@@ -169,17 +170,14 @@ class ResultsWriter:
             )
             self._fh.flush()
             os.fsync(self._fh.fileno())
-            tmp = self.out / ".best_genome.json.tmp"
             save_genome_file(
-                tmp,
+                self.out / "best_genome.json",
                 self.joints,
                 g.best_genome,
                 fitness=g.best_fitness,
                 generation=row["generation"],
             )
-            os.replace(tmp, self.out / "best_genome.json")
         except OSError as exc:
-            (self.out / ".best_genome.json.tmp").unlink(missing_ok=True)
             raise ResultsError(
                 f"cannot write generation {row['generation']} into results {self.out}: "
                 f"{exc.strerror}"

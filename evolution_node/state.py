@@ -20,11 +20,11 @@ replayed, and the experiment runs such a trial again from generation 0 (same see
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from fluidfish.files import atomic_json
 from fluidfish.params import StartupError
 
 from .loop import Evaluation
@@ -67,20 +67,10 @@ def _evaluation(entry: dict) -> Evaluation:
 
 def save(folder: str | Path, saved: list[Evaluation]) -> None:
     """Replace FOLDER/state.json with `saved` (OSError if the disk refuses; the old file stays)."""
-    path = Path(folder) / FILE
-    tmp = path.with_name("." + FILE + ".tmp")
-    try:
-        with open(tmp, "w") as fh:
-            json.dump(
-                {"format": FORMAT, "version": VERSION, "generations": [_entry(e) for e in saved]},
-                fh,
-            )
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError:
-        tmp.unlink(missing_ok=True)
-        raise
+    atomic_json(
+        Path(folder) / FILE,
+        {"format": FORMAT, "version": VERSION, "generations": [_entry(e) for e in saved]},
+    )
 
 
 def load(folder: str | Path) -> list[Evaluation]:

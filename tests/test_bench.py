@@ -4,6 +4,8 @@ bench reading a real run's generation times (no timing is asserted: only what is
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -101,3 +103,83 @@ def test_the_nodes_trace_every_step_of_a_real_run_and_the_bench_reads_its_times(
     assert bd.between_episodes == pytest.approx(sum(bd.between.values()), rel=1e-9)
     # The physics thread's CPU in its step is a CPU time: positive, never above the wall time.
     assert 0 < bd.physics[1] <= bd.physics[0] * (1 + 1e-6)
+
+
+def test_the_bench_record_holds_the_report_as_printed_under_its_machine(tmp_path):
+    """docs/bench.md: the printed report byte for byte inside, with when, how long, the command,
+    the commit and the machine above it."""
+    import calendar
+    from pathlib import Path
+
+    from evolution_node.bench.record import Tee, machine, render
+
+    class Sink:
+        def __init__(self):
+            self.got = []
+
+        def write(self, text):
+            self.got.append(text)
+            return len(text)
+
+        def flush(self):
+            pass
+
+    sink = Sink()
+    tee = Tee(sink)
+    tee.write("1. physics: 1.50x (goal <= 1.5x)\n")
+    tee.write("   batch  30: 7136\n")
+    assert "".join(sink.got) == tee.text  # the terminal gets it as it goes
+    facts = machine(Path(__file__).resolve().parents[1])
+    assert facts["cores"] >= 1 and facts["commit"] != ""
+    started = calendar.timegm((2026, 12, 24, 12, 0, 0))
+    text = render(tee.text, facts, "fluidfish bench --quick", started, started + 61)
+    assert "| when | 2026-12-24 12:00 UTC, 61 s |" in text
+    assert "| command | `fluidfish bench --quick` |" in text
+    assert f"{facts['cores']} cores" in text
+    block = text.split("```text\n", 1)[1].split("\n```", 1)[0]
+    assert block + "\n" == tee.text
+
+
+def test_a_record_without_its_folder_is_refused_before_the_bench_runs(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    p = subprocess.run(
+        [
+            str(Path(sys.prefix) / "bin" / "fluidfish"),
+            "bench",
+            "--record",
+            str(tmp_path / "no/b.md"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and p.stderr.strip().splitlines() == [
+        f"fluidfish bench: error: --record {tmp_path / 'no/b.md'}: no folder {tmp_path / 'no'} "
+        "to write it in"
+    ]
+
+
+def test_an_atomic_write_that_the_disk_refuses_leaves_the_old_file_and_nothing_aside(tmp_path):
+    from fluidfish.files import aside, atomic_json, atomic_write
+
+    path = tmp_path / "state.json"
+    atomic_json(path, {"a": 1})
+    assert path.read_text() == '{"a": 1}'
+    atomic_write(path, b"\x00\x01")
+    assert path.read_bytes() == b"\x00\x01"
+    (tmp_path / "dir").mkdir()
+    with pytest.raises(OSError):
+        atomic_write(tmp_path / "dir", "x")  # a folder cannot be replaced by a file
+    assert (tmp_path / "dir").is_dir() and not aside(tmp_path / "dir").exists()
+    tmp_path.chmod(0o500)
+    try:
+        if os.access(tmp_path, os.W_OK):  # root writes anyway: a full disk is another test's
+            return
+        with pytest.raises(PermissionError):
+            atomic_write(path, "new")
+        assert path.read_bytes() == b"\x00\x01"
+    finally:
+        tmp_path.chmod(0o700)

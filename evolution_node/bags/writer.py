@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from fluidfish import timeline
+from fluidfish.files import atomic_write
 from fluidfish.params import StartupError
 import yaml
 
@@ -514,6 +515,7 @@ class BagRecorder:
         ]
         meta["starting_time"] = {"nanoseconds_since_epoch": min(starts)}
         meta["duration"] = {"nanoseconds": max(ends) - min(starts)}
-        tmp = self.path / ".metadata.yaml.tmp"
-        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": meta}, sort_keys=False))
-        os.replace(tmp, self.path / "metadata.yaml")
+        atomic_write(
+            self.path / "metadata.yaml",
+            yaml.safe_dump({"rosbag2_bagfile_information": meta}, sort_keys=False),
+        )

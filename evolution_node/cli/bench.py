@@ -11,6 +11,42 @@ __all__ = ["register", "cmd_bench", "cmd_soak"]
 
 
 def cmd_bench(args) -> int:
+    if args.record is None:
+        return _bench(args)
+    return _recorded(args)
+
+
+def _recorded(args) -> int:
+    """The benchmark, its printed report also written to `--record FILE` with the machine's
+    facts (written only when the benchmark ends; an interrupted one leaves the old record)."""
+    import time
+    from pathlib import Path
+
+    from evolution_node.bench.record import Tee, machine, render
+    from fluidfish.files import atomic_write
+
+    path = Path(args.record)
+    if not path.parent.is_dir():
+        print(
+            f"fluidfish bench: error: --record {path}: no folder {path.parent} to write it in",
+            file=sys.stderr,
+        )
+        return 2
+    root = Path(__file__).resolve().parents[2]
+    facts, started = machine(root), time.time()
+    tee = Tee(sys.stdout)
+    sys.stdout = tee
+    try:
+        code = _bench(args)
+    finally:
+        sys.stdout = tee.stream
+    command = "fluidfish " + " ".join(sys.argv[1:])
+    atomic_write(path, render(tee.text, facts, command, started, time.time()))
+    print(f"fluidfish bench: the report is in {path}", file=sys.stderr)
+    return code
+
+
+def _bench(args) -> int:
     from evolution_node.bench import measure as bench
 
     if args.substeps_table:
@@ -105,5 +141,11 @@ def register(sub) -> None:
         "--cluster",
         action="store_true",
         help="only the experiment on two Dask workers against --jobs 2 (a local cluster)",
+    )
+    be.add_argument(
+        "--record",
+        metavar="FILE",
+        help="also write the report to FILE (markdown) under the machine, date and commit it "
+        "was measured on: `make bench` keeps docs/bench.md",
     )
     be.set_defaults(func=cmd_bench)

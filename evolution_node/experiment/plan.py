@@ -4,10 +4,10 @@ and the trials still to run."""
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 from fluid_sim_node.config import PHYSICS_VERSION
+from fluidfish.files import atomic_json
 
 from ..grid import (
     PPO_SETTINGS,
@@ -19,16 +19,6 @@ from ..grid import (
 )
 
 __all__ = ["plan", "atomic_json", "write_trial_timing"]
-
-
-def atomic_json(path: Path, data) -> None:
-    """Replace `path` with `data` as JSON, atomically (a kill leaves the old file or the new)."""
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(data, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def write_trial_timing(folder: Path, wall_s: float, resumed: bool) -> None:
