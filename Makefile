@@ -136,7 +136,7 @@ robustness-save-%: setup
 	$(PY) tools/finished_trials.py save runs/robust-$* docs/replication/robustness/$*/trials
 
 # What the fish evolved under MuJoCo's ellipsoid model swims by: two of its genomes swum again
-# with the model's lift terms off and under the other fluid models (README "MuJoCo's fluid models").
+# with the model's lift terms off and under the other fluid models (docs/model.md, "MuJoCo's fluid models").
 robustness-ellipsoid-gaits: setup
 	$(PY) tools/ellipsoid_gaits.py docs/replication/robustness/mujoco-ellipsoid/ellipsoid_gaits.csv
 
@@ -204,8 +204,7 @@ rl-setup: setup
 replication-md: setup
 	$(VENV)/bin/fluidfish report --docs docs/replication --template docs/replication/REPLICATION.template.md --out REPLICATION.md
 
-# A Dask worker of this environment for `fluidfish experiment --scheduler` (README "Beyond one
-# machine"): make dask-worker SCHEDULER=tcp://HOST:8786 [NWORKERS=2]
+# A Dask worker of this environment for `fluidfish experiment --scheduler` (docs/cluster.md): make dask-worker SCHEDULER=tcp://HOST:8786 [NWORKERS=2]
 NWORKERS ?= $(shell nproc)
 dask-worker: setup
 	@test -n "$(SCHEDULER)" || { echo "make dask-worker: give SCHEDULER=tcp://HOST:8786 (the scheduler's address)" >&2; exit 2; }

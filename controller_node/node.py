@@ -264,8 +264,8 @@ class ControllerNode(Node):
             )
             return
         # Compiled, bit for bit `net.targets` (tests/test_compiled.py): 30 networks took 35-64 us
-        # a step here, against 160-183 us in numpy, a fifth of a MuJoCo lockstep step (README,
-        # "The ROS path, step by step").
+        # a step here, against 160-183 us in numpy, a fifth of a MuJoCo lockstep step
+        # (docs/performance.md, "Where a lockstep step's time goes").
         targets = active.kernel.targets(pos, vel)
         if trace.ON:
             trace.point(trace.CTL_COMPUTED)

@@ -57,7 +57,7 @@ class GAConfig:
         0.3, "CMA-ES initial sigma, fraction of the initial range", (0.0, 10.0)
     )
     # ARS and OpenAI-ES, in units of each gene's initial range (EvosaxES); the defaults are the
-    # best of a pilot (`make optimisers-pilot`, README "As a Gymnasium environment").
+    # best of a pilot (`make optimisers-pilot`, docs/gymnasium.md).
     ars_sigma: float = param_field(
         0.3, "ARS noise std, fraction of each gene's initial range", (0.0, 10.0)
     )

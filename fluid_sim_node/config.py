@@ -35,8 +35,8 @@ DRAG_MODELS = ("pressure", "paper", "mujoco-box", "mujoco-ellipsoid")
 #: set up as the paper's fluid).
 MUJOCO_FLUID_MODELS = ("mujoco-box", "mujoco-ellipsoid")
 #: The physics engines a world can run on: the same fish, fluid law, servo law and centre-of-mass
-#: law (README "Two engines"); MuJoCo holds the batch in numpy arrays and runs several times
-#: faster.
+#: law (docs/model.md, "Two engines"); MuJoCo holds the batch in numpy arrays and runs several
+#: times faster.
 ENGINES = ("pybullet", "mujoco")
 
 

@@ -30,13 +30,14 @@ Drag models
     only; nothing here). The inertia-box model is the pressure law's translation term exactly
     (-1/2 rho A_i |v_i| v_i per body axis, C_D = 1: it is given C_D x rho as its medium, so that
     its drag has the paper's C_D) and the exact integral of the pressure law for pure rotation
-    about each axis, applied separately (no cross terms: README "MuJoCo's fluid models"). The
+    about each axis, applied separately (no cross terms: docs/model.md, "MuJoCo's fluid
+    models"). The
     ellipsoid model (the box's inscribed ellipsoid, the fluid's own density) adds slender drag,
     Kutta and Magnus lift and the velocity-dependent added-mass terms; its blunt-drag
     coefficient is set to 2 C_D / pi so that a plate moving broadside feels eq. 2 exactly, its
     other coefficients are MuJoCo's defaults. Both are explicit in the engine step (the engine
     integrates them as forces of the step's start), which this fish's drag allows at 1/240 s
-    (README).
+    (docs/model.md).
 
 Integration (why not simply F(v))
 ---------------------------------

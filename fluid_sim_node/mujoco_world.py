@@ -3,7 +3,7 @@
 Why a second engine: in PyBullet every fish costs Python calls each engine step (motors, two
 forces per box, three state reads, two base resets), about 85 % of a generation. MuJoCo holds
 the whole batch in one model whose state, controls and applied forces are arrays, so an engine
-step is four C calls for all fish plus compiled loops: 7-8x faster at 30 fish (README
+step is four C calls for all fish plus compiled loops: 7-8x faster at 30 fish (docs/model.md,
 "Two engines"). Its servo is also the exact one: PyBullet's projected Gauss-Seidel leaves the
 5-joint fish's coupled motors 0.4 % short (tests/test_engines.py).
 
@@ -168,7 +168,8 @@ class MujocoWorld(BatchWorld):
 
     # ----------------------------------------------------------------- added mass
     def _set_added_mass(self) -> None:
-        """The fluid each box carries (README "Added mass"), strip theory times `added_mass`,
+        """The fluid each box carries (docs/model.md, "Added mass"), strip theory times
+        `added_mass`,
         as a body-frame added-mass matrix diag(0, 0, m_a; I_x, I_y, 0): a plate of chord w (the
         body's width) moving broadside (along its normal, body z) carries rho pi w^2 / 4 per
         unit length, so a box of length a carries m_a = C_a rho pi w^2 a / 4; turning about its

@@ -172,8 +172,8 @@ def node_main(module: str, prog: str):
             f"{prog}: rclpy comes from {origin} (on PYTHONPATH: a sourced ROS distribution's?) "
             f"and does not load in this environment's Python "
             f"{sys.version_info.major}.{sys.version_info.minor} ({exc}); start the node without "
-            "it (env -u PYTHONPATH ...), or build the packages for that distribution (README "
-            "'Building it as a colcon workspace')",
+            "it (env -u PYTHONPATH ...), or build the packages for that distribution "
+            "(docs/ros.md, 'Building it as a colcon workspace')",
             file=sys.stderr,
         )
         raise SystemExit(1) from None

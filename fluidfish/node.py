@@ -315,7 +315,7 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     # blocks or the switch interval ends: 5 ms by default, as long as a whole lockstep step.
     # With use_sim_time every node takes a /clock message each step on its main executor, and
     # at 5 ms a generation through the nodes took 1.39-1.45x the time without sim time; at
-    # 0.5 ms, 0.99-1.24x (2026-12-15, quiet machine, README Performance).
+    # 0.5 ms, 0.99-1.24x (2026-12-15, quiet machine, docs/performance.md).
     sys.setswitchinterval(SWITCH_INTERVAL)
     problem = domain_id_problem(os.environ.get("ROS_DOMAIN_ID"))
     if problem:  # before anything joins a graph (Fast DDS's own errors would follow)

@@ -121,7 +121,7 @@ def test_a_fish_coasting_broadside_under_mujocos_models_decays_as_eq_2(model, v0
     follows v0 / (1 + k v0 t / m) by hand. MuJoCo integrates the force explicitly, first order
     in its step: at 1 m/s the default 1/240 s takes (k/m) v dt = 0.31 of the speed away in one
     step, so the check runs at 1/3840 s (64 substeps), where the explicit scheme is within 1 %
-    (swimming speeds are far lower: README "MuJoCo's fluid models")."""
+    (swimming speeds are far lower: docs/model.md, "MuJoCo's fluid models")."""
     c = SimConfig(engine="mujoco", drag_model=model, fluid_density=RHO, substeps=64)
     lb = c.body_length / 3
     k_over_m = (

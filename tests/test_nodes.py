@@ -577,14 +577,15 @@ def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_th
     assert set(there.group(1).split(", ")) <= {"sim", "ctl", "evolution", "none"}, line
 
 
-def test_the_readmes_echo_qos_gives_a_late_joiner_every_generation_so_far(procs, ros):
-    """The README's `ros2 topic echo /generation_stats ...` line, as the subscription ros2cli makes
-    of its flags, joined after some generations: it gets every generation from 0 on, in order."""
+def test_the_docs_echo_qos_gives_a_late_joiner_every_generation_so_far(procs, ros):
+    """docs/ros.md's `ros2 topic echo /generation_stats ...` line, as the subscription ros2cli
+    makes of its flags, joined after some generations: it gets every generation from 0 on, in
+    order."""
     from pathlib import Path
 
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    readme = (Path(__file__).parents[1] / "docs" / "ros.md").read_text()
     line = next(
         x for x in readme.splitlines() if x.startswith("ros2 topic echo /generation_stats")
     )
@@ -625,7 +626,7 @@ def test_use_sim_time_on_every_node_gives_the_same_run_and_only_clock_users_subs
     procs, ros, tmp_path
 ):
     """A `/**: use_sim_time: true` params file, as ROS users write it, on all three nodes (their
-    /clock remapped to the worker's, as the README says): the run equals the in-process one bit
+    /clock remapped to the worker's, as docs/ros.md says): the run equals the in-process one bit
     for bit, and /clock has only the subscribers that use it: the controller and the evolution
     node, not the simulator (the clock's source: its ROS clock follows its own steps) nor the
     two private lockstep nodes (a /clock message on the per-step executor every step)."""

@@ -440,7 +440,7 @@ def test_bags_carry_the_offered_qos_and_replay_honours_it(recorded, ros):
         "transient_local"
         in yaml.safe_load(channels["/generation_stats"]["offered_qos_profiles"])[0]["durability"]
     )
-    # The README's transient-local subscriber gets every replayed generation.
+    # docs/ros.md's transient-local subscriber gets every replayed generation.
     got = []
     ros.create_subscription(
         import_type(TOPICS["/generation_stats"]), "/generation_stats", got.append, STATS_QOS

@@ -1,4 +1,4 @@
-"""The house, read from the imports and held against the README's Layout table: every module
+"""The house, read from the imports and held against layers.toml: every module
 belongs to one row, imports (inside functions too, and the names a package's lazy `__init__`
 hands out) go only where its row may import, no import cycle at module or folder level, rclpy
 only in node modules, no package reaching into another's node module or private names, an
@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import ast
 import importlib
-import re
 import subprocess
 import sys
+import tomllib
 from fnmatch import fnmatch
 from pathlib import Path
 
@@ -89,16 +89,9 @@ GRAPH = {name: edges(name) for name in MODULES}
 
 
 def layout() -> list[tuple[list[str], list[str]]]:
-    """The README's Layout table: (the row's paths, the rows it may import), in order."""
-    text = (ROOT / "README.md").read_text()
-    section = text.split("\n## Layout\n", 1)[1].split("\n## ", 1)[0]
-    rows = []
-    for line in section.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) != 3 or cells[0] in ("folder", "---") or set(cells[0]) <= set("-"):
-            continue
-        rows.append((re.findall(r"`([^`]+)`", cells[0]), re.findall(r"`([^`]+)`", cells[2])))
-    return rows
+    """layers.toml: (the layer's paths, the layers it may import), floor by floor."""
+    with open(ROOT / "layers.toml", "rb") as fh:
+        return [(r["paths"], r["may_import"]) for r in tomllib.load(fh)["layer"]]
 
 
 LAYOUT = layout()
@@ -117,15 +110,17 @@ def row_of(module: str) -> str:
         for p in paths:
             if p.endswith("/") and rel.startswith(p) and (best is None or len(p) > len(best[1])):
                 best = (paths[0], p)
-    assert best is not None, f"{rel} is in no row of the README's Layout table"
+    assert best is not None, f"{rel} is in no layer of layers.toml"
     return best[0]
 
 
 def test_the_layout_table_is_well_formed():
+    """Floors: a layer may import only layers listed before it, so the house has no way back up."""
     assert len(LAYOUT) >= 8, LAYOUT
-    for paths, allowed in LAYOUT:
+    for k, (paths, allowed) in enumerate(LAYOUT):
+        below = [p[0] for p, _ in LAYOUT[:k]]
         for a in allowed:
-            assert a in ROW_NAMES, f"row {paths[0]} may import {a}, which is no row of the table"
+            assert a in below, f"{paths[0]} may import {a}, which is not a layer below it"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
@@ -135,7 +130,7 @@ def test_every_import_goes_where_its_row_may_import(module):
     for target in sorted(GRAPH[module]):
         other = row_of(target)
         assert other == row or other in allowed, (
-            f"{module} ({row}) imports {target} ({other}); the README's Layout table lets {row} "
+            f"{module} ({row}) imports {target} ({other}); layers.toml lets {row} "
             f"import {sorted(allowed)}"
         )
 
@@ -235,3 +230,13 @@ def test_test_modules_do_not_import_each_other():
     for path in sorted((ROOT / "tests").glob("test_*.py")):
         for module, _ in imports(path):
             assert not module.startswith("tests.test_"), f"{path.name} imports {module}"
+
+
+def test_the_docs_picture_and_table_of_the_house_are_drawn_from_layers_toml():
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "layers.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 0, p.stdout + p.stderr

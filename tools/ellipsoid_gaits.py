@@ -1,5 +1,6 @@
 """What the fish evolved under MuJoCo's ellipsoid fluid model swims by (`make
-robustness-ellipsoid-gaits`, README "MuJoCo's fluid models"): the best fish of trial 0 of the
+robustness-ellipsoid-gaits`, docs/model.md, "MuJoCo's fluid models"): the best fish of trial 0 of
+the
 robustness variant mujoco-ellipsoid, in air and in water (their genomes kept in
 docs/replication/robustness/mujoco-ellipsoid/genomes), swum again under the ellipsoid model, with
 its Kutta lift, its Magnus lift or both switched off (the model's other coefficients kept), and

@@ -1,4 +1,4 @@
-"""The comparison of PPO's rewards behind README "PPO learns from the credited reward"
+"""The comparison of PPO's rewards behind docs/gymnasium.md, "PPO learns from the credited reward"
 (`make optimisers-ppo-rewards`): PPO with the optimisers study's settings on the paper's task
 (water, 2 joints, MuJoCo, 30 environments), 60 rollouts, seed 1, learning from each of the
 credited reward (the study's), the environment's own (the position x(t + 1)) and Swimmer's

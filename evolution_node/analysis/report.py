@@ -950,8 +950,9 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
                 f"(a stochastic one) returned {ppo['fitness']['median']:.1f} against the RCGA's "
                 f"{ref['fitness']['median']:.1f}: at this budget and these settings it does not "
                 "learn to swim (the fish of its training episodes moved with its exploration's "
-                'noise, which its mean action does not keep; README, "PPO learns from the '
-                "credited reward\", for why it did not learn from the environment's). "
+                "noise, which its mean action does not keep; docs/gymnasium.md, "
+                '"PPO learns from the credited reward", for why it did not learn from the '
+                "environment's). "
             )
     v["opt_reading"] = (
         partial

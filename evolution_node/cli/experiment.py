@@ -346,7 +346,7 @@ def register(sub) -> None:
         help="physics engine (default mujoco here, pybullet for the nodes: the same fish, fluid "
         "and "
         "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
-        "and runs the grid about 5x faster; README 'Two engines')",
+        "and runs the grid about 5x faster; docs/model.md, 'Two engines')",
     )
     from evolution_node.grid import VARIANTS
 
@@ -393,7 +393,7 @@ def register(sub) -> None:
         "own); kept in experiment.json, so a resume runs the same way",
     )
     cluster = xp.add_argument_group(
-        "a Dask cluster (README 'Beyond one machine')",
+        "a Dask cluster (docs/cluster.md)",
         "trials as tasks of a running Dask scheduler, on workers started from this environment "
         "with `dask worker ADDRESS --nworkers N --nthreads 1`; the same results as a local run",
     )

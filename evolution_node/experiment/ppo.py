@@ -171,7 +171,7 @@ def credited_reward(venv, steps: int):
     but a step is credited with what its own stroke earned. The environment's reward credits a
     step with the position, which every earlier step made and which the observation (joint
     angles and speeds) does not hold: a critic cannot predict such a return, and PPO on it does
-    not learn to swim (README "As a Gymnasium environment"). The `episode` entry keeps the
+    not learn to swim (docs/gymnasium.md). The `episode` entry keeps the
     environment's own return, the fitness to the bit."""
     return _reshaped(venv, steps, lambda left: left)
 
