@@ -32,12 +32,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from msgs_spec.srv import SetGenomes
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from msgs_spec.msg import JointCommands
 
 from fluidfish import cdr, trace
 from fluidfish.node import (
@@ -45,11 +43,13 @@ from fluidfish.node import (
     MessageTaker,
     declare_config,
     instance_id,
-    owner_refusal,
     lockstep_helper,
+    owner_refusal,
     read_config,
     run_node,
 )
+from msgs_spec.msg import JointCommands
+from msgs_spec.srv import SetGenomes
 
 from .config import ControllerConfig
 from .genome import GenomeError, GenomeLayout

@@ -44,7 +44,7 @@ def network_episode(
     non-finite target), _UNSETTLED (a servo did not settle)."""
     N, n = q.shape
     B = pos.shape[0] // N
-    for t in range(steps):
+    for _t in range(steps):
         network_targets(q, qd, *net_args, raw)
         for k in range(N):
             for j in range(n):

@@ -47,28 +47,32 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from msgs_spec.action import RunEpisode
-from msgs_spec.msg import GenerationStats, Genome
-from msgs_spec.srv import SetGenomes
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
-from rclpy.parameter import parameter_value_to_python
-from rclpy.serialization import serialize_message
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.client import Client
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 
 from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
 from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig
 from fluidfish import timeline, trace
-from fluidfish.params import param_specs
 from fluidfish.node import LockedActionClient, declare_config, read_config, run_node
+from fluidfish.params import param_specs
+from msgs_spec.action import RunEpisode
+from msgs_spec.msg import GenerationStats, Genome
+from msgs_spec.srv import SetGenomes
 
+from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .config import EvolutionConfig
 from .loop import Evaluation, Generation, optimize
+from .optim import make_optimizer
+from .results import ResultsError, ResultsWriter, generation_count
+from .watch import Pacer
 from .workers import (
     CONTROLLER_NODE,
     SIM_NODE,
@@ -79,10 +83,6 @@ from .workers import (
     WorkerFault,
     WorkerPool,
 )
-from .optim import make_optimizer
-from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
-from .results import ResultsError, ResultsWriter, generation_count
-from .watch import Pacer
 
 __all__ = ["EvolutionNode", "main", "STATS_QOS", "BEST_QOS"]
 

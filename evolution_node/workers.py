@@ -153,8 +153,7 @@ class WorkerPool:
         """Every slice of `genomes` evaluated exactly once; the population's evaluation with the
         generation's worker faults."""
         P = len(genomes)
-        fitness, distance = np.full(P, np.nan), np.full(P, np.nan)
-        diverged = np.zeros(P, dtype=bool)
+        got = (np.full(P, np.nan), np.full(P, np.nan), np.zeros(P, dtype=bool))
         todo = deque(Slice(k, a, b) for k, (a, b) in enumerate(self.chunks))
         running: dict[int, _Running] = {}  # worker index -> its slice out
         faults = 0
@@ -168,23 +167,7 @@ class WorkerPool:
                 raise RunFailed(f"generation {generation} interrupted")
             if time.monotonic() - seen_at > 0.25:  # the graph query is not free
                 names, seen_at = set(self._graph()), time.monotonic()
-            for k, state in enumerate(self.states):
-                if not todo or k in running or not state.alive:
-                    continue
-                item = next((s for s in todo if s.owner == k), None) or next(
-                    (s for s in todo if not self.states[s.owner].alive), None
-                )
-                if item is None:
-                    continue
-                todo.remove(item)
-                try:
-                    fut = self.links[k].start(genomes[item.start : item.stop], generation)
-                except WorkerFault as exc:
-                    faults += self._drop(k, generation, str(exc), item.size)
-                    todo.appendleft(item)
-                    continue
-                fut.add_done_callback(lambda _f: wake.set())
-                running[k] = _Running(item, fut, time.monotonic() + self.episode_timeout)
+            faults += self._hand_out(todo, running, genomes, generation, wake)
             if not self.alive():
                 raise RunFailed(
                     f"generation {generation}: every worker failed (see the warnings above); "
@@ -192,34 +175,66 @@ class WorkerPool:
                 )
             wake.wait(self.wait_slice if todo else 0.25)
             wake.clear()
-            for k, out in list(running.items()):
-                reason, s = None, out.slice
-                if out.future.done():
-                    try:
-                        res = self.links[k].result(out.future, s.size)
-                    except WorkerFault as exc:
-                        reason = str(exc)
-                    else:
-                        fitness[s.start : s.stop], distance[s.start : s.stop] = (
-                            res.fitness,
-                            res.distance,
-                        )
-                        if res.diverged is not None:
-                            diverged[s.start : s.stop] = res.diverged
-                        del running[k]
-                        continue
-                elif self.states[k].gone(names, time.monotonic(), self.absent_grace):
-                    reason = (
-                        f"its {SIM_NODE} or {CONTROLLER_NODE} left the graph "
-                        f"({self.absent_grace:.0f} s)"
+            faults += self._collect(todo, running, names, generation, got)
+        return Evaluation.of(*got, faults)
+
+    def _hand_out(self, todo, running, genomes, generation: int, wake) -> int:
+        """Give each free, alive worker a slice (its own first, else a dropped worker's); the
+        faults of workers that could not start one."""
+        faults = 0
+        for k, state in enumerate(self.states):
+            if not todo or k in running or not state.alive:
+                continue
+            item = next((s for s in todo if s.owner == k), None) or next(
+                (s for s in todo if not self.states[s.owner].alive), None
+            )
+            if item is None:
+                continue
+            todo.remove(item)
+            try:
+                fut = self.links[k].start(genomes[item.start : item.stop], generation)
+            except WorkerFault as exc:
+                faults += self._drop(k, generation, str(exc), item.size)
+                todo.appendleft(item)
+                continue
+            fut.add_done_callback(lambda _f: wake.set())
+            running[k] = _Running(item, fut, time.monotonic() + self.episode_timeout)
+        return faults
+
+    def _collect(self, todo, running, names, generation: int, got) -> int:
+        """Take every finished slice's results into `got` (fitness, distance, diverged); drop
+        the workers whose slice failed, left the graph or ran past the deadline, their slices
+        back in `todo`; the faults."""
+        fitness, distance, diverged = got
+        faults = 0
+        for k, out in list(running.items()):
+            reason, s = None, out.slice
+            if out.future.done():
+                try:
+                    res = self.links[k].result(out.future, s.size)
+                except WorkerFault as exc:
+                    reason = str(exc)
+                else:
+                    fitness[s.start : s.stop], distance[s.start : s.stop] = (
+                        res.fitness,
+                        res.distance,
                     )
-                elif time.monotonic() > out.deadline:
-                    reason = f"no episode result within episode_timeout = {self.episode_timeout} s"
-                if reason is not None:
+                    if res.diverged is not None:
+                        diverged[s.start : s.stop] = res.diverged
                     del running[k]
-                    faults += self._drop(k, generation, reason, s.size)
-                    todo.appendleft(s)
-        return Evaluation.of(fitness, distance, diverged, faults)
+                    continue
+            elif self.states[k].gone(names, time.monotonic(), self.absent_grace):
+                reason = (
+                    f"its {SIM_NODE} or {CONTROLLER_NODE} left the graph "
+                    f"({self.absent_grace:.0f} s)"
+                )
+            elif time.monotonic() > out.deadline:
+                reason = f"no episode result within episode_timeout = {self.episode_timeout} s"
+            if reason is not None:
+                del running[k]
+                faults += self._drop(k, generation, reason, s.size)
+                todo.appendleft(s)
+        return faults
 
     def _drop(self, k: int, generation: int, reason: str, count: int) -> int:
         """Mark worker k failed; say it; 1 (the fault counted in the generation's statistics)."""

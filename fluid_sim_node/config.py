@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from fluidfish.params import ConfigError, check_fields, param_field, run_fields
@@ -154,37 +153,13 @@ class SimConfig:
         self.validate()
 
     def validate(self) -> None:
-        """Raise ConfigError naming the first value that is out of range."""
+        """Raise ConfigError naming the first value that is wrong: each field against what it
+        declares (type, range, choices: `check_fields`), then the rules between fields."""
         check_fields(self)
-
-        def positive(name: str) -> None:
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
-
-        for name in (
-            "fluid_density",
-            "drag_coefficient",
-            "time_step",
-            "body_length",
-            "body_width",
-            "body_thickness",
-            "max_joint_speed",
-            "position_gain",
-            "target_limit_deg",
-        ):
-            positive(name)
-        if self.body_density is not None:
-            positive("body_density")
-        for name in ("gravity", "max_torque", "skin_friction", "added_mass"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-        if self.engine not in ENGINES:
-            raise ConfigError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
-        if self.drag_model not in DRAG_MODELS:
+        if self.body_density is not None and self.body_density <= 0:
             raise ConfigError(
-                f"drag_model must be one of {', '.join(DRAG_MODELS)}, got {self.drag_model!r}"
+                f"body_density must be a positive finite number (unset: the fluid's), got "
+                f"{self.body_density!r}"
             )
         if self.drag_model in MUJOCO_FLUID_MODELS and self.engine != "mujoco":
             raise ConfigError(
@@ -206,15 +181,6 @@ class SimConfig:
                 f"skin_friction is a term of the pressure model; drag_model {self.drag_model} "
                 "has none (set it to 0)"
             )
-        for name, low, high in (
-            ("joints", 1, 20),
-            ("batch_size", 1, 10000),
-            ("face_patches", 1, 8),
-            ("substeps", 1, 64),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-                raise ConfigError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
         bodies = self.batch_size * (self.joints + 1)
         if bodies > MAX_BODIES:
             raise ConfigError(
@@ -224,10 +190,6 @@ class SimConfig:
                 "GBs); "
                 "lower batch_size or split the population over workers (workers:=/w0,/w1,...)"
             )
-        if self.target_limit_deg > 90:
-            raise ConfigError(f"target_limit_deg must be <= 90, got {self.target_limit_deg!r}")
-        if self.time_step > 0.1:
-            raise ConfigError(f"time_step must be <= 0.1 s, got {self.time_step!r}")
         if self.position_gain * self.engine_step > 1.0:
             raise ConfigError(
                 "position_gain x time_step / substeps must be <= 1 (else the servo overshoots "

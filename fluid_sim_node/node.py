@@ -33,21 +33,19 @@ only when someone subscribes (every `stream_every` steps): they cost more than t
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseArray
-from msgs_spec.action import RunEpisode
-from msgs_spec.msg import EpisodeResult, FluidForces, JointCommands
-from msgs_spec.srv import ResetEpisode
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.time import Time as RosTime
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.time import Time as RosTime
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
@@ -59,17 +57,20 @@ from fluidfish.node import (
     MessageTaker,
     check_choices,
     declare_config,
-    lockstep_helper,
     instance_id,
+    lockstep_helper,
     owner_refusal,
     read_config,
     run_node,
 )
+from msgs_spec.action import RunEpisode
+from msgs_spec.msg import EpisodeResult, FluidForces, JointCommands
+from msgs_spec.srv import ResetEpisode
 
 from . import streams
 from .config import ConfigError, SimNodeConfig
-from .task import SwimTask
 from .engines import open_world
+from .task import SwimTask
 
 __all__ = ["FluidSimNode", "main"]
 
@@ -395,6 +396,38 @@ class FluidSimNode(Node):
             finally:
                 self._lockstep_lock.release()
 
+    def _wait_for_a_controller(self) -> None:
+        """The first state is published once: wait (up to step_timeout) until a controller is
+        matched both ways, else a state sent before DDS has matched the two ends (a loaded
+        machine, a pair just started) is lost and the episode times out. No episode is set yet,
+        so a command arriving meanwhile is refused as stale."""
+        deadline = time.monotonic() + self.config.step_timeout
+        while (
+            (
+                self.state_pub.get_subscription_count() == 0
+                or self._command_sub.get_publisher_count() == 0
+            )
+            and time.monotonic() < deadline
+            and not self._stopping
+        ):
+            self._take_command(0.01)
+
+    def _feedback(self, handle, ep: _Episode) -> None:
+        """The action's feedback, at most every FEEDBACK_STEPS steps and FEEDBACK_PERIOD_S s
+        (each one wakes the evolution node's executor)."""
+        if (
+            ep.step - ep.last_feedback >= FEEDBACK_STEPS
+            and time.monotonic() - ep.last_feedback_at >= FEEDBACK_PERIOD_S
+        ):
+            ep.last_feedback, ep.last_feedback_at = ep.step, time.monotonic()
+            handle.publish_feedback(
+                RunEpisode.Feedback(
+                    step=ep.step,
+                    best_x=float(self.world.forward_displacement().max()),
+                    simulator=self.instance_id,
+                )
+            )
+
     def _execute(self, handle):
         """Run one episode on this thread, spinning the private lockstep executor until the last
         step (or a timeout, a cancel, a physics failure). Services and parameters stay served by
@@ -414,20 +447,7 @@ class FluidSimNode(Node):
                 self._t0_ns = timeline.episode_start_ns(
                     goal.episode_id, timeline.window_ns(steps, self.config.time_step)
                 )
-                # The first state is published once: wait (up to step_timeout) until a controller
-                # is matched both ways, else a state sent before DDS has matched the two ends (a
-                # loaded machine, a pair just started) is lost and the episode times out. No
-                # episode is set yet, so a command arriving meanwhile is refused as stale.
-                deadline = time.monotonic() + self.config.step_timeout
-                while (
-                    (
-                        self.state_pub.get_subscription_count() == 0
-                        or self._command_sub.get_publisher_count() == 0
-                    )
-                    and time.monotonic() < deadline
-                    and not self._stopping
-                ):
-                    self._take_command(0.01)
+                self._wait_for_a_controller()
                 self._episode = ep = _Episode(goal.episode_id, task)
                 # Feedback at step 0, before the first state: the run learns on its first
                 # message which simulator took its goal (a second one in the namespace took it
@@ -477,18 +497,7 @@ class FluidSimNode(Node):
                             f"{self.resolve_topic_name('joint_states')}?)"
                         )
                         break
-                    if (
-                        ep.step - ep.last_feedback >= FEEDBACK_STEPS
-                        and time.monotonic() - ep.last_feedback_at >= FEEDBACK_PERIOD_S
-                    ):
-                        ep.last_feedback, ep.last_feedback_at = ep.step, time.monotonic()
-                        handle.publish_feedback(
-                            RunEpisode.Feedback(
-                                step=ep.step,
-                                best_x=float(self.world.forward_displacement().max()),
-                                simulator=self.instance_id,
-                            )
-                        )
+                    self._feedback(handle, ep)
                 if ep.error:
                     self.get_logger().error(ep.error)
                     handle.abort()

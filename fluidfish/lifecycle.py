@@ -26,10 +26,12 @@ disposition and a signal mask both survive exec). Dying with the parent: `die_wi
 
 from __future__ import annotations
 
+import _thread
 import os
 import signal
 import sys
 import threading
+from contextlib import contextmanager
 
 __all__ = [
     "SIGNALS",
@@ -43,6 +45,13 @@ __all__ = [
     "die_with_parent",
     "default_signals_and_die_with_parent",
     "stop_within",
+    "record_and_interrupt",
+    "interrupt_code",
+    "Terminated",
+    "raise_terminated",
+    "sigterm_raises",
+    "ignore_signals",
+    "dump_stacks_on",
 ]
 
 #: The signals a user stops a process with.
@@ -88,6 +97,85 @@ def deliver(signum: int) -> None:
         handler(signum, None)
     elif handler == signal.SIG_DFL:
         os.kill(os.getpid(), signum)
+
+
+def record_and_interrupt(received: list[int], deadline: float, stopped_code) -> None:
+    """Python handlers for Ctrl-C (records it, then raises KeyboardInterrupt as Python's own
+    does) and SIGTERM (records it; rclpy's handler, installed over it, shuts the context down).
+    The first signal also gives the process `deadline` seconds to end (`stop_within`; exit code
+    `stopped_code(130 | 143)`)."""
+
+    def record(signum):
+        received.append(signum)
+        code = interrupt_code(received, 143)
+        stop_within(deadline, stopped_code(code), os.path.basename(sys.argv[0]) or "node")
+
+    deferred: list[int] = []
+
+    def on_int(signum, frame):
+        if deferred:  # the Ctrl-C put off below, now raised where it can land
+            deferred.clear()
+            raise KeyboardInterrupt
+        record(signum)
+        if _in_weakref_callback(frame):
+            # Raised inside a weakref callback (importlib's module-lock `cb`, as an import ends),
+            # a KeyboardInterrupt is "ignored" with a traceback on stderr and lost: raise it
+            # again a moment later, from the frame the interpreter returns to.
+            deferred.append(signum)
+            threading.Timer(0.001, _thread.interrupt_main, (signal.SIGINT,)).start()
+            return
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_int)
+    signal.signal(signal.SIGTERM, lambda signum, frame: record(signum))
+
+
+def _in_weakref_callback(frame) -> bool:
+    """Whether a signal handler's `frame` is importlib's module-lock weakref callback, where an
+    exception cannot propagate."""
+    code = getattr(frame, "f_code", None)
+    return code is not None and code.co_name == "cb" and "importlib" in code.co_filename
+
+
+def interrupt_code(received: list[int], fallback: int) -> int:
+    """130 when the first signal was Ctrl-C, 143 when SIGTERM, else `fallback`."""
+    if received:
+        return 130 if received[0] == signal.SIGINT else 143
+    return fallback
+
+
+class Terminated(Exception):
+    """SIGTERM arrived (raised by the handler `sigterm_raises` installs)."""
+
+
+def raise_terminated(signum, frame):
+    raise Terminated()
+
+
+@contextmanager
+def sigterm_raises():
+    """Inside the block SIGTERM raises Terminated (as Ctrl-C raises KeyboardInterrupt), so that
+    a command's own clean-up runs for both; the handler before it is back after."""
+    previous = signal.signal(signal.SIGTERM, raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def ignore_signals(*signals: int) -> None:
+    """Ignore `signals` (default: Ctrl-C and SIGTERM) from now on: a pool worker leaves them to
+    its parent, and a command past its point of no return finishes what it writes."""
+    for sig in signals or SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def dump_stacks_on(sig: int = signal.SIGUSR1) -> None:
+    """`kill -USR1 <pid>` prints every thread's Python stack on stderr and the process goes on:
+    for a run that seems stuck."""
+    import faulthandler
+
+    faulthandler.register(sig, all_threads=True)
 
 
 def default_signals() -> None:

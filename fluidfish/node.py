@@ -4,33 +4,30 @@ parameters, running it, and the lockstep QoS. The only module here that imports 
 
 from __future__ import annotations
 
-import _thread
 import gc
 import os
 import secrets
-import signal
 import sys
 import threading
-from pathlib import Path
 
 import rclpy
-from rclpy.action import ActionClient
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.action import ActionClient
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import (
     ExternalShutdownException,
     MultiThreadedExecutor,
     SingleThreadedExecutor,
 )
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import uninstall_signal_handlers
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import uninstall_signal_handlers
 
 from . import trace
 from .domain import domain_id_problem
-from .lifecycle import release_signals, stop_within
+from .lifecycle import interrupt_code, record_and_interrupt, release_signals
 from .params import ConfigError, StartupError, coerce_params, param_specs
 
 __all__ = [
@@ -307,8 +304,6 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     Whatever happens, the process is gone STOP_DEADLINE seconds after the first signal
     (`lifecycle.stop_within`: one line and every thread's stack if something held it up).
     """
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-
     node = executor = None
     # Every node runs callbacks on more than one thread (its executor and the lockstep's, or an
     # executor's pool). A thread woken by a message waits for the GIL until the running thread
@@ -325,7 +320,7 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
     # before rclpy.init): the first signal names the exit code, whichever way the shutdown
     # reaches the code below (a KeyboardInterrupt, or an RCLError of the invalid context).
     received: list[int] = []
-    _record_signals(
+    record_and_interrupt(
         received, STOP_DEADLINE, (lambda c: c) if interrupted_while_starting else (lambda c: 0)
     )
     try:
@@ -341,24 +336,10 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
         # fluidfish.lifecycle) lands here, now
         # that rclpy's handlers are in place: the build below stays interruptible.
         release_signals()
-        try:
-            node = factory()
-        except KeyboardInterrupt:
-            raise
-        except Exception as exc:
-            if not rclpy.ok():  # SIGTERM shut the context down mid-build (whatever it broke)
-                raise ExternalShutdownException() from None
-            if isinstance(
-                exc, (InvalidParameterValueException, InvalidParameterTypeException, ConfigError)
-            ):
-                print(
-                    f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True
-                )
-                return 2
-            if isinstance(exc, StartupError):  # e.g. a results folder that cannot be used
-                print(f"error: {exc}", file=sys.stderr, flush=True)
-                return 2
-            raise  # anything else is a bug: its traceback says where
+        built = _build(factory)
+        if isinstance(built, int):
+            return built
+        node = built
         # Everything built so far (rclpy, numpy, numba, the engine: some 10^5-10^6 objects)
         # lives as long as the process: out of the collector's reach, so that its full
         # collections, which the lockstep's allocations trigger, no longer walk them.
@@ -379,10 +360,10 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
         if hasattr(node, "on_interrupt"):
             # spin() also returns (rather than raising) when SIGTERM shut the context down
             # between two waits; the node says whether its run had finished.
-            return node.on_interrupt(_interrupt_code(received, 143))
+            return node.on_interrupt(interrupt_code(received, 143))
         return getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException) as exc:
-        code = _interrupt_code(received, 130 if isinstance(exc, KeyboardInterrupt) else 143)
+        code = interrupt_code(received, 130 if isinstance(exc, KeyboardInterrupt) else 143)
         if node is None:
             return interrupted_while_starting(code) if interrupted_while_starting else 0
         return (
@@ -406,6 +387,31 @@ def run_node(factory, args=None, threads: int = 1, interrupted_while_starting=No
             _release_pool(executor)
 
 
+def _build(factory):
+    """The node `factory` builds, or the exit code 2 of a one-line refusal: bad parameters, or a
+    StartupError (e.g. a results folder that cannot be used). A signal that shut the context
+    down mid-build is an interruption (ExternalShutdownException); anything else is a bug, and
+    its traceback says where."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+    try:
+        return factory()
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:
+        if not rclpy.ok():  # SIGTERM shut the context down mid-build (whatever it broke)
+            raise ExternalShutdownException() from None
+        if isinstance(
+            exc, (InvalidParameterValueException, InvalidParameterTypeException, ConfigError)
+        ):
+            print(f"error: bad parameter: {exc}".replace("\n", " "), file=sys.stderr, flush=True)
+            return 2
+        if isinstance(exc, StartupError):
+            print(f"error: {exc}", file=sys.stderr, flush=True)
+            return 2
+        raise
+
+
 def _release_pool(executor) -> None:
     """Tell the worker threads of a multi-threaded executor's pool to end. The interpreter's
     exit wakes only the pool threads it registered, and a Ctrl-C landing inside the pool's
@@ -419,48 +425,3 @@ def _release_pool(executor) -> None:
         pool.shutdown(wait=False, cancel_futures=True)
     except Exception:  # noqa: BLE001 - the process is ending; the deadline still holds
         pass
-
-
-def _record_signals(received: list[int], deadline: float, stopped_code) -> None:
-    """Python handlers for Ctrl-C (records it, then raises KeyboardInterrupt as Python's own
-    does) and SIGTERM (records it; rclpy's handler, installed over it, shuts the context down).
-    The first signal also gives the process `deadline` seconds to end (`stop_within`; exit code
-    `stopped_code(130 | 143)`)."""
-
-    def record(signum):
-        received.append(signum)
-        code = _interrupt_code(received, 143)
-        stop_within(deadline, stopped_code(code), Path(sys.argv[0]).name or "node")
-
-    deferred: list[int] = []
-
-    def on_int(signum, frame):
-        if deferred:  # the Ctrl-C put off below, now raised where it can land
-            deferred.clear()
-            raise KeyboardInterrupt
-        record(signum)
-        if _in_weakref_callback(frame):
-            # Raised inside a weakref callback (importlib's module-lock `cb`, as an import ends),
-            # a KeyboardInterrupt is "ignored" with a traceback on stderr and lost: raise it
-            # again a moment later, from the frame the interpreter returns to.
-            deferred.append(signum)
-            threading.Timer(0.001, _thread.interrupt_main, (signal.SIGINT,)).start()
-            return
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_int)
-    signal.signal(signal.SIGTERM, lambda signum, frame: record(signum))
-
-
-def _in_weakref_callback(frame) -> bool:
-    """Whether a signal handler's `frame` is importlib's module-lock weakref callback, where an
-    exception cannot propagate."""
-    code = getattr(frame, "f_code", None)
-    return code is not None and code.co_name == "cb" and "importlib" in code.co_filename
-
-
-def _interrupt_code(received: list[int], fallback: int) -> int:
-    """130 when the first signal was Ctrl-C, 143 when SIGTERM, else `fallback`."""
-    if received:
-        return 130 if received[0] == signal.SIGINT else 143
-    return fallback

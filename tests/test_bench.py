@@ -25,7 +25,7 @@ def _hand_trace(tmp_path, episodes: int, steps: int, gap_us: int) -> int:
     for e in range(episodes):
         if e:
             t += gap_us * 1000 - HAND[10] * 1000  # the gap replaces the last step's bookkeeping
-        for s in range(steps):
+        for _s in range(steps):
             for code, us in enumerate(HAND):
                 side = sim if code in SIM_POINTS else ctl
                 side[0].append(code)

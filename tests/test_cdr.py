@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fluidfish import cdr
 from fluid_sim_node import streams
+from fluidfish import cdr
 
 
 def _ns(sec, nanosec):
@@ -148,9 +148,10 @@ def test_rclpy_reads_the_written_bytes_and_the_readers_read_rclpys():
     the readers take what a typed rclpy publisher sends."""
     import array
 
-    from msgs_spec.msg import JointCommands
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
+
+    from msgs_spec.msg import JointCommands
 
     names = streams.joint_names(30, 2)
     theta, omega = np.linspace(-1, 1, 60), np.linspace(2, 3, 60)

@@ -24,7 +24,7 @@ def test_random_search_draws_the_rcgas_initial_distribution_and_keeps_the_best()
     rs, ga = make_optimizer("random", layout, cfg, 5), make_optimizer("rcga", layout, cfg, 5)
     il, ih = layout.init_bounds()
     seen = []
-    for g in range(3):
+    for _g in range(3):
         x = rs.ask()
         assert x.shape == (8, layout.size) and np.all(x >= il) and np.all(x <= ih)
         f = -np.abs(x).sum(axis=1)

@@ -13,10 +13,10 @@ import pytest
 
 from controller_node import Network
 from evolution_node.analysis.gaits import SWEEP, best_sine_gaits
+from evolution_node.analysis.rhythm import joint_rhythm
 from evolution_node.config import EvolutionConfig
 from evolution_node.evaluator import run_episode
 from evolution_node.inprocess import evolve
-from evolution_node.analysis.rhythm import joint_rhythm
 from fluid_sim_node import SimConfig, open_world
 
 

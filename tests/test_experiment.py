@@ -638,7 +638,7 @@ def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
     assert s["run"]["plan"]["total_torque"] == 0.02 and s["run"]["trials_planned"] == 3
     assert "best_sine_gait" in s["conditions"]["rho998.2-j5"]
     # The same 5-joint trial at 0.004 N m a joint, run by hand: the same numbers.
-    from evolution_node.experiment import run_trial, TrialSpec
+    from evolution_node.experiment import TrialSpec, run_trial
 
     spec = TrialSpec(str(tmp_path / "by-hand"), conds[2], 0, trial_seed(1, 0), 2, 4)
     assert run_trial(spec)["distance"] == r5["distance"]

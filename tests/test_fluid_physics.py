@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from fluid_sim_node import PAPER_DENSITIES, BatchWorld, SimConfig, open_world
-from tests.engines import sim
 from fluid_sim_node.fluid import (
     DragIntegrator,
     drag_force_paper,
@@ -21,6 +20,7 @@ from fluid_sim_node.fluid import (
     projected_area,
     quat_to_matrix,
 )
+from tests.engines import sim
 
 DT = 1.0 / 60.0
 G = 9.807
@@ -452,8 +452,8 @@ def test_a_diverging_fish_is_flagged_and_the_others_go_on_unchanged():
 
 
 def test_a_world_too_large_to_build_is_refused_up_front():
-    from fluid_sim_node import ConfigError
     from evolution_node.config import EvolutionConfig
+    from fluid_sim_node import ConfigError
 
     with pytest.raises(ConfigError, match="10000 fish x 21 boxes = 210000 bodies"):
         SimConfig(batch_size=10000, joints=20)

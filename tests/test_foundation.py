@@ -55,7 +55,15 @@ def test_ros2_run_resolves_and_starts_each_node(package, executable, node_name, 
         assert p.wait(15) == (130 if package == "evolution_node" else 0)
         assert "Traceback" not in log.read_text()
         if package == "evolution_node":
-            assert "interrupted before its first generation finished" in log.read_text()
+            # A node is in the graph before its constructor ends (rclpy's Node.__init__ joins
+            # it): on a loaded machine the Ctrl-C can land while it is still being built. Either
+            # way it says in one line that nothing of a run was done.
+            said = log.read_text()
+            assert (
+                "interrupted before its first generation finished" in said
+                or "interrupted while starting, before its first generation; nothing was run"
+                in said
+            ), said
     finally:
         if p.poll() is None:
             p.kill()
@@ -93,8 +101,8 @@ def test_signal_while_the_node_is_still_building_exits_cleanly(sig, ros, tmp_pat
 
 @pytest.mark.ros
 def test_msgs_spec_message_crosses_processes_intact(ros, procs, tmp_path):
-    from msgs_spec.msg import GenerationStats
     from evolution_node.node import STATS_QOS
+    from msgs_spec.msg import GenerationStats
 
     topic = f"/foundation_{os.getpid()}/stats"
     got = []

@@ -10,19 +10,19 @@ import time
 
 import numpy as np
 import pytest
-from msgs_spec.action import RunEpisode
-from msgs_spec.msg import GenerationStats, Genome, JointCommands
-from msgs_spec.srv import ResetEpisode, SetGenomes
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
-from sensor_msgs.msg import JointState
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 
 from controller_node import GenomeLayout
 from evolution_node import Evaluator, GAConfig, make_optimizer
 from evolution_node.node import STATS_QOS
 from fluid_sim_node import SimConfig
 from fluidfish.node import LOCKSTEP_QOS, LockedActionClient
+from msgs_spec.action import RunEpisode
+from msgs_spec.msg import GenerationStats, Genome, JointCommands
+from msgs_spec.srv import ResetEpisode, SetGenomes
 from tests.rosutil import call, log_of, namespace, start_pair, wait_for, wait_future
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
@@ -191,12 +191,12 @@ def test_bad_input_is_refused_and_nothing_changes(pair, procs):
     # Parameters: out of range, wrong type, unknown choice, inconsistent.
     for param, words in (
         (dbl("fluid_density", -1.0), "fluid_density"),
-        (strp("fluid_density", "water"), "type"),
+        (strp("fluid_density", "water"), "must be a finite number, got 'water'"),
         (strp("drag_model", "magic"), "drag_model"),
         (intp("joints", 0), "joints"),
     ):
         (r,) = pair.set_sim(param)
-        assert not r.successful and r.reason, param.name
+        assert not r.successful and words in r.reason, (param.name, r.reason)
     # Genomes: wrong length, NaN, alpha <= 0: refused with a reason, previous genomes kept.
     bad_len = SetGenomes.Request(genomes=[Genome(joints=2, values=[0.0] * 36)] * 3)
     nan = genomes.copy()
@@ -721,6 +721,7 @@ def test_the_lockstep_taker_takes_in_order_never_calls_back_and_stops_with_its_c
     never runs; once its context is shut down a take raises instead of hanging."""
     import rclpy
     from rclpy.context import Context
+
     from fluidfish.node import COMMAND_QOS, MessageTaker
 
     ctx = Context()

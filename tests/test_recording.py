@@ -18,10 +18,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 
-from msgs_spec.msg import GenerationStats
 from evolution_node.node import STATS_QOS
-from tests.rosutil import log_of, wait_for
-from tests.rosutil import namespace, start_pair
+from msgs_spec.msg import GenerationStats
+from tests.rosutil import log_of, namespace, start_pair, wait_for
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 BIN = Path(sys.prefix) / "bin"
@@ -732,6 +731,7 @@ def test_the_foxglove_layout_shows_what_a_bag_holds(recorded):
     path resolves, on the bag's own messages (read by rosbags), to a finite number."""
     import math
     import re
+
     from ament_index_python.packages import get_package_share_directory
 
     bag, _, _ = recorded

@@ -178,9 +178,8 @@ def test_the_strouhal_number_and_stride_by_hand():
 
 
 def test_the_tail_edge_of_a_straight_fish_at_rest_is_its_tail_box_rear_face():
-    from fluid_sim_node import SimConfig, open_world
-
     from evolution_node.analysis.limits import tail_edge_z
+    from fluid_sim_node import SimConfig, open_world
 
     sim = SimConfig(engine="mujoco")
     with open_world(sim) as w:
@@ -242,9 +241,8 @@ def test_the_wide_sine_grid_contains_the_old_one_and_its_optimum():
     """WIDE_SWEEP holds every gait of SWEEP (the same gaits give the same distances, fish by
     fish of one batch), reaches the controller's Nyquist rate, and its best water gait lies
     inside its frequency range."""
-    from fluid_sim_node import SimConfig
-
     from evolution_node.analysis import gaits
+    from fluid_sim_node import SimConfig
 
     assert {(f, p, 30.0) for f, p in gaits.SWEEP} <= set(gaits.WIDE_SWEEP)
     assert max(f for f, _, _ in gaits.WIDE_SWEEP) == 30.0  # 60 Hz control: its Nyquist rate

@@ -11,11 +11,11 @@ import ast
 import importlib
 import subprocess
 import sys
-import tomllib
 from fnmatch import fnmatch
 from pathlib import Path
 
 import pytest
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("fluidfish", "fluid_sim_node", "controller_node", "evolution_node")

@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 import pytest
-from msgs_spec.msg import GenerationStats
 
 from evolution_node.node import STATS_QOS
+from msgs_spec.msg import GenerationStats
 from tests.rosutil import in_process, log_of, namespace, start_pair, wait_for
 
 pytestmark = pytest.mark.ros
@@ -52,7 +52,7 @@ def test_one_and_two_workers_give_the_same_run(procs, ros):
             name=f"evo{k}",
         )
         assert evo.wait(180) == 0, log_of(evo)
-        wait_for(lambda: len(got) == 3, 10, "3 generation statistics")
+        wait_for(lambda got=got: len(got) == 3, 10, "3 generation statistics")
         runs[k] = [np.array(m.fitness) for m in got]
         assert [m.worker_faults for m in got] == [0, 0, 0]
     ref = in_process(9, 3, 100)

@@ -5,8 +5,9 @@ them; `--check` only says whether they are current (tests/test_structure.py runs
 from __future__ import annotations
 
 import sys
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -16,9 +16,8 @@ Nothing here runs physics or statistics: those are in analysis/replication.py.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np

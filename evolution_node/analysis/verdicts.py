@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..grid import Condition
 from . import rules
 from .limits import swimming_medians, trial_measures
 
@@ -33,9 +34,7 @@ def _mid_measures(folder: Path) -> dict | None:
         return None
     result = json.loads((Path(folder) / "result.json").read_text())
     from controller_node import Network
-    from fluid_sim_node import open_world
-
-    from fluid_sim_node import SimConfig
+    from fluid_sim_node import SimConfig, open_world
 
     from ..bags.reader import read_bag
     from ..evaluator import run_episode
@@ -160,29 +159,31 @@ def load_random(out: Path | None) -> dict:
     return found
 
 
-def judge_grid(grid: dict, random: dict | None = None) -> dict:
-    """Claims 1-8 by RULES.md: {claim: {"verdict", "parts": [...]}} (JSON-ready). `random`:
-    the random search's final distances by density (load_random), claim 4b's control."""
-    out: dict = {}
-    two = [(rho, 2) for rho in DENSITIES if (rho, 2) in grid]
+def _name(cond: tuple) -> str:
+    """A (density, joints) cell's folder name, as the grid names it."""
+    return Condition(cond[0], cond[1]).name
 
-    def name(cond):
-        return f"rho{cond[0]:g}-j{cond[1]}"
 
-    if len(two) >= 2:
-        for claim, key, margin in (("1", "distance", None), ("6", "f0", 0.1)):
-            x = [c[0] for c in two for _ in grid[c]]
-            pick = (lambda t: t["distance"]) if key == "distance" else (lambda t: t["f0_hz"][0])
-            y = [pick(t) for c in two for t in grid[c]]
-            lo = float(np.median([pick(t) for t in grid[two[0]]]))
-            hi = float(np.median([pick(t) for t in grid[two[-1]]]))
-            m = 0.01 * abs(hi) if margin is None else margin
-            t = rules.trend(claim, x, y, m, -1, lo - hi)
-            out[claim] = _claim([(claim, "2 joints, the six fluids", t, rules.judge([t])[0])])
-        tests, outcomes = _per_condition(lambda ts: _shape_tests(ts)[:3], two, grid)
-        out["2"] = _claim([(t.what, name(c), t, o) for (c, t), o in zip(tests, outcomes)])
-        tests, outcomes = _per_condition(lambda ts: _shape_tests(ts)[3:], two, grid)
-        out["3"] = _claim([(t.what, name(c), t, o) for (c, t), o in zip(tests, outcomes)])
+def _density_claims(grid: dict, two: list) -> dict:
+    """Claims 1 and 6 (trends over the six fluids) and 2, 3 (each fluid's wave and strokes)."""
+    out = {}
+    for claim, key, margin in (("1", "distance", None), ("6", "f0", 0.1)):
+        x = [c[0] for c in two for _ in grid[c]]
+        pick = (lambda t: t["distance"]) if key == "distance" else (lambda t: t["f0_hz"][0])
+        y = [pick(t) for c in two for t in grid[c]]
+        lo = float(np.median([pick(t) for t in grid[two[0]]]))
+        hi = float(np.median([pick(t) for t in grid[two[-1]]]))
+        m = 0.01 * abs(hi) if margin is None else margin
+        t = rules.trend(claim, x, y, m, -1, lo - hi)
+        out[claim] = _claim([(claim, "2 joints, the six fluids", t, rules.judge([t])[0])])
+    for claim, part in (("2", slice(0, 3)), ("3", slice(3, None))):
+        tests, outcomes = _per_condition(lambda ts, part=part: _shape_tests(ts)[part], two, grid)
+        out[claim] = _claim([(t.what, _name(c), t, o) for (c, t), o in zip(tests, outcomes)])
+    return out
+
+
+def _claim4(grid: dict, random: dict | None) -> dict | None:
+    """Claim 4: the best distance rises (4a) and evolution beats random search (4b)."""
     four = []
     for rho in (AIR, WATER):
         ts = grid.get((rho, 2), [])
@@ -190,79 +191,90 @@ def judge_grid(grid: dict, random: dict | None = None) -> dict:
         if ts:
             margin = 0.01 * float(np.median([t["best_distance_last"] for t in ts]))
             four.append(
-                ("4a best distance rises", name((rho, 2)), rules.sign_test("4a", d, 0.0, margin))
+                ("4a best distance rises", _name((rho, 2)), rules.sign_test("4a", d, 0.0, margin))
             )
     for rho in (AIR, WATER):
         evolved = [t["distance"] for t in grid.get((rho, 2), [])]
         drawn = (random or {}).get(rho, [])
         if len(evolved) >= 2 and len(drawn) >= 2:
             margin = 0.01 * float(np.median(evolved))
-            four.append(
-                (
-                    "4b evolution beats random search of its budget",
-                    name((rho, 2)),
-                    _mwu("4b", evolved, drawn, margin, +1),
-                )
-            )
-    if four:
-        outcomes = rules.judge([t for *_, t in four])
-        parts = [(w, c, t, o) for (w, c, t), o in zip(four, outcomes)]
-        out["4"] = _claim(parts)
-        if not any(w.startswith("4b") for w, *_ in four):
-            out["4"]["verdict"] = (
-                "not yet judged (4b, random search of the same budget: make replication-controls)"
-            )
-    water = {n: grid.get((WATER, n), []) for n in (2, 3, 5)}
-    if all(len(v) >= 2 for v in water.values()):
-        d = {n: [t["distance"] for t in v] for n, v in water.items()}
-        m = 0.01 * float(np.median(d[2]))
-        tests = [
-            ("5a 3 joints farther than 2", _mwu("5a", d[3], d[2], m, +1)),
-            ("5b 5 joints less far than 2", _mwu("5b", d[5], d[2], m, -1)),
-        ]
-        outcomes = rules.judge([t for _, t in tests])
-        out["5"] = _claim([(w, "water", t, o) for (w, t), o in zip(tests, outcomes)])
-        amp = {n: [float(np.mean(t["amplitude_5_95_deg"])) for t in water[n]] for n in (3, 5)}
-        f0 = {n: [t["f0_hz"][0] for t in water[n]] for n in (3, 5)}
-        tests = [
-            ("8a 3 joints swing wider than 5", _mwu("8a", amp[3], amp[5], 1.0, +1)),
-            ("8b 3 joints slower than 5", _mwu("8b", f0[3], f0[5], 0.1, -1)),
-        ]
-        shapes = [(t.what, name((WATER, n)), t) for n in (3, 5) for t in _shape_tests(water[n])]
-        all_tests = [t for _, t in tests] + [t for *_, t in shapes]
-        outcomes = rules.judge(all_tests)
-        parts = [(w, "water", t, o) for (w, t), o in zip(tests, outcomes[:2])]
-        parts += [(w, c, t, o) for (w, c, t), o in zip(shapes, outcomes[2:])]
-        out["8"] = _claim(parts)
+            test = _mwu("4b", evolved, drawn, margin, +1)
+            four.append(("4b evolution beats random search of its budget", _name((rho, 2)), test))
+    if not four:
+        return None
+    outcomes = rules.judge([t for *_, t in four])
+    judged = _claim([(w, c, t, o) for (w, c, t), o in zip(four, outcomes)])
+    if not any(w.startswith("4b") for w, *_ in four):
+        judged["verdict"] = (
+            "not yet judged (4b, random search of the same budget: make replication-controls)"
+        )
+    return judged
+
+
+def _topology_claims(water: dict) -> dict:
+    """Claims 5 (distance by joints) and 8 (3 against 5 joints, and their shapes), in water."""
+    d = {n: [t["distance"] for t in v] for n, v in water.items()}
+    m = 0.01 * float(np.median(d[2]))
+    tests = [
+        ("5a 3 joints farther than 2", _mwu("5a", d[3], d[2], m, +1)),
+        ("5b 5 joints less far than 2", _mwu("5b", d[5], d[2], m, -1)),
+    ]
+    outcomes = rules.judge([t for _, t in tests])
+    out = {"5": _claim([(w, "water", t, o) for (w, t), o in zip(tests, outcomes)])}
+    amp = {n: [float(np.mean(t["amplitude_5_95_deg"])) for t in water[n]] for n in (3, 5)}
+    f0 = {n: [t["f0_hz"][0] for t in water[n]] for n in (3, 5)}
+    tests = [
+        ("8a 3 joints swing wider than 5", _mwu("8a", amp[3], amp[5], 1.0, +1)),
+        ("8b 3 joints slower than 5", _mwu("8b", f0[3], f0[5], 0.1, -1)),
+    ]
+    shapes = [(t.what, _name((WATER, n)), t) for n in (3, 5) for t in _shape_tests(water[n])]
+    all_tests = [t for _, t in tests] + [t for *_, t in shapes]
+    outcomes = rules.judge(all_tests)
+    parts = [(w, "water", t, o) for (w, t), o in zip(tests, outcomes[:2])]
+    parts += [(w, c, t, o) for (w, c, t), o in zip(shapes, outcomes[2:])]
+    out["8"] = _claim(parts)
+    return out
+
+
+def _claim7(grid: dict) -> dict | None:
+    """Claim 7: the mid-run elite against the final one, paired, in air and water."""
     seven = []
     for rho, parts in ((AIR, ("7a", "7b")), (WATER, ("7c",))):
         ts = [t for t in grid.get((rho, 2), []) if t.get("mid")]
         if len(ts) < 2:
             continue
-        final_d = [t["distance"] for t in ts]
-        margin = 0.01 * float(np.median(final_d))
+        margin = 0.01 * float(np.median([t["distance"] for t in ts]))
         for p in parts:
             if p == "7a":
                 diff = [t["mid"]["f0_hz"][0] - t["f0_hz"][0] for t in ts]
-                seven.append(
-                    (
-                        "7a mid-run elite oscillates faster",
-                        name((rho, 2)),
-                        rules.sign_test(p, diff, 0.0, 0.1, +1),
-                    )
-                )
+                test = rules.sign_test(p, diff, 0.0, 0.1, +1)
+                seven.append(("7a mid-run elite oscillates faster", _name((rho, 2)), test))
             else:
                 diff = [t["mid"]["distance"] - t["distance"] for t in ts]
-                seven.append(
-                    (
-                        f"{p} mid-run elite moves less far",
-                        name((rho, 2)),
-                        rules.sign_test(p, diff, 0.0, margin, -1),
-                    )
-                )
-    if seven:
-        outcomes = rules.judge([t for *_, t in seven])
-        out["7"] = _claim([(w, c, t, o) for (w, c, t), o in zip(seven, outcomes)])
+                test = rules.sign_test(p, diff, 0.0, margin, -1)
+                seven.append((f"{p} mid-run elite moves less far", _name((rho, 2)), test))
+    if not seven:
+        return None
+    outcomes = rules.judge([t for *_, t in seven])
+    return _claim([(w, c, t, o) for (w, c, t), o in zip(seven, outcomes)])
+
+
+def judge_grid(grid: dict, random: dict | None = None) -> dict:
+    """Claims 1-8 by RULES.md: {claim: {"verdict", "parts": [...]}} (JSON-ready). `random`:
+    the random search's final distances by density (load_random), claim 4b's control."""
+    out: dict = {}
+    two = [(rho, 2) for rho in DENSITIES if (rho, 2) in grid]
+    if len(two) >= 2:
+        out.update(_density_claims(grid, two))
+    four = _claim4(grid, random)
+    if four is not None:
+        out["4"] = four
+    water = {n: grid.get((WATER, n), []) for n in (2, 3, 5)}
+    if all(len(v) >= 2 for v in water.values()):
+        out.update(_topology_claims(water))
+    seven = _claim7(grid)
+    if seven is not None:
+        out["7"] = seven
     return out
 
 

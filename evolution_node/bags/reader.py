@@ -195,16 +195,12 @@ def _read_db3(path: Path, out: dict, problems: list, store) -> None:
         problems.append(f"{path.name}: not a readable sqlite3 bag file ({exc}); skipped")
 
 
-def read_bag(path: str | Path, raw: bool = False) -> RunBag:
-    """Read a bag folder written by a Fluid Fish run (or one storage file of it); raise
-    BagReadError if it is none.
-
-    raw=True keeps each message as its CDR bytes (for replay) instead of decoding it.
-    """
+def bag_folder(path: str | Path) -> tuple[Path, Path | None]:
+    """(the bag's folder, the one storage file asked for or None): a bag is a folder, or one of
+    its .mcap/.db3 files beside its metadata.yaml; BagReadError in one line otherwise."""
     path = Path(path)
     if not path.exists():
         raise BagReadError(f"{path} does not exist")
-    only = None
     if path.is_file() and path.suffix in (".mcap", ".db3"):
         # One storage file of a bag (e.g. one generation): its folder's metadata, that file alone.
         if not (path.parent / "metadata.yaml").is_file():
@@ -212,50 +208,41 @@ def read_bag(path: str | Path, raw: bool = False) -> RunBag:
                 f"{path} is a storage file without its bag's metadata.yaml next to it; "
                 "give the bag folder"
             )
-        path, only = path.parent, path
-    elif not path.is_dir():
+        return path.parent, path
+    if not path.is_dir():
         raise BagReadError(
             f"{path} is not a rosbag2 bag (a bag is a folder with metadata.yaml, "
             "or one of its .mcap/.db3 files)"
         )
-    problems = []
+    return path, None
+
+
+def _metadata(path: Path, problems: list) -> tuple[dict, list[Path]]:
+    """The bag's metadata and its storage files; without metadata.yaml (a run stopped before its
+    first generation finished), the storage files found, said in `problems`."""
     meta_file = path / "metadata.yaml"
     if meta_file.is_file():
         try:
             meta = yaml.safe_load(meta_file.read_text())["rosbag2_bagfile_information"]
         except (yaml.YAMLError, KeyError, TypeError) as exc:
             raise BagReadError(f"{meta_file} is not rosbag2 metadata ({exc})") from None
-        files = [path / f for f in meta.get("relative_file_paths", [])]
-    else:
-        meta = {}
-        files = sorted(list(path.glob("*.mcap")) + list(path.glob("*.db3")))
-        if not files:
-            raise BagReadError(
-                f"{path} is not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 files)"
-            )
-        problems.append(
-            "no metadata.yaml (the run stopped before its first generation finished?); "
-            "read the storage files found instead"
-        )
-    for torn in sorted(path.glob(".gen-*")):
-        problems.append(
-            f"{torn.name}: the generation being written when the run stopped; not readable, "
-            "skipped"
-        )
-    try:
-        run = json.loads((meta.get("custom_data") or {}).get("fluidfish.run", "{}"))
-    except json.JSONDecodeError:
-        run = {}
-    if meta and not run:
+        return meta, [path / f for f in meta.get("relative_file_paths", [])]
+    files = sorted(list(path.glob("*.mcap")) + list(path.glob("*.db3")))
+    if not files:
         raise BagReadError(
-            f"{path} is a rosbag2 bag but not one recorded by a Fluid Fish run "
-            "(no fluidfish.run metadata)"
+            f"{path} is not a rosbag2 bag (no metadata.yaml and no .mcap/.db3 files)"
         )
-    if only is not None:
-        files = [only]
-    store = None if raw else streams.typestore()
+    problems.append(
+        "no metadata.yaml (the run stopped before its first generation finished?); "
+        "read the storage files found instead"
+    )
+    return {}, files
+
+
+def _read_files(path: Path, files: list, meta: dict, problems: list, store) -> dict:
+    """Every message of `files`, by topic; a file that yields fewer messages than metadata.yaml
+    lists for it is damaged, and said in `problems`."""
     messages: dict = {}
-    # What metadata.yaml says each storage file holds: a file that yields fewer is damaged.
     listed = {
         str(e.get("path")): e.get("message_count")
         for e in meta.get("files") or []
@@ -278,6 +265,34 @@ def read_bag(path: str | Path, raw: bool = False) -> RunBag:
                 f"{f.name}: {got} of the {expected} messages metadata.yaml lists could be read "
                 "(the file is damaged); the rest skipped"
             )
+    return messages
+
+
+def read_bag(path: str | Path, raw: bool = False) -> RunBag:
+    """Read a bag folder written by a Fluid Fish run (or one storage file of it); raise
+    BagReadError if it is none.
+
+    raw=True keeps each message as its CDR bytes (for replay) instead of decoding it.
+    """
+    path, only = bag_folder(path)
+    problems: list = []
+    meta, files = _metadata(path, problems)
+    for torn in sorted(path.glob(".gen-*")):
+        problems.append(
+            f"{torn.name}: the generation being written when the run stopped; not readable, "
+            "skipped"
+        )
+    try:
+        run = json.loads((meta.get("custom_data") or {}).get("fluidfish.run", "{}"))
+    except json.JSONDecodeError:
+        run = {}
+    if meta and not run:
+        raise BagReadError(
+            f"{path} is a rosbag2 bag but not one recorded by a Fluid Fish run "
+            "(no fluidfish.run metadata)"
+        )
+    store = None if raw else streams.typestore()
+    messages = _read_files(path, [only] if only is not None else files, meta, problems, store)
     types = messages.pop("__types__", {})
     for msgs in messages.values():
         msgs.sort(key=lambda x: x[0])

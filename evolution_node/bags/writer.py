@@ -37,15 +37,13 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-
-from fluidfish import timeline
-from fluidfish.files import atomic_write
-from fluidfish.params import StartupError
 import yaml
 
 from controller_node import Network
-from fluid_sim_node import BatchWorld, PHYSICS_VERSION, SimConfig, open_world
-from fluid_sim_node import streams
+from fluid_sim_node import PHYSICS_VERSION, BatchWorld, SimConfig, open_world, streams
+from fluidfish import timeline
+from fluidfish.files import atomic_write
+from fluidfish.params import StartupError
 
 from ..evaluator import run_episode
 from ..loop import best_index
@@ -353,7 +351,7 @@ class BagRecorder:
         for name, gen in zip(names, gens):
             if gen >= k:
                 (self.path / name).unlink(missing_ok=True)
-        for name, gen in sorted(zip(names, gens), key=lambda t: t[1])[:k]:
+        for name, _gen in sorted(zip(names, gens), key=lambda t: t[1])[:k]:
             self._merge(
                 {
                     "files": [f for f in meta["files"] if f["path"] == name],

@@ -59,15 +59,18 @@ def physics(repeats: int) -> dict:
         for fluid in (True, False):
             with open_world(SimConfig(batch_size=N)) as w:
                 tg = targets_of(N)
-                r = _rate(lambda: w.step(tg, fluid=fluid), steps, repeats) * N
+                r = (
+                    _rate(lambda w=w, tg=tg, fluid=fluid: w.step(tg, fluid=fluid), steps, repeats)
+                    * N
+                )
             out[(N, fluid)] = r
         with open_world(SimConfig(batch_size=N, engine="mujoco")) as w:
             tg = targets_of(N)
             w.step(tg)  # the compiled kernels load on the first step
-            out[("mujoco world", N)] = _rate(lambda: w.step(tg), steps, repeats) * N
+            out[("mujoco world", N)] = _rate(lambda w=w, tg=tg: w.step(tg), steps, repeats) * N
     try:
-        import mujoco
         import gymnasium
+        import mujoco
 
         xml = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets" / "swimmer.xml"
         model = mujoco.MjModel.from_xml_path(str(xml))
@@ -523,7 +526,7 @@ def substeps_table(substeps=(1, 2, 4, 8, 16)) -> int:
                 worst_err = max(worst_err, abs(dist - d16) / abs(d16))
             with open_world(SimConfig(substeps=S, com_correction=corr, batch_size=30)) as w:
                 tg = np.tile([[0.3, -0.3]], (30, 1))
-                cost = 1.0 / _rate(lambda: w.step(tg), 60, 2)
+                cost = 1.0 / _rate(lambda w=w, tg=tg: w.step(tg), 60, 2)
             base_cost = base_cost or cost
             print(
                 f"  {'on ' if corr else 'off'}        {S:>8} | {worst_drift:>20.2%} | "

@@ -80,7 +80,6 @@ def soak(
 ) -> SoakResult:
     """Run the soak (see the module docstring); progress(episode) after each sample."""
     from fluidfish.domain import claim_domain
-
     from fluidfish.process import NodeProcesses, node_command
 
     domain, lock = claim_domain(230, 20)  # held until this function returns

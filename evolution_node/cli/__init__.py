@@ -36,29 +36,26 @@ def main(argv: list[str] | None = None, release=None) -> int:
     """Entry point of the `fluidfish` console script. `release`: delivers a Ctrl-C or SIGTERM
     held while the imports ran (evolution_node/entry.py, fluidfish.lifecycle), inside the handling
     below."""
-    import signal
+    from fluidfish.lifecycle import dump_stacks_on, sigterm_raises
 
-    from .common import Terminated, raise_terminated
+    from .common import Terminated
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    # `kill -USR1 <pid>` prints every thread's Python stack to stderr: for a run that seems stuck.
-    import faulthandler
-
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
-    try:
-        signal.signal(signal.SIGTERM, raise_terminated)
-        if release is not None:
-            release()
-        return int(args.func(args) or 0)
-    except UserError as exc:
-        print(f"fluidfish {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, Terminated) as exc:
-        print(f"fluidfish {args.command}: interrupted", file=sys.stderr)
-        return 130 if isinstance(exc, KeyboardInterrupt) else 143
-    except BrokenPipeError:
-        return _closed_stdout()
+    dump_stacks_on()  # `kill -USR1 <pid>`: every thread's Python stack, for a run that seems stuck
+    with sigterm_raises():
+        try:
+            if release is not None:
+                release()
+            return int(args.func(args) or 0)
+        except UserError as exc:
+            print(f"fluidfish {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        except (KeyboardInterrupt, Terminated) as exc:
+            print(f"fluidfish {args.command}: interrupted", file=sys.stderr)
+            return 130 if isinstance(exc, KeyboardInterrupt) else 143
+        except BrokenPipeError:
+            return _closed_stdout()
 
 
 def _closed_stdout() -> int:

@@ -116,48 +116,54 @@ def cmd_report(args) -> int:
     return 0
 
 
-def cmd_replay(args) -> int:
-    """Publish a bag onto ROS topics, or re-simulate it."""
+def _resimulate(args) -> int:
+    """`replay --resimulate`: the recorded genomes through the simulator again, the largest
+    deviation from the recorded trajectories; exit 1 above 1e-9."""
     import json
     from dataclasses import asdict
 
+    bag = _read(args.bag)
+    if not bag.run:
+        raise UserError(f"{args.bag} holds no run metadata to re-simulate with")
+    from fluid_sim_node import PHYSICS_VERSION
+
+    recorded = bag.run.get("physics_version", 1)
+    if recorded != PHYSICS_VERSION:
+        raise UserError(
+            f"{args.bag} was recorded under physics version {recorded} "
+            f"(drag model {bag.run.get('sim', {}).get('drag_model', '?')}); this is version "
+            f"{PHYSICS_VERSION}, so a re-simulation cannot reproduce it"
+        )
+    from evolution_node.bags.resimulate import resimulate
+
+    try:
+        result = resimulate(bag)
+    except (ValueError, KeyError) as exc:  # a bag whose episodes do not fit its own metadata
+        raise UserError(f"{args.bag} cannot be re-simulated: {exc}") from None
+    print(json.dumps(asdict(result)))
+    if result.episodes == 0:
+        raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
+    if result.max_deviation > 1e-9:
+        recorded_with = bag.run.get("versions", {}).get("fluidfish")
+        print(
+            f"fluidfish replay: the re-simulation deviates from the recording by "
+            f"{result.max_deviation:.3g} (recorded with fluidfish {recorded_with}: other "
+            "physics "
+            "code or parameters?)",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def cmd_replay(args) -> int:
+    """Publish a bag onto ROS topics, or re-simulate it."""
     if args.rate <= 0:
         raise UserError(f"--rate must be > 0, got {args.rate}")
     if not args.resimulate:
         checked_domain()  # before anything joins ROS (rclpy's own error is a page of DDS's)
     if args.resimulate:
-        bag = _read(args.bag)
-        if not bag.run:
-            raise UserError(f"{args.bag} holds no run metadata to re-simulate with")
-        from fluid_sim_node import PHYSICS_VERSION
-
-        recorded = bag.run.get("physics_version", 1)
-        if recorded != PHYSICS_VERSION:
-            raise UserError(
-                f"{args.bag} was recorded under physics version {recorded} "
-                f"(drag model {bag.run.get('sim', {}).get('drag_model', '?')}); this is version "
-                f"{PHYSICS_VERSION}, so a re-simulation cannot reproduce it"
-            )
-        from evolution_node.bags.resimulate import resimulate
-
-        try:
-            result = resimulate(bag)
-        except (ValueError, KeyError) as exc:  # a bag whose episodes do not fit its own metadata
-            raise UserError(f"{args.bag} cannot be re-simulated: {exc}") from None
-        print(json.dumps(asdict(result)))
-        if result.episodes == 0:
-            raise UserError(f"{args.bag} holds no recorded episode to re-simulate")
-        if result.max_deviation > 1e-9:
-            recorded_with = bag.run.get("versions", {}).get("fluidfish")
-            print(
-                f"fluidfish replay: the re-simulation deviates from the recording by "
-                f"{result.max_deviation:.3g} (recorded with fluidfish {recorded_with}: other "
-                "physics "
-                "code or parameters?)",
-                file=sys.stderr,
-            )
-            return 1
-        return 0
+        return _resimulate(args)
     bag = _read(args.bag, raw=True)
     if args.topics:
         unknown = sorted(set(args.topics) - set(bag.messages))

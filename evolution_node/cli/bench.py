@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import signal
 import sys
 
-from .common import Terminated, positive_float, positive_int, raise_terminated
+from fluidfish.lifecycle import sigterm_raises
+
+from .common import Terminated, positive_float, positive_int
 
 __all__ = ["register", "cmd_bench", "cmd_soak"]
 
@@ -71,19 +72,17 @@ def cmd_soak(args) -> int:
         "through the three nodes",
         flush=True,
     )
-    previous = signal.signal(signal.SIGTERM, raise_terminated)
-    try:
-        result = soak(
-            args.episodes,
-            args.steps,
-            args.population,
-            progress=lambda ep: print(f"  episode {ep}/{args.episodes}", flush=True),
-        )
-    except (KeyboardInterrupt, Terminated) as exc:
-        print("fluidfish soak: interrupted; every node stopped", file=sys.stderr)
-        return 130 if isinstance(exc, KeyboardInterrupt) else 143
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with sigterm_raises():
+        try:
+            result = soak(
+                args.episodes,
+                args.steps,
+                args.population,
+                progress=lambda ep: print(f"  episode {ep}/{args.episodes}", flush=True),
+            )
+        except (KeyboardInterrupt, Terminated) as exc:
+            print("fluidfish soak: interrupted; every node stopped", file=sys.stderr)
+            return 130 if isinstance(exc, KeyboardInterrupt) else 143
     print(result.report(args.max_growth_mb), flush=True)
     return 0 if result.ok(args.max_growth_mb) else 1
 

@@ -4,8 +4,10 @@ parser that prints one line, SIGTERM as an exception, and the physics flags."""
 from __future__ import annotations
 
 import argparse
-import sys
 import math
+import sys
+
+from fluidfish.lifecycle import Terminated, raise_terminated
 
 __all__ = [
     "UserError",
@@ -53,14 +55,6 @@ def checked_domain() -> None:
 class Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, no usage dump
         self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-class Terminated(Exception):
-    """SIGTERM arrived (raised from the handler `fluidfish` installs)."""
-
-
-def raise_terminated(signum, frame):
-    raise Terminated()
 
 
 def positive_float(text: str) -> float:

@@ -93,8 +93,8 @@ def episode_physics(args, sim_cls) -> dict:
 def cmd_episode(args) -> int:
     """Run one episode in-process; write its trajectory CSV; print one JSON line."""
     from controller_node import GaitError, Network, parse_gait
-    from evolution_node.evaluator import run_episode
     from evolution_node.analysis.rhythm import joint_rhythm
+    from evolution_node.evaluator import run_episode
     from fluid_sim_node import ConfigError, SimConfig, open_world
 
     if args.gait is not None and args.genome is not None:

@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from fluidfish.lifecycle import sigterm_raises
 from fluidfish.process import NodeProcesses, node_command
 
 from .common import (
@@ -19,7 +19,6 @@ from .common import (
     field_flag,
     me,
     positive_int,
-    raise_terminated,
 )
 
 __all__ = ["register", "cmd_evolve", "cmd_worker"]
@@ -106,12 +105,9 @@ def _discovery_env() -> dict:
     return env
 
 
-def cmd_evolve(args) -> int:
-    """Start N fluid_sim/ann_controller pairs and the evolution node; wait for the run."""
-    from evolution_node.results import generation_count
-
-    if args.params_file is not None and not Path(args.params_file).is_file():
-        raise UserError(f"--params-file {args.params_file} does not exist")
+def _results_folder(args) -> Path:
+    """--out (a new folder under runs/ when not given), checked against --resume: a run is
+    continued only from its own results, and earlier results are never overwritten."""
     out = (
         Path(args.out)
         if args.out
@@ -128,13 +124,18 @@ def cmd_evolve(args) -> int:
             f"--out {out} already exists and is not empty; choose another folder "
             "(earlier results are never overwritten), or continue it with --resume"
         )
+    return out
+
+
+def _run_flags(args, out: Path, spaces: list[str]) -> dict:
+    """The evolution node's parameters from the flags given: the run's settings as declared (on
+    --resume, the run's own for every one not given), the bag's, the workers'."""
     from evolution_node.config import RUN_SETTINGS
 
     flags = {name: getattr(args, name) for name in RUN_SETTINGS}  # the run's settings, as declared
     if args.resume:
         flags.update(saved_settings(out, flags, args.params_file))
         _resume_bag(args, out)
-    bag = None
     if args.bag is not None:
         bag = Path(args.bag)
         if bag.exists() and not args.resume:
@@ -149,12 +150,20 @@ def cmd_evolve(args) -> int:
         )
     elif args.watch_rate:
         raise UserError("--watch-rate paces the recorded episode streams (best/*): it needs --bag")
-    spaces = [f"/w{k}" for k in range(args.workers)] if args.workers > 1 else [""]
     if args.workers > 1:
         flags["workers"] = "[" + ",".join(spaces) + "]"
     if args.resume:
         flags["resume"] = "true"
-    given = {k: v for k, v in flags.items() if v is not None}
+    return {k: v for k, v in flags.items() if v is not None}
+
+
+def cmd_evolve(args) -> int:
+    """Start N fluid_sim/ann_controller pairs and the evolution node; wait for the run."""
+    if args.params_file is not None and not Path(args.params_file).is_file():
+        raise UserError(f"--params-file {args.params_file} does not exist")
+    out = _results_folder(args)
+    spaces = [f"/w{k}" for k in range(args.workers)] if args.workers > 1 else [""]
+    given = _run_flags(args, out, spaces)
     evo = [a for k, v in given.items() for a in ("-p", f"{k}:={v}")] + [
         "-p",
         f"out_dir:={out.resolve()}",
@@ -178,58 +187,76 @@ def cmd_evolve(args) -> int:
         + (f" (resumed after generation {finished_generations(out)})" if args.resume else ""),
         flush=True,
     )
-    previous = signal.signal(signal.SIGTERM, raise_terminated)
-    try:
-        with NodeProcesses() as procs:
-            pairs = _start_pairs(procs, spaces, common, env)
-            evo_p = procs.start(
-                "evolution", node_command("evolution_node") + ["--ros-args"] + common + evo, env
+    with sigterm_raises():
+        try:
+            with NodeProcesses() as procs:
+                pairs = _start_pairs(procs, spaces, common, env)
+                evo_p = procs.start(
+                    "evolution",
+                    node_command("evolution_node") + ["--ros-args"] + common + evo,
+                    env,
+                )
+                rc = _supervise(procs, pairs, evo_p, several=len(spaces) > 1)
+        except (KeyboardInterrupt, Terminated) as exc:
+            return _interrupted(args, out, run, 130 if isinstance(exc, KeyboardInterrupt) else 143)
+    return _ended(rc, out, run, args.bag)
+
+
+def _supervise(procs, pairs, evo_p, several: bool) -> int | None:
+    """Wait for the evolution node's exit code. A pair that exits stops the run (None: said),
+    unless there are several workers: the evolution node then hands its share to the others."""
+    lost: set = set()
+    while (rc := evo_p.poll()) is None:
+        for name, p in pairs:
+            if p.poll() is None or name in lost:
+                continue
+            lost.add(name)
+            if not several:
+                procs.stop()
+                print(
+                    f"fluidfish evolve: error: {name} exited with code {p.returncode}; run "
+                    "stopped",
+                    file=sys.stderr,
+                )
+                return None
+            print(
+                f"fluidfish evolve: warning: {name} exited with code {p.returncode}; its "
+                "worker's genomes go to the others",
+                file=sys.stderr,
+                flush=True,
             )
-            lost: set = set()
-            while True:
-                rc = evo_p.poll()
-                if rc is not None:
-                    break
-                for name, p in pairs:
-                    if p.poll() is not None and name not in lost:
-                        lost.add(name)
-                        if len(spaces) == 1:
-                            procs.stop()
-                            print(
-                                f"fluidfish evolve: error: {name} exited with code "
-                                f"{p.returncode}; run stopped",
-                                file=sys.stderr,
-                            )
-                            return 1
-                        # With several workers the evolution node hands the pair's share to the
-                        # others.
-                        print(
-                            f"fluidfish evolve: warning: {name} exited with code {p.returncode}; "
-                            "its worker's "
-                            "genomes go to the others",
-                            file=sys.stderr,
-                            flush=True,
-                        )
-                time.sleep(0.1)
-    except (KeyboardInterrupt, Terminated) as exc:
-        code = 130 if isinstance(exc, KeyboardInterrupt) else 143
-        done = finished_generations(out)
-        if done and (out / "config.json").is_file():
-            workers = f" --workers {args.workers}" if args.workers > 1 else ""
-            what = (
-                f"the finished generations are in {out} (continue with: {me()} evolve "
-                f"--resume --out {out}{workers})"
-            )
-        else:
-            what = "nothing was written (start it again with the same command)"
-        print(
-            f"fluidfish evolve: interrupted {generation_count(done, run.generations)}; every "
-            f"node stopped; {what}",
-            file=sys.stderr,
+        time.sleep(0.1)
+    return rc
+
+
+def _interrupted(args, out: Path, run, code: int) -> int:
+    """Ctrl-C or SIGTERM: every node stopped; what was kept, and the command that continues."""
+    from evolution_node.results import generation_count
+
+    done = finished_generations(out)
+    if done and (out / "config.json").is_file():
+        workers = f" --workers {args.workers}" if args.workers > 1 else ""
+        what = (
+            f"the finished generations are in {out} (continue with: {me()} evolve "
+            f"--resume --out {out}{workers})"
         )
-        return code
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    else:
+        what = "nothing was written (start it again with the same command)"
+    print(
+        f"fluidfish evolve: interrupted {generation_count(done, run.generations)}; every "
+        f"node stopped; {what}",
+        file=sys.stderr,
+    )
+    return code
+
+
+def _ended(rc: int | None, out: Path, run, bag) -> int:
+    """The command's exit code and last line for the evolution node's exit code `rc` (None: a
+    pair exited and stopped the run, already said)."""
+    from evolution_node.results import generation_count
+
+    if rc is None:
+        return 1
     if rc in (130, 143, -2, -15):
         print(
             f"fluidfish evolve: the evolution node was interrupted "
@@ -291,25 +318,23 @@ def cmd_worker(args) -> int:
         f"{reach}; add {ns} to the evolution node's workers. Ctrl-C stops them.",
         flush=True,
     )
-    previous = signal.signal(signal.SIGTERM, raise_terminated)
-    try:
-        with NodeProcesses() as procs:
-            pairs = _start_pairs(procs, [ns], common, env)
-            while True:
-                for name, p in pairs:
-                    if p.poll() is not None:
-                        print(
-                            f"fluidfish worker: error: {name} exited with code {p.returncode}; "
-                            "worker stopped",
-                            file=sys.stderr,
-                        )
-                        return 1
-                time.sleep(0.1)
-    except (KeyboardInterrupt, Terminated) as exc:
-        print(f"fluidfish worker: {ns} stopped", file=sys.stderr)
-        return 130 if isinstance(exc, KeyboardInterrupt) else 143
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with sigterm_raises():
+        try:
+            with NodeProcesses() as procs:
+                pairs = _start_pairs(procs, [ns], common, env)
+                while True:
+                    for name, p in pairs:
+                        if p.poll() is not None:
+                            print(
+                                f"fluidfish worker: error: {name} exited with code "
+                                f"{p.returncode}; worker stopped",
+                                file=sys.stderr,
+                            )
+                            return 1
+                    time.sleep(0.1)
+        except (KeyboardInterrupt, Terminated) as exc:
+            print(f"fluidfish worker: {ns} stopped", file=sys.stderr)
+            return 130 if isinstance(exc, KeyboardInterrupt) else 143
 
 
 def register(sub) -> None:
@@ -317,9 +342,7 @@ def register(sub) -> None:
     ev = sub.add_parser("evolve", help="run the three ROS 2 nodes together and evolve a fish")
     # Defaults None: a flag not given leaves the value to --params-file, else the node's default
     # (explicit flag > params file > default; tests/test_cli.py checks the order).
-    from evolution_node.config import EvolutionConfig
-
-    from evolution_node.config import RUN_SETTINGS
+    from evolution_node.config import RUN_SETTINGS, EvolutionConfig
 
     for name in RUN_SETTINGS:  # every setting a run owns, as the cores declare it
         field_flag(ev, EvolutionConfig, name, with_default=False)

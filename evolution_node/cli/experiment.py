@@ -9,6 +9,8 @@ from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 
+from fluidfish.lifecycle import ignore_signals, sigterm_raises
+
 from .common import (
     Terminated,
     UserError,
@@ -16,7 +18,6 @@ from .common import (
     me,
     positive_float,
     positive_int,
-    raise_terminated,
 )
 
 __all__ = ["register", "cmd_experiment"]
@@ -24,6 +25,7 @@ __all__ = ["register", "cmd_experiment"]
 
 def cmd_experiment(args) -> int:
     """The paper's grid as trials on disk; statistics per claim into OUT/summary.md."""
+    from evolution_node.analysis.replication import write_summary
     from evolution_node.experiment import (
         ExperimentError,
         conditions,
@@ -31,7 +33,6 @@ def cmd_experiment(args) -> int:
         plan,
         run_experiment,
     )
-    from evolution_node.analysis.replication import write_summary
     from evolution_node.experiment.midrun import complete_mid_runs
     from evolution_node.grid import VARIANT_NAMES
 
@@ -105,47 +106,44 @@ def cmd_experiment(args) -> int:
         except OSError as exc:
             raise UserError(f"cannot write into {out}: {exc.strerror or exc}") from None
         print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
-    previous = signal.signal(signal.SIGTERM, raise_terminated)
-    failed: list[str] = []
-    try:
-        if client is None:
-            run_experiment(specs, jobs, total)
-        else:
-            from evolution_node.experiment.cluster import SchedulerLost, run_on_cluster
+    with sigterm_raises():
+        failed: list[str] = []
+        try:
+            if client is None:
+                run_experiment(specs, jobs, total)
+            else:
+                from evolution_node.experiment.cluster import SchedulerLost, run_on_cluster
 
-            try:
-                _, failed = run_on_cluster(client, specs, out, total, args.shared_out)
-            except SchedulerLost:
-                write_summary(out)
-                raise UserError(
-                    f"the Dask scheduler at {args.scheduler} went away; the finished trials are "
-                    f"saved in {out}. Continue with: {again}"
-                ) from None
-    except ExperimentError as exc:
-        write_summary(out)
-        raise UserError(str(exc)) from None
-    except OSError as exc:  # a trial could not write its folder (read-only, full, removed)
-        raise UserError(
-            f"a trial cannot write into {out}: {exc.strerror or exc}; the finished "
-            f"generations are saved. Continue with: {again}"
-        ) from None
-    except (KeyboardInterrupt, Terminated) as exc:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second signal must not cut the summary
-        write_summary(out)
-        print(
-            "fluidfish experiment: interrupted; every worker stopped, the finished generations "
-            "are "
-            f"saved. Continue with: {again}",
-            file=sys.stderr,
-        )
-        # Out now, past the interpreter's exit hooks: concurrent.futures' one joins the process
-        # pool's manager thread, which can hang for ever once its workers were killed (CPython
-        # issue 83386). Everything of the run is on disk (atomic writes) and flushed here.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(130 if isinstance(exc, KeyboardInterrupt) else 143)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+                try:
+                    _, failed = run_on_cluster(client, specs, out, total, args.shared_out)
+                except SchedulerLost:
+                    write_summary(out)
+                    raise UserError(
+                        f"the Dask scheduler at {args.scheduler} went away; the finished trials "
+                        f"are saved in {out}. Continue with: {again}"
+                    ) from None
+        except ExperimentError as exc:
+            write_summary(out)
+            raise UserError(str(exc)) from None
+        except OSError as exc:  # a trial could not write its folder (read-only, full, removed)
+            raise UserError(
+                f"a trial cannot write into {out}: {exc.strerror or exc}; the finished "
+                f"generations are saved. Continue with: {again}"
+            ) from None
+        except (KeyboardInterrupt, Terminated) as exc:
+            ignore_signals(signal.SIGTERM)  # a second signal must not cut the summary
+            write_summary(out)
+            print(
+                "fluidfish experiment: interrupted; every worker stopped, the finished "
+                f"generations are saved. Continue with: {again}",
+                file=sys.stderr,
+            )
+            # Out now, past the interpreter's exit hooks: concurrent.futures' one joins the process
+            # pool's manager thread, which can hang for ever once its workers were killed (CPython
+            # issue 83386). Everything of the run is on disk (atomic writes) and flushed here.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130 if isinstance(exc, KeyboardInterrupt) else 143)
     if client is not None:
         client.close()
     complete_mid_runs(out)  # trials finished before trials recorded their mid-run elite

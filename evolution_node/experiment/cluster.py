@@ -224,19 +224,7 @@ def run_on_cluster(
                         raise SchedulerLost()
                 pending -= done
                 for f in done:
-                    s = futures[f]
-                    if f.status != "finished":
-                        exc = f.exception() if f.status == "error" else f.status
-                        failed.append(
-                            f"{s.condition.name} trial {s.index} failed on a worker: "
-                            + f"{type(exc).__name__}: {exc}".splitlines()[0]
-                        )
-                        tbar.update(1)
-                        continue
-                    result, archive = f.result()
-                    if archive is not None:
-                        _unpack(archive, Path(s.folder))
-                    results.append(result)
+                    _take(f, futures[f], results, failed)
                     tbar.update(1)
                 if pending and not done:
                     time.sleep(0.2)
@@ -246,6 +234,22 @@ def run_on_cluster(
     finally:
         (out / f".cluster-{token}").unlink(missing_ok=True)
     return results, failed
+
+
+def _take(future, spec: TrialSpec, results: list, failed: list) -> None:
+    """A finished task's result into `results` (its folder unpacked under --out when it was run
+    aside), or one line into `failed`."""
+    if future.status != "finished":
+        exc = future.exception() if future.status == "error" else future.status
+        failed.append(
+            f"{spec.condition.name} trial {spec.index} failed on a worker: "
+            + f"{type(exc).__name__}: {exc}".splitlines()[0]
+        )
+        return
+    result, archive = future.result()
+    if archive is not None:
+        _unpack(archive, Path(spec.folder))
+    results.append(result)
 
 
 def _stop(client, stop, futures) -> None:

@@ -13,7 +13,13 @@ from concurrent.futures.process import BrokenProcessPool
 
 from tqdm import tqdm
 
-from fluidfish.lifecycle import deliver, die_with_parent, record_signals, restore_handlers
+from fluidfish.lifecycle import (
+    deliver,
+    die_with_parent,
+    ignore_signals,
+    record_signals,
+    restore_handlers,
+)
 
 from .. import state
 from ..grid import ExperimentError, TrialSpec
@@ -146,8 +152,7 @@ def _init_worker(q) -> None:
     global _progress_queue
     _progress_queue = q
     die_with_parent(signal.SIGKILL)  # SIGTERM is ignored here; state.json is atomic
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ignore_signals()
 
 
 def _worker(spec: TrialSpec) -> dict:

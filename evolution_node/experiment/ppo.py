@@ -121,23 +121,28 @@ def swim_vec_env(num_envs: int, **kwargs):
             dones = terminated | truncated
             self._returns += reward
             self._lengths += 1
-            infos = []
-            for k in range(self.num_envs):
-                if not dones[k]:
-                    infos.append(self._one(info, k) | {"TimeLimit.truncated": False})
-                    continue
-                one = self._one(info["final_info"], k)
-                one["TimeLimit.truncated"] = bool(truncated[k] and not terminated[k])
-                one["terminal_observation"] = info["final_obs"][k].astype(self._dtype)
-                one["episode"] = {
-                    "r": float(self._returns[k]),
-                    "l": int(self._lengths[k]),
-                    "t": round(time.perf_counter() - self._started, 6),
-                }
-                self.reset_infos[k] = self._one(info, k)
-                self._returns[k], self._lengths[k] = 0.0, 0
-                infos.append(one)
+            infos = [
+                self._finished(info, k, bool(truncated[k] and not terminated[k]))
+                if dones[k]
+                else self._one(info, k) | {"TimeLimit.truncated": False}
+                for k in range(self.num_envs)
+            ]
             return obs.astype(self._dtype), reward.astype(np.float32), dones, infos
+
+        def _finished(self, info: dict, k: int, truncated: bool) -> dict:
+            """Fish k's info at the end of its episode (the next one began in the same step:
+            its reset info kept for `reset_infos`), with Monitor's `episode`."""
+            one = self._one(info["final_info"], k)
+            one["TimeLimit.truncated"] = truncated
+            one["terminal_observation"] = info["final_obs"][k].astype(self._dtype)
+            one["episode"] = {
+                "r": float(self._returns[k]),
+                "l": int(self._lengths[k]),
+                "t": round(time.perf_counter() - self._started, 6),
+            }
+            self.reset_infos[k] = self._one(info, k)
+            self._returns[k], self._lengths[k] = 0.0, 0
+            return one
 
         def close(self) -> None:
             self.fish.close()

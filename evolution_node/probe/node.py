@@ -381,9 +381,7 @@ class Probe:
 
     def set(self, full: str, name: str, text: str) -> tuple[bool, str]:
         """(successful, `ros2 param set`'s line)."""
-        from rcl_interfaces.msg import Parameter
-
-        from rcl_interfaces.msg import ParameterType
+        from rcl_interfaces.msg import Parameter, ParameterType
 
         self._known(full, name)
         value = parameter_value_of(text)

@@ -20,10 +20,10 @@ import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
-from msgs_spec.msg import JointCommands
 
 from fluidfish import cdr
 from fluidfish.node import LOCKSTEP_QOS, MessageTaker
+from msgs_spec.msg import JointCommands
 
 
 def echo() -> None:
