@@ -37,7 +37,6 @@ episode number, so that worker's clock goes back to the start of the generation'
 from __future__ import annotations
 
 import functools
-import importlib
 import os
 import sys
 import threading
@@ -71,6 +70,7 @@ from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .config import EvolutionConfig
 from .loop import Evaluation, Generation, optimize
 from .optim import make_optimizer
+from .probe import message_class
 from .results import ResultsError, ResultsWriter, generation_count
 from .watch import Pacer
 from .workers import (
@@ -635,8 +635,7 @@ class EvolutionNode(Node):
     def _record_publisher(self, topic: str, typename: str):
         pub = self._record_pubs.get(topic)
         if pub is None:
-            pkg, kind, name = typename.split("/")
-            msg_type = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+            msg_type = message_class(typename)
             # Relative names (no leading /): a namespaced run publishes under its namespace.
             pub = self._record_pubs[topic] = self.create_publisher(
                 msg_type, topic.lstrip("/"), RECORD_QOS
@@ -846,10 +845,7 @@ class EvolutionNode(Node):
         msg = GenerationStats()
         # On the run's sim timeline: the end of generation gen's window, as in the bag.
         t_ns = timeline.generation_end_ns(r.generation, self._window_ns)
-        msg.header.stamp.sec, msg.header.stamp.nanosec = (
-            t_ns // 1_000_000_000,
-            t_ns % 1_000_000_000,
-        )
+        msg.header.stamp.sec, msg.header.stamp.nanosec = timeline.sec_nanosec(t_ns)
         msg.header.frame_id = "world"
         msg.generation, msg.evaluations = r.generation, r.evaluations
         msg.best_fitness, msg.mean_fitness, msg.worst_fitness = (

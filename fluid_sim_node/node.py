@@ -238,7 +238,8 @@ class FluidSimNode(Node):
         """Sim time of the current step on the run's timeline (fluidfish.timeline: episode k
         in the window a recorded bag gives generation k, so live stamps equal the bag's)."""
         ns = timeline.step_ns(self._t0_ns, self._step, self.config.time_step)
-        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        sec, nanosec = timeline.sec_nanosec(ns)
+        return Time(sec=sec, nanosec=nanosec)
 
     def _publish_state(self, step: int, final: bool = False) -> None:
         """Publish the state of `step`. The final state goes to /clock and the streams only: a

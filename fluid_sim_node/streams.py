@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fluidfish import cdr
+from fluidfish import cdr, timeline
 
 __all__ = [
     "typestore",
@@ -115,11 +115,8 @@ def serialize(msg) -> bytes:
 
 def stamp(t_ns: int):
     """builtin_interfaces/Time from nanoseconds."""
-    return make(
-        "builtin_interfaces/msg/Time",
-        sec=int(t_ns // 1_000_000_000),
-        nanosec=int(t_ns % 1_000_000_000),
-    )
+    sec, nanosec = timeline.sec_nanosec(t_ns)
+    return make("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
 
 
 def header(t_ns: int, frame_id: str):
@@ -141,13 +138,13 @@ def body_names(fish: int, bodies: int) -> list[str]:
 # same writers, so a bag's bytes are the live bytes; tests/test_cdr.py checks them against
 # rosbags' serializer).
 def clock(t_ns: int) -> bytes:
-    return cdr.clock(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+    return cdr.clock(*timeline.sec_nanosec(t_ns))
 
 
 def joint_state(t_ns: int, names, theta: np.ndarray, omega: np.ndarray) -> bytes:
     """sensor_msgs/JointState in frame "world"; its step is its stamp's (t0 + step x dt)."""
     return cdr.JointStateWriter(list(names), "world").pack(
-        int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000), np.ravel(theta), np.ravel(omega)
+        *timeline.sec_nanosec(t_ns), np.ravel(theta), np.ravel(omega)
     )
 
 
@@ -156,7 +153,7 @@ def joint_command(t_ns: int, episode: int, step: int, targets: np.ndarray) -> by
     answer to the state of `step` (stamp t_ns) of `episode`."""
     N, n = targets.shape
     return cdr.JointCommandsWriter(int(episode), int(N), int(n), "world").pack(
-        int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000), int(step), targets
+        *timeline.sec_nanosec(t_ns), int(step), targets
     )
 
 

@@ -22,6 +22,7 @@ __all__ = [
     "step_ns",
     "generation_end_ns",
     "episode_of",
+    "sec_nanosec",
 ]
 
 #: control steps of idle time that follow each episode in its window (1 s at the paper's 60 Hz)
@@ -33,6 +34,12 @@ END_MARGIN_NS = 1_000_000
 def ns_of(seconds: float) -> int:
     """Seconds to integer nanoseconds."""
     return int(round(seconds * 1e9))
+
+
+def sec_nanosec(t_ns: int) -> tuple[int, int]:
+    """A stamp of integer nanoseconds as ROS's (sec, nanosec)."""
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    return sec, nanosec
 
 
 def window_ns(steps: int, time_step: float) -> int:

@@ -9,12 +9,14 @@ subscribers of /generation_stats get the replayed history). `loop` starts over a
 
 from __future__ import annotations
 
-import importlib
 import time
 
 import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
+
+from evolution_node.probe import message_class
+from fluidfish import timeline
 
 __all__ = ["replay"]
 
@@ -156,7 +158,7 @@ class _Player:
 
         ns = max(sched.bag_time(now), sched.t0)
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(ns, 10**9)
+        msg.clock.sec, msg.clock.nanosec = timeline.sec_nanosec(ns)
         self.clock.publish(msg)
         if self.sink is not None:
             self.sink("/clock", serialize_message(msg), ns)
@@ -199,8 +201,7 @@ def replay(
     try:
         pubs = {}
         for topic in {e[1] for e in events}:
-            pkg, kind, name = bag.types[topic].split("/")
-            cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+            cls = message_class(bag.types[topic])
             pubs[topic] = node.create_publisher(cls, topic, _qos(bag.offered_qos(topic)))
         clock = node.create_publisher(Clock, "/clock", QOS) if clock_hz else None
 
