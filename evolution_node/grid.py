@@ -129,6 +129,13 @@ LIMIT_VARIANTS = ("total_torque", "joint_torque", "max_joint_speed")
 PPO_SETTINGS = {"gamma": 0.9999, "n_epochs": 10, "minibatches": 10, "reward": "credited"}
 
 
+def cell(fluid_density, joints: int = 2, **variant) -> str:
+    """The folder name of the grid's cell of `fluid_density` (a number, or its text as the
+    summaries key it) and `joints`, with any of Condition's other fields: what every report,
+    figure and table looks a cell up by."""
+    return Condition(float(fluid_density), joints, **variant).name
+
+
 @dataclass(frozen=True)
 class Condition:
     """One cell of the grid: a fluid and a body, the optimiser, the drag law and the engine, and

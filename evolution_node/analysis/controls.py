@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..grid import cell
 from .gaits import WIDE_FREQUENCIES, WIDE_SWEEP, wide_sine_gaits
 
 __all__ = ["CONDITIONS", "sine_grid", "write_sine_grid", "vacuum_distance"]
@@ -68,7 +69,7 @@ def sine_grid(engine: str = "mujoco") -> list[dict]:
         edge = f == WIDE_FREQUENCIES[0]
         rows.append(
             {
-                "condition": f"rho{rho:g}-j{joints}",
+                "condition": cell(rho, joints),
                 "gait": f"sine:{f:g}:{phase:g}:{amp:g}",
                 "distance_m": float(d[k]),
                 "frequency_hz": f,

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..grid import cell
+
 __all__ = [
     "load_results",
     "experiment_suffix",
@@ -135,7 +137,7 @@ def _against_density(results: dict, pick) -> dict | None:
 
 
 def _cond(results: dict, rho: float, joints: int, suffix: str = "") -> list[dict]:
-    return results.get(f"rho{rho:g}-j{joints}{suffix}", [])
+    return results.get(cell(rho, joints) + suffix, [])
 
 
 def summarize(out: Path, trials: int | None = None) -> dict:
@@ -294,7 +296,7 @@ def _optimisers(results: dict, summary: dict) -> None:
 
     from fluid_sim_node.config import WATER_DENSITY
 
-    base = f"rho{WATER_DENSITY:g}-j2"
+    base = cell(WATER_DENSITY)
     present = {
         a: results[base if a == "rcga" else f"{base}-{a}"]
         for a in OPTIMISER_LABELS
@@ -609,7 +611,7 @@ def _optimiser_lines(rows: dict | None, timing: dict) -> list[str]:
     ]
     from fluid_sim_node.config import WATER_DENSITY
 
-    base = f"rho{WATER_DENSITY:g}-j2"
+    base = cell(WATER_DENSITY)
     for a, r in rows.items():
         test = f"{r['p']:.3g} ({r['p_holm']:.3g}), {r['rank_biserial']:+.2f}" if "p" in r else "–"
         w = timing.get("wall_s_per_condition", {}).get(base if a == "rcga" else f"{base}-{a}")

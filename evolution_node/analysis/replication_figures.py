@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bags.reader import read_bag
+from ..grid import cell
 from .paper_figures import (
     Curve,
     FitnessPanel,
@@ -141,7 +142,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     by = _trials(out, trials)
     first = trials
     made = []
-    densities = [f"rho{d:g}-j2" for d in PAPER_DENSITIES if f"rho{d:g}-j2" in by]
+    densities = [cell(d, 2) for d in PAPER_DENSITIES if cell(d, 2) in by]
 
     # Fig. 9
     curves, rows = [], []
@@ -246,9 +247,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     made += _mid_run_figures(by, figdir)
 
     # Fig. 23-25
-    topo = [
-        (n, f"rho{WATER_DENSITY:g}-j{n}") for n in (2, 3, 5) if f"rho{WATER_DENSITY:g}-j{n}" in by
-    ]
+    topo = [(n, cell(WATER_DENSITY, n)) for n in (2, 3, 5) if cell(WATER_DENSITY, n) in by]
     if len(topo) > 1:  # a figure of topologies needs more than one
         medians = [(n, _median_trial(by[name])) for n, name in topo]
         made += _paper_topology_figures(medians, figdir)
@@ -272,7 +271,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         )
 
     # Baselines
-    water = f"rho{WATER_DENSITY:g}-j2"
+    water = cell(WATER_DENSITY, 2)
     if water in by and f"{water}-cmaes" in by:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         rows = []
@@ -381,7 +380,7 @@ def _optimiser_figure(out: Path, figdir: Path, trials: int | None) -> list[Path]
     from .replication import OPTIMISER_LABELS, load_results
 
     results = load_results(out, trials)
-    base = f"rho{WATER_DENSITY:g}-j2"
+    base = cell(WATER_DENSITY, 2)
     present = [
         (a, results[n])
         for a in OPTIMISER_LABELS
@@ -448,7 +447,7 @@ def _mid_run_figures(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Pat
     made = []
     fluids = [
         (name, label)
-        for name, label in (("rho1.2-j2", "air"), (f"rho{WATER_DENSITY:g}-j2", "water"))
+        for name, label in (("rho1.2-j2", "air"), (cell(WATER_DENSITY, 2), "water"))
         if name in by
     ]
     panels, rows = [], []
@@ -513,7 +512,7 @@ def _generation_panels(
     panels, rows = [], []
     for name, title in (
         ("rho1.2-j2", "air (Fig. 18)"),
-        (f"rho{WATER_DENSITY:g}-j2", "water (Fig. 20)"),
+        (cell(WATER_DENSITY, 2), "water (Fig. 20)"),
     ):
         if name not in by:
             panels.append(FitnessPanel(title, []))

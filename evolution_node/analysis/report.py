@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..grid import cell
+
 __all__ = ["ALPHA", "load_summaries", "values", "render", "verdict", "ReportError"]
 
 ALPHA = 0.05
@@ -171,18 +173,18 @@ def claim_parts(full: dict) -> dict[str, list[tuple[str, bool]]]:
     """The five claims' parts, each (what it says, whether it holds), from one experiment's
     summary by the file's rules: the claims' verdicts here and in the robustness table."""
     fc, c = full["conditions"], full["claims"]
-    dens = [d for d in DENSITIES if f"rho{d}-j2" in fc]
+    dens = [d for d in DENSITIES if cell(d, 2) in fc]
     out: dict[str, list[tuple[str, bool]]] = {}
-    meds = [fc[f"rho{d}-j2"]["distance"]["median"] for d in dens]
+    meds = [fc[cell(d, 2)]["distance"]["median"] for d in dens]
     out["1"] = [
         ("ρ < 0 significantly", c["1"]["spearman_rho"] < 0 and c["1"]["p"] < ALPHA),
         ("monotone medians", all(a > b for a, b in zip(meds, meds[1:]))),
     ]
     c2 = c["2"]
-    ratios = {d: fc[f"rho{d}-j2"]["amplitude_ratio"]["median"] for d in dens}
+    ratios = {d: fc[cell(d, 2)]["amplitude_ratio"]["median"] for d in dens}
     tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
     out["2"] = [
-        ("periodic", all(fc[f"rho{d}-j2"]["frequency_hz"][0]["q1"] > 0 for d in dens)),
+        ("periodic", all(fc[cell(d, 2)]["frequency_hz"][0]["q1"] > 0 for d in dens)),
         ("wave front to back", c2["lag_s"]["median"] > 0 and c2["share_front_to_back"] > 0.5),
         (
             "larger tail in every fluid",
@@ -478,10 +480,10 @@ class _Summaries:
             s["full_timing"],
             fc,
             red["conditions"],
-            [d for d in DENSITIES if f"rho{d}-j2" in fc],
+            [d for d in DENSITIES if cell(d, 2) in fc],
             s["reduced_plan"],
             fc.get("rho1.2-j2"),
-            fc[f"rho{WATER}-j2"],
+            fc[cell(WATER, 2)],
             _direction(tests, 3, 2),
             _direction(tests, 2, 5),
         )
@@ -555,17 +557,17 @@ def _claim_1(x: _Summaries, v: dict) -> None:
     """The fields of claim 1."""
     full, red, fc, dens, air, water = x.full, x.red, x.fc, x.dens, x.air, x.water
     c1 = full["claims"]["1"]
-    meds = [fc[f"rho{d}-j2"]["distance"]["median"] for d in dens]
+    meds = [fc[cell(d, 2)]["distance"]["median"] for d in dens]
     monotone = all(a > b for a, b in zip(meds, meds[1:]))
     v["c1_table_head"] = "| fluid (kg/m³) | " + " | ".join(dens) + " |\n|---|" + "---|" * len(dens)
     v["c1_table_dist"] = (
         "| final best distance in 5 s, median [IQR] (m) | "
-        + " | ".join(_miqr(fc[f"rho{d}-j2"]["distance"]) for d in dens)
+        + " | ".join(_miqr(fc[cell(d, 2)]["distance"]) for d in dens)
         + " |"
     )
     v["c1_table_gait"] = (
         "| best sine gait of the sweep (m) | "
-        + " | ".join(_gait(fc[f"rho{d}-j2"]["best_sine_gait"]) for d in dens)
+        + " | ".join(_gait(fc[cell(d, 2)]["best_sine_gait"]) for d in dens)
         + " |"
     )
     v["c1_rho"], v["c1_p"], v["c1_n"] = (
@@ -581,7 +583,7 @@ def _claim_1(x: _Summaries, v: dict) -> None:
         "Strictly monotone in the medians" if monotone else "Not monotone in the medians"
     )
     gains = [
-        fc[f"rho{d}-j2"]["distance"]["median"] / fc[f"rho{d}-j2"]["best_sine_gait"]["distance"] - 1
+        fc[cell(d, 2)]["distance"]["median"] / fc[cell(d, 2)]["best_sine_gait"]["distance"] - 1
         for d in dens
     ]
     v["c1_gait_gain"] = (
@@ -629,8 +631,8 @@ def _claim_2(x: _Summaries, v: dict) -> None:
         )
     else:
         v["c2_air"] = ""
-    ratios = {d: fc[f"rho{d}-j2"]["amplitude_ratio"]["median"] for d in dens}
-    lags = {d: fc[f"rho{d}-j2"]["lag_s"]["median"] for d in dens}
+    ratios = {d: fc[cell(d, 2)]["amplitude_ratio"]["median"] for d in dens}
+    lags = {d: fc[cell(d, 2)]["lag_s"]["median"] for d in dens}
     tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
     wave_all = all(lag > 0 for lag in lags.values())
     v["c2_wave_fluids"] = (
@@ -667,7 +669,7 @@ def _claim_2(x: _Summaries, v: dict) -> None:
             else "does not hold"
         )
     )
-    freq = [fc[f"rho{d}-j2"]["frequency_hz"][0] for d in dens]
+    freq = [fc[cell(d, 2)]["frequency_hz"][0] for d in dens]
     periodic = all(f["q1"] > 0 for f in freq)
     v["c2_periodic"] = (
         f"Every evolved fish oscillates periodically (all six panels; the front joint's dominant "
@@ -682,7 +684,7 @@ def _claim_2(x: _Summaries, v: dict) -> None:
         f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
         f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}"
     )
-    j5 = fc.get(f"rho{WATER}-j5")
+    j5 = fc.get(cell(WATER, 5))
     if j5:
         lag5 = j5["lag_s"]["median"]
         v["c2_j5"] = (
@@ -715,7 +717,7 @@ def _claim_3(x: _Summaries, v: dict) -> None:
     exceptions = [
         f"joint {j} at {d} kg/m³ ({u['median']:.2f})"
         for d in dens
-        for j, u in enumerate(fc[f"rho{d}-j2"]["unbend_over_bend"])
+        for j, u in enumerate(fc[cell(d, 2)]["unbend_over_bend"])
         if u["median"] <= 1
     ]
     v["c3_exceptions"] = (
@@ -757,7 +759,7 @@ def _claim_4(x: _Summaries, v: dict) -> None:
 def _claim_5(x: _Summaries, v: dict) -> None:
     """The fields of claim 5."""
     full, red, fc, d32, d25 = x.full, x.red, x.fc, x.d32, x.d25
-    topo = {n: fc.get(f"rho{WATER}-j{n}") for n in (2, 3, 5)}
+    topo = {n: fc.get(cell(WATER, n)) for n in (2, 3, 5)}
     v["c5_table"] = (
         "| joints | 2 | 3 | 5 |\n|---|---|---|---|\n| distance, median [IQR] (m) | "
         + " | ".join(_miqr(topo[n]["distance"]) for n in (2, 3, 5))
@@ -801,7 +803,7 @@ def _torque_study(x: _Summaries, v: dict) -> None:
             else f"{tq['run']['trials_finished']} of {tq['run']['trials_planned']} trials finished"
         )
     )
-    joints = [n for n in (2, 3, 5) if f"rho{WATER}-j{n}" in tc]
+    joints = [n for n in (2, 3, 5) if cell(WATER, n) in tc]
 
     def row(label, cell):
         return f"| {label} | " + " | ".join(cell(n) for n in joints) + " |"
@@ -813,19 +815,19 @@ def _torque_study(x: _Summaries, v: dict) -> None:
             row("torque limit per joint (N m)", lambda n: f"{budget / n:.4g}"),
             row(
                 f"distance, median [IQR] (m), {budget:g} N m shared",
-                lambda n: _miqr(tc[f"rho{WATER}-j{n}"]["distance"]),
+                lambda n: _miqr(tc[cell(WATER, n)]["distance"]),
             ),
             row(
                 "the grid's, 0.01 N m a joint (m)",
-                lambda n: _miqr(fc[f"rho{WATER}-j{n}"]["distance"]),
+                lambda n: _miqr(fc[cell(WATER, n)]["distance"]),
             ),
             row(
                 "best sine gait, shared torque (m)",
-                lambda n: _gait(tc[f"rho{WATER}-j{n}"]["best_sine_gait"]),
+                lambda n: _gait(tc[cell(WATER, n)]["best_sine_gait"]),
             ),
         ]
     )
-    a2, b2 = tc.get(f"rho{WATER}-j2"), fc[f"rho{WATER}-j2"]
+    a2, b2 = tc.get(cell(WATER, 2)), fc[cell(WATER, 2)]
     same = 0
     if a2 is not None and budget / 2 == 0.01:
         mine = dict(zip(a2["per_trial"]["trial"], a2["per_trial"]["distance"]))
@@ -896,7 +898,7 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
             if "p" in r
             else ("–", "–")
         )
-        w = walls.get(f"rho{WATER}-j2" if a == "rcga" else f"rho{WATER}-j2-{a}")
+        w = walls.get(cell(WATER, 2) if a == "rcga" else cell(WATER, 2, algorithm=a))
         wall = f"{w['median'] / 60:.1f} min" if w and w["n"] else "–"
         lines.append(
             f"| {r['label']} | {r['trials']} | {r['episodes']} | {_miqr(r['distance'])} | "
@@ -972,9 +974,9 @@ def _baselines(x: _Summaries, v: dict) -> None:
     """The fields of baselines (the reduced run)."""
     rc, rplan = x.rc, x.rplan
     cma, rga, paper = (
-        rc.get(f"rho{WATER}-j2-cmaes"),
-        rc[f"rho{WATER}-j2"],
-        rc.get(f"rho{WATER}-j2-paper"),
+        rc.get(cell(WATER, 2, algorithm="cmaes")),
+        rc[cell(WATER, 2)],
+        rc.get(cell(WATER, 2, drag_model="paper")),
     )
     v["b_budget"] = f"{rplan['generations']} x {rplan['population']}"
     v["b_cmaes"] = (
@@ -1002,7 +1004,7 @@ def _baselines(x: _Summaries, v: dict) -> None:
         if paper
         else "not run"
     )
-    r3j, r5j = rc.get(f"rho{WATER}-j3"), rc.get(f"rho{WATER}-j5")
+    r3j, r5j = rc.get(cell(WATER, 3)), rc.get(cell(WATER, 5))
     wins = [
         n
         for n, c in rc.items()
@@ -1220,7 +1222,7 @@ def _claim_8(x: _Summaries, v: dict) -> None:
             ("frequency_hz", "front joint's frequency", ".2f", "Hz"),
         )
     )
-    v["c8_n"] = "/".join(str(fc[f"rho{WATER}-j{n}"]["trials"]) for n in (3, 5))
+    v["c8_n"] = "/".join(str(fc[cell(WATER, n)]["trials"]) for n in (3, 5))
     rows = [
         "| fish | lag front → tail (s) | front to back | tail/front amplitude | tail larger | "
         "unbend/bend per joint, median (share > 1) |",
@@ -1382,7 +1384,7 @@ def _robust_limits(rob: dict) -> str:
             rows.append(f"| {what} | not yet complete ({done} trials) | | | | | | |")
             continue
         c, claims = summary["conditions"], summary["claims"]
-        air, thin, water = (c[f"rho{r}-j2"] for r in ("1.2", "200", "998.2"))
+        air, thin, water = (c[cell(r, 2)] for r in ("1.2", "200", "998.2"))
         shares = claims["3"]["share_unbend_faster"]
         rows.append(
             f"| {what} | "

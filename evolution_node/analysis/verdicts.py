@@ -282,8 +282,7 @@ def _markdown(judged: dict, trials: dict) -> str:
     lines = [
         "# Claims 1-8 judged by docs/replication/RULES.md",
         "",
-        "Trials per condition: "
-        + ", ".join(f"rho{k[0]:g}-j{k[1]} {v}" for k, v in sorted(trials.items())),
+        "Trials per condition: " + ", ".join(f"{_name(k)} {v}" for k, v in sorted(trials.items())),
         "",
         "| claim | verdict | part | condition | outcome | n | effect | detail |",
         "|---|---|---|---|---|---|---|---|",
@@ -310,11 +309,9 @@ def write_verdicts(out: Path, dest: Path, controls: Path | None = None) -> list[
     (dest / "rules.json").write_text(
         json.dumps(
             {
-                "trials": {f"rho{k[0]:g}-j{k[1]}": v for k, v in trials.items()},
+                "trials": {_name(k): v for k, v in trials.items()},
                 "claims": judged,
-                "swimming": {
-                    f"rho{k[0]:g}-j{k[1]}": swimming_medians(v) for k, v in sorted(grid.items())
-                },
+                "swimming": {_name(k): swimming_medians(v) for k, v in sorted(grid.items())},
             },
             indent=1,
         )
