@@ -13,6 +13,8 @@ import math
 
 import yaml
 
+from fluidfish.interfaces import message_class
+
 __all__ = [
     "message_to_yaml",
     "message_field",
@@ -58,17 +60,6 @@ _GET_PREFIX = {  # `ros2 param get`'s words for each type
     8: "Double values are",
     9: "String values are",
 }
-
-
-def message_class(type_name: str):
-    """The Python class of a ROS type named like `msgs_spec/msg/GenerationStats`."""
-    import importlib
-
-    try:
-        pkg, kind, name = type_name.split("/")
-        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-    except (ValueError, ImportError, AttributeError):
-        raise ValueError(f"the message type {type_name!r} is not installed here") from None
 
 
 def _plain(value):

@@ -15,8 +15,8 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
-from evolution_node.probe import message_class
 from fluidfish import timeline
+from fluidfish.interfaces import message_class
 
 __all__ = ["replay"]
 
