@@ -106,27 +106,17 @@ replication-pybullet-report: setup
 	$(VENV)/bin/fluidfish analyze runs/full --out docs/replication/full-pybullet
 	cp runs/full/summary.md runs/full/summary.json runs/full/timing.json docs/replication/full-pybullet/
 
-# The robustness study of the five verdicts (REPLICATION.md "Robustness"): the paper's grid at
-# ROBUST_SCALE under the default physics and under each variant, in runs/robust-NAME (resumable:
-# run it again to continue). `make robustness-NAME` runs one and draws its report into
-# docs/replication/robustness/NAME/; `make robustness` runs them all in the order below.
-ROBUST_SCALE := --trials 10 --generations 250 --population 30
-ROBUST_default :=
-ROBUST_mujoco-box := --drag-model mujoco-box
-ROBUST_wmax24 := --max-joint-speed 24
-ROBUST_hz120 := --control-rate 120
-ROBUST_mujoco-ellipsoid := --drag-model mujoco-ellipsoid
-ROBUST_wmax6 := --max-joint-speed 6
-ROBUST_wmax1000 := --max-joint-speed 1000
-ROBUST_cf0.013 := --skin-friction 0.013
-ROBUST_am1 := --added-mass 1
-ROBUST_VARIANTS := default mujoco-box wmax24 hz120 mujoco-ellipsoid wmax6 wmax1000 cf0.013 am1
-
-robustness: $(addprefix robustness-,$(ROBUST_VARIANTS))
+# The robustness study of the verdicts (REPLICATION.md "Robustness"): the paper's grid at 10
+# trials x 250 x 30 under the default physics and under each variant declared in
+# evolution_node/grid.py (ROBUSTNESS; `fluidfish experiment --list-variants`), in
+# runs/robust-NAME (resumable: run it again to continue). `make robustness-NAME` runs one and
+# draws its report into docs/replication/robustness/NAME/; `make robustness` runs them all.
+robustness: setup
+	for v in $$($(VENV)/bin/fluidfish experiment --list-variants); do $(MAKE) robustness-$$v || exit 1; done
 
 robustness-%: setup
 	$(PY) tools/finished_trials.py restore docs/replication/robustness/$*/trials runs/robust-$*
-	nice -n 19 $(VENV)/bin/fluidfish experiment all $(ROBUST_$*) $(ROBUST_SCALE) --out runs/robust-$* --resume
+	nice -n 19 $(VENV)/bin/fluidfish experiment robustness --variant $* --out runs/robust-$* --resume
 	$(MAKE) robustness-save-$* robustness-report-$*
 
 # The finished trials of a variant, kept in the repository (tools/finished_trials.py: results,

@@ -29,6 +29,10 @@ __all__ = [
     "check_variants",
     "trial_seed",
     "TrialSpec",
+    "RobustnessVariant",
+    "ROBUSTNESS",
+    "ROBUSTNESS_SCALE",
+    "robustness_variant",
 ]
 
 KINDS = ("density", "topology", "all", "optimisers", "limits", "controls")
@@ -109,6 +113,90 @@ VARIANTS = (
     ),
 )
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
+
+
+@dataclass(frozen=True)
+class RobustnessVariant:
+    """One row of the robustness study (REPLICATION.md, "Robustness"): the paper's grid (kind
+    `all`) at ROBUSTNESS_SCALE under other physics. Declared once: `fluidfish experiment
+    robustness --variant NAME` runs it, `make robustness-NAME` and `make robustness` are made
+    from the list, and the report's rows take their labels from here."""
+
+    name: str
+    #: what the row changes, as the robustness table says it
+    label: str
+    #: the experiment's settings it sets: `drag_model`, or a VARIANTS name, and its value
+    settings: tuple = ()
+    #: its label in the table of the limit sweeps (the speed cap and the control rate), if it
+    #: is one of them
+    short: str = ""
+    #: the make target that runs it when it is not `make robustness-NAME` (runs of its own)
+    made_by: str = ""
+
+
+ROBUSTNESS = (
+    RobustnessVariant(
+        "default",
+        "the default physics (the grid's first 10 trials)",
+        short="speed cap 12 rad/s, control at 60 Hz (the default)",
+    ),
+    RobustnessVariant(
+        "mujoco-box", "MuJoCo's inertia-box fluid model", (("drag_model", "mujoco-box"),)
+    ),
+    RobustnessVariant(
+        "wmax24",
+        "joint speed cap 24 rad/s (default 12)",
+        (("max_joint_speed", 24.0),),
+        "speed cap 24 rad/s",
+    ),
+    RobustnessVariant(
+        "hz120",
+        "control at 120 Hz (default 60)",
+        (("control_rate", 120.0),),
+        "control at 120 Hz",
+    ),
+    RobustnessVariant(
+        "mujoco-ellipsoid",
+        "MuJoCo's ellipsoid fluid model (lift, added-mass terms)",
+        (("drag_model", "mujoco-ellipsoid"),),
+    ),
+    RobustnessVariant(
+        "wmax6", "joint speed cap 6 rad/s", (("max_joint_speed", 6.0),), "speed cap 6 rad/s"
+    ),
+    RobustnessVariant(
+        "wmax1000",
+        "no joint speed cap (1000 rad/s)",
+        (("max_joint_speed", 1000.0),),
+        "no speed cap (1000 rad/s)",
+    ),
+    RobustnessVariant(
+        "cf0.013",
+        "skin friction C_f = 0.013 (Blasius, Re = 10^4)",
+        (("skin_friction", 0.013),),
+    ),
+    RobustnessVariant(
+        "am1", "the plates' added mass, strip theory's (C_a = 1)", (("added_mass", 1.0),)
+    ),
+    RobustnessVariant(
+        "tau0.02",
+        "the torque shared, 0.02 N m a fish (default 0.01 N m a joint)",
+        (("total_torque", 0.02),),
+        made_by="make replication-sensitivity",
+    ),
+)
+#: Each robustness variant's scale: 10 trials of the paper's 250 generations x 30.
+ROBUSTNESS_SCALE = {"trials": 10, "generations": 250, "population": 30}
+
+
+def robustness_variant(name: str) -> RobustnessVariant:
+    """The robustness variant NAME (ExperimentError in one line naming them all)."""
+    for v in ROBUSTNESS:
+        if v.name == name:
+            return v
+    raise ExperimentError(
+        f"no robustness variant {name!r}; they are {', '.join(v.name for v in ROBUSTNESS)}"
+    )
+
 
 #: The limits experiment (docs/replication/RULES.md section 6): each joint's torque limit, N m,
 #: from one that binds in every fluid (1e-5: a 2-joint fish in air then has water's default

@@ -1057,3 +1057,47 @@ def test_the_optimisers_statistics_match_a_hand_computation(tmp_path):
     )
     table = (out / "summary.md").read_text()
     assert "| ARS (evosax) | 3 | 12 |" in table and "| OpenAI-ES (evosax) | 3 | 12 |" in table
+
+
+def test_a_robustness_variant_is_declared_once_and_runs_as_the_grid_under_its_physics():
+    """grid.ROBUSTNESS: `experiment robustness --variant NAME` is kind `all` with the variant's
+    settings and the study's scale; each variant's conditions carry its name in their folders,
+    as the robustness table finds them; a flag against the variant is refused in one line."""
+    import argparse
+
+    from evolution_node.cli.common import UserError
+    from evolution_node.cli.experiment import robustness_settings
+    from evolution_node.grid import ROBUSTNESS, ROBUSTNESS_SCALE, VARIANT_NAMES
+
+    def request(**given):
+        keys = ("kind", "out", "variant", "trials", "generations", "population", "drag_model")
+        args = argparse.Namespace(**{k: None for k in keys}, **{v: None for v in VARIANT_NAMES})
+        for k, v in given.items():
+            setattr(args, k, v)
+        return args
+
+    for v in ROBUSTNESS:
+        args = request(kind="robustness", variant=v.name)
+        robustness_settings(args)
+        assert args.kind == "all"
+        assert {k: getattr(args, k) for k in ROBUSTNESS_SCALE} == ROBUSTNESS_SCALE
+        settings = {k: getattr(args, k) for k in ("drag_model", *VARIANT_NAMES)}
+        conds = conditions(
+            "all", drag_model=settings.pop("drag_model") or "pressure", engine="mujoco", **settings
+        )
+        suffix = "" if v.name == "default" else "-" + v.name
+        assert all(c.name.endswith(suffix) for c in conds), (v.name, [c.name for c in conds])
+        assert len(conds) == 8
+    args = request(kind="robustness", variant="wmax24", trials=3)
+    robustness_settings(args)
+    assert (args.trials, args.max_joint_speed) == (3, 24.0)  # a flag given keeps its value
+    with pytest.raises(UserError, match="--max-joint-speed 6 contradicts robustness variant"):
+        robustness_settings(request(kind="robustness", variant="wmax24", max_joint_speed=6))
+    with pytest.raises(UserError, match="no robustness variant 'nope'; they are default, "):
+        robustness_settings(request(kind="robustness", variant="nope"))
+    with pytest.raises(UserError, match="--variant names a robustness variant"):
+        robustness_settings(request(kind="all", variant="wmax24"))
+    listed = subprocess.run(
+        [str(FLUIDFISH), "experiment", "--list-variants"], capture_output=True, text=True
+    )
+    assert listed.stdout.split() == [v.name for v in ROBUSTNESS if not v.made_by]

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..grid import cell
+from ..grid import ROBUSTNESS as ROBUSTNESS_VARIANTS
+from ..grid import cell, robustness_variant
 
 __all__ = ["ALPHA", "load_summaries", "values", "render", "verdict", "ReportError"]
 
@@ -83,20 +84,9 @@ def load_summaries(docs: Path) -> dict:
     return out
 
 
-#: The robustness study's rows (the Makefile's ROBUST_VARIANTS, docs/replication/robustness/NAME/):
-#: name, what the variant changes.
-ROBUSTNESS = (
-    ("default", "the default physics (the grid's first 10 trials)"),
-    ("mujoco-box", "MuJoCo's inertia-box fluid model"),
-    ("wmax24", "joint speed cap 24 rad/s (default 12)"),
-    ("hz120", "control at 120 Hz (default 60)"),
-    ("mujoco-ellipsoid", "MuJoCo's ellipsoid fluid model (lift, added-mass terms)"),
-    ("wmax6", "joint speed cap 6 rad/s"),
-    ("wmax1000", "no joint speed cap (1000 rad/s)"),
-    ("cf0.013", "skin friction C_f = 0.013 (Blasius, Re = 10^4)"),
-    ("am1", "the plates' added mass, strip theory's (C_a = 1)"),
-    ("tau0.02", "the torque shared, 0.02 N m a fish (default 0.01 N m a joint)"),
-)
+#: The robustness study's rows (docs/replication/robustness/NAME/), as grid.ROBUSTNESS declares
+#: them: name, what the variant changes.
+ROBUSTNESS = tuple((v.name, v.label) for v in ROBUSTNESS_VARIANTS)
 
 
 def _optional(path: Path) -> dict | None:
@@ -1356,13 +1346,11 @@ def _robustness(x: _Summaries, v: dict) -> None:
 
 
 #: The limit sweeps behind claims 1 and 2 (the issue's "limit sweeps"): the speed cap's values
-#: and the control rate's, each a robustness variant (the default row is 12 rad/s and 60 Hz).
-ROBUST_LIMITS = (
-    ("wmax6", "speed cap 6 rad/s"),
-    ("default", "speed cap 12 rad/s, control at 60 Hz (the default)"),
-    ("wmax24", "speed cap 24 rad/s"),
-    ("wmax1000", "no speed cap (1000 rad/s)"),
-    ("hz120", "control at 120 Hz"),
+#: and the control rate's, each a robustness variant (the default row is 12 rad/s and 60 Hz),
+#: in this order, with grid.ROBUSTNESS's short labels.
+ROBUST_LIMITS = tuple(
+    (name, robustness_variant(name).short)
+    for name in ("wmax6", "default", "wmax24", "wmax1000", "hz120")
 )
 
 

@@ -36,11 +36,12 @@ def cmd_experiment(args) -> int:
     from evolution_node.experiment.midrun import complete_mid_runs
     from evolution_node.grid import VARIANT_NAMES
 
-    if args.kind is None and args.out is None:
-        raise UserError(
-            "which experiment? give its kind (density, topology, all, optimisers, limits), or "
-            "--resume --out DIR to continue one"
-        )
+    if args.list_variants:
+        from evolution_node.grid import ROBUSTNESS
+
+        print("\n".join(v.name for v in ROBUSTNESS if not v.made_by))
+        return 0
+    robustness_settings(args)
     out = (
         Path(args.out)
         if args.out
@@ -191,6 +192,46 @@ def _cluster_client(args):
         raise UserError(str(exc)) from None
 
 
+def robustness_settings(args) -> None:
+    """A kind, or a folder to resume, is needed. `experiment robustness --variant NAME`: the
+    paper's grid (kind `all`) with the variant's settings (grid.ROBUSTNESS) and, where no flag
+    gives it, the study's scale. A flag that contradicts the variant is refused in one line."""
+    from evolution_node.grid import ROBUSTNESS_SCALE, ExperimentError, robustness_variant
+
+    if args.kind is None and args.out is None:
+        raise UserError(
+            "which experiment? give its kind (density, topology, all, optimisers, limits), or "
+            "--resume --out DIR to continue one"
+        )
+    if args.kind != "robustness":
+        if args.variant is not None:
+            raise UserError(
+                "--variant names a robustness variant: experiment robustness --variant NAME"
+            )
+        return
+    if args.variant is None:
+        raise UserError(
+            "experiment robustness needs --variant NAME (their names: fluidfish experiment "
+            "--list-variants)"
+        )
+    try:
+        variant = robustness_variant(args.variant)
+    except ExperimentError as exc:
+        raise UserError(str(exc)) from None
+    for key, value in variant.settings:
+        given = getattr(args, key)
+        if given is not None and given != value:
+            raise UserError(
+                f"--{key.replace('_', '-')} {given} contradicts robustness variant "
+                f"{variant.name}, which sets {value}"
+            )
+        setattr(args, key, value)
+    for key, value in ROBUSTNESS_SCALE.items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    args.kind = "all"
+
+
 def fill_settings(args, out: Path) -> None:
     """The experiment's settings that no flag gives: on `--resume`, the experiment's own
     (OUT/experiment.json), so that `--resume --out DIR`, as an interrupted experiment prints it,
@@ -295,11 +336,12 @@ def register(sub) -> None:
     xp.add_argument(
         "kind",
         nargs="?",
-        choices=KINDS,
+        choices=KINDS + ("robustness",),
         help="density (Table 3, 2 joints), topology (2/3/5 joints in water), all (both), "
         "optimisers (RCGA, CMA-ES, ARS, OpenAI-ES in water, 2 joints), limits (the torque per "
-        "joint x density, the speed cap x torque in air and water; with --resume: the "
-        "experiment's own when not given)",
+        "joint x density, the speed cap x torque in air and water), controls (random search, "
+        "the paper's literal setting), robustness (all, under --variant NAME's physics, 10 "
+        "trials by default); with --resume: the experiment's own when not given",
     )
     # The flags of the experiment's request default to None: `fill_settings` takes a resumed
     # experiment's own values for those not given, else the defaults their help states.
@@ -408,4 +450,19 @@ def register(sub) -> None:
     cluster.add_argument("--tls-ca-file", default=None, help="TLS: the cluster's CA certificate")
     cluster.add_argument("--tls-cert", default=None, help="TLS: this client's certificate")
     cluster.add_argument("--tls-key", default=None, help="TLS: this client's private key")
+    from evolution_node.grid import ROBUSTNESS
+
+    xp.add_argument(
+        "--variant",
+        default=None,
+        metavar="NAME",
+        help="with robustness: the variant of the physics the grid runs under ("
+        + ", ".join(v.name for v in ROBUSTNESS)
+        + "; docs/replication)",
+    )
+    xp.add_argument(
+        "--list-variants",
+        action="store_true",
+        help="print the robustness variants `make robustness` runs, one a line, and exit",
+    )
     xp.set_defaults(func=cmd_experiment)
