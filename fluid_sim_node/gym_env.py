@@ -53,12 +53,32 @@ from .config import SimConfig
 from .engines import open_world
 from .task import SwimTask
 
-__all__ = ["ENV_ID", "SwimEnv", "SwimVectorEnv", "register_envs"]
+__all__ = ["ENV_ID", "KEYWORDS", "SwimEnv", "SwimVectorEnv", "register_envs"]
 
 ENV_ID = "fluidfish/Swim-v0"
 
 
+#: The simulator's settings the environment takes as keywords, with SimConfig's names, defaults
+#: and checks (the rest of SimConfig stays at its defaults: the paper's fish and servo).
+KEYWORDS = (
+    "fluid_density",
+    "body_density",
+    "joints",
+    "engine",
+    "drag_model",
+    "substeps",
+    "max_torque",
+    "added_mass",
+)
+
+
 def _sim_config(batch: int, steps, **physics) -> SimConfig:
+    unknown = sorted(set(physics) - set(KEYWORDS))
+    if unknown:
+        raise TypeError(
+            f"got an unexpected keyword argument {unknown[0]!r} (the environment takes "
+            f"{', '.join(KEYWORDS)}, steps and render_mode)"
+        )
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
     return SimConfig(**physics, batch_size=batch)
@@ -69,37 +89,15 @@ class SwimEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 60}
 
-    def __init__(
-        self,
-        fluid_density: float = SimConfig.fluid_density,
-        body_density: float | None = None,
-        joints: int = SimConfig.joints,
-        engine: str = SimConfig.engine,
-        drag_model: str = SimConfig.drag_model,
-        substeps: int = SimConfig.substeps,
-        max_torque: float = SimConfig.max_torque,
-        added_mass: float = SimConfig.added_mass,
-        steps: int = 300,
-        render_mode: str | None = None,
-    ) -> None:
+    def __init__(self, steps: int = 300, render_mode: str | None = None, **physics) -> None:
+        """`physics`: any of KEYWORDS, SimConfig's fields of those names (default theirs)."""
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(
                 f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}"
             )
         if render_mode == "human":
             _check_display()
-        self.sim = _sim_config(
-            1,
-            steps,
-            fluid_density=fluid_density,
-            body_density=body_density,
-            joints=joints,
-            engine=engine,
-            drag_model=drag_model,
-            substeps=substeps,
-            max_torque=max_torque,
-            added_mass=added_mass,
-        )
+        self.sim = _sim_config(1, steps, **physics)
         self.steps, self.render_mode = steps, render_mode
         n = self.sim.joints
         self.observation_space = spaces.Box(-np.inf, np.inf, (2 * n,), np.float64)
