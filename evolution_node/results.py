@@ -28,7 +28,7 @@ from . import state
 from .config import EvolutionConfig
 from .loop import Evaluation, Generation
 
-__all__ = ["ResultsWriter", "ResultsError", "generation_count"]
+__all__ = ["ResultsWriter", "ResultsError", "RunFolder", "generation_count"]
 
 
 def generation_count(done: int, total: int) -> str:
@@ -69,6 +69,36 @@ class ResultsError(StartupError):
     """The results folder cannot be used (exists and is not empty, or not writable)."""
 
 
+class RunFolder:
+    """A run's results folder, the one place that reads what its files say: config.json (the
+    run's settings, which make it a run's folder), generations.csv (a row a generation),
+    best_genome.json, and state.json (what a resume replays: the finished generations)."""
+
+    CONFIG = "config.json"
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def is_run(self) -> bool:
+        """Whether a run wrote its settings here (then `--resume` continues it)."""
+        return (self.path / self.CONFIG).is_file()
+
+    def config(self) -> dict:
+        """The run's settings (ResultsError in one line if they cannot be read)."""
+        try:
+            saved = json.loads((self.path / self.CONFIG).read_text())
+        except (OSError, ValueError) as exc:
+            raise ResultsError(f"cannot read {self.path / self.CONFIG}: {exc}") from None
+        if not isinstance(saved, dict):
+            raise ResultsError(f"{self.path / self.CONFIG} holds no run settings")
+        return saved
+
+    def finished(self) -> int:
+        """How many generations are finished for good: those of the saved state, which a
+        resume keeps (a row of generations.csv written after it is done again)."""
+        return state.finished(self.path)
+
+
 class ResultsWriter:
     """Writes a run's results into a new (or empty) folder; never overwrites earlier results.
     An observer of the run loop: called with each finished generation."""
@@ -89,8 +119,8 @@ class ResultsWriter:
         created = not self.out.exists()
         try:
             self.out.mkdir(parents=True, exist_ok=True)
-            (self.out / "config.json").write_text(
-                json.dumps(config, indent=1, sort_keys=True) + "\n"
+            atomic_write(
+                self.out / RunFolder.CONFIG, json.dumps(config, indent=1, sort_keys=True) + "\n"
             )
             self._fh = open(self.out / "generations.csv", "w", newline="")
         except OSError as exc:

@@ -60,28 +60,28 @@ def saved_settings(out: Path, flags: dict, params_file: str | None) -> dict:
     """For `--resume`: the run's own settings (OUT/config.json) for every run setting that no
     flag and no params file gives, so that `--resume --out DIR`, as the interrupted run prints
     it, continues any run; what is given is still checked against the run by the node."""
-    import json
-
-    try:
-        saved = json.loads((out / "config.json").read_text())
-    except (OSError, ValueError) as exc:
-        raise UserError(f"cannot read {out / 'config.json'}: {exc}") from None
+    saved = _run_config(out)
     from_file = params_file_values(params_file)
     return {
-        k: saved[k]
-        for k, v in flags.items()
-        if v is None and k not in from_file and isinstance(saved, dict) and k in saved
+        k: saved[k] for k, v in flags.items() if v is None and k not in from_file and k in saved
     }
+
+
+def _run_config(out: Path) -> dict:
+    from evolution_node.results import ResultsError, RunFolder
+
+    try:
+        return RunFolder(out).config()
+    except ResultsError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _resume_bag(args, out: Path) -> None:
     """--resume without --bag continues the run's own bag (OUT/config.json), as its recording
     settings: `--resume --out DIR`, as an interrupted run prints it, continues a run with a bag
     too (the node checks a --bag given against the run's)."""
-    import json
-
-    saved = json.loads((out / "config.json").read_text())
-    if args.bag is None and isinstance(saved, dict) and saved.get("bag"):
+    saved = _run_config(out)
+    if args.bag is None and saved.get("bag"):
         args.bag = saved["bag"]
         for name in ("bag_storage", "record_every", "watch_rate"):
             if getattr(args, name) is None and name in saved:
@@ -89,10 +89,9 @@ def _resume_bag(args, out: Path) -> None:
 
 
 def finished_generations(out: Path) -> int:
-    try:
-        return max(0, len((out / "generations.csv").read_text().splitlines()) - 1)
-    except OSError:
-        return 0
+    from evolution_node.results import RunFolder
+
+    return RunFolder(out).finished()
 
 
 def _discovery_env() -> dict:
@@ -108,13 +107,15 @@ def _discovery_env() -> dict:
 def _results_folder(args) -> Path:
     """--out (a new folder under runs/ when not given), checked against --resume: a run is
     continued only from its own results, and earlier results are never overwritten."""
+    from evolution_node.results import RunFolder
+
     out = (
         Path(args.out)
         if args.out
         else Path("runs") / datetime.now(timezone.utc).strftime("evolve-%Y%m%dT%H%M%SZ")
     )
     if args.resume:
-        if args.out is None or not (out / "config.json").is_file():
+        if args.out is None or not RunFolder(out).is_run():
             raise UserError(
                 f"--resume needs --out, the results folder of the run to continue "
                 f"({out / 'config.json'} not found)"
@@ -231,10 +232,10 @@ def _supervise(procs, pairs, evo_p, several: bool) -> int | None:
 
 def _interrupted(args, out: Path, run, code: int) -> int:
     """Ctrl-C or SIGTERM: every node stopped; what was kept, and the command that continues."""
-    from evolution_node.results import generation_count
+    from evolution_node.results import RunFolder, generation_count
 
     done = finished_generations(out)
-    if done and (out / "config.json").is_file():
+    if RunFolder(out).is_run():
         workers = f" --workers {args.workers}" if args.workers > 1 else ""
         what = (
             f"the finished generations are in {out} (continue with: {me()} evolve "

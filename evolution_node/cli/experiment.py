@@ -237,7 +237,6 @@ def fill_settings(args, out: Path) -> None:
     (OUT/experiment.json), so that `--resume --out DIR`, as an interrupted experiment prints it,
     continues any experiment; else the defaults. A flag given is still checked against the
     experiment by `plan` (only --trials may grow)."""
-    import json
 
     from evolution_node.config import EvolutionConfig
     from fluid_sim_node import SimConfig
@@ -262,12 +261,12 @@ def fill_settings(args, out: Path) -> None:
     defaults |= {name: None for name in VARIANT_NAMES}
     saved: dict = {}
     if args.resume and (out / "experiment.json").is_file():
+        from evolution_node.experiment.plan import ExperimentError, read_experiment
+
         try:
-            saved = json.loads((out / "experiment.json").read_text())
-        except (OSError, ValueError) as exc:
-            raise UserError(f"cannot read {out / 'experiment.json'}: {exc}") from None
-        saved = saved if isinstance(saved, dict) else {}
-        saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
+            saved = read_experiment(out)
+        except ExperimentError as exc:
+            raise UserError(str(exc)) from None
     for name, default in defaults.items():
         if getattr(args, name) is None:
             setattr(args, name, saved.get(name, default))

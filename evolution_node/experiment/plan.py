@@ -18,7 +18,24 @@ from ..grid import (
     trial_seed,
 )
 
-__all__ = ["plan", "atomic_json", "write_trial_timing"]
+__all__ = ["plan", "atomic_json", "read_experiment", "write_trial_timing"]
+
+
+def read_experiment(out: Path) -> dict:
+    """OUT/experiment.json, what an experiment was asked to be, with the values an experiment
+    made before a setting existed had (ExperimentError in one line if it cannot be read)."""
+    try:
+        saved = json.loads((Path(out) / "experiment.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise ExperimentError(f"cannot read {Path(out) / 'experiment.json'}: {exc}") from None
+    if not isinstance(saved, dict):
+        raise ExperimentError(f"{Path(out) / 'experiment.json'} holds no experiment")
+    saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
+    saved.setdefault("ppo", False)
+    saved.setdefault("via_ros", False)  # experiments from before it was kept
+    for name in VARIANT_NAMES:  # ... and before each physics variant
+        saved.setdefault(name, None)
+    return saved
 
 
 def write_trial_timing(folder: Path, wall_s: float, resumed: bool) -> None:
@@ -72,15 +89,10 @@ def plan(
                 f"{out} already holds an experiment; add --resume to continue it, "
                 "or choose another --out (results are never overwritten)"
             )
-        saved = json.loads(meta.read_text())
+        saved = read_experiment(out)
         fixed = [k for k in request if k != "trials"]  # only --trials may grow
-        saved.setdefault("engine", "pybullet")  # experiments from before the engine choice
-        saved.setdefault("ppo", False)
-        saved.setdefault("via_ros", False)  # experiments from before it was kept
         if ppo and not saved["ppo"]:
             saved["ppo"] = True  # PPO's trials are added, nothing run changes
-        for name in VARIANT_NAMES:  # ... and before each physics variant
-            saved.setdefault(name, None)
         differ = [
             f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]
         ]
