@@ -1,7 +1,7 @@
 """fluidfish: evolve swimming fish, run the paper's experiments, analyse and replay their bags.
 
 One module a subcommand: episode, evolve and worker, experiment, analyze and replay (bags),
-soak and bench, and the inspection verbs node, topic, param and bag (graph).
+soak and bench, the inspection verbs node, topic, param and bag (graph), and body.
 
 Every user error ends in one line on stderr, `fluidfish <command>: error: <reason>`, and exit 2;
 tracebacks are for bugs.
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from . import bags, bench, episode, evolve, experiment, graph
+from . import bags, bench, body, episode, evolve, experiment, graph
 from .common import Parser, UserError
 
 __all__ = ["main", "build_parser", "UserError"]
@@ -27,7 +27,7 @@ def build_parser() -> Parser:
         mine = "unknown (not installed)"
     parser.add_argument("--version", action="version", version=f"fluidfish {mine}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for module in (episode, evolve, experiment, bags, bench, graph):
+    for module in (episode, evolve, experiment, bags, bench, graph, body):
         module.register(sub)
     return parser
 
