@@ -12,6 +12,8 @@ joint_commands (sub)     msgs_spec/JointCommands                targets, rad, fi
 fish_poses               geometry_msgs/PoseArray                every body of every fish (COM)
 fluid_forces             msgs_spec/FluidForces                  buoyancy, drag, drag torque/body
 markers                  visualization_msgs/MarkerArray         boxes for RViz / Foxglove
+robot_description        std_msgs/String (transient local)      the fish as a URDF (body.py),
+                                                                again when its body changes
 reset_episode (srv)      msgs_spec/srv/ResetEpisode             start pose, t = 0
 run_episode (action)     msgs_spec/action/RunEpisode            reset + one lockstep episode
                                                                 (feedback: step, best x, at most
@@ -45,9 +47,11 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time as RosTime
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from fluidfish import cdr, timeline, trace
@@ -68,6 +72,7 @@ from msgs_spec.msg import EpisodeResult, FluidForces, JointCommands
 from msgs_spec.srv import ResetEpisode
 
 from . import streams
+from .body import fish_urdf
 from .config import ConfigError, SimNodeConfig
 from .engines import open_world
 from .task import SwimTask
@@ -80,6 +85,10 @@ class _ShuttingDown(Exception):
 
 
 #: s without an answer to the first state of an episode before it is sent again.
+#: robot_description's QoS, robot_state_publisher's: reliable, transient local, the last one.
+DESCRIPTION_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 RESEND_FIRST_STATE_S = 0.5
 #: The episode action's feedback (step, best x): at most every FEEDBACK_STEPS steps and every
 #: FEEDBACK_PERIOD_S s of wall time. Each feedback wakes the action client's executor (~1 ms of
@@ -136,6 +145,10 @@ class FluidSimNode(Node):
         self.pose_pub = self.create_publisher(PoseArray, "fish_poses", 10)
         self.force_pub = self.create_publisher(FluidForces, "fluid_forces", 10)
         self.marker_pub = self.create_publisher(MarkerArray, "markers", 10)
+        # The body as robot_state_publisher offers it: the URDF text, latched for late joiners
+        # (RViz's RobotModel, Foxglove's URDF panel); published again when the body changes.
+        self.description_pub = self.create_publisher(String, "robot_description", DESCRIPTION_QOS)
+        self._description = ""
         # Depth 10, not 1: with depth 1 a malformed command from any other publisher evicts the
         # controller's valid one before it is read, and the episode stalls. Lockstep needs no
         # depth 1 here: exactly one command per published state is consumed, extras are refused.
@@ -225,6 +238,10 @@ class FluidSimNode(Node):
 
     # ------------------------------------------------------------ messages
     def _prepare_messages(self) -> None:
+        description = fish_urdf(self.config.sim_config())
+        if description != self._description:
+            self._description = description
+            self.description_pub.publish(String(data=description))
         N, n, B = self.world.N, self.world.n, self.world.B
         self._joint_names = streams.joint_names(N, n)
         self._body_names = streams.body_names(N, B)

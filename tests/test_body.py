@@ -228,3 +228,37 @@ def test_the_cli_prints_the_fish_and_checks_a_file_in_one_line(tmp_path):
         "joint neck: head -> middle, axis 0 1 0, [-0.4, 0.4] rad, 0.02 N m, 10 rad/s" in p.stdout
     )
     assert "note: link middle: its <inertial> mass 0.05 kg" in p.stdout
+
+
+@pytest.mark.ros
+def test_the_simulator_publishes_its_fish_on_robot_description(procs, ros):
+    """A real subscriber with robot_state_publisher's QoS, joined after the simulator started,
+    gets the URDF of the fish it simulates; a reconfiguration to 3 joints sends the new body."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from tests.rosutil import call, namespace, wait_for
+
+    ns = namespace()
+    procs.start("fluid_sim_node", "-r", f"__ns:={ns}", name="sim")
+    wait_for(lambda: ("fluid_sim", ns) in ros.get_node_names_and_namespaces(), 60, "the simulator")
+    got: list = []
+    qos = QoSProfile(
+        depth=1,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    ros.create_subscription(String, f"{ns}/robot_description", got.append, qos)
+    wait_for(lambda: len(got) >= 1, 60, "the latched robot_description")
+    assert parse_urdf(got[-1].data) == parse_urdf(fish_urdf(SimConfig()))
+    client = ros.create_client(SetParameters, f"{ns}/fluid_sim/set_parameters")
+    three = Parameter(
+        name="joints",
+        value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=3),
+    )
+    assert call(client, SetParameters.Request(parameters=[three])).results[0].successful
+    wait_for(lambda: len(got) >= 2, 60, "the new body")
+    assert parse_urdf(got[-1].data).joint_names == ["joint0", "joint1", "joint2"]
+    ros.destroy_client(client)
