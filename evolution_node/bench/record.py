@@ -54,11 +54,11 @@ def render(printed: str, facts: dict, command: str, started: float, ended: float
     """docs/bench.md's text: a header of facts, then the report exactly as it was printed."""
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(started))
     lines = [
-        "# The last `make bench`",
+        "# The last recorded benchmark",
         "",
-        "Rendered by `make bench` (`fluidfish bench --record docs/bench.md`); do not edit. Every",
-        "ratio below was measured side by side in this one run; absolute rates drift with the",
-        "machine's load. What each line measures and what the goals mean: docs/performance.md.",
+        "Rendered by `fluidfish bench --record` (`make bench` keeps docs/bench.md); do not edit.",
+        "Every ratio below was measured side by side in this one run; absolute rates drift with",
+        "the machine's load. What each line measures and its goal: docs/performance.md.",
         "",
         "| | |",
         "|---|---|",
