@@ -1,0 +1,454 @@
+"""The five claims of the paper's figures (1-5), the run and the engines: their fields of
+REPLICATION.md."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...grid import cell
+from .common import (
+    ALPHA,
+    DENSITIES,
+    WATER,
+    _direction,
+    _engines_table,
+    _g,
+    _gait,
+    _label,
+    _list,
+    _miqr,
+    _order,
+    _pct,
+    _rise_after,
+    _share_by,
+    _signed,
+    _Summaries,
+    _tests_text,
+    verdict,
+)
+
+
+def claim_parts(full: dict) -> dict[str, list[tuple[str, bool]]]:
+    """The five claims' parts, each (what it says, whether it holds), from one experiment's
+    summary by the file's rules: the claims' verdicts here and in the robustness table."""
+    fc, c = full["conditions"], full["claims"]
+    dens = [d for d in DENSITIES if cell(d, 2) in fc]
+    out: dict[str, list[tuple[str, bool]]] = {}
+    meds = [fc[cell(d, 2)]["distance"]["median"] for d in dens]
+    out["1"] = [
+        ("ρ < 0 significantly", c["1"]["spearman_rho"] < 0 and c["1"]["p"] < ALPHA),
+        ("monotone medians", all(a > b for a, b in zip(meds, meds[1:]))),
+    ]
+    c2 = c["2"]
+    ratios = {d: fc[cell(d, 2)]["amplitude_ratio"]["median"] for d in dens}
+    tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
+    out["2"] = [
+        ("periodic", all(fc[cell(d, 2)]["frequency_hz"][0]["q1"] > 0 for d in dens)),
+        ("wave front to back", c2["lag_s"]["median"] > 0 and c2["share_front_to_back"] > 0.5),
+        (
+            "larger tail in every fluid",
+            c2["amplitude_ratio"]["median"] > 1
+            and c2["share_tail_larger"] > 0.5
+            and tail_from == dens[0],
+        ),
+    ]
+    c3 = c["3"]
+    out["3"] = [
+        (f"joint {j}", u["median"] > 1 and sh > 0.5)
+        for j, (u, sh) in enumerate(zip(c3["unbend_over_bend"], c3["share_unbend_faster"]))
+    ]
+    c4 = c["4"]
+    out["4"] = [
+        (_label(n), c4[n]["last"] > c4[n]["first"] and c4[n]["share_rising"] > 0.5)
+        for n in sorted(c4, key=_order)
+    ]
+    tests = {(t["a"], t["b"]): t for t in c.get("5", [])}
+    out["5"] = [
+        ("3 > 2", bool(tests) and _direction(tests, 3, 2) == 1),
+        ("5 < 2", bool(tests) and _direction(tests, 2, 5) == 1),
+    ]
+    return out
+
+
+def _claim_verdict(x: "_Summaries", claim: str) -> str:
+    return verdict([ok for _, ok in claim_parts(x.full)[claim]])
+
+
+def _the_run(x: _Summaries, v: dict) -> None:
+    """The fields of the run."""
+    run, plan, timing, fc, rplan = x.run, x.plan, x.timing, x.fc, x.rplan
+    n_done, n_plan = run["trials_finished"], run["trials_planned"]
+    v["full_scale"] = (
+        f"{plan['trials']} trials x {plan['generations']} generations x {plan['population']}"
+    )
+    v["full_engine"] = {"mujoco": "MuJoCo", "pybullet": "PyBullet"}[plan.get("engine", "pybullet")]
+    per = sorted({c["trials"] for c in fc.values()})
+    if n_done == n_plan:
+        v["full_status"] = f"complete, all {n_plan} trials"
+        v["full_status_long"] = (
+            f"All {n_plan} trials are finished ({len(fc)} conditions x {plan['trials']})."
+        )
+    else:
+        v["full_status"] = f"{n_done} of {n_plan} trials"
+        v["full_status_long"] = (
+            f"{n_done} of the {n_plan} trials are finished ({per[0]}-{per[-1]} a condition: "
+            "trials run "
+            "trial-major, trial k of every condition before trial k + 1). The rest continues with "
+            "the same "
+            "command: finished trials are skipped, an unfinished one continues from its saved "
+            "state."
+        )
+    v["full_trials_per_condition"] = f"{per[0]}" if len(per) == 1 else f"{per[0]}-{per[-1]}"
+    hours = timing["running_s"] / 3600
+    v["full_running"] = f"{int(hours)} h {round((hours % 1) * 60):02d} min"
+    v["full_rate"] = f"{timing['trials_per_hour']:.0f}"
+    v["full_fish_steps"] = f"{timing['fish_steps_per_s']:,.0f}".replace(",", " ")
+    v["full_stops"] = (
+        ""
+        if timing["stops"] == 0
+        else f", not counting {timing['stops']} stop{'s' if timing['stops'] > 1 else ''} "
+        "of the run in between"
+    )
+    v["full_projection"] = f"{n_plan / timing['trials_per_hour']:.1f}"
+    v["full_goal_met"] = "met" if n_plan / timing["trials_per_hour"] < 2 else "**not met**"
+    v["reduced_plan"] = rplan
+    v["reduced_scale"] = (
+        f"{rplan['trials']} trials x {rplan['generations']} generations x {rplan['population']}"
+    )
+
+
+def _the_engines(x: _Summaries, v: dict) -> None:
+    """The fields of the engines."""
+    full, pyb, fc, rc, rplan = x.full, x.pyb, x.fc, x.rc, x.rplan
+    v["engines_table"] = _engines_table(full, pyb)
+    pyb_n = sum(c["trials"] for c in pyb["conditions"].values())
+    v["pybullet_trials"] = str(pyb_n)
+    v["scale_change"] = "; ".join(
+        f"{_label(name)} {fc[name]['distance']['median']:.3f} "
+        f"({rc[name]['distance']['median']:.3f} at "
+        f"{rplan['generations']})"
+        for name in sorted(fc, key=_order)
+        if name in rc
+    )
+    later = [
+        name
+        for name in sorted(fc, key=_order)
+        if _rise_after(full["curves"][name], rplan["generations"]) > 0.01
+    ]
+    v["still_improving"] = _list([_label(n) for n in later]) if later else "no condition"
+
+
+def _claim_1(x: _Summaries, v: dict) -> None:
+    """The fields of claim 1."""
+    full, red, fc, dens, air, water = x.full, x.red, x.fc, x.dens, x.air, x.water
+    c1 = full["claims"]["1"]
+    meds = [fc[cell(d, 2)]["distance"]["median"] for d in dens]
+    monotone = all(a > b for a, b in zip(meds, meds[1:]))
+    v["c1_table_head"] = "| fluid (kg/m³) | " + " | ".join(dens) + " |\n|---|" + "---|" * len(dens)
+    v["c1_table_dist"] = (
+        "| final best distance in 5 s, median [IQR] (m) | "
+        + " | ".join(_miqr(fc[cell(d, 2)]["distance"]) for d in dens)
+        + " |"
+    )
+    v["c1_table_gait"] = (
+        "| best sine gait of the sweep (m) | "
+        + " | ".join(_gait(fc[cell(d, 2)]["best_sine_gait"]) for d in dens)
+        + " |"
+    )
+    v["c1_rho"], v["c1_p"], v["c1_n"] = (
+        f"{c1['spearman_rho']:.3f}".replace("-", "−"),
+        _g(c1["p"]),
+        str(c1["n"]),
+    )
+    r1 = red["claims"]["1"]
+    v["c1_reduced"] = f"ρ = {r1['spearman_rho']:.3f}, p = {_g(r1['p'])}, n = {r1['n']}".replace(
+        "-0.", "−0."
+    )
+    v["c1_monotone"] = (
+        "Strictly monotone in the medians" if monotone else "Not monotone in the medians"
+    )
+    gains = [
+        fc[cell(d, 2)]["distance"]["median"] / fc[cell(d, 2)]["best_sine_gait"]["distance"] - 1
+        for d in dens
+    ]
+    v["c1_gait_gain"] = (
+        f"the evolved fish beat the best sine gait in every fluid, by {100 * min(gains):.0f}-"
+        f"{100 * max(gains):.0f} %"
+        if min(gains) > 0
+        else f"the evolved fish beat the best sine gait in {sum(g > 0 for g in gains)} of "
+        f"{len(gains)} fluids"
+    )
+    v["c1_verdict"] = _claim_verdict(x, "1")
+    v["c1_water_gait"] = (
+        f"{water['frequency_hz'][0]['median']:.2f} Hz, "
+        f"±{water['amplitude_deg'][0]['median']:.0f}° "
+        f"front, ±{water['amplitude_deg'][-1]['median']:.0f}° tail"
+    )
+    if air:
+        f = air["frequency_hz"][0]
+        a = air["amplitude_deg"][0]
+        v["c1_air_gait"] = (
+            f"a {f['q1']:.1f}-{f['q3']:.1f} Hz oscillation (interquartile range over the trials) "
+            f"of ±{a['q1']:.0f}-{a['q3']:.0f}°"
+        )
+    else:
+        v["c1_air_gait"] = "(no air trials)"
+
+
+def _claim_2(x: _Summaries, v: dict) -> None:
+    """The fields of claim 2."""
+    full, red, fc, dens, air, water = x.full, x.red, x.fc, x.dens, x.air, x.water
+    c2, r2 = full["claims"]["2"], red["claims"]["2"]
+    v["c2_n"] = str(c2["lag_s"]["n"])
+    v["c2_lag"] = f"{_miqr(c2['lag_s'])}"
+    v["c2_ftb"] = _pct(c2["share_front_to_back"])
+    v["c2_ratio"] = _miqr(c2["amplitude_ratio"], ".2f")
+    v["c2_larger"] = _pct(c2["share_tail_larger"])
+    v["c2_water"] = (
+        f"in water the lag is {water['lag_s']['median']:.3f} s and the tail/front ratio "
+        f"{water['amplitude_ratio']['median']:.2f}"
+    )
+    if air:
+        v["c2_air"] = (
+            f"in air the lag is {air['lag_s']['median']:.3f} s "
+            f"({air['lag_s']['median'] * 60:.0f} control steps) and the ratio "
+            f"{air['amplitude_ratio']['median']:.2f}"
+        )
+    else:
+        v["c2_air"] = ""
+    ratios = {d: fc[cell(d, 2)]["amplitude_ratio"]["median"] for d in dens}
+    lags = {d: fc[cell(d, 2)]["lag_s"]["median"] for d in dens}
+    tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
+    wave_all = all(lag > 0 for lag in lags.values())
+    v["c2_wave_fluids"] = (
+        "the median lag is positive in every fluid"
+        if wave_all
+        else "the median lag is positive in " + _list([f"{d} kg/m³" for d in dens if lags[d] > 0])
+    )
+    per_fluid = ", ".join(f"{d}: {ratios[d]:.3f}" for d in dens)
+    if tail_from == dens[0]:
+        v["c2_tail_fluids"] = (
+            f"the median tail/front ratio is above 1 in every fluid ({per_fluid})"
+        )
+    elif tail_from is None:
+        v["c2_tail_fluids"] = (
+            f"the median tail/front ratio is not above 1 even in water ({per_fluid})"
+        )
+    else:
+        v["c2_tail_fluids"] = (
+            f"the median tail/front ratio is above 1 only from {tail_from} kg/m³ on ({per_fluid})"
+        )
+    wave = c2["lag_s"]["median"] > 0 and c2["share_front_to_back"] > 0.5
+    tail = (
+        c2["amplitude_ratio"]["median"] > 1
+        and c2["share_tail_larger"] > 0.5
+        and tail_from == dens[0]
+    )
+    v["c2_parts"] = (
+        f"the wave from front to back {'holds' if wave else 'does not hold'}; the larger tail "
+        + (
+            "holds"
+            if tail
+            else "holds in the pooled trials but not in every fluid"
+            if c2["amplitude_ratio"]["median"] > 1 and c2["share_tail_larger"] > 0.5
+            else "does not hold"
+        )
+    )
+    freq = [fc[cell(d, 2)]["frequency_hz"][0] for d in dens]
+    periodic = all(f["q1"] > 0 for f in freq)
+    v["c2_periodic"] = (
+        f"Every evolved fish oscillates periodically (all six panels; the front joint's dominant "
+        f"frequency, median by fluid, {min(f['median'] for f in freq):.2f}-"
+        f"{max(f['median'] for f in freq):.2f} Hz)"
+        if periodic
+        else "Not every evolved fish oscillates (a quarter or more of some fluid's trials have no "
+        "dominant frequency)"
+    )
+    v["c2_verdict"] = _claim_verdict(x, "2")
+    v["c2_reduced"] = (
+        f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
+        f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}"
+    )
+    j5 = fc.get(cell(WATER, 5))
+    if j5:
+        lag5 = j5["lag_s"]["median"]
+        v["c2_j5"] = (
+            f"The 5-joint fish's lag from the first to the last joint is {_signed(lag5)} s median "
+            f"[{_signed(j5['lag_s']['q1'])}, {_signed(j5['lag_s']['q3'])}]: "
+            + (
+                "its wave runs front to back too."
+                if lag5 > 0
+                else "between its end joints the wave runs from tail to head in most trials, a "
+                "different gait from the 2-joint fish's."
+            )
+        )
+    else:
+        v["c2_j5"] = ""
+
+
+def _claim_3(x: _Summaries, v: dict) -> None:
+    """The fields of claim 3."""
+    full, red, fc, dens, water = x.full, x.red, x.fc, x.dens, x.water
+    c3, r3 = full["claims"]["3"], red["claims"]["3"]
+    k = len(c3["unbend_over_bend"])
+    names = [
+        f"joint {j}" + (" (front)" if j == 0 else " (the tail)" if j == k - 1 else "")
+        for j in range(k)
+    ]
+    v["c3_joints"] = "; ".join(
+        f"{n} {_miqr(d, '.2f')}, above 1 in {_pct(sh)}"
+        for n, d, sh in zip(names, c3["unbend_over_bend"], c3["share_unbend_faster"])
+    )
+    exceptions = [
+        f"joint {j} at {d} kg/m³ ({u['median']:.2f})"
+        for d in dens
+        for j, u in enumerate(fc[cell(d, 2)]["unbend_over_bend"])
+        if u["median"] <= 1
+    ]
+    v["c3_exceptions"] = (
+        "The per-fluid medians are above 1 for both joints in every fluid."
+        if not exceptions
+        else "The per-fluid medians are at or below 1 for " + _list(exceptions) + "."
+    )
+    v["c3_water"] = " / ".join(f"{u['median']:.2f}" for u in water["unbend_over_bend"])
+    v["c3_reduced"] = (
+        " and ".join(f"{u['median']:.2f}" for u in r3["unbend_over_bend"])
+        + ", above 1 in "
+        + " and ".join(_pct(x) for x in r3["share_unbend_faster"])
+    )
+    v["c3_verdict"] = _claim_verdict(x, "3")
+
+
+def _claim_4(x: _Summaries, v: dict) -> None:
+    """The fields of claim 4."""
+    full = x.full
+    c4 = full["claims"]["4"]
+    v["c4_curves"] = "; ".join(
+        f"{_label(n)} {c4[n]['first']:.1f} → {c4[n]['last']:.1f}" for n in sorted(c4, key=_order)
+    )
+    shares = [c4[n]["share_rising"] for n in c4]
+    v["c4_rising"] = (
+        "It rises in every trial of every condition"
+        if min(shares) == 1
+        else f"It rises in {_pct(min(shares))}-{_pct(max(shares))} of the trials of a condition"
+    )
+    early = {n: _share_by(full["curves"][n], 25) for n in c4}
+    v["c4_early"] = (
+        f"{_pct(min(early.values()))}-{_pct(max(early.values()))} of the median curve's rise "
+        "comes in the "
+        "first 25 generations"
+    )
+    v["c4_verdict"] = _claim_verdict(x, "4")
+
+
+def _claim_5(x: _Summaries, v: dict) -> None:
+    """The fields of claim 5."""
+    full, red, fc, d32, d25 = x.full, x.red, x.fc, x.d32, x.d25
+    topo = {n: fc.get(cell(WATER, n)) for n in (2, 3, 5)}
+    v["c5_table"] = (
+        "| joints | 2 | 3 | 5 |\n|---|---|---|---|\n| distance, median [IQR] (m) | "
+        + " | ".join(_miqr(topo[n]["distance"]) for n in (2, 3, 5))
+        + " |"
+    )
+    tests = {(t["a"], t["b"]): t for t in full["claims"]["5"]}
+    v["c5_n"] = "/".join(str(topo[n]["trials"]) for n in (2, 3, 5))
+    v["c5_tests"] = _tests_text(tests)
+    v["c5_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[d32]
+    v["c5_5v2"] = {
+        1: "holds",
+        0: "is not significant",
+        -1: "does not hold, and the opposite holds significantly",
+    }[d25]
+    t2 = np.array(topo[2]["per_trial"]["distance"])
+    t3 = np.array(topo[3]["per_trial"]["distance"])
+    t5 = np.array(topo[5]["per_trial"]["distance"])
+    v["c5_3_beat"] = f"{int((t3 > t2.max()).sum())} of {t3.size}"
+    v["c5_5_beat2"] = f"{int((t5 > t2.max()).sum())} of {t5.size}"
+    v["c5_5_beat3"] = f"{int((t5 > t3.max()).sum())} of {t5.size}"
+    v["c5_5_range"] = f"{t5.min():.3f}-{t5.max():.3f}"
+    v["c5_2_range"] = f"{t2.min():.3f}-{t2.max():.3f}"
+    v["c5_3_range"] = f"{t3.min():.3f}-{t3.max():.3f}"
+    v["c5_verdict"] = _claim_verdict(x, "5")
+    r5 = {(t["a"], t["b"]): t for t in red["claims"]["5"]}
+    v["c5_reduced"] = f"Holm p = {_g(r5[(2, 5)]['p_holm'])}" if (2, 5) in r5 else "not tested"
+
+
+def _torque_study(x: _Summaries, v: dict) -> None:
+    """The fields of the sensitivity study: the torque per joint."""
+    s, fc, d32, d25 = x.s, x.fc, x.d32, x.d25
+    tq = s["torque"]
+    tplan, tc = tq["run"]["plan"], tq["conditions"]
+    budget = tplan["total_torque"]
+    v["t_budget"] = f"{budget:g}"
+    v["t_scale"] = (
+        f"{tplan['trials']} trials x {tplan['generations']} generations x {tplan['population']}, "
+        + (
+            "complete"
+            if tq["run"]["trials_finished"] == tq["run"]["trials_planned"]
+            else f"{tq['run']['trials_finished']} of {tq['run']['trials_planned']} trials finished"
+        )
+    )
+    joints = [n for n in (2, 3, 5) if cell(WATER, n) in tc]
+
+    def row(label, cell):
+        return f"| {label} | " + " | ".join(cell(n) for n in joints) + " |"
+
+    v["t_table"] = "\n".join(
+        [
+            "| joints | " + " | ".join(str(n) for n in joints) + " |",
+            "|---|" + "---|" * len(joints),
+            row("torque limit per joint (N m)", lambda n: f"{budget / n:.4g}"),
+            row(
+                f"distance, median [IQR] (m), {budget:g} N m shared",
+                lambda n: _miqr(tc[cell(WATER, n)]["distance"]),
+            ),
+            row(
+                "the grid's, 0.01 N m a joint (m)",
+                lambda n: _miqr(fc[cell(WATER, n)]["distance"]),
+            ),
+            row(
+                "best sine gait, shared torque (m)",
+                lambda n: _gait(tc[cell(WATER, n)]["best_sine_gait"]),
+            ),
+        ]
+    )
+    a2, b2 = tc.get(cell(WATER, 2)), fc[cell(WATER, 2)]
+    same = 0
+    if a2 is not None and budget / 2 == 0.01:
+        mine = dict(zip(a2["per_trial"]["trial"], a2["per_trial"]["distance"]))
+        grid = dict(zip(b2["per_trial"]["trial"], b2["per_trial"]["distance"]))
+        common = sorted(set(mine) & set(grid))
+        same = sum(mine[k] == grid[k] for k in common)
+        v["t_j2_same"] = (
+            f"; {same} of its {len(common)} trials land on the grid's final distance bit for bit, "
+            "run again by a later version of the code"
+        )
+    else:
+        v["t_j2_same"] = ""
+    ttests = {(t["a"], t["b"]): t for t in tq["claims"].get("5", [])}
+    if ttests:
+        t32, t25 = _direction(ttests, 3, 2), _direction(ttests, 2, 5)
+        v["t_tests"] = _tests_text(ttests)
+        v["t_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t32]
+        v["t_5v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t25]
+        v["t_verdict"] = verdict([t32 == 1, t25 == 1])
+        if {(d32, d25), (t32, t25)} == {(1, -1), (-1, 1)}:
+            v["t_both"] = (
+                "Neither rule gives both halves of claim 5: the same torque per joint gives the "
+                "paper's "
+                '"3 farther than 2" and reverses "5 less far than 2", a shared torque the other '
+                "way "
+                "round. A fish whose total torque grows with its joints, but more slowly than "
+                "their "
+                "number, could sit between the two; the paper does not say, and that was not run."
+            )
+        else:
+            v["t_both"] = ""
+    else:
+        v["t_tests"], v["t_3v2"], v["t_5v2"], v["t_verdict"] = (
+            "not yet computed",
+            "–",
+            "–",
+            "not yet tested",
+        )
+        v["t_both"] = ""

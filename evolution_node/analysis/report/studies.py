@@ -1,0 +1,364 @@
+"""The studies beside the claims: the field's optimisers, the baselines and controls, the
+robustness table."""
+
+from __future__ import annotations
+
+from ...grid import cell, robustness_variant
+from .claims import claim_parts
+from .common import ALPHA, ROBUSTNESS, WATER, _complete, _miqr, _Summaries, verdict
+from .text_claims import text_claim_parts
+
+
+def _optimisers(x: "_Summaries", v: dict) -> None:
+    """The optimisers on the paper's task: the table and its reading (`make optimisers`)."""
+    summary, plan = x.s["optimisers"]["summary"], x.s["optimisers"]["plan"]
+    from ..replication import OPTIMISER_LABELS
+
+    saved = (summary or {}).get("optimisers") or {}
+    rows = {a: saved[a] for a in OPTIMISER_LABELS if a in saved}  # the file's order
+    if not rows or plan is None:
+        v["opt_scale"] = "not run yet"
+        v["opt_table"] = "Not run yet: `make optimisers` (and `make optimisers-ppo`)."
+        v["opt_reading"] = ""
+        return
+    v["opt_scale"] = (
+        f"{plan['trials']} seeds x {plan['generations']} generations x {plan['population']} "
+        f"({plan['generations'] * plan['population']} episodes each), "
+        f"{plan.get('engine', 'pybullet')}"
+    )
+    lines = [
+        "| optimiser | trials | episodes | final distance [m], median [IQR] | best return "
+        "(fitness) | vs RCGA: Mann–Whitney p, Holm | rank-biserial | wall time per trial |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    walls = (x.s["optimisers"]["timing"] or {}).get("wall_s_per_condition", {})
+    for a, r in rows.items():
+        test = (
+            (f"{r['p']:.2g}, {r['p_holm']:.2g}", f"{r['rank_biserial']:+.2f}")
+            if "p" in r
+            else ("–", "–")
+        )
+        w = walls.get(cell(WATER, 2) if a == "rcga" else cell(WATER, 2, algorithm=a))
+        wall = f"{w['median'] / 60:.1f} min" if w and w["n"] else "–"
+        lines.append(
+            f"| {r['label']} | {r['trials']} | {r['episodes']} | {_miqr(r['distance'])} | "
+            f"{_miqr(r['fitness'], '.1f')} | {test[0]} | {test[1]} | {wall} |"
+        )
+    v["opt_table"] = "\n".join(lines)
+    ranked = sorted(rows, key=lambda a: -rows[a]["distance"]["median"])
+    worse = [
+        rows[a]["label"]
+        for a in rows
+        if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] < 0
+    ]
+    better = [
+        rows[a]["label"]
+        for a in rows
+        if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] > 0
+    ]
+    from math import comb
+
+    counts = {a: r["trials"] for a, r in rows.items()}
+    partial = ""
+    if min(counts.values()) < plan["trials"]:
+        n_ref = counts.get("rcga", 0)
+        floor = min(
+            (2 / comb(n + n_ref, n) for a, n in counts.items() if a != "rcga" and n and n_ref),
+            default=1.0,
+        )
+        so_far = ", ".join(f"{rows[a]['label'].split(' (')[0]} {n}" for a, n in counts.items())
+        m = sum(1 for a in counts if a != "rcga")  # Holm: the smallest p times the tests
+        verdict = (
+            "so a difference cannot be significant yet"
+            if floor * m >= 0.05
+            else "so a difference can be significant, but the tests are provisional until "
+            "every optimiser has its planned trials"
+        )
+        partial = (
+            f"**Partial**: {so_far} "
+            f"of {plan['trials']} trials so far (`make optimisers-ppo` continues them). At "
+            f"these numbers the smallest p a two-sided Mann–Whitney test can give is "
+            f"{floor:.2g} ({floor * m:.2g} after Holm's correction over the {m} tests), "
+            f"{verdict}. "
+        )
+    ppo_note = ""
+    if "ppo" in rows and "rcga" in rows:
+        ppo, ref = rows["ppo"], rows["rcga"]
+        if ppo["distance"]["median"] < 0.1 * ref["distance"]["median"]:
+            ppo_note = (
+                f"PPO's final fish (its deterministic policy, the mean action) swims "
+                f"{1000 * ppo['distance']['median']:.1f} mm, although its best training episode "
+                f"(a stochastic one) returned {ppo['fitness']['median']:.1f} against the RCGA's "
+                f"{ref['fitness']['median']:.1f}: at this budget and these settings it does not "
+                "learn to swim (the fish of its training episodes moved with its exploration's "
+                "noise, which its mean action does not keep; docs/gymnasium.md, "
+                '"PPO learns from the credited reward", for why it did not learn from the '
+                "environment's). "
+            )
+    v["opt_reading"] = (
+        partial
+        + ppo_note
+        + f"By median final distance: {', '.join(rows[a]['label'] for a in ranked)}. "
+        + (f"Significantly farther than the RCGA: {', '.join(better)}. " if better else "")
+        + (f"Significantly less far: {', '.join(worse)}. " if worse else "")
+        + (
+            "No optimiser differs significantly from the RCGA. "
+            if not better and not worse
+            else ""
+        )
+        + ("PPO not run yet (`make optimisers-ppo`)." if "ppo" not in rows else "")
+    ).strip()
+
+
+def _baselines(x: _Summaries, v: dict) -> None:
+    """The fields of baselines (the reduced run)."""
+    rc, rplan = x.rc, x.rplan
+    cma, rga, paper = (
+        rc.get(cell(WATER, 2, algorithm="cmaes")),
+        rc[cell(WATER, 2)],
+        rc.get(cell(WATER, 2, drag_model="paper")),
+    )
+    v["b_budget"] = f"{rplan['generations']} x {rplan['population']}"
+    v["b_cmaes"] = (
+        (
+            f"CMA-ES {_miqr(cma['distance'])} m, RCGA {_miqr(rga['distance'])}; best-so-far "
+            "fitness "
+            f"{cma['fitness']['median']:.1f} vs {rga['fitness']['median']:.1f}. "
+            + (
+                "The paper's GA is slightly better on this problem at this budget."
+                if rga["fitness"]["median"] > cma["fitness"]["median"]
+                else "CMA-ES is at least as good on this problem at this budget."
+            )
+        )
+        if cma
+        else "not run"
+    )
+    v["b_paper"] = (
+        (
+            f"evolution reaches {_miqr(paper['distance'])} m in 5 s, "
+            f"{rga['distance']['median'] / paper['distance']['median']:.0f} times less than under "
+            "the pressure "
+            "law; the best sine gait under it moves "
+            f"{1000 * paper['best_sine_gait']['distance']:.0f} mm"
+        )
+        if paper
+        else "not run"
+    )
+    r3j, r5j = rc.get(cell(WATER, 3)), rc.get(cell(WATER, 5))
+    wins = [
+        n
+        for n, c in rc.items()
+        if "best_sine_gait" in c
+        and not n.endswith("-paper")
+        and c["distance"]["median"] > c["best_sine_gait"]["distance"]
+    ]
+    scored = [n for n, c in rc.items() if "best_sine_gait" in c and not n.endswith("-paper")]
+    v["b_gaits"] = (
+        f"the evolved fish beat the best of the {len(rga['best_sine_gait']['sweep'])} sine gaits "
+        "in "
+        + (
+            "every condition"
+            if len(wins) == len(scored)
+            else f"{len(wins)} of {len(scored)} conditions"
+        )
+        + (
+            f" (3 joints {r3j['distance']['median']:.3f} vs "
+            f"{r3j['best_sine_gait']['distance']:.3f}, "
+            f"5 joints {r5j['distance']['median']:.3f} vs {r5j['best_sine_gait']['distance']:.3f})"
+            if r3j and r5j
+            else ""
+        )
+    )
+
+
+def _robust_row(summary: dict) -> tuple[dict, str]:
+    """A robustness row's verdict per claim (with the failing parts) and its gaits cell."""
+    cells = {}
+    parts_of = claim_parts(summary) | text_claim_parts(summary)  # claims 1-5, then 6-8
+    for claim in "12345678":
+        if claim not in parts_of:
+            cells[claim] = "–"
+            continue
+        parts = parts_of[claim]
+        cell = verdict([ok for _, ok in parts])
+        failing = [name for name, ok in parts if not ok]
+        if failing and cell != "does not hold":
+            cell += " (not: " + ", ".join(failing) + ")"
+        cells[claim] = cell
+    fc = summary["conditions"]
+    beat = [
+        c["distance"]["median"] > c["best_sine_gait"]["distance"]
+        for c in fc.values()
+        if "best_sine_gait" in c
+    ]
+    return cells, f"{sum(beat)} of {len(beat)}"
+
+
+def _robust_scale(summary: dict) -> str:
+    run = summary["run"]
+    plan = run["plan"]
+    scale = f"{plan['trials']} x {plan['generations']} x {plan['population']}"
+    if run["trials_finished"] < run["trials_planned"]:
+        scale += f", {run['trials_finished']} of {run['trials_planned']} trials"
+    return scale
+
+
+def _robustness(x: _Summaries, v: dict) -> None:
+    """The robustness table: the five verdicts under every variant of the physics."""
+    rob = x.s["robustness"]
+    head = (
+        "| variant | scale | claim 1 | claim 2 | claim 3 | claim 4 | claim 5 | claim 6 | claim 7 "
+        "| claim 8 | evolved beats the best sine gait (conditions) |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    rows, default = [head], None
+    complete: dict[str, tuple[str, dict, str]] = {}
+    pending: list[str] = []
+    for name, what in ROBUSTNESS:
+        if name == "tau0.02":
+            row = _shared_torque_row(x, rob)
+            if row:
+                rows.append(row[0])
+                complete[name] = (what, row[1], "docs/replication/sensitivity-torque")
+            else:
+                pending.append(what)
+            continue
+        summary = rob[name]["summary"]
+        if not _complete(summary):
+            done = summary["run"]["trials_finished"] if summary else 0
+            rows.append(
+                f"| {what} (`make robustness-{name}`) | not yet complete ({done} trials) "
+                "| | | | | | | | | |"
+            )
+            pending.append(what)
+            continue
+        cells, beat = _robust_row(summary)
+        complete[name] = (what, cells, f"docs/replication/robustness/{name}")
+        if name == "default":
+            default = cells
+        marked = [
+            f"**{cells[k]}**"
+            if default is not None and name != "default" and cells[k] != default[k]
+            else cells[k]
+            for k in "12345678"
+        ]
+        rows.append(
+            f"| {what} (`make robustness-{name}`) | {_robust_scale(summary)} | "
+            + " | ".join(marked)
+            + f" | {beat} |"
+        )
+    v["robust_table"] = "\n".join(rows)
+    v["robust_claims"] = _robust_claims(complete, pending)
+    v["robust_limits"] = _robust_limits(rob)
+
+
+#: The limit sweeps behind claims 1 and 2 (the issue's "limit sweeps"): the speed cap's values
+#: and the control rate's, each a robustness variant (the default row is 12 rad/s and 60 Hz),
+#: in this order, with grid.ROBUSTNESS's short labels.
+ROBUST_LIMITS = tuple(
+    (name, robustness_variant(name).short)
+    for name in ("wmax6", "default", "wmax24", "wmax1000", "hz120")
+)
+
+
+def _robust_limits(rob: dict) -> str:
+    """The limit sweeps side by side: per variant the median distance in air, at 200 kg/m^3 and
+    in water (2 joints), the density effect's Spearman rho, the front joint's frequency in air
+    and water, and the shares of trials with the larger tail and with the faster unbending per
+    joint (claims 1, 2 and 3's measures)."""
+    head = (
+        "| the limit | air [m] | 200 kg/m³ [m] | water [m] | ρ(density, distance) | front "
+        "joint's frequency, air / water [Hz] | tail larger (trials) | unbending faster, joint "
+        "0 / 1 (trials) |\n|---|---|---|---|---|---|---|---|"
+    )
+    rows = [head]
+    for name, what in ROBUST_LIMITS:
+        summary = rob[name]["summary"]
+        if not _complete(summary):
+            done = summary["run"]["trials_finished"] if summary else 0
+            rows.append(f"| {what} | not yet complete ({done} trials) | | | | | | |")
+            continue
+        c, claims = summary["conditions"], summary["claims"]
+        air, thin, water = (c[cell(r, 2)] for r in ("1.2", "200", "998.2"))
+        shares = claims["3"]["share_unbend_faster"]
+        rows.append(
+            f"| {what} | "
+            + " | ".join(f"{x['distance']['median']:.3f}" for x in (air, thin, water))
+            + f" | {claims['1']['spearman_rho']:.3f} | "
+            f"{air['frequency_hz'][0]['median']:.2f} / {water['frequency_hz'][0]['median']:.2f} | "
+            f"{claims['2']['share_tail_larger']:.0%} | "
+            + " / ".join(f"{x:.0%}" for x in shares)
+            + " |"
+        )
+    return "\n".join(rows)
+
+
+#: The eight claims in a few words, and the figure that shows each (a variant's report has them).
+ROBUST_CLAIMS = {
+    "1": ("the lower the density, the farther", "fig09_position.png"),
+    "2": ("periodic angles, a wave, the larger tail", "fig10_15_joint_angles.png"),
+    "3": ("unbending faster than bending", "fig16_bend_unbend.png"),
+    "4": ("fitness rises over the generations", "fig18_20_fitness.png"),
+    "5": ("in water 3 joints farther than 2, 5 less far", "fig23_25_topology.png"),
+    "6": ("the lower the density, the faster the oscillation", "fig10_15_joint_angles.png"),
+    "7": ("the mid-run elite faster (air), less far (air, water)", "fig17_19_mid_run_elites.png"),
+    "8": ("3 joints wide and slow, 5 narrow and fast, both waving", "fig23_25_topology.png"),
+}
+
+
+def _robust_claims(cells: dict, pending: list[str]) -> str:
+    """Per claim, the complete variants that keep the default's verdict and those that change
+    it (with the verdict and the figure that shows it), and the variants not yet complete.
+    `cells`: {variant name: (its label, its verdicts per claim, its report folder)}, the
+    default first."""
+    if "default" not in cells:
+        return "The default row is not complete yet: no variant can be compared with it."
+    _, base, _ = cells["default"]
+    lines = []
+    for k, (words, fig) in ROBUST_CLAIMS.items():
+        same = [
+            label for name, (label, c, _) in cells.items() if name != "default" and c[k] == base[k]
+        ]
+        other = [
+            f"{label}: {c[k]} ([figure]({folder}/{fig}))"
+            for name, (label, c, folder) in cells.items()
+            if name != "default" and c[k] != base[k]
+        ]
+        line = f"- **Claim {k}** ({words}), by default {base[k]}: "
+        line += (
+            f"the same under {len(same)} of {len(cells) - 1} complete variants"
+            + (f" ({'; '.join(same)})" if same else "")
+            if same
+            else f"the same under none of the {len(cells) - 1} complete variants"
+        )
+        line += f"; changed under {'; '.join(other)}." if other else "; changed under none."
+        lines.append(line)
+    if pending:
+        lines.append(f"- Not yet complete, so not counted: {'; '.join(pending)}.")
+    return "\n".join(lines)
+
+
+def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[str, dict] | None:
+    """The shared torque needs no run of its own for 2 joints (0.02 N m over 2 joints is the
+    default 0.01 a joint, bit for bit): its 2-joint conditions are the default row's, its 3 and
+    5 joints the sensitivity study's (10 trials of each), merged into one grid. The row and its
+    verdicts per claim."""
+    default = rob["default"]["summary"]
+    if not _complete(default):
+        return None
+    torque = x.s["torque"]
+    merged = {
+        "conditions": {**default["conditions"], **torque["conditions"]},
+        "claims": {
+            **default["claims"],
+            "4": {**default["claims"]["4"], **torque["claims"]["4"]},
+            "5": torque["claims"]["5"],
+        },
+    }
+    base, _ = _robust_row(default)
+    cells, beat = _robust_row(merged)
+    marked = [f"**{cells[k]}**" if cells[k] != base[k] else cells[k] for k in "12345678"]
+    return (
+        "| 0.02 N m shared by a fish's joints (2 joints: the default row's trials; 3 and 5: "
+        "the sensitivity study) | 10 x 250 x 30 | " + " | ".join(marked) + f" | {beat} |"
+    ), cells
