@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 from evolution_node.analysis import report
-from evolution_node.analysis.replication import run_facts, run_timing
+from evolution_node.analysis.replication import run_facts
+from evolution_node.analysis.summary import run_timing
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs" / "replication"

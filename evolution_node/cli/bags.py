@@ -31,8 +31,8 @@ def cmd_analyze(args) -> int:
     from evolution_node.analysis.figures import analyze
 
     if len(args.bags) == 1 and (Path(args.bags[0]) / "experiment.json").is_file():
-        from evolution_node.analysis.replication import write_summary
         from evolution_node.analysis.replication_figures import experiment_figures
+        from evolution_node.analysis.summary import write_summary
         from evolution_node.experiment.midrun import complete_mid_runs
 
         out = Path(args.bags[0])

@@ -25,7 +25,7 @@ __all__ = ["register", "cmd_experiment"]
 
 def cmd_experiment(args) -> int:
     """The paper's grid as trials on disk; statistics per claim into OUT/summary.md."""
-    from evolution_node.analysis.replication import write_summary
+    from evolution_node.analysis.summary import write_summary
     from evolution_node.experiment import (
         ExperimentError,
         conditions,
