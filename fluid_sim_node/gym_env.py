@@ -89,7 +89,7 @@ class SwimEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 60}
 
-    def __init__(self, steps: int = 300, render_mode: str | None = None, **physics) -> None:
+    def __init__(self, *, steps: int = 300, render_mode: str | None = None, **physics) -> None:
         """`physics`: any of KEYWORDS, SimConfig's fields of those names (default theirs)."""
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(
