@@ -4,8 +4,6 @@ bench reading a real run's generation times (no timing is asserted: only what is
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
@@ -174,12 +172,9 @@ def test_an_atomic_write_that_the_disk_refuses_leaves_the_old_file_and_nothing_a
     with pytest.raises(OSError):
         atomic_write(tmp_path / "dir", "x")  # a folder cannot be replaced by a file
     assert (tmp_path / "dir").is_dir() and not aside(tmp_path / "dir").exists()
-    tmp_path.chmod(0o500)
-    try:
-        if os.access(tmp_path, os.W_OK):  # root writes anyway: a full disk is another test's
-            return
-        with pytest.raises(PermissionError):
-            atomic_write(path, "new")
-        assert path.read_bytes() == b"\x00\x01"
-    finally:
-        tmp_path.chmod(0o700)
+    # A write the disk refuses midway (here: the aside path is taken by a folder, as a full or
+    # read-only disk refuses the open): the error reaches the caller, the old file is intact.
+    aside(path).mkdir()
+    with pytest.raises(OSError):
+        atomic_write(path, "new")
+    assert path.read_bytes() == b"\x00\x01"

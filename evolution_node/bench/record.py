@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import platform
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -99,4 +98,4 @@ class Tee:
         return "".join(self.parts)
 
     def __getattr__(self, name):
-        return getattr(sys.__stdout__ if self.stream is None else self.stream, name)
+        return getattr(self.stream, name)
