@@ -114,7 +114,9 @@ def test_a_killed_evolution_resumes_to_the_same_run(procs, ros, tmp_path):
     evo, _ = run_evolution(procs, ros, ns, [], *params, name="evo_a", watchers=0)
 
     def csv_rows():
-        return len((out / "generations.csv").read_text().splitlines()) - 1 if out.exists() else 0
+        # The folder is made before its generations.csv (config.json first, flushed): the file.
+        rows = out / "generations.csv"
+        return len(rows.read_text().splitlines()) - 1 if rows.exists() else 0
 
     wait_for(lambda: csv_rows() >= 3, 120, "3 generations", lambda: log_of(evo))
     evo.kill()  # SIGKILL: no chance to clean up
