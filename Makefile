@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: replication-controls replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: replication-controls replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report replication-full-save optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -50,8 +50,14 @@ replication: setup
 # Trials run trial-major, so a partial run has equal trials per condition. Stop it at any time and
 # run it again to continue; replication-full-report draws whatever trials are finished.
 replication-full: setup
+	$(PY) tools/finished_trials.py restore docs/replication/full/trials runs/full-mujoco
 	nice -n 19 $(VENV)/bin/fluidfish experiment all --trials 30 --generations 250 --population 30 --out runs/full-mujoco --resume
-	$(MAKE) replication-full-report
+	$(MAKE) replication-full-save replication-full-report
+
+# Keep the full grid's finished trials (their results, best genomes and mid-run elites) in
+# docs/replication/full/trials, so that the next session's --resume continues it.
+replication-full-save: setup
+	$(PY) tools/finished_trials.py save runs/full-mujoco docs/replication/full/trials
 
 replication-full-report: setup
 	$(VENV)/bin/fluidfish analyze runs/full-mujoco --out docs/replication/full
