@@ -68,7 +68,7 @@ replication-full-report: setup
 # again from its genome (runs/full-mujoco, made by replication-full), into docs/replication/full/
 # rules.{json,md}; then REPLICATION.md.
 replication-rules: setup
-	$(PY) -m evolution_node.analysis.verdicts runs/full-mujoco docs/replication/full runs/controls
+	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/full runs/controls
 	$(MAKE) replication-md
 
 # The controls of RULES.md section 6 that evolve: random search of the RCGA's budget in air and
@@ -85,7 +85,7 @@ replication-controls: setup
 # Nyquist rate, waves either way, amplitudes to the joint limit), per condition of the grid:
 # docs/replication/controls/sine_grid.{csv,md} (a minute).
 replication-sine-grid: setup
-	$(PY) -m evolution_node.analysis.controls docs/replication/controls
+	$(PY) -m fluidfish_lab.analysis.controls docs/replication/controls
 
 # A sensitivity study of an unstated parameter behind claim 5 (5 joints less far than 2): the
 # torque per joint. Here the fish's joints share 0.02 N m (2 joints: 0.01 each, as in the grid).
@@ -114,7 +114,7 @@ replication-pybullet-report: setup
 
 # The robustness study of the verdicts (REPLICATION.md "Robustness"): the paper's grid at 10
 # trials x 250 x 30 under the default physics and under each variant declared in
-# evolution_node/grid.py (ROBUSTNESS; `fluidfish experiment --list-variants`), in
+# fluidfish_lab/grid.py (ROBUSTNESS; `fluidfish experiment --list-variants`), in
 # runs/robust-NAME (resumable: run it again to continue). `make robustness-NAME` runs one and
 # draws its report into docs/replication/robustness/NAME/; `make robustness` runs them all.
 robustness: setup

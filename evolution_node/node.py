@@ -60,17 +60,17 @@ from controller_node.config import ControllerConfig
 from controller_node.genome import GenomeLayout
 from fluid_sim_node.config import PHYSICS_VERSION, SimNodeConfig
 from fluidfish import timeline, trace
+from fluidfish.interfaces import message_class
 from fluidfish.node import LockedActionClient, declare_config, read_config, run_node
 from fluidfish.params import param_specs
 from msgs_spec.action import RunEpisode
 from msgs_spec.msg import GenerationStats, Genome
 from msgs_spec.srv import SetGenomes
 
-from .bags.writer import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .config import EvolutionConfig
 from .loop import Evaluation, Generation, optimize
 from .optim import make_optimizer
-from .probe import message_class
+from .recorder import TOPIC_TYPES, BagError, BagRecorder, package_versions
 from .results import ResultsError, ResultsWriter, generation_count
 from .watch import Pacer
 from .workers import (

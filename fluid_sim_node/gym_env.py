@@ -27,7 +27,7 @@ reward         x(t + 1), the forward displacement of the centre of mass after th
                that the undiscounted return is the paper's fitness (eq. 11) to the bit. It is
                not a function of the observation (the position and the time left are not
                in it): a learner with a critic wants the same return credited step by step,
-               as PPO's trials get it (evolution_node/experiment/ppo.py, credited_reward).
+               as PPO's trials get it (fluidfish_lab/experiment/ppo.py, credited_reward).
 terminated     the fish's physics diverged (its state not finite, or faster than the runaway
                speed): reward 0 from then, info["diverged"] True.
 truncated      the episode's `steps` are done.

@@ -6,7 +6,7 @@ writes ``DIR/<role>-<pid>.npz`` with the points and its own CPU account from its
 on (user and system seconds, voluntary and involuntary context switches, its garbage
 collections: count, full ones, seconds), and each live thread's CPU seconds by name over its
 life. CLOCK_MONOTONIC is one clock for every process of the machine, so the simulator's and the
-controller's points interleave into one timeline (`evolution_node.bench.breakdown` reads them).
+controller's points interleave into one timeline (`fluidfish_lab.bench.breakdown` reads them).
 Off, a point costs its call site one attribute read and a branch:
 ``if trace.ON: trace.point(trace.SIM_WOKE)``.
 

@@ -1,5 +1,5 @@
 """`make bench`'s own parts: the lockstep's trace points and their breakdown (fluidfish.trace,
-evolution_node/bench/breakdown.py), on a trace written by hand and on the nodes' own, and the
+fluidfish_lab/bench/breakdown.py), on a trace written by hand and on the nodes' own, and the
 bench reading a real run's generation times (no timing is asserted: only what is counted)."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from evolution_node.bench.breakdown import SEGMENT_NAMES, read
 from fluidfish import trace
+from fluidfish_lab.bench.breakdown import SEGMENT_NAMES, read
 
 #: us of each segment, by the point that opens it (the chain's order, fluidfish.trace.POINTS).
 HAND = [10, 20, 30, 40, 50, 60, 70, 80, 90, 100, 5]
@@ -78,7 +78,7 @@ def test_the_nodes_trace_every_step_of_a_real_run_and_the_bench_reads_its_times(
     """Two generations through the three node processes (fluidfish evolve, MuJoCo) with
     FLUIDFISH_TRACE: the bench reads the seconds per generation from the evolution node's log,
     and the breakdown finds every step of both episodes, in the chain's order."""
-    from evolution_node.bench.measure import through_ros
+    from fluidfish_lab.bench.measure import through_ros
 
     seconds = through_ros(2, engine="mujoco", trace_dir=str(tmp_path))
     assert seconds is not None and seconds > 0  # the log's generation lines were found
@@ -109,7 +109,7 @@ def test_the_bench_record_holds_the_report_as_printed_under_its_machine(tmp_path
     import calendar
     from pathlib import Path
 
-    from evolution_node.bench.record import Tee, machine, render
+    from fluidfish_lab.bench.record import Tee, machine, render
 
     class Sink:
         def __init__(self):

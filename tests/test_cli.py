@@ -190,10 +190,10 @@ def test_evolve_precedence_flag_over_params_file_over_defaults(tmp_path):
 def test_flags_take_their_range_and_help_from_the_parameter_declaration(command, flag, cls, name):
     """One declaration per parameter: the flag refuses what the node would, naming the same range,
     and its help is the parameter's description."""
-    from evolution_node.cli import build_parser
     from evolution_node.config import EvolutionConfig
     from fluid_sim_node import SimConfig, SimNodeConfig
     from fluidfish.params import param_specs
+    from fluidfish_lab.cli import build_parser
 
     classes = {
         "SimConfig": SimConfig,
@@ -218,10 +218,10 @@ def test_a_simulator_setting_a_run_owns_is_declared_once_and_reaches_the_whole_r
     config.json (the resume check)."""
     from dataclasses import asdict
 
-    from evolution_node.cli import build_parser
     from evolution_node.config import RUN_SETTINGS, EvolutionConfig
     from fluid_sim_node.config import RUN_FIELDS, RUN_NODE_FIELDS, SimNodeConfig
     from fluidfish.params import param_specs
+    from fluidfish_lab.cli import build_parser
 
     assert {"fluid_density", "joints", "engine", "max_torque"} <= set(RUN_FIELDS)
     assert set(RUN_NODE_FIELDS) == set(RUN_FIELDS) | {"steps"}
@@ -255,7 +255,7 @@ def test_a_simulator_setting_a_run_owns_is_declared_once_and_reaches_the_whole_r
 )
 def test_every_subcommands_help_prints(command, capsys):
     """--help formats every flag's help (a declaration's text with a '%' once broke argparse)."""
-    from evolution_node.cli import build_parser
+    from fluidfish_lab.cli import build_parser
 
     with pytest.raises(SystemExit) as done:
         build_parser().parse_args([command, "--help"])
@@ -345,7 +345,7 @@ def test_version_names_the_installed_distribution():
 def test_a_boolean_run_setting_is_a_true_or_false_flag():
     """com_correction (a run setting since the paper's literal setting is a control): its flag
     takes true/false as ROS reads a boolean, and refuses anything else in one line."""
-    from evolution_node.cli import build_parser
+    from fluidfish_lab.cli import build_parser
 
     args = build_parser().parse_args(["evolve", "--com-correction", "false"])
     assert args.com_correction is False

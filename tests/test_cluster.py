@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from evolution_node.experiment import plan
+from fluidfish_lab.experiment import plan
 from tests.netns import two_hosts  # noqa: F401 - the fixture of two hosts on this machine
 
 BIN = Path(sys.prefix) / "bin"

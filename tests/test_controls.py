@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from controller_node import GenomeLayout
-from evolution_node.grid import Condition, conditions
 from evolution_node.optim import GAConfig, OptimizerError, make_optimizer
+from fluidfish_lab.grid import Condition, conditions
 
 FLUIDFISH = str(Path(sys.prefix) / "bin" / "fluidfish")
 
@@ -62,7 +62,7 @@ def test_a_fish_in_vacuum_is_moved_by_its_integrator_only(tmp_path, literal):
     """In vacuum no force acts on the fish from outside: by Newton's law its centre of mass
     cannot move, whatever its joints do. With the centre-of-mass law it does not (to rounding);
     under the paper's literal setting what it moves is its integrator's drift."""
-    from evolution_node.analysis.controls import vacuum_distance
+    from fluidfish_lab.analysis.controls import vacuum_distance
 
     kind = ["controls", "--densities", "998.2"] if literal else ["density", "--densities", "998.2"]
     out = tmp_path / "x"

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from controller_node import Network
-from evolution_node.analysis.gaits import SWEEP, best_sine_gaits
-from evolution_node.analysis.rhythm import joint_rhythm
 from evolution_node.config import EvolutionConfig
 from evolution_node.evaluator import run_episode
 from evolution_node.inprocess import evolve
 from fluid_sim_node import SimConfig, open_world
+from fluidfish_lab.analysis.gaits import SWEEP, best_sine_gaits
+from fluidfish_lab.analysis.rhythm import joint_rhythm
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from evolution_node import state as saved_state
-from evolution_node.experiment import ExperimentError, conditions, plan, trial_seed
+from fluidfish_lab.experiment import ExperimentError, conditions, plan, trial_seed
 
 FLUIDFISH = Path(sys.prefix) / "bin" / "fluidfish"
 SMALL = [
@@ -488,7 +488,7 @@ def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(
     import io
     import multiprocessing
 
-    from evolution_node.experiment import Condition, TrialSpec, pool, run_experiment
+    from fluidfish_lab.experiment import Condition, TrialSpec, pool, run_experiment
 
     # Long enough (200 generations) that it cannot finish before the signal is acted on.
     spec = TrialSpec(
@@ -532,7 +532,7 @@ def test_a_signal_landing_inside_the_pools_machinery_is_acted_on_between_waits(
 def test_an_interrupted_cmaes_trial_continues_to_the_uninterrupted_result(tmp_path):
     """A CMA-ES trial stopped after generation 2 (state.json holds the told fitnesses) and run
     again ends exactly as one run straight through: same generations.csv and best genome."""
-    from evolution_node.experiment import Condition, TrialSpec, run_trial
+    from fluidfish_lab.experiment import Condition, TrialSpec, run_trial
 
     cond = Condition(998.2, 2, algorithm="cmaes")
 
@@ -572,7 +572,7 @@ def test_a_trial_saved_by_an_older_fluidfish_runs_again_to_the_same_result(tmp_p
     """A trial folder of before the one resume (state.json of RCGA's own state, no config.json)
     cannot be continued: it is said in one line, and the trial runs again from generation 0 to
     exactly the result of a fresh one (same seed)."""
-    from evolution_node.experiment import Condition, TrialSpec, run_trial
+    from fluidfish_lab.experiment import Condition, TrialSpec, run_trial
 
     cond = Condition(998.2, 2)
 
@@ -638,11 +638,11 @@ def test_a_torque_budget_is_split_evenly_over_the_joints_and_named(tmp_path):
     assert s["run"]["plan"]["total_torque"] == 0.02 and s["run"]["trials_planned"] == 3
     assert "best_sine_gait" in s["conditions"]["rho998.2-j5"]
     # The same 5-joint trial at 0.004 N m a joint, run by hand: the same numbers.
-    from evolution_node.experiment import TrialSpec, run_trial
+    from fluidfish_lab.experiment import TrialSpec, run_trial
 
     spec = TrialSpec(str(tmp_path / "by-hand"), conds[2], 0, trial_seed(1, 0), 2, 4)
     assert run_trial(spec)["distance"] == r5["distance"]
-    from evolution_node.experiment.trial import config_of as _config_of
+    from fluidfish_lab.experiment.trial import config_of as _config_of
 
     assert _config_of(spec).sim_config().torque_limit == 0.004
     with pytest.raises(ExperimentError, match="total_torque 0.02 -> None"):
@@ -670,8 +670,8 @@ def test_physics_variants_name_their_folders_and_reach_the_simulator(tmp_path):
     condition's folder says them, a trial runs under them (its config.json, its bag and its
     episode measures), the episode stays 5 s at another control rate, and a resume with another
     variant is refused in one line."""
-    from evolution_node.bags.reader import read_bag
-    from evolution_node.experiment import TrialSpec, run_trial
+    from fluidfish_lab.bags.reader import read_bag
+    from fluidfish_lab.experiment import TrialSpec, run_trial
 
     (c,) = conditions(
         "density", engine="mujoco", densities=[1.2], max_joint_speed=6, control_rate=120
@@ -743,7 +743,7 @@ def test_a_trial_saved_before_a_setting_existed_resumes_at_its_default(tmp_path)
     control step and skin friction, run settings since the robustness study) resumes: the run
     had the default, which the resume check assumes, and the trial ends where an uninterrupted
     one does."""
-    from evolution_node.experiment import TrialSpec, run_trial
+    from fluidfish_lab.experiment import TrialSpec, run_trial
 
     (c,) = conditions("density", engine="mujoco", densities=[998.2])
     spec = TrialSpec(str(tmp_path / "whole"), c, 0, trial_seed(1, 0), 3, 4)
@@ -770,9 +770,9 @@ def test_the_mid_run_elite_resimulated_from_the_trial_bag_is_the_one_the_run_eva
     the bag's physics, its fitness and distance are bit for bit those recorded in that
     generation; `complete_mid_runs` gives it to every finished trial that ran past generation 99
     (and to no shorter one), and the summary pairs it with the final elite (claim 7)."""
-    from evolution_node.analysis.replication import summarize
-    from evolution_node.experiment import TrialSpec, run_trial
-    from evolution_node.experiment.midrun import complete_mid_runs
+    from fluidfish_lab.analysis.replication import summarize
+    from fluidfish_lab.experiment import TrialSpec, run_trial
+    from fluidfish_lab.experiment.midrun import complete_mid_runs
 
     out = tmp_path / "xp"
     plan(out, "density", 2, 101, 4, 1, "rcga", "pressure", False, False, [1.2], engine="mujoco")
@@ -839,7 +839,7 @@ def test_a_variant_trials_bag_records_its_physics_and_re_simulates_exactly(tmp_p
     """A trial under MuJoCo's box model with a speed cap: its bag's metadata holds that
     physics, and `fluidfish replay --resimulate` reproduces its recorded episode exactly from
     the bag alone."""
-    from evolution_node.experiment import TrialSpec, run_trial
+    from fluidfish_lab.experiment import TrialSpec, run_trial
 
     (c,) = conditions(
         "density", "rcga", "mujoco-box", densities=[998.2], engine="mujoco", max_joint_speed=6
@@ -864,7 +864,7 @@ def test_a_damaged_storage_file_is_named_with_what_it_lost(tmp_path):
 
     import yaml
 
-    from evolution_node.experiment import TrialSpec, run_trial
+    from fluidfish_lab.experiment import TrialSpec, run_trial
 
     (c,) = conditions("density", engine="mujoco", densities=[998.2])
     run_trial(TrialSpec(str(tmp_path / "t"), c, 0, trial_seed(1, 0), 3, 4))
@@ -919,8 +919,8 @@ def test_an_experiment_on_a_read_only_filesystem_is_refused_in_one_line(tmp_path
 def test_two_bags_of_one_folder_name_are_told_apart_in_analyze(tmp_path):
     """Two bags both named `bag` (every trial's, the demo's): the summary's rows and the files
     named after a bag carry as many parent folders as tell them apart."""
-    from evolution_node.analysis.figures import unique_names
-    from evolution_node.experiment import TrialSpec, run_trial
+    from fluidfish_lab.analysis.figures import unique_names
+    from fluidfish_lab.experiment import TrialSpec, run_trial
 
     assert unique_names(["/r/demo-1/bag", "/r/demo-2/bag", "/x/other"]) == [
         "demo-1/bag",
@@ -971,7 +971,7 @@ def test_the_optimisers_experiment_plans_each_optimiser_on_the_same_seeds_and_pp
         plan(out, "optimisers", *args, True, engine="mujoco", ppo=False)
     # A finished PPO trial of today's settings is left out; one trained otherwise (before the
     # credited reward) stops the resume in one line, naming it.
-    from evolution_node.grid import PPO_SETTINGS
+    from fluidfish_lab.grid import PPO_SETTINGS
 
     done = next(s for s in grown if s.condition.algorithm == "ppo")
     Path(done.folder).mkdir(parents=True)
@@ -1065,9 +1065,9 @@ def test_a_robustness_variant_is_declared_once_and_runs_as_the_grid_under_its_ph
     as the robustness table finds them; a flag against the variant is refused in one line."""
     import argparse
 
-    from evolution_node.cli.common import UserError
-    from evolution_node.cli.experiment import robustness_settings
-    from evolution_node.grid import ROBUSTNESS, ROBUSTNESS_SCALE, VARIANT_NAMES
+    from fluidfish_lab.cli.common import UserError
+    from fluidfish_lab.cli.experiment import robustness_settings
+    from fluidfish_lab.grid import ROBUSTNESS, ROBUSTNESS_SCALE, VARIANT_NAMES
 
     def request(**given):
         keys = ("kind", "out", "variant", "trials", "generations", "population", "drag_model")

@@ -21,7 +21,7 @@ pytest.importorskip(
 import gymnasium as gym
 
 import fluid_sim_node.gym_env  # noqa: F401  (registers fluidfish/Swim-v0)
-from evolution_node.grid import Condition, TrialSpec
+from fluidfish_lab.grid import Condition, TrialSpec
 
 
 @pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
@@ -55,7 +55,7 @@ def _single_envs(n, steps, runaway):
 
 
 def _batch_envs(n, steps, runaway):
-    from evolution_node.experiment.ppo import swim_vec_env
+    from fluidfish_lab.experiment.ppo import swim_vec_env
 
     venv = swim_vec_env(n, engine="mujoco", steps=steps)
     w = venv.fish.unwrapped._world
@@ -118,7 +118,7 @@ def test_ppo_trains_the_same_policy_on_the_batch_world_as_on_single_envs():
 
 
 def _ppo_trial(folder, generations=2):
-    from evolution_node.experiment.ppo import run_ppo_trial
+    from fluidfish_lab.experiment.ppo import run_ppo_trial
 
     spec = TrialSpec(
         str(folder), Condition(998.2, 2, "ppo", engine="mujoco"), 0, 5, generations, 4, steps=40
@@ -173,7 +173,7 @@ def test_the_reshaped_rewards_credit_each_step_with_its_stroke(reward):
     `episode`) to rounding, diverged ones included. Swimmer's speed reward, for the comparison
     of PPO's rewards: a step's is x(t+1) - x(t), an episode's sum to the final distance, 0 for
     a fish that diverged (its position counts as 0)."""
-    from evolution_node.experiment.ppo import REWARDS
+    from fluidfish_lab.experiment.ppo import REWARDS
 
     steps = 25
     venv = REWARDS[reward](_batch_envs(4, steps, 0.08), steps)
@@ -205,8 +205,8 @@ def test_the_reshaped_rewards_credit_each_step_with_its_stroke(reward):
 
 
 def test_an_unknown_ppo_reward_is_refused_in_one_line(tmp_path):
-    from evolution_node.experiment.ppo import run_ppo_trial
-    from evolution_node.grid import Condition, ExperimentError, TrialSpec
+    from fluidfish_lab.experiment.ppo import run_ppo_trial
+    from fluidfish_lab.grid import Condition, ExperimentError, TrialSpec
 
     spec = TrialSpec(str(tmp_path / "t"), Condition(998.2, 2, "ppo", engine="mujoco"), 0, 1, 1, 2)
     with pytest.raises(

@@ -253,7 +253,7 @@ def test_sigkill_leaves_a_bag_with_every_finished_generation(procs, ros, tmp_pat
         gens = [m for c, _, raw in r.messages() if c.topic == "/generation_stats" for m in [raw]]
         count = {c.topic: c.msgcount for c in r.connections}["/generation_stats"]
     assert count == len(gens) >= len(finished) >= 3
-    from evolution_node.bags.reader import read_bag
+    from fluidfish_lab.bags.reader import read_bag
 
     run = read_bag(bag)
     in_bag = [m.generation for m in run.stats()]
@@ -514,8 +514,8 @@ def _tiny_disk(path: Path, size: str) -> bool:
 
 def test_a_full_disk_ends_the_recording_in_one_line_and_keeps_every_finished_generation(tmp_path):
     from controller_node import GenomeLayout
-    from evolution_node.bags.writer import BagError, BagRecorder
     from evolution_node.loop import Evaluation, Generation, GenerationRecord
+    from evolution_node.recorder import BagError, BagRecorder
     from evolution_node.results import ResultsError, ResultsWriter
     from fluid_sim_node import SimConfig, streams
 
@@ -584,7 +584,7 @@ def test_markers_sit_on_the_poses_and_an_episode_starts_by_clearing_them():
     the same body in /best/fish_poses (the default draws no lanes), and the first markers of an
     episode begin with a DELETEALL (action 3), the others not."""
     from controller_node import GenomeLayout
-    from evolution_node.bags.writer import episode_messages
+    from evolution_node.recorder import episode_messages
     from fluid_sim_node import SimConfig, open_world, streams
 
     low, high = GenomeLayout(2).init_bounds()
@@ -614,7 +614,7 @@ def test_a_sqlite3_bag_names_its_files_as_the_bag_does_inside_them_too(tmp_path)
     import sqlite3
 
     from controller_node import GenomeLayout
-    from evolution_node.bags.writer import BagRecorder
+    from evolution_node.recorder import BagRecorder
     from fluid_sim_node import SimConfig, streams
 
     rec = BagRecorder(

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from evolution_node.analysis import report
-from evolution_node.analysis.replication import run_facts
-from evolution_node.analysis.summary import run_timing
+from fluidfish_lab.analysis import report
+from fluidfish_lab.analysis.replication import run_facts
+from fluidfish_lab.analysis.summary import run_timing
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs" / "replication"

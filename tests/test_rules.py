@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from evolution_node.analysis import rules, wave
+from fluidfish_lab.analysis import rules, wave
 
 DT = 1.0 / 60.0
 
@@ -76,7 +76,7 @@ def test_holm_and_the_claims_verdict():
 
 
 def test_the_dimensionless_torque_by_hand():
-    from evolution_node.analysis.limits import pi_group
+    from fluidfish_lab.analysis.limits import pi_group
 
     # 2 joints: boxes 0.1 x 0.1 m, C_D 1.5; water, 0.01 N m, reference 12 rad/s:
     # 0.01 / (998.2 * 1.5 * (0.1 * 0.1) * 0.1^3 * 12^2) = 0.0046379; in air 832 times that.
@@ -95,8 +95,8 @@ def test_a_kept_sweep_trial_re_runs_from_its_result_to_its_recorded_fitness(tmp_
     import json
     from pathlib import Path
 
-    from evolution_node.experiment.trial import run_trial
-    from evolution_node.grid import Condition, TrialSpec
+    from fluidfish_lab.experiment.trial import run_trial
+    from fluidfish_lab.grid import Condition, TrialSpec
 
     trials = Path(__file__).parents[1] / "docs/replication/limits/trials"
     kept = sorted(trials.glob("*tj0.3*/trial-00/result.json"))
@@ -127,7 +127,7 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
     import sys
     from pathlib import Path
 
-    from evolution_node.analysis.verdicts import write_verdicts
+    from fluidfish_lab.analysis.verdicts import write_verdicts
 
     out = tmp_path / "grid"
     p = subprocess.run(
@@ -178,8 +178,8 @@ def test_the_strouhal_number_and_stride_by_hand():
 
 
 def test_the_tail_edge_of_a_straight_fish_at_rest_is_its_tail_box_rear_face():
-    from evolution_node.analysis.limits import tail_edge_z
     from fluid_sim_node import SimConfig, open_world
+    from fluidfish_lab.analysis.limits import tail_edge_z
 
     sim = SimConfig(engine="mujoco")
     with open_world(sim) as w:
@@ -241,8 +241,8 @@ def test_the_wide_sine_grid_contains_the_old_one_and_its_optimum():
     """WIDE_SWEEP holds every gait of SWEEP (the same gaits give the same distances, fish by
     fish of one batch), reaches the controller's Nyquist rate, and its best water gait lies
     inside its frequency range."""
-    from evolution_node.analysis import gaits
     from fluid_sim_node import SimConfig
+    from fluidfish_lab.analysis import gaits
 
     assert {(f, p, 30.0) for f, p in gaits.SWEEP} <= set(gaits.WIDE_SWEEP)
     assert max(f for f, _, _ in gaits.WIDE_SWEEP) == 30.0  # 60 Hz control: its Nyquist rate

@@ -18,11 +18,11 @@ import pytest
 import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("fluidfish", "fluid_sim_node", "controller_node", "evolution_node")
+PACKAGES = ("fluidfish", "fluid_sim_node", "controller_node", "evolution_node", "fluidfish_lab")
 
 
 def module_paths() -> dict[str, Path]:
-    """Dotted module name -> file, for every module of the four packages."""
+    """Dotted module name -> file, for every module of the five packages."""
     out = {}
     for package in PACKAGES:
         for path in sorted((ROOT / package).rglob("*.py")):
@@ -240,3 +240,20 @@ def test_the_docs_picture_and_table_of_the_house_are_drawn_from_layers_toml():
         timeout=60,
     )
     assert p.returncode == 0, p.stdout + p.stderr
+
+
+NODE_PACKAGES = ("fluidfish", "fluid_sim_node", "controller_node", "evolution_node")
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted(p for m, p in MODULES.items() if m.split(".")[0] in NODE_PACKAGES),
+    ids=lambda p: str(p.relative_to(ROOT)),
+)
+def test_no_node_package_imports_the_application(path):
+    """The nodes stand without the lab: `ros2 run` of a node never loads fluidfish_lab (a colcon
+    workspace could ship the node packages alone)."""
+    for module, _ in imports(path):
+        assert module.split(".")[0] != "fluidfish_lab", (
+            f"{path.relative_to(ROOT)} imports the application's {module}"
+        )

@@ -207,7 +207,7 @@ def test_a_short_soak_keeps_memory_flat_and_leaves_no_process():
     """150 short episodes through the three nodes (`make soak` runs 300 of the paper's length):
     resident memory after the warm-up grows < 10 MB per 100 episodes in every process, and no
     process is left after the stop."""
-    from evolution_node.bench.soak import soak
+    from fluidfish_lab.bench.soak import soak
 
     result = soak(episodes=150, steps=30, population=4)
     assert result.exit_code == 0 and result.leaked == []

@@ -4,7 +4,8 @@ from pyproject.toml instead).
 
 The Python package is the package's folder itself (fluid_sim_node/ holds package.xml and the
 modules), so `package_dir` maps it to "."; fluid_sim_node carries the shared `fluidfish` core
-too (every node imports it). Executables go to lib/<package>/ (where `ros2 run` looks), the
+too (every node imports it), evolution_node the `fluidfish_lab` application (the `fluidfish`
+command it installs). Executables go to lib/<package>/ (where `ros2 run` looks), the
 ament index marker and package.xml to share/, evolution_node's launch/ and config/ with them.
 """
 
@@ -20,10 +21,13 @@ CONSOLE = {
     "controller_node": ["controller_node = controller_node.entry:main"],
     "evolution_node": [
         "evolution_node = evolution_node.entry:main",
-        "fluidfish = evolution_node.entry:cli",
+        "fluidfish = fluidfish_lab.entry:cli",
     ],
 }
-EXTRA = {"fluid_sim_node": {"fluidfish": "../fluidfish"}}
+EXTRA = {
+    "fluid_sim_node": {"fluidfish": "../fluidfish"},
+    "evolution_node": {"fluidfish_lab": "../fluidfish_lab"},
+}
 
 
 def ament_setup(package: str) -> None:

@@ -30,9 +30,9 @@ MODELS = (
 def swim(genome_file: Path, rho: float, drag_model: str, added_mass: float, coefs) -> tuple:
     import fluid_sim_node.mujoco_world as mujoco_world
     from controller_node import Network, load_genome_file
-    from evolution_node.analysis.rhythm import joint_rhythm
     from evolution_node.evaluator import run_episode
     from fluid_sim_node import SimConfig, open_world
+    from fluidfish_lab.analysis.rhythm import joint_rhythm
 
     joints, genome = load_genome_file(str(genome_file))
     sim = SimConfig(

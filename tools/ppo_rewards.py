@@ -16,8 +16,8 @@ ROLLOUTS, SEED, POPULATION = 60, 1, 30
 
 
 def main(out: str) -> None:
-    from evolution_node.experiment.ppo import REWARDS, run_ppo_trial
-    from evolution_node.grid import Condition, TrialSpec
+    from fluidfish_lab.experiment.ppo import REWARDS, run_ppo_trial
+    from fluidfish_lab.grid import Condition, TrialSpec
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
