@@ -1,0 +1,1 @@
+"""What the evolution node publishes and records (`node.py`)."""
