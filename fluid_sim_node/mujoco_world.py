@@ -48,7 +48,7 @@ import math
 
 import numpy as np
 
-from . import kernels
+from . import added_mass_kernels, kernels
 from .config import MUJOCO_FLUID_MODELS, SimConfig
 from .world import BatchWorld
 
@@ -190,7 +190,7 @@ class MujocoWorld(BatchWorld):
         if not self.added_mass:
             return
         N, B, nv = self.N, self.B, 6 + self.n
-        # The step's arrays (`kernels.added_mass_prepare`, `added_mass_finish`): Jacobians now
+        # The step's arrays (`added_mass_kernels`: prepare, finish): Jacobians now
         # and at the last engine step (for Jdot), the impulses the last step ended with, the
         # turned frames' added mass, the known force, Jdot qd dt, the accelerations.
         self._am = {
@@ -234,7 +234,7 @@ class MujocoWorld(BatchWorld):
         mj.mj_fwdAcceleration(m, d)  # qfrc_smooth: bias, passive, gravity, applied wrenches
         for i in range(nv):
             mj.mj_mulM(m, d, am["columns"][i], am["units"][i])
-        kernels.added_mass_prepare(
+        added_mass_kernels.added_mass_prepare(
             n, dt, self._R.reshape(-1, 3, 3), self._v.reshape(-1, 3), self._w.reshape(-1, 3),
             d.xipos, d.xpos, d.xanchor, d.xaxis, d.qvel, d.qfrc_smooth, am["columns"],
             self._added_t, self.added_inertia, am["Jp"], am["Jr"], am["Jp_last"], am["Jr_last"],
@@ -254,7 +254,7 @@ class MujocoWorld(BatchWorld):
             ):
                 raise RuntimeError(_UNSETTLED)
         self._qfrc_joints[:] = tau
-        kernels.added_mass_finish(
+        added_mass_kernels.added_mass_finish(
             n, dt, am["qacc_free"], am["Xj"], tau, am["Jp"], am["Jr"], am["Mt1"], am["Mr1"],
             am["Fk"], am["Bp"], am["Br"], self._v.reshape(-1, 3), self._w.reshape(-1, 3),
             am["P"], am["H"], d.qacc, am["reaction"],
