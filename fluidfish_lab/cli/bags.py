@@ -225,7 +225,13 @@ def cmd_replay(args) -> int:
 
 
 def register(sub) -> None:
-    """Add `analyze` and `replay` to the `fluidfish` subparsers."""
+    """Add `analyze`, `report` and `replay` to the `fluidfish` subparsers."""
+    _register_analyze(sub)
+    _register_report(sub)
+    _register_replay(sub)
+
+
+def _register_analyze(sub) -> None:
     an = sub.add_parser(
         "analyze", help="bags -> the paper's figures, tables and a GIF (no ROS needed)"
     )
@@ -244,6 +250,8 @@ def register(sub) -> None:
     )
     an.set_defaults(func=cmd_analyze)
 
+
+def _register_report(sub) -> None:
     rep = sub.add_parser(
         "report", help="REPLICATION.md from the experiments' summaries (after `analyze`)"
     )
@@ -264,6 +272,8 @@ def register(sub) -> None:
     )
     rep.set_defaults(func=cmd_report)
 
+
+def _register_replay(sub) -> None:
     rp = sub.add_parser("replay", help="publish a bag onto ROS topics (or --resimulate it)")
     rp.add_argument("bag")
     rp.add_argument(

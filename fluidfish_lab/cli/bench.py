@@ -89,6 +89,11 @@ def cmd_soak(args) -> int:
 
 def register(sub) -> None:
     """Add `soak` and `bench` to the `fluidfish` subparsers."""
+    _register_soak(sub)
+    _register_bench(sub)
+
+
+def _register_soak(sub) -> None:
     so = sub.add_parser(
         "soak", help="many episodes through the three nodes, memory watched, no process left"
     )
@@ -112,6 +117,8 @@ def register(sub) -> None:
     )
     so.set_defaults(func=cmd_soak)
 
+
+def _register_bench(sub) -> None:
     be = sub.add_parser("bench", help="benchmarks: ratios measured side by side in one run")
     be.add_argument("--quick", action="store_true", help="fewer repetitions")
     be.add_argument(

@@ -126,34 +126,9 @@ def cmd_episode(args) -> int:
         outcome = run_episode(world, controller, args.steps, record=True)
     tr = outcome.trajectory
     if args.out is not None:
-        header = ["t", "x", "y", "z", "vx", "vy", "vz"]
-        header += [f"{k}_{i}" for i in range(joints) for k in ("theta", "omega")]
-        try:
-            with open(args.out, "w", newline="") as fh:
-                w = csv.writer(fh)
-                w.writerow(header)
-                for s in range(tr.t.size):
-                    row = [tr.t[s], *tr.com[s, 0], *tr.com_velocity[s, 0]]
-                    for i in range(joints):
-                        row += [tr.theta[s, 0, i], tr.omega[s, 0, i]]
-                    w.writerow([repr(float(v)) for v in row])
-        except OSError as exc:
-            raise UserError(f"cannot write --out {args.out}: {exc.strerror}") from None
+        _write_trajectory(args.out, tr, joints)
     if args.gif is not None:
-        from fluidfish_lab.analysis.figures import swim_gif
-
-        what = controller.spec if args.gait is not None else desc
-        try:
-            swim_gif(
-                tr.body_positions[:, 0],
-                tr.body_orientations[:, 0],
-                tr.t,
-                sim.body_length,
-                lambda t: f"{what}, {sim.fluid_density:g} kg/m^3, t = {t:.2f} s",
-                Path(args.gif),
-            )
-        except OSError as exc:
-            raise UserError(f"cannot write --gif {args.gif}: {exc.strerror}") from None
+        _write_gif(args.gif, tr, sim, controller.spec if args.gait is not None else desc)
     freq, amp = joint_rhythm(tr.theta[:, 0], sim.time_step)
     print(
         json.dumps(
@@ -178,6 +153,40 @@ def cmd_episode(args) -> int:
         )
     )
     return 0
+
+
+def _write_trajectory(out: str, tr, joints: int) -> None:
+    """--out: the episode's trajectory as CSV, one row a step, floats as repr (exact)."""
+    header = ["t", "x", "y", "z", "vx", "vy", "vz"]
+    header += [f"{k}_{i}" for i in range(joints) for k in ("theta", "omega")]
+    try:
+        with open(out, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            for s in range(tr.t.size):
+                row = [tr.t[s], *tr.com[s, 0], *tr.com_velocity[s, 0]]
+                for i in range(joints):
+                    row += [tr.theta[s, 0, i], tr.omega[s, 0, i]]
+                w.writerow([repr(float(v)) for v in row])
+    except OSError as exc:
+        raise UserError(f"cannot write --out {out}: {exc.strerror}") from None
+
+
+def _write_gif(gif: str, tr, sim, what: str) -> None:
+    """--gif: the episode as an animation."""
+    from fluidfish_lab.analysis.figures import swim_gif
+
+    try:
+        swim_gif(
+            tr.body_positions[:, 0],
+            tr.body_orientations[:, 0],
+            tr.t,
+            sim.body_length,
+            lambda t: f"{what}, {sim.fluid_density:g} kg/m^3, t = {t:.2f} s",
+            Path(gif),
+        )
+    except OSError as exc:
+        raise UserError(f"cannot write --gif {gif}: {exc.strerror}") from None
 
 
 def register(sub) -> None:

@@ -26,15 +26,8 @@ __all__ = ["register", "cmd_experiment"]
 def cmd_experiment(args) -> int:
     """The paper's grid as trials on disk; statistics per claim into OUT/summary.md."""
     from fluidfish_lab.analysis.summary import write_summary
-    from fluidfish_lab.experiment import (
-        ExperimentError,
-        conditions,
-        gait_baseline,
-        plan,
-        run_experiment,
-    )
+    from fluidfish_lab.experiment import gait_baseline
     from fluidfish_lab.experiment.midrun import complete_mid_runs
-    from fluidfish_lab.grid import VARIANT_NAMES
 
     if args.list_variants:
         from fluidfish_lab.grid import ROBUSTNESS
@@ -50,6 +43,58 @@ def cmd_experiment(args) -> int:
     )
     fill_settings(args, out)
     client = _cluster_client(args)  # before the experiment folder: a refused cluster leaves none
+    specs, conds = _planned(args, out, client)
+    total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
+    jobs = None
+    if client is not None:
+        specs = [replace(s, threads=1) for s in specs]  # each Dask worker thread runs one trial
+        where = f"the Dask cluster at {args.scheduler}"
+    else:
+        jobs, threads = cores_per_trial(args, conds, len(specs))
+        specs = [replace(s, threads=threads) for s in specs]
+        where = f"{jobs} process(es) x {threads} thread(s)"
+    again = f"{me()} experiment --resume --out {out}" + (
+        f" --scheduler {args.scheduler}" if client is not None else ""
+    )
+    print(
+        f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of "
+        f"{args.generations} "
+        f"generations x {args.population}; {len(specs)} trial(s) to run on {where}; "
+        f"results in {out}",
+        flush=True,
+    )
+    for c in conds:
+        try:
+            g = gait_baseline(out, c)
+        except OSError as exc:
+            raise UserError(f"cannot write into {out}: {exc.strerror or exc}") from None
+        print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
+    failed = _run_trials(args, out, client, specs, jobs, total, again)
+    if client is not None:
+        client.close()
+    complete_mid_runs(out)  # trials finished before trials recorded their mid-run elite
+    write_summary(out)
+    if failed:
+        for line in failed:
+            print(f"fluidfish experiment: {line}", file=sys.stderr)
+        raise UserError(
+            f"{len(failed)} trial(s) failed (above); the others are done. Run them again "
+            f"with: {again}"
+        )
+    print(
+        f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under "
+        f"{out}/<condition>/",
+        flush=True,
+    )
+    return 0
+
+
+def _planned(args, out: Path, client) -> tuple[list, list]:
+    """The trials still to run and the experiment's conditions (UserError for a bad request,
+    the cluster's client closed then)."""
+    from fluidfish_lab.experiment import ExperimentError, conditions, plan
+    from fluidfish_lab.grid import VARIANT_NAMES
+
     variants = {name: getattr(args, name) for name in VARIANT_NAMES}
     try:
         specs = plan(
@@ -83,30 +128,15 @@ def cmd_experiment(args) -> int:
         if client is not None:
             client.close()
         raise UserError(str(exc)) from None
-    total = sum(len(list((out / c.name).glob("trial-*/result.json"))) for c in conds) + len(specs)
-    if client is not None:
-        specs = [replace(s, threads=1) for s in specs]  # each Dask worker thread runs one trial
-        where = f"the Dask cluster at {args.scheduler}"
-    else:
-        jobs, threads = cores_per_trial(args, conds, len(specs))
-        specs = [replace(s, threads=threads) for s in specs]
-        where = f"{jobs} process(es) x {threads} thread(s)"
-    again = f"{me()} experiment --resume --out {out}" + (
-        f" --scheduler {args.scheduler}" if client is not None else ""
-    )
-    print(
-        f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of "
-        f"{args.generations} "
-        f"generations x {args.population}; {len(specs)} trial(s) to run on {where}; "
-        f"results in {out}",
-        flush=True,
-    )
-    for c in conds:
-        try:
-            g = gait_baseline(out, c)
-        except OSError as exc:
-            raise UserError(f"cannot write into {out}: {exc.strerror or exc}") from None
-        print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
+    return specs, conds
+
+
+def _run_trials(args, out: Path, client, specs, jobs, total: int, again: str) -> list[str]:
+    """Run the trials on local processes or the cluster; the failed trials' lines. A signal
+    or a lost scheduler ends the command in one line with the finished trials saved."""
+    from fluidfish_lab.analysis.summary import write_summary
+    from fluidfish_lab.experiment import ExperimentError, run_experiment
+
     with sigterm_raises():
         failed: list[str] = []
         try:
@@ -145,23 +175,7 @@ def cmd_experiment(args) -> int:
             sys.stdout.flush()
             sys.stderr.flush()
             os._exit(130 if isinstance(exc, KeyboardInterrupt) else 143)
-    if client is not None:
-        client.close()
-    complete_mid_runs(out)  # trials finished before trials recorded their mid-run elite
-    write_summary(out)
-    if failed:
-        for line in failed:
-            print(f"fluidfish experiment: {line}", file=sys.stderr)
-        raise UserError(
-            f"{len(failed)} trial(s) failed (above); the others are done. Run them again "
-            f"with: {again}"
-        )
-    print(
-        f"fluidfish experiment: done. {out}/summary.md (statistics per claim), trials under "
-        f"{out}/<condition>/",
-        flush=True,
-    )
-    return 0
+    return failed
 
 
 def _cluster_client(args):
@@ -342,6 +356,18 @@ def register(sub) -> None:
         "the paper's literal setting), robustness (all, under --variant NAME's physics, 10 "
         "trials by default); with --resume: the experiment's own when not given",
     )
+    _scale_flags(xp)
+    _physics_flags(xp)
+    _grid_flags(xp)
+    _cluster_flags(xp)
+    _robustness_flags(xp)
+    xp.set_defaults(func=cmd_experiment)
+
+
+def _scale_flags(xp) -> None:
+    """How big the experiment is, and how many processes and threads run it."""
+    from evolution_node.config import EvolutionConfig
+
     # The flags of the experiment's request default to None: `fill_settings` takes a resumed
     # experiment's own values for those not given, else the defaults their help states.
     xp.add_argument(
@@ -350,9 +376,6 @@ def register(sub) -> None:
         default=None,
         help="trials per condition (default 30, the paper's)",
     )
-    from evolution_node.config import EvolutionConfig
-    from fluid_sim_node import SimConfig
-
     field_flag(xp, EvolutionConfig, "generations", with_default=False, note=", per trial")
     field_flag(xp, EvolutionConfig, "population", with_default=False)
     xp.add_argument(
@@ -368,6 +391,14 @@ def register(sub) -> None:
         help="threads of each trial's evaluator, on the compiled MuJoCo world (the same "
         "results; default: the cores left per process, cores // processes)",
     )
+
+
+def _physics_flags(xp) -> None:
+    """The optimiser, the drag law, the engine and the physics variants."""
+    from evolution_node.config import EvolutionConfig
+    from fluid_sim_node import ENGINES, SimConfig
+    from fluidfish_lab.grid import VARIANTS
+
     field_flag(xp, EvolutionConfig, "algorithm", with_default=False)
     field_flag(
         xp,
@@ -376,8 +407,6 @@ def register(sub) -> None:
         with_default=False,
         help="drag law: pressure (per face) or paper (eq. 2 literally, the control)",
     )
-    from fluid_sim_node import ENGINES
-
     xp.add_argument(
         "--engine",
         choices=ENGINES,
@@ -387,8 +416,6 @@ def register(sub) -> None:
         "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
         "and runs the grid about 5x faster; docs/model.md, 'Two engines')",
     )
-    from fluidfish_lab.grid import VARIANTS
-
     for v in VARIANTS:  # the physics variants, each a flag (grid.VARIANTS declares them)
         xp.add_argument(
             "--" + v.name.replace("_", "-"),
@@ -397,6 +424,12 @@ def register(sub) -> None:
             metavar=v.unit,
             help=f"physics variant: {v.help} (folders named -{v.suffix}<value>)",
         )
+
+
+def _grid_flags(xp) -> None:
+    """What the grid holds beside the paper's conditions, its seed, where it goes and how."""
+    from evolution_node.config import EvolutionConfig
+
     xp.add_argument(
         "--baselines",
         action="store_true",
@@ -431,6 +464,10 @@ def register(sub) -> None:
         help="run each trial through the three nodes (fluidfish evolve, a ROS domain of its "
         "own); kept in experiment.json, so a resume runs the same way",
     )
+
+
+def _cluster_flags(xp) -> None:
+    """The trials on a Dask cluster."""
     cluster = xp.add_argument_group(
         "a Dask cluster (docs/cluster.md)",
         "trials as tasks of a running Dask scheduler, on workers started from this environment "
@@ -449,6 +486,10 @@ def register(sub) -> None:
     cluster.add_argument("--tls-ca-file", default=None, help="TLS: the cluster's CA certificate")
     cluster.add_argument("--tls-cert", default=None, help="TLS: this client's certificate")
     cluster.add_argument("--tls-key", default=None, help="TLS: this client's private key")
+
+
+def _robustness_flags(xp) -> None:
+    """The robustness study's variants."""
     from fluidfish_lab.grid import ROBUSTNESS
 
     xp.add_argument(
@@ -464,4 +505,3 @@ def register(sub) -> None:
         action="store_true",
         help="print the robustness variants `make robustness` runs, one a line, and exit",
     )
-    xp.set_defaults(func=cmd_experiment)

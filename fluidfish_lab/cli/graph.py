@@ -168,6 +168,11 @@ def _spin(p, waits: bool = True) -> None:
 
 def register(sub) -> None:
     """Add `node`, `topic`, `param`, `watch` and `bag` to the `fluidfish` subparsers."""
+    for add in (_register_node, _register_topic, _register_param, _register_watch, _register_bag):
+        add(sub)
+
+
+def _register_node(sub) -> None:
     node = sub.add_parser("node", help="the nodes of the graph, as `ros2 node`")
     verbs = node.add_subparsers(dest="verb", required=True)
     nl = verbs.add_parser("list", help="the running nodes")
@@ -179,6 +184,8 @@ def register(sub) -> None:
     _spin(ni)
     node.set_defaults(func=cmd_node)
 
+
+def _register_topic(sub) -> None:
     topic = sub.add_parser("topic", help="the topics of the graph, as `ros2 topic`")
     verbs = topic.add_subparsers(dest="verb", required=True)
     tl = verbs.add_parser("list", help="the topics")
@@ -202,6 +209,8 @@ def register(sub) -> None:
         _spin(p)
     topic.set_defaults(func=cmd_topic)
 
+
+def _register_param(sub) -> None:
     param = sub.add_parser("param", help="the nodes' parameters, as `ros2 param`")
     verbs = param.add_subparsers(dest="verb", required=True)
     pl = verbs.add_parser("list", help="a node's parameter names (every node's without one)")
@@ -221,6 +230,8 @@ def register(sub) -> None:
         _spin(p)
     param.set_defaults(func=cmd_param)
 
+
+def _register_watch(sub) -> None:
     watch = sub.add_parser(
         "watch", help="a running evolution as a live terminal dashboard (or plain lines)"
     )
@@ -239,6 +250,8 @@ def register(sub) -> None:
     _spin(watch)
     watch.set_defaults(func=cmd_watch)
 
+
+def _register_bag(sub) -> None:
     bag = sub.add_parser("bag", help="a bag's contents, as `ros2 bag info`")
     verbs = bag.add_subparsers(dest="verb", required=True)
     bi = verbs.add_parser("info", help="files, duration, messages per topic, QoS, the run")
