@@ -356,44 +356,9 @@ def conditions(
     if kind in ("topology", "all"):
         out += [Condition(water, n, algorithm, drag_model, engine, **variants) for n in (2, 3, 5)]
     if kind == "limits":
-        given = [name for name in LIMIT_VARIANTS if variants.get(name) is not None]
-        if given:
-            raise ExperimentError(
-                f"the limits experiment sweeps the torque and the speed cap itself; drop "
-                f"--{given[0].replace('_', '-')}"
-            )
-        rest = {k: v for k, v in variants.items() if k not in LIMIT_VARIANTS}
-        out += [
-            Condition(float(rho), 2, algorithm, drag_model, engine, joint_torque=t, **rest)
-            for t in LIMIT_TORQUES
-            for rho in (densities or PAPER_DENSITIES)
-        ]
-        out += [
-            Condition(
-                float(rho),
-                2,
-                algorithm,
-                drag_model,
-                engine,
-                joint_torque=t,
-                max_joint_speed=w,
-                **rest,
-            )
-            for w in LIMIT_SPEEDS
-            for t in LIMIT_SPEED_TORQUES
-            for rho in (PAPER_DENSITIES[0], water)
-        ]
+        out += _limits(algorithm, drag_model, engine, densities, variants)
     if kind == "controls":
-        # Random search of the RCGA's budget in air and water (claim 4b), and the paper's
-        # literal setting across the densities (does evolution exploit its integrator?).
-        out += [
-            Condition(rho, 2, "random", drag_model, engine, **variants)
-            for rho in (PAPER_DENSITIES[0], water)
-        ]
-        out += [
-            Condition(float(rho), 2, algorithm, "paper", engine, literal=True, **variants)
-            for rho in (densities or PAPER_DENSITIES)
-        ]
+        out += _controls(algorithm, drag_model, engine, densities, variants)
     if kind == "optimisers":
         if ppo and any(v is not None for v in variants.values()):
             raise ExperimentError(
@@ -407,24 +372,81 @@ def conditions(
     elif ppo:
         raise ExperimentError("ppo is a condition of the optimisers experiment only")
     if baselines:
-        other = "cmaes" if algorithm == "rcga" else "rcga"
-        out += [
-            Condition(water, 2, other, drag_model, engine, **variants),
-            Condition(
-                water,
-                2,
-                algorithm,
-                "paper" if drag_model != "paper" else "pressure",
-                engine,
-                **variants,
-            ),
-        ]
+        out += _baselines(algorithm, drag_model, engine, variants)
     seen, unique = set(), []
     for c in out:
         if c not in seen:
             seen.add(c)
             unique.append(c)
     return unique
+
+
+def _limits(algorithm, drag_model, engine, densities, variants) -> list[Condition]:
+    """The limits experiment: LIMIT_TORQUES x the densities, LIMIT_SPEEDS x
+    LIMIT_SPEED_TORQUES in air and water (2 joints)."""
+    water = WATER_DENSITY
+    given = [name for name in LIMIT_VARIANTS if variants.get(name) is not None]
+    if given:
+        raise ExperimentError(
+            f"the limits experiment sweeps the torque and the speed cap itself; drop "
+            f"--{given[0].replace('_', '-')}"
+        )
+    rest = {k: v for k, v in variants.items() if k not in LIMIT_VARIANTS}
+    out = [
+        Condition(float(rho), 2, algorithm, drag_model, engine, joint_torque=t, **rest)
+        for t in LIMIT_TORQUES
+        for rho in (densities or PAPER_DENSITIES)
+    ]
+    out += [
+        Condition(
+            float(rho),
+            2,
+            algorithm,
+            drag_model,
+            engine,
+            joint_torque=t,
+            max_joint_speed=w,
+            **rest,
+        )
+        for w in LIMIT_SPEEDS
+        for t in LIMIT_SPEED_TORQUES
+        for rho in (PAPER_DENSITIES[0], water)
+    ]
+    return out
+
+
+def _controls(algorithm, drag_model, engine, densities, variants) -> list[Condition]:
+    """The controls: random search in air and water, the paper's literal setting across the
+    densities."""
+    water = WATER_DENSITY
+    # Random search of the RCGA's budget in air and water (claim 4b), and the paper's
+    # literal setting across the densities (does evolution exploit its integrator?).
+    out = [
+        Condition(rho, 2, "random", drag_model, engine, **variants)
+        for rho in (PAPER_DENSITIES[0], water)
+    ]
+    out += [
+        Condition(float(rho), 2, algorithm, "paper", engine, literal=True, **variants)
+        for rho in (densities or PAPER_DENSITIES)
+    ]
+    return out
+
+
+def _baselines(algorithm, drag_model, engine, variants) -> list[Condition]:
+    """The other optimiser and the paper's literal drag law (eq. 2), in water, 2 joints."""
+    water = WATER_DENSITY
+    other = "cmaes" if algorithm == "rcga" else "rcga"
+    return [
+        Condition(water, 2, other, drag_model, engine, **variants),
+        Condition(
+            water,
+            2,
+            algorithm,
+            "paper" if drag_model != "paper" else "pressure",
+            engine,
+            **variants,
+        ),
+    ]
 
 
 def trial_seed(experiment_seed: int, index: int) -> int:

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidfish.files import atomic_json
+
 from . import rules
 
 __all__ = ["load_cells", "judge_cells", "write_limits", "pi_group", "trial_measures"]
@@ -76,9 +78,7 @@ def trial_measures(folder: Path, result: dict) -> dict:
     m |= swimming_numbers(
         tr.x[:, 0], tail_edge_z(tr, sim), m["f0_hz"][-1], sim.time_step, sim.body_length
     )
-    tmp = cache.with_name("." + cache.name + ".tmp")
-    tmp.write_text(json.dumps(m))
-    tmp.replace(cache)
+    atomic_json(cache, m)
     return m
 
 
@@ -382,7 +382,7 @@ def write_limits(out: Path, dest: Path) -> list[Path]:
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     judged = judge_cells(load_cells(out))
-    (dest / "limits.json").write_text(json.dumps(judged, indent=1))
+    atomic_json(dest / "limits.json", judged, indent=1)
     (dest / "limits.md").write_text(_markdown(judged))
     if not judged["cells"]:
         return [dest / "limits.json", dest / "limits.md"]

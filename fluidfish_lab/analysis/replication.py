@@ -141,58 +141,70 @@ def _cond(results: dict, rho: float, joints: int, suffix: str = "") -> list[dict
 def summarize(out: Path, trials: int | None = None) -> dict:
     """Every number REPLICATION.md reports, from the trials finished so far (of the first
     `trials` of each condition, if given)."""
-    from scipy import stats
-
-    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
+    from fluid_sim_node.config import WATER_DENSITY
 
     results = load_results(out, trials)
     summary: dict = {"conditions": {}, "claims": {}}
     for name, rs in results.items():
-        entry = {
-            "trials": len(rs),
-            "distance": describe([r["distance"] for r in rs]),
-            "fitness": describe([r["best_fitness"] for r in rs]),
-            "lag_s": describe([r["lag_s"] for r in rs]),
-            "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
-            "unbend_over_bend": [
-                describe([r["unbend_over_bend"][j] for r in rs])
-                for j in range(len(rs[0]["unbend_over_bend"]))
-            ],
-            "frequency_hz": [
-                describe([r["frequency_hz"][j] for r in rs])
-                for j in range(len(rs[0]["frequency_hz"]))
-            ],
-            "amplitude_deg": [
-                describe([r["amplitude_deg"][j] for r in rs])
-                for j in range(len(rs[0]["amplitude_deg"]))
-            ],
-            "per_trial": {
-                "trial": [r["trial"] for r in rs],
-                **{key: [r[key] for r in rs] for key in PER_TRIAL},
-            },
-        }
-        mids = [r["_mid_run"] for r in rs]
-        if any(m is not None for m in mids):
-            entry["mid_run"] = {
-                "generation": next(m["generation"] for m in mids if m is not None),
-                "trial": [r["trial"] for r, m in zip(rs, mids) if m is not None],
-                **{
-                    key: [m[key] for m in mids if m is not None]
-                    for key in ("distance", "fitness", "frequency_hz", "amplitude_deg")
-                },
-            }
-        gaits = Path(out) / rs[0]["name"] / "gaits.json"
-        if gaits.exists():
-            entry["best_sine_gait"] = json.loads(gaits.read_text())
-        summary["conditions"][name] = entry
-
+        summary["conditions"][name] = _condition_entry(out, rs)
     # Claim 1: the lower the density, the farther (Spearman over every trial of Table 3).
     c1 = _against_density(results, lambda r: r["distance"])
     if c1:
         summary["claims"]["1"] = c1
+    _claims_2_3(results, summary)
+    _claim_4(results, summary)
+    _claim_5(results, summary)
+    _claims_6_to_8(results, summary)
+    _optimisers(results, summary)
+    summary["water_2_joint_trials"] = len(_cond(results, WATER_DENSITY, 2))
+    summary["run"] = run_facts(out, results, trials)
+    return summary
 
-    # Claims 2-3: front-to-back lag > 0, tail amplitude > front, unbend faster than bend.
-    water2 = _cond(results, WATER_DENSITY, 2)
+
+def _condition_entry(out: Path, rs: list) -> dict:
+    """One condition's statistics over its trials (and its mid-run elites, its sine gait)."""
+    entry = {
+        "trials": len(rs),
+        "distance": describe([r["distance"] for r in rs]),
+        "fitness": describe([r["best_fitness"] for r in rs]),
+        "lag_s": describe([r["lag_s"] for r in rs]),
+        "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
+        "unbend_over_bend": [
+            describe([r["unbend_over_bend"][j] for r in rs])
+            for j in range(len(rs[0]["unbend_over_bend"]))
+        ],
+        "frequency_hz": [
+            describe([r["frequency_hz"][j] for r in rs]) for j in range(len(rs[0]["frequency_hz"]))
+        ],
+        "amplitude_deg": [
+            describe([r["amplitude_deg"][j] for r in rs])
+            for j in range(len(rs[0]["amplitude_deg"]))
+        ],
+        "per_trial": {
+            "trial": [r["trial"] for r in rs],
+            **{key: [r[key] for r in rs] for key in PER_TRIAL},
+        },
+    }
+    mids = [r["_mid_run"] for r in rs]
+    if any(m is not None for m in mids):
+        entry["mid_run"] = {
+            "generation": next(m["generation"] for m in mids if m is not None),
+            "trial": [r["trial"] for r, m in zip(rs, mids) if m is not None],
+            **{
+                key: [m[key] for m in mids if m is not None]
+                for key in ("distance", "fitness", "frequency_hz", "amplitude_deg")
+            },
+        }
+    gaits = Path(out) / rs[0]["name"] / "gaits.json"
+    if gaits.exists():
+        entry["best_sine_gait"] = json.loads(gaits.read_text())
+    return entry
+
+
+def _claims_2_3(results: dict, summary: dict) -> None:
+    """Claims 2-3: front-to-back lag > 0, tail amplitude > front, unbend faster than bend."""
+    from fluid_sim_node.config import PAPER_DENSITIES
+
     pooled = [r for d in PAPER_DENSITIES for r in _cond(results, d, 2)]
     if pooled:
         summary["claims"]["2"] = {
@@ -211,7 +223,9 @@ def summarize(out: Path, trials: int | None = None) -> dict:
             ],
         }
 
-    # Claim 4: best-so-far rises: median curve and IQR band per condition; first vs last.
+
+def _claim_4(results: dict, summary: dict) -> None:
+    """Claim 4: best-so-far rises: median curve and IQR band per condition; first vs last."""
     curves = {}
     for name, rs in results.items():
         c = np.array([r["best_so_far"] for r in rs])
@@ -241,7 +255,13 @@ def summarize(out: Path, trials: int | None = None) -> dict:
             for name, v in curves.items()
         }
 
-    # Claim 5: in water, 3 joints farther than 2, 5 less far than 2 (Mann-Whitney, Holm).
+
+def _claim_5(results: dict, summary: dict) -> None:
+    """Claim 5: in water, 3 joints farther than 2, 5 less far than 2 (Mann-Whitney, Holm)."""
+    from scipy import stats
+
+    from fluid_sim_node.config import WATER_DENSITY
+
     topo = {n: [r["distance"] for r in _cond(results, WATER_DENSITY, n)] for n in (2, 3, 5)}
     pairs = [
         (a, b) for a, b in ((3, 2), (2, 5), (3, 5)) if len(topo[a]) >= 2 and len(topo[b]) >= 2
@@ -267,11 +287,6 @@ def summarize(out: Path, trials: int | None = None) -> dict:
         for t, p in zip(tests, holm([t["p"] for t in tests])):
             t["p_holm"] = p
         summary["claims"]["5"] = tests
-    _claims_6_to_8(results, summary)
-    _optimisers(results, summary)
-    summary["water_2_joint_trials"] = len(water2)
-    summary["run"] = run_facts(out, results, trials)
-    return summary
 
 
 #: The optimisers experiment's labels, by algorithm (grid.OPTIMISERS and LEARNERS).

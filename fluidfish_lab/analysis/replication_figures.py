@@ -133,9 +133,8 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
+    from fluid_sim_node.config import PAPER_DENSITIES
 
     figdir = Path(figdir)
     figdir.mkdir(parents=True, exist_ok=True)
@@ -143,8 +142,21 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     first = trials
     made = []
     densities = [cell(d, 2) for d in PAPER_DENSITIES if cell(d, 2) in by]
+    made += _fig09(by, densities, figdir)
+    made += _fig10_15(by, densities, figdir)
+    made += _fig16(by, densities, figdir)
+    made += _fig18_20(by, figdir)
+    made += _mid_run_figures(by, figdir)
+    made += _fig23_25(by, figdir)
+    made += _fig_baselines(out, by, figdir)
+    made += _optimiser_figure(out, figdir, first)
+    return made
 
-    # Fig. 9
+
+def _fig09(by: dict, densities: list, figdir: Path) -> list[Path]:
+    """Fig. 9: x(t) of each density's median trial, with the trials' IQR."""
+    import matplotlib.pyplot as plt
+
     curves, rows = [], []
     for k, name in enumerate(densities):
         trials = by[name]
@@ -157,6 +169,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
             [name, f"{t:.6f}", repr(float(x)), repr(float(a)), repr(float(b))]
             for t, x, a, b in zip(med.t, med.x, q1, q3)
         ]
+    made = []
     made.append(
         fig09_position(
             curves,
@@ -169,9 +182,12 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         ["condition", "t_s", "x_median_trial_m", "x_q1_m", "x_q3_m"],
         rows,
     )
+    return made
 
-    # Fig. 10-15
-    panels, rows = [], []
+
+def _fig10_15(by: dict, densities: list, figdir: Path) -> list[Path]:
+    """Fig. 10-15: the joint angles of each density's median trial."""
+    made, panels, rows = [], [], []
     for name in densities:
         med = _median_trial(by[name])
         th = np.degrees(med.theta)
@@ -194,9 +210,12 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         ["condition", "t_s", *[f"theta_{joint_column(j, 2)}_deg" for j in range(2)]],
         rows,
     )
+    return made
 
-    # Fig. 16
-    groups, rows = [], []
+
+def _fig16(by: dict, densities: list, figdir: Path) -> list[Path]:
+    """Fig. 16: bending against unbending speed, per density and joint."""
+    made, groups, rows = [], [], []
     for name in densities:
         res = [t.result for t in by[name]]
         group = []
@@ -233,8 +252,12 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         ["condition", "joint", "median_bend_rad_s", "median_unbend_rad_s"],
         rows,
     )
+    return made
 
-    # Fig. 18 / 20
+
+def _fig18_20(by: dict, figdir: Path) -> list[Path]:
+    """Fig. 18 and 20: the best-so-far fitness over the generations."""
+    made = []
     fpanels, rows = _generation_panels(by, "best_so_far", "median best so far")
     made.append(
         fig18_20_fitness(
@@ -244,9 +267,14 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         )
     )
     _csv(figdir / "fig18_20_fitness.csv", ["condition", "generation", "q1", "median", "q3"], rows)
-    made += _mid_run_figures(by, figdir)
+    return made
 
-    # Fig. 23-25
+
+def _fig23_25(by: dict, figdir: Path) -> list[Path]:
+    """Fig. 23-25: the topologies in water (x(t), the joint angles, every trial's distance)."""
+    from fluid_sim_node.config import WATER_DENSITY
+
+    made = []
     topo = [(n, cell(WATER_DENSITY, n)) for n in (2, 3, 5) if cell(WATER_DENSITY, n) in by]
     if len(topo) > 1:  # a figure of topologies needs more than one
         medians = [(n, _median_trial(by[name])) for n, name in topo]
@@ -269,8 +297,16 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
                 for t in by[name]
             ],
         )
+    return made
 
-    # Baselines
+
+def _fig_baselines(out: Path, by: dict, figdir: Path) -> list[Path]:
+    """RCGA against CMA-ES, the paper-law control and the best sine gait, in water."""
+    import matplotlib.pyplot as plt
+
+    from fluid_sim_node.config import WATER_DENSITY
+
+    made = []
     water = cell(WATER_DENSITY, 2)
     if water in by and f"{water}-cmaes" in by:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -305,7 +341,6 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
         _csv(
             figdir / "fig_baselines.csv", ["algorithm", "evaluations", "q1", "median", "q3"], rows
         )
-    made += _optimiser_figure(out, figdir, first)
     return made
 
 

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidfish.files import atomic_write
+
 from ..grid import cell
 from .replication import describe, experiment_suffix, grid_name, summarize
 
@@ -88,9 +90,19 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
     s = summarize(out, trials)
     dest = Path(out if dest is None else dest)
     dest.mkdir(parents=True, exist_ok=True)
-    Path(dest, "summary.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
+    atomic_write(Path(dest, "summary.json"), json.dumps(s, indent=1, sort_keys=True) + "\n")
     timing = run_timing(out)
-    Path(dest, "timing.json").write_text(json.dumps(timing, indent=1, sort_keys=True) + "\n")
+    atomic_write(Path(dest, "timing.json"), json.dumps(timing, indent=1, sort_keys=True) + "\n")
+    lines = _condition_table(s["conditions"])
+    lines += _claims_1_to_5_lines(s["claims"])
+    lines += _claims_6_to_8_lines(s["claims"])
+    lines += _optimiser_lines(s.get("optimisers"), timing)
+    atomic_write(Path(dest, "summary.md"), "\n".join(lines) + "\n")
+    return s
+
+
+def _condition_table(conditions: dict) -> list[str]:
+    """summary.md's table: a row per condition."""
     lines = [
         "# Experiment summary",
         "",
@@ -101,7 +113,7 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
         " unbend/bend speed per joint | best sine gait [m] |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for name, c in sorted(s["conditions"].items()):
+    for name, c in sorted(conditions.items()):
         gait = c.get("best_sine_gait")
         gait_cell = f"{gait['distance']:.3f} ({gait['gait']})" if gait else "–"
         unbend = "; ".join(_fmt(u) for u in c["unbend_over_bend"])
@@ -110,8 +122,12 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
             f"{_fmt(c['lag_s'])} | "
             f"{_fmt(c['amplitude_ratio'])} | {unbend} | {gait_cell} |"
         )
-    cl = s["claims"]
-    lines += ["", "## Claims", ""]
+    return lines
+
+
+def _claims_1_to_5_lines(cl: dict) -> list[str]:
+    """summary.md's claims 1-5, a line each (those the experiment measures)."""
+    lines = ["", "## Claims", ""]
     if "1" in cl:
         lines.append(
             f"1. Spearman ρ(density, distance) = {cl['1']['spearman_rho']:.3f}, p = "
@@ -157,10 +173,7 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
             )
             + "."
         )
-    lines += _claims_6_to_8_lines(cl)
-    lines += _optimiser_lines(s.get("optimisers"), timing)
-    Path(dest, "summary.md").write_text("\n".join(lines) + "\n")
-    return s
+    return lines
 
 
 def _optimiser_lines(rows: dict | None, timing: dict) -> list[str]:

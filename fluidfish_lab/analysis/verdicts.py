@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fluidfish.files import atomic_json
+
 from ..grid import Condition
 from . import rules
 from .limits import swimming_medians, trial_measures
@@ -54,7 +56,7 @@ def _mid_measures(folder: Path) -> dict | None:
     m = gait_measures(out.trajectory.theta[:, 0], sim.time_step) | {
         "distance": float(out.distance[0])
     }
-    cache.write_text(json.dumps(m))
+    atomic_json(cache, m)
     return m
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from fluidfish.files import atomic_write
+
 from .common import UserError, checked_domain, non_negative, positive_int
 from .graph import foxglove_arguments
 
@@ -103,12 +105,9 @@ def cmd_report(args) -> int:
         print(f"fluidfish report: {args.out} is up to date")
         return 0
     out = Path(args.out)
-    tmp = out.with_name(f".{out.name}.tmp")
     try:
-        tmp.write_text(text)
-        tmp.replace(out)
+        atomic_write(out, text)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise UserError(f"cannot write {out}: {exc.strerror}") from None
     print(
         f"fluidfish report: {out} rendered from {args.template} and the summaries in {args.docs}"
