@@ -476,12 +476,20 @@ def _mid_run_figures(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Pat
     """Fig. 17/19 (the joint angles of the mid-run and the final elite of the median trial, air
     and water) and Fig. 18/20 as the paper draws them (the best individual's distance from the
     start against the generation, median and IQR over the trials)."""
-    from fluid_sim_node.config import WATER_DENSITY
+    return _fig17_19(by, figdir) + _fig18_20_distance(by, figdir)
+
+
+def _fig17_19(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Path]:
+    """Fig. 17/19: the mid-run and the final elite's joint angles, air and water."""
+    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
 
     made = []
     fluids = [
         (name, label)
-        for name, label in (("rho1.2-j2", "air"), (cell(WATER_DENSITY, 2), "water"))
+        for name, label in (
+            (cell(PAPER_DENSITIES[0], 2), "air"),
+            (cell(WATER_DENSITY, 2), "water"),
+        )
         if name in by
     ]
     panels, rows = [], []
@@ -522,6 +530,13 @@ def _mid_run_figures(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Pat
             ["condition", "elite", "t_s", *[f"theta_{joint_column(j, 2)}_deg" for j in range(2)]],
             rows,
         )
+    return made
+
+
+def _fig18_20_distance(by: dict[str, list[TrialSeries]], figdir: Path) -> list[Path]:
+    """Fig. 18/20 as the paper draws them: the best individual's distance against the
+    generation."""
+    made = []
     fpanels, rows = _generation_panels(by, "best_distance", "median")
     made.append(
         fig18_20_fitness(
@@ -541,11 +556,11 @@ def _generation_panels(
 ) -> tuple[list[FitnessPanel], list[list]]:
     """Fig. 18 (air) and Fig. 20 (water): `series` of TrialSeries against the generation, the
     median and IQR band over the trials and every trial; and the CSV rows of the band."""
-    from fluid_sim_node.config import WATER_DENSITY
+    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
 
     panels, rows = [], []
     for name, title in (
-        ("rho1.2-j2", "air (Fig. 18)"),
+        (cell(PAPER_DENSITIES[0], 2), "air (Fig. 18)"),
         (cell(WATER_DENSITY, 2), "water (Fig. 20)"),
     ):
         if name not in by:

@@ -180,20 +180,7 @@ def cmd_replay(args) -> int:
         print(("\r" + line + "\x1b[K") if tty else line, end="" if tty else "\n", file=sys.stderr)
         sys.stderr.flush()
 
-    server = None
-    if args.foxglove is not None:
-        from fluidfish_lab.probe.foxglove_server import LAYOUT, FoxgloveServer
-
-        try:
-            server = FoxgloveServer(args.foxglove, bag.types, host=args.foxglove_host)
-        except ValueError as exc:
-            raise UserError(str(exc)) from None
-        print(
-            f"fluidfish replay: Foxglove WebSocket server on {server.url()} (the Foxglove app: "
-            f"Open connection, Foxglove WebSocket; layout {LAYOUT})",
-            file=sys.stderr,
-            flush=True,
-        )
+    server = _foxglove(args, bag) if args.foxglove is not None else None
     keys = Keys()
     try:
         n = replay(
@@ -221,6 +208,23 @@ def cmd_replay(args) -> int:
             print(file=sys.stderr)
     print(f"fluidfish replay: published {n} messages")
     return 0
+
+
+def _foxglove(args, bag):
+    """--foxglove: a Foxglove WebSocket server for the bag's topics, announced in one line."""
+    from fluidfish_lab.probe.foxglove_server import LAYOUT, FoxgloveServer
+
+    try:
+        server = FoxgloveServer(args.foxglove, bag.types, host=args.foxglove_host)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    print(
+        f"fluidfish replay: Foxglove WebSocket server on {server.url()} (the Foxglove app: "
+        f"Open connection, Foxglove WebSocket; layout {LAYOUT})",
+        file=sys.stderr,
+        flush=True,
+    )
+    return server
 
 
 def register(sub) -> None:

@@ -92,7 +92,6 @@ def episode_physics(args, sim_cls) -> dict:
 
 def cmd_episode(args) -> int:
     """Run one episode in-process; write its trajectory CSV; print one JSON line."""
-    from controller_node import GaitError, Network, parse_gait
     from evolution_node.evaluator import run_episode
     from fluid_sim_node import ConfigError, SimConfig, open_world
     from fluidfish_lab.analysis.rhythm import joint_rhythm
@@ -107,16 +106,9 @@ def cmd_episode(args) -> int:
         )
     except ConfigError as exc:
         raise UserError(str(exc)) from None
+    controller = _controller(args.gait, joints, genome, sim)
     if args.gait is not None:
-        try:
-            controller = parse_gait(
-                args.gait, joints, sim.time_step, limit_deg=sim.target_limit_deg
-            )
-        except GaitError as exc:
-            raise UserError(str(exc)) from None
         desc = None
-    else:
-        controller = Network(joints, genome[None], sim.target_limit_deg)
     for flag, value in (("--out", args.out), ("--gif", args.gif)):
         if value is not None:
             out_dir = Path(value).resolve().parent
@@ -153,6 +145,19 @@ def cmd_episode(args) -> int:
         )
     )
     return 0
+
+
+def _controller(gait: str | None, joints: int, genome, sim):
+    """The episode's controller: the open-loop gait `gait` when given, else the network of
+    `genome`."""
+    from controller_node import GaitError, Network, parse_gait
+
+    if gait is None:
+        return Network(joints, genome[None], sim.target_limit_deg)
+    try:
+        return parse_gait(gait, joints, sim.time_step, limit_deg=sim.target_limit_deg)
+    except GaitError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _write_trajectory(out: str, tr, joints: int) -> None:

@@ -26,7 +26,6 @@ __all__ = ["register", "cmd_experiment"]
 def cmd_experiment(args) -> int:
     """The paper's grid as trials on disk; statistics per claim into OUT/summary.md."""
     from fluidfish_lab.analysis.summary import write_summary
-    from fluidfish_lab.experiment import gait_baseline
     from fluidfish_lab.experiment.midrun import complete_mid_runs
 
     if args.list_variants:
@@ -56,19 +55,7 @@ def cmd_experiment(args) -> int:
     again = f"{me()} experiment --resume --out {out}" + (
         f" --scheduler {args.scheduler}" if client is not None else ""
     )
-    print(
-        f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of "
-        f"{args.generations} "
-        f"generations x {args.population}; {len(specs)} trial(s) to run on {where}; "
-        f"results in {out}",
-        flush=True,
-    )
-    for c in conds:
-        try:
-            g = gait_baseline(out, c)
-        except OSError as exc:
-            raise UserError(f"cannot write into {out}: {exc.strerror or exc}") from None
-        print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
+    _announce(args, out, conds, len(specs), where)
     failed = _run_trials(args, out, client, specs, jobs, total, again)
     if client is not None:
         client.close()
@@ -87,6 +74,26 @@ def cmd_experiment(args) -> int:
         flush=True,
     )
     return 0
+
+
+def _announce(args, out: Path, conds, to_run: int, where: str) -> None:
+    """The experiment's first lines: what runs where, and each condition's best sine gait
+    (its open-loop baseline, gaits.json)."""
+    from fluidfish_lab.experiment import gait_baseline
+
+    print(
+        f"fluidfish experiment {args.kind}: {len(conds)} conditions x {args.trials} trials of "
+        f"{args.generations} "
+        f"generations x {args.population}; {to_run} trial(s) to run on {where}; "
+        f"results in {out}",
+        flush=True,
+    )
+    for c in conds:
+        try:
+            g = gait_baseline(out, c)
+        except OSError as exc:
+            raise UserError(f"cannot write into {out}: {exc.strerror or exc}") from None
+        print(f"  {c.name}: best sine gait {g['gait']} swims {g['distance']:.3f} m", flush=True)
 
 
 def _planned(args, out: Path, client) -> tuple[list, list]:

@@ -185,7 +185,7 @@ class _Summaries:
             red["conditions"],
             [d for d in DENSITIES if cell(d, 2) in fc],
             s["reduced_plan"],
-            fc.get("rho1.2-j2"),
+            fc.get(cell(DENSITIES[0], 2)),
             fc[cell(WATER, 2)],
             _direction(tests, 3, 2),
             _direction(tests, 2, 5),
