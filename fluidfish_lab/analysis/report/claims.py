@@ -197,7 +197,7 @@ def _claim_1(x: _Summaries, v: dict) -> None:
 
 def _claim_2(x: _Summaries, v: dict) -> None:
     """The fields of claim 2."""
-    full, red, fc, dens, air, water = x.full, x.red, x.fc, x.dens, x.air, x.water
+    full, red, air, water = x.full, x.red, x.air, x.water
     c2, r2 = full["claims"]["2"], red["claims"]["2"]
     v["c2_n"] = str(c2["lag_s"]["n"])
     v["c2_lag"] = f"{_miqr(c2['lag_s'])}"
@@ -216,6 +216,20 @@ def _claim_2(x: _Summaries, v: dict) -> None:
         )
     else:
         v["c2_air"] = ""
+    tail_from = _claim_2_fluids(x, v)
+    _claim_2_parts(x, v, tail_from)
+    v["c2_verdict"] = _claim_verdict(x, "2")
+    v["c2_reduced"] = (
+        f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
+        f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}"
+    )
+    _claim_2_five_joints(x, v)
+
+
+def _claim_2_fluids(x: _Summaries, v: dict):
+    """Claim 2 fluid by fluid: where the wave and the larger tail hold; the lowest density
+    from which the tail is larger in every denser fluid (None: not even in water)."""
+    fc, dens = x.fc, x.dens
     ratios = {d: fc[cell(d, 2)]["amplitude_ratio"]["median"] for d in dens}
     lags = {d: fc[cell(d, 2)]["lag_s"]["median"] for d in dens}
     tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
@@ -238,6 +252,13 @@ def _claim_2(x: _Summaries, v: dict) -> None:
         v["c2_tail_fluids"] = (
             f"the median tail/front ratio is above 1 only from {tail_from} kg/m³ on ({per_fluid})"
         )
+    return tail_from
+
+
+def _claim_2_parts(x: _Summaries, v: dict, tail_from) -> None:
+    """Claim 2's parts over the pooled trials: the wave, the larger tail, the periodicity."""
+    fc, dens = x.fc, x.dens
+    c2 = x.full["claims"]["2"]
     wave = c2["lag_s"]["median"] > 0 and c2["share_front_to_back"] > 0.5
     tail = (
         c2["amplitude_ratio"]["median"] > 1
@@ -264,12 +285,11 @@ def _claim_2(x: _Summaries, v: dict) -> None:
         else "Not every evolved fish oscillates (a quarter or more of some fluid's trials have no "
         "dominant frequency)"
     )
-    v["c2_verdict"] = _claim_verdict(x, "2")
-    v["c2_reduced"] = (
-        f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
-        f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}"
-    )
-    j5 = fc.get(cell(WATER, 5))
+
+
+def _claim_2_five_joints(x: _Summaries, v: dict) -> None:
+    """The 5-joint fish's wave between its end joints."""
+    j5 = x.fc.get(cell(WATER, 5))
     if j5:
         lag5 = j5["lag_s"]["median"]
         v["c2_j5"] = (
@@ -375,7 +395,7 @@ def _claim_5(x: _Summaries, v: dict) -> None:
 
 def _torque_study(x: _Summaries, v: dict) -> None:
     """The fields of the sensitivity study: the torque per joint."""
-    s, fc, d32, d25 = x.s, x.fc, x.d32, x.d25
+    s, fc = x.s, x.fc
     tq = s["torque"]
     tplan, tc = tq["run"]["plan"], tq["conditions"]
     budget = tplan["total_torque"]
@@ -388,12 +408,33 @@ def _torque_study(x: _Summaries, v: dict) -> None:
             else f"{tq['run']['trials_finished']} of {tq['run']['trials_planned']} trials finished"
         )
     )
+    v["t_table"] = _torque_table(x)
+    a2, b2 = tc.get(cell(WATER, 2)), fc[cell(WATER, 2)]
+    same = 0
+    if a2 is not None and budget / 2 == 0.01:
+        mine = dict(zip(a2["per_trial"]["trial"], a2["per_trial"]["distance"]))
+        grid = dict(zip(b2["per_trial"]["trial"], b2["per_trial"]["distance"]))
+        common = sorted(set(mine) & set(grid))
+        same = sum(mine[k] == grid[k] for k in common)
+        v["t_j2_same"] = (
+            f"; {same} of its {len(common)} trials land on the grid's final distance bit for bit, "
+            "run again by a later version of the code"
+        )
+    else:
+        v["t_j2_same"] = ""
+    _torque_tests(x, v)
+
+
+def _torque_table(x: _Summaries) -> str:
+    """The sensitivity study's table: per topology, the torque limit and the distances."""
+    fc, tc = x.fc, x.s["torque"]["conditions"]
+    budget = x.s["torque"]["run"]["plan"]["total_torque"]
     joints = [n for n in (2, 3, 5) if cell(WATER, n) in tc]
 
     def row(label, cell):
         return f"| {label} | " + " | ".join(cell(n) for n in joints) + " |"
 
-    v["t_table"] = "\n".join(
+    return "\n".join(
         [
             "| joints | " + " | ".join(str(n) for n in joints) + " |",
             "|---|" + "---|" * len(joints),
@@ -412,20 +453,13 @@ def _torque_study(x: _Summaries, v: dict) -> None:
             ),
         ]
     )
-    a2, b2 = tc.get(cell(WATER, 2)), fc[cell(WATER, 2)]
-    same = 0
-    if a2 is not None and budget / 2 == 0.01:
-        mine = dict(zip(a2["per_trial"]["trial"], a2["per_trial"]["distance"]))
-        grid = dict(zip(b2["per_trial"]["trial"], b2["per_trial"]["distance"]))
-        common = sorted(set(mine) & set(grid))
-        same = sum(mine[k] == grid[k] for k in common)
-        v["t_j2_same"] = (
-            f"; {same} of its {len(common)} trials land on the grid's final distance bit for bit, "
-            "run again by a later version of the code"
-        )
-    else:
-        v["t_j2_same"] = ""
-    ttests = {(t["a"], t["b"]): t for t in tq["claims"].get("5", [])}
+
+
+def _torque_tests(x: _Summaries, v: dict) -> None:
+    """The sensitivity study's tests of claim 5, and whether either torque rule gives both
+    halves."""
+    d32, d25 = x.d32, x.d25
+    ttests = {(t["a"], t["b"]): t for t in x.s["torque"]["claims"].get("5", [])}
     if ttests:
         t32, t25 = _direction(ttests, 3, 2), _direction(ttests, 2, 5)
         v["t_tests"] = _tests_text(ttests)

@@ -26,6 +26,12 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
         f"({plan['generations'] * plan['population']} episodes each), "
         f"{plan.get('engine', 'pybullet')}"
     )
+    v["opt_table"] = _optimiser_table(x, rows)
+    v["opt_reading"] = _optimiser_reading(rows, plan)
+
+
+def _optimiser_table(x: "_Summaries", rows: dict) -> str:
+    """The optimisers' table, a row each in the file's order."""
     lines = [
         "| optimiser | trials | episodes | final distance [m], median [IQR] | best return "
         "(fitness) | vs RCGA: Mann–Whitney p, Holm | rank-biserial | wall time per trial |",
@@ -44,7 +50,11 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
             f"| {r['label']} | {r['trials']} | {r['episodes']} | {_miqr(r['distance'])} | "
             f"{_miqr(r['fitness'], '.1f')} | {test[0]} | {test[1]} | {wall} |"
         )
-    v["opt_table"] = "\n".join(lines)
+    return "\n".join(lines)
+
+
+def _optimiser_reading(rows: dict, plan: dict) -> str:
+    """What the optimisers' table says, in sentences."""
     ranked = sorted(rows, key=lambda a: -rows[a]["distance"]["median"])
     worse = [
         rows[a]["label"]
@@ -56,6 +66,26 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
         for a in rows
         if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] > 0
     ]
+    partial = _optimisers_partial(rows, plan)
+    ppo_note = _ppo_note(rows)
+    return (
+        partial
+        + ppo_note
+        + f"By median final distance: {', '.join(rows[a]['label'] for a in ranked)}. "
+        + (f"Significantly farther than the RCGA: {', '.join(better)}. " if better else "")
+        + (f"Significantly less far: {', '.join(worse)}. " if worse else "")
+        + (
+            "No optimiser differs significantly from the RCGA. "
+            if not better and not worse
+            else ""
+        )
+        + ("PPO not run yet (`make optimisers-ppo`)." if "ppo" not in rows else "")
+    ).strip()
+
+
+def _optimisers_partial(rows: dict, plan: dict) -> str:
+    """Before every optimiser has its planned trials: how far they are, and whether a
+    difference can be significant yet."""
     from math import comb
 
     counts = {a: r["trials"] for a, r in rows.items()}
@@ -81,6 +111,11 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
             f"{floor:.2g} ({floor * m:.2g} after Holm's correction over the {m} tests), "
             f"{verdict}. "
         )
+    return partial
+
+
+def _ppo_note(rows: dict) -> str:
+    """Why PPO's final fish swims so little, when it does."""
     ppo_note = ""
     if "ppo" in rows and "rcga" in rows:
         ppo, ref = rows["ppo"], rows["rcga"]
@@ -95,19 +130,7 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
                 '"PPO learns from the credited reward", for why it did not learn from the '
                 "environment's). "
             )
-    v["opt_reading"] = (
-        partial
-        + ppo_note
-        + f"By median final distance: {', '.join(rows[a]['label'] for a in ranked)}. "
-        + (f"Significantly farther than the RCGA: {', '.join(better)}. " if better else "")
-        + (f"Significantly less far: {', '.join(worse)}. " if worse else "")
-        + (
-            "No optimiser differs significantly from the RCGA. "
-            if not better and not worse
-            else ""
-        )
-        + ("PPO not run yet (`make optimisers-ppo`)." if "ppo" not in rows else "")
-    ).strip()
+    return ppo_note
 
 
 def _baselines(x: _Summaries, v: dict) -> None:
