@@ -349,9 +349,7 @@ def _claims_6_to_8(results: dict, summary: dict) -> None:
     final one, in air and water (Wilcoxon signed-rank, paired by trial); 8, the 3-joint fish
     swings wider and slower than the 5-joint fish (Mann-Whitney of the mean amplitude over the
     joints and of the front joint's frequency, Holm over the two), and both show claims 2-3."""
-    from scipy import stats
-
-    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
+    from fluid_sim_node.config import PAPER_DENSITIES
 
     c6 = _against_density(results, lambda r: r["frequency_hz"][0])
     if c6:
@@ -362,6 +360,19 @@ def _claims_6_to_8(results: dict, summary: dict) -> None:
                 if _cond(results, d, 2)
             },
         }
+    seven = _claim_7(results)
+    if seven:
+        summary["claims"]["7"] = seven
+    eight = _claim_8(results)
+    if eight:
+        summary["claims"]["8"] = eight
+
+
+def _claim_7(results: dict) -> dict:
+    """Claim 7 per fluid (air, water): the mid-run elite against the final one, paired."""
+    from scipy import stats
+
+    from fluid_sim_node.config import PAPER_DENSITIES, WATER_DENSITY
 
     seven = {}
     for d in (PAPER_DENSITIES[0], WATER_DENSITY):
@@ -394,42 +405,50 @@ def _claims_6_to_8(results: dict, summary: dict) -> None:
                 }
             entry[key] = item
         seven[f"{d:g}"] = entry
-    if seven:
-        summary["claims"]["7"] = seven
+    return seven
+
+
+def _claim_8(results: dict) -> dict | None:
+    """Claim 8: 3 against 5 joints in water (amplitude, frequency) and both topologies'
+    shapes (claims 2-3); None with fewer than 2 trials of either."""
+    from scipy import stats
+
+    from fluid_sim_node.config import WATER_DENSITY
 
     j3, j5 = _cond(results, WATER_DENSITY, 3), _cond(results, WATER_DENSITY, 5)
-    if len(j3) >= 2 and len(j5) >= 2:
-        tests = {}
-        for key, pick in (
-            ("amplitude_deg", lambda r: float(np.mean(r["amplitude_deg"]))),
-            ("frequency_hz", lambda r: r["frequency_hz"][0]),
-        ):
-            a, b = [pick(r) for r in j3], [pick(r) for r in j5]
-            res = stats.mannwhitneyu(a, b, alternative="two-sided")
-            tests[key] = {
-                "median_3": float(np.median(a)),
-                "median_5": float(np.median(b)),
-                "U": float(res.statistic),
-                "p": float(res.pvalue),
-                "rank_biserial": float(2 * res.statistic / (len(a) * len(b)) - 1),  # + = 3 larger
-            }
-        for t, p in zip(tests.values(), holm([t["p"] for t in tests.values()])):
-            t["p_holm"] = p
-        shapes = {}
-        for n, rs in ((3, j3), (5, j5)):
-            shapes[str(n)] = {
-                "share_front_to_back": float(np.mean([r["lag_s"] > 0 for r in rs])),
-                "lag_s": describe([r["lag_s"] for r in rs]),
-                "share_tail_larger": float(np.mean([r["amplitude_ratio"] > 1 for r in rs])),
-                "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
-                "share_unbend_faster": [
-                    float(np.mean([r["unbend_over_bend"][j] > 1 for r in rs])) for j in range(n)
-                ],
-                "unbend_over_bend": [
-                    describe([r["unbend_over_bend"][j] for r in rs]) for j in range(n)
-                ],
-            }
-        summary["claims"]["8"] = {"tests": tests, "shapes": shapes}
+    if len(j3) < 2 or len(j5) < 2:
+        return None
+    tests = {}
+    for key, pick in (
+        ("amplitude_deg", lambda r: float(np.mean(r["amplitude_deg"]))),
+        ("frequency_hz", lambda r: r["frequency_hz"][0]),
+    ):
+        a, b = [pick(r) for r in j3], [pick(r) for r in j5]
+        res = stats.mannwhitneyu(a, b, alternative="two-sided")
+        tests[key] = {
+            "median_3": float(np.median(a)),
+            "median_5": float(np.median(b)),
+            "U": float(res.statistic),
+            "p": float(res.pvalue),
+            "rank_biserial": float(2 * res.statistic / (len(a) * len(b)) - 1),  # + = 3 larger
+        }
+    for t, p in zip(tests.values(), holm([t["p"] for t in tests.values()])):
+        t["p_holm"] = p
+    shapes = {}
+    for n, rs in ((3, j3), (5, j5)):
+        shapes[str(n)] = {
+            "share_front_to_back": float(np.mean([r["lag_s"] > 0 for r in rs])),
+            "lag_s": describe([r["lag_s"] for r in rs]),
+            "share_tail_larger": float(np.mean([r["amplitude_ratio"] > 1 for r in rs])),
+            "amplitude_ratio": describe([r["amplitude_ratio"] for r in rs]),
+            "share_unbend_faster": [
+                float(np.mean([r["unbend_over_bend"][j] > 1 for r in rs])) for j in range(n)
+            ],
+            "unbend_over_bend": [
+                describe([r["unbend_over_bend"][j] for r in rs]) for j in range(n)
+            ],
+        }
+    return {"tests": tests, "shapes": shapes}
 
 
 def run_facts(out: Path, results: dict | None = None, trials: int | None = None) -> dict:
