@@ -203,6 +203,14 @@ def analyze(bags: list[RunBag], out: Path, gif: bool = True, log=lambda line: No
 
 
 def _tables(series, with_ep, topo, out: Path) -> None:
+    """The figures' CSVs, summary.csv and summary.md of an analysed set of bags."""
+    _figure_tables(series, with_ep, topo, out)
+    _summary_csv(series, out)
+    _summary_md(series, out)
+
+
+def _figure_tables(series, with_ep, topo, out: Path) -> None:
+    """Each figure's data as CSV (floats as repr: exact)."""
     with open(out / "fig09_position.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["bag", "t", "x"])
@@ -246,6 +254,10 @@ def _tables(series, with_ep, topo, out: Path) -> None:
             [j, len(topo[j]), repr(float(np.mean(topo[j]))), repr(float(np.std(topo[j])))]
             for j in sorted(topo)
         )
+
+
+def _summary_csv(series, out: Path) -> None:
+    """summary.csv: a row per bag."""
     with open(out / "summary.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(
@@ -283,6 +295,10 @@ def _tables(series, with_ep, topo, out: Path) -> None:
                     repr(s["tail_lag_s"]) if has else "",
                 ]
             )
+
+
+def _summary_md(series, out: Path) -> None:
+    """summary.md: the same rows for the eye."""
     lines = [
         "| bag | condition | generations | best fitness | best distance [m] | bend / unbend speed "
         "per joint [rad/s] "
