@@ -233,9 +233,16 @@ _COLOURS = {
 
 
 def _figures(judged: dict, dest: Path) -> list[Path]:
+    """The phase diagrams of the verdicts (torque x density; speed cap x torque) and the
+    collapse on Pi."""
     import matplotlib
 
     matplotlib.use("Agg")
+    return _phase_diagrams(judged, dest) + [_collapse(judged["cells"], dest)]
+
+
+def _phase_diagrams(judged: dict, dest: Path) -> list[Path]:
+    """Claims 1-3's verdict in every cell, the cell's median distance written in it."""
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
@@ -252,49 +259,7 @@ def _figures(judged: dict, dest: Path) -> list[Path]:
         cols = sorted({c["fluid_density"] for c in sel})
         fig, axes = plt.subplots(1, 3, figsize=(15, 1.2 + 0.55 * len(rows)), sharey=True)
         for ax, key in zip(axes, ("claim1", "claim2", "claim3")):
-            for i, (tau, cap) in enumerate(rows):
-                for j, rho in enumerate(cols):
-                    cell = next(
-                        (
-                            c
-                            for c in sel
-                            if (c["joint_torque"], c["max_joint_speed"], c["fluid_density"])
-                            == (tau, cap, rho)
-                        ),
-                        None,
-                    )
-                    if cell is None:
-                        continue
-                    if key == "claim1":
-                        v = next(
-                            r["claim1"]
-                            for r in judged["rows"]
-                            if (r["joint_torque"], r["max_joint_speed"]) == (tau, cap)
-                        )
-                    else:
-                        v = cell[key]
-                    ax.add_patch(plt.Rectangle((j, i), 1, 1, color=_COLOURS[v], ec="white"))
-                    ax.text(
-                        j + 0.5,
-                        i + 0.5,
-                        f"{cell['distance']['median']:.2f} m",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="white",
-                    )
-            ax.set_xlim(0, len(cols))
-            ax.set_ylim(0, len(rows))
-            ax.set_xticks(np.arange(len(cols)) + 0.5, [f"{r:g}" for r in cols])
-            ax.set_xlabel("fluid density, kg/m^3")
-            ax.set_title(
-                {
-                    "claim1": "claim 1: farther in less dense fluid (per row)",
-                    "claim2": "claim 2: periodic, head-to-tail wave, larger tail",
-                    "claim3": "claim 3: unbending faster on each joint",
-                }[key],
-                fontsize=9,
-            )
+            _claim_axis(ax, key, rows, cols, sel, judged)
         axes[0].set_yticks(
             np.arange(len(rows)) + 0.5,
             [f"tau {t:g} N m" + (f", cap {w:g}" if title == "cap" else "") for t, w in rows],
@@ -314,7 +279,66 @@ def _figures(judged: dict, dest: Path) -> list[Path]:
         fig.savefig(dest / name, dpi=110)
         plt.close(fig)
         made.append(dest / name)
-    # The collapse: the distance against Pi, every trial.
+    return made
+
+
+def _claim_axis(ax, key: str, rows: list, cols: list, sel: list, judged: dict) -> None:
+    """One claim's verdicts over the cells `sel` (rows: (torque, cap); cols: densities)."""
+    import matplotlib.pyplot as plt
+
+    for i, (tau, cap) in enumerate(rows):
+        for j, rho in enumerate(cols):
+            cell = next(
+                (
+                    c
+                    for c in sel
+                    if (c["joint_torque"], c["max_joint_speed"], c["fluid_density"])
+                    == (tau, cap, rho)
+                ),
+                None,
+            )
+            if cell is None:
+                continue
+            v = _cell_verdict(judged, cell, key, tau, cap)
+            ax.add_patch(plt.Rectangle((j, i), 1, 1, color=_COLOURS[v], ec="white"))
+            ax.text(
+                j + 0.5,
+                i + 0.5,
+                f"{cell['distance']['median']:.2f} m",
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="white",
+            )
+    ax.set_xlim(0, len(cols))
+    ax.set_ylim(0, len(rows))
+    ax.set_xticks(np.arange(len(cols)) + 0.5, [f"{r:g}" for r in cols])
+    ax.set_xlabel("fluid density, kg/m^3")
+    ax.set_title(
+        {
+            "claim1": "claim 1: farther in less dense fluid (per row)",
+            "claim2": "claim 2: periodic, head-to-tail wave, larger tail",
+            "claim3": "claim 3: unbending faster on each joint",
+        }[key],
+        fontsize=9,
+    )
+
+
+def _cell_verdict(judged: dict, cell: dict, key: str, tau: float, cap: float) -> str:
+    """A cell's verdict of claim `key`; claim 1's is its row's (judged across the densities)."""
+    if key != "claim1":
+        return cell[key]
+    return next(
+        r["claim1"]
+        for r in judged["rows"]
+        if (r["joint_torque"], r["max_joint_speed"]) == (tau, cap)
+    )
+
+
+def _collapse(cells: list, dest: Path) -> Path:
+    """Every trial's distance against the dimensionless torque Pi."""
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(8, 5))
     caps = sorted({c["max_joint_speed"] for c in cells})
     markers = dict(zip(caps, "osD^v"))
@@ -342,8 +366,7 @@ def _figures(judged: dict, dest: Path) -> list[Path]:
     fig.tight_layout()
     fig.savefig(dest / "fig_limits_collapse.png", dpi=110)
     plt.close(fig)
-    made.append(dest / "fig_limits_collapse.png")
-    return made
+    return dest / "fig_limits_collapse.png"
 
 
 def _markdown(judged: dict) -> str:
