@@ -179,6 +179,13 @@ def bag_info(path: str | Path) -> str:
         lines.append(f"{'Topic information:':{label}}")
     if missing:
         lines.append(f"{'Missing files:':{label}}{', '.join(missing)}")
+    return "\n".join(lines + _run_lines(info, label))
+
+
+def _run_lines(info: dict, label: int) -> list[str]:
+    """The run a fluidfish bag records (its custom data), in three lines; none for a bag
+    without one."""
+    lines: list[str] = []
     run = (info.get("custom_data") or {}).get("fluidfish.run")
     if run:
         try:
@@ -197,4 +204,4 @@ def bag_info(path: str | Path) -> str:
                 f"{sim.get('drag_model', '?')}, physics version {r.get('physics_version', '?')}",
                 f"{'':{label}}fluidfish {r.get('versions', {}).get('fluidfish', '?')}",
             ]
-    return "\n".join(lines)
+    return lines
