@@ -82,38 +82,7 @@ def plan(
         "via_ros": bool(via_ros),  # kept: a resume runs its trials the same way
         **{name: variants.get(name) for name in VARIANT_NAMES},
     }
-    meta = out / "experiment.json"
-    if meta.exists():
-        if not resume:
-            raise ExperimentError(
-                f"{out} already holds an experiment; add --resume to continue it, "
-                "or choose another --out (results are never overwritten)"
-            )
-        saved = read_experiment(out)
-        fixed = [k for k in request if k != "trials"]  # only --trials may grow
-        if ppo and not saved["ppo"]:
-            saved["ppo"] = True  # PPO's trials are added, nothing run changes
-        differ = [
-            f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]
-        ]
-        if differ:
-            raise ExperimentError(
-                f"--resume of {out} with other settings ({'; '.join(differ)}); only "
-                "--trials may grow"
-            )
-        if trials < saved["trials"]:
-            request["trials"] = saved["trials"]
-    elif out.exists() and any(out.iterdir()):
-        raise ExperimentError(
-            f"{out} exists and is not an experiment folder; choose another --out"
-        )
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_json(meta, request)
-    except OSError as exc:
-        raise ExperimentError(
-            f"cannot write the experiment into {out}: {exc.strerror or exc}"
-        ) from None
+    _keep_request(out, request, resume, ppo)
     specs = []  # trial-major: a partial run has the same trials done in every condition
     for k in range(request["trials"]):
         for c in conds:
@@ -135,6 +104,44 @@ def plan(
                 )
             )
     return specs
+
+
+def _keep_request(out: Path, request: dict, resume: bool, ppo: bool) -> None:
+    """Write the request into OUT/experiment.json, or check it against the one a resumed
+    experiment holds (only --trials may grow, and PPO be added); ExperimentError in one
+    line otherwise."""
+    meta = out / "experiment.json"
+    if meta.exists():
+        if not resume:
+            raise ExperimentError(
+                f"{out} already holds an experiment; add --resume to continue it, "
+                "or choose another --out (results are never overwritten)"
+            )
+        saved = read_experiment(out)
+        fixed = [k for k in request if k != "trials"]  # only --trials may grow
+        if ppo and not saved["ppo"]:
+            saved["ppo"] = True  # PPO's trials are added, nothing run changes
+        differ = [
+            f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]
+        ]
+        if differ:
+            raise ExperimentError(
+                f"--resume of {out} with other settings ({'; '.join(differ)}); only "
+                "--trials may grow"
+            )
+        if request["trials"] < saved["trials"]:
+            request["trials"] = saved["trials"]
+    elif out.exists() and any(out.iterdir()):
+        raise ExperimentError(
+            f"{out} exists and is not an experiment folder; choose another --out"
+        )
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_json(meta, request)
+    except OSError as exc:
+        raise ExperimentError(
+            f"cannot write the experiment into {out}: {exc.strerror or exc}"
+        ) from None
 
 
 def _check_ppo_trial(folder: Path) -> None:
