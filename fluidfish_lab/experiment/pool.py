@@ -25,6 +25,11 @@ from fluidfish.lifecycle import (
 from ..grid import ExperimentError, TrialSpec
 from .trial import run_trial
 
+#: s between two looks at the trials, the workers' progress and a recorded signal
+WAIT_S = 0.5
+#: s a signal to the whole process group is given to land here after it killed a worker
+SIGNAL_LANDS_S = 0.5
+
 __all__ = ["run_experiment", "progress_bars"]
 
 
@@ -36,15 +41,7 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     when it is SIGKILLed (PR_SET_PDEATHSIG), and ignore Ctrl-C and SIGTERM themselves: this
     process decides. A worker that dies otherwise ends the run with an ExperimentError."""
     ctx = mp.get_context("spawn")  # each worker builds its own engine; nothing inherited
-    # An interrupted experiment leaves by os._exit with the workers killed (cli/experiment.py),
-    # so the queue's and the pool's semaphores are not unlinked by this process: the resource
-    # tracker (a process of its own, started with the next semaphore) unlinks them, which is its
-    # job, and warns that it did ("leaked semaphore objects"). Nothing leaks: its warning only.
-    quiet = "ignore:resource_tracker:UserWarning"
-    if quiet not in os.environ.get("PYTHONWARNINGS", ""):
-        os.environ["PYTHONWARNINGS"] = ",".join(
-            w for w in (os.environ.get("PYTHONWARNINGS"), quiet) if w
-        )
+    _quiet_resource_tracker()
     gens_left = 0
     for s in specs:
         gens_left += s.generations - (0 if s.via_ros else state.finished(s.folder))
@@ -66,29 +63,12 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
             while pending:
                 if received:
                     raise _Signalled()
-                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                n = 0
-                while True:
-                    try:
-                        n += q.get_nowait()
-                    except queue_mod.Empty:
-                        break
+                done, pending = wait(pending, timeout=WAIT_S, return_when=FIRST_COMPLETED)
+                n = _drain(q)
                 if n:
                     gbar.update(n)
                 for f in done:
-                    try:
-                        results.append(f.result())
-                    except BrokenProcessPool:
-                        # A worker died. A signal to the whole process group (Ctrl-C in a
-                        # terminal, `kill -TERM -<pgid>`, a service manager) may have reached
-                        # it first: give ours a moment to land and stop as interrupted.
-                        time.sleep(0.5)
-                        if received:
-                            raise _Signalled() from None
-                        raise ExperimentError(
-                            "a trial process died (killed from outside, or out of memory); every "
-                            "finished generation is saved: rerun with --resume"
-                        ) from None
+                    results.append(_result(f, received))
                     tbar.update(1)
     except BaseException as exc:
         _stop_pool(pool)
@@ -100,6 +80,46 @@ def run_experiment(specs: list[TrialSpec], jobs: int, total_trials: int, out=Non
     pool.shutdown()
     restore_handlers(recorded)  # (a signal during the last wait: the run is complete anyway)
     return results
+
+
+def _quiet_resource_tracker() -> None:
+    """An interrupted experiment leaves by os._exit with the workers killed (cli/experiment.py),
+    so the queue's and the pool's semaphores are not unlinked by this process: the resource
+    tracker (a process of its own, started with the next semaphore) unlinks them, which is its
+    job, and warns that it did ("leaked semaphore objects"). Nothing leaks: its warning is
+    silenced."""
+    quiet = "ignore:resource_tracker:UserWarning"
+    if quiet not in os.environ.get("PYTHONWARNINGS", ""):
+        os.environ["PYTHONWARNINGS"] = ",".join(
+            w for w in (os.environ.get("PYTHONWARNINGS"), quiet) if w
+        )
+
+
+def _drain(q) -> int:
+    """The generations the workers reported finished since the last look."""
+    n = 0
+    while True:
+        try:
+            n += q.get_nowait()
+        except queue_mod.Empty:
+            return n
+
+
+def _result(future, received: list) -> dict:
+    """A finished trial's result; a dead worker ends the run (as interrupted, when a signal to
+    the whole process group killed it)."""
+    try:
+        return future.result()
+    except BrokenProcessPool:
+        # A signal to the whole process group (Ctrl-C in a terminal, `kill -TERM -<pgid>`, a
+        # service manager) may have reached the worker first: give ours a moment to land.
+        time.sleep(SIGNAL_LANDS_S)
+        if received:
+            raise _Signalled() from None
+        raise ExperimentError(
+            "a trial process died (killed from outside, or out of memory); every "
+            "finished generation is saved: rerun with --resume"
+        ) from None
 
 
 def progress_bars(total_trials: int, to_run: int, generations: int, stream=None) -> tuple:
