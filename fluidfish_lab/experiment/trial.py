@@ -31,6 +31,9 @@ from ..grid import LEARNERS, ExperimentError, TrialSpec
 from .plan import atomic_json, write_trial_timing
 from .trialbag import write_trial_bag
 
+#: The ROS domains a trial through the nodes claims one of: the first, and how many.
+TRIAL_DOMAINS = (110, 100)
+
 __all__ = ["run_trial", "episode_measures", "config_of"]
 
 
@@ -53,17 +56,7 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
         return _run_trial_via_ros(spec, progress, started)
     c = spec.condition
     config = config_of(spec)
-    if (folder / state.FILE).exists() and not (folder / "config.json").exists():
-        # A trial folder of before the one resume: its state cannot be replayed. Nothing of it
-        # is final (no result.json), and the same seed gives the same trial: run it again.
-        print(
-            f"fluidfish experiment: note: {c.name} trial {spec.index} was saved by an older "
-            "fluidfish (no "
-            "state this one can continue); it runs again from generation 0, to the same result",
-            file=sys.stderr,
-            flush=True,
-        )
-        shutil.rmtree(folder)
+    _drop_unresumable(spec, folder)
     resumed = (folder / "config.json").exists()
     results = ResultsWriter(
         folder,
@@ -100,6 +93,21 @@ def run_trial(spec: TrialSpec, progress=None) -> dict:
     return result
 
 
+def _drop_unresumable(spec: TrialSpec, folder: Path) -> None:
+    """A trial folder of before the one resume: its state cannot be replayed. Nothing of it is
+    final (no result.json), and the same seed gives the same trial: it runs again, said in a
+    note."""
+    if (folder / state.FILE).exists() and not (folder / "config.json").exists():
+        print(
+            f"fluidfish experiment: note: {spec.condition.name} trial {spec.index} was saved by "
+            "an older fluidfish (no state this one can continue); it runs again from generation "
+            "0, to the same result",
+            file=sys.stderr,
+            flush=True,
+        )
+        shutil.rmtree(folder)
+
+
 def _run_trial_via_ros(spec: TrialSpec, progress=None, started: float = 0.0) -> dict:
     """The trial through the three nodes (`fluidfish evolve`, in a ROS domain of its own),
     recorded as a bag holding every generation's statistics and the last generation's best
@@ -111,32 +119,14 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None, started: float = 0.0) -> 
             if (folder / leftover).exists():
                 shutil.rmtree(folder / leftover)
     try:
-        domain, lock = claim_domain(110, 100)
+        domain, lock = claim_domain(*TRIAL_DOMAINS)
     except RuntimeError as exc:
         raise ExperimentError(str(exc)) from None
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    config = config_of(spec)  # every setting of the run, as `fluidfish evolve` flags (as declared)
-    values = {name: getattr(config, name) for name in RUN_SETTINGS}
-    settings = [
-        a
-        for k, v in values.items()
-        for a in ("--" + k.replace("_", "-"), v if isinstance(v, str) else repr(v))
-    ]
-    cmd = [
-        str(Path(sys.prefix) / "bin" / "fluidfish"),
-        "evolve",
-        *settings,
-        "--out",
-        str(folder / "ros"),
-        "--bag",
-        str(folder / "bag"),
-        "--record-every",
-        str(spec.generations),
-    ] + (["--resume"] if resume else [])
     try:
         p = subprocess.run(
-            cmd,
+            _evolve_command(spec, folder, resume),
             env=env,
             capture_output=True,
             text=True,
@@ -169,6 +159,29 @@ def _run_trial_via_ros(spec: TrialSpec, progress=None, started: float = 0.0) -> 
     write_trial_timing(folder, time.perf_counter() - started, resume)
     atomic_json(folder / "result.json", result)
     return result
+
+
+def _evolve_command(spec: TrialSpec, folder: Path, resume: bool) -> list[str]:
+    """The `fluidfish evolve` command line of a trial through the nodes: every setting of the
+    run as its flag (as declared), its results and bag in the trial folder."""
+    config = config_of(spec)
+    values = {name: getattr(config, name) for name in RUN_SETTINGS}
+    settings = [
+        a
+        for k, v in values.items()
+        for a in ("--" + k.replace("_", "-"), v if isinstance(v, str) else repr(v))
+    ]
+    return [
+        str(Path(sys.prefix) / "bin" / "fluidfish"),
+        "evolve",
+        *settings,
+        "--out",
+        str(folder / "ros"),
+        "--bag",
+        str(folder / "bag"),
+        "--record-every",
+        str(spec.generations),
+    ] + (["--resume"] if resume else [])
 
 
 def _result(

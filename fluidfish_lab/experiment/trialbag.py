@@ -28,11 +28,23 @@ def write_trial_bag(
     """A one-file rosbag2 bag: every generation's statistics and best-so-far genome, and the final
     best episode's streams (in the last generation's window), written aside and moved in."""
     window = timeline.window_ns(spec.steps, sim.time_step)
+    msgs = _stats_messages(records, window, sim.joints)
+    last = spec.generations - 1
+    with open_world(sim) as world:
+        ep, _, _ = episode_messages(
+            world, best[None], spec.steps, last, timeline.episode_start_ns(last, window), "/best/"
+        )
+    msgs += ep
+    _write_aside(path, msgs, _run_metadata(spec, sim, window))
+
+
+def _stats_messages(records: list[dict], window: int, joints: int) -> list[tuple]:
+    """Every generation's GenerationStats, stamped at the end of its window."""
     msgs = []
     for r in records:
         t_end = timeline.generation_end_ns(r["generation"], window)
         genome = streams.make(
-            "msgs_spec/msg/Genome", joints=sim.joints, values=np.asarray(r["best_genome"], float)
+            "msgs_spec/msg/Genome", joints=joints, values=np.asarray(r["best_genome"], float)
         )
         stats = streams.make(
             "msgs_spec/msg/GenerationStats",
@@ -54,20 +66,13 @@ def write_trial_bag(
                 streams.serialize(stats),
             )
         )
-    last = spec.generations - 1
-    with open_world(sim) as world:
-        ep, _, _ = episode_messages(
-            world, best[None], spec.steps, last, timeline.episode_start_ns(last, window), "/best/"
-        )
-    msgs += ep
-    aside = path.with_name(".bag-writing")  # a killed trial leaves at most this, ignored
-    if aside.exists():
-        shutil.rmtree(aside)
-    if path.exists():  # a trial killed after its bag but before result.json: write again
-        shutil.rmtree(path)
-    aside.mkdir()
-    tmp = aside / path.name  # rosbags names the storage file after its folder
-    run = {
+    return msgs
+
+
+def _run_metadata(spec: TrialSpec, sim, window: int) -> dict:
+    """The run a trial's bag records in its custom data (what `bag info` and re-simulation
+    read)."""
+    return {
         "seed": spec.seed,
         "sim": sim.to_dict(),
         "window_ns": window,
@@ -76,6 +81,17 @@ def write_trial_bag(
         "physics_version": PHYSICS_VERSION,
         "experiment": {"condition": spec.condition.name, "trial": spec.index},
     }
+
+
+def _write_aside(path: Path, msgs: list, run: dict) -> None:
+    """The bag written aside (.bag-writing) with the run in its metadata, then moved in."""
+    aside = path.with_name(".bag-writing")  # a killed trial leaves at most this, ignored
+    if aside.exists():
+        shutil.rmtree(aside)
+    if path.exists():  # a trial killed after its bag but before result.json: write again
+        shutil.rmtree(path)
+    aside.mkdir()
+    tmp = aside / path.name  # rosbags names the storage file after its folder
     write_messages(tmp, msgs, StoragePlugin.MCAP)
     meta_path = tmp / "metadata.yaml"
     meta = yaml.safe_load(meta_path.read_text())
