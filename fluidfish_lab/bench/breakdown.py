@@ -80,6 +80,38 @@ def _load(directory: Path) -> dict[str, list[dict]]:
     return out
 
 
+def _between_episodes(points, dt, ends) -> tuple:
+    """The gap between two episodes, from an episode's last step to the next one's first state:
+    which intervals lie in it (bool per interval), their time by transition summed, and how many
+    gaps closed."""
+    between = np.zeros(len(dt), bool)
+    gaps: dict[str, float] = {}
+    starts = np.flatnonzero(points == trace.SIM_PUBLISHES)
+    closed = 0
+    for e in ends:
+        later = starts[starts > e]
+        if not len(later):
+            continue
+        closed += 1
+        between[e : later[0]] = True
+        for i in range(e, later[0]):
+            key = f"{trace.NAMES[points[i]]} -> {trace.NAMES[points[i + 1]]}"
+            gaps[key] = gaps.get(key, 0.0) + dt[i]
+    return between, gaps, closed
+
+
+def _cpu(z) -> dict:
+    """One process's CPU use from its trace file: time, context switches, threads, GC."""
+    u = z["usage"]
+    return {
+        "cpu_s": float(u[0] + u[1]),
+        "voluntary": int(u[2]),
+        "involuntary": int(u[3]),
+        "threads": dict(zip(z["thread_names"].tolist(), z["thread_cpu"].tolist())),
+        "gc": z["gc"].tolist(),  # collections, full ones, seconds
+    }
+
+
 def read(directory: str | Path, steps: int) -> Breakdown:
     """The breakdown of one traced run of one simulator/controller pair, `steps` per episode."""
     files = _load(Path(directory))
@@ -104,20 +136,7 @@ def read(directory: str | Path, steps: int) -> Breakdown:
     # published as a joint state, so the chain goes straight on to the next episode's first).
     ends = stepped[steps - 1 :: steps]
     ends = ends[ends < len(dt)]
-    # The gap between two episodes: from an episode's last step to the next one's first state.
-    between = np.zeros(len(dt), bool)
-    gaps: dict[str, float] = {}
-    starts = np.flatnonzero(points == trace.SIM_PUBLISHES)
-    closed = 0
-    for e in ends:
-        later = starts[starts > e]
-        if not len(later):
-            continue
-        closed += 1
-        between[e : later[0]] = True
-        for i in range(e, later[0]):
-            key = f"{trace.NAMES[points[i]]} -> {trace.NAMES[points[i + 1]]}"
-            gaps[key] = gaps.get(key, 0.0) + dt[i]
+    between, gaps, closed = _between_episodes(points, dt, ends)
     total_steps = len(stepped)
     if total_steps == 0:
         raise ValueError(f"{directory}: no lockstep step in the traces")
@@ -133,19 +152,10 @@ def read(directory: str | Path, steps: int) -> Breakdown:
         float(np.diff(sim["times"])[opened].mean()) * 1e-9,
         float(np.diff(sim["cpu_times"])[opened].mean()) * 1e-9,
     )
-    cpu = {}
     roles = [("simulator", sim), ("controller", ctl)] + [
         ("evolution", z) for z in files.get("evolution", [])[:1]
     ]
-    for role, z in roles:
-        u = z["usage"]
-        cpu[role] = {
-            "cpu_s": float(u[0] + u[1]),
-            "voluntary": int(u[2]),
-            "involuntary": int(u[3]),
-            "threads": dict(zip(z["thread_names"].tolist(), z["thread_cpu"].tolist())),
-            "gc": z["gc"].tolist(),  # collections, full ones, seconds
-        }
+    cpu = {role: _cpu(z) for role, z in roles}
     return Breakdown(
         steps=total_steps,
         episodes=total_steps // steps,

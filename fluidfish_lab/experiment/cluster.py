@@ -49,6 +49,8 @@ CONNECT_TIMEOUT = 10.0
 
 #: s without the scheduler before the client gives up (Dask reconnects within it)
 LOST_AFTER = 20.0
+#: s before a dropped future is taken as the scheduler gone, and between two looks at the trials
+DROPPED_LOOK_S, POLL_S = 1.0, 0.2
 
 
 class TrialStopped(Exception):
@@ -192,35 +194,20 @@ def run_on_cluster(
         Queue(f"fluidfish-progress-{run_id}", client=client),
         Event(f"fluidfish-stop-{run_id}", client=client),
     )
-    futures = {}
-    for s in specs:
-        start = None
-        if not shared and Path(s.folder).is_dir():  # an interrupted trial continues from here
-            start = _pack(Path(s.folder))
-        key = f"fluidfish-{s.condition.name}-trial{s.index:02d}-{run_id[:8]}"
-        futures[client.submit(_task, s, run_id, shared, token, start, key=key, pure=False)] = s
+    futures = _submit(client, specs, run_id, shared, token)
     gens_left = sum(s.generations - state.finished(s.folder) for s in specs)
     results, failed = [], []
     try:
         tbar, gbar = progress_bars(total_trials, len(specs), gens_left, stream)
         with tbar, gbar:
-            pending, lost_since = set(futures), None
+            pending, watch = set(futures), _SchedulerWatch(client)
             while pending:
-                try:
-                    n = len(progress_q.get(batch=True)) if client.status == "running" else 0
-                except Exception:  # noqa: BLE001 - the scheduler's comm broke; judged below
-                    n = 0
-                if client.status == "running":
-                    lost_since = None
-                elif lost_since is None:
-                    lost_since = time.monotonic()
-                elif time.monotonic() - lost_since > LOST_AFTER or client.status == "closed":
-                    raise SchedulerLost()
+                n = watch.progress(progress_q)
                 if n:
                     gbar.update(n)
                 done = {f for f in pending if f.done()}
                 if any(f.status in ("cancelled", "lost") for f in done):
-                    time.sleep(1.0)  # the scheduler gone? Dask drops every future then
+                    time.sleep(DROPPED_LOOK_S)  # the scheduler gone? Dask drops every future
                     if client.status != "running":
                         raise SchedulerLost()
                 pending -= done
@@ -228,13 +215,49 @@ def run_on_cluster(
                     _take(f, futures[f], results, failed)
                     tbar.update(1)
                 if pending and not done:
-                    time.sleep(0.2)
+                    time.sleep(POLL_S)
     except BaseException:
         _stop(client, stop, list(futures))
         raise
     finally:
         (out / f".cluster-{token}").unlink(missing_ok=True)
     return results, failed
+
+
+def _submit(client, specs: list[TrialSpec], run_id: str, shared: bool, token: str) -> dict:
+    """Every trial as a task (an interrupted one's folder packed along when the workers do not
+    share it); {future: spec}."""
+    futures = {}
+    for s in specs:
+        start = None
+        if not shared and Path(s.folder).is_dir():  # an interrupted trial continues from here
+            start = _pack(Path(s.folder))
+        key = f"fluidfish-{s.condition.name}-trial{s.index:02d}-{run_id[:8]}"
+        futures[client.submit(_task, s, run_id, shared, token, start, key=key, pure=False)] = s
+    return futures
+
+
+class _SchedulerWatch:
+    """The trials' progress from the scheduler's queue, and SchedulerLost once the scheduler
+    has been unreachable for LOST_AFTER s (or the client closed)."""
+
+    def __init__(self, client) -> None:
+        self.client, self.lost_since = client, None
+
+    def progress(self, progress_q) -> int:
+        """Generations finished since the last look (0 while the scheduler is unreachable)."""
+        client = self.client
+        try:
+            n = len(progress_q.get(batch=True)) if client.status == "running" else 0
+        except Exception:  # noqa: BLE001 - the scheduler's comm broke; judged below
+            n = 0
+        if client.status == "running":
+            self.lost_since = None
+        elif self.lost_since is None:
+            self.lost_since = time.monotonic()
+        elif time.monotonic() - self.lost_since > LOST_AFTER or client.status == "closed":
+            raise SchedulerLost()
+        return n
 
 
 def _take(future, spec: TrialSpec, results: list, failed: list) -> None:
