@@ -114,9 +114,36 @@ class MujocoWorld(BatchWorld):
             _mjcf(config, self.box_mass, self.box_inertia, head_x)
         )
         self.data = mujoco.MjData(self.model)
+        self._engine_views()
+        self._make_drag()
+        if self.added_mass:  # the implicit drag predicts each box's speeds with its whole inertia
+            M = self._drag._M if hasattr(self._drag, "_M") else None
+            if M is not None:
+                M[2, 2] += self.added_mass
+                M[3:, 3:] += np.diag(self.added_inertia)
+        self._step_arrays()
+        # The pressure law (with or without skin friction) runs compiled; the others numpy.
+        # The pressure law: the whole control step runs compiled (`kernels.control_step`), and
+        # whole episodes can (`kernel_arrays`, evolution_node/episode_kernel.py).
+        self._compiled_drag = self.compiled = config.compiled
+        #: MuJoCo's own fluid model computes the drag (in its passive forces), not `_drag`.
+        self._engine_fluid = config.drag_model in MUJOCO_FLUID_MODELS
+        self._accel_all = np.ascontiguousarray(np.broadcast_to(self._accel, (self.N * self.B, 3)))
+        if self._compiled_drag:
+            dr = self._drag
+            self._drag_args = (
+                *self._drag_arrays(),
+                0.5 * dr.cd * dr.rho,
+                0.5 * dr.cf * dr.rho,
+                dr.dt,
+            )
+        self.reset()
+
+    def _engine_views(self) -> None:
+        """Views into the engine's arrays, fish-major: fish k's bodies are 1 + k B ... (k+1) B;
+        and the servo's unit torques and active set."""
         N, n, B = self.N, self.n, self.B
         d = self.data
-        # Views into the engine's arrays, fish-major: fish k's bodies are 1 + k B ... (k+1) B.
         self._qpos = d.qpos.reshape(N, 7 + n)
         self._qvel = d.qvel.reshape(N, 6 + n)
         self._xfrc = d.xfrc_applied[1:]  # (N B, 6): force, torque at each COM
@@ -132,13 +159,10 @@ class MujocoWorld(BatchWorld):
             (N, n), dtype=bool
         )  # servo joints at the torque limit, and its sign
         self._sign = np.zeros((N, n))
-        self._make_drag()
-        if self.added_mass:  # the implicit drag predicts each box's speeds with its whole inertia
-            M = self._drag._M if hasattr(self._drag, "_M") else None
-            if M is not None:
-                M[2, 2] += self.added_mass
-                M[3:, 3:] += np.diag(self.added_inertia)
-        # The state, forces and servo arrays, filled in place every engine step.
+
+    def _step_arrays(self) -> None:
+        """The state, forces and servo arrays, filled in place every engine step."""
+        N, n, B = self.N, self.n, self.B
         self._pos, self._v, self._w = np.zeros((N, B, 3)), np.zeros((N, B, 3)), np.zeros((N, B, 3))
         self._quat, self._R = np.zeros((N, B, 4)), np.zeros((N, B, 3, 3))
         self._q, self._qd = np.zeros((N, n)), np.zeros((N, n))
@@ -149,22 +173,6 @@ class MujocoWorld(BatchWorld):
         self._com0_step, self._vcom0_step = np.zeros((N, 3)), np.zeros((N, 3))
         self._com_new, self._vcom_new = np.zeros((N, 3)), np.zeros((N, 3))
         self._A, self._b, self._tau = np.zeros((N, n, n)), np.zeros((N, n)), np.zeros((N, n))
-        # The pressure law (with or without skin friction) runs compiled; the others numpy.
-        # The pressure law: the whole control step runs compiled (`kernels.control_step`), and
-        # whole episodes can (`kernel_arrays`, evolution_node/episode_kernel.py).
-        self._compiled_drag = self.compiled = config.compiled
-        #: MuJoCo's own fluid model computes the drag (in its passive forces), not `_drag`.
-        self._engine_fluid = config.drag_model in MUJOCO_FLUID_MODELS
-        self._accel_all = np.ascontiguousarray(np.broadcast_to(self._accel, (N * B, 3)))
-        if self._compiled_drag:
-            dr = self._drag
-            self._drag_args = (
-                *self._drag_arrays(),
-                0.5 * dr.cd * dr.rho,
-                0.5 * dr.cf * dr.rho,
-                dr.dt,
-            )
-        self.reset()
 
     # ----------------------------------------------------------------- added mass
     def _set_added_mass(self) -> None:

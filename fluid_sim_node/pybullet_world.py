@@ -85,20 +85,7 @@ class PyBulletWorld(BatchWorld):
                 linkJointAxis=[[0, 1, 0]] * n,
                 physicsClientId=cid,
             )
-            pb.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=cid)
-            for link in range(-1, n):
-                # PyBullet damps every link by default (0.04): that would swamp the air results.
-                pb.changeDynamics(
-                    body,
-                    link,
-                    linearDamping=0.0,
-                    angularDamping=0.0,
-                    jointDamping=0.0,
-                    maxJointVelocity=1000.0,
-                    physicsClientId=cid,
-                )
-                if link >= 0:
-                    pb.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=cid)
+            self._undamped_and_apart(body)
             self._bodies.append(body)
         # The engine's own inertia of the box (the same as the base class's, to rounding).
         self.box_inertia = np.array(
@@ -108,6 +95,24 @@ class PyBulletWorld(BatchWorld):
         self._links = [(body, j - 1) for body in self._bodies for j in range(self.B)]  # -1 = head
         self._start_state = pb.saveState(physicsClientId=cid)
         self._start_pose = ([head_x, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+
+    def _undamped_and_apart(self, body: int) -> None:
+        """No default damping on any link (PyBullet damps every link by 0.04: that would swamp
+        the air results), and no collisions (the fish of a batch overlap at the start)."""
+        cid = self._client
+        pb.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=cid)
+        for link in range(-1, self.n):
+            pb.changeDynamics(
+                body,
+                link,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.0,
+                maxJointVelocity=1000.0,
+                physicsClientId=cid,
+            )
+            if link >= 0:
+                pb.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=cid)
 
     # ----------------------------------------------------------------- episode
     def reset(self) -> None:
