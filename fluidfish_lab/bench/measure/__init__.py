@@ -38,6 +38,16 @@ from .ros import breakdown_rows, ros_rows, through_ros  # noqa: F401
 def main(quick: bool = False) -> int:
     repeats = 2 if quick else 3
     print("fluidfish bench: ratios are measured side by side in this run; absolute rates drift.\n")
+    _physics_rows(repeats)
+    _evaluator_rows(repeats)
+    ceiling_rows(repeats)
+    _scaling_rows(repeats, quick)
+    cluster_rows(2 if quick else 3)
+    return ros_rows(quick)
+
+
+def _physics_rows(repeats: int) -> None:
+    """Section 1: the fluid's overhead on PyBullet, the MuJoCo world, MuJoCo's own Swimmer."""
     ph = physics(repeats)
     from fluid_sim_node import SimConfig
 
@@ -65,6 +75,11 @@ def main(quick: bool = False) -> int:
             f"   MuJoCo Swimmer raw mj_step (its own 0.01 s step): {ph['mujoco']:.0f} steps/s; "
             f"our batch-30 rate / MuJoCo = {ph[(30, True)] / ph['mujoco']:.2f}x"
         )
+
+
+def _evaluator_rows(repeats: int) -> None:
+    """Section 2: the in-process evaluator, the same fish in MuJoCo's own fluid, the grid's
+    projection on both engines."""
     ev = evaluator_profile(repeats)
     print(
         f"\n2. in-process evaluator (30 fish, 300 steps): {ev['gen_per_s']:.2f} generations/s "
@@ -96,7 +111,10 @@ def main(quick: bool = False) -> int:
             "(2/3/5 joints) -> "
             f"{grid['grid_h_2cores']:.2f} h on 2 cores at perfect scaling (goal < 2 h)"
         )
-    ceiling_rows(repeats)
+
+
+def _scaling_rows(repeats: int, quick: bool) -> None:
+    """The vector environment, two cores at all, and trials on 2 jobs against 1."""
     for engine in ("pybullet", "mujoco"):
         vec, inproc = vector_env_speed(engine, repeats)
         print(
@@ -123,5 +141,3 @@ def main(quick: bool = False) -> int:
             "= "
             f"{sc[1] / sc[2]:.2f}x (goal >= 1.8x; includes the gait sweep and process start-up)"
         )
-    cluster_rows(2 if quick else 3)
-    return ros_rows(quick)
