@@ -3,7 +3,8 @@
 one module here that speaks ROS), `fluidfish bag info` mirrors `ros2 bag info` (`probe.baginfo`).
 
 This module holds what needs no ROS: messages as the YAML `ros2 topic echo` prints, parameter
-values as `ros2 param get` prints them and as `ros2 param set` parses them.
+values as `ros2 param get` prints them (their parsing and reading are rclpy.parameter's own,
+in `probe.node`, as `ros2 param` uses them).
 """
 
 from __future__ import annotations
@@ -18,9 +19,7 @@ from fluidfish.interfaces import message_class
 __all__ = [
     "message_to_yaml",
     "message_field",
-    "parameter_value_of",
     "describe_value",
-    "value_of",
     "message_class",
     "TYPE_NAMES",
 ]
@@ -37,17 +36,6 @@ TYPE_NAMES = {
     7: "integer array",
     8: "double array",
     9: "string array",
-}
-_FIELDS = {
-    1: "bool_value",
-    2: "integer_value",
-    3: "double_value",
-    4: "string_value",
-    5: "byte_array_value",
-    6: "bool_array_value",
-    7: "integer_array_value",
-    8: "double_array_value",
-    9: "string_array_value",
 }
 _GET_PREFIX = {  # `ros2 param get`'s words for each type
     1: "Boolean value is",
@@ -103,59 +91,9 @@ def message_to_yaml(message, path: str | None = None) -> str:
     return yaml.safe_dump(value, default_flow_style=False, sort_keys=False, width=10**6)
 
 
-def value_of(pv):
-    """The Python value of an rcl_interfaces/msg/ParameterValue (None when not set)."""
-    field = _FIELDS.get(pv.type)
-    if field is None:
-        return None
-    value = getattr(pv, field)
-    return list(value) if pv.type >= 5 else value
-
-
-def describe_value(pv) -> str:
-    """`ros2 param get`'s line for a parameter value."""
-    if pv.type == 0:
+def describe_value(kind: int, value) -> str:
+    """`ros2 param get`'s line for a parameter value of type `kind` (ParameterType) and its
+    Python value (rclpy.parameter.parameter_value_to_python's)."""
+    if kind == 0:
         return "Parameter not set."
-    value = value_of(pv)
-    return f"{_GET_PREFIX[pv.type]}: {value}"
-
-
-def parameter_value_of(text: str):
-    """An rcl_interfaces/msg/ParameterValue of a command-line value, read as YAML as `ros2
-    param set` does (`1.2` a double, `30` an integer, `true` a boolean, `[/w0, /w1]` a string
-    array, anything else a string); ValueError for a mixed list."""
-    from rcl_interfaces.msg import ParameterType, ParameterValue
-
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
-        value = text
-    pv = ParameterValue()
-    kinds = (
-        (bool, ParameterType.PARAMETER_BOOL, ParameterType.PARAMETER_BOOL_ARRAY),
-        (int, ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_INTEGER_ARRAY),
-        (float, ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY),
-        (str, ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_STRING_ARRAY),
-    )
-    if isinstance(value, list):
-        for cls, _, array in kinds:
-            if value and all(type(v) is cls for v in value):
-                pv.type = array
-                setattr(pv, _FIELDS[array], value)
-                return pv
-        if value and all(isinstance(v, (int, float)) and type(v) is not bool for v in value):
-            pv.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-            pv.double_array_value = [float(v) for v in value]
-            return pv
-        if not value:
-            pv.type = ParameterType.PARAMETER_STRING_ARRAY
-            return pv
-        raise ValueError(f"{text!r}: a list's values must all be of one type")
-    for cls, single, _ in kinds:
-        if type(value) is cls:
-            pv.type = single
-            setattr(pv, _FIELDS[single], value)
-            return pv
-    pv.type = ParameterType.PARAMETER_STRING
-    pv.string_value = text
-    return pv
+    return f"{_GET_PREFIX[kind]}: {value}"

@@ -21,10 +21,10 @@ from rclpy.action.graph import (
     get_action_server_names_and_types_by_node,
 )
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import get_parameter_value, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from . import TYPE_NAMES, describe_value, message_class, message_to_yaml, parameter_value_of
-from . import value_of as plain_value
+from . import TYPE_NAMES, describe_value, message_class, message_to_yaml
 
 __all__ = ["Probe", "ProbeError"]
 
@@ -377,14 +377,18 @@ class Probe:
         """`ros2 param get`'s line."""
         self._known(full, name)
         value = self.values(full, [name])[name]
-        return "Parameter not set." if value is None else describe_value(value)
+        return (
+            "Parameter not set."
+            if value is None
+            else describe_value(value.type, parameter_value_to_python(value))
+        )
 
     def set(self, full: str, name: str, text: str) -> tuple[bool, str]:
         """(successful, `ros2 param set`'s line)."""
         from rcl_interfaces.msg import Parameter, ParameterType
 
         self._known(full, name)
-        value = parameter_value_of(text)
+        value = get_parameter_value(text)
         now = self.values(full, [name])[name]
         if (
             now is not None
@@ -435,7 +439,7 @@ class Probe:
         import yaml
 
         got = self.values(full, self.parameter_names(full))
-        values = {n: None if v is None else plain_value(v) for n, v in got.items()}
+        values = {n: None if v is None else parameter_value_to_python(v) for n, v in got.items()}
         return yaml.safe_dump(
             {_full(full): {"ros__parameters": values}}, default_flow_style=False, sort_keys=True
         )
@@ -469,7 +473,8 @@ class Probe:
             "workers",
         ]
         got = {
-            n: None if v is None else plain_value(v) for n, v in self.values(full, names).items()
+            n: None if v is None else parameter_value_to_python(v)
+            for n, v in self.values(full, names).items()
         }
         if got.get("generations") is None:
             raise ProbeError(f"node {full} is not an evolution node (it has no generations)")
