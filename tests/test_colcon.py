@@ -98,6 +98,17 @@ def test_the_installed_executables_run_an_episode_from_the_workspace(workspace):
     assert (
         ws / "install" / "fluid_sim_node" / "share" / "ament_index" / "resource_index"
     ).is_dir()
+    # The lab's report renders from the installed package's own templates.
+    report = sourced(
+        ws,
+        f"cd {ROOT} && {lib / 'fluidfish'} report --check && cd / && "
+        f"{VENV / 'bin' / 'python'} -c 'import fluidfish_lab.analysis.report.prose as p; "
+        "print(p.FOLDER)'",
+        timeout=120,
+    )
+    assert report.returncode == 0, report.stderr
+    assert "is up to date" in report.stdout
+    assert str(ws / "install") in report.stdout.splitlines()[-1], report.stdout
 
 
 def test_an_installed_node_starts_and_stops_on_ctrl_c(workspace, tmp_path):

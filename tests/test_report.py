@@ -228,3 +228,37 @@ def test_report_command_errors_are_one_line(tmp_path):
     assert stale.read_text() == "# old numbers\n"  # --check never writes
     p = run("--out", str(tmp_path / "R.md"))
     assert p.returncode == 0 and (tmp_path / "R.md").read_text() == report.render(DOCS, TEMPLATE)
+
+
+def test_the_prose_templates_say_what_their_records_hold_and_refuse_a_missing_field():
+    """The judged sections are Jinja2 templates over records (analysis/report/prose.py): the
+    limits table from rows written here by hand, the density sentence from its torques, and a
+    record without a field the template names is an error, never an empty cell."""
+    import jinja2
+
+    from fluidfish_lab.analysis.report.prose import render
+
+    row = {
+        "torque": 0.01,
+        "cap": 12.0,
+        "trials": 10,
+        "claim1": "holds",
+        "claim2": 3,
+        "claim3": 6,
+        "cells": 6,
+        "air": 0.8041,
+        "water": 0.3726,
+    }
+    density = {
+        "held": [{"torque": 0.01, "pi_water": 0.0123, "pi_air": 10.2}],
+        "not_held": [],
+    }
+    text = render("limits.md.j2", judged={"rows": [row]}, rows=[row], density=density)
+    lines = text.splitlines()
+    assert lines[2] == "| 0.01 | 12 | 10 | holds | 3 of 6 | 6 of 6 | 0.804 / 0.373 |"
+    assert "claim 1 holds at 0.01 N m (Π 0.012 in water to 10 in air) and not at no torque" in text
+    assert not text.endswith("\n")
+    assert render("limits.md.j2", judged=None) == "Not yet run (`make replication-limits`)."
+    del row["claim2"]
+    with pytest.raises(jinja2.UndefinedError, match="claim2"):
+        render("limits.md.j2", judged={"rows": [row]}, rows=[row], density=None)

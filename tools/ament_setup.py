@@ -28,6 +28,8 @@ EXTRA = {
     "fluid_sim_node": {"fluidfish": "../fluidfish"},
     "evolution_node": {"fluidfish_lab": "../fluidfish_lab"},
 }
+#: Files a package's modules read at run time (pyproject.toml's [tool.setuptools.package-data]).
+PACKAGE_DATA = {"fluidfish_lab.analysis.report": ["templates/*.j2"]}
 
 
 def ament_setup(package: str) -> None:
@@ -53,6 +55,7 @@ def ament_setup(package: str) -> None:
         packages=packages,
         package_dir=package_dir,
         data_files=data,
+        package_data={k: v for k, v in PACKAGE_DATA.items() if k in packages},
         entry_points={"console_scripts": CONSOLE[package]},
         zip_safe=False,
     )
