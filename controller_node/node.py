@@ -58,6 +58,9 @@ from .network import Network
 
 __all__ = ["ControllerNode", "main", "IDLE_EPISODE_S"]
 
+#: s the hot path's thread is given to stop when the node is destroyed
+HOT_THREAD_JOIN_S = 2.0
+
 #: s without a joint state after which a started episode counts as abandoned (new genomes
 #: accepted).
 IDLE_EPISODE_S = 2.0
@@ -159,7 +162,7 @@ class ControllerNode(Node):
 
     def destroy_node(self) -> None:
         self._hot_stop = True
-        self._hot_thread.join(2.0)
+        self._hot_thread.join(HOT_THREAD_JOIN_S)
         if not self._hot_thread.is_alive():
             self._states.destroy()
         self._hot.destroy_node()

@@ -79,6 +79,9 @@ from .task import SwimTask
 
 __all__ = ["FluidSimNode", "main"]
 
+#: s a running episode is given to leave its loop when the node is destroyed
+EPISODE_LEAVES_S = 5.0
+
 
 class _ShuttingDown(Exception):
     """The process is stopping under a running episode (see `_execute`)."""
@@ -555,7 +558,7 @@ class FluidSimNode(Node):
     def destroy_node(self) -> None:
         # Let a running episode leave its loop (<= one 50 ms spin) before its publishers go.
         self._stopping = True
-        if self._lockstep_lock.acquire(timeout=5.0):
+        if self._lockstep_lock.acquire(timeout=EPISODE_LEAVES_S):
             self._lockstep_lock.release()
         self._commands.destroy()
         self._lockstep_node.destroy_node()

@@ -13,6 +13,9 @@ from .lifecycle import die_with_parent
 
 __all__ = ["NodeProcesses", "node_command"]
 
+#: s between two looks at processes that were asked to stop
+POLL_S = 0.05
+
 
 def node_command(executable: str) -> list[str]:
     """The command starting a node: the console script next to this interpreter."""
@@ -45,7 +48,7 @@ class NodeProcesses:
                     pass
             deadline = time.monotonic() + grace
             while time.monotonic() < deadline and any(p.poll() is None for p in alive):
-                time.sleep(0.05)
+                time.sleep(POLL_S)
 
     def __enter__(self) -> "NodeProcesses":
         return self

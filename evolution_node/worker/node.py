@@ -41,12 +41,15 @@ from ..workers import (
 
 __all__ = ["WorkerClient", "ParameterWatch", "RUN_FREE_PARAMETERS"]
 
+
 #: Worker parameters a run does not depend on (batch_size: the run resizes it itself, and a
 #: wrong size is caught as a worker fault; use_sim_time: only the stamps' clock).
 RUN_FREE_PARAMETERS = ("batch_size", "use_sim_time")
 
 #: s a failed episode waits for the messages that would name a second node as its cause
 EVIDENCE_S = 2.0
+#: s between two looks for that evidence
+EVIDENCE_POLL_S = 0.02
 #: s a parameter service of a pair's node has to answer
 PARAMETERS_TIMEOUT_S = 30.0
 #: s `get_parameters`, `set_genomes` and the episode goal have to answer
@@ -348,7 +351,7 @@ class WorkerClient:
         EVIDENCE_S, on this failure path only."""
         deadline = time.monotonic() + EVIDENCE_S
         while self.shared is None and time.monotonic() < deadline and not self.cut_short():
-            time.sleep(0.02)
+            time.sleep(EVIDENCE_POLL_S)
         if self.shared is not None:
             raise self.shared
         raise WorkerFault(reason)

@@ -23,6 +23,9 @@ from .common import (
 
 __all__ = ["register", "cmd_evolve", "cmd_worker"]
 
+#: s between two looks at the started nodes
+POLL_S = 0.1
+
 
 def effective_run(params_file: str | None, given: dict):
     """The evolution node's settings as it will see them: its defaults, then the params file's
@@ -226,7 +229,7 @@ def _supervise(procs, pairs, evo_p, several: bool) -> int | None:
                 file=sys.stderr,
                 flush=True,
             )
-        time.sleep(0.1)
+        time.sleep(POLL_S)
     return rc
 
 
@@ -332,7 +335,7 @@ def cmd_worker(args) -> int:
                                 file=sys.stderr,
                             )
                             return 1
-                    time.sleep(0.1)
+                    time.sleep(POLL_S)
         except (KeyboardInterrupt, Terminated) as exc:
             print(f"fluidfish worker: {ns} stopped", file=sys.stderr)
             return 130 if isinstance(exc, KeyboardInterrupt) else 143

@@ -28,6 +28,10 @@ from . import TYPE_NAMES, describe_value, message_class, message_to_yaml
 
 __all__ = ["Probe", "ProbeError"]
 
+#: s of one spin of the probe's executor while it waits or watches, and of a short one while
+#: it counts messages; s its executor is given to shut down
+SPIN_S, SPIN_SHORT_S, SHUTDOWN_S = 0.1, 0.05, 1.0
+
 
 class ProbeError(ValueError):
     """What the user asked for is not there (a node, a topic, a parameter): one line."""
@@ -90,7 +94,7 @@ class Probe:
             self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
+        self.executor.shutdown(timeout_sec=SHUTDOWN_S)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
@@ -291,7 +295,7 @@ class Probe:
 
         self.node.create_subscription(cls, topic, show, qos)
         while not (once and printed[0]):
-            self.executor.spin_once(timeout_sec=0.1)
+            self.executor.spin_once(timeout_sec=SPIN_S)
         return printed[0]
 
     def hz(
@@ -310,7 +314,7 @@ class Probe:
         )
         next_print = time.monotonic() + 1.0
         while True:
-            self.executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=SPIN_SHORT_S)
             if time.monotonic() < next_print:
                 continue
             next_print += 1.0
@@ -341,7 +345,7 @@ class Probe:
             while not future.done():
                 if time.monotonic() > end:
                     raise ProbeError(f"node {_full(full)} did not answer {service} in {timeout} s")
-                self.executor.spin_once(timeout_sec=0.05)
+                self.executor.spin_once(timeout_sec=SPIN_SHORT_S)
             return future.result()
         finally:
             self.node.destroy_client(client)
@@ -514,7 +518,7 @@ class Probe:
         code, next_look = None, time.monotonic() + 1.0
         try:
             while code is None:
-                self.executor.spin_once(timeout_sec=0.1)
+                self.executor.spin_once(timeout_sec=SPIN_S)
                 while fresh:
                     row = fresh.pop(0)
                     board.add(row)
@@ -579,4 +583,4 @@ class Probe:
         generation's best fish end after its statistics), at most `limit` s."""
         end = time.monotonic() + limit
         while time.monotonic() < end and time.monotonic() - server.last_logged < quiet:
-            self.executor.spin_once(timeout_sec=0.1)
+            self.executor.spin_once(timeout_sec=SPIN_S)

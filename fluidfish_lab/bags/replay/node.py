@@ -20,6 +20,11 @@ from fluidfish.interfaces import message_class
 
 __all__ = ["replay"]
 
+#: s between two looks for subscribers
+POLL_S = 0.05
+#: s the last messages may take to reach every subscriber before the replay ends
+ACKED_WAIT_S = 5.0
+
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)  # when the bag records none
 
 
@@ -82,7 +87,7 @@ def _wait_for_subscribers(pubs: dict, seconds: float, log) -> None:
     while time.monotonic() < deadline and not all(
         p.get_subscription_count() for p in pubs.values()
     ):
-        time.sleep(0.05)
+        time.sleep(POLL_S)
     lonely = sorted(t for t, p in pubs.items() if not p.get_subscription_count())
     if lonely:
         log(
@@ -240,7 +245,7 @@ def replay(
                 progress_line(player.published, len(events), span_played, span_played, rate, False)
             )
         for p in pubs.values():
-            p.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
+            p.wait_for_all_acked(rclpy.duration.Duration(seconds=ACKED_WAIT_S))
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
