@@ -54,6 +54,7 @@ __all__ = [
     "STORAGES",
     "episode_messages",
     "TOPIC_TYPES",
+    "description_message",
     "package_versions",
 ]
 
@@ -81,6 +82,7 @@ TOPIC_TYPES = {
     "fluid_forces": "msgs_spec/msg/FluidForces",
     "markers": "visualization_msgs/msg/MarkerArray",
     "/clock": "rosgraph_msgs/msg/Clock",
+    "/robot_description": "std_msgs/msg/String",
 }
 
 
@@ -92,6 +94,7 @@ TOPIC_QOS = {  # topic (or stream name under /best/ and /population/): (history 
     "/best_genome": (1, "transient_local"),
     "/population/genomes": (1, "transient_local"),
     "/clock": (1, "volatile"),
+    "/robot_description": (1, "transient_local"),  # robot_state_publisher's, the simulator's
 }
 STREAM_QOS = (2000, "volatile")  # the evolution node's RECORD_QOS for the recorded streams
 
@@ -122,6 +125,16 @@ def offered_qos(topic: str):
         infinite,
         False,
     )
+
+
+def description_message(sim: SimConfig, t_ns: int) -> tuple:
+    """The fish as the simulator publishes it on robot_description (its URDF, body.fish_urdf),
+    as a bag message at `t_ns`: RViz's RobotModel and Foxglove's URDF panel read it from a
+    replayed bag as from a run."""
+    from fluid_sim_node.body import fish_urdf
+
+    msg = streams.make("std_msgs/msg/String", data=fish_urdf(sim))
+    return ("/robot_description", TOPIC_TYPES["/robot_description"], t_ns, streams.serialize(msg))
 
 
 def write_messages(path: Path, msgs: list, plugin) -> None:
@@ -410,6 +423,8 @@ class BagRecorder:
                     ),
                 )
             deviation = float(np.max(np.abs(fit - np.asarray(fitness)[idx])))
+        if gen == 0:  # the body, once, at the run's start (the simulator published it then)
+            msgs.insert(0, description_message(self.sim, t0))
         t_end = timeline.generation_end_ns(gen, self.window_ns)
         msgs.append(("/generation_stats", TOPIC_TYPES["/generation_stats"], t_end, stats))
         msgs.append(("/best_genome", TOPIC_TYPES["/best_genome"], t_end, best_genome))

@@ -113,28 +113,46 @@ def record_and_interrupt(received: list[int], deadline: float, stopped_code) -> 
     deferred: list[int] = []
 
     def on_int(signum, frame):
-        if deferred:  # the Ctrl-C put off below, now raised where it can land
-            deferred.clear()
-            raise KeyboardInterrupt
-        record(signum)
-        if _in_weakref_callback(frame):
-            # Raised inside a weakref callback (importlib's module-lock `cb`, as an import ends),
-            # a KeyboardInterrupt is "ignored" with a traceback on stderr and lost: raise it
-            # again a moment later, from the frame the interpreter returns to.
-            deferred.append(signum)
-            threading.Timer(0.001, _thread.interrupt_main, (signal.SIGINT,)).start()
+        if not deferred:  # (a Ctrl-C put off below comes back here, counted once)
+            record(signum)
+        if _raising_is_lost_in(frame):
+            # Raised inside a weakref callback (importlib's module-lock `cb`, as an import ends)
+            # or a ctypes callback (llvmlite's object cache hooks, as numba compiles), a
+            # KeyboardInterrupt is "ignored" with a traceback on stderr and lost: raise it again
+            # a moment later, from the frame the interpreter returns to.
+            deferred[:] = [signum]
+            threading.Timer(DEFER_S, _thread.interrupt_main, (signal.SIGINT,)).start()
             return
+        deferred.clear()
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, on_int)
     signal.signal(signal.SIGTERM, lambda signum, frame: record(signum))
 
 
-def _in_weakref_callback(frame) -> bool:
-    """Whether a signal handler's `frame` is importlib's module-lock weakref callback, where an
-    exception cannot propagate."""
-    code = getattr(frame, "f_code", None)
-    return code is not None and code.co_name == "cb" and "importlib" in code.co_filename
+#: s after which a Ctrl-C that could not be raised where it landed is raised again
+DEFER_S = 0.001
+#: Python functions C code calls back, where an exception cannot propagate: (file part, name).
+#: importlib's module-lock weakref callback; llvmlite's ctypes hooks of the object cache (numba
+#: compiling a kernel, and whatever numba runs inside them).
+_CALLBACKS = (
+    ("importlib", "cb"),
+    ("llvmlite", "_raw_object_cache_notify"),
+    ("llvmlite", "_raw_object_cache_getbuffer"),
+)
+
+
+def _raising_is_lost_in(frame) -> bool:
+    """Whether a signal handler's `frame` runs inside one of _CALLBACKS (itself, or a function
+    called from it), where a raised exception is printed and dropped."""
+    depth = 0
+    while frame is not None and depth < 64:
+        code = frame.f_code
+        for part, name in _CALLBACKS:
+            if code.co_name == name and part in code.co_filename:
+                return True
+        frame, depth = frame.f_back, depth + 1
+    return False
 
 
 def interrupt_code(received: list[int], fallback: int) -> int:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 
@@ -25,6 +25,10 @@ from tests.rosutil import log_of, namespace, start_pair, wait_for
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(300)]
 BIN = Path(sys.prefix) / "bin"
 DEEP = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+#: robot_description as RViz's RobotModel subscribes to it: reliable, transient local, the last.
+DESCRIPTION = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 STEPS, POP, GENS = 60, 6, 3
 
 
@@ -73,6 +77,12 @@ def recorded(tmp_path_factory, ros_session):
             counts[topic] += 1
 
         subs.append(ros.create_subscription(import_type(typename), ns + topic, cb, qos))
+    described = []  # the simulator's robot_description, as a late-joining RViz would get it
+    from std_msgs.msg import String
+
+    subs.append(
+        ros.create_subscription(String, ns + "/robot_description", described.append, DESCRIPTION)
+    )
     try:
         start_pair(procs, ns)
         bag = tmp / "bag"
@@ -98,6 +108,7 @@ def recorded(tmp_path_factory, ros_session):
         wait_for(lambda: counts["/best/markers"] >= GENS * (STEPS + 1), 10, "the recorded streams")
         time.sleep(0.5)
         assert not ros.callback_errors, f"a callback raised: {ros.callback_errors[0]!r}"
+        counts["live_description"] = [m.data for m in described]
         yield bag, dict(counts), ns
     finally:
         procs.stop()
@@ -111,7 +122,8 @@ def test_bag_opens_with_rosbags_and_counts_match_what_was_published(recorded):
     meta = run_meta(bag)
     # The run published its topics under its namespace; the bag keeps the graph-independent names.
     for topic, published in counts.items():
-        assert got[topic] == published, topic
+        if topic in TOPICS:
+            assert got[topic] == published, topic
     # Every state of an episode, the final one too: as long as the poses (commands: one less).
     assert got["/generation_stats"] == GENS and got["/best/joint_states"] == GENS * (STEPS + 1)
     assert got["/clock"] == got["/best/fish_poses"] == GENS * (STEPS + 1)
@@ -422,7 +434,10 @@ def test_bags_carry_the_offered_qos_and_replay_honours_it(recorded, ros):
         for t in meta["topics_with_message_count"]
     }
     # As rosbag2 writes them (a list of profiles with its keys), for every topic.
-    assert set(qos) == set(TOPICS) | {"/clock"} and all(len(v) == 1 for v in qos.values())
+    assert set(qos) == set(TOPICS) | {"/clock", "/robot_description"}
+    assert all(len(v) == 1 for v in qos.values())
+    body = qos["/robot_description"][0]  # robot_state_publisher's QoS, the simulator's
+    assert (body["durability"], body["depth"]) == ("transient_local", 1)
     stats = qos["/generation_stats"][0]
     assert (stats["reliability"], stats["durability"], stats["history"], stats["depth"]) == (
         "reliable",
@@ -925,3 +940,25 @@ def test_replay_serves_the_bag_to_a_foxglove_client_and_a_taken_port_is_one_line
         f"fluidfish replay: error: --foxglove {port}: cannot serve on 127.0.0.1: Failed to "
         "bind port: Address already in use (os error 98)"
     ], err
+
+
+def test_the_bag_holds_the_fish_the_simulator_described(recorded):
+    """/robot_description is in the bag once, at the run's start, read by rosbags (not the
+    project's reader), and is the very URDF a subscriber got from the simulator during the run:
+    a chain of the run's boxes and hinges (body.parse_urdf)."""
+    bag, counts, _ = recorded
+    from rosbags.highlevel import AnyReader
+
+    from fluid_sim_node.body import parse_urdf
+
+    with AnyReader([bag]) as r:
+        conns = [c for c in r.connections if c.topic == "/robot_description"]
+        got = [
+            (t, r.deserialize(raw, c.msgtype).data) for c, t, raw in r.messages(connections=conns)
+        ]
+    assert len(got) == 1 and got[0][0] == 0, [t for t, _ in got]
+    live = counts["live_description"]
+    assert live, "no robot_description reached a transient-local subscriber during the run"
+    assert got[0][1] == live[-1]
+    body = parse_urdf(got[0][1])
+    assert len(body.joints) == run_meta(bag)["sim"]["joints"]

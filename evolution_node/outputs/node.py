@@ -159,8 +159,8 @@ class RunOutputs:
         live = [
             (t, self._publisher(topic, typename), data)
             for topic, typename, t, data in msgs
-            if topic not in ("/clock", "/generation_stats", "/best_genome")
-        ]  # the sim's; published above
+            if topic not in ("/clock", "/generation_stats", "/best_genome", "/robot_description")
+        ]  # the simulator's (the clock, the body), or published below
         if self.pacer is None:
             for _, pub, data in live:
                 pub.publish(data)

@@ -95,13 +95,20 @@ def _per_condition(make, conds: list, grid: dict) -> tuple[list, list]:
     return tests, rules.judge([t for _, t in tests])
 
 
+def _mean_lag(lags) -> float:
+    """A trial's phase lag, degrees, the mean over its adjacent joint pairs that oscillate; NaN
+    when none does (a fish without a wave: counted against claim 2b, RULES section 3)."""
+    x = np.asarray(lags, dtype=float)
+    return float(np.mean(x[np.isfinite(x)])) if np.isfinite(x).any() else float("nan")
+
+
 def _shape_tests(trials: list) -> list:
     amp = [t["amplitude_5_95_deg"] for t in trials]
     n = len(trials[0]["unbend_over_bend"])
     return [
         rules.sign_test("2a periodic", [t["periodicity"] for t in trials], 0.5, 0.0),
         rules.sign_test(
-            "2b wave head to tail", [float(np.nanmean(t["phase_lag_deg"])) for t in trials], 0, 1
+            "2b wave head to tail", [_mean_lag(t["phase_lag_deg"]) for t in trials], 0, 1
         ),
         rules.sign_test("2c tail larger", [a[-1] - a[0] for a in amp], 0.0, 1.0),
     ] + [

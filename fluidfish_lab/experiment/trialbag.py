@@ -12,7 +12,12 @@ import numpy as np
 import yaml
 from rosbags.rosbag2 import StoragePlugin
 
-from evolution_node.recorder import TOPIC_TYPES, episode_messages, write_messages
+from evolution_node.recorder import (
+    TOPIC_TYPES,
+    description_message,
+    episode_messages,
+    write_messages,
+)
 from fluid_sim_node import open_world, streams
 from fluid_sim_node.config import PHYSICS_VERSION
 from fluidfish import timeline
@@ -28,7 +33,7 @@ def write_trial_bag(
     """A one-file rosbag2 bag: every generation's statistics and best-so-far genome, and the final
     best episode's streams (in the last generation's window), written aside and moved in."""
     window = timeline.window_ns(spec.steps, sim.time_step)
-    msgs = _stats_messages(records, window, sim.joints)
+    msgs = [description_message(sim, 0)] + _stats_messages(records, window, sim.joints)
     last = spec.generations - 1
     with open_world(sim) as world:
         ep, _, _ = episode_messages(

@@ -69,6 +69,23 @@ class Probe:
         self.executor.add_node(self.node)
         self.settle(spin_time)
 
+    def _spin_once(self, timeout: float) -> None:
+        """One spin of the executor. A message rclpy cannot turn into its Python object (its
+        take raises; seen once, under load, for a GenerationStats) is skipped with one line on
+        `err`, the first time, instead of ending the verb: the next message comes as usual."""
+        try:
+            self.executor.spin_once(timeout_sec=timeout)
+        except RuntimeError as exc:
+            if "convert" not in str(exc):
+                raise
+            if not getattr(self, "_said_skipped", False):
+                self._said_skipped = True
+                print(
+                    f"fluidfish: a message could not be read and was skipped (rclpy: {exc})",
+                    file=self._err,
+                    flush=True,
+                )
+
     def _view(self) -> tuple:
         n = self.node
         return (
@@ -295,7 +312,7 @@ class Probe:
 
         self.node.create_subscription(cls, topic, show, qos)
         while not (once and printed[0]):
-            self.executor.spin_once(timeout_sec=SPIN_S)
+            self._spin_once(SPIN_S)
         return printed[0]
 
     def hz(
@@ -314,7 +331,7 @@ class Probe:
         )
         next_print = time.monotonic() + 1.0
         while True:
-            self.executor.spin_once(timeout_sec=SPIN_SHORT_S)
+            self._spin_once(SPIN_SHORT_S)
             if time.monotonic() < next_print:
                 continue
             next_print += 1.0
@@ -345,7 +362,7 @@ class Probe:
             while not future.done():
                 if time.monotonic() > end:
                     raise ProbeError(f"node {_full(full)} did not answer {service} in {timeout} s")
-                self.executor.spin_once(timeout_sec=SPIN_SHORT_S)
+                self._spin_once(SPIN_SHORT_S)
             return future.result()
         finally:
             self.node.destroy_client(client)
@@ -518,7 +535,7 @@ class Probe:
         code, next_look = None, time.monotonic() + 1.0
         try:
             while code is None:
-                self.executor.spin_once(timeout_sec=SPIN_S)
+                self._spin_once(SPIN_S)
                 while fresh:
                     row = fresh.pop(0)
                     board.add(row)
@@ -583,4 +600,4 @@ class Probe:
         generation's best fish end after its statistics), at most `limit` s."""
         end = time.monotonic() + limit
         while time.monotonic() < end and time.monotonic() - server.last_logged < quiet:
-            self.executor.spin_once(timeout_sec=SPIN_S)
+            self._spin_once(SPIN_S)
