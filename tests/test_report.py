@@ -258,6 +258,15 @@ def test_the_prose_templates_say_what_their_records_hold_and_refuse_a_missing_fi
     assert lines[2] == "| 0.01 | 12 | 10 | holds | 3 of 6 | 6 of 6 | 0.804 / 0.373 |"
     assert "claim 1 holds at 0.01 N m (Π 0.012 in water to 10 in air) and not at no torque" in text
     assert not text.endswith("\n")
+    from fluidfish_lab.analysis.report.prose import sig2
+
+    assert [sig2(x) for x in (4.6e-6, 0.00386, 3.86, 115.8, 3861.0)] == [
+        "4.6e-06",
+        "0.0039",
+        "3.9",
+        "120",
+        "3900",
+    ]
     assert render("limits.md.j2", judged=None) == "Not yet run (`make replication-limits`)."
     del row["claim2"]
     with pytest.raises(jinja2.UndefinedError, match="claim2"):

@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
-__all__ = ["render"]
+__all__ = ["render", "sig2"]
 
 FOLDER = Path(__file__).resolve().parent / "templates"
 
@@ -27,7 +27,15 @@ def _environment():
         autoescape=False,
     )
     env.filters["fmt"] = format
+    env.filters["sig2"] = sig2
     return env
+
+
+def sig2(x: float) -> str:
+    """x to two significant digits, as a reader writes it: 0.0039, 3.9, 120, 3900; 4.6e-06
+    below 1e-3."""
+    text = f"{x:.2g}"
+    return f"{float(text):.0f}" if "e+" in text else text
 
 
 def render(name: str, **records) -> str:
