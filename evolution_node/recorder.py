@@ -227,7 +227,7 @@ def episode_messages(
                 prefix + "markers",
                 TOPIC_TYPES["markers"],
                 t_ns,
-                streams.markers(t_ns, pos, quat, sim.box_size, lane_spacing, clear=t == 0),
+                streams.markers(t_ns, pos, quat, sim.body.sizes, lane_spacing, clear=t == 0),
             )
         )
     return msgs, out.fitness, out.distance

@@ -21,11 +21,12 @@ the built-in fish is +y (the body bends up and down)."""
 
 from __future__ import annotations
 
+import functools
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
-__all__ = ["Box", "Hinge", "Body", "BodyError", "fish_urdf", "parse_urdf"]
+__all__ = ["Box", "Hinge", "Body", "BodyError", "fish_urdf", "parse_urdf", "parse_cached"]
 
 #: Relative mismatch of a URDF's stated mass against the body density's beyond which it is named.
 MASS_TOLERANCE = 0.01
@@ -78,6 +79,45 @@ class Body:
     def joint_names(self) -> list[str]:
         return [j.name for j in self.joints]
 
+    @property
+    def sizes(self) -> list[tuple[float, float, float]]:
+        """Each link's box (x, y, z), m, head first."""
+        return [link.size for link in self.links]
+
+    @property
+    def uniform(self) -> bool:
+        """Whether every box is the same (the built-in fish): the engines then run today's
+        arithmetic of equal boxes, bit for bit."""
+        return all(link.size == self.links[0].size for link in self.links)
+
+    def check_engine_chain(self) -> None:
+        """BodyError in one line for a chain the engines cannot build: each box must lie along
+        -x from its link's frame (centred at (-length / 2, 0, 0)), each joint sit at its
+        parent's rear end ((-length, 0, 0)) and turn about +y (the body bends in one plane: the
+        engines' centre-of-mass law follows that chain's kinematics)."""
+        for link in self.links:
+            want = (-link.size[0] / 2, 0.0, 0.0)
+            if not _near(link.centre, want):
+                raise BodyError(
+                    f"link {link.name}: its box is centred at {_xyz(link.centre)}, not "
+                    f"{_xyz(want)}; the engines take boxes laid head to tail along -x from "
+                    "their joint"
+                )
+        for parent, j in zip(self.links, self.joints):
+            want = (-parent.size[0], 0.0, 0.0)
+            if not _near(j.origin, want):
+                raise BodyError(
+                    f"joint {j.name}: its origin {_xyz(j.origin)} is not link {parent.name}'s "
+                    f"rear end {_xyz(want)}; the engines take boxes joined end to end"
+                )
+            if not _near(j.axis, (0.0, 1.0, 0.0)):
+                raise BodyError(
+                    f"joint {j.name}: axis {_xyz(j.axis)}; the engines take hinges about +y "
+                    "(0 1 0): the flat fish bends in one plane"
+                )
+        if not self.joints:
+            raise BodyError(f"body {self.name}: no joints; a fish needs at least one hinge")
+
     def masses(self, density: float) -> list[float]:
         """Each link's mass by the body-density rule, kg."""
         return [density * link.volume for link in self.links]
@@ -108,6 +148,7 @@ def fish_urdf(config, name: str = "fluidfish") -> str:
     mass = config.rho_body * sx * sy * sz
     ixx, iyy, izz = (mass / 12.0 * (b * b + c * c) for b, c in ((sy, sz), (sx, sz), (sx, sy)))
     limit = math.radians(config.target_limit_deg)
+    effort = config.torque_limit
     out = ["<?xml version='1.0'?>", f'<robot name="{name}">']
     for k in range(n + 1):
         box = f'<box size="{sx!r} {sy!r} {sz!r}"/>'
@@ -130,12 +171,25 @@ def fish_urdf(config, name: str = "fluidfish") -> str:
             f'    <child link="body{j + 1}"/>',
             f'    <origin xyz="{-sx!r} 0 0" rpy="0 0 0"/>',
             '    <axis xyz="0 1 0"/>',
-            f'    <limit lower="{-limit!r}" upper="{limit!r}" effort="{config.max_torque!r}" '
+            f'    <limit lower="{-limit!r}" upper="{limit!r}" effort="{effort!r}" '
             f'velocity="{config.max_joint_speed!r}"/>',
             "  </joint>",
         ]
     out.append("</robot>")
     return "\n".join(out) + "\n"
+
+
+#: How far (m, or a unit axis's components) a URDF's numbers may sit from the chain the engines
+#: build and still be that chain (a decimal that is not exactly binary).
+GEOMETRY_TOLERANCE = 1e-9
+
+
+def _near(a, b) -> bool:
+    return all(abs(x - y) <= GEOMETRY_TOLERANCE for x, y in zip(a, b))
+
+
+def _xyz(v) -> str:
+    return "(" + " ".join(f"{x:g}" for x in v) + ")"
 
 
 def _numbers(text: str | None, count: int, where: str, default=None) -> tuple[float, ...]:
@@ -236,9 +290,10 @@ def _joint(element, reach: float) -> Hinge:
             f"joint {name}: limits [{values['lower']:g}, {values['upper']:g}] rad go beyond the "
             f"servo's reach, +-{reach:.6g} rad (its target limit)"
         )
-    for key in ("effort", "velocity"):
-        if values[key] <= 0:
-            raise BodyError(f"joint {name}: <limit {key}> {values[key]:g} is not positive")
+    if values["effort"] < 0:
+        raise BodyError(f"joint {name}: <limit effort> {values['effort']:g} is negative")
+    if values["velocity"] <= 0:
+        raise BodyError(f"joint {name}: <limit velocity> {values['velocity']:g} is not positive")
     return Hinge(
         name,
         ends[0],
@@ -301,3 +356,10 @@ def parse_urdf(text: str, target_limit_deg: float = 30.0) -> Body:
             f"{roots[0]}"
         )
     return Body(root.get("name") or "body", tuple(links[n] for n in order), tuple(chain))
+
+
+@functools.lru_cache(maxsize=64)
+def parse_cached(text: str, target_limit_deg: float = 30.0) -> Body:
+    """`parse_urdf`, remembered for the texts a process meets again (a config is validated
+    every time it is copied)."""
+    return parse_urdf(text, target_limit_deg)

@@ -6,6 +6,8 @@ from dataclasses import asdict, dataclass, fields, replace
 
 from fluidfish.params import ConfigError, check_fields, param_field, run_fields
 
+from .body import Body, BodyError, fish_urdf, parse_cached
+
 __all__ = [
     "SimConfig",
     "SimNodeConfig",
@@ -141,6 +143,12 @@ class SimConfig:
         "diverged: worst fitness, flagged, the others go on",
         (1e-3, 1e9),
     )
+    robot_description: str = param_field(
+        "",
+        "the body as URDF text, as robot_state_publisher takes it: a chain of box links and "
+        "revolute joints (fluid_sim_node/body.py); '' = the built-in fish of joints equal boxes "
+        "of body_length x body_width x body_thickness",
+    )
     engine: str = param_field(
         "pybullet",
         "physics engine: pybullet (default) or mujoco (the same model, "
@@ -181,6 +189,8 @@ class SimConfig:
                 f"skin_friction is a term of the pressure model; drag_model {self.drag_model} "
                 "has none (set it to 0)"
             )
+        if self.robot_description:
+            self._check_body()
         bodies = self.batch_size * (self.joints + 1)
         if bodies > MAX_BODIES:
             raise ConfigError(
@@ -196,6 +206,47 @@ class SimConfig:
                 "every "
                 f"engine step), got {self.position_gain!r} x {self.engine_step!r}"
             )
+
+    def _check_body(self) -> None:
+        """The rules between a URDF body and the rest: one line naming what is wrong."""
+        try:
+            body = self.body
+            body.check_engine_chain()
+        except BodyError as exc:
+            raise ConfigError(f"robot_description: {exc}") from None
+        if len(body.joints) != self.joints:
+            raise ConfigError(
+                f"robot_description: its body has {len(body.joints)} joints; joints is "
+                f"{self.joints} (set it to {len(body.joints)})"
+            )
+        if self.added_mass and not body.uniform:
+            raise ConfigError(
+                "added_mass takes equal boxes (one strip-theory plate for all); the body of "
+                "robot_description has boxes of different sizes"
+            )
+
+    @property
+    def body(self) -> Body:
+        """The fish the engines build: robot_description's chain, or the built-in fish as its
+        own URDF (`body.fish_urdf`), read through the same parser: one way in."""
+        return parse_cached(self.robot_description or fish_urdf(self), self.target_limit_deg)
+
+    @property
+    def start_x(self) -> float:
+        """The head box's centre at the start, m, x: the whole fish's centre of mass at the
+        origin (paper eq. 11's start). The built-in fish's equal boxes: body_length / 2 - box / 2,
+        as it always was (bit for bit); a URDF body's from its boxes' masses."""
+        if not self.robot_description:
+            return self.body_length / 2 - self.box_size[0] / 2
+        body = self.body
+        lengths = [size[0] for size in body.sizes]
+        masses = body.masses(1.0)
+        offset, behind = [], 0.0  # each centre's distance behind the head's centre
+        for k, length in enumerate(lengths):
+            offset.append(behind)
+            if k + 1 < len(lengths):
+                behind += length / 2 + lengths[k + 1] / 2
+        return sum(m * d for m, d in zip(masses, offset)) / sum(masses)
 
     @property
     def engine_step(self) -> float:
@@ -234,6 +285,15 @@ class SimConfig:
                 values[f.name] = None
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in values.items() if k in known})
+
+    def with_body(self, urdf: str) -> "SimConfig":
+        """A copy whose fish is the URDF `urdf` (robot_description), its joints counted from it;
+        ConfigError in one line for a body the engines cannot take."""
+        try:
+            joints = len(parse_cached(urdf, self.target_limit_deg).joints)
+        except BodyError as exc:
+            raise ConfigError(f"robot_description: {exc}") from None
+        return replace(self, robot_description=urdf, joints=joints)
 
     def with_(self, **changes) -> "SimConfig":
         """A copy with some fields changed (validated)."""

@@ -76,6 +76,7 @@ __all__ = [
     "drag_force_paper",
     "drag_wrench_pressure",
     "DragIntegrator",
+    "ChainDrag",
     "quat_to_matrix",
 ]
 
@@ -270,3 +271,69 @@ class DragIntegrator:
         F = np.einsum("bij,bj->bi", R, impulse_b[:, :3]) / dt
         T = np.einsum("bij,bj->bi", R, impulse_b[:, 3:]) / dt
         return F, T
+
+
+class ChainDrag:
+    """The drag of a batch of chains of boxes that may differ in size: one `DragIntegrator` per
+    distinct box (mass and inertia go with the size: one body density), each applied to its
+    rows. Rows are every fish's B bodies, fish-major (N B of them). A chain of equal boxes (the
+    built-in fish) has one, applied to all rows: the equal boxes' arithmetic, bit for bit.
+
+    sizes (B, 3) m, masses (B,) kg, inertias (B, 3) kg m^2 (principal, body axes); the rest as
+    `DragIntegrator`'s.
+    """
+
+    def __init__(self, sizes, masses, inertias, rho, cd, dt, model="pressure", k=2, cf=0.0):
+        sizes = [tuple(float(x) for x in size) for size in np.asarray(sizes, dtype=float)]
+        self.B = len(sizes)
+        distinct = list(dict.fromkeys(sizes))
+        self.shape_of = np.array([distinct.index(size) for size in sizes], dtype=np.int64)
+        first = [sizes.index(size) for size in distinct]
+        self.parts = [
+            DragIntegrator(sizes[b], masses[b], inertias[b], rho, cd, dt, model, k, cf)
+            for b in first
+        ]
+        lead = self.parts[0]
+        self.rho, self.cd, self.cf, self.dt, self.model = (
+            lead.rho,
+            lead.cd,
+            lead.cf,
+            lead.dt,
+            lead.model,
+        )
+        self._rows: dict[int, list[np.ndarray]] = {}
+
+    def _groups(self, rows: int) -> list[np.ndarray]:
+        """The row indices of each distinct box among `rows` fish-major rows."""
+        if rows not in self._rows:
+            shape = np.tile(self.shape_of, rows // self.B)
+            self._rows[rows] = [np.flatnonzero(shape == s) for s in range(len(self.parts))]
+        return self._rows[rows]
+
+    def forces(self, R, v, w, accel):
+        """`DragIntegrator.forces` over rows of fish-major bodies, each by its own box."""
+        if len(self.parts) == 1:
+            return self.parts[0].forces(R, v, w, accel)
+        F = np.empty_like(v)
+        T = None if self.model == "paper" else np.empty_like(v)
+        for part, idx in zip(self.parts, self._groups(len(v))):
+            f, t = part.forces(R[idx], v[idx], w[idx], accel[idx])
+            F[idx] = f
+            if T is not None:
+                T[idx] = t
+        return F, T
+
+    def stacked(self) -> tuple:
+        """The pressure law's arrays of every distinct box, stacked (`kernels.pressure_drag`):
+        g, a_pair, G, n_all, a_all, Ht and the mass matrix's diagonal, each with a leading axis
+        over the distinct boxes."""
+        parts = self.parts
+        return tuple(
+            np.ascontiguousarray(np.stack(arrays))
+            for arrays in zip(
+                *(
+                    (p._g, p._a_pair, p._G, p._n_all, p._a_all, p._Ht, np.diag(p._M).copy())
+                    for p in parts
+                )
+            )
+        )

@@ -185,7 +185,7 @@ class SwimEnv(gym.Env):
         pos, q = w.body_positions()[0], w.body_orientations()[0]  # (B, 3), (B, 4) x, y, z, w
         x, y, z, s = q.T
         axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + z * s), 2 * (x * z - y * s)], 1)
-        half = axis * (self.sim.box_size[0] / 2)
+        half = axis * (w.box_sizes[:, :1] / 2)
         for line, a, b in zip(lines, pos - half, pos + half):
             line.set_data([a[0], b[0]], [a[2], b[2]])
         cx, cz = w.com_position()[0, [0, 2]]

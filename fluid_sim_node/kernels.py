@@ -42,22 +42,28 @@ __all__ = [
 
 @njit(cache=True, fastmath=False)
 def pressure_drag(
-    R, v, w, accel, g, a_pair, G, n_all, a_all, Ht, M_diag, half_cd_rho, half_cf_rho, dt, F, T
-):  # pragma: no cover - compiled
-    """Drag force F (B,3) and torque T (B,3), world frame, of `DragIntegrator.forces` (the
-    pressure model): damping D = sum_q c_q g_q g_q^T with c_q = 1/2 C_D rho a_q |g_q . x|, plus,
-    where half_cf_rho > 0, the skin friction's sum_p c_p Ht_p with c_p = 1/2 C_f rho a_p |u_t|
-    (u_p = G_p x, u_t its part along the patch), then (M + dt D) x' = M x_h solved by Cholesky,
-    impulse M (x' - x_h) / dt."""
+    R, v, w, accel, shape_of, g, a_pair, G, n_all, a_all, Ht, M_diag, half_cd_rho, half_cf_rho,
+    dt, F, T,
+):  # fmt: skip  # pragma: no cover - compiled
+    """Drag force F (B,3) and torque T (B,3), world frame, of `fluid.ChainDrag.forces` (the
+    pressure model; body b is box shape_of[b % len(shape_of)] of the arrays stacked by
+    `ChainDrag.stacked`): damping D = sum_q c_q g_q g_q^T with
+    c_q = 1/2 C_D rho a_q |g_q . x|, plus, where half_cf_rho > 0, the skin friction's
+    sum_p c_p Ht_p with c_p = 1/2 C_f rho a_p |u_t| (u_p = G_p x, u_t its part along the
+    patch), then (M + dt D) x' = M x_h solved by Cholesky, impulse M (x' - x_h) / dt."""
     B = R.shape[0]
-    Q = g.shape[0]
-    P = a_all.shape[0] if half_cf_rho != 0.0 else 0
+    Q = g.shape[1]
+    P = a_all.shape[1] if half_cf_rho != 0.0 else 0
+    S = shape_of.shape[0]
     x = np.empty(6)
     xh = np.empty(6)
     A = np.empty((6, 6))
     y = np.empty(6)
     u = np.empty(3)
     for b in range(B):
+        sh = shape_of[b % S]
+        gk, ak, Gk, nk = g[sh], a_pair[sh], G[sh], n_all[sh]
+        aak, Htk, Mk = a_all[sh], Ht[sh], M_diag[sh]
         for i in range(3):
             s_v = 0.0
             s_w = 0.0
@@ -73,34 +79,34 @@ def pressure_drag(
         for i in range(6):
             for j in range(6):
                 A[i, j] = 0.0
-            A[i, i] = M_diag[i]
+            A[i, i] = Mk[i]
         for q in range(Q):
             un = 0.0
             for i in range(6):
-                un += g[q, i] * x[i]
-            c = dt * half_cd_rho * a_pair[q] * abs(un)
+                un += gk[q, i] * x[i]
+            c = dt * half_cd_rho * ak[q] * abs(un)
             if c != 0.0:  # the lower triangle: all the Cholesky below reads
                 for i in range(6):
-                    ci = c * g[q, i]
+                    ci = c * gk[q, i]
                     for j in range(i + 1):
-                        A[i, j] += ci * g[q, j]
+                        A[i, j] += ci * gk[q, j]
         for p in range(P):
             un = 0.0
             for i in range(3):
                 s = 0.0
                 for j in range(6):
-                    s += G[p, i, j] * x[j]
+                    s += Gk[p, i, j] * x[j]
                 u[i] = s
-                un += s * n_all[p, i]
+                un += s * nk[p, i]
             ut2 = 0.0
             for i in range(3):
-                t = u[i] - un * n_all[p, i]
+                t = u[i] - un * nk[p, i]
                 ut2 += t * t
-            c = dt * half_cf_rho * a_all[p] * np.sqrt(ut2)
+            c = dt * half_cf_rho * aak[p] * np.sqrt(ut2)
             if c != 0.0:
                 for i in range(6):
                     for j in range(i + 1):
-                        A[i, j] += c * Ht[p, i, j]
+                        A[i, j] += c * Htk[p, i, j]
         # Cholesky A = L L^T in place (lower triangle), then solve L L^T x' = M x_h.
         for j in range(6):
             s = A[j, j]
@@ -114,7 +120,7 @@ def pressure_drag(
                     s -= A[i, k] * A[j, k]
                 A[i, j] = s / d
         for i in range(6):
-            s = M_diag[i] * xh[i]
+            s = Mk[i] * xh[i]
             for k in range(i):
                 s -= A[i, k] * y[k]
             y[i] = s / A[i, i]
@@ -127,8 +133,8 @@ def pressure_drag(
             f = 0.0
             t = 0.0
             for j in range(3):
-                f += R[b, i, j] * M_diag[j] * (y[j] - xh[j])
-                t += R[b, i, j] * M_diag[3 + j] * (y[3 + j] - xh[3 + j])
+                f += R[b, i, j] * Mk[j] * (y[j] - xh[j])
+                t += R[b, i, j] * Mk[3 + j] * (y[3 + j] - xh[3 + j])
             F[b, i] = f / dt
             T[b, i] = t / dt
 
@@ -157,8 +163,8 @@ def _solve_set(A, b, pinned, value, n, x, M, r):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def servo_torques(A, b, limit, pinned, sign, tau):  # pragma: no cover - compiled
-    """Per fish k: torques tau[k] in [-limit, limit] with A[k] tau = b[k] on the joints not at
-    the limit, the pinned ones pushing the way their speed error asks. Active set per fish,
+    """Per fish k: torques tau[k, j] in [-limit[j], limit[j]] with A[k] tau = b[k] on the joints
+    not at the limit, the pinned ones pushing the way their speed error asks. Active set per fish,
     started from `pinned`/`sign` (last engine step's, updated in place): pin every violation,
     free every pinned joint whose error turned back; after two rounds one violation a round
     (pinning all at once can cycle when joints are strongly coupled). Returns the number of
@@ -173,13 +179,13 @@ def servo_torques(A, b, limit, pinned, sign, tau):  # pragma: no cover - compile
         settled = False
         for round_ in range(6 * n + 6):
             for j in range(n):
-                value[j] = sign[k, j] * limit
+                value[j] = sign[k, j] * limit[j]
             _solve_set(A[k], b[k], pinned[k], value, n, x, M, r)
             worst = -1
             worst_size = 0.0
             changed = False
             for j in range(n):
-                if not pinned[k, j] and abs(x[j]) > limit:
+                if not pinned[k, j] and abs(x[j]) > limit[j]:
                     changed = True
                     if abs(x[j]) > worst_size:
                         worst_size = abs(x[j])
@@ -197,7 +203,7 @@ def servo_torques(A, b, limit, pinned, sign, tau):  # pragma: no cover - compile
                 settled = True
                 break
             for j in range(n):
-                over = not pinned[k, j] and abs(x[j]) > limit
+                over = not pinned[k, j] and abs(x[j]) > limit[j]
                 if over and (round_ < 2 or j == worst):
                     pinned[k, j] = True
                     sign[k, j] = 1.0 if x[j] > 0 else -1.0
@@ -216,7 +222,7 @@ def servo_problem(
     targets, q, qvel, qacc_smooth, minv, gain, max_speed, dt, A, b
 ):  # pragma: no cover - compiled
     """The servo's box-bounded problem of each fish k from the engine's arrays: commanded speeds
-    u = clip(gain (target - q), +-max_speed), the joint speeds without motors
+    u = clip(gain (target - q), +-max_speed[j]) at joint j, the joint speeds without motors
     v_free = qd + dt qacc_smooth, A[k] = dt M^-1 on the joints (`minv` holds M^-1 e_j of every
     fish's joint j, stacked), b[k] = u - v_free."""
     N, n = targets.shape
@@ -224,10 +230,10 @@ def servo_problem(
     for k in range(N):
         for j in range(n):
             u = gain * (targets[k, j] - q[k, j])
-            if u > max_speed:
-                u = max_speed
-            elif u < -max_speed:
-                u = -max_speed
+            if u > max_speed[j]:
+                u = max_speed[j]
+            elif u < -max_speed[j]:
+                u = -max_speed[j]
             b[k, j] = u - (qvel[k * nv + 6 + j] + dt * qacc_smooth[k * nv + 6 + j])
             for i in range(n):
                 A[k, i, j] = dt * minv[j, k * nv + 6 + i]
@@ -270,7 +276,8 @@ def read_state(
 
 @njit(cache=True)
 def wrenches(F, T, buoyancy_z, xfrc, bodies_per_fish):  # pragma: no cover - compiled
-    """MuJoCo's applied wrench of every body, (force + buoyancy, torque) at its centre of mass;
+    """MuJoCo's applied wrench of every body, (force + buoyancy, torque) at its centre of mass
+    (buoyancy_z: each box's of a fish);
     a fish with any non-finite force gets none (it is diverging; see MujocoWorld._engine_step).
     Returns how many fish were left without."""
     nb = F.shape[0]
@@ -283,7 +290,8 @@ def wrenches(F, T, buoyancy_z, xfrc, bodies_per_fish):  # pragma: no cover - com
                     finite = False
         for b in range(f0, f0 + bodies_per_fish):
             for i in range(3):
-                xfrc[b, i] = F[b, i] + (buoyancy_z if i == 2 else 0.0) if finite else 0.0
+                up = buoyancy_z[b - f0] if i == 2 else 0.0
+                xfrc[b, i] = F[b, i] + up if finite else 0.0
                 xfrc[b, 3 + i] = T[b, i] if finite else 0.0
         if not finite:
             bad += 1
@@ -291,27 +299,38 @@ def wrenches(F, T, buoyancy_z, xfrc, bodies_per_fish):  # pragma: no cover - com
 
 
 @njit(cache=True)
-def centres_of_mass(pos, v, B, com, vcom):  # pragma: no cover - compiled
-    """Each fish's centre of mass and its velocity (equal boxes): the mean of its B boxes', summed
-    in box order like numpy's mean."""
+def centres_of_mass(pos, v, B, masses, fish_mass, uniform, com, vcom):  # pragma: no cover
+    """Each fish's centre of mass and its velocity: equal boxes (uniform), the mean of its B
+    boxes', summed in box order like numpy's mean; else weighted by the boxes' masses."""
     N = com.shape[0]
     for k in range(N):
         for i in range(3):
             s = 0.0
             t = 0.0
             for j in range(B):
-                s += pos[k * B + j, i]
-                t += v[k * B + j, i]
-            com[k, i] = s / B
-            vcom[k, i] = t / B
+                if uniform:
+                    s += pos[k * B + j, i]
+                    t += v[k * B + j, i]
+                else:
+                    s += masses[j] * pos[k * B + j, i]
+                    t += masses[j] * v[k * B + j, i]
+            if uniform:
+                com[k, i] = s / B
+                vcom[k, i] = t / B
+            else:
+                com[k, i] = s / fish_mass
+                vcom[k, i] = t / fish_mass
 
 
 @njit(cache=True)
-def fish_centres(qpos, qvel, n, box, com, vcom):  # pragma: no cover - compiled
+def fish_centres(
+    qpos, qvel, n, lengths, masses, fish_mass, uniform, com, vcom
+):  # pragma: no cover - compiled
     """Each fish's centre of mass and its velocity straight from qpos/qvel, by the chain's
     kinematics (MuJoCo's own needs a whole `mj_step1`): a free base box (its frame at its centre
-    of mass, spin in body axes), then n boxes of length `box` on hinges about the base's y axis,
-    each hinge on the shared edge; box j+1 pitched by phi_j = q_0 + ... + q_j."""
+    of mass, spin in body axes), then n boxes of lengths `lengths[1:]` on hinges about the
+    base's y axis, each hinge on the shared edge; box j+1 pitched by phi_j = q_0 + ... + q_j.
+    Equal boxes (uniform): the mean of the boxes' centres; else weighted by `masses`."""
     N = com.shape[0]
     B = n + 1
     hx = np.empty(n)
@@ -342,8 +361,10 @@ def fish_centres(qpos, qvel, n, box, com, vcom):  # pragma: no cover - compiled
         wy = exy * lx + eyy * ly + ezy * lz
         wz = exz * lx + eyz * ly + ezz * lz
         vx, vy, vz = qvel[u], qvel[u + 1], qvel[u + 2]
-        sx, sy, sz = px, py, pz
-        tx, ty, tz = vx, vy, vz
+        m0 = 1.0 if uniform else masses[0]
+        sx, sy, sz = m0 * px, m0 * py, m0 * pz
+        tx, ty, tz = m0 * vx, m0 * vy, m0 * vz
+        box = lengths[0]
         hingex, hingey, hingez = px - 0.5 * box * exx, py - 0.5 * box * exy, pz - 0.5 * box * exz
         phi = 0.0
         for j in range(n):
@@ -351,6 +372,7 @@ def fish_centres(qpos, qvel, n, box, com, vcom):  # pragma: no cover - compiled
             c, s_ = np.cos(phi), np.sin(phi)
             ax, ay, az = c * exx - s_ * ezx, c * exy - s_ * ezy, c * exz - s_ * ezz
             hx[j], hy[j], hz[j] = hingex, hingey, hingez
+            box = lengths[j + 1]
             cx, cy, cz = hingex - 0.5 * box * ax, hingey - 0.5 * box * ay, hingez - 0.5 * box * az
             rx, ry, rz = cx - px, cy - py, cz - pz
             bx = vx + (wy * rz - wz * ry)
@@ -362,15 +384,17 @@ def fish_centres(qpos, qvel, n, box, com, vcom):  # pragma: no cover - compiled
                 bx += qd * (eyy * dz - eyz * dy)
                 by += qd * (eyz * dx - eyx * dz)
                 bz += qd * (eyx * dy - eyy * dx)
-            sx += cx
-            sy += cy
-            sz += cz
-            tx += bx
-            ty += by
-            tz += bz
+            mj = 1.0 if uniform else masses[j + 1]
+            sx += mj * cx
+            sy += mj * cy
+            sz += mj * cz
+            tx += mj * bx
+            ty += mj * by
+            tz += mj * bz
             hingex, hingey, hingez = hingex - box * ax, hingey - box * ay, hingez - box * az
-        com[k, 0], com[k, 1], com[k, 2] = sx / B, sy / B, sz / B
-        vcom[k, 0], vcom[k, 1], vcom[k, 2] = tx / B, ty / B, tz / B
+        total = B if uniform else fish_mass
+        com[k, 0], com[k, 1], com[k, 2] = sx / total, sy / total, sz / total
+        vcom[k, 0], vcom[k, 1], vcom[k, 2] = tx / total, ty / total, tz / total
 
 
 @njit(cache=True)
@@ -401,8 +425,9 @@ def com_law(
 # Their arguments are the world's arrays, gathered once by `MujocoWorld._kernel_args`.
 
 # Indices of the float settings `s` and of MuJoCo's functions `fns` (native.MUJOCO_FUNCTIONS).
-S_GAIN, S_MAX_SPEED, S_DT, S_TORQUE_LIMIT, S_GRAVITY, S_BOX, S_FISH_MASS = range(7)
-S_BUOYANCY_Z, S_RUNAWAY, S_HALF_CD_RHO, S_HALF_CF_RHO = range(7, 11)
+S_GAIN, S_DT, S_GRAVITY, S_FISH_MASS, S_RUNAWAY, S_HALF_CD_RHO, S_HALF_CF_RHO = range(7)
+#: The length of `s`.
+S_COUNT = 7
 F_STEP1, F_STEP2, F_FWD_ACCELERATION, F_SOLVE_M, F_STEP = range(5)
 
 #: What a servo that did not settle raises (`servo_torques` returns how many).
@@ -411,8 +436,9 @@ UNSETTLED = "servo: the torque-limited joint speeds did not settle (report this)
 
 @njit(cache=True, nogil=True)
 def engine_step(
-    passive, fluid, m, d, fns, s, n, com_correction,
-    R, v, w, accel, g, a_pair, G, n_all, a_all, Ht, M_diag, F, T, xfrc, qfrc_joints,
+    passive, fluid, m, d, fns, s, n, com_correction, uniform, lengths, masses, buoyancy_z,
+    torque_limits, joint_speeds,
+    R, v, w, accel, shape_of, g, a_pair, G, n_all, a_all, Ht, M_diag, F, T, xfrc, qfrc_joints,
     targets, q, qpos, qvel, qacc_smooth, minv, units, pinned, sign, A, b, tau,
     com0, vcom0, com_new, vcom_new,
     xipos, ximat, xquat, cvel, subtree_com, root, pos, quat, qd,
@@ -424,10 +450,10 @@ def engine_step(
     nb = F.shape[0]
     if fluid:
         pressure_drag(
-            R, v, w, accel, g, a_pair, G, n_all, a_all, Ht, M_diag,
+            R, v, w, accel, shape_of, g, a_pair, G, n_all, a_all, Ht, M_diag,
             s[S_HALF_CD_RHO], s[S_HALF_CF_RHO], dt, F, T,
         )  # fmt: skip
-        wrenches(F, T, s[S_BUOYANCY_Z], xfrc, B)
+        wrenches(F, T, buoyancy_z, xfrc, B)
     else:
         for i in range(nb):
             for j in range(3):
@@ -440,19 +466,19 @@ def engine_step(
         for j in range(n):
             qfrc_joints[k, j] = 0.0
     unsettled = 0
-    if not passive and s[S_TORQUE_LIMIT] > 0:
+    if not passive and torque_limits.max() > 0:
         call2(fns[F_FWD_ACCELERATION], m, d)
         call_solve(fns[F_SOLVE_M], m, d, minv.ctypes.data, units.ctypes.data, units.shape[0])
-        servo_problem(targets, q, qvel, qacc_smooth, minv, s[S_GAIN], s[S_MAX_SPEED], dt, A, b)
-        unsettled = servo_torques(A, b, s[S_TORQUE_LIMIT], pinned, sign, tau)
+        servo_problem(targets, q, qvel, qacc_smooth, minv, s[S_GAIN], joint_speeds, dt, A, b)
+        unsettled = servo_torques(A, b, torque_limits, pinned, sign, tau)
         for k in range(N):
             for j in range(n):
                 qfrc_joints[k, j] = tau[k, j]
     if com_correction:
-        centres_of_mass(pos, v, B, com0, vcom0)
+        centres_of_mass(pos, v, B, masses, s[S_FISH_MASS], uniform, com0, vcom0)
     call2(fns[F_STEP2], m, d)
     if com_correction:
-        fish_centres(qpos, qvel, n, s[S_BOX], com_new, vcom_new)
+        fish_centres(qpos, qvel, n, lengths, masses, s[S_FISH_MASS], uniform, com_new, vcom_new)
         com_law(
             com0, vcom0, com_new, vcom_new, xfrc, s[S_GRAVITY], dt, s[S_FISH_MASS], B,
             qpos, qvel, n,

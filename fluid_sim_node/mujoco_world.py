@@ -62,30 +62,40 @@ _UNSETTLED = kernels.UNSETTLED
 ELLIPSOID_COEFFICIENTS = (0.25, 1.5, 1.0, 1.0)
 
 
-def _mjcf(c: SimConfig, mass: float, inertia: np.ndarray, head_x: float) -> str:
-    sx = float(c.box_size[0])
+def _inertial(mass: float, inertia) -> str:
     ix, iy, iz = (float(i) for i in inertia)  # repr of a float is exact in MJCF
-    inertial = f'<inertial pos="0 0 0" mass="{float(mass)!r}" diaginertia="{ix!r} {iy!r} {iz!r}"/>'
-    medium = ""
+    return f'<inertial pos="0 0 0" mass="{float(mass)!r}" diaginertia="{ix!r} {iy!r} {iz!r}"/>'
+
+
+def _mjcf(c: SimConfig, sizes, masses, inertias, head_x: float) -> str:
+    """The batch as MJCF: each fish a free head box and a chain of hinged boxes, of the sizes,
+    masses and inertias (B, ...) of its body, head first."""
+    medium, coefs = "", ""
     if c.drag_model == "mujoco-box":  # drag -1/2 rho' A |v| v per axis: rho' = C_D rho
         medium = f' density="{c.drag_coefficient * c.fluid_density!r}" viscosity="0"'
     elif c.drag_model == "mujoco-ellipsoid":
         medium = f' density="{float(c.fluid_density)!r}" viscosity="0"'
-        hx, hy, hz = (float(h) / 2 for h in c.box_size)
         coefs = " ".join(
             repr(float(x)) for x in (2 * c.drag_coefficient / math.pi, *ELLIPSOID_COEFFICIENTS)
         )
-        inertial += (
-            f'<geom type="box" size="{hx!r} {hy!r} {hz!r}" fluidshape="ellipsoid" '
-            f'fluidcoef="{coefs}" contype="0" conaffinity="0"/>'
-        )
+    inner = []
+    for size, mass, inertia in zip(sizes, masses, inertias):
+        part = _inertial(mass, inertia)
+        if coefs:
+            hx, hy, hz = (float(h) / 2 for h in size)
+            part += (
+                f'<geom type="box" size="{hx!r} {hy!r} {hz!r}" fluidshape="ellipsoid" '
+                f'fluidcoef="{coefs}" contype="0" conaffinity="0"/>'
+            )
+        inner.append(part)
     links = "".join(
-        f'<body pos="{-sx!r} 0 0"><joint type="hinge" axis="0 1 0" pos="{sx / 2!r} 0 '
-        f'0"/>{inertial}'
-        for _ in range(c.joints)
+        f'<body pos="{-(float(sizes[j][0]) / 2 + float(sizes[j + 1][0]) / 2)!r} 0 0">'
+        f'<joint type="hinge" axis="0 1 0" pos="{float(sizes[j + 1][0]) / 2!r} 0 0"/>'
+        f"{inner[j + 1]}"
+        for j in range(c.joints)
     )
     closing = "</body>" * c.joints
-    fish = f'<body pos="{float(head_x)!r} 0 0"><freejoint/>{inertial}{links}{closing}</body>'
+    fish = f'<body pos="{float(head_x)!r} 0 0"><freejoint/>{inner[0]}{links}{closing}</body>'
     return (
         f'<mujoco><option timestep="{float(c.engine_step)!r}" gravity="0 0 {-float(c.gravity)!r}" '
         f'integrator="Euler"{medium}><flag contact="disable" autoreset="disable"/></option>'
@@ -108,16 +118,15 @@ class MujocoWorld(BatchWorld):
         super().__init__(config)
         self._mj = mujoco
         mujoco.set_mju_user_warning(_engine_warning)
-        head_x = config.body_length / 2 - config.box_size[0] / 2
         self._set_added_mass()
         self.model = mujoco.MjModel.from_xml_string(
-            _mjcf(config, self.box_mass, self.box_inertia, head_x)
+            _mjcf(config, self.box_sizes, self.box_masses, self.box_inertias, config.start_x)
         )
         self.data = mujoco.MjData(self.model)
         self._engine_views()
         self._make_drag()
         if self.added_mass:  # the implicit drag predicts each box's speeds with its whole inertia
-            M = self._drag._M if hasattr(self._drag, "_M") else None
+            M = getattr(self._drag.parts[0], "_M", None)  # equal boxes (SimConfig refuses others)
             if M is not None:
                 M[2, 2] += self.added_mass
                 M[3:, 3:] += np.diag(self.added_inertia)
@@ -128,7 +137,7 @@ class MujocoWorld(BatchWorld):
         self._compiled_drag = self.compiled = config.compiled
         #: MuJoCo's own fluid model computes the drag (in its passive forces), not `_drag`.
         self._engine_fluid = config.drag_model in MUJOCO_FLUID_MODELS
-        self._accel_all = np.ascontiguousarray(np.broadcast_to(self._accel, (self.N * self.B, 3)))
+        self._accel_all = self._rows(self._accel)
         if self._compiled_drag:
             dr = self._drag
             self._drag_args = (
@@ -187,7 +196,7 @@ class MujocoWorld(BatchWorld):
         the engine refuses for a body's inertia), so all of it goes into the mass matrix each
         engine step (`_added_mass_step`)."""
         c = self.config
-        a, w = float(c.box_size[0]), float(c.box_size[1])
+        a, w = float(self.box_sizes[0][0]), float(self.box_sizes[0][1])  # equal boxes
         ca, rho = float(c.added_mass), float(c.fluid_density)
         self.added_mass = ca * rho * math.pi * w * w * a / 4.0  # kg per box, broadside
         self.added_inertia = np.array(
@@ -251,14 +260,14 @@ class MujocoWorld(BatchWorld):
         )  # fmt: skip
         tau = self._tau
         tau[:] = 0.0
-        if not passive and c.torque_limit > 0:
+        if not passive and self.motors:
             minv = np.ascontiguousarray(am["Xj"].transpose(2, 0, 1).reshape(n, N * nv))
             kernels.servo_problem(
                 self._targets, self._q, d.qvel, am["qacc_free"].reshape(-1), minv,
-                float(c.position_gain), float(c.max_joint_speed), dt, self._A, self._b,
+                float(c.position_gain), self.joint_speeds, dt, self._A, self._b,
             )  # fmt: skip
             if kernels.servo_torques(
-                self._A, self._b, float(c.torque_limit), self._pinned, self._sign, tau
+                self._A, self._b, self.torque_limits, self._pinned, self._sign, tau
             ):
                 raise RuntimeError(_UNSETTLED)
         self._qfrc_joints[:] = tau
@@ -270,11 +279,20 @@ class MujocoWorld(BatchWorld):
         return am["reaction"]
 
     def _drag_arrays(self) -> tuple:
-        """The pressure law's arrays `kernels.pressure_drag` reads: the patch pairs' g and
-        areas, the skin friction's per-patch G, normals, areas and tangential damping, and the
-        box's mass matrix diagonal."""
-        dr = self._drag
-        return dr._g, dr._a_pair, dr._G, dr._n_all, dr._a_all, dr._Ht, np.diag(dr._M).copy()
+        """The pressure law's arrays `kernels.pressure_drag` reads: which distinct box each of
+        a fish's bodies is, and of each distinct box the patch pairs' g and areas, the skin
+        friction's per-patch G, normals, areas and tangential damping, and the box's mass
+        matrix diagonal (`fluid.ChainDrag.stacked`)."""
+        return (self._drag.shape_of, *self._drag.stacked())
+
+    def _chain_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each box's length and mass, and its buoyancy (N, up), head first: what the compiled
+        centre-of-mass law and wrenches read of the body."""
+        return (
+            np.ascontiguousarray(self.box_sizes[:, 0]),
+            np.ascontiguousarray(self.box_masses),
+            np.ascontiguousarray(self._buoyancy_force[:, 2]),
+        )
 
     def _kernel_args(self) -> tuple[tuple, tuple]:
         """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's
@@ -284,15 +302,11 @@ class MujocoWorld(BatchWorld):
         from fluidfish import native
 
         c, d, dr = self.config, self.data, self._drag
-        s = np.zeros(11)
+        s = np.zeros(kernels.S_COUNT)
         s[kernels.S_GAIN] = c.position_gain
-        s[kernels.S_MAX_SPEED] = c.max_joint_speed
         s[kernels.S_DT] = c.engine_step
-        s[kernels.S_TORQUE_LIMIT] = c.torque_limit
         s[kernels.S_GRAVITY] = c.gravity
-        s[kernels.S_BOX] = c.box_size[0]
-        s[kernels.S_FISH_MASS] = self.B * self.box_mass
-        s[kernels.S_BUOYANCY_Z] = self._buoyancy_force[2]
+        s[kernels.S_FISH_MASS] = self.fish_mass
         s[kernels.S_RUNAWAY] = c.runaway_speed
         s[kernels.S_HALF_CD_RHO] = 0.5 * dr.cd * dr.rho
         s[kernels.S_HALF_CF_RHO] = 0.5 * dr.cf * dr.rho
@@ -300,7 +314,8 @@ class MujocoWorld(BatchWorld):
         flat = (self._pos.reshape(-1, 3), self._quat.reshape(-1, 4), self._v.reshape(-1, 3))
         w, R = self._w.reshape(-1, 3), self._R.reshape(-1, 3, 3)
         step = (
-            m_, d_, fns, s, self.n, bool(c.com_correction),
+            m_, d_, fns, s, self.n, bool(c.com_correction), self.uniform, *self._chain_arrays(),
+            self.torque_limits, self.joint_speeds,
             R, flat[2], w, self._accel_all, *self._drag_arrays(),
             self._F, self._T, self._xfrc, self._qfrc_joints,
             self._targets, self._q, d.qpos, d.qvel, d.qacc_smooth, self._minv, self._units,
@@ -414,7 +429,7 @@ class MujocoWorld(BatchWorld):
             # MuJoCo maps each body's wrench to every dof of the model (a dense J^T f, zeros for
             # the other fish): one NaN would poison them all (0 x NaN). A fish whose forces are
             # not finite is diverging; it gets none, and is flagged and held after this step.
-            kernels.wrenches(F, T, float(self._buoyancy_force[2]), self._xfrc, self.B)
+            kernels.wrenches(F, T, self._chain_arrays()[2], self._xfrc, self.B)
         else:
             F[:] = 0.0
             T[:] = 0.0
@@ -422,13 +437,16 @@ class MujocoWorld(BatchWorld):
         if self._engine_fluid and not fluid:  # MuJoCo's own fluid forces (from mj_step1) off
             d.qfrc_passive[:] = 0.0
         self._qfrc_joints[:] = 0.0  # (the servo's free step must not hold the last torques)
-        if not passive and c.torque_limit > 0 and not self.added_mass:
+        if not passive and self.motors and not self.added_mass:
             self._qfrc_joints[:] = self._servo()  # non-finite torques come back as 0
         if c.com_correction:
             kernels.centres_of_mass(
                 self._pos.reshape(-1, 3),
                 self._v.reshape(-1, 3),
                 self.B,
+                self.box_masses,
+                self.fish_mass,
+                self.uniform,
                 self._com0_step,
                 self._vcom0_step,
             )
@@ -446,9 +464,11 @@ class MujocoWorld(BatchWorld):
         else:
             mj.mj_step2(m, d)
         if c.com_correction:  # the new centres from qpos/qvel, the base shifted, then kinematics
+            lengths, masses, _ = self._chain_arrays()
             kernels.fish_centres(
-                d.qpos, d.qvel, self.n, float(c.box_size[0]), self._com_new, self._vcom_new
-            )
+                d.qpos, d.qvel, self.n, lengths, masses, self.fish_mass, self.uniform,
+                self._com_new, self._vcom_new,
+            )  # fmt: skip
             kernels.com_law(
                 self._com0_step,
                 self._vcom0_step,
@@ -457,7 +477,7 @@ class MujocoWorld(BatchWorld):
                 external,
                 float(c.gravity),
                 float(c.engine_step),
-                self.B * self.box_mass,
+                self.fish_mass,
                 self.B,
                 d.qpos,
                 d.qvel,
@@ -480,13 +500,13 @@ class MujocoWorld(BatchWorld):
             d.qacc_smooth,
             self._minv,
             float(c.position_gain),
-            float(c.max_joint_speed),
+            self.joint_speeds,
             float(c.engine_step),
             self._A,
             self._b,
         )
         if kernels.servo_torques(
-            self._A, self._b, float(c.torque_limit), self._pinned, self._sign, self._tau
+            self._A, self._b, self.torque_limits, self._pinned, self._sign, self._tau
         ):
             raise RuntimeError(_UNSETTLED)
         return self._tau

@@ -311,7 +311,7 @@ class FluidSimNode(Node):
                     t_ns,
                     pos,
                     quat,
-                    self.config.box_size,
+                    self.world.box_sizes,
                     self.config.marker_lane_spacing,
                     clear=step == 0,
                 )

@@ -54,31 +54,32 @@ class PyBulletWorld(BatchWorld):
             deterministicOverlappingPairs=1,
             physicsClientId=cid,
         )
-        sx, sy, sz = c.box_size
-        half = [sx / 2, sy / 2, sz / 2]
-        base_shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=cid)
-        # Link frames sit on the hinge; the box (and its centre of mass) half a box behind it.
-        link_shape = pb.createCollisionShape(
-            pb.GEOM_BOX,
-            halfExtents=half,
-            collisionFramePosition=[-sx / 2, 0, 0],
-            physicsClientId=cid,
-        )
-        head_x = c.body_length / 2 - sx / 2
+        sizes, masses = self.box_sizes.tolist(), self.box_masses.tolist()
+        lengths = [size[0] for size in sizes]
+        shapes = [  # the head's frame at its box's centre; a link's on its hinge, the box behind
+            pb.createCollisionShape(
+                pb.GEOM_BOX,
+                halfExtents=[x / 2 for x in size],
+                collisionFramePosition=[0, 0, 0] if b == 0 else [-size[0] / 2, 0, 0],
+                physicsClientId=cid,
+            )
+            for b, size in enumerate(sizes)
+        ]
+        head_x = c.start_x
         self._bodies: list[int] = []
         n = self.n
         for _ in range(self.N):
             body = pb.createMultiBody(
-                baseMass=self.box_mass,
-                baseCollisionShapeIndex=base_shape,
+                baseMass=masses[0],
+                baseCollisionShapeIndex=shapes[0],
                 basePosition=[head_x, 0, 0],
                 baseOrientation=[0, 0, 0, 1],
-                linkMasses=[self.box_mass] * n,
-                linkCollisionShapeIndices=[link_shape] * n,
+                linkMasses=masses[1:],
+                linkCollisionShapeIndices=shapes[1:],
                 linkVisualShapeIndices=[-1] * n,
-                linkPositions=[[-sx / 2, 0, 0]] + [[-sx, 0, 0]] * (n - 1),
+                linkPositions=[[-lengths[0] / 2, 0, 0]] + [[-x, 0, 0] for x in lengths[1:-1]],
                 linkOrientations=[[0, 0, 0, 1]] * n,
-                linkInertialFramePositions=[[-sx / 2, 0, 0]] * n,
+                linkInertialFramePositions=[[-x / 2, 0, 0] for x in lengths[1:]],
                 linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
                 linkParentIndices=list(range(n)),
                 linkJointTypes=[pb.JOINT_REVOLUTE] * n,
@@ -87,10 +88,17 @@ class PyBulletWorld(BatchWorld):
             )
             self._undamped_and_apart(body)
             self._bodies.append(body)
-        # The engine's own inertia of the box (the same as the base class's, to rounding).
-        self.box_inertia = np.array(
-            pb.getDynamicsInfo(self._bodies[0], -1, physicsClientId=cid)[2]
+        # The engine's own inertia of each box (the same as the base class's, to rounding).
+        self.box_inertias = np.array(
+            [
+                pb.getDynamicsInfo(self._bodies[0], link, physicsClientId=cid)[2]
+                for link in range(-1, n)
+            ]
         )
+        self._lengths = lengths
+        self._forces = self.torque_limits.tolist()
+        self._buoyancy_rows = self._rows(self._buoyancy_force)
+        self._accel_rows = self._rows(self._accel)
         self._joint_ids = list(range(n))
         self._links = [(body, j - 1) for body in self._bodies for j in range(self.B)]  # -1 = head
         self._start_state = pb.saveState(physicsClientId=cid)
@@ -156,10 +164,9 @@ class PyBulletWorld(BatchWorld):
         c, cid = self.config, self._client
         # The servo: commanded speed = gain x angle error, capped, tracked under a torque limit.
         speed = np.clip(
-            c.position_gain * (self._targets - self._q), -c.max_joint_speed, c.max_joint_speed
+            c.position_gain * (self._targets - self._q), -self.joint_speeds, self.joint_speeds
         )
-        torque = 0.0 if passive else c.torque_limit
-        forces = [torque] * self.n
+        forces = [0.0] * self.n if passive else self._forces
         ids, mode = self._joint_ids, pb.VELOCITY_CONTROL
         for body, target in zip(self._bodies, speed.tolist()):
             pb.setJointMotorControlArray(
@@ -198,9 +205,9 @@ class PyBulletWorld(BatchWorld):
             self._R.reshape(-1, 3, 3),
             self._v.reshape(shape),
             self._w.reshape(shape),
-            np.broadcast_to(self._accel, shape),
+            self._accel_rows,
         )
-        total = F + self._buoyancy_force
+        total = F + self._buoyancy_rows
         self._last_drag = F.reshape(self.N, self.B, 3)
         self._last_drag_torque = (np.zeros(shape) if T is None else T).reshape(self.N, self.B, 3)
         pos = self._apply_at.reshape(shape)
@@ -245,19 +252,20 @@ class PyBulletWorld(BatchWorld):
         phid = np.cumsum(qd, axis=1)
         c, s = np.cos(phi), np.sin(phi)
         half_c, half_s = np.cos(phi / 2), np.sin(phi / 2)
-        box = self.config.box_size[0]
+        lengths = self._lengths
         pos = np.empty((N, self.B, 3))
         quat = np.empty((N, self.B, 4))
         v = np.empty((N, self.B, 3))
         w = np.empty((N, self.B, 3))
         R = np.empty((N, self.B, 3, 3))
         pos[:, 0], quat[:, 0], v[:, 0], w[:, 0], R[:, 0] = p0, q0, v0, w0, R0
-        hinge = p0 - 0.5 * box * ex
+        hinge = p0 - 0.5 * lengths[0] * ex
         arms = []  # hinge -> base COM offsets, for velocities
         x1, y1, z1, w1 = q0[:, 0], q0[:, 1], q0[:, 2], q0[:, 3]
         for j in range(n):
             axis_x = c[:, j, None] * ex - s[:, j, None] * ez  # box j+1's axes, world
             axis_z = s[:, j, None] * ex + c[:, j, None] * ez
+            box = lengths[j + 1]
             com = hinge - 0.5 * box * axis_x
             arms.append(hinge)
             hc, hs = half_c[:, j], half_s[:, j]  # q0 * (0, sin, 0, cos)

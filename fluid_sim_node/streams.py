@@ -199,7 +199,7 @@ def markers(
     t_ns: int,
     positions: np.ndarray,
     orientations: np.ndarray,
-    box_size,
+    box_sizes,
     lane_spacing: float = 0.0,
     clear: bool = False,
 ) -> bytes:
@@ -207,9 +207,10 @@ def markers(
     `pose_array` (lane_spacing 0, the default), or fish k moved k x lane_spacing along +y for
     the eye (all fish share the start pose), then no longer on the poses. clear: a DELETEALL
     first (the first state of an episode), so no box of an earlier, larger batch stays.
+    box_sizes: each box's full extents (B, 3), m, or one (3,) for all.
     """
     N, B = positions.shape[:2]
-    sx, sy, sz = box_size
+    sizes = np.broadcast_to(np.asarray(box_sizes, dtype=float), (B, 3)).tolist()
     out = []
     if clear:
         out.append(
@@ -229,7 +230,7 @@ def markers(
                     type=1,
                     action=0,
                     pose=_pose(p, q),
-                    scale=_vec((sx, sy, sz)),
+                    scale=_vec(sizes[j]),
                     color=make(
                         "std_msgs/msg/ColorRGBA", r=color[0], g=color[1], b=color[2], a=color[3]
                     ),

@@ -18,12 +18,10 @@ turns -x towards +z).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .config import SimConfig
-from .fluid import DragIntegrator
+from .fluid import ChainDrag
 
 __all__ = ["BatchWorld"]
 
@@ -61,28 +59,63 @@ class BatchWorld:
         self.N = config.batch_size
         self.B = self.n + 1
         self._closed = False
-        sx, sy, sz = config.box_size
-        self.box_volume = sx * sy * sz  # m^3
-        self.box_mass = config.rho_body * self.box_volume  # kg
+        # The body: the built-in fish as its own URDF, or robot_description's (config.body).
+        self.body = body = config.body
+        self.joint_names = body.joint_names
+        # Each joint's servo from its <limit>: torque (N m), speed cap (rad/s), target range.
+        self.torque_limits = np.array([j.effort for j in body.joints])
+        self.joint_speeds = np.array([j.velocity for j in body.joints])
+        self.joint_lower = np.array([j.lower for j in body.joints])
+        self.joint_upper = np.array([j.upper for j in body.joints])
+        self.motors = bool(self.torque_limits.max() > 0)
+        self.uniform = body.uniform  # equal boxes: today's arithmetic, bit for bit
+        sizes = np.array(body.sizes, dtype=float)  # (B, 3) full extents, m
+        self.box_sizes = sizes
+        sx, sy, sz = sizes[:, 0], sizes[:, 1], sizes[:, 2]
+        self.box_volumes = sx * sy * sz  # m^3
+        self.box_masses = config.rho_body * self.box_volumes  # kg
+        self.fish_mass = (
+            self.B * float(self.box_masses[0]) if self.uniform else float(self.box_masses.sum())
+        )
         # Principal inertia of a uniform box, body axes, kg m^2 (an engine may set its own).
-        self.box_inertia = (
-            self.box_mass
+        self.box_inertias = (
+            self.box_masses[:, None]
             / 12.0
-            * np.array([sy * sy + sz * sz, sx * sx + sz * sz, sx * sx + sy * sy])
+            * np.stack([sy * sy + sz * sz, sx * sx + sz * sz, sx * sx + sy * sy], axis=1)
         )
-        # Known acceleration of each body during a step: gravity plus buoyancy (paper eq. 1).
-        self._buoyancy_force = np.array(
-            [0.0, 0.0, config.fluid_density * self.box_volume * config.gravity]
+        # Known acceleration of each body during a step: gravity plus buoyancy (paper eq. 1),
+        # (B, 3) a box.
+        self._buoyancy_force = np.zeros((self.B, 3))
+        self._buoyancy_force[:, 2] = config.fluid_density * self.box_volumes * config.gravity
+        self._accel = (
+            np.array([0.0, 0.0, -config.gravity]) + self._buoyancy_force / self.box_masses[:, None]
         )
-        self._accel = np.array([0.0, 0.0, -config.gravity]) + self._buoyancy_force / self.box_mass
+
+    @property
+    def box_mass(self) -> float:
+        """The mass of one box, kg: equal boxes only (the built-in fish)."""
+        if not self.uniform:
+            raise ValueError("the boxes of this body differ: use box_masses")
+        return float(self.box_masses[0])
+
+    @property
+    def box_inertia(self) -> np.ndarray:
+        """The principal inertia of one box, kg m^2: equal boxes only."""
+        if not self.uniform:
+            raise ValueError("the boxes of this body differ: use box_inertias")
+        return self.box_inertias[0]
+
+    def _rows(self, per_box: np.ndarray) -> np.ndarray:
+        """A (B, ...) array per box as rows of every fish's bodies, fish-major (N B, ...)."""
+        return np.ascontiguousarray(np.tile(per_box, (self.N,) + (1,) * (per_box.ndim - 1)))
 
     def _make_drag(self) -> None:
-        """The fluid of the built fish (after the engine fixed `box_inertia`)."""
+        """The fluid of the built fish (after the engine fixed `box_inertias`)."""
         c = self.config
-        self._drag = DragIntegrator(
-            c.box_size,
-            self.box_mass,
-            self.box_inertia,
+        self._drag = ChainDrag(
+            self.box_sizes,
+            self.box_masses,
+            self.box_inertias,
             c.fluid_density,
             c.drag_coefficient,
             c.engine_step,
@@ -120,13 +153,13 @@ class BatchWorld:
         motors off (free joints) for this step; fluid=False leaves out buoyancy and drag (bare
         engine with motors, for the benchmark's baseline).
         """
-        c = self.config
         if targets is not None:
             targets = np.asarray(targets, dtype=float).reshape(self.N, self.n)
             if not np.all(np.isfinite(targets)):
                 raise ValueError("joint targets must be finite")
-            limit = math.radians(c.target_limit_deg)
-            self._targets[:] = np.clip(targets, -limit, limit)  # in place: kernels hold it
+            # Each joint's range (the built-in fish's: +-radians(target_limit_deg)); in place:
+            # the kernels hold the array.
+            self._targets[:] = np.clip(targets, self.joint_lower, self.joint_upper)
         self._control_step(passive, fluid)
         self.steps_taken += 1
 
@@ -215,7 +248,7 @@ class BatchWorld:
         dt = self.config.engine_step
         accel = np.array([0.0, 0.0, -self.config.gravity])
         if external is not None:
-            accel = accel + external.sum(axis=1) / (self.B * self.box_mass)
+            accel = accel + external.sum(axis=1) / self.fish_mass
         v_target = vcom0 + dt * accel
         dv = v_target - self.com_velocity()
         dc = com0 + dt * v_target - self.com_position()
@@ -254,12 +287,16 @@ class BatchWorld:
         return buoy, self._last_drag.copy(), self._last_drag_torque.copy()
 
     def com_position(self) -> np.ndarray:
-        """Whole fish's centre of mass (N, 3), m (all boxes weigh the same)."""
-        return self._pos.sum(axis=1) / self.B  # = mean(axis=1) bit for bit, without its overhead
+        """Whole fish's centre of mass (N, 3), m (equal boxes: the mean of theirs)."""
+        if self.uniform:
+            return self._pos.sum(axis=1) / self.B  # = mean(axis=1) bit for bit, less overhead
+        return np.einsum("b,nbi->ni", self.box_masses, self._pos) / self.fish_mass
 
     def com_velocity(self) -> np.ndarray:
         """Whole fish's centre-of-mass velocity (N, 3), m/s."""
-        return self._v.sum(axis=1) / self.B
+        if self.uniform:
+            return self._v.sum(axis=1) / self.B
+        return np.einsum("b,nbi->ni", self.box_masses, self._v) / self.fish_mass
 
     def forward_displacement(self) -> np.ndarray:
         """x(t) of paper eq. 11 (N,), m: COM displacement along the head's initial direction
@@ -268,10 +305,14 @@ class BatchWorld:
 
     def kinetic_energy(self) -> np.ndarray:
         """Kinetic energy of each fish (N,), J: translation plus rotation of every box."""
-        m = self.box_mass
-        lin = 0.5 * m * np.einsum("nbi,nbi->n", self._v, self._v)
         w_body = np.einsum("nbji,nbj->nbi", self._R, self._w)
-        rot = 0.5 * np.einsum("nbi,i,nbi->n", w_body, self.box_inertia, w_body)
+        if self.uniform:
+            m = self.box_mass
+            lin = 0.5 * m * np.einsum("nbi,nbi->n", self._v, self._v)
+            rot = 0.5 * np.einsum("nbi,i,nbi->n", w_body, self.box_inertia, w_body)
+            return lin + rot
+        lin = 0.5 * np.einsum("b,nbi,nbi->n", self.box_masses, self._v, self._v)
+        rot = 0.5 * np.einsum("nbi,bi,nbi->n", w_body, self.box_inertias, w_body)
         return lin + rot
 
     def __enter__(self) -> "BatchWorld":

@@ -11,6 +11,8 @@ networks' fish by centimetres in PyBullet alone), so for them only the bulk is c
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -18,6 +20,8 @@ from controller_node import parse_gait
 from controller_node.genome import GenomeLayout
 from evolution_node.evaluator import Evaluator, run_episode
 from fluid_sim_node import ConfigError, SimConfig, open_world
+
+ROOT = Path(__file__).resolve().parents[1]
 
 GAITS = ["sine:1:90", "sine:2:45", "sine:6:90", "stroke:1:3", "stroke:2:0.333"]
 
@@ -91,7 +95,7 @@ def test_the_compiled_drag_is_the_numpy_law(cf):
     from scipy.spatial.transform import Rotation
 
     from fluid_sim_node import kernels
-    from fluid_sim_node.fluid import DragIntegrator
+    from fluid_sim_node.fluid import ChainDrag, DragIntegrator
 
     rng = np.random.default_rng(4)
     B = 200
@@ -104,29 +108,63 @@ def test_the_compiled_drag_is_the_numpy_law(cf):
         )  # fmt: skip
         F_ref, T_ref = d.forces(R, v, w, a)
         F, T = np.empty((B, 3)), np.empty((B, 3))
+        one = np.zeros(1, dtype=np.int64)
+        stacked = (d._g, d._a_pair, d._G, d._n_all, d._a_all, d._Ht, np.diag(d._M).copy())
         kernels.pressure_drag(
-            R, v, w, a, d._g, d._a_pair, d._G, d._n_all, d._a_all, d._Ht,
-            np.diag(d._M).copy(), 0.5 * d.cd * d.rho, 0.5 * d.cf * d.rho, d.dt, F, T,
+            R, v, w, a, one, *(np.ascontiguousarray(x[None]) for x in stacked),
+            0.5 * d.cd * d.rho, 0.5 * d.cf * d.rho, d.dt, F, T,
+        )  # fmt: skip
+        np.testing.assert_allclose(F, F_ref, rtol=1e-10, atol=1e-12 * np.abs(F_ref).max())
+        np.testing.assert_allclose(T, T_ref, rtol=1e-10, atol=1e-12 * np.abs(T_ref).max())
+        # A chain of four boxes, three of them different (a tapered fish with an equal pair):
+        # each of the 200 rows is box row % 4, and each gets its own box's law.
+        sizes = np.array(
+            [(0.1, 0.12, 0.01), (0.1, 0.09, 0.01), (0.1, 0.09, 0.01), (0.2, 0.06, 0.02)]
+        )
+        masses = rho * sizes.prod(axis=1)
+        inertias = masses[:, None] / 12 * ((sizes**2).sum(1)[:, None] - sizes**2)
+        chain = ChainDrag(sizes, masses, inertias, rho, 1.5, 1 / 240, cf=cf)
+        assert chain.shape_of.tolist() == [0, 1, 1, 2]
+        F_ref, T_ref = chain.forces(R, v, w, a)
+        for b in (0, 1, 2, 3, 7, 199):  # by hand: the row's own box alone
+            own = DragIntegrator(
+                sizes[b % 4], masses[b % 4], inertias[b % 4], rho, 1.5, 1 / 240, cf=cf
+            )
+            f, t = own.forces(R[b : b + 1], v[b : b + 1], w[b : b + 1], a[b : b + 1])
+            np.testing.assert_allclose(F_ref[b], f[0], rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(T_ref[b], t[0], rtol=1e-12, atol=1e-15)
+        kernels.pressure_drag(
+            R, v, w, a, chain.shape_of, *chain.stacked(),
+            0.5 * d.cd * d.rho, 0.5 * d.cf * d.rho, d.dt, F, T,
         )  # fmt: skip
         np.testing.assert_allclose(F, F_ref, rtol=1e-10, atol=1e-12 * np.abs(F_ref).max())
         np.testing.assert_allclose(T, T_ref, rtol=1e-10, atol=1e-12 * np.abs(T_ref).max())
 
 
-@pytest.mark.parametrize("joints", [1, 2, 5])
+@pytest.mark.parametrize("joints", [1, 2, 5, "tapered", "long tail"])
 def test_the_compiled_centres_of_mass_are_mujocos_kinematics(joints):
     """kernels.fish_centres (each fish's centre of mass and its velocity from qpos/qvel by the
     chain's kinematics, what the MuJoCo world's centre-of-mass law uses instead of a second
     mj_step1) against MuJoCo's own forward kinematics: the subtree centre of mass and its linear
-    velocity of each fish's base, for random poses, joint angles and velocities; and
-    kernels.centres_of_mass against the mean over a fish's boxes, bit for bit."""
+    velocity of each fish's base, for random poses, joint angles and velocities, for the
+    built-in fish and for the example bodies of unequal boxes (masses weigh in); and
+    kernels.centres_of_mass against the mean over a fish's boxes, bit for bit (equal boxes), or
+    the mass-weighted mean (unequal)."""
     import mujoco
 
     from fluid_sim_node import SimConfig, kernels, open_world
 
-    rng = np.random.default_rng(joints)
-    with open_world(SimConfig(engine="mujoco", batch_size=4, joints=joints)) as w:
+    body = {"tapered": "tapered_fish", "long tail": "long_tail_fish"}.get(joints)
+    if body:
+        text = (ROOT / "bodies" / f"{body}.urdf").read_text()
+        config = SimConfig(engine="mujoco", batch_size=4).with_body(text)
+    else:
+        config = SimConfig(engine="mujoco", batch_size=4, joints=joints)
+    rng = np.random.default_rng(7)
+    with open_world(config) as w:
         m, d = w.model, w.data
-        N, n = 4, joints
+        N, n = 4, config.joints
+        assert w.uniform == (body is None)
         for k in range(N):
             o, u = k * (7 + n), k * (6 + n)
             d.qpos[o : o + 3] = rng.normal(0, 0.5, 3)
@@ -137,15 +175,21 @@ def test_the_compiled_centres_of_mass_are_mujocos_kinematics(joints):
         mujoco.mj_forward(m, d)
         mujoco.mj_subtreeVel(m, d)
         com, vcom = np.empty((N, 3)), np.empty((N, 3))
-        kernels.fish_centres(d.qpos, d.qvel, n, float(w.config.box_size[0]), com, vcom)
+        lengths, masses = w.box_sizes[:, 0].copy(), w.box_masses.copy()
+        kernels.fish_centres(d.qpos, d.qvel, n, lengths, masses, w.fish_mass, w.uniform, com, vcom)
         roots = np.arange(N) * (n + 1) + 1  # body 0 is the world; each fish's base follows
         np.testing.assert_allclose(com, d.subtree_com[roots], rtol=0, atol=1e-12)
         np.testing.assert_allclose(vcom, d.subtree_linvel[roots], rtol=0, atol=1e-11)
 
-    pos, v = rng.normal(size=(N * (n + 1), 3)), rng.normal(size=(N * (n + 1), 3))
-    kernels.centres_of_mass(pos, v, n + 1, com, vcom)
-    assert np.array_equal(com, pos.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
-    assert np.array_equal(vcom, v.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
+        pos, v = rng.normal(size=(N * (n + 1), 3)), rng.normal(size=(N * (n + 1), 3))
+        kernels.centres_of_mass(pos, v, n + 1, masses, w.fish_mass, w.uniform, com, vcom)
+        if w.uniform:
+            assert np.array_equal(com, pos.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
+            assert np.array_equal(vcom, v.reshape(N, n + 1, 3).sum(axis=1) / (n + 1))
+        else:
+            weights = masses / masses.sum()
+            np.testing.assert_allclose(com, np.einsum("b,nbi->ni", weights, pos.reshape(N, -1, 3)))
+            np.testing.assert_allclose(vcom, np.einsum("b,nbi->ni", weights, v.reshape(N, -1, 3)))
 
 
 def test_the_compiled_centre_of_mass_law_is_newtons_second_law():

@@ -49,6 +49,7 @@ def cmd_body_check(args) -> int:
         raise UserError(f"{path}: {exc.strerror or exc}") from None
     try:
         body = parse_urdf(text, SimConfig.target_limit_deg)
+        body.check_engine_chain()
     except BodyError as exc:
         raise UserError(f"{path}: {exc}") from None
     density = args.body_density or args.fluid_density or SimConfig.fluid_density
