@@ -128,12 +128,10 @@ def offered_qos(topic: str):
 
 
 def description_message(sim: SimConfig, t_ns: int) -> tuple:
-    """The fish as the simulator publishes it on robot_description (its URDF, body.fish_urdf),
+    """The fish as the simulator publishes it on robot_description (SimConfig.description),
     as a bag message at `t_ns`: RViz's RobotModel and Foxglove's URDF panel read it from a
     replayed bag as from a run."""
-    from fluid_sim_node.body import fish_urdf
-
-    msg = streams.make("std_msgs/msg/String", data=fish_urdf(sim))
+    msg = streams.make("std_msgs/msg/String", data=sim.description)
     return ("/robot_description", TOPIC_TYPES["/robot_description"], t_ns, streams.serialize(msg))
 
 
@@ -182,8 +180,9 @@ def episode_messages(
         world, Network(sim.joints, genomes, sim.target_limit_deg), steps, record=True
     )
     tr = out.trajectory
-    N, n, B = world.N, world.n, world.B
-    jnames, bnames = streams.joint_names(N, n), streams.body_names(N, B)
+    N = world.N
+    links = [link.name for link in world.body.links]
+    jnames, bnames = streams.joint_names(N, world.joint_names), streams.body_names(N, links)
     msgs = []
     for t in range(steps + 1):
         t_ns = timeline.step_ns(t0_ns, t, sim.time_step)

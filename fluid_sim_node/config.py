@@ -148,6 +148,8 @@ class SimConfig:
         "the body as URDF text, as robot_state_publisher takes it: a chain of box links and "
         "revolute joints (fluid_sim_node/body.py); '' = the built-in fish of joints equal boxes "
         "of body_length x body_width x body_thickness",
+        run=True,
+        file_flag="body",
     )
     engine: str = param_field(
         "pybullet",
@@ -229,7 +231,13 @@ class SimConfig:
     def body(self) -> Body:
         """The fish the engines build: robot_description's chain, or the built-in fish as its
         own URDF (`body.fish_urdf`), read through the same parser: one way in."""
-        return parse_cached(self.robot_description or fish_urdf(self), self.target_limit_deg)
+        return parse_cached(self.description, self.target_limit_deg)
+
+    @property
+    def description(self) -> str:
+        """The body's URDF text, as the simulator publishes it on /robot_description:
+        robot_description, or the built-in fish's (`body.fish_urdf`)."""
+        return self.robot_description or fish_urdf(self)
 
     @property
     def start_x(self) -> float:

@@ -314,13 +314,16 @@ class ChainDrag:
         """`DragIntegrator.forces` over rows of fish-major bodies, each by its own box."""
         if len(self.parts) == 1:
             return self.parts[0].forces(R, v, w, accel)
+        # Each box's law over all the rows, kept where it is theirs: every call then sees the
+        # whole batch, as with equal boxes. A call on a subset would round a fish by the batch
+        # it is in (numpy's matrix products take another path for a single row).
         F = np.empty_like(v)
         T = None if self.model == "paper" else np.empty_like(v)
         for part, idx in zip(self.parts, self._groups(len(v))):
-            f, t = part.forces(R[idx], v[idx], w[idx], accel[idx])
-            F[idx] = f
+            f, t = part.forces(R, v, w, accel)
+            F[idx] = f[idx]
             if T is not None:
-                T[idx] = t
+                T[idx] = t[idx]
         return F, T
 
     def stacked(self) -> tuple:

@@ -72,7 +72,6 @@ from msgs_spec.msg import EpisodeResult, FluidForces, JointCommands
 from msgs_spec.srv import ResetEpisode
 
 from . import streams
-from .body import fish_urdf
 from .config import ConfigError, SimNodeConfig
 from .engines import open_world
 from .task import SwimTask
@@ -241,13 +240,13 @@ class FluidSimNode(Node):
 
     # ------------------------------------------------------------ messages
     def _prepare_messages(self) -> None:
-        description = fish_urdf(self.config.sim_config())
+        description = self.config.description
         if description != self._description:
             self._description = description
             self.description_pub.publish(String(data=description))
-        N, n, B = self.world.N, self.world.n, self.world.B
-        self._joint_names = streams.joint_names(N, n)
-        self._body_names = streams.body_names(N, B)
+        N = self.world.N
+        self._joint_names = streams.joint_names(N, self.world.joint_names)
+        self._body_names = streams.body_names(N, [link.name for link in self.world.body.links])
         # frame "world"; the step is the stamp on the run's timeline (t0 + step x dt), not a label.
         self._state_writer = cdr.JointStateWriter(self._joint_names, "world")
         self._state_msg = b""  # the last state published (resent while step 0 is unanswered)

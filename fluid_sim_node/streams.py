@@ -124,14 +124,18 @@ def header(t_ns: int, frame_id: str):
     return make("std_msgs/msg/Header", stamp=stamp(t_ns), frame_id=frame_id)
 
 
-def joint_names(fish: int, joints: int) -> list[str]:
-    """Joint names "fish{k}/joint{i}" (fish-major)."""
-    return [f"fish{k}/joint{i}" for k in range(fish) for i in range(joints)]
+def joint_names(fish: int, joints) -> list[str]:
+    """Joint names "fish{k}/NAME" (fish-major) of the body's joints `joints` (its URDF's names,
+    head first), or of a count: the built-in fish's "joint{i}"."""
+    names = [f"joint{i}" for i in range(joints)] if isinstance(joints, int) else list(joints)
+    return [f"fish{k}/{name}" for k in range(fish) for name in names]
 
 
-def body_names(fish: int, bodies: int) -> list[str]:
-    """Body names "fish{k}/body{j}" (fish-major; body 0 is the head)."""
-    return [f"fish{k}/body{j}" for k in range(fish) for j in range(bodies)]
+def body_names(fish: int, bodies) -> list[str]:
+    """Body names "fish{k}/NAME" (fish-major; the head first) of the body's links `bodies` (its
+    URDF's names), or of a count: the built-in fish's "body{j}"."""
+    names = [f"body{j}" for j in range(bodies)] if isinstance(bodies, int) else list(bodies)
+    return [f"fish{k}/{name}" for k in range(fish) for name in names]
 
 
 # The lockstep's three streams are written by fluidfish.cdr, as the nodes publish them live (the

@@ -290,13 +290,22 @@ class BatchWorld:
         """Whole fish's centre of mass (N, 3), m (equal boxes: the mean of theirs)."""
         if self.uniform:
             return self._pos.sum(axis=1) / self.B  # = mean(axis=1) bit for bit, less overhead
-        return np.einsum("b,nbi->ni", self.box_masses, self._pos) / self.fish_mass
+        return self._weighted(self._pos)
 
     def com_velocity(self) -> np.ndarray:
         """Whole fish's centre-of-mass velocity (N, 3), m/s."""
         if self.uniform:
             return self._v.sum(axis=1) / self.B
-        return np.einsum("b,nbi->ni", self.box_masses, self._v) / self.fish_mass
+        return self._weighted(self._v)
+
+    def _weighted(self, per_box: np.ndarray) -> np.ndarray:
+        """The mass-weighted mean over each fish's boxes (N, 3), summed box by box in order, as
+        the compiled kernels sum it: each fish's the same in any batch (a BLAS sum over the
+        batch would round by its size)."""
+        total = self.box_masses[0] * per_box[:, 0]
+        for b in range(1, self.B):
+            total = total + self.box_masses[b] * per_box[:, b]
+        return total / self.fish_mass
 
     def forward_displacement(self) -> np.ndarray:
         """x(t) of paper eq. 11 (N,), m: COM displacement along the head's initial direction

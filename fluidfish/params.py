@@ -39,13 +39,22 @@ def param_field(
     bounds: tuple[float, float] | None = None,
     choices=None,
     run: bool = False,
+    file_flag: str | None = None,
 ):
     """A dataclass field carrying what its ROS parameter declares (description, range, choices).
     run: a setting an evolution run owns (it sets it on every worker, records it, checks it on
-    resume, and offers it as a flag): the run's declaration is composed of these."""
+    resume, and offers it as a flag): the run's declaration is composed of these.
+    file_flag: a text parameter whose command-line flag is this one (e.g. "body") and takes a
+    file whose text is the value (robot_description: --body FILE.urdf)."""
     return field(
         default=default,
-        metadata={"description": description, "range": bounds, "choices": choices, "run": run},
+        metadata={
+            "description": description,
+            "range": bounds,
+            "choices": choices,
+            "run": run,
+            "file_flag": file_flag,
+        },
     )
 
 

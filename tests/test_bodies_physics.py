@@ -117,3 +117,23 @@ def test_a_body_the_engines_cannot_build_is_refused_in_one_line():
         with pytest.raises(ConfigError) as err:
             SimConfig(**kwargs)
         assert words in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("drag_model", ["pressure", "paper"])
+def test_a_fish_of_unequal_boxes_moves_in_a_batch_bit_for_bit_as_alone(engine, drag_model):
+    """Determinism across batch sizes (what makes a run through ROS, 30 fish a world, score what
+    the same genome scores alone in-process): the tapered fish's trajectory in a batch of 1 and
+    of 7 (the others on other gaits) is the same to the last bit."""
+    runs = []
+    for N in (1, 7):
+        config = SimConfig(engine=engine, drag_model=drag_model, batch_size=N)
+        with open_world(config.with_body(TAPERED)) as w:
+            rng = np.random.default_rng(3)
+            for t in range(90):
+                targets = rng.uniform(-0.6, 0.6, (N, w.n))
+                targets[0] = _gait(t, w.n)
+                w.step(targets)
+            runs.append((w.body_positions()[0], w.body_velocities()[0], w.joint_angles()[0]))
+    for alone, batched in zip(*runs):
+        assert np.array_equal(alone, batched)

@@ -5,6 +5,7 @@ simulator cannot take refused in one line naming the element."""
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from fluid_sim_node import SimConfig
 from fluid_sim_node.body import BodyError, fish_urdf, parse_urdf
 
 FLUIDFISH = str(Path(sys.prefix) / "bin" / "fluidfish")
+ROOT = Path(__file__).resolve().parents[1]
 LIMIT = math.radians(30.0)
 
 
@@ -262,3 +264,76 @@ def test_the_simulator_publishes_its_fish_on_robot_description(procs, ros):
     wait_for(lambda: len(got) >= 2, 60, "the new body")
     assert parse_urdf(got[-1].data).joint_names == ["joint0", "joint1", "joint2"]
     ros.destroy_client(client)
+    # Its robot_description parameter, as robot_state_publisher's: the URDF's text (with the
+    # joints it counts, set together); the body it publishes is then that text itself. A body
+    # it cannot take is refused in one line, the old kept.
+    from rcl_interfaces.srv import SetParametersAtomically
+
+    atomic = ros.create_client(
+        SetParametersAtomically, f"{ns}/fluid_sim/set_parameters_atomically"
+    )
+    tapered = (ROOT / "bodies" / "tapered_fish.urdf").read_text()
+
+    def body(text: str, joints: int):
+        return [
+            Parameter(
+                name="robot_description",
+                value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=text),
+            ),
+            Parameter(
+                name="joints",
+                value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=joints),
+            ),
+        ]
+
+    bad = call(atomic, SetParametersAtomically.Request(parameters=body(BAD[3][0], 2))).result
+    assert not bad.successful and "link tail: a cylinder geometry" in bad.reason
+    assert "\n" not in bad.reason
+    ok = call(atomic, SetParametersAtomically.Request(parameters=body(tapered, 2))).result
+    assert ok.successful, ok.reason
+    wait_for(lambda: len(got) >= 3, 60, "the URDF body")
+    assert got[-1].data == tapered
+    ros.destroy_client(atomic)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
+def test_a_tapered_fish_evolves_to_swim_through_ros_and_its_bag_holds_it(tmp_path, engine):
+    """`fluidfish evolve --body bodies/tapered_fish.urdf` through the three nodes: a short
+    evolution finds a fish that swims forward; the run records the body (config.json), the bag
+    holds its URDF on /robot_description and names its joints in the best fish's joint states
+    (read by rosbags, not the project's reader); the best genome re-run in-process in the run's
+    body (`fluidfish episode`, which takes it from config.json) scores the fitness the run
+    recorded, bit for bit."""
+    from rosbags.highlevel import AnyReader
+
+    tapered = ROOT / "bodies" / "tapered_fish.urdf"
+    out = tmp_path / "run"
+    p = subprocess.run(
+        [FLUIDFISH, "evolve", "--body", str(tapered), "--engine", engine, "--generations", "4",
+         "--population", "12", "--out", str(out), "--bag", str(out / "bag")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    config = json.loads((out / "config.json").read_text())
+    assert config["robot_description"] == tapered.read_text() and config["joints"] == 2
+    rows = (out / "generations.csv").read_text().splitlines()
+    header, last = rows[0].split(","), rows[-1].split(",")
+    best = float(last[header.index("best_fitness_so_far")])
+    with AnyReader([out / "bag"]) as r:
+        desc = [c for c in r.connections if c.topic == "/robot_description"]
+        (text,) = [r.deserialize(raw, c.msgtype).data for c, _, raw in r.messages(desc)]
+        states = [c for c in r.connections if c.topic == "/best/joint_states"]
+        c, _, raw = next(r.messages(states))
+        names = list(r.deserialize(raw, c.msgtype).name)
+    assert text == tapered.read_text()
+    assert names[:2] == ["fish0/head_to_trunk", "fish0/trunk_to_tail"]
+    again = subprocess.run(
+        [FLUIDFISH, "episode", "--genome", str(out / "best_genome.json")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert "robot_description (the URDF of body tapered_fish)" in again.stderr
+    episode = json.loads(again.stdout)
+    assert episode["fitness"] == best
+    assert episode["distance"] > 0.02  # forward, centimetres in 5 s

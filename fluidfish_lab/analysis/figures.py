@@ -323,27 +323,37 @@ def _summary_md(series, out: Path) -> None:
     (out / "summary.md").write_text("# Fluid Fish analysis\n\n" + "\n".join(lines) + "\n")
 
 
+def box_lengths(sim: dict, bodies: int) -> list[float]:
+    """Each box's length, m, of a run's recorded simulator settings: its robot_description's
+    boxes, else the built-in fish's equal ones (body_length / bodies)."""
+    if sim.get("robot_description"):
+        from fluid_sim_node.body import parse_urdf
+
+        return [size[0] for size in parse_urdf(sim["robot_description"]).sizes]
+    return [float(sim.get("body_length", 0.3)) / bodies] * bodies
+
+
 def _gif(s: dict, path: Path) -> None:
-    body_length = float(s["run"].get("sim", {}).get("body_length", 0.3))
+    positions = np.asarray(s["positions"])
     swim_gif(
-        s["positions"],
+        positions,
         s["orientations"],
         s["t"],
-        body_length,
+        box_lengths(s["run"].get("sim", {}), positions.shape[1]),
         lambda t: f"{s['label']}, generation {s['episode_generation']}, t = {t:.2f} s",
         path,
     )
 
 
-def swim_gif(positions, orientations, t, body_length: float, title, path: Path) -> None:
+def swim_gif(positions, orientations, t, lengths, title, path: Path) -> None:
     """The fish swimming, side view (x forward, z up), as an animated GIF at 20 frames/s (every
     third step): each box a thick line, the head orange and labelled. positions (T, B, 3),
-    orientations (T, B, 4) of the boxes; title(t) the frame's title."""
+    orientations (T, B, 4) of the boxes, lengths (B,) theirs, m; title(t) the frame's title."""
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     pos, quat = np.asarray(positions), np.asarray(orientations)
-    box = body_length / pos.shape[1]
+    box = np.asarray(lengths, dtype=float)[None, :, None]  # (1, B, 1)
     R = quat_to_matrix(quat)  # (T, B, 3, 3)
     half = R[..., :, 0] * (box / 2)  # body x axis, half a box
     a, b = pos - half, pos + half

@@ -4,8 +4,10 @@ parser that prints one line, SIGTERM as an exception, and the physics flags."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
+from pathlib import Path
 
 from fluidfish.lifecycle import Terminated, raise_terminated
 
@@ -87,6 +89,34 @@ def positive_int(text: str) -> int:
     return value
 
 
+def file_text(path: str) -> str:
+    """The text of the file `path` (a flag's value), or argparse's one-line error."""
+    try:
+        return Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise argparse.ArgumentTypeError(
+            f"cannot read {path}: {getattr(exc, 'strerror', None) or exc}"
+        ) from None
+
+
+def with_body_joints(values: dict, joints_given) -> dict:
+    """`values` (a run's settings) with `joints` counted from its robot_description when the
+    joints were not given; a body the engines cannot take is a UserError in one line."""
+    text = values.get("robot_description")
+    if not text:
+        return values
+    from fluid_sim_node import SimConfig
+    from fluidfish.params import ConfigError
+
+    try:
+        counted = SimConfig().with_body(text).joints
+    except ConfigError as exc:
+        raise UserError(f"--body: {str(exc).removeprefix('robot_description: ')}") from None
+    if joints_given is not None and joints_given != counted:
+        raise UserError(f"--joints {joints_given} but the --body fish has {counted} joints")
+    return {**values, "joints": counted}
+
+
 def field_flag(
     parser,
     cls,
@@ -103,6 +133,18 @@ def field_flag(
     from fluidfish.params import param_specs
 
     (spec,) = [s for s in param_specs(cls) if s.name == name]
+    (declared,) = [f for f in dataclasses.fields(cls) if f.name == name]
+    if declared.metadata.get("file_flag"):  # a text read from a file: --body FILE
+        return parser.add_argument(
+            flag or "--" + declared.metadata["file_flag"],
+            dest=name,
+            type=file_text,
+            default=spec.default if with_default else None,
+            metavar="FILE",
+            help=(
+                f"a file whose text is {name}: " + (help or spec.description) + note
+            ).replace("%", "%%"),
+        )
     flag = flag or "--" + name.replace("_", "-")
     default = spec.default if with_default else None
     # argparse formats help with %: a declaration's "~1 %" would break --help.

@@ -11,7 +11,7 @@ import numpy as np
 
 from fluid_sim_node.config import RUN_FIELDS
 
-from .common import UserError, field_flag
+from .common import UserError, field_flag, with_body_joints
 
 __all__ = ["register", "resolve_genome", "cmd_episode"]
 
@@ -44,6 +44,18 @@ def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]
     return file_joints, genome, spec
 
 
+def _shown(value) -> str:
+    """A setting as a note names it: a URDF by its robot's name, the rest as Python writes it."""
+    if isinstance(value, str) and value.lstrip().startswith("<"):
+        from fluid_sim_node.body import BodyError, parse_urdf
+
+        try:
+            return f"(the URDF of body {parse_urdf(value).name})"
+        except BodyError:
+            return "(a URDF)"
+    return repr(value)
+
+
 def episode_physics(args, sim_cls) -> dict:
     """The episode's physics: each flag given; else, for a genome file in a results folder, the
     run's own (its config.json: a fish evolved in air re-runs in air, said in one line); else the
@@ -66,11 +78,11 @@ def episode_physics(args, sim_cls) -> dict:
         if given is not None:
             physics[n] = given
             if n in run and run[n] != given:
-                overridden.append(f"{n} {run[n]!r} there, {given!r} here")
+                overridden.append(f"{n} {_shown(run[n])} there, {_shown(given)} here")
         elif n in run:
             physics[n] = run[n]
             if run[n] != defaults[n]:
-                taken.append(f"{n} {run[n]!r}")
+                taken.append(f"{n} {_shown(run[n])}")
         else:
             physics[n] = defaults[n]
     if taken:
@@ -98,9 +110,10 @@ def cmd_episode(args) -> int:
 
     if args.gait is not None and args.genome is not None:
         raise UserError("--gait and --genome are alternatives: give one")
-    joints, genome, desc = resolve_genome(args.genome or "zeros", args.joints)
+    physics = episode_physics(args, SimConfig)
+    counted = with_body_joints(physics, args.joints).get("joints", args.joints)  # --body's
+    joints, genome, desc = resolve_genome(args.genome or "zeros", counted)
     try:
-        physics = episode_physics(args, SimConfig)
         sim = SimConfig(
             **physics | {"body_density": args.body_density or None}, joints=joints, batch_size=1
         )
@@ -186,7 +199,7 @@ def _write_gif(gif: str, tr, sim, what: str) -> None:
             tr.body_positions[:, 0],
             tr.body_orientations[:, 0],
             tr.t,
-            sim.body_length,
+            [size[0] for size in sim.body.sizes],
             lambda t: f"{what}, {sim.fluid_density:g} kg/m^3, t = {t:.2f} s",
             Path(gif),
         )

@@ -19,6 +19,7 @@ from .common import (
     field_flag,
     me,
     positive_int,
+    with_body_joints,
 )
 
 __all__ = ["register", "cmd_evolve", "cmd_worker"]
@@ -161,17 +162,35 @@ def _run_flags(args, out: Path, spaces: list[str]) -> dict:
     return {k: v for k, v in flags.items() if v is not None}
 
 
+def _body_params(given: dict) -> list[str]:
+    """The evolution node's robot_description (a URDF's text: no `-p name:=value` carries it
+    whole) as a parameters file of its own, for this process's lifetime (the node records it in
+    config.json, which a --resume reads)."""
+    if not given.get("robot_description"):
+        return []
+    import atexit
+    import shutil
+    import tempfile
+
+    import yaml
+
+    folder = Path(tempfile.mkdtemp(prefix="fluidfish-body-"))
+    atexit.register(shutil.rmtree, folder, True)
+    path = folder / "body.params.yaml"
+    params = {"robot_description": given["robot_description"]}
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
+    return ["--params-file", str(path)]
+
+
 def cmd_evolve(args) -> int:
     """Start N fluid_sim/ann_controller pairs and the evolution node; wait for the run."""
     if args.params_file is not None and not Path(args.params_file).is_file():
         raise UserError(f"--params-file {args.params_file} does not exist")
     out = _results_folder(args)
     spaces = [f"/w{k}" for k in range(args.workers)] if args.workers > 1 else [""]
-    given = _run_flags(args, out, spaces)
-    evo = [a for k, v in given.items() for a in ("-p", f"{k}:={v}")] + [
-        "-p",
-        f"out_dir:={out.resolve()}",
-    ]
+    given = with_body_joints(_run_flags(args, out, spaces), args.joints)
+    evo = [a for k, v in given.items() if k != "robot_description" for a in ("-p", f"{k}:={v}")]
+    evo += ["-p", f"out_dir:={out.resolve()}"] + _body_params(given)
     run = effective_run(
         args.params_file,
         {k: (tuple(spaces) if k == "workers" else v) for k, v in given.items() if k != "resume"},
