@@ -35,7 +35,7 @@ __all__ = [
     "robustness_variant",
 ]
 
-KINDS = ("density", "topology", "all", "optimisers", "limits", "controls")
+KINDS = ("density", "topology", "all", "optimisers", "limits", "controls", "bodies")
 
 #: The ask/tell optimisers of the `optimisers` experiment (evolution_node.optim), and the learner
 #: it adds with ppo=True (fluidfish_lab.experiment.ppo, through the Gymnasium vector env).
@@ -243,12 +243,16 @@ class Condition:
     #: The paper's literal setting as a PhysX user ran it: its drag law (drag_model "paper"),
     #: one engine step of 1/60 s a control step, and no centre-of-mass law.
     literal: bool = False
+    #: The body as URDF text (SimConfig.robot_description; None: the built-in fish of `joints`
+    #: equal boxes); the name carries its robot's name.
+    body: str | None = None
 
     @property
     def name(self) -> str:
         extra = "" if self.algorithm == "rcga" else f"-{self.algorithm}"
         extra += "" if self.drag_model == "pressure" else f"-{self.drag_model}"
         extra += "-literal" if self.literal else ""
+        extra += "" if self.body is None else f"-{body_name(self.body)}"
         for v in VARIANTS:
             value = getattr(self, v.name)
             extra += "" if value is None else f"-{v.suffix}{value:g}"
@@ -293,7 +297,50 @@ class Condition:
             out["substeps"] = max(1, round(ENGINE_RATE / self.control_rate))
         if self.literal:
             out["substeps"], out["com_correction"] = 1, False
+        if self.body is not None:
+            out["robot_description"] = self.body
         return out
+
+
+def body_name(urdf: str) -> str:
+    """A body's name as a condition's folder carries it: its robot's name, letters, digits,
+    '_' and '-' only (ExperimentError in one line for a URDF the simulator cannot take)."""
+    from fluid_sim_node.body import BodyError, parse_cached
+
+    try:
+        name = parse_cached(urdf).name
+    except BodyError as exc:
+        raise ExperimentError(f"--body: {exc}") from None
+    return "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in name)
+
+
+def _bodies(kind, bodies, algorithm, drag_model, engine, densities, variants) -> list[Condition]:
+    """The conditions of URDF bodies: kind `bodies`, the built-in 2-joint fish and each body in
+    water; kind `density`, one body across the densities. Another kind takes none."""
+    if kind not in ("bodies", "density"):
+        raise ExperimentError(f"--body is for the bodies and density experiments, not {kind}")
+    if not bodies:
+        raise ExperimentError("experiment bodies needs --body FILE (one or more URDF files)")
+    if kind == "density" and len(bodies) > 1:
+        raise ExperimentError("experiment density takes one --body (the fish of every fluid)")
+    names = [body_name(b) for b in bodies]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ExperimentError(f"two bodies are named {twice[0]}; a robot's name names its cells")
+    out = []
+    for text in bodies:
+        try:
+            joints = SimConfig(engine=engine).with_body(text).joints
+        except ConfigError as exc:
+            raise ExperimentError(f"--body: {exc}") from None
+        rhos = [WATER_DENSITY] if kind == "bodies" else (densities or PAPER_DENSITIES)
+        out += [
+            Condition(float(rho), joints, algorithm, drag_model, engine, body=text, **variants)
+            for rho in rhos
+        ]
+    if kind == "bodies":  # the reference: the built-in fish
+        out.insert(0, Condition(WATER_DENSITY, 2, algorithm, drag_model, engine, **variants))
+    return out
 
 
 def check_variants(variants: dict, engine: str = "pybullet", drag_model: str = "pressure") -> None:
@@ -330,6 +377,7 @@ def conditions(
     densities=None,
     engine: str = "pybullet",
     ppo: bool = False,
+    bodies=None,
     **variants,
 ) -> list[Condition]:
     """The grid of `kind`: density (Table 3, 2 joints; or `densities`), topology (2, 3, 5 joints
@@ -348,7 +396,9 @@ def conditions(
     check_variants(variants, engine, drag_model)
     water = WATER_DENSITY
     out = []
-    if kind in ("density", "all"):
+    if bodies or kind == "bodies":
+        out += _bodies(kind, bodies, algorithm, drag_model, engine, densities, variants)
+    elif kind in ("density", "all"):
         out += [
             Condition(float(rho), 2, algorithm, drag_model, engine, **variants)
             for rho in (densities or PAPER_DENSITIES)

@@ -238,7 +238,8 @@ def test_a_simulator_setting_a_run_owns_is_declared_once_and_reaches_the_whole_r
             sim[name].range,
             sim[name].choices,
         ), name
-        assert "--" + name.replace("_", "-") in flags, name
+        flag = {"robot_description": "--body"}.get(name, "--" + name.replace("_", "-"))
+        assert flag in flags, name  # robot_description's is --body FILE (the URDF's text)
         assert name in asdict(config)
     assert set(config.worker_parameters(7)) == set(RUN_NODE_FIELDS) | {"batch_size"}
     assert set(RUN_SETTINGS) >= set(RUN_NODE_FIELDS) | {

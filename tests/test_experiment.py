@@ -1101,3 +1101,77 @@ def test_a_robustness_variant_is_declared_once_and_runs_as_the_grid_under_its_ph
         [str(FLUIDFISH), "experiment", "--list-variants"], capture_output=True, text=True
     )
     assert listed.stdout.split() == [v.name for v in ROBUSTNESS if not v.made_by]
+
+
+def test_the_bodies_experiment_compares_each_body_with_the_built_in_fish(tmp_path):
+    """`experiment bodies --body A --body B`: the built-in 2-joint fish and each URDF body in
+    water, through the trial machinery (folders named by the robots, each trial's result
+    recording its body), statistics against the built-in fish (Mann-Whitney, Holm) as scipy
+    computes them here from the results, the figure's CSV with every trial, a body trial's bag
+    re-simulated exactly from the bag alone; a resume with another body, and --body on the
+    topology experiment, are refused in one line."""
+    from scipy import stats
+
+    root = Path(__file__).resolve().parents[1] / "bodies"
+    bodies = [root / "tapered_fish.urdf", root / "long_tail_fish.urdf"]
+    out = tmp_path / "xp"
+    cmd = [str(FLUIDFISH), "experiment", "bodies", "--trials", "2", "--generations", "2",
+           "--population", "6", "--jobs", "2", "--engine", "mujoco",
+           "--out", str(out)]  # fmt: skip
+    for b in bodies:
+        cmd += ["--body", str(b)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    names = sorted(d.name for d in out.iterdir() if d.is_dir())
+    assert names == ["rho998.2-j2", "rho998.2-j2-tapered_fish", "rho998.2-j3-long_tail_fish"]
+    result = json.loads(
+        (out / "rho998.2-j3-long_tail_fish" / "trial-01" / "result.json").read_text()
+    )
+    assert result["condition"]["body"] == bodies[1].read_text()
+    summary = json.loads((out / "summary.json").read_text())
+    base = [
+        json.loads((out / "rho998.2-j2" / f"trial-{k:02d}" / "result.json").read_text())[
+            "distance"
+        ]
+        for k in range(2)
+    ]
+    rows = {r["body"]: r for r in summary["bodies"]["rows"]}
+    ps = []
+    for name, folder in (("tapered_fish", "rho998.2-j2-tapered_fish"),
+                         ("long_tail_fish", "rho998.2-j3-long_tail_fish")):  # fmt: skip
+        d = [
+            json.loads((out / folder / f"trial-{k:02d}" / "result.json").read_text())["distance"]
+            for k in range(2)
+        ]
+        test = stats.mannwhitneyu(d, base, alternative="two-sided")
+        assert rows[name]["U"] == test.statistic and rows[name]["p"] == pytest.approx(test.pvalue)
+        ps.append(test.pvalue)
+    assert rows["tapered_fish"]["p_holm"] == pytest.approx(min(1.0, 2 * min(ps)))
+    assert "## Bodies" in (out / "summary.md").read_text()
+    a = subprocess.run(
+        [str(FLUIDFISH), "analyze", str(out), "--out", str(tmp_path / "fig")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert a.returncode == 0, a.stderr
+    csv_rows = (tmp_path / "fig" / "fig_bodies.csv").read_text().splitlines()
+    assert csv_rows[0] == "body,joints,trial,distance_m" and len(csv_rows) == 1 + 6
+    r = subprocess.run(
+        [str(FLUIDFISH), "replay", str(out / "rho998.2-j2-tapered_fish" / "trial-00" / "bag"),
+         "--resimulate"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["max_deviation"] == 0.0
+    other = subprocess.run(
+        [*cmd[:-4], "--body", str(bodies[0]), "--resume"], capture_output=True, text=True,
+        timeout=120,
+    )  # fmt: skip
+    assert other.returncode == 2 and "only --trials may grow" in other.stderr
+    topo = subprocess.run(
+        [str(FLUIDFISH), "experiment", "topology", "--body", str(bodies[0]), "--out",
+         str(tmp_path / "t")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    lines = topo.stderr.strip().splitlines()
+    assert topo.returncode == 2 and len(lines) == 1, topo.stderr
+    assert "--body is for the bodies and density experiments, not topology" in lines[0]

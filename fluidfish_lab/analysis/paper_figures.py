@@ -191,11 +191,12 @@ def fig18_20_fitness(
 
 
 def fig23_topology(
-    distances: dict[int, list[float]], path: Path, title: str, curves: list[Curve] | None = None
+    distances: dict, path: Path, title: str, curves: list[Curve] | None = None, xlabel="joints"
 ) -> Path:
     """Paper Fig. 23 (and 24-25 when `curves`, the x(t) of a fish per joint count, are given):
-    the best fish's distance by joint count, every trial or bag a point."""
-    joints = sorted(distances)
+    the best fish's distance by joint count (or by body: keys of any kind, in their order when
+    not numbers), every trial or bag a point."""
+    joints = sorted(distances) if all(isinstance(k, int) for k in distances) else list(distances)
     fig, axes = _plt().subplots(
         1, 2 if curves else 1, figsize=(10 if curves else 5, 4), squeeze=False
     )
@@ -203,7 +204,7 @@ def fig23_topology(
     ax.boxplot([distances[n] for n in joints], tick_labels=[str(n) for n in joints])
     for k, n in enumerate(joints, start=1):
         ax.plot(np.full(len(distances[n]), k), distances[n], "o", ms=3, alpha=0.6)
-    ax.set(xlabel="joints", ylabel="final best fish's distance [m]", title=title)
+    ax.set(xlabel=xlabel, ylabel="final best fish's distance [m]", title=title)
     if curves:
         for c in curves:
             _draw(axes[0, 1], c)

@@ -156,6 +156,7 @@ def summarize(out: Path, trials: int | None = None) -> dict:
     _claim_5(results, summary)
     _claims_6_to_8(results, summary)
     _optimisers(results, summary)
+    _bodies(results, summary)
     summary["water_2_joint_trials"] = len(_cond(results, WATER_DENSITY, 2))
     summary["run"] = run_facts(out, results, trials)
     return summary
@@ -287,6 +288,45 @@ def _claim_5(results: dict, summary: dict) -> None:
         for t, p in zip(tests, holm([t["p"] for t in tests])):
             t["p_holm"] = p
         summary["claims"]["5"] = tests
+
+
+def _bodies(results: dict, summary: dict) -> None:
+    """The bodies experiment: every URDF body's final distance in water against the built-in
+    2-joint fish's, a two-sided Mann-Whitney test, Holm-corrected over the bodies; only when a
+    condition has a body of its own."""
+    from scipy import stats
+
+    from fluid_sim_node.config import WATER_DENSITY
+
+    from ..grid import body_name
+
+    bodies = {name: rs for name, rs in results.items() if rs and rs[0]["condition"].get("body")}
+    if not bodies:
+        return
+    base = [r["distance"] for r in _cond(results, WATER_DENSITY, 2)]
+    rows = []
+    for name, rs in bodies.items():
+        d = [r["distance"] for r in rs]
+        row = {
+            "condition": name,
+            "body": body_name(rs[0]["condition"]["body"]),
+            "joints": rs[0]["condition"]["joints"],
+            "fluid_density": rs[0]["condition"]["fluid_density"],
+            "trials": len(rs),
+            "distance": describe(d),
+        }
+        if len(d) >= 2 and len(base) >= 2:
+            res = stats.mannwhitneyu(d, base, alternative="two-sided")
+            row |= {
+                "U": float(res.statistic),
+                "p": float(res.pvalue),
+                "rank_biserial": float(2 * res.statistic / (len(d) * len(base)) - 1),
+            }
+        rows.append(row)
+    tested = [r for r in rows if "p" in r]
+    for r, p in zip(tested, holm([r["p"] for r in tested])):
+        r["p_holm"] = p
+    summary["bodies"] = {"built_in": describe(base) if base else None, "rows": rows}
 
 
 #: The optimisers experiment's labels, by algorithm (grid.OPTIMISERS and LEARNERS).
@@ -468,6 +508,7 @@ def run_facts(out: Path, results: dict | None = None, trials: int | None = None)
             plan.get("baselines", False),
             plan.get("densities"),
             plan.get("engine", "pybullet"),
+            bodies=plan.get("bodies"),
             **{name: plan.get(name) for name in VARIANT_NAMES},
         )
     )

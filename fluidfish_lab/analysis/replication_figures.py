@@ -148,6 +148,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     made += _fig18_20(by, figdir)
     made += _mid_run_figures(by, figdir)
     made += _fig23_25(by, figdir)
+    made += _fig_bodies(out, by, figdir)
     made += _fig_baselines(out, by, figdir)
     made += _optimiser_figure(out, figdir, first)
     return made
@@ -268,6 +269,46 @@ def _fig18_20(by: dict, figdir: Path) -> list[Path]:
     )
     _csv(figdir / "fig18_20_fitness.csv", ["condition", "generation", "q1", "median", "q3"], rows)
     return made
+
+
+def _fig_bodies(out: Path, by: dict, figdir: Path) -> list[Path]:
+    """The bodies experiment (kind `bodies`): in water, the built-in fish and each URDF body,
+    every trial's distance and the median trials' x(t), as Fig. 23 draws the topologies;
+    fig_bodies.csv holds every trial's distance."""
+    from fluid_sim_node.config import WATER_DENSITY
+
+    from ..experiment.plan import read_experiment
+    from ..grid import Condition, body_name, conditions
+
+    plan = read_experiment(out)
+    if plan.get("kind") != "bodies":
+        return []
+    conds = conditions("bodies", plan["algorithm"], plan["drag_model"], bodies=plan["bodies"])
+    cells = [(c, c.name) for c in conds if c.name in by]
+    if not cells:
+        return []
+
+    def label(c: Condition) -> str:
+        return "built-in fish" if c.body is None else body_name(c.body)
+
+    medians = [(label(c), _median_trial(by[name])) for c, name in cells]
+    path = fig23_topology(
+        {label(c): [t.result["distance"] for t in by[name]] for c, name in cells},
+        figdir / "fig_bodies.png",
+        f"Water ({WATER_DENSITY:g} kg/m^3): final distance by body, every trial",
+        [Curve(f"{lab}, median trial", med.t, med.x) for lab, med in medians],
+        xlabel="body",
+    )
+    _csv(
+        figdir / "fig_bodies.csv",
+        ["body", "joints", "trial", "distance_m"],
+        [
+            [label(c), c.joints, t.result["trial"], repr(float(t.result["distance"]))]
+            for c, name in cells
+            for t in by[name]
+        ],
+    )
+    return [path]
 
 
 def _fig23_25(by: dict, figdir: Path) -> list[Path]:

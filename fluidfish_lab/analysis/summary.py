@@ -97,6 +97,7 @@ def write_summary(out: Path, trials: int | None = None, dest: Path | None = None
     lines += _claims_1_to_5_lines(s["claims"])
     lines += _claims_6_to_8_lines(s["claims"])
     lines += _optimiser_lines(s.get("optimisers"), timing)
+    lines += _body_lines(s.get("bodies"))
     atomic_write(Path(dest, "summary.md"), "\n".join(lines) + "\n")
     return s
 
@@ -172,6 +173,36 @@ def _claims_1_to_5_lines(cl: dict) -> list[str]:
                 for t in cl["5"]
             )
             + "."
+        )
+    return lines
+
+
+def _body_lines(bodies: dict | None) -> list[str]:
+    """summary.md's table of the URDF bodies against the built-in fish (the bodies
+    experiment)."""
+    if not bodies:
+        return []
+    lines = [
+        "",
+        "## Bodies",
+        "",
+        f"The built-in 2-joint fish in water: {_fmt(bodies['built_in'])} m."
+        if bodies["built_in"]
+        else "The built-in fish has no finished trial in water yet.",
+        "",
+        "| body | joints | fluid [kg/m³] | trials | final distance [m] | vs the built-in fish: "
+        "Mann–Whitney U, p (Holm), rank-biserial (+ = farther) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in bodies["rows"]:
+        test = (
+            f"U = {r['U']:.0f}, p = {r['p']:.3g} ({r['p_holm']:.3g}), {r['rank_biserial']:+.2f}"
+            if "p" in r
+            else "–"
+        )
+        lines.append(
+            f"| {r['body']} | {r['joints']} | {r['fluid_density']:g} | {r['trials']} | "
+            f"{_fmt(r['distance'])} | {test} |"
         )
     return lines
 

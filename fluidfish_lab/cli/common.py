@@ -141,9 +141,9 @@ def field_flag(
             type=file_text,
             default=spec.default if with_default else None,
             metavar="FILE",
-            help=(
-                f"a file whose text is {name}: " + (help or spec.description) + note
-            ).replace("%", "%%"),
+            help=(f"a file whose text is {name}: " + (help or spec.description) + note).replace(
+                "%", "%%"
+            ),
         )
     flag = flag or "--" + name.replace("_", "-")
     default = spec.default if with_default else None

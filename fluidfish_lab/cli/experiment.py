@@ -15,6 +15,7 @@ from .common import (
     Terminated,
     UserError,
     field_flag,
+    file_text,
     me,
     positive_float,
     positive_int,
@@ -119,6 +120,7 @@ def _planned(args, out: Path, client) -> tuple[list, list]:
             args.via_ros,
             args.engine,
             args.ppo,
+            args.bodies,
             **variants,
         )
         conds = conditions(
@@ -129,6 +131,7 @@ def _planned(args, out: Path, client) -> tuple[list, list]:
             args.densities,
             args.engine,
             args.ppo,
+            args.bodies,
             **variants,
         )
     except ExperimentError as exc:
@@ -276,6 +279,7 @@ def fill_settings(args, out: Path) -> None:
         "densities": None,
         "ppo": False,
         "via_ros": False,
+        "bodies": None,
     }
     from fluidfish_lab.grid import VARIANT_NAMES
 
@@ -422,6 +426,17 @@ def _physics_flags(xp) -> None:
         "and "
         "servo law, within 0.03 mm for 2 and 3 joints; MuJoCo solves the 5-joint motors exactly "
         "and runs the grid about 5x faster; docs/model.md, 'Two engines')",
+    )
+    xp.add_argument(
+        "--body",
+        dest="bodies",
+        action="append",
+        type=file_text,
+        default=None,
+        metavar="FILE",
+        help="a URDF body (fluidfish body check FILE): experiment bodies compares each one "
+        "given against the built-in fish in water; experiment density runs one across the "
+        "fluids",
     )
     for v in VARIANTS:  # the physics variants, each a flag (grid.VARIANTS declares them)
         xp.add_argument(

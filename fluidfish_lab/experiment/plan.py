@@ -60,12 +60,15 @@ def plan(
     via_ros: bool = False,
     engine: str = "pybullet",
     ppo: bool = False,
+    bodies=None,
     **variants,
 ) -> list[TrialSpec]:
     """Check or create OUT/experiment.json; the trials still to run (finished ones left out).
     variants: the physics every condition changes (`grid.VARIANTS`' names; None = default).
     Only --trials may grow on resume, and ppo may be added (its trials are new conditions)."""
-    conds = conditions(kind, algorithm, drag_model, baselines, densities, engine, ppo, **variants)
+    conds = conditions(
+        kind, algorithm, drag_model, baselines, densities, engine, ppo, bodies, **variants
+    )
     request = {
         "kind": kind,
         "trials": trials,
@@ -81,6 +84,8 @@ def plan(
         "ppo": ppo,
         "via_ros": bool(via_ros),  # kept: a resume runs its trials the same way
         **{name: variants.get(name) for name in VARIANT_NAMES},
+        # the URDFs' texts, only where given (experiments without keep their file unchanged)
+        **({"bodies": list(bodies)} if bodies else {}),
     }
     _keep_request(out, request, resume, ppo)
     specs = []  # trial-major: a partial run has the same trials done in every condition

@@ -166,11 +166,16 @@ def _evolve_command(spec: TrialSpec, folder: Path, resume: bool) -> list[str]:
     run as its flag (as declared), its results and bag in the trial folder."""
     config = config_of(spec)
     values = {name: getattr(config, name) for name in RUN_SETTINGS}
+    body = values.pop("robot_description")
     settings = [
         a
         for k, v in values.items()
         for a in ("--" + k.replace("_", "-"), v if isinstance(v, str) else repr(v))
     ]
+    if body:  # its flag takes a file: the trial's body beside its results
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "body.urdf").write_text(body)
+        settings += ["--body", str(folder / "body.urdf")]
     return [
         str(Path(sys.prefix) / "bin" / "fluidfish"),
         "evolve",
