@@ -290,11 +290,23 @@ def _claim_5(results: dict, summary: dict) -> None:
         summary["claims"]["5"] = tests
 
 
+def _against(sample: list, reference: list) -> dict:
+    """A two-sided Mann-Whitney test of `sample` against `reference`: U, p and the rank-biserial
+    correlation (+ = the sample larger)."""
+    from scipy import stats
+
+    res = stats.mannwhitneyu(sample, reference, alternative="two-sided")
+    return {
+        "U": float(res.statistic),
+        "p": float(res.pvalue),
+        "rank_biserial": float(2 * res.statistic / (len(sample) * len(reference)) - 1),
+    }
+
+
 def _bodies(results: dict, summary: dict) -> None:
     """The bodies experiment: every URDF body's final distance in water against the built-in
     2-joint fish's, a two-sided Mann-Whitney test, Holm-corrected over the bodies; only when a
     condition has a body of its own."""
-    from scipy import stats
 
     from fluid_sim_node.config import WATER_DENSITY
 
@@ -316,12 +328,7 @@ def _bodies(results: dict, summary: dict) -> None:
             "distance": describe(d),
         }
         if len(d) >= 2 and len(base) >= 2:
-            res = stats.mannwhitneyu(d, base, alternative="two-sided")
-            row |= {
-                "U": float(res.statistic),
-                "p": float(res.pvalue),
-                "rank_biserial": float(2 * res.statistic / (len(d) * len(base)) - 1),
-            }
+            row |= _against(d, base)
         rows.append(row)
     tested = [r for r in rows if "p" in r]
     for r, p in zip(tested, holm([r["p"] for r in tested])):
@@ -345,7 +352,6 @@ def _optimisers(results: dict, summary: dict) -> None:
     Mann-Whitney test of its distances against the RCGA's, Holm-corrected over the
     optimisers; only when an optimiser other than the RCGA and CMA-ES ran (the optimisers
     experiment)."""
-    from scipy import stats
 
     from fluid_sim_node.config import WATER_DENSITY
 
@@ -369,12 +375,7 @@ def _optimisers(results: dict, summary: dict) -> None:
             "fitness": describe([r["best_fitness"] for r in rs]),
         }
         if a != "rcga" and len(d) >= 2 and len(reference) >= 2:
-            res = stats.mannwhitneyu(d, reference, alternative="two-sided")
-            row |= {
-                "U": float(res.statistic),
-                "p": float(res.pvalue),
-                "rank_biserial": float(2 * res.statistic / (len(d) * len(reference)) - 1),
-            }
+            row |= _against(d, reference)
             tested.append(a)
         rows[a] = row
     for a, p in zip(tested, holm([rows[a]["p"] for a in tested])):
