@@ -10,7 +10,8 @@ world of either engine):
 
 =============  ==============================================================================
 keywords       the simulator's names and defaults: fluid_density, body_density, joints,
-               engine, drag_model, substeps, max_torque, added_mass (engine mujoco), steps
+               engine, drag_model, substeps, max_torque, added_mass (engine mujoco); body (a
+               URDF file's path or its text: the fish, its joints counted from it), steps
                (control steps an episode, default 300), render_mode (None; "rgb_array":
                `render()` gives the side view of the run's GIF, for
                `gymnasium.wrappers.RecordVideo`; "human": that view in a window, drawn at
@@ -20,7 +21,8 @@ observation    every joint's angle (rad) then every joint's speed (rad/s), float
                network's inputs: Box(-inf, inf, (2 n,)). The angles stay within the servo's
                reach in practice (|theta| < pi: no joint limit exists, the boxes are free to
                fold); the speeds within a few times the 12 rad/s motor cap.
-action         each joint's target as a fraction of the target limit (1 = 30 degrees),
+action         each joint's target as a fraction of its range (1 = 30 degrees; a URDF body's
+               joint its <limit upper>),
                Box(-1, 1, (n,)), float64; values beyond are clipped to it, as the servo clips
                an angle. The target of step t is held from t dt to (t + 1) dt.
 reward         x(t + 1), the forward displacement of the centre of mass after the step (m), so
@@ -41,7 +43,6 @@ learner that wants randomness.
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 
@@ -72,16 +73,37 @@ KEYWORDS = (
 )
 
 
-def _sim_config(batch: int, steps, **physics) -> SimConfig:
+def _sim_config(batch: int, steps, body=None, **physics) -> SimConfig:
     unknown = sorted(set(physics) - set(KEYWORDS))
     if unknown:
         raise TypeError(
             f"got an unexpected keyword argument {unknown[0]!r} (the environment takes "
-            f"{', '.join(KEYWORDS)}, steps and render_mode)"
+            f"{', '.join(KEYWORDS)}, body, steps and render_mode)"
         )
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
-    return SimConfig(**physics, batch_size=batch)
+    if body is None:
+        return SimConfig(**physics, batch_size=batch)
+    text = _body_text(body)
+    joints = physics.pop("joints", None)
+    config = SimConfig(**physics, batch_size=batch).with_body(text)
+    if joints is not None and joints != config.joints:
+        raise ValueError(f"joints={joints} but the body has {config.joints} joints")
+    return config
+
+
+def _body_text(body) -> str:
+    """The `body` keyword's URDF: its text, or the text of the file it names."""
+    if isinstance(body, os.PathLike) or (
+        isinstance(body, str) and not body.lstrip().startswith("<")
+    ):
+        try:
+            return open(body).read()
+        except OSError as exc:
+            raise ValueError(f"body={str(body)!r}: {exc.strerror or exc}") from None
+    if not isinstance(body, str):
+        raise ValueError(f"body must be a URDF's text or a file's path, got {body!r}")
+    return body
 
 
 class SwimEnv(gym.Env):
@@ -102,8 +124,8 @@ class SwimEnv(gym.Env):
         n = self.sim.joints
         self.observation_space = spaces.Box(-np.inf, np.inf, (2 * n,), np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float64)
-        self._limit = math.radians(self.sim.target_limit_deg)
         self._world = open_world(self.sim)
+        self._limit = self._world.joint_upper  # each joint's range (the built-in's: 30 deg)
         self._task = SwimTask(self._world, steps)
         self._ended = True
         self._canvas = None

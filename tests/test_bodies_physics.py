@@ -137,3 +137,25 @@ def test_a_fish_of_unequal_boxes_moves_in_a_batch_bit_for_bit_as_alone(engine, d
             runs.append((w.body_positions()[0], w.body_velocities()[0], w.joint_angles()[0]))
     for alone, batched in zip(*runs):
         assert np.array_equal(alone, batched)
+
+
+@pytest.mark.parametrize("text", [TAPERED, LONG_TAIL], ids=["tapered", "long tail"])
+def test_mujocos_own_urdf_loader_reads_the_example_bodies_as_the_world_builds_them(text):
+    """An independent reader of the same file: MuJoCo's URDF loader compiles each example body
+    to boxes of the sizes the world simulates, at the places the world puts them (relative to
+    the head's box, the fish straight), hinged about y where the world hinges them."""
+    import mujoco
+
+    m = mujoco.MjModel.from_xml_string(text)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    with open_world(SimConfig(engine="mujoco", batch_size=1).with_body(text)) as w:
+        np.testing.assert_allclose(2 * m.geom_size, w.box_sizes, rtol=1e-12)
+        mine = w.body_positions()[0] - w.body_positions()[0, 0]
+        theirs = d.geom_xpos - d.geom_xpos[0]
+        np.testing.assert_allclose(theirs, mine, atol=1e-12)
+        hinges = d.xanchor - d.geom_xpos[0]  # each joint's anchor: the rear end of its parent
+        ends = mine[:-1] - np.c_[w.box_sizes[:-1, 0] / 2, np.zeros((w.n, 2))]
+        np.testing.assert_allclose(hinges, ends, atol=1e-12)
+        np.testing.assert_allclose(m.jnt_axis, np.tile([0.0, 1.0, 0.0], (w.n, 1)))
+        assert [m.joint(i).name for i in range(m.njnt)] == w.joint_names

@@ -21,6 +21,7 @@ from evolution_node import Evaluator
 from fluid_sim_node import SimConfig
 
 FLUIDFISH = Path(sys.prefix) / "bin" / "fluidfish"
+BODIES = Path(__file__).resolve().parents[1] / "bodies"
 
 
 def episode_return(env, policy) -> tuple[float, int, dict]:
@@ -90,6 +91,28 @@ def test_an_open_loop_gait_through_the_env_returns_fluidfish_episodes_fitness(
     env.close()
 
 
+@pytest.mark.parametrize("engine", ["pybullet", "mujoco"])
+def test_a_urdf_body_through_the_env_returns_fluidfish_episodes_fitness(engine):
+    """body=: the env's fish is the URDF's (its joints counted from it: 3 for the long-tailed
+    fish), the return of a gait the fitness `fluidfish episode --body` gives it, bit for bit."""
+    body = BODIES / "long_tail_fish.urdf"
+    p = subprocess.run(
+        [str(FLUIDFISH), "episode", "--gait", "sine:2:60:25", "--body", str(body),
+         "--engine", engine, "--steps", "120"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    want = json.loads(p.stdout)
+    env = gym.make("fluidfish/Swim-v0", body=str(body), engine=engine, steps=120)
+    assert (
+        env.action_space.shape == (3,) and env.unwrapped._world.joint_names[-1] == "back_to_tail"
+    )
+    g = parse_gait("sine:2:60:25", 3, env.unwrapped.sim.time_step)
+    total, steps, info = episode_return(env, lambda obs, k: g.actions(k * g.dt))
+    assert total == want["fitness"] and info["distance"] == want["distance"] > 0.03
+    env.close()
+
+
 def test_a_genomes_network_through_the_env_returns_the_evaluators_fitness_bit_for_bit():
     """The observation is the network's input (angles, then speeds), the action its output as a
     fraction of the limit (`Network.actions`): the same fish, step for step."""
@@ -135,6 +158,9 @@ def test_a_diverging_fish_terminates_and_the_episode_length_truncates():
         ({"colour": "red"}, "unexpected keyword argument 'colour'"),
         ({"render_mode": "ansi"}, "render_mode must be None, 'rgb_array' or 'human'"),
         ({"added_mass": 1.0}, "added_mass needs engine mujoco"),
+        ({"body": "no/such.urdf"}, "body='no/such.urdf': No such file or directory"),
+        ({"body": "<robot/>"}, "robot_description: the URDF has no <link>"),
+        ({"body": str(BODIES / "long_tail_fish.urdf"), "joints": 2}, "the body has 3 joints"),
     ],
 )
 def test_a_bad_keyword_is_refused_at_make_in_one_line(kwargs, words):

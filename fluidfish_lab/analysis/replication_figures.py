@@ -277,13 +277,16 @@ def _fig_bodies(out: Path, by: dict, figdir: Path) -> list[Path]:
     fig_bodies.csv holds every trial's distance."""
     from fluid_sim_node.config import WATER_DENSITY
 
-    from ..experiment.plan import read_experiment
     from ..grid import Condition, body_name, conditions
 
-    plan = read_experiment(out)
+    meta = Path(out) / "experiment.json"
+    plan = json.loads(meta.read_text()) if meta.is_file() else {}
     if plan.get("kind") != "bodies":
         return []
-    conds = conditions("bodies", plan["algorithm"], plan["drag_model"], bodies=plan["bodies"])
+    conds = conditions(
+        "bodies", plan.get("algorithm", "rcga"), plan.get("drag_model", "pressure"),
+        bodies=plan["bodies"],
+    )  # fmt: skip
     cells = [(c, c.name) for c in conds if c.name in by]
     if not cells:
         return []
