@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
-__all__ = ["render", "sig2"]
+__all__ = ["render", "macro", "sig2"]
 
 FOLDER = Path(__file__).resolve().parent / "templates"
 
@@ -26,8 +26,15 @@ def _environment():
         keep_trailing_newline=False,
         autoescape=False,
     )
+    from .common import _g, _miqr, _pct, _signed
+
     env.filters["fmt"] = format
     env.filters["sig2"] = sig2
+    env.filters["miqr"] = _miqr  # median [q1, q3] of a `describe` record
+    env.filters["pct"] = _pct  # a share as "42 %"
+    env.filters["g"] = _g  # a p-value, with a real minus in its exponent
+    env.filters["signed"] = _signed  # +0.15 / −0.13
+    env.filters["minus"] = lambda text: text.replace("-", "−", 1) if text[:1] == "-" else text
     return env
 
 
@@ -36,6 +43,12 @@ def sig2(x: float) -> str:
     below 1e-3."""
     text = f"{x:.2g}"
     return f"{float(text):.0f}" if "e+" in text else text
+
+
+def macro(name: str, which: str, *args) -> str:
+    """Macro `which` of template `name` called on `args` (a template of several fields), without
+    trailing newlines."""
+    return str(getattr(_environment().get_template(name).module, which)(*args)).rstrip("\n")
 
 
 def render(name: str, **records) -> str:

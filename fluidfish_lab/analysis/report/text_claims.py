@@ -1,4 +1,5 @@
-"""The three claims of the paper's text (6-8): their fields of REPLICATION.md."""
+"""The three claims of the paper's text (6-8): their fields of REPLICATION.md, computed here and
+written by templates/text_claims.md.j2."""
 
 from __future__ import annotations
 
@@ -7,15 +8,14 @@ from .common import (
     ALPHA,
     DENSITIES,
     WATER,
-    _g,
     _label,
-    _miqr,
     _parts_text,
-    _pct,
-    _signed,
     _Summaries,
     verdict,
 )
+from .prose import macro
+
+TEMPLATE = "text_claims.md.j2"
 
 
 def text_claim_parts(text: dict) -> dict[str, list[tuple[str, bool]]]:
@@ -94,21 +94,8 @@ def _claim_6(x: _Summaries, v: dict) -> None:
         return
     c6 = text["claims"]["6"]
     dens = [d for d in DENSITIES if d in c6["front_frequency_hz"]]
-    v["c6_table"] = "\n".join(
-        [
-            "| fluid (kg/m³) | " + " | ".join(dens) + " |",
-            "|---|" + "---|" * len(dens),
-            "| front joint's frequency, median [IQR] (Hz) | "
-            + " | ".join(_miqr(c6["front_frequency_hz"][d], ".2f") for d in dens)
-            + " |",
-            "| trials | " + " | ".join(str(c6["front_frequency_hz"][d]["n"]) for d in dens) + " |",
-        ]
-    )
-    v["c6_stats"] = (
-        f"Spearman ρ = {c6['spearman_rho']:.3f}, p = {_g(c6['p'])}, n = {c6['n']}".replace(
-            "= -", "= −"
-        )
-    )
+    v["c6_table"] = macro(TEMPLATE, "c6_table", dens, c6["front_frequency_hz"])
+    v["c6_stats"] = macro(TEMPLATE, "c6_stats", c6)
     _text_verdict(text, v, "6")
 
 
@@ -119,26 +106,11 @@ def _claim_7(x: _Summaries, v: dict) -> None:
         return
     seven = text["claims"]["7"]
     rows = [
-        "| fluid | trials | generation | distance, mid-run → final, median (m) | mid-run less far "
-        "/ farther / the same elite | Wilcoxon p | front frequency, mid-run → final (Hz) | "
-        "mid-run faster / slower | Wilcoxon p |",
-        "|---|---|---|---|---|---|---|---|---|",
+        {"label": _label(cell(fluid)), "e": seven[fluid]}
+        for fluid in ("1.2", WATER)
+        if seven.get(fluid)
     ]
-    for fluid in ("1.2", WATER):
-        e = seven.get(fluid)
-        if not e:
-            continue
-        d, f = e["distance"], e["frequency_hz"]
-        rows.append(
-            f"| {_label(f'rho{fluid}-j2')} | {e['n']} | {e['generation']} | "
-            f"{d['mid']['median']:.4f} → {d['final']['median']:.4f} | "
-            f"{_pct(d['share_mid_less'])} / {_pct(d['share_mid_greater'])} / "
-            f"{_pct(d['share_equal'])} | {_g(d['p']) if 'p' in d else '–'} | "
-            f"{f['mid']['median']:.2f} → {f['final']['median']:.2f} | "
-            f"{_pct(f['share_mid_greater'])} / {_pct(f['share_mid_less'])} | "
-            f"{_g(f['p']) if 'p' in f else '–'} |"
-        )
-    v["c7_table"] = "\n".join(rows)
+    v["c7_table"] = macro(TEMPLATE, "c7_table", rows)
     water = seven.get(WATER, {}).get("distance")
     v["c7_water_gap"] = (
         f"{1000 * (water['final']['median'] - water['mid']['median']):.1f} mm" if water else "–"
@@ -154,33 +126,20 @@ def _claim_8(x: _Summaries, v: dict) -> None:
     c8 = text["claims"]["8"]
     t, sh = c8["tests"], c8["shapes"]
     fc = text["conditions"]
-    v["c8_tests"] = "; ".join(
-        f"{label}: 3 joints {t[k]['median_3']:{fmt}}, 5 joints {t[k]['median_5']:{fmt}} {unit}, "
-        f"U = {t[k]['U']:.0f}, p = {_g(t[k]['p'])} (Holm {_g(t[k]['p_holm'])}), rank-biserial "
-        f"{_signed(t[k]['rank_biserial'], '.2f')}"
-        for k, label, fmt, unit in (
-            ("amplitude_deg", "amplitude (mean over the joints)", ".1f", "°"),
-            ("frequency_hz", "front joint's frequency", ".2f", "Hz"),
-        )
+    v["c8_tests"] = macro(
+        TEMPLATE,
+        "c8_tests",
+        [
+            ("amplitude (mean over the joints)", t["amplitude_deg"], ".1f", "°"),
+            ("front joint's frequency", t["frequency_hz"], ".2f", "Hz"),
+        ],
     )
     v["c8_n"] = "/".join(str(fc[cell(WATER, n)]["trials"]) for n in (3, 5))
-    rows = [
-        "| fish | lag front → tail (s) | front to back | tail/front amplitude | tail larger | "
-        "unbend/bend per joint, median (share > 1) |",
-        "|---|---|---|---|---|---|",
+    shapes = [
+        (n, {**sh[n], "pairs": list(zip(sh[n]["unbend_over_bend"], sh[n]["share_unbend_faster"]))})
+        for n in ("3", "5")
     ]
-    for n in ("3", "5"):
-        z = sh[n]
-        rows.append(
-            f"| {n} joints | {_miqr(z['lag_s'])} | {_pct(z['share_front_to_back'])} | "
-            f"{_miqr(z['amplitude_ratio'], '.2f')} | {_pct(z['share_tail_larger'])} | "
-            + ", ".join(
-                f"{u['median']:.2f} ({_pct(f)})"
-                for u, f in zip(z["unbend_over_bend"], z["share_unbend_faster"])
-            )
-            + " |"
-        )
-    v["c8_table"] = "\n".join(rows)
+    v["c8_table"] = macro(TEMPLATE, "c8_table", shapes)
     _text_verdict(text, v, "8")
 
 
