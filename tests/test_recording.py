@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -356,8 +357,12 @@ def test_analyze_plots_the_bags_data(recorded, tmp_path):
         rtol=0,
         atol=1e-12,
     )
-    bend = [np.abs(omega[theta[:, i] * omega[:, i] > 0, i]).mean() for i in range(2)]
-    unbend = [np.abs(omega[theta[:, i] * omega[:, i] < 0, i]).mean() for i in range(2)]
+
+    def mean_speed(moving: np.ndarray) -> float:  # a joint that never bends (or unbends): NaN
+        return float(np.abs(moving).mean()) if moving.size else math.nan
+
+    bend = [mean_speed(omega[theta[:, i] * omega[:, i] > 0, i]) for i in range(2)]
+    unbend = [mean_speed(omega[theta[:, i] * omega[:, i] < 0, i]) for i in range(2)]
     rows = list(csv.DictReader(open(out / "fig16_bend_unbend.csv")))
     np.testing.assert_allclose([float(r["bend_speed"]) for r in rows], bend, rtol=1e-12)
     np.testing.assert_allclose([float(r["unbend_speed"]) for r in rows], unbend, rtol=1e-12)
