@@ -21,6 +21,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from controller_node.genome import save_genome_file
+from fluid_sim_node.body import shown
 from fluidfish.files import atomic_write
 from fluidfish.params import StartupError
 
@@ -167,7 +168,7 @@ class ResultsWriter:
         # A setting the run's config.json does not hold came after it: the run had its default.
         old = {**_DECLARED, **old}
         differ = [
-            f"{k} was {old.get(k)!r}, now {v!r}"
+            f"{k} was {shown(old.get(k))}, now {shown(v)}"
             for k, v in config.items()
             if k not in RESUME_FREE and old.get(k) != v
         ]

@@ -26,7 +26,16 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
-__all__ = ["Box", "Hinge", "Body", "BodyError", "fish_urdf", "parse_urdf", "parse_cached"]
+__all__ = [
+    "Box",
+    "Hinge",
+    "Body",
+    "BodyError",
+    "fish_urdf",
+    "parse_urdf",
+    "parse_cached",
+    "shown",
+]
 
 #: Relative mismatch of a URDF's stated mass against the body density's beyond which it is named.
 MASS_TOLERANCE = 0.01
@@ -363,3 +372,14 @@ def parse_cached(text: str, target_limit_deg: float = 30.0) -> Body:
     """`parse_urdf`, remembered for the texts a process meets again (a config is validated
     every time it is copied)."""
     return parse_urdf(text, target_limit_deg)
+
+
+def shown(value) -> str:
+    """A setting as a one-line message names it: a URDF's text by its robot's name (a message
+    never holds a whole file), anything else as Python writes it."""
+    if isinstance(value, str) and value.lstrip().startswith("<"):
+        try:
+            return f"(the URDF of body {parse_cached(value).name})"
+        except BodyError:
+            return "(a URDF)"
+    return repr(value)

@@ -1167,6 +1167,7 @@ def test_the_bodies_experiment_compares_each_body_with_the_built_in_fish(tmp_pat
         timeout=120,
     )  # fmt: skip
     assert other.returncode == 2 and "only --trials may grow" in other.stderr
+    assert "(the URDF of body tapered_fish)" in other.stderr and "<?xml" not in other.stderr
     topo = subprocess.run(
         [str(FLUIDFISH), "experiment", "topology", "--body", str(bodies[0]), "--out",
          str(tmp_path / "t")],

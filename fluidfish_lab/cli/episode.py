@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fluid_sim_node.body import shown
 from fluid_sim_node.config import RUN_FIELDS
 
 from .common import UserError, field_flag, with_body_joints
@@ -44,18 +45,6 @@ def resolve_genome(spec: str, joints: int | None) -> tuple[int, np.ndarray, str]
     return file_joints, genome, spec
 
 
-def _shown(value) -> str:
-    """A setting as a note names it: a URDF by its robot's name, the rest as Python writes it."""
-    if isinstance(value, str) and value.lstrip().startswith("<"):
-        from fluid_sim_node.body import BodyError, parse_urdf
-
-        try:
-            return f"(the URDF of body {parse_urdf(value).name})"
-        except BodyError:
-            return "(a URDF)"
-    return repr(value)
-
-
 def episode_physics(args, sim_cls) -> dict:
     """The episode's physics: each flag given; else, for a genome file in a results folder, the
     run's own (its config.json: a fish evolved in air re-runs in air, said in one line); else the
@@ -78,11 +67,11 @@ def episode_physics(args, sim_cls) -> dict:
         if given is not None:
             physics[n] = given
             if n in run and run[n] != given:
-                overridden.append(f"{n} {_shown(run[n])} there, {_shown(given)} here")
+                overridden.append(f"{n} {shown(run[n])} there, {shown(given)} here")
         elif n in run:
             physics[n] = run[n]
             if run[n] != defaults[n]:
-                taken.append(f"{n} {_shown(run[n])}")
+                taken.append(f"{n} {shown(run[n])}")
         else:
             physics[n] = defaults[n]
     if taken:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from fluid_sim_node.body import shown as _shown
 from fluid_sim_node.config import PHYSICS_VERSION
 from fluidfish.files import atomic_json
 
@@ -127,7 +128,9 @@ def _keep_request(out: Path, request: dict, resume: bool, ppo: bool) -> None:
         if ppo and not saved["ppo"]:
             saved["ppo"] = True  # PPO's trials are added, nothing run changes
         differ = [
-            f"{k} {saved.get(k)!r} -> {request[k]!r}" for k in fixed if saved.get(k) != request[k]
+            f"{k} {_shown(saved.get(k))} -> {_shown(request[k])}"
+            for k in fixed
+            if saved.get(k) != request[k]
         ]
         if differ:
             raise ExperimentError(
