@@ -376,7 +376,9 @@ def parse_cached(text: str, target_limit_deg: float = 30.0) -> Body:
 
 def shown(value) -> str:
     """A setting as a one-line message names it: a URDF's text by its robot's name (a message
-    never holds a whole file), anything else as Python writes it."""
+    never holds a whole file), a list item by item, anything else as Python writes it."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(shown(v) for v in value) + "]"
     if isinstance(value, str) and value.lstrip().startswith("<"):
         try:
             return f"(the URDF of body {parse_cached(value).name})"
