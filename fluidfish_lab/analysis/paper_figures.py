@@ -9,6 +9,7 @@ writes one PNG at 120 dpi.
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +27,8 @@ __all__ = [
     "fig16_bend_unbend",
     "fig18_20_fitness",
     "fig23_topology",
+    "median_trial",
+    "write_csv",
 ]
 
 
@@ -68,6 +71,20 @@ class FitnessPanel:
 
     title: str | None
     curves: list[Curve]
+
+
+def median_trial(trials: list):
+    """The trial of the median final distance (the lower one of an even count)."""
+    order = sorted(trials, key=lambda t: t.result["distance"])
+    return order[(len(order) - 1) // 2]
+
+
+def write_csv(path: Path, header: list[str], rows) -> None:
+    """A figure's CSV: the header, then the rows."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
 
 
 def _plt():

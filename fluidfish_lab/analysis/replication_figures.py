@@ -29,7 +29,6 @@ Each figure has a CSV of the numbers drawn.
 
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +37,7 @@ import numpy as np
 
 from ..bags.reader import read_bag
 from ..grid import cell
+from .bodies_figure import bodies_figure
 from .paper_figures import (
     Curve,
     FitnessPanel,
@@ -50,6 +50,12 @@ from .paper_figures import (
     fig23_topology,
     joint_column,
     joint_name,
+)
+from .paper_figures import (
+    median_trial as _median_trial,
+)
+from .paper_figures import (
+    write_csv as _csv,
 )
 from .replication import experiment_suffix, grid_name
 
@@ -115,18 +121,6 @@ def _trials(out: Path, trials: int | None = None) -> dict[str, list[TrialSeries]
     return by
 
 
-def _median_trial(trials: list[TrialSeries]) -> TrialSeries:
-    order = sorted(trials, key=lambda t: t.result["distance"])
-    return order[(len(order) - 1) // 2]
-
-
-def _csv(path: Path, header: list[str], rows) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
-
-
 def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> list[Path]:
     """Draw every figure of the module docstring for experiment folder `out` (its first
     `trials` of each condition, if given) into `figdir`."""
@@ -148,7 +142,7 @@ def experiment_figures(out: Path, figdir: Path, trials: int | None = None) -> li
     made += _fig18_20(by, figdir)
     made += _mid_run_figures(by, figdir)
     made += _fig23_25(by, figdir)
-    made += _fig_bodies(out, by, figdir)
+    made += bodies_figure(out, by, figdir)
     made += _fig_baselines(out, by, figdir)
     made += _optimiser_figure(out, figdir, first)
     return made
@@ -269,49 +263,6 @@ def _fig18_20(by: dict, figdir: Path) -> list[Path]:
     )
     _csv(figdir / "fig18_20_fitness.csv", ["condition", "generation", "q1", "median", "q3"], rows)
     return made
-
-
-def _fig_bodies(out: Path, by: dict, figdir: Path) -> list[Path]:
-    """The bodies experiment (kind `bodies`): in water, the built-in fish and each URDF body,
-    every trial's distance and the median trials' x(t), as Fig. 23 draws the topologies;
-    fig_bodies.csv holds every trial's distance."""
-    from fluid_sim_node.config import WATER_DENSITY
-
-    from ..grid import Condition, body_name, conditions
-
-    meta = Path(out) / "experiment.json"
-    plan = json.loads(meta.read_text()) if meta.is_file() else {}
-    if plan.get("kind") != "bodies":
-        return []
-    conds = conditions(
-        "bodies", plan.get("algorithm", "rcga"), plan.get("drag_model", "pressure"),
-        bodies=plan["bodies"],
-    )  # fmt: skip
-    cells = [(c, c.name) for c in conds if c.name in by]
-    if not cells:
-        return []
-
-    def label(c: Condition) -> str:
-        return "built-in fish" if c.body is None else body_name(c.body)
-
-    medians = [(label(c), _median_trial(by[name])) for c, name in cells]
-    path = fig23_topology(
-        {label(c): [t.result["distance"] for t in by[name]] for c, name in cells},
-        figdir / "fig_bodies.png",
-        f"Water ({WATER_DENSITY:g} kg/m^3): final distance by body, every trial",
-        [Curve(f"{lab}, median trial", med.t, med.x) for lab, med in medians],
-        xlabel="body",
-    )
-    _csv(
-        figdir / "fig_bodies.csv",
-        ["body", "joints", "trial", "distance_m"],
-        [
-            [label(c), c.joints, t.result["trial"], repr(float(t.result["distance"]))]
-            for c, name in cells
-            for t in by[name]
-        ],
-    )
-    return [path]
 
 
 def _fig23_25(by: dict, figdir: Path) -> list[Path]:

@@ -117,6 +117,18 @@ def with_body_joints(values: dict, joints_given) -> dict:
     return {**values, "joints": counted}
 
 
+def _file_flag(parser, spec, flag: str, with_default: bool, text: str):
+    """field_flag of a text parameter read from a file (param_field's file_flag)."""
+    return parser.add_argument(
+        flag,
+        dest=spec.name,
+        type=file_text,
+        default=spec.default if with_default else None,
+        metavar="FILE",
+        help=f"a file whose text is {spec.name}: {text}".replace("%", "%%"),
+    )
+
+
 def field_flag(
     parser,
     cls,
@@ -135,16 +147,8 @@ def field_flag(
     (spec,) = [s for s in param_specs(cls) if s.name == name]
     (declared,) = [f for f in dataclasses.fields(cls) if f.name == name]
     if declared.metadata.get("file_flag"):  # a text read from a file: --body FILE
-        return parser.add_argument(
-            flag or "--" + declared.metadata["file_flag"],
-            dest=name,
-            type=file_text,
-            default=spec.default if with_default else None,
-            metavar="FILE",
-            help=(f"a file whose text is {name}: " + (help or spec.description) + note).replace(
-                "%", "%%"
-            ),
-        )
+        flag = flag or "--" + declared.metadata["file_flag"]
+        return _file_flag(parser, spec, flag, with_default, (help or spec.description) + note)
     flag = flag or "--" + name.replace("_", "-")
     default = spec.default if with_default else None
     # argparse formats help with %: a declaration's "~1 %" would break --help.

@@ -70,24 +70,16 @@ def plan(
     conds = conditions(
         kind, algorithm, drag_model, baselines, densities, engine, ppo, bodies, **variants
     )
-    request = {
-        "kind": kind,
-        "trials": trials,
-        "generations": generations,
-        "population": population,
-        "seed": seed,
-        "algorithm": algorithm,
-        "drag_model": drag_model,
-        "baselines": baselines,
-        "densities": list(densities) if densities else None,
-        "physics_version": PHYSICS_VERSION,
-        "engine": engine,
-        "ppo": ppo,
-        "via_ros": bool(via_ros),  # kept: a resume runs its trials the same way
+    request = dict(
+        kind=kind, trials=trials, generations=generations, population=population, seed=seed,
+        algorithm=algorithm, drag_model=drag_model, baselines=baselines,
+        densities=list(densities) if densities else None, physics_version=PHYSICS_VERSION,
+        engine=engine, ppo=ppo,
+        via_ros=bool(via_ros),  # kept: a resume runs its trials the same way
         **{name: variants.get(name) for name in VARIANT_NAMES},
         # the URDFs' texts, only where given (experiments without keep their file unchanged)
         **({"bodies": list(bodies)} if bodies else {}),
-    }
+    )  # fmt: skip
     _keep_request(out, request, resume, ppo)
     specs = []  # trial-major: a partial run has the same trials done in every condition
     for k in range(request["trials"]):

@@ -480,36 +480,10 @@ class Probe:
         topics on as a Foxglove WebSocket server (foxglove_server.py) meanwhile."""
         from msgs_spec.msg import GenerationStats
 
-        from .dashboard import Dashboard, Row, Run, plain_line
+        from .dashboard import Dashboard, Row, plain_line
 
         full = _full(full)
-        names = [
-            "algorithm",
-            "seed",
-            "population",
-            "generations",
-            "fluid_density",
-            "joints",
-            "engine",
-            "workers",
-        ]
-        got = {
-            n: None if v is None else parameter_value_to_python(v)
-            for n, v in self.values(full, names).items()
-        }
-        if got.get("generations") is None:
-            raise ProbeError(f"node {full} is not an evolution node (it has no generations)")
-        run = Run(
-            full,
-            got["algorithm"],
-            got["seed"],
-            got["population"],
-            got["generations"],
-            got["fluid_density"],
-            got["joints"],
-            got["engine"],
-            tuple(got["workers"] or ()),
-        )
+        run = self._run_of(full)
         board = Dashboard(run)
         ns = full.rpartition("/")[0]
         qos = QoSProfile(
@@ -561,6 +535,19 @@ class Probe:
         if plain or code:
             out.write(f"fluidfish watch: {board.state}\n")
         return code
+
+    def _run_of(self, full: str):
+        """The dashboard's `Run` of the evolution node `full`, from its parameters."""
+        from .dashboard import Run
+
+        names = ("algorithm", "seed", "population", "generations", "fluid_density", "joints")
+        got = {
+            n: None if v is None else parameter_value_to_python(v)
+            for n, v in self.values(full, [*names, "engine", "workers"]).items()
+        }
+        if got.get("generations") is None:
+            raise ProbeError(f"node {full} is not an evolution node (it has no generations)")
+        return Run(full, *(got[n] for n in names), got["engine"], tuple(got["workers"] or ()))
 
     def _foxglove(self, ns: str, port: int, host: str, out):
         """A Foxglove WebSocket server fed by raw subscriptions to the run's recorded topics
