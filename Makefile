@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: replication-controls replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report replication-full-save optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication-text-report replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: replication-controls replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report replication-full-save optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -96,14 +96,6 @@ replication-sensitivity: setup
 replication-sensitivity-report: setup
 	$(VENV)/bin/fluidfish analyze runs/sensitivity-torque --out docs/replication/sensitivity-torque
 	cp runs/sensitivity-torque/summary.md runs/sensitivity-torque/summary.json runs/sensitivity-torque/timing.json docs/replication/sensitivity-torque/
-	$(MAKE) replication-md
-
-# Claims 6-8 (REPLICATION.md "Beyond the five"): the grid's run with every trial's full record
-# (runs/full-mujoco, continued by replication-full), its figures and summary into
-# docs/replication/text/.
-replication-text-report: setup
-	$(VENV)/bin/fluidfish analyze runs/full-mujoco --out docs/replication/text
-	cp runs/full-mujoco/summary.md runs/full-mujoco/summary.json runs/full-mujoco/timing.json docs/replication/text/
 	$(MAKE) replication-md
 
 # The same grid's partial run on PyBullet (runs/full, stopped at 55 trials when the MuJoCo world

@@ -102,6 +102,32 @@ def _mean_lag(lags) -> float:
     return float(np.mean(x[np.isfinite(x)])) if np.isfinite(x).any() else float("nan")
 
 
+def wave_phases(trials: list) -> list[dict]:
+    """The wave as phase (RULES section 3), per adjacent joint pair: the circular mean and
+    circular standard deviation over the trials of the pair's phase lag at the front joint's
+    frequency, degrees in (-180, 180], positive from head to tail (scipy's circular
+    statistics), and how many trials' pair oscillates."""
+    from scipy import stats
+
+    lags = np.array([t["phase_lag_deg"] for t in trials], dtype=float)  # (trials, pairs)
+    out = []
+    for k in range(lags.shape[1]):
+        x = lags[:, k][np.isfinite(lags[:, k])]
+        if not x.size:
+            out.append({"pair": f"{k + 1}-{k + 2}", "n": 0, "mean_deg": None, "sd_deg": None})
+            continue
+        mean = float(stats.circmean(x, high=180.0, low=-180.0))
+        out.append(
+            {
+                "pair": f"{k + 1}-{k + 2}",
+                "n": int(x.size),
+                "mean_deg": -180.0 + (mean + 180.0) % 360.0 if mean > 180.0 else mean,
+                "sd_deg": float(stats.circstd(x, high=180.0, low=-180.0)),
+            }
+        )
+    return out
+
+
 def _shape_tests(trials: list) -> list:
     amp = [t["amplitude_5_95_deg"] for t in trials]
     n = len(trials[0]["unbend_over_bend"])
@@ -321,6 +347,7 @@ def write_verdicts(out: Path, dest: Path, controls: Path | None = None) -> list[
                 "trials": {_name(k): v for k, v in trials.items()},
                 "claims": judged,
                 "swimming": {_name(k): swimming_medians(v) for k, v in sorted(grid.items())},
+                "wave": {_name(k): wave_phases(v) for k, v in sorted(grid.items())},
             },
             indent=1,
         )

@@ -298,12 +298,26 @@ def _claim_2_five_joints(x: _Summaries, v: dict) -> None:
             + (
                 "its wave runs front to back too."
                 if lag5 > 0
-                else "between its end joints the wave runs from tail to head in most trials, a "
-                "different gait from the 2-joint fish's."
+                else "measured so, between its end joints, the wave would run from tail to head "
+                "in most trials; but a lag in seconds is defined only modulo half a period"
+                + (
+                    ", and as a phase between adjacent joints (the rules' section above) it runs "
+                    "from head to tail."
+                    if _phase_head_to_tail(x, cell(WATER, 5))
+                    else "."
+                )
             )
         )
     else:
         v["c2_j5"] = ""
+
+
+def _phase_head_to_tail(x: _Summaries, name: str) -> bool:
+    """Whether every adjacent joint pair of condition `name` has a positive circular mean phase
+    (rules.json's wave, from head to tail); False without it."""
+    pairs = ((x.s.get("rules") or {}).get("wave") or {}).get(name) or []
+    means = [p["mean_deg"] for p in pairs if p["n"]]
+    return bool(means) and all(m > 0 for m in means)
 
 
 def _claim_3(x: _Summaries, v: dict) -> None:

@@ -49,7 +49,9 @@ def load_summaries(docs: Path) -> dict:
             ) from None
         except (OSError, json.JSONDecodeError) as exc:
             raise ReportError(f"{path} cannot be read: {exc}") from None
-    out["text"] = _optional(docs / "text" / "summary.json")
+    # Claims 6-8 need every trial's full record and its mid-run elite: the grid's own summary
+    # holds them once its trials keep them (all 240 since the grid was run again with them).
+    out["text"] = out["full"] if {"6", "7", "8"} <= set(out["full"]["claims"]) else None
     out["rules"] = _optional(docs / "full" / "rules.json")  # RULES.md's verdicts (verdicts.py)
     out["limits"] = _optional(docs / "limits" / "limits.json")  # the sweeps (limits.py)
     out["optimisers"] = {

@@ -125,7 +125,41 @@ def _by_the_rules(judged: dict | None, v: dict) -> None:
         trials=", ".join(f"{k} {n}" for k, n in sorted(judged["trials"].items())),
         claims=claims,
         swimming=judged.get("swimming", {}),
+        strouhal=_strouhal(judged.get("swimming", {})),
+        wave=_wave(judged.get("wave", {})),
     )
+
+
+def _strouhal(swimming: dict) -> dict | None:
+    """Where the conditions' Strouhal numbers lie against the biological 0.2-0.4."""
+    st = [m["strouhal"] for m in swimming.values() if m["strouhal"] == m["strouhal"]]
+    if not st:
+        return None
+    low, high = min(st), max(st)
+    where = (
+        "above" if low > 0.4 else "below" if high < 0.2 else "within"
+        if low >= 0.2 and high <= 0.4 else "partly outside"
+    )  # fmt: skip
+    return {"low": low, "high": high, "where": where}
+
+
+def _wave(wave: dict) -> dict | None:
+    """The wave-as-phase table: its joint pairs (the widest fish's) and a row a condition, its
+    cells padded to them, and the direction of its mean wave."""
+    if not wave:
+        return None
+    width = max(len(pairs) for pairs in wave.values())
+    rows = []
+    for name, pairs in wave.items():
+        means = [p["mean_deg"] for p in pairs if p["n"]]
+        direction = (
+            "head to tail" if means and all(m > 0 for m in means)
+            else "tail to head" if means and all(m < 0 for m in means)
+            else "mixed"
+        )  # fmt: skip
+        rows.append({"name": name, "cells": pairs + [{"n": 0}] * (width - len(pairs)),
+                     "direction": direction})  # fmt: skip
+    return {"pairs": [f"{k + 1}-{k + 2}" for k in range(width)], "rows": rows}
 
 
 def _limits(judged: dict | None, v: dict) -> None:
