@@ -73,12 +73,14 @@ replication-rules: setup
 
 # The controls of RULES.md section 6 that evolve: random search of the RCGA's budget in air and
 # water (claim 4b), and the paper's literal setting (its drag law, one engine step of 1/60 s, no
-# centre-of-mass law) across the six densities, on PyBullet (the engine whose joint-coordinate
-# integrator drifts as PhysX's), 10 trials x 250 x 30 (resumable; about an hour on 2 cores).
+# centre-of-mass law) across the six densities, 10 trials x 250 x 30, on the MuJoCo world: the
+# grid's engine, so that random search meets the RCGA it is judged against on the same physics,
+# and a joint-coordinate integrator that drifts as PhysX's and PyBullet's do (docs/model.md);
+# resumable, about 20 min on 2 cores (on PyBullet, --engine pybullet, about 3 h).
 CONTROLS_SCALE := --trials 10 --generations 250 --population 30
 replication-controls: setup
 	$(PY) tools/finished_trials.py restore docs/replication/controls/trials runs/controls
-	nice -n 19 $(VENV)/bin/fluidfish experiment controls --engine pybullet $(CONTROLS_SCALE) --out runs/controls --resume
+	nice -n 19 $(VENV)/bin/fluidfish experiment controls --engine mujoco $(CONTROLS_SCALE) --out runs/controls --resume
 	$(PY) tools/finished_trials.py save runs/controls docs/replication/controls/trials
 
 # The sine baseline over a grid that contains its optimum (frequencies to the controller's
