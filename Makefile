@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: replication-controls replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report replication-full-save optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: replication-controls replication-controls-report replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report replication-full-save optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -82,6 +82,14 @@ replication-controls: setup
 	$(PY) tools/finished_trials.py restore docs/replication/controls/trials runs/controls
 	nice -n 19 $(VENV)/bin/fluidfish experiment controls --engine mujoco $(CONTROLS_SCALE) --out runs/controls --resume
 	$(PY) tools/finished_trials.py save runs/controls docs/replication/controls/trials
+	$(MAKE) replication-controls-report
+
+# The controls' numbers (docs/replication/controls/controls.json: random search against the
+# grid's RCGA, the literal setting with its drift in vacuum and its claims by the rules), then
+# claim 4b by the rules and REPLICATION.md.
+replication-controls-report: setup
+	$(PY) -m fluidfish_lab.analysis.control_runs runs/controls runs/full-mujoco docs/replication/controls
+	$(MAKE) replication-rules
 
 # The sine baseline over a grid that contains its optimum (frequencies to the controller's
 # Nyquist rate, waves either way, amplitudes to the joint limit), per condition of the grid:

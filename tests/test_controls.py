@@ -80,3 +80,47 @@ def test_a_fish_in_vacuum_is_moved_by_its_integrator_only(tmp_path, literal):
         assert abs(d) < 1e-9, d
     else:
         assert r["condition"]["literal"] is True and np.isfinite(d)
+
+
+def test_the_controls_numbers_from_a_small_controls_experiment_and_grid(tmp_path):
+    """control_runs over a real controls experiment (random search in air and water, the
+    literal setting in two fluids) and a real grid: the random search's and the RCGA's final
+    distances as their result.json files hold them, the literal fish's distance beside its
+    drift in vacuum (vacuum_distance of its own genome), and the literal claims judged by the
+    same rules; REPLICATION's controls block renders them."""
+    from fluidfish_lab.analysis.control_runs import control_runs
+    from fluidfish_lab.analysis.controls import vacuum_distance
+    from fluidfish_lab.analysis.report.judged import _controls
+
+    small = ["--engine", "mujoco", "--trials", "2", "--generations", "2", "--population", "6",
+             "--densities", "1.2,998.2"]  # fmt: skip
+    for kind, out in (("controls", tmp_path / "c"), ("density", tmp_path / "g")):
+        p = subprocess.run(
+            [FLUIDFISH, "experiment", kind, *small, "--out", str(out)],
+            capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        assert p.returncode == 0, p.stderr
+    got = control_runs(tmp_path / "c", tmp_path / "g")
+
+    def distances(folder):
+        return sorted(
+            json.loads(f.read_text())["distance"] for f in folder.glob("trial-*/result.json")
+        )
+
+    for rho in ("1.2", "998.2"):
+        random = distances(tmp_path / "c" / f"rho{rho}-j2-random")
+        rcga = distances(tmp_path / "g" / f"rho{rho}-j2")
+        assert got["random"][rho]["random"]["median"] == pytest.approx(np.median(random))
+        assert got["random"][rho]["rcga"]["median"] == pytest.approx(np.median(rcga))
+        lit = tmp_path / "c" / f"rho{rho}-j2-paper-literal"
+        vac = sorted(vacuum_distance(t) for t in sorted(lit.glob("trial-*")))
+        assert got["literal"][rho]["vacuum"]["median"] == pytest.approx(np.median(vac))
+        assert got["literal"][rho]["distance"]["n"] == 2
+    assert set(got["literal_claims"]) == {"1", "2", "3", "6"}
+    v = {}
+    _controls(got, None, v)
+    assert "**Random search of the RCGA's budget**" in v["controls_block"]
+    assert (
+        "| 998.2 kg/m³ |" in v["controls_block"]
+        and "Judged by the same rules" in v["controls_block"]
+    )

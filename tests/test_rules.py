@@ -252,3 +252,24 @@ def test_the_wide_sine_grid_contains_the_old_one_and_its_optimum():
     np.testing.assert_array_equal(old, [wide[where[(f, p, 30.0)]] for f, p in gaits.SWEEP])
     f_best = gaits.WIDE_SWEEP[int(np.argmax(wide))][0]
     assert gaits.WIDE_FREQUENCIES[0] < f_best < gaits.WIDE_FREQUENCIES[-1]
+
+
+def test_the_wave_as_phase_is_a_circular_mean_over_the_trials():
+    """Two trials whose pair lags are 170 and -170 degrees: the same wave, near half a period,
+    whose circular mean is 180 (an arithmetic mean would say 0, no wave); 10 and 30 degrees:
+    20, with the circular SD sqrt(-2 ln R) of R = cos 10 degrees, by hand; a pair that does not
+    oscillate in any trial has no mean."""
+    import math
+
+    from fluidfish_lab.analysis.verdicts import wave_phases
+
+    trials = [
+        {"phase_lag_deg": [170.0, 10.0, math.nan]},
+        {"phase_lag_deg": [-170.0, 30.0, math.nan]},
+    ]
+    a, b, c = wave_phases(trials)
+    assert abs(abs(a["mean_deg"]) - 180.0) < 1e-9 and a["n"] == 2
+    assert b["mean_deg"] == pytest.approx(20.0)
+    sd = math.degrees(math.sqrt(-2 * math.log(math.cos(math.radians(10.0)))))
+    assert b["sd_deg"] == pytest.approx(sd)
+    assert c == {"pair": "3-4", "n": 0, "mean_deg": None, "sd_deg": None}

@@ -60,14 +60,17 @@ def _mid_measures(folder: Path) -> dict | None:
     return m
 
 
-def load_grid(out: Path) -> dict:
+def load_grid(out: Path, literal: bool = False) -> dict:
     """{(density, joints): [trial rows]} of the grid's default conditions (RCGA, pressure law,
-    no variant), each row result.json's numbers with RULES' measures and the mid-run elite's."""
+    no variant; or, literal=True, the paper's literal setting of a controls experiment), each row
+    result.json's numbers with RULES' measures and the mid-run elite's."""
     grid: dict = {}
     for path in sorted(Path(out).glob("rho*-j*/trial-*/result.json")):
         r = json.loads(path.read_text())
         c = r["condition"]
-        if c.get("algorithm", "rcga") != "rcga" or c.get("drag_model", "pressure") != "pressure":
+        if c.get("algorithm", "rcga") != "rcga" or bool(c.get("literal")) != literal:
+            continue
+        if not literal and c.get("drag_model", "pressure") != "pressure":
             continue
         if not (path.parent / "best_genome.json").is_file():
             continue
@@ -292,6 +295,14 @@ def _claim7(grid: dict) -> dict | None:
         return None
     outcomes = rules.judge([t for *_, t in seven])
     return _claim([(w, c, t, o) for (w, c, t), o in zip(seven, outcomes)])
+
+
+def judge_literal(grid: dict) -> dict:
+    """Claims 1, 6, 2 and 3 by the same rules under the paper's literal setting (a controls
+    experiment's literal trials, load_grid(..., literal=True)): its drag law, one engine step
+    of 1/60 s, no centre-of-mass law."""
+    two = sorted(c for c in grid if c[1] == 2)
+    return _density_claims(grid, two) if len(two) > 1 else {}
 
 
 def judge_grid(grid: dict, random: dict | None = None) -> dict:

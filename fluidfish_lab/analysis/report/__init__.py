@@ -29,7 +29,7 @@ from .claims import (
     _torque_study,
 )
 from .common import ALPHA, ReportError, _Summaries, load_summaries, verdict
-from .judged import _by_the_rules, _limits, _paper_beside
+from .judged import _by_the_rules, _controls, _limits, _paper_beside
 from .studies import (
     ROBUST_LIMITS,  # noqa: F401
     _baselines,
@@ -65,6 +65,7 @@ def values(s: dict) -> dict:
         part(x, v)
     _by_the_rules(s.get("rules"), v)
     _limits(s.get("limits"), v)
+    _controls(s.get("controls"), s.get("sine_grid"), v)
     _paper_beside(x, s.get("rules"), v)
     return v
 

@@ -54,6 +54,8 @@ def load_summaries(docs: Path) -> dict:
     out["text"] = out["full"] if {"6", "7", "8"} <= set(out["full"]["claims"]) else None
     out["rules"] = _optional(docs / "full" / "rules.json")  # RULES.md's verdicts (verdicts.py)
     out["limits"] = _optional(docs / "limits" / "limits.json")  # the sweeps (limits.py)
+    out["controls"] = _optional(docs / "controls" / "controls.json")  # (control_runs.py)
+    out["sine_grid"] = _csv_rows(docs / "controls" / "sine_grid.csv")  # (controls.py)
     out["optimisers"] = {
         "summary": _optional(docs / "optimisers" / "summary.json"),
         "plan": _optional(docs / "optimisers" / "experiment.json"),
@@ -78,6 +80,17 @@ def load_summaries(docs: Path) -> dict:
 #: The robustness study's rows (docs/replication/robustness/NAME/), as grid.ROBUSTNESS declares
 #: them: name, what the variant changes.
 ROBUSTNESS = tuple((v.name, v.label) for v in ROBUSTNESS_VARIANTS)
+
+
+def _csv_rows(path: Path) -> list[dict] | None:
+    """A table's rows as dicts of text, or None while it is not made."""
+    import csv
+
+    try:
+        with open(path, newline="") as fh:
+            return list(csv.DictReader(fh))
+    except FileNotFoundError:
+        return None
 
 
 def _optional(path: Path) -> dict | None:

@@ -162,6 +162,21 @@ def _wave(wave: dict) -> dict | None:
     return {"pairs": [f"{k + 1}-{k + 2}" for k in range(width)], "rows": rows}
 
 
+def _controls(controls: dict | None, sine: list | None, v: dict) -> None:
+    """The controls of RULES.md section 6 (analysis/control_runs.py's controls.json, and the
+    sine grid's CSV): random search against the RCGA, the literal setting with its drift in
+    vacuum and its claims by the same rules, the sine baseline's optimum."""
+    claims = [
+        {"claim": k, "verdict": c["verdict"]}
+        for k, c in sorted(
+            ((controls or {}).get("literal_claims") or {}).items(), key=lambda kc: int(kc[0])
+        )
+    ]
+    v["controls_block"] = render(
+        "controls.md.j2", controls=controls, literal_claims=claims, sine=sine
+    )
+
+
 def _limits(judged: dict | None, v: dict) -> None:
     """The actuator-limit sweeps (analysis/limits.py's limits.json): claim 1 per row, claims
     2-3 per cell, counted; and what the density claim becomes."""
