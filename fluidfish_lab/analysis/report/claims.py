@@ -13,7 +13,6 @@ from .common import (
     _direction,
     _engines_table,
     _g,
-    _gait,
     _label,
     _list,
     _miqr,
@@ -26,6 +25,10 @@ from .common import (
     _tests_text,
     verdict,
 )
+from .prose import macro
+
+#: The template of claims 1-5's tables and lists.
+TEMPLATE = "claims.md.j2"
 
 
 def claim_parts(full: dict) -> dict[str, list[tuple[str, bool]]]:
@@ -144,16 +147,10 @@ def _claim_1(x: _Summaries, v: dict) -> None:
     c1 = full["claims"]["1"]
     meds = [fc[cell(d, 2)]["distance"]["median"] for d in dens]
     monotone = all(a > b for a, b in zip(meds, meds[1:]))
-    v["c1_table_head"] = "| fluid (kg/m³) | " + " | ".join(dens) + " |\n|---|" + "---|" * len(dens)
-    v["c1_table_dist"] = (
-        "| final best distance in 5 s, median [IQR] (m) | "
-        + " | ".join(_miqr(fc[cell(d, 2)]["distance"]) for d in dens)
-        + " |"
-    )
-    v["c1_table_gait"] = (
-        "| best sine gait of the sweep (m) | "
-        + " | ".join(_gait(fc[cell(d, 2)]["best_sine_gait"]) for d in dens)
-        + " |"
+    v["c1_table_head"] = macro(TEMPLATE, "table_head", "fluid (kg/m³)", dens)
+    v["c1_table_dist"] = macro(TEMPLATE, "c1_dist", [fc[cell(d, 2)]["distance"] for d in dens])
+    v["c1_table_gait"] = macro(
+        TEMPLATE, "c1_gait", [fc[cell(d, 2)]["best_sine_gait"] for d in dens]
     )
     v["c1_rho"], v["c1_p"], v["c1_n"] = (
         f"{c1['spearman_rho']:.3f}".replace("-", "−"),
@@ -329,9 +326,10 @@ def _claim_3(x: _Summaries, v: dict) -> None:
         f"joint {j}" + (" (front)" if j == 0 else " (the tail)" if j == k - 1 else "")
         for j in range(k)
     ]
-    v["c3_joints"] = "; ".join(
-        f"{n} {_miqr(d, '.2f')}, above 1 in {_pct(sh)}"
-        for n, d, sh in zip(names, c3["unbend_over_bend"], c3["share_unbend_faster"])
+    v["c3_joints"] = macro(
+        TEMPLATE,
+        "c3_joints",
+        list(zip(names, c3["unbend_over_bend"], c3["share_unbend_faster"])),
     )
     exceptions = [
         f"joint {j} at {d} kg/m³ ({u['median']:.2f})"
@@ -357,8 +355,8 @@ def _claim_4(x: _Summaries, v: dict) -> None:
     """The fields of claim 4."""
     full = x.full
     c4 = full["claims"]["4"]
-    v["c4_curves"] = "; ".join(
-        f"{_label(n)} {c4[n]['first']:.1f} → {c4[n]['last']:.1f}" for n in sorted(c4, key=_order)
+    v["c4_curves"] = macro(
+        TEMPLATE, "c4_curves", [(_label(n), c4[n]) for n in sorted(c4, key=_order)]
     )
     shares = [c4[n]["share_rising"] for n in c4]
     v["c4_rising"] = (
@@ -379,11 +377,7 @@ def _claim_5(x: _Summaries, v: dict) -> None:
     """The fields of claim 5."""
     full, red, fc, d32, d25 = x.full, x.red, x.fc, x.d32, x.d25
     topo = {n: fc.get(cell(WATER, n)) for n in (2, 3, 5)}
-    v["c5_table"] = (
-        "| joints | 2 | 3 | 5 |\n|---|---|---|---|\n| distance, median [IQR] (m) | "
-        + " | ".join(_miqr(topo[n]["distance"]) for n in (2, 3, 5))
-        + " |"
-    )
+    v["c5_table"] = macro(TEMPLATE, "c5_table", [topo[n]["distance"] for n in (2, 3, 5)])
     tests = {(t["a"], t["b"]): t for t in full["claims"]["5"]}
     v["c5_n"] = "/".join(str(topo[n]["trials"]) for n in (2, 3, 5))
     v["c5_tests"] = _tests_text(tests)
@@ -444,28 +438,14 @@ def _torque_table(x: _Summaries) -> str:
     fc, tc = x.fc, x.s["torque"]["conditions"]
     budget = x.s["torque"]["run"]["plan"]["total_torque"]
     joints = [n for n in (2, 3, 5) if cell(WATER, n) in tc]
-
-    def row(label, cell):
-        return f"| {label} | " + " | ".join(cell(n) for n in joints) + " |"
-
-    return "\n".join(
-        [
-            "| joints | " + " | ".join(str(n) for n in joints) + " |",
-            "|---|" + "---|" * len(joints),
-            row("torque limit per joint (N m)", lambda n: f"{budget / n:.4g}"),
-            row(
-                f"distance, median [IQR] (m), {budget:g} N m shared",
-                lambda n: _miqr(tc[cell(WATER, n)]["distance"]),
-            ),
-            row(
-                "the grid's, 0.01 N m a joint (m)",
-                lambda n: _miqr(fc[cell(WATER, n)]["distance"]),
-            ),
-            row(
-                "best sine gait, shared torque (m)",
-                lambda n: _gait(tc[cell(WATER, n)]["best_sine_gait"]),
-            ),
-        ]
+    return macro(
+        TEMPLATE,
+        "t_table",
+        budget,
+        joints,
+        [tc[cell(WATER, n)]["distance"] for n in joints],
+        [fc[cell(WATER, n)]["distance"] for n in joints],
+        [tc[cell(WATER, n)]["best_sine_gait"] for n in joints],
     )
 
 
