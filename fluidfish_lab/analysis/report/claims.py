@@ -168,28 +168,10 @@ def _claim_1(x: _Summaries, v: dict) -> None:
         fc[cell(d, 2)]["distance"]["median"] / fc[cell(d, 2)]["best_sine_gait"]["distance"] - 1
         for d in dens
     ]
-    v["c1_gait_gain"] = (
-        f"the evolved fish beat the best sine gait in every fluid, by {100 * min(gains):.0f}-"
-        f"{100 * max(gains):.0f} %"
-        if min(gains) > 0
-        else f"the evolved fish beat the best sine gait in {sum(g > 0 for g in gains)} of "
-        f"{len(gains)} fluids"
-    )
+    v["c1_gait_gain"] = macro(TEMPLATE, "c1_gait_gain", gains)
     v["c1_verdict"] = _claim_verdict(x, "1")
-    v["c1_water_gait"] = (
-        f"{water['frequency_hz'][0]['median']:.2f} Hz, "
-        f"±{water['amplitude_deg'][0]['median']:.0f}° "
-        f"front, ±{water['amplitude_deg'][-1]['median']:.0f}° tail"
-    )
-    if air:
-        f = air["frequency_hz"][0]
-        a = air["amplitude_deg"][0]
-        v["c1_air_gait"] = (
-            f"a {f['q1']:.1f}-{f['q3']:.1f} Hz oscillation (interquartile range over the trials) "
-            f"of ±{a['q1']:.0f}-{a['q3']:.0f}°"
-        )
-    else:
-        v["c1_air_gait"] = "(no air trials)"
+    v["c1_water_gait"] = macro(TEMPLATE, "c1_water_gait", water)
+    v["c1_air_gait"] = macro(TEMPLATE, "c1_air_gait", air)
 
 
 def _claim_2(x: _Summaries, v: dict) -> None:
@@ -201,25 +183,12 @@ def _claim_2(x: _Summaries, v: dict) -> None:
     v["c2_ftb"] = _pct(c2["share_front_to_back"])
     v["c2_ratio"] = _miqr(c2["amplitude_ratio"], ".2f")
     v["c2_larger"] = _pct(c2["share_tail_larger"])
-    v["c2_water"] = (
-        f"in water the lag is {water['lag_s']['median']:.3f} s and the tail/front ratio "
-        f"{water['amplitude_ratio']['median']:.2f}"
-    )
-    if air:
-        v["c2_air"] = (
-            f"in air the lag is {air['lag_s']['median']:.3f} s "
-            f"({air['lag_s']['median'] * 60:.0f} control steps) and the ratio "
-            f"{air['amplitude_ratio']['median']:.2f}"
-        )
-    else:
-        v["c2_air"] = ""
+    v["c2_water"] = macro(TEMPLATE, "c2_water", water)
+    v["c2_air"] = macro(TEMPLATE, "c2_air", air)
     tail_from = _claim_2_fluids(x, v)
     _claim_2_parts(x, v, tail_from)
     v["c2_verdict"] = _claim_verdict(x, "2")
-    v["c2_reduced"] = (
-        f"lag {r2['lag_s']['median']:.3f} s, front to back in {_pct(r2['share_front_to_back'])}, "
-        f"ratio {r2['amplitude_ratio']['median']:.2f}, larger in {_pct(r2['share_tail_larger'])}"
-    )
+    v["c2_reduced"] = macro(TEMPLATE, "c2_reduced", r2)
     _claim_2_five_joints(x, v)
 
 
