@@ -271,3 +271,34 @@ def test_the_prose_templates_say_what_their_records_hold_and_refuse_a_missing_fi
     del row["claim2"]
     with pytest.raises(jinja2.UndefinedError, match="claim2"):
         render("limits.md.j2", judged={"rows": [row]}, rows=[row], density=None)
+
+
+def test_the_claims_templates_say_each_case_the_data_can_have():
+    """The branches of claims.md.j2 that the committed data does not reach, each said as the
+    report would say it: a lag not positive in some fluid, a tail larger only from a density
+    on or nowhere, a fish that does not oscillate, a 5-joint wave front to back, no air trial,
+    a sine gait that beats the evolved fish."""
+    from fluidfish_lab.analysis.report.prose import macro
+
+    def m(name, *args):
+        return macro("claims.md.j2", name, *args)
+
+    assert m("c2_wave_fluids", {"1.2": -0.1, "200": 0.2, "998.2": 0.3}) == (
+        "the median lag is positive in 200 kg/m³ and 998.2 kg/m³"
+    )
+    assert m("c2_tail_fluids", [("1.2", 0.9), ("998.2", 1.2)], "998.2", "1.2") == (
+        "the median tail/front ratio is above 1 only from 998.2 kg/m³ on (1.2: 0.900, 998.2: "
+        "1.200)"
+    )
+    assert m("c2_tail_fluids", [("1.2", 0.9)], None, "1.2").startswith(
+        "the median tail/front ratio is not above 1 even in water"
+    )
+    assert m("c2_periodic", [{"q1": 0, "median": 1}]).startswith("Not every evolved fish")
+    assert m("c2_j5", {"median": 0.1, "q1": -0.1, "q3": 0.2}, False) == (
+        "The 5-joint fish's lag from the first to the last joint is +0.100 s median [−0.100, "
+        "+0.200]: its wave runs front to back too."
+    )
+    assert m("c2_j5", None, False) == "" and m("c1_air_gait", None) == "(no air trials)"
+    assert m("c1_gait_gain", [0.1, -0.2, 0.3]) == (
+        "the evolved fish beat the best sine gait in 2 of 3 fluids"
+    )

@@ -20,7 +20,6 @@ from .common import (
     _pct,
     _rise_after,
     _share_by,
-    _signed,
     _Summaries,
     _tests_text,
     verdict,
@@ -199,25 +198,10 @@ def _claim_2_fluids(x: _Summaries, v: dict):
     ratios = {d: fc[cell(d, 2)]["amplitude_ratio"]["median"] for d in dens}
     lags = {d: fc[cell(d, 2)]["lag_s"]["median"] for d in dens}
     tail_from = next((d for i, d in enumerate(dens) if all(ratios[e] > 1 for e in dens[i:])), None)
-    wave_all = all(lag > 0 for lag in lags.values())
-    v["c2_wave_fluids"] = (
-        "the median lag is positive in every fluid"
-        if wave_all
-        else "the median lag is positive in " + _list([f"{d} kg/m³" for d in dens if lags[d] > 0])
+    v["c2_wave_fluids"] = macro(TEMPLATE, "c2_wave_fluids", {d: lags[d] for d in dens})
+    v["c2_tail_fluids"] = macro(
+        TEMPLATE, "c2_tail_fluids", [(d, ratios[d]) for d in dens], tail_from, dens[0]
     )
-    per_fluid = ", ".join(f"{d}: {ratios[d]:.3f}" for d in dens)
-    if tail_from == dens[0]:
-        v["c2_tail_fluids"] = (
-            f"the median tail/front ratio is above 1 in every fluid ({per_fluid})"
-        )
-    elif tail_from is None:
-        v["c2_tail_fluids"] = (
-            f"the median tail/front ratio is not above 1 even in water ({per_fluid})"
-        )
-    else:
-        v["c2_tail_fluids"] = (
-            f"the median tail/front ratio is above 1 only from {tail_from} kg/m³ on ({per_fluid})"
-        )
     return tail_from
 
 
@@ -231,51 +215,21 @@ def _claim_2_parts(x: _Summaries, v: dict, tail_from) -> None:
         and c2["share_tail_larger"] > 0.5
         and tail_from == dens[0]
     )
-    v["c2_parts"] = (
-        f"the wave from front to back {'holds' if wave else 'does not hold'}; the larger tail "
-        + (
-            "holds"
-            if tail
-            else "holds in the pooled trials but not in every fluid"
-            if c2["amplitude_ratio"]["median"] > 1 and c2["share_tail_larger"] > 0.5
-            else "does not hold"
-        )
-    )
+    pooled_tail = c2["amplitude_ratio"]["median"] > 1 and c2["share_tail_larger"] > 0.5
+    v["c2_parts"] = macro(TEMPLATE, "c2_parts", wave, tail, pooled_tail)
     freq = [fc[cell(d, 2)]["frequency_hz"][0] for d in dens]
-    periodic = all(f["q1"] > 0 for f in freq)
-    v["c2_periodic"] = (
-        f"Every evolved fish oscillates periodically (all six panels; the front joint's dominant "
-        f"frequency, median by fluid, {min(f['median'] for f in freq):.2f}-"
-        f"{max(f['median'] for f in freq):.2f} Hz)"
-        if periodic
-        else "Not every evolved fish oscillates (a quarter or more of some fluid's trials have no "
-        "dominant frequency)"
-    )
+    v["c2_periodic"] = macro(TEMPLATE, "c2_periodic", freq)
 
 
 def _claim_2_five_joints(x: _Summaries, v: dict) -> None:
     """The 5-joint fish's wave between its end joints."""
     j5 = x.fc.get(cell(WATER, 5))
-    if j5:
-        lag5 = j5["lag_s"]["median"]
-        v["c2_j5"] = (
-            f"The 5-joint fish's lag from the first to the last joint is {_signed(lag5)} s median "
-            f"[{_signed(j5['lag_s']['q1'])}, {_signed(j5['lag_s']['q3'])}]: "
-            + (
-                "its wave runs front to back too."
-                if lag5 > 0
-                else "measured so, between its end joints, the wave would run from tail to head "
-                "in most trials; but a lag in seconds is defined only modulo half a period"
-                + (
-                    ", and as a phase between adjacent joints (the rules' section above) it runs "
-                    "from head to tail."
-                    if _phase_head_to_tail(x, cell(WATER, 5))
-                    else "."
-                )
-            )
-        )
-    else:
-        v["c2_j5"] = ""
+    v["c2_j5"] = macro(
+        TEMPLATE,
+        "c2_j5",
+        j5["lag_s"] if j5 else None,
+        _phase_head_to_tail(x, cell(WATER, 5)),
+    )
 
 
 def _phase_head_to_tail(x: _Summaries, name: str) -> bool:

@@ -26,7 +26,7 @@ def _environment():
         keep_trailing_newline=False,
         autoescape=False,
     )
-    from .common import _g, _gait, _miqr, _pct, _signed
+    from .common import _g, _gait, _list, _miqr, _pct, _signed
 
     env.filters["fmt"] = format
     env.filters["sig2"] = sig2
@@ -36,6 +36,8 @@ def _environment():
     env.filters["signed"] = _signed  # +0.15 / −0.13
     env.filters["minus"] = lambda text: text.replace("-", "−", 1) if text[:1] == "-" else text
     env.filters["gait"] = _gait  # a sine gait's distance (Hz, degrees)
+    env.filters["listed"] = _list  # "a, b and c"
+    env.filters["kgm3"] = lambda d: f"{d} kg/m³"
     env.filters["per_joint"] = lambda n, budget: f"{budget / n:.4g}"  # a budget shared
     return env
 
