@@ -11,6 +11,7 @@ import numpy as np
 from fluidfish.files import atomic_write
 
 from ..grid import cell
+from .paper_figures import joint_name
 from .replication import describe, experiment_suffix, grid_name, summarize
 
 __all__ = ["write_summary", "run_timing"]
@@ -146,7 +147,7 @@ def _claims_1_to_5_lines(cl: dict) -> list[str]:
         lines.append(
             "3. ω_unbend/ω_bend per joint: "
             + "; ".join(
-                f"joint {j}: {_fmt(d)}, > 1 in {sh:.0%}"
+                f"{joint_name(j, len(cl['3']['unbend_over_bend']))}: {_fmt(d)}, > 1 in {sh:.0%}"
                 for j, (d, sh) in enumerate(
                     zip(cl["3"]["unbend_over_bend"], cl["3"]["share_unbend_faster"])
                 )

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...grid import cell
+from ..paper_figures import joint_name
 from .common import (
     ALPHA,
     DENSITIES,
@@ -56,7 +57,7 @@ def claim_parts(full: dict) -> dict[str, list[tuple[str, bool]]]:
     ]
     c3 = c["3"]
     out["3"] = [
-        (f"joint {j}", u["median"] > 1 and sh > 0.5)
+        (joint_name(j, len(c3["unbend_over_bend"])), u["median"] > 1 and sh > 0.5)
         for j, (u, sh) in enumerate(zip(c3["unbend_over_bend"], c3["share_unbend_faster"]))
     ]
     c4 = c["4"]
@@ -245,32 +246,21 @@ def _claim_3(x: _Summaries, v: dict) -> None:
     full, red, fc, dens, water = x.full, x.red, x.fc, x.dens, x.water
     c3, r3 = full["claims"]["3"], red["claims"]["3"]
     k = len(c3["unbend_over_bend"])
-    names = [
-        f"joint {j}" + (" (front)" if j == 0 else " (the tail)" if j == k - 1 else "")
-        for j in range(k)
-    ]
+    names = [joint_name(j, k) for j in range(k)]
     v["c3_joints"] = macro(
         TEMPLATE,
         "c3_joints",
         list(zip(names, c3["unbend_over_bend"], c3["share_unbend_faster"])),
     )
     exceptions = [
-        f"joint {j} at {d} kg/m³ ({u['median']:.2f})"
+        (joint_name(j, k), d, u["median"])
         for d in dens
         for j, u in enumerate(fc[cell(d, 2)]["unbend_over_bend"])
         if u["median"] <= 1
     ]
-    v["c3_exceptions"] = (
-        "The per-fluid medians are above 1 for both joints in every fluid."
-        if not exceptions
-        else "The per-fluid medians are at or below 1 for " + _list(exceptions) + "."
-    )
+    v["c3_exceptions"] = macro(TEMPLATE, "c3_exceptions", exceptions)
     v["c3_water"] = " / ".join(f"{u['median']:.2f}" for u in water["unbend_over_bend"])
-    v["c3_reduced"] = (
-        " and ".join(f"{u['median']:.2f}" for u in r3["unbend_over_bend"])
-        + ", above 1 in "
-        + " and ".join(_pct(x) for x in r3["share_unbend_faster"])
-    )
+    v["c3_reduced"] = macro(TEMPLATE, "c3_reduced", r3)
     v["c3_verdict"] = _claim_verdict(x, "3")
 
 
@@ -281,18 +271,8 @@ def _claim_4(x: _Summaries, v: dict) -> None:
     v["c4_curves"] = macro(
         TEMPLATE, "c4_curves", [(_label(n), c4[n]) for n in sorted(c4, key=_order)]
     )
-    shares = [c4[n]["share_rising"] for n in c4]
-    v["c4_rising"] = (
-        "It rises in every trial of every condition"
-        if min(shares) == 1
-        else f"It rises in {_pct(min(shares))}-{_pct(max(shares))} of the trials of a condition"
-    )
-    early = {n: _share_by(full["curves"][n], 25) for n in c4}
-    v["c4_early"] = (
-        f"{_pct(min(early.values()))}-{_pct(max(early.values()))} of the median curve's rise "
-        "comes in the "
-        "first 25 generations"
-    )
+    v["c4_rising"] = macro(TEMPLATE, "c4_rising", [c4[n]["share_rising"] for n in c4])
+    v["c4_early"] = macro(TEMPLATE, "c4_early", [_share_by(full["curves"][n], 25) for n in c4])
     v["c4_verdict"] = _claim_verdict(x, "4")
 
 

@@ -38,6 +38,7 @@ def _environment():
     env.filters["gait"] = _gait  # a sine gait's distance (Hz, degrees)
     env.filters["listed"] = _list  # "a, b and c"
     env.filters["kgm3"] = lambda d: f"{d} kg/m³"
+    env.filters["exception"] = lambda e: f"{e[0]} at {e[1]} kg/m³ ({e[2]:.2f})"
     env.filters["per_joint"] = lambda n, budget: f"{budget / n:.4g}"  # a budget shared
     return env
 

@@ -292,7 +292,7 @@ def _robust_limits(rob: dict) -> str:
     head = (
         "| the limit | air [m] | 200 kg/m³ [m] | water [m] | ρ(density, distance) | front "
         "joint's frequency, air / water [Hz] | tail larger (trials) | unbending faster, joint "
-        "0 / 1 (trials) |\n|---|---|---|---|---|---|---|---|"
+        "1 (front) / 2 (tail) (trials) |\n|---|---|---|---|---|---|---|---|"
     )
     rows = [head]
     for name, what in ROBUST_LIMITS:
