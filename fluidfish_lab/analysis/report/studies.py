@@ -6,7 +6,11 @@ from __future__ import annotations
 from ...grid import cell, robustness_variant
 from .claims import claim_parts
 from .common import ALPHA, ROBUSTNESS, WATER, _complete, _miqr, _Summaries, verdict
+from .prose import macro
 from .text_claims import text_claim_parts
+
+#: The template of the studies' tables.
+TEMPLATE = "studies.md.j2"
 
 
 def _optimisers(x: "_Summaries", v: dict) -> None:
@@ -32,25 +36,15 @@ def _optimisers(x: "_Summaries", v: dict) -> None:
 
 def _optimiser_table(x: "_Summaries", rows: dict) -> str:
     """The optimisers' table, a row each in the file's order."""
-    lines = [
-        "| optimiser | trials | episodes | final distance [m], median [IQR] | best return "
-        "(fitness) | vs RCGA: Mann–Whitney p, Holm | rank-biserial | wall time per trial |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
     walls = (x.s["optimisers"]["timing"] or {}).get("wall_s_per_condition", {})
-    for a, r in rows.items():
-        test = (
-            (f"{r['p']:.2g}, {r['p_holm']:.2g}", f"{r['rank_biserial']:+.2f}")
-            if "p" in r
-            else ("–", "–")
-        )
-        w = walls.get(cell(WATER, 2) if a == "rcga" else cell(WATER, 2, algorithm=a))
-        wall = f"{w['median'] / 60:.1f} min" if w and w["n"] else "–"
-        lines.append(
-            f"| {r['label']} | {r['trials']} | {r['episodes']} | {_miqr(r['distance'])} | "
-            f"{_miqr(r['fitness'], '.1f')} | {test[0]} | {test[1]} | {wall} |"
-        )
-    return "\n".join(lines)
+    return macro(
+        TEMPLATE,
+        "opt_table",
+        [
+            (r, walls.get(cell(WATER, 2) if a == "rcga" else cell(WATER, 2, algorithm=a)))
+            for a, r in rows.items()
+        ],
+    )
 
 
 def _optimiser_reading(rows: dict, plan: dict) -> str:
