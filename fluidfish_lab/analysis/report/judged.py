@@ -172,8 +172,23 @@ def _controls(controls: dict | None, sine: list | None, v: dict) -> None:
             ((controls or {}).get("literal_claims") or {}).items(), key=lambda kc: int(kc[0])
         )
     ]
+    reading = None
+    if controls and controls.get("random"):
+        gains = {
+            rho: r["rcga"]["median"] / r["random"]["median"] - 1
+            for rho, r in controls["random"].items()
+            if r["random"]["median"] > 0
+        }
+        literal = controls.get("literal") or {}
+        reading = {
+            "gains": gains,
+            "moved_mm": [1000 * r["distance"]["median"] for r in literal.values()],
+            "drift_mm": [1000 * r["vacuum"]["median"] for r in literal.values()],
+            "braked": bool(literal)
+            and all(r["distance"]["median"] < r["vacuum"]["median"] for r in literal.values()),
+        }
     v["controls_block"] = render(
-        "controls.md.j2", controls=controls, literal_claims=claims, sine=sine
+        "controls.md.j2", controls=controls, literal_claims=claims, sine=sine, reading=reading
     )
 
 
