@@ -569,12 +569,20 @@ def test_renamed_nodes_leave_one_node_of_each_name_and_their_lockstep_follows_th
     # The list is the evolution node's view of the graph's node names at that moment, which come
     # by another discovery path than the action server it found: under load any of them may not
     # be there yet (seen: "evolution, sim" with two suites on the 2 cores). What is listed is
-    # the namespace's nodes, and never the name it looked for.
+    # the namespace's nodes, and never the name it looked for. Which of the two renamed nodes it
+    # names first depends on which server it has discovered when it looks (seen under load: the
+    # controller's set_genomes before the simulator's run_episode): either refusal is right.
     there = re.search(
-        r"none there is named fluid_sim \(nodes there: ([^)]*)\)", line[0] if line else ""
+        r"serves (run_episode|set_genomes) in namespace \S+ but none there is named "
+        r"(fluid_sim|ann_controller) \(nodes there: ([^)]*)\)",
+        line[0] if line else "",
     )
     assert len(line) == 1 and there, line
-    assert set(there.group(1).split(", ")) <= {"sim", "ctl", "evolution", "none"}, line
+    assert (there.group(1), there.group(2)) in {
+        ("run_episode", "fluid_sim"),
+        ("set_genomes", "ann_controller"),
+    }, line
+    assert set(there.group(3).split(", ")) <= {"sim", "ctl", "evolution", "none"}, line
 
 
 def test_the_docs_echo_qos_gives_a_late_joiner_every_generation_so_far(procs, ros):
