@@ -283,31 +283,29 @@ def _robust_limits(rob: dict) -> str:
     in water (2 joints), the density effect's Spearman rho, the front joint's frequency in air
     and water, and the shares of trials with the larger tail and with the faster unbending per
     joint (claims 1, 2 and 3's measures)."""
-    head = (
-        "| the limit | air [m] | 200 kg/m³ [m] | water [m] | ρ(density, distance) | front "
-        "joint's frequency, air / water [Hz] | tail larger (trials) | unbending faster, joint "
-        "1 (front) / 2 (tail) (trials) |\n|---|---|---|---|---|---|---|---|"
-    )
-    rows = [head]
+    rows = []
     for name, what in ROBUST_LIMITS:
         summary = rob[name]["summary"]
         if not _complete(summary):
-            done = summary["run"]["trials_finished"] if summary else 0
-            rows.append(f"| {what} | not yet complete ({done} trials) | | | | | | |")
+            rows.append((what, {"done": summary["run"]["trials_finished"] if summary else 0}))
             continue
         c, claims = summary["conditions"], summary["claims"]
         air, thin, water = (c[cell(r, 2)] for r in ("1.2", "200", "998.2"))
-        shares = claims["3"]["share_unbend_faster"]
         rows.append(
-            f"| {what} | "
-            + " | ".join(f"{x['distance']['median']:.3f}" for x in (air, thin, water))
-            + f" | {claims['1']['spearman_rho']:.3f} | "
-            f"{air['frequency_hz'][0]['median']:.2f} / {water['frequency_hz'][0]['median']:.2f} | "
-            f"{claims['2']['share_tail_larger']:.0%} | "
-            + " / ".join(f"{x:.0%}" for x in shares)
-            + " |"
+            (
+                what,
+                {
+                    "done": None,
+                    "air": air,
+                    "thin": thin,
+                    "water": water,
+                    "rho": claims["1"]["spearman_rho"],
+                    "tail": claims["2"]["share_tail_larger"],
+                    "shares": claims["3"]["share_unbend_faster"],
+                },
+            )
         )
-    return "\n".join(rows)
+    return macro(TEMPLATE, "robust_limits", rows)
 
 
 #: The eight claims in a few words, and the figure that shows each (a variant's report has them).
