@@ -131,6 +131,11 @@ class MujocoWorld(BatchWorld):
                 M[2, 2] += self.added_mass
                 M[3:, 3:] += np.diag(self.added_inertia)
         self._step_arrays()
+        self._chain = (
+            np.ascontiguousarray(self.box_sizes[:, 0]),
+            np.ascontiguousarray(self.box_masses),
+            np.ascontiguousarray(self._buoyancy_force[:, 2]),
+        )
         # The pressure law (with or without skin friction) runs compiled; the others numpy.
         # The pressure law: the whole control step runs compiled (`kernels.control_step`), and
         # whole episodes can (`kernel_arrays`, evolution_node/episode_kernel.py).
@@ -287,12 +292,9 @@ class MujocoWorld(BatchWorld):
 
     def _chain_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each box's length and mass, and its buoyancy (N, up), head first: what the compiled
-        centre-of-mass law and wrenches read of the body."""
-        return (
-            np.ascontiguousarray(self.box_sizes[:, 0]),
-            np.ascontiguousarray(self.box_masses),
-            np.ascontiguousarray(self._buoyancy_force[:, 2]),
-        )
+        centre-of-mass law and wrenches read of the body (made once; the engine step reads
+        them every step)."""
+        return self._chain
 
     def _kernel_args(self) -> tuple[tuple, tuple]:
         """The arguments of `kernels.control_step` (engine step, divergence hold): the engine's

@@ -119,12 +119,11 @@ def wave_phases(trials: list) -> list[dict]:
         if not x.size:
             out.append({"pair": f"{k + 1}-{k + 2}", "n": 0, "mean_deg": None, "sd_deg": None})
             continue
-        mean = float(stats.circmean(x, high=180.0, low=-180.0))
         out.append(
             {
                 "pair": f"{k + 1}-{k + 2}",
                 "n": int(x.size),
-                "mean_deg": -180.0 + (mean + 180.0) % 360.0 if mean > 180.0 else mean,
+                "mean_deg": float(stats.circmean(x, high=180.0, low=-180.0)),
                 "sd_deg": float(stats.circstd(x, high=180.0, low=-180.0)),
             }
         )
