@@ -68,7 +68,7 @@ replication-full-report: setup
 # again from its genome (runs/full-mujoco, made by replication-full), into docs/replication/full/
 # rules.{json,md}; then REPLICATION.md.
 replication-rules: setup
-	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/full runs/controls
+	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/full --controls runs/controls
 	$(MAKE) replication-md
 
 # The controls of RULES.md section 6 that evolve: random search of the RCGA's budget in air and
@@ -125,7 +125,21 @@ robustness: setup
 robustness-%: setup
 	$(PY) tools/finished_trials.py restore docs/replication/robustness/$*/trials runs/robust-$*
 	nice -n 19 $(VENV)/bin/fluidfish experiment robustness --variant $* --out runs/robust-$* --resume
-	$(MAKE) robustness-save-$* robustness-report-$*
+	$(MAKE) robustness-rules-$* robustness-report-$*
+
+# A variant's claims 1-8 judged by docs/replication/RULES.md (each trial's gait measured again
+# from its genome, claim 7's mid-run elite from its bag; both cached beside the genome and kept),
+# into docs/replication/robustness/NAME/rules.{json,md}. The default row is the paper's scale's
+# first 10 trials of each condition.
+robustness-rules-default: setup
+	$(PY) tools/finished_trials.py restore docs/replication/full/trials runs/full-mujoco
+	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/robustness/default --trials 10 --variant
+	$(PY) tools/finished_trials.py save runs/full-mujoco docs/replication/full/trials
+
+robustness-rules-%: setup
+	$(PY) tools/finished_trials.py restore docs/replication/robustness/$*/trials runs/robust-$*
+	$(PY) -m fluidfish_lab.analysis.verdicts runs/robust-$* docs/replication/robustness/$* --variant
+	$(MAKE) robustness-save-$*
 
 # The finished trials of a variant, kept in the repository (tools/finished_trials.py: results,
 # not bags), so that a variant longer than one session continues in the next; run it while the

@@ -127,6 +127,62 @@ def test_the_robustness_table_marks_what_differs_from_the_default(summaries):
     assert "control at 120 Hz (default 60)" in claims[-1] and "Not yet complete" in claims[-1]
 
 
+def test_the_robustness_table_by_the_rules_marks_changes_and_says_what_is_not_measured(summaries):
+    """RULES.md's robustness table: a variant's verdict in bold where it differs from the
+    default row's, naming the parts that do not hold with their conditions; claim 4 on 4a; a
+    variant without rules.json said to need its genomes; its Strouhal numbers beside it."""
+    s = copy.deepcopy(summaries)
+    default = {
+        "trials": {"rho1.2-j2": 10, "rho998.2-j2": 10},
+        "claims": {
+            "1": {"verdict": "holds", "parts": [_part("1", "2 joints", "holds")]},
+            "4": {
+                "verdict": "holds",
+                "scope": "4a only",
+                "parts": [_part("4a best distance rises", "rho1.2-j2", "holds")],
+            },
+        },
+        "swimming": {
+            "rho1.2-j2": {"strouhal": 1.25, "stride_body_lengths": 0.08},
+            "rho998.2-j2": {"strouhal": 1.4, "stride_body_lengths": 0.16},
+        },
+    }
+    variant = copy.deepcopy(default)
+    variant["claims"]["1"] = {
+        "verdict": "partly holds",
+        "parts": [
+            _part("2c tail larger", "rho1.2-j2", "none"),
+            _part("2c tail larger", "rho200-j2", "none"),
+            _part("2a periodic", "rho1.2-j2", "holds"),
+        ],
+    }
+    for name in s["robustness"]:
+        s["robustness"][name]["rules"] = None
+    s["robustness"]["default"]["rules"] = default
+    s["robustness"]["wmax24"]["rules"] = variant
+    v = report.values(s)
+    table = v["robust_rules_table"].splitlines()
+    row = next(r for r in table if "robustness-rules-wmax24" in r)
+    assert "| 20 | **partly holds (not: 2c tail larger in rho1.2-j2, rho200-j2: none)** |" in row
+    assert "| holds, on 4a |" in row and "| 1.40 | 0.160 | 1.25–1.40 |" in row
+    base = next(r for r in table if "robustness-rules-default" in r)
+    assert "**" not in base
+    hz = next(r for r in table if r.startswith("| control at 120 Hz"))
+    assert "not yet measured again" in hz and "`make robustness-hz120`" in hz
+    claims = v["robust_rules_claims"].splitlines()
+    one = next(c for c in claims if c.startswith("- **Claim 1**"))
+    assert "changed under joint speed cap 24 rad/s (default 12): partly holds (not: 2c" in one
+    assert "the same under 1 of 1 measured again variants" in claims[1]  # claim 2: both "–"
+    assert "Not yet measured again, so not counted: " in claims[-1]
+    # Before the default row is judged nothing can be compared.
+    s["robustness"]["default"]["rules"] = None
+    assert report.values(s)["robust_rules_claims"].startswith("The default row is not measured")
+
+
+def _part(part: str, condition: str, outcome: str) -> dict:
+    return {"part": part, "condition": condition, "outcome": outcome, "n": 10, "effect": 0.0}
+
+
 def test_the_limit_sweeps_put_each_variants_measures_side_by_side(summaries):
     """A complete variant's row: its medians in air, at 200 kg/m^3 and in water, rho, the front
     joint's frequencies and the shares; a variant with trials still to run is said to be."""

@@ -161,6 +161,30 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
         assert all(p["outcome"] != "holds" for p in judged["claims"][claim]["parts"])
     cached = sorted(out.glob("rho998.2-j2/trial-*/rules_measures.json"))
     assert len(cached) == 2 and "phase_lag_deg" in json.loads(cached[0].read_text())
+    # As a robustness variant (no random search under its physics): claim 4 on 4a, said so.
+    write_verdicts(out, tmp_path / "variant", control=False)
+    four = json.loads((tmp_path / "variant" / "rules.json").read_text())["claims"]["4"]
+    assert four["verdict"] in rules.VERDICTS and four["scope"].startswith("4a only")
+    assert "Claim 4 is judged on 4a only" in (tmp_path / "variant" / "rules.md").read_text()
+    # The first N trials of each condition only (the robustness study's default row).
+    from fluidfish_lab.analysis.verdicts import load_grid
+
+    assert {len(v) for v in load_grid(out, trials=1).values()} == {1}
+    # A variant of another drag law is judged on its own law's trials, not the pressure law's.
+    import shutil
+
+    other = tmp_path / "box"
+    shutil.copytree(out, other, ignore=shutil.ignore_patterns("bag"))
+    for path in other.glob("*/trial-*/result.json"):
+        r = json.loads(path.read_text())
+        r["condition"]["drag_model"] = "mujoco-box"
+        path.write_text(json.dumps(r))
+    assert load_grid(other) == {}  # its plan says the pressure law: none of its trials
+    plan = json.loads((other / "experiment.json").read_text())
+    (other / "experiment.json").write_text(json.dumps(plan | {"drag_model": "mujoco-box"}))
+    assert {k: len(v) for k, v in load_grid(other).items()} == {
+        k: len(v) for k, v in load_grid(out).items()
+    }
 
 
 def test_the_strouhal_number_and_stride_by_hand():

@@ -7,9 +7,10 @@ variants take longer than one session each.
 
 `save` copies the experiment's plan (RUN/experiment.json), each condition's open-loop
 baselines (RUN/*/gaits.json) and, of every finished trial (one with a result.json), its
-result.json, generations.csv, timing.json and midrun.json, into DEST in the same layout, and
-removes from DEST nothing. That is what `--resume` needs to count a trial as done and what the
-statistics (`summary.json`, the robustness table) are computed from: about 35 kB a trial, of
+result.json, generations.csv, timing.json and midrun.json, its best genome and the gait
+measures RULES.md judges by (TRIAL_FILES), into DEST in the same layout, and removes from DEST
+nothing. That is what `--resume` needs to count a trial as done and what the statistics
+(`summary.json`, rules.json, the robustness table) are computed from: about 40 kB a trial, of
 text. The experiment's trials an hour (its timing.json) is counted from the results' file
 times, which a checkout resets; each trial's own wall time is kept. A trial's bag
 and optimiser state are not kept. The figures are drawn from bags (`fluidfish analyze`), so a
@@ -31,6 +32,7 @@ TRIAL_FILES = (
     "midrun.json",
     "best_genome.json",  # the final best fish: its gait measured again (analysis/limits.py)
     "rules_measures.json",  # ... and those measures, cached
+    "rules_midrun.json",  # the mid-run elite's, measured from the bag (analysis/verdicts.py)
 )
 
 

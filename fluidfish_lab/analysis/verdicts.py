@@ -8,6 +8,7 @@ own; without it the claim is reported as not yet judged."""
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -60,17 +61,23 @@ def _mid_measures(folder: Path) -> dict | None:
     return m
 
 
-def load_grid(out: Path, literal: bool = False) -> dict:
-    """{(density, joints): [trial rows]} of the grid's default conditions (RCGA, pressure law,
-    no variant; or, literal=True, the paper's literal setting of a controls experiment), each row
-    result.json's numbers with RULES' measures and the mid-run elite's."""
+def load_grid(out: Path, literal: bool = False, trials: int | None = None) -> dict:
+    """{(density, joints): [trial rows]} of the grid's conditions (RCGA, the experiment's drag
+    law: the pressure law but in a robustness variant of another; or, literal=True, the paper's
+    literal setting of a controls experiment), each row result.json's numbers with RULES'
+    measures and the mid-run elite's. `trials`: only the first so many of each condition (the
+    robustness study's default row is the grid's first 10)."""
+    plan = Path(out) / "experiment.json"
+    drag = json.loads(plan.read_text()).get("drag_model") if plan.is_file() else None
     grid: dict = {}
     for path in sorted(Path(out).glob("rho*-j*/trial-*/result.json")):
         r = json.loads(path.read_text())
         c = r["condition"]
         if c.get("algorithm", "rcga") != "rcga" or bool(c.get("literal")) != literal:
             continue
-        if not literal and c.get("drag_model", "pressure") != "pressure":
+        if not literal and c.get("drag_model", "pressure") != (drag or "pressure"):
+            continue
+        if trials is not None and r["trial"] >= trials:
             continue
         if not (path.parent / "best_genome.json").is_file():
             continue
@@ -219,8 +226,16 @@ def _density_claims(grid: dict, two: list) -> dict:
     return out
 
 
-def _claim4(grid: dict, random: dict | None) -> dict | None:
-    """Claim 4: the best distance rises (4a) and evolution beats random search (4b)."""
+#: Claim 4's verdict in a robustness variant, which has no random search of its own: part 4a.
+CLAIM4_4A_ONLY = (
+    "4a only (4b, random search of the same budget, is a control of the default physics)"
+)
+
+
+def _claim4(grid: dict, random: dict | None, control: bool = True) -> dict | None:
+    """Claim 4: the best distance rises (4a) and evolution beats random search (4b). With
+    control=False (a robustness variant: no random search under its physics) the verdict is
+    4a's, and says so in `scope`."""
     four = []
     for rho in (AIR, WATER):
         ts = grid.get((rho, 2), [])
@@ -241,7 +256,9 @@ def _claim4(grid: dict, random: dict | None) -> dict | None:
         return None
     outcomes = rules.judge([t for *_, t in four])
     judged = _claim([(w, c, t, o) for (w, c, t), o in zip(four, outcomes)])
-    if not any(w.startswith("4b") for w, *_ in four):
+    if not control:
+        judged["scope"] = CLAIM4_4A_ONLY
+    elif not any(w.startswith("4b") for w, *_ in four):
         judged["verdict"] = (
             "not yet judged (4b, random search of the same budget: make replication-controls)"
         )
@@ -304,14 +321,15 @@ def judge_literal(grid: dict) -> dict:
     return _density_claims(grid, two) if len(two) > 1 else {}
 
 
-def judge_grid(grid: dict, random: dict | None = None) -> dict:
+def judge_grid(grid: dict, random: dict | None = None, control: bool = True) -> dict:
     """Claims 1-8 by RULES.md: {claim: {"verdict", "parts": [...]}} (JSON-ready). `random`:
-    the random search's final distances by density (load_random), claim 4b's control."""
+    the random search's final distances by density (load_random), claim 4b's control;
+    control=False: a grid without one of its own (claim 4 judged on 4a, _claim4)."""
     out: dict = {}
     two = [(rho, 2) for rho in DENSITIES if (rho, 2) in grid]
     if len(two) >= 2:
         out.update(_density_claims(grid, two))
-    four = _claim4(grid, random)
+    four = _claim4(grid, random, control)
     if four is not None:
         out["4"] = four
     water = {n: grid.get((WATER, n), []) for n in (2, 3, 5)}
@@ -340,47 +358,85 @@ def _markdown(judged: dict, trials: dict) -> str:
                 f"{p['condition']} | {p['outcome']} | {p['n']} | {p['effect']:.4g} | "
                 f"{p['detail']} |"
             )
+    if "scope" in judged.get("4", {}):
+        lines += ["", f"Claim 4 is judged on {judged['4']['scope']}."]
     return "\n".join(lines) + "\n"
 
 
-def write_verdicts(out: Path, dest: Path, controls: Path | None = None) -> list[Path]:
+def write_verdicts(
+    out: Path,
+    dest: Path,
+    controls: Path | None = None,
+    trials: int | None = None,
+    control: bool = True,
+) -> list[Path]:
     """rules.json and rules.md of the grid in experiment folder `out` (and of the controls
-    experiment in `controls`, if given), into `dest`."""
+    experiment in `controls`, if given: claim 4b), into `dest`; `trials`: the first so many of
+    each condition; control=False: a robustness variant, which has no random search of its own
+    (claim 4 judged on 4a alone)."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
-    grid = load_grid(out)
-    judged = judge_grid(grid, load_random(controls))
-    trials = {k: len(v) for k, v in grid.items()}
-    (dest / "rules.json").write_text(
-        json.dumps(
-            {
-                "trials": {_name(k): v for k, v in trials.items()},
-                "claims": judged,
-                "swimming": {_name(k): swimming_medians(v) for k, v in sorted(grid.items())},
-                "wave": {_name(k): wave_phases(v) for k, v in sorted(grid.items())},
-            },
-            indent=1,
+    grid = load_grid(out, trials=trials)
+    if not grid:
+        raise ValueError(
+            f"{out} holds no finished trial with its best genome (best_genome.json) to judge"
         )
+    judged = judge_grid(grid, load_random(controls), control=control)
+    counts = {k: len(v) for k, v in grid.items()}
+    atomic_json(
+        dest / "rules.json",
+        {
+            "trials": {_name(k): v for k, v in counts.items()},
+            "claims": judged,
+            "swimming": {_name(k): swimming_medians(v) for k, v in sorted(grid.items())},
+            "wave": {_name(k): wave_phases(v) for k, v in sorted(grid.items())},
+        },
+        indent=1,
     )
-    (dest / "rules.md").write_text(_markdown(judged, trials))
+    (dest / "rules.md").write_text(_markdown(judged, counts))
     return [dest / "rules.json", dest / "rules.md"]
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m fluidfish_lab.analysis.verdicts EXPERIMENT DEST` (make replication-rules)."""
-    import sys
+    """`python -m fluidfish_lab.analysis.verdicts EXPERIMENT DEST [--controls DIR | --variant]
+    [--trials N]` (make replication-rules, make robustness-rules-NAME)."""
+    import argparse
 
-    args = sys.argv[1:] if argv is None else argv
-    if len(args) not in (2, 3) or not (Path(args[0]) / "experiment.json").is_file():
-        print(
-            "usage: python -m fluidfish_lab.analysis.verdicts EXPERIMENT_FOLDER DEST "
-            "[CONTROLS_FOLDER] (the paper's grid with its trials' genomes and bags; the "
-            "controls experiment, for claim 4b)",
-            file=sys.stderr,
+    ap = argparse.ArgumentParser(
+        prog="python -m fluidfish_lab.analysis.verdicts",
+        description="Claims 1-8 judged by docs/replication/RULES.md on an experiment folder of "
+        "the paper's grid (its trials' genomes; their bags for claim 7's mid-run elites, or "
+        "the measures cached beside the genomes): DEST/rules.{json,md}.",
+    )
+    ap.add_argument("experiment", type=Path, help="the grid's experiment folder")
+    ap.add_argument("dest", type=Path, help="the folder rules.json and rules.md go to")
+    ap.add_argument(
+        "--controls",
+        type=Path,
+        help="the controls experiment (random search: claim 4b); without it claim 4 is 4a's",
+    )
+    ap.add_argument("--trials", type=int, help="only each condition's first N trials")
+    ap.add_argument(
+        "--variant",
+        action="store_true",
+        help="a robustness variant: no random search under its physics, claim 4 judged on 4a",
+    )
+    args = ap.parse_args(argv)
+    if args.variant and args.controls is not None:
+        ap.error("--variant has no controls of its own: give --controls or --variant, not both")
+    if not (args.experiment / "experiment.json").is_file():
+        ap.error(f"{args.experiment} is not an experiment folder (no experiment.json)")
+    if args.trials is not None and args.trials < 2:
+        ap.error(f"--trials {args.trials}: a claim's tests need at least 2 trials a condition")
+    controls = args.controls if args.controls is not None and args.controls.is_dir() else None
+    try:
+        paths = write_verdicts(
+            args.experiment, args.dest, controls, args.trials, control=not args.variant
         )
-        return 2
-    controls = Path(args[2]) if len(args) == 3 and Path(args[2]).is_dir() else None
-    for path in write_verdicts(Path(args[0]), Path(args[1]), controls):
+    except ValueError as exc:
+        print(f"verdicts: {exc}", file=sys.stderr)
+        return 1
+    for path in paths:
         print(f"verdicts: {path}")
     return 0
 

@@ -65,6 +65,7 @@ def load_summaries(docs: Path) -> dict:
         name: {
             "summary": _optional(docs / "robustness" / name / "summary.json"),
             "plan": _optional(docs / "robustness" / name / "experiment.json"),
+            "rules": _optional(docs / "robustness" / name / "rules.json"),  # (verdicts.py)
         }
         for name, _ in ROBUSTNESS
     }

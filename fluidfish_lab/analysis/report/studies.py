@@ -267,6 +267,64 @@ def _robustness(x: _Summaries, v: dict) -> None:
     v["robust_table"] = "\n".join(rows)
     v["robust_claims"] = _robust_claims(complete, pending)
     v["robust_limits"] = _robust_limits(rob)
+    _robust_rules(rob, v)
+
+
+def _rules_cell(claim: dict | None) -> str:
+    """A claim's verdict by RULES.md in a table cell: the verdict, the parts that do not hold
+    (each with its conditions and outcome), and claim 4's scope in a variant."""
+    if claim is None:
+        return "–"
+    failing: dict[tuple[str, str], list[str]] = {}
+    for p in claim["parts"]:
+        if p["outcome"] != "holds":
+            failing.setdefault((p["part"], p["outcome"]), []).append(p["condition"])
+    text = claim["verdict"]
+    if failing and text != "does not hold":
+        named = [f"{part} in {', '.join(c)}: {outcome}" for (part, outcome), c in failing.items()]
+        text += " (not: " + "; ".join(named) + ")"
+    if "scope" in claim:
+        text += ", on 4a"
+    return text
+
+
+def _robust_rules(rob: dict, v: dict) -> None:
+    """The robustness table by RULES.md: per variant measured again from its trials' genomes
+    (docs/replication/robustness/NAME/rules.json), its eight verdicts, their change against the
+    default row's, and where its fish swim (the Strouhal number and stride, water, 2 joints,
+    and the Strouhal numbers' range over the grid's conditions); then claim by claim."""
+    base = (rob["default"].get("rules") or {}).get("claims")
+    base_cells = {k: _rules_cell(base.get(k)) for k in "12345678"} if base else None
+    rows, judged, pending = [], {}, []
+
+    def changed(name: str, claim: str, text: str) -> bool:
+        return base_cells is not None and name != "default" and text != base_cells[claim]
+
+    for name, what in ROBUSTNESS:
+        rules = rob.get(name, {}).get("rules")
+        if rules is None:
+            made = robustness_variant(name).made_by or f"make robustness-{name}"
+            rows.append({"what": what, "made": made, "judged": False})
+            pending.append(what)
+            continue
+        cells = {k: _rules_cell(rules["claims"].get(k)) for k in "12345678"}
+        water = rules["swimming"].get(cell("998.2", 2), {})
+        st = [m["strouhal"] for m in rules["swimming"].values() if m["strouhal"] == m["strouhal"]]
+        rows.append(
+            {
+                "what": what,
+                "made": f"make robustness-rules-{name}",
+                "judged": True,
+                "trials": sum(rules["trials"].values()),
+                "cells": [(cells[k], changed(name, k, cells[k])) for k in "12345678"],
+                "st_water": water.get("strouhal"),
+                "stride_water": water.get("stride_body_lengths"),
+                "st_range": (min(st), max(st)) if st else None,
+            }
+        )
+        judged[name] = (what, cells, f"docs/replication/robustness/{name}")
+    v["robust_rules_table"] = macro(TEMPLATE, "robust_rules", rows)
+    v["robust_rules_claims"] = _robust_claims(judged, pending, "measured again")
 
 
 #: The limit sweeps behind claims 1 and 2 (the issue's "limit sweeps"): the speed cap's values
@@ -321,36 +379,30 @@ ROBUST_CLAIMS = {
 }
 
 
-def _robust_claims(cells: dict, pending: list[str]) -> str:
-    """Per claim, the complete variants that keep the default's verdict and those that change
-    it (with the verdict and the figure that shows it), and the variants not yet complete.
-    `cells`: {variant name: (its label, its verdicts per claim, its report folder)}, the
-    default first."""
+def _robust_claims(cells: dict, pending: list[str], done: str = "complete") -> str:
+    """Per claim, the variants that keep the default's verdict and those that change it (with
+    the verdict and the figure that shows it), and the variants not yet counted. `cells`:
+    {variant name: (its label, its verdicts per claim, its report folder)}, the default
+    first; `done`: what a counted variant is ("complete", "measured again")."""
     if "default" not in cells:
-        return "The default row is not complete yet: no variant can be compared with it."
+        return macro(TEMPLATE, "robust_claims", None, [], pending, done)
     _, base, _ = cells["default"]
-    lines = []
-    for k, (words, fig) in ROBUST_CLAIMS.items():
-        same = [
-            label for name, (label, c, _) in cells.items() if name != "default" and c[k] == base[k]
-        ]
-        other = [
-            f"{label}: {c[k]} ([figure]({folder}/{fig}))"
-            for name, (label, c, folder) in cells.items()
-            if name != "default" and c[k] != base[k]
-        ]
-        line = f"- **Claim {k}** ({words}), by default {base[k]}: "
-        line += (
-            f"the same under {len(same)} of {len(cells) - 1} complete variants"
-            + (f" ({'; '.join(same)})" if same else "")
-            if same
-            else f"the same under none of the {len(cells) - 1} complete variants"
-        )
-        line += f"; changed under {'; '.join(other)}." if other else "; changed under none."
-        lines.append(line)
-    if pending:
-        lines.append(f"- Not yet complete, so not counted: {'; '.join(pending)}.")
-    return "\n".join(lines)
+    others = [
+        (label, c, folder) for name, (label, c, folder) in cells.items() if name != "default"
+    ]
+    claims = [
+        {
+            "claim": k,
+            "words": words,
+            "base": base[k],
+            "same": [label for label, c, _ in others if c[k] == base[k]],
+            "other": [
+                (label, c[k], f"{folder}/{fig}") for label, c, folder in others if c[k] != base[k]
+            ],
+        }
+        for k, (words, fig) in ROBUST_CLAIMS.items()
+    ]
+    return macro(TEMPLATE, "robust_claims", claims, others, pending, done)
 
 
 def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[str, dict] | None:
