@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 import subprocess
 import sys
@@ -177,6 +178,65 @@ def test_the_robustness_table_by_the_rules_marks_changes_and_says_what_is_not_me
     # Before the default row is judged nothing can be compared.
     s["robustness"]["default"]["rules"] = None
     assert report.values(s)["robust_rules_claims"].startswith("The default row is not measured")
+
+
+def test_the_optimisers_reading_follows_their_tests_and_their_progress(summaries):
+    """The optimisers' sentences: ranked by median distance, significance after Holm in either
+    direction, the partial state with the smallest p its trial counts allow, and PPO's fish
+    when it does not swim."""
+    s = copy.deepcopy(summaries)
+    rows = s["optimisers"]["summary"]["optimisers"]
+    plan = s["optimisers"]["plan"]
+    text = report.values(s)["opt_reading"]
+    assert text.startswith("By median final distance: RCGA (the paper's), ")
+    assert "Partial" not in text and "PPO not run yet" not in text
+    rows["cmaes"].update(p_holm=0.01, rank_biserial=0.5)
+    for a in ("ars", "openes", "ppo"):
+        rows[a]["p_holm"] = 0.5
+    text = report.values(s)["opt_reading"]
+    assert "Significantly farther than the RCGA: CMA-ES (pycma)." in text
+    assert "less far" not in text
+    rows["cmaes"]["p_holm"] = 0.5
+    assert "No optimiser differs significantly from the RCGA." in report.values(s)["opt_reading"]
+    # PPO's deterministic fish hardly moving: said, with the numbers it rests on.
+    rows["ppo"]["distance"]["median"] = 0.001
+    assert (
+        "PPO's final fish (its deterministic policy, the mean action) swims 1.0 mm"
+        in (report.values(s)["opt_reading"])
+    )
+    # Partial: 3 PPO trials against the RCGA's: the smallest two-sided p is 2 / C(n+m, n).
+    rows["ppo"]["trials"] = 3
+    n = rows["rcga"]["trials"]
+    floor = min(
+        2 / math.comb(r["trials"] + n, r["trials"]) for a, r in rows.items() if a != "rcga"
+    )
+    text = report.values(s)["opt_reading"]
+    assert text.startswith("**Partial**: RCGA ") and f"of {plan['trials']} trials so far" in text
+    assert (
+        f"can give is {floor:.2g} ({4 * floor:.2g} after Holm's correction over the 4 tests)"
+        in (text)
+    )
+    del rows["ppo"]
+    assert report.values(s)["opt_reading"].endswith("PPO not run yet (`make optimisers-ppo`).")
+
+
+def test_the_baselines_say_which_is_better_and_what_was_not_run(summaries):
+    s = copy.deepcopy(summaries)
+    rc = s["reduced"]["conditions"]
+    v = report.values(s)
+    assert v["b_cmaes"].endswith(
+        "The paper's GA is slightly better on this problem at this budget."
+    )
+    assert v["b_gaits"].startswith("the evolved fish beat the best of the 35 sine gaits in every")
+    rc["rho998.2-j2-cmaes"]["fitness"]["median"] = 1e3
+    rc["rho998.2-j3"]["distance"]["median"] = 0.0  # the 3-joint fish loses to its sine gait
+    v = report.values(s)
+    assert v["b_cmaes"].endswith("CMA-ES is at least as good on this problem at this budget.")
+    scored = sum(1 for n, c in rc.items() if "best_sine_gait" in c and not n.endswith("-paper"))
+    assert f"in {scored - 1} of {scored} conditions (3 joints 0.000 vs 0.341" in v["b_gaits"]
+    del rc["rho998.2-j2-cmaes"], rc["rho998.2-j2-paper"]
+    v = report.values(s)
+    assert v["b_cmaes"] == v["b_paper"] == "not run"
 
 
 def _part(part: str, condition: str, outcome: str) -> dict:

@@ -3,9 +3,9 @@ robustness table."""
 
 from __future__ import annotations
 
-from ...grid import cell, robustness_variant
+from ...grid import ROBUSTNESS_SCALE, cell, robustness_variant
 from .claims import claim_parts
-from .common import ALPHA, ROBUSTNESS, WATER, _complete, _miqr, _Summaries, verdict
+from .common import ALPHA, ROBUSTNESS, WATER, _complete, _Summaries, verdict
 from .prose import macro
 from .text_claims import text_claim_parts
 
@@ -48,144 +48,68 @@ def _optimiser_table(x: "_Summaries", rows: dict) -> str:
 
 
 def _optimiser_reading(rows: dict, plan: dict) -> str:
-    """What the optimisers' table says, in sentences."""
-    ranked = sorted(rows, key=lambda a: -rows[a]["distance"]["median"])
-    worse = [
-        rows[a]["label"]
-        for a in rows
-        if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] < 0
-    ]
-    better = [
-        rows[a]["label"]
-        for a in rows
-        if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA and rows[a]["rank_biserial"] > 0
-    ]
-    partial = _optimisers_partial(rows, plan)
-    ppo_note = _ppo_note(rows)
-    return (
-        partial
-        + ppo_note
-        + f"By median final distance: {', '.join(rows[a]['label'] for a in ranked)}. "
-        + (f"Significantly farther than the RCGA: {', '.join(better)}. " if better else "")
-        + (f"Significantly less far: {', '.join(worse)}. " if worse else "")
-        + (
-            "No optimiser differs significantly from the RCGA. "
-            if not better and not worse
-            else ""
-        )
-        + ("PPO not run yet (`make optimisers-ppo`)." if "ppo" not in rows else "")
-    ).strip()
-
-
-def _optimisers_partial(rows: dict, plan: dict) -> str:
-    """Before every optimiser has its planned trials: how far they are, and whether a
-    difference can be significant yet."""
+    """What the optimisers' table says, in sentences: how far each got, which differ
+    significantly from the RCGA (Holm), how far the trials are, and why PPO's fish swims so
+    little when it does."""
     from math import comb
 
+    significant = [a for a in rows if "p_holm" in rows[a] and rows[a]["p_holm"] < ALPHA]
     counts = {a: r["trials"] for a, r in rows.items()}
-    partial = ""
+    partial = None
     if min(counts.values()) < plan["trials"]:
         n_ref = counts.get("rcga", 0)
         floor = min(
             (2 / comb(n + n_ref, n) for a, n in counts.items() if a != "rcga" and n and n_ref),
             default=1.0,
         )
-        so_far = ", ".join(f"{rows[a]['label'].split(' (')[0]} {n}" for a, n in counts.items())
-        m = sum(1 for a in counts if a != "rcga")  # Holm: the smallest p times the tests
-        verdict = (
-            "so a difference cannot be significant yet"
-            if floor * m >= 0.05
-            else "so a difference can be significant, but the tests are provisional until "
-            "every optimiser has its planned trials"
-        )
-        partial = (
-            f"**Partial**: {so_far} "
-            f"of {plan['trials']} trials so far (`make optimisers-ppo` continues them). At "
-            f"these numbers the smallest p a two-sided Mann–Whitney test can give is "
-            f"{floor:.2g} ({floor * m:.2g} after Holm's correction over the {m} tests), "
-            f"{verdict}. "
-        )
-    return partial
-
-
-def _ppo_note(rows: dict) -> str:
-    """Why PPO's final fish swims so little, when it does."""
-    ppo_note = ""
-    if "ppo" in rows and "rcga" in rows:
-        ppo, ref = rows["ppo"], rows["rcga"]
-        if ppo["distance"]["median"] < 0.1 * ref["distance"]["median"]:
-            ppo_note = (
-                f"PPO's final fish (its deterministic policy, the mean action) swims "
-                f"{1000 * ppo['distance']['median']:.1f} mm, although its best training episode "
-                f"(a stochastic one) returned {ppo['fitness']['median']:.1f} against the RCGA's "
-                f"{ref['fitness']['median']:.1f}: at this budget and these settings it does not "
-                "learn to swim (the fish of its training episodes moved with its exploration's "
-                "noise, which its mean action does not keep; docs/gymnasium.md, "
-                '"PPO learns from the credited reward", for why it did not learn from the '
-                "environment's). "
-            )
-    return ppo_note
+        partial = {
+            "so_far": [(rows[a]["label"].split(" (")[0], n) for a, n in counts.items()],
+            "planned": plan["trials"],
+            "floor": floor,
+            "tests": sum(1 for a in counts if a != "rcga"),  # Holm: the smallest p times these
+        }
+    ppo, ref = rows.get("ppo"), rows.get("rcga")
+    return macro(
+        TEMPLATE,
+        "opt_reading",
+        {
+            "partial": partial,
+            "ppo_still": bool(
+                ppo and ref and ppo["distance"]["median"] < 0.1 * ref["distance"]["median"]
+            ),
+            "ppo": ppo,
+            "rcga": ref,
+            "ranked": [
+                rows[a]["label"]
+                for a in sorted(rows, key=lambda a: -rows[a]["distance"]["median"])
+            ],
+            "better": [rows[a]["label"] for a in significant if rows[a]["rank_biserial"] > 0],
+            "worse": [rows[a]["label"] for a in significant if rows[a]["rank_biserial"] < 0],
+        },
+    )
 
 
 def _baselines(x: _Summaries, v: dict) -> None:
-    """The fields of baselines (the reduced run)."""
+    """The fields of baselines (the reduced run): CMA-ES against the RCGA, the paper's literal
+    drag law, and the evolved fish against the best sine gait of the sweep."""
     rc, rplan = x.rc, x.rplan
-    cma, rga, paper = (
-        rc.get(cell(WATER, 2, algorithm="cmaes")),
-        rc[cell(WATER, 2)],
-        rc.get(cell(WATER, 2, drag_model="paper")),
-    )
+    rga = rc[cell(WATER, 2)]
+    scored = {n: c for n, c in rc.items() if "best_sine_gait" in c and not n.endswith("-paper")}
+    record = {
+        "rcga": rga,
+        "cmaes": rc.get(cell(WATER, 2, algorithm="cmaes")),
+        "paper": rc.get(cell(WATER, 2, drag_model="paper")),
+        "gaits": len(rga["best_sine_gait"]["sweep"]),
+        "scored": len(scored),
+        "wins": sum(
+            c["distance"]["median"] > c["best_sine_gait"]["distance"] for c in scored.values()
+        ),
+        "j3": rc.get(cell(WATER, 3)),
+        "j5": rc.get(cell(WATER, 5)),
+    }
     v["b_budget"] = f"{rplan['generations']} x {rplan['population']}"
-    v["b_cmaes"] = (
-        (
-            f"CMA-ES {_miqr(cma['distance'])} m, RCGA {_miqr(rga['distance'])}; best-so-far "
-            "fitness "
-            f"{cma['fitness']['median']:.1f} vs {rga['fitness']['median']:.1f}. "
-            + (
-                "The paper's GA is slightly better on this problem at this budget."
-                if rga["fitness"]["median"] > cma["fitness"]["median"]
-                else "CMA-ES is at least as good on this problem at this budget."
-            )
-        )
-        if cma
-        else "not run"
-    )
-    v["b_paper"] = (
-        (
-            f"evolution reaches {_miqr(paper['distance'])} m in 5 s, "
-            f"{rga['distance']['median'] / paper['distance']['median']:.0f} times less than under "
-            "the pressure "
-            "law; the best sine gait under it moves "
-            f"{1000 * paper['best_sine_gait']['distance']:.0f} mm"
-        )
-        if paper
-        else "not run"
-    )
-    r3j, r5j = rc.get(cell(WATER, 3)), rc.get(cell(WATER, 5))
-    wins = [
-        n
-        for n, c in rc.items()
-        if "best_sine_gait" in c
-        and not n.endswith("-paper")
-        and c["distance"]["median"] > c["best_sine_gait"]["distance"]
-    ]
-    scored = [n for n, c in rc.items() if "best_sine_gait" in c and not n.endswith("-paper")]
-    v["b_gaits"] = (
-        f"the evolved fish beat the best of the {len(rga['best_sine_gait']['sweep'])} sine gaits "
-        "in "
-        + (
-            "every condition"
-            if len(wins) == len(scored)
-            else f"{len(wins)} of {len(scored)} conditions"
-        )
-        + (
-            f" (3 joints {r3j['distance']['median']:.3f} vs "
-            f"{r3j['best_sine_gait']['distance']:.3f}, "
-            f"5 joints {r5j['distance']['median']:.3f} vs {r5j['best_sine_gait']['distance']:.3f})"
-            if r3j and r5j
-            else ""
-        )
-    )
+    for field in ("b_cmaes", "b_paper", "b_gaits"):
+        v[field] = macro(TEMPLATE, field, record)
 
 
 def _robust_row(summary: dict) -> tuple[dict, str]:
@@ -197,38 +121,27 @@ def _robust_row(summary: dict) -> tuple[dict, str]:
             cells[claim] = "–"
             continue
         parts = parts_of[claim]
-        cell = verdict([ok for _, ok in parts])
-        failing = [name for name, ok in parts if not ok]
-        if failing and cell != "does not hold":
-            cell += " (not: " + ", ".join(failing) + ")"
-        cells[claim] = cell
+        cells[claim] = macro(
+            TEMPLATE,
+            "verdict_cell",
+            verdict([ok for _, ok in parts]),
+            [name for name, ok in parts if not ok],
+        )
     fc = summary["conditions"]
     beat = [
         c["distance"]["median"] > c["best_sine_gait"]["distance"]
         for c in fc.values()
         if "best_sine_gait" in c
     ]
-    return cells, f"{sum(beat)} of {len(beat)}"
-
-
-def _robust_scale(summary: dict) -> str:
-    run = summary["run"]
-    plan = run["plan"]
-    scale = f"{plan['trials']} x {plan['generations']} x {plan['population']}"
-    if run["trials_finished"] < run["trials_planned"]:
-        scale += f", {run['trials_finished']} of {run['trials_planned']} trials"
-    return scale
+    return cells, macro(TEMPLATE, "of", sum(beat), len(beat))
 
 
 def _robustness(x: _Summaries, v: dict) -> None:
-    """The robustness table: the five verdicts under every variant of the physics."""
+    """The robustness table by the older rules: the eight verdicts under every variant of the
+    physics, each marked where it differs from the default row's; then claim by claim, the
+    limit sweeps side by side, and the same by RULES.md."""
     rob = x.s["robustness"]
-    head = (
-        "| variant | scale | claim 1 | claim 2 | claim 3 | claim 4 | claim 5 | claim 6 | claim 7 "
-        "| claim 8 | evolved beats the best sine gait (conditions) |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|"
-    )
-    rows, default = [head], None
+    rows, default = [], None
     complete: dict[str, tuple[str, dict, str]] = {}
     pending: list[str] = []
     for name, what in ROBUSTNESS:
@@ -241,12 +154,10 @@ def _robustness(x: _Summaries, v: dict) -> None:
                 pending.append(what)
             continue
         summary = rob[name]["summary"]
+        made = f"make robustness-{name}"
         if not _complete(summary):
             done = summary["run"]["trials_finished"] if summary else 0
-            rows.append(
-                f"| {what} (`make robustness-{name}`) | not yet complete ({done} trials) "
-                "| | | | | | | | | |"
-            )
+            rows.append({"what": what, "made": made, "done": done})
             pending.append(what)
             continue
         cells, beat = _robust_row(summary)
@@ -254,17 +165,17 @@ def _robustness(x: _Summaries, v: dict) -> None:
         if name == "default":
             default = cells
         marked = [
-            f"**{cells[k]}**"
-            if default is not None and name != "default" and cells[k] != default[k]
-            else cells[k]
+            (cells[k], default is not None and name != "default" and cells[k] != default[k])
             for k in "12345678"
         ]
-        rows.append(
-            f"| {what} (`make robustness-{name}`) | {_robust_scale(summary)} | "
-            + " | ".join(marked)
-            + f" | {beat} |"
-        )
-    v["robust_table"] = "\n".join(rows)
+        plan, run = summary["run"]["plan"], summary["run"]
+        scale = {
+            "plan": plan,
+            "finished": run["trials_finished"],
+            "planned": run["trials_planned"],
+        }
+        rows.append({"what": what, "made": made, "scale": scale, "cells": marked, "beat": beat})
+    v["robust_table"] = macro(TEMPLATE, "robust_table", rows)
     v["robust_claims"] = _robust_claims(complete, pending)
     v["robust_limits"] = _robust_limits(rob)
     _robust_rules(rob, v)
@@ -279,13 +190,7 @@ def _rules_cell(claim: dict | None) -> str:
     for p in claim["parts"]:
         if p["outcome"] != "holds":
             failing.setdefault((p["part"], p["outcome"]), []).append(p["condition"])
-    text = claim["verdict"]
-    if failing and text != "does not hold":
-        named = [f"{part} in {', '.join(c)}: {outcome}" for (part, outcome), c in failing.items()]
-        text += " (not: " + "; ".join(named) + ")"
-    if "scope" in claim:
-        text += ", on 4a"
-    return text
+    return macro(TEMPLATE, "rules_cell", claim["verdict"], failing, "scope" in claim)
 
 
 def _robust_rules(rob: dict, v: dict) -> None:
@@ -405,7 +310,14 @@ def _robust_claims(cells: dict, pending: list[str], done: str = "complete") -> s
     return macro(TEMPLATE, "robust_claims", claims, others, pending, done)
 
 
-def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[str, dict] | None:
+#: The shared torque's row: its 2-joint trials are the default row's.
+SHARED_TORQUE_ROW = (
+    "0.02 N m shared by a fish's joints (2 joints: the default row's trials; 3 and 5: the "
+    "sensitivity study)"
+)
+
+
+def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[dict, dict] | None:
     """The shared torque needs no run of its own for 2 joints (0.02 N m over 2 joints is the
     default 0.01 a joint, bit for bit): its 2-joint conditions are the default row's, its 3 and
     5 joints the sensitivity study's (10 trials of each), merged into one grid. The row and its
@@ -424,8 +336,10 @@ def _shared_torque_row(x: _Summaries, rob: dict) -> tuple[str, dict] | None:
     }
     base, _ = _robust_row(default)
     cells, beat = _robust_row(merged)
-    marked = [f"**{cells[k]}**" if cells[k] != base[k] else cells[k] for k in "12345678"]
-    return (
-        "| 0.02 N m shared by a fish's joints (2 joints: the default row's trials; 3 and 5: "
-        "the sensitivity study) | 10 x 250 x 30 | " + " | ".join(marked) + f" | {beat} |"
-    ), cells
+    return {
+        "what": SHARED_TORQUE_ROW,
+        "made": None,
+        "scale": {"plan": ROBUSTNESS_SCALE, "finished": 0, "planned": 0},
+        "cells": [(cells[k], cells[k] != base[k]) for k in "12345678"],
+        "beat": beat,
+    }, cells
