@@ -283,6 +283,26 @@ def test_grid_projection_against_the_goal(summaries):
     assert report.values(s)["full_goal_met"] == "met"
 
 
+def test_the_runs_fields_say_how_far_it_is_and_how_long_it_ran(summaries):
+    s = copy.deepcopy(summaries)
+    s["full"]["run"]["trials_finished"] = 200
+    s["full_timing"].update(running_s=3 * 3600 + 59.6 * 60, stops=1, fish_steps_per_s=123456.7)
+    v = report.values(s)
+    assert v["full_status"] == "200 of 240 trials"
+    assert v["full_status_long"].startswith("200 of the 240 trials are finished (30-30 a")
+    assert v["full_running"] == "4 h 00 min" and v["full_fish_steps"] == "123 457"
+    assert v["full_stops"] == ", not counting 1 stop of the run in between"
+    s["full_timing"]["stops"] = 3
+    assert "3 stops of the run" in report.values(s)["full_stops"]
+    s["full_timing"]["stops"] = 0
+    assert report.values(s)["full_stops"] == ""
+    # The torque study: still running, and its two rules' halves.
+    s["torque"]["run"]["trials_finished"] = 7
+    v = report.values(s)
+    assert v["t_scale"].endswith(", 7 of 30 trials finished")
+    assert v["t_both"].startswith("Neither rule gives both halves of claim 5")
+
+
 def test_run_facts_count_running_time_without_the_stops(tmp_path):
     """Four trials finishing at 0, 60, 120 s, then 3000 s later (the run was stopped) and 60 s
     after

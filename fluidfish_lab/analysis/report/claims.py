@@ -77,46 +77,42 @@ def _claim_verdict(x: "_Summaries", claim: str) -> str:
     return verdict([ok for _, ok in claim_parts(x.full)[claim]])
 
 
+def _fields(v: dict, record: dict, *names: str) -> None:
+    """Each field `names` of the report from its macro of claims.md.j2 over `record`."""
+    for name in names:
+        v[name] = macro(TEMPLATE, name, record)
+
+
 def _the_run(x: _Summaries, v: dict) -> None:
-    """The fields of the run."""
-    run, plan, timing, fc, rplan = x.run, x.plan, x.timing, x.fc, x.rplan
-    n_done, n_plan = run["trials_finished"], run["trials_planned"]
-    v["full_scale"] = (
-        f"{plan['trials']} trials x {plan['generations']} generations x {plan['population']}"
-    )
+    """The fields of the run: its scale, engine, progress, running time and rate."""
+    run, plan, timing = x.run, x.plan, x.timing
+    record = {
+        "plan": plan,
+        "reduced": x.rplan,
+        "done": run["trials_finished"],
+        "planned": run["trials_planned"],
+        "conditions": len(x.fc),
+        "per": sorted({c["trials"] for c in x.fc.values()}),
+        "minutes": round(timing["running_s"] / 60),  # 3 h 59.6 min is 4 h 00 min
+        "timing": timing,
+        "projection": run["trials_planned"] / timing["trials_per_hour"],
+    }
     v["full_engine"] = {"mujoco": "MuJoCo", "pybullet": "PyBullet"}[plan.get("engine", "pybullet")]
-    per = sorted({c["trials"] for c in fc.values()})
-    if n_done == n_plan:
-        v["full_status"] = f"complete, all {n_plan} trials"
-        v["full_status_long"] = (
-            f"All {n_plan} trials are finished ({len(fc)} conditions x {plan['trials']})."
-        )
-    else:
-        v["full_status"] = f"{n_done} of {n_plan} trials"
-        v["full_status_long"] = (
-            f"{n_done} of the {n_plan} trials are finished ({per[0]}-{per[-1]} a condition: "
-            "trials run "
-            "trial-major, trial k of every condition before trial k + 1). The rest continues with "
-            "the same "
-            "command: finished trials are skipped, an unfinished one continues from its saved "
-            "state."
-        )
-    v["full_trials_per_condition"] = f"{per[0]}" if len(per) == 1 else f"{per[0]}-{per[-1]}"
-    hours = timing["running_s"] / 3600
-    v["full_running"] = f"{int(hours)} h {round((hours % 1) * 60):02d} min"
-    v["full_rate"] = f"{timing['trials_per_hour']:.0f}"
-    v["full_fish_steps"] = f"{timing['fish_steps_per_s']:,.0f}".replace(",", " ")
-    v["full_stops"] = (
-        ""
-        if timing["stops"] == 0
-        else f", not counting {timing['stops']} stop{'s' if timing['stops'] > 1 else ''} "
-        "of the run in between"
-    )
-    v["full_projection"] = f"{n_plan / timing['trials_per_hour']:.1f}"
-    v["full_goal_met"] = "met" if n_plan / timing["trials_per_hour"] < 2 else "**not met**"
-    v["reduced_plan"] = rplan
-    v["reduced_scale"] = (
-        f"{rplan['trials']} trials x {rplan['generations']} generations x {rplan['population']}"
+    v["reduced_plan"] = x.rplan
+    _fields(
+        v,
+        record,
+        "full_scale",
+        "full_status",
+        "full_status_long",
+        "full_trials_per_condition",
+        "full_running",
+        "full_rate",
+        "full_fish_steps",
+        "full_stops",
+        "full_projection",
+        "full_goal_met",
+        "reduced_scale",
     )
 
 
@@ -290,18 +286,32 @@ def _claim_5(x: _Summaries, v: dict) -> None:
         0: "is not significant",
         -1: "does not hold, and the opposite holds significantly",
     }[d25]
-    t2 = np.array(topo[2]["per_trial"]["distance"])
-    t3 = np.array(topo[3]["per_trial"]["distance"])
-    t5 = np.array(topo[5]["per_trial"]["distance"])
-    v["c5_3_beat"] = f"{int((t3 > t2.max()).sum())} of {t3.size}"
-    v["c5_5_beat2"] = f"{int((t5 > t2.max()).sum())} of {t5.size}"
-    v["c5_5_beat3"] = f"{int((t5 > t3.max()).sum())} of {t5.size}"
-    v["c5_5_range"] = f"{t5.min():.3f}-{t5.max():.3f}"
-    v["c5_2_range"] = f"{t2.min():.3f}-{t2.max():.3f}"
-    v["c5_3_range"] = f"{t3.min():.3f}-{t3.max():.3f}"
-    v["c5_verdict"] = _claim_verdict(x, "5")
+    t = {n: np.array(topo[n]["per_trial"]["distance"]) for n in (2, 3, 5)}
     r5 = {(t["a"], t["b"]): t for t in red["claims"]["5"]}
-    v["c5_reduced"] = f"Holm p = {_g(r5[(2, 5)]['p_holm'])}" if (2, 5) in r5 else "not tested"
+    record = {
+        "beats": {  # how many of a topology's trials beat every trial of another's
+            (a, b): (int((t[a] > t[b].max()).sum()), int(t[a].size))
+            for a, b in ((3, 2), (5, 2), (5, 3))
+        },
+        "ranges": {n: (float(t[n].min()), float(t[n].max())) for n in t},
+        "reduced": r5.get((2, 5)),
+    }
+    _fields(
+        v,
+        record,
+        "c5_3_beat",
+        "c5_5_beat2",
+        "c5_5_beat3",
+        "c5_5_range",
+        "c5_2_range",
+        "c5_3_range",
+        "c5_reduced",
+    )
+    v["c5_verdict"] = _claim_verdict(x, "5")
+
+
+#: The sensitivity study's fields that claims.md.j2 writes.
+TORQUE_FIELDS = ("t_budget", "t_scale", "t_j2_same")
 
 
 def _torque_study(x: _Summaries, v: dict) -> None:
@@ -310,29 +320,15 @@ def _torque_study(x: _Summaries, v: dict) -> None:
     tq = s["torque"]
     tplan, tc = tq["run"]["plan"], tq["conditions"]
     budget = tplan["total_torque"]
-    v["t_budget"] = f"{budget:g}"
-    v["t_scale"] = (
-        f"{tplan['trials']} trials x {tplan['generations']} generations x {tplan['population']}, "
-        + (
-            "complete"
-            if tq["run"]["trials_finished"] == tq["run"]["trials_planned"]
-            else f"{tq['run']['trials_finished']} of {tq['run']['trials_planned']} trials finished"
-        )
-    )
-    v["t_table"] = _torque_table(x)
     a2, b2 = tc.get(cell(WATER, 2)), fc[cell(WATER, 2)]
-    same = 0
-    if a2 is not None and budget / 2 == 0.01:
+    same = None
+    if a2 is not None and budget / 2 == 0.01:  # its 2-joint trials are the grid's
         mine = dict(zip(a2["per_trial"]["trial"], a2["per_trial"]["distance"]))
         grid = dict(zip(b2["per_trial"]["trial"], b2["per_trial"]["distance"]))
         common = sorted(set(mine) & set(grid))
-        same = sum(mine[k] == grid[k] for k in common)
-        v["t_j2_same"] = (
-            f"; {same} of its {len(common)} trials land on the grid's final distance bit for bit, "
-            "run again by a later version of the code"
-        )
-    else:
-        v["t_j2_same"] = ""
+        same = (sum(mine[k] == grid[k] for k in common), len(common))
+    _fields(v, {"budget": budget, "plan": tplan, "run": tq["run"], "same": same}, *TORQUE_FIELDS)
+    v["t_table"] = _torque_table(x)
     _torque_tests(x, v)
 
 
@@ -363,18 +359,8 @@ def _torque_tests(x: _Summaries, v: dict) -> None:
         v["t_3v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t32]
         v["t_5v2"] = {1: "holds", 0: "is not significant", -1: "is reversed significantly"}[t25]
         v["t_verdict"] = verdict([t32 == 1, t25 == 1])
-        if {(d32, d25), (t32, t25)} == {(1, -1), (-1, 1)}:
-            v["t_both"] = (
-                "Neither rule gives both halves of claim 5: the same torque per joint gives the "
-                "paper's "
-                '"3 farther than 2" and reverses "5 less far than 2", a shared torque the other '
-                "way "
-                "round. A fish whose total torque grows with its joints, but more slowly than "
-                "their "
-                "number, could sit between the two; the paper does not say, and that was not run."
-            )
-        else:
-            v["t_both"] = ""
+        # Neither rule gives both halves when each gives the half the other reverses.
+        v["t_both"] = macro(TEMPLATE, "t_both", {(d32, d25), (t32, t25)} == {(1, -1), (-1, 1)})
     else:
         v["t_tests"], v["t_3v2"], v["t_5v2"], v["t_verdict"] = (
             "not yet computed",
