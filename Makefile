@@ -100,8 +100,9 @@ replication-sine-grid: setup
 # A sensitivity study of an unstated parameter behind claim 5 (5 joints less far than 2): the
 # torque per joint. Here the fish's joints share 0.02 N m (2 joints: 0.01 each, as in the grid).
 replication-sensitivity: setup
+	$(PY) tools/finished_trials.py restore docs/replication/sensitivity-torque/trials runs/sensitivity-torque
 	nice -n 19 $(VENV)/bin/fluidfish experiment topology --total-torque 0.02 --trials 10 --generations 250 --population 30 --out runs/sensitivity-torque --resume
-	$(MAKE) replication-sensitivity-report
+	$(MAKE) robustness-rules-tau0.02 replication-sensitivity-report
 
 replication-sensitivity-report: setup
 	$(VENV)/bin/fluidfish analyze runs/sensitivity-torque --out docs/replication/sensitivity-torque
@@ -135,6 +136,14 @@ robustness-rules-default: setup
 	$(PY) tools/finished_trials.py restore docs/replication/full/trials runs/full-mujoco
 	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/robustness/default --trials 10 --variant
 	$(PY) tools/finished_trials.py save runs/full-mujoco docs/replication/full/trials
+
+# The shared torque's row: the grid's fluids (its first 10 trials) with the sensitivity study's
+# topologies (make replication-sensitivity), its trials kept as a variant's.
+robustness-rules-tau0.02: setup
+	$(PY) tools/finished_trials.py restore docs/replication/full/trials runs/full-mujoco
+	$(PY) tools/finished_trials.py restore docs/replication/sensitivity-torque/trials runs/sensitivity-torque
+	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/robustness/tau0.02 --trials 10 --variant --replaced-by runs/sensitivity-torque
+	$(PY) tools/finished_trials.py save runs/sensitivity-torque docs/replication/sensitivity-torque/trials
 
 robustness-rules-%: setup
 	$(PY) tools/finished_trials.py restore docs/replication/robustness/$*/trials runs/robust-$*

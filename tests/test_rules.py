@@ -185,6 +185,15 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
     assert {k: len(v) for k, v in load_grid(other).items()} == {
         k: len(v) for k, v in load_grid(out).items()
     }
+    # Another experiment's conditions replace the grid's of the same fluid and joints (the
+    # shared torque's row): here one of 3 joints' two trials only.
+    topo = tmp_path / "topology"
+    (topo / "rho998.2-j3").mkdir(parents=True)
+    shutil.copy(out / "experiment.json", topo / "experiment.json")
+    shutil.copytree(out / "rho998.2-j3" / "trial-00", topo / "rho998.2-j3" / "trial-00")
+    write_verdicts(out, tmp_path / "merged", control=False, replaced_by=topo)
+    merged = json.loads((tmp_path / "merged" / "rules.json").read_text())["trials"]
+    assert merged["rho998.2-j3"] == 1 and merged["rho998.2-j5"] == merged["rho1.2-j2"] == 2
 
 
 def test_the_strouhal_number_and_stride_by_hand():

@@ -369,14 +369,19 @@ def write_verdicts(
     controls: Path | None = None,
     trials: int | None = None,
     control: bool = True,
+    replaced_by: Path | None = None,
 ) -> list[Path]:
     """rules.json and rules.md of the grid in experiment folder `out` (and of the controls
     experiment in `controls`, if given: claim 4b), into `dest`; `trials`: the first so many of
     each condition; control=False: a robustness variant, which has no random search of its own
-    (claim 4 judged on 4a alone)."""
+    (claim 4 judged on 4a alone); `replaced_by`: another experiment whose conditions replace the
+    grid's of the same fluid and joints (the shared torque's row: the grid's fluids, the
+    sensitivity study's topologies)."""
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     grid = load_grid(out, trials=trials)
+    if replaced_by is not None:
+        grid |= load_grid(replaced_by, trials=trials)
     if not grid:
         raise ValueError(
             f"{out} holds no finished trial with its best genome (best_genome.json) to judge"
@@ -417,6 +422,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--trials", type=int, help="only each condition's first N trials")
     ap.add_argument(
+        "--replaced-by",
+        type=Path,
+        metavar="EXPERIMENT",
+        help="another experiment whose conditions replace the grid's of the same fluid and joints",
+    )
+    ap.add_argument(
         "--variant",
         action="store_true",
         help="a robustness variant: no random search under its physics, claim 4 judged on 4a",
@@ -426,12 +437,19 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--variant has no controls of its own: give --controls or --variant, not both")
     if not (args.experiment / "experiment.json").is_file():
         ap.error(f"{args.experiment} is not an experiment folder (no experiment.json)")
+    if args.replaced_by is not None and not (args.replaced_by / "experiment.json").is_file():
+        ap.error(f"--replaced-by {args.replaced_by} is not an experiment folder")
     if args.trials is not None and args.trials < 2:
         ap.error(f"--trials {args.trials}: a claim's tests need at least 2 trials a condition")
     controls = args.controls if args.controls is not None and args.controls.is_dir() else None
     try:
         paths = write_verdicts(
-            args.experiment, args.dest, controls, args.trials, control=not args.variant
+            args.experiment,
+            args.dest,
+            controls,
+            args.trials,
+            control=not args.variant,
+            replaced_by=args.replaced_by,
         )
     except ValueError as exc:
         print(f"verdicts: {exc}", file=sys.stderr)
