@@ -119,7 +119,7 @@ def _the_run(x: _Summaries, v: dict) -> None:
 def _the_engines(x: _Summaries, v: dict) -> None:
     """The fields of the engines."""
     full, pyb, fc, rc, rplan = x.full, x.pyb, x.fc, x.rc, x.rplan
-    v["engines_table"] = _engines_table(full, pyb)
+    v["engines_table"] = macro(TEMPLATE, "engines_table", _engines_table(full, pyb))
     pyb_n = sum(c["trials"] for c in pyb["conditions"].values())
     v["pybullet_trials"] = str(pyb_n)
     v["scale_change"] = "; ".join(

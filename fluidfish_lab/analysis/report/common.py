@@ -134,12 +134,10 @@ def _gait(g: dict) -> str:
     return f"{g['distance']:.3f} ({float(f):g} Hz, {float(phase):g}°)"
 
 
-def _engines_table(full: dict, pyb: dict) -> str:
-    rows = [
-        "| condition | trials in both | PyBullet median [m] | MuJoCo median [m] | "
-        "median abs. difference per trial [mm] | largest [mm] |",
-        "|---|---|---|---|---|---|",
-    ]
+def _engines_table(full: dict, pyb: dict) -> list[dict]:
+    """The same seeds on both engines, per condition with trials finished on both: how many,
+    each engine's median distance, and the differences per trial (mm)."""
+    rows = []
     for name in sorted(full["conditions"], key=_order):
         a, b = pyb["conditions"].get(name), full["conditions"][name]
         if not a or "per_trial" not in a:
@@ -152,11 +150,16 @@ def _engines_table(full: dict, pyb: dict) -> str:
         x, y = np.array([da[k] for k in both]), np.array([db[k] for k in both])
         d = np.abs(x - y) * 1000
         rows.append(
-            f"| {name} | {len(both)} | {np.median(x):.4f} | {np.median(y):.4f} | "
-            f"{np.median(d):.1f} | "
-            f"{d.max():.1f} |"
+            {
+                "name": name,
+                "n": len(both),
+                "pybullet": float(np.median(x)),
+                "mujoco": float(np.median(y)),
+                "median_mm": float(np.median(d)),
+                "largest_mm": float(d.max()),
+            }
         )
-    return "\n".join(rows)
+    return rows
 
 
 def _order(name: str) -> tuple:

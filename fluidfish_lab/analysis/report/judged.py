@@ -3,7 +3,8 @@ REPLICATION.md judged by RULES.md."""
 
 from __future__ import annotations
 
-from .common import WATER, _miqr, _Summaries
+from ...grid import cell
+from .common import WATER, _Summaries
 from .prose import render
 
 #: The paper's results, sentence by sentence (RULES.md section 1 quotes them whole): its
@@ -67,22 +68,10 @@ def _paper_beside(x: "_Summaries", judged: dict | None, v: dict) -> None:
     """One table: each result sentence of the paper, the measure here, its numbers, both
     verdicts (the older rules', and RULES.md's where the grid has been measured for it)."""
     full = x.full["conditions"]
-
-    def dist(name: str) -> str:
-        return _miqr(full[name]["distance"]) + " m" if name in full else "-"
-
+    dist = {n: full.get(cell(WATER, n)) for n in (2, 3, 5)} | {"air": full.get(cell(1.2, 2))}
     numbers = {
-        "1": f"air {dist('rho1.2-j2')}, water {dist(f'rho{WATER}-j2')}; Spearman ρ = "
-        f"{v.get('c1_rho', '-')}, p = {v.get('c1_p', '-')}",
-        "2": f"front to back in {v.get('c2_ftb', '-')} of the trials; tail/front amplitude "
-        f"{v.get('c2_ratio', '-')}",
-        "3": f"unbend/bend in water, front / tail joint: {v.get('c3_water', '-')}",
-        "4": v.get("c4_curves", "-"),
-        "5": f"2 / 3 / 5 joints: {dist(f'rho{WATER}-j2')} / {dist(f'rho{WATER}-j3')} / "
-        f"{dist(f'rho{WATER}-j5')}",
-        "6": v.get("c6_stats", "-"),
-        "7": f"water: the final elite {v.get('c7_water_gap', '-')} farther (median)",
-        "8": v.get("c8_tests", "-"),
+        claim: render("paper_beside_numbers.md.j2", claim=claim, dist=dist, v=v)
+        for claim, *_ in PAPER_SENTENCES
     }
     claims = (judged or {}).get("claims", {})
     rows = [
