@@ -164,7 +164,11 @@ def test_a_diverging_fish_terminates_and_the_episode_length_truncates():
     ],
 )
 def test_a_bad_keyword_is_refused_at_make_in_one_line(kwargs, words):
-    with pytest.raises((ValueError, TypeError)) as e:
+    import warnings
+
+    with pytest.raises((ValueError, TypeError)) as e, warnings.catch_warnings():
+        # gym.make warns of a render mode the env's metadata lacks before the env refuses it
+        warnings.filterwarnings("ignore", ".*environment is being initialised with render_mode")
         gym.make("fluidfish/Swim-v0", **kwargs)
     assert words in str(e.value) and "\n" not in str(e.value)
 
