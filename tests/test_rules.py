@@ -189,11 +189,17 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
     # shared torque's row): here one of 3 joints' two trials only.
     topo = tmp_path / "topology"
     (topo / "rho998.2-j3").mkdir(parents=True)
-    shutil.copy(out / "experiment.json", topo / "experiment.json")
+    plan = json.loads((out / "experiment.json").read_text())
+    (topo / "experiment.json").write_text(json.dumps(plan | {"trials": 1}))
     shutil.copytree(out / "rho998.2-j3" / "trial-00", topo / "rho998.2-j3" / "trial-00")
     write_verdicts(out, tmp_path / "merged", control=False, replaced_by=topo)
     merged = json.loads((tmp_path / "merged" / "rules.json").read_text())["trials"]
     assert merged["rho998.2-j3"] == 1 and merged["rho998.2-j5"] == merged["rho1.2-j2"] == 2
+    # A condition short of its plan gets no verdict (RULES section 6): refused in one line.
+    (topo / "experiment.json").write_text(json.dumps(plan))
+    with pytest.raises(ValueError, match=r"^rho998.2-j3 in .* has 1 of its 2 trials") as e:
+        write_verdicts(out, tmp_path / "merged", control=False, replaced_by=topo)
+    assert "\n" not in str(e.value)
 
 
 def test_the_strouhal_number_and_stride_by_hand():

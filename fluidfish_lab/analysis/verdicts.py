@@ -363,6 +363,20 @@ def _markdown(judged: dict, trials: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _complete(grid: dict, out: Path, trials: int | None) -> None:
+    """RULES section 6: a condition with fewer trials than its plan gets no verdict; refused in
+    one line naming the first such condition (judge again when the run has finished)."""
+    plan = json.loads((Path(out) / "experiment.json").read_text())
+    want = min(plan["trials"], trials) if trials is not None else plan["trials"]
+    for key, rows in sorted(grid.items()):
+        if len(rows) < want:
+            raise ValueError(
+                f"{_name(key)} in {out} has {len(rows)} of its {want} trials finished with their "
+                "genomes; a partial condition gets no verdict (RULES.md section 6): judge it "
+                "when its run has finished"
+            )
+
+
 def write_verdicts(
     out: Path,
     dest: Path,
@@ -380,8 +394,11 @@ def write_verdicts(
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     grid = load_grid(out, trials=trials)
+    _complete(grid, out, trials)
     if replaced_by is not None:
-        grid |= load_grid(replaced_by, trials=trials)
+        other = load_grid(replaced_by, trials=trials)
+        _complete(other, replaced_by, trials)
+        grid |= other
     if not grid:
         raise ValueError(
             f"{out} holds no finished trial with its best genome (best_genome.json) to judge"
