@@ -159,6 +159,9 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
     # With 2 trials no sign-test part can hold (it needs 6 of 6 at least): none is called held.
     for claim in ("2", "3", "4"):
         assert all(p["outcome"] != "holds" for p in judged["claims"][claim]["parts"])
+    md = (tmp_path / "docs" / "rules.md").read_text()  # how they swim, per condition
+    j3 = next(line for line in md.splitlines() if line.startswith("| rho998.2-j3 |"))
+    assert " 1-2: " in j3 and " 2-3: " in j3 and " 3-4: " not in j3
     cached = sorted(out.glob("rho998.2-j2/trial-*/rules_measures.json"))
     assert len(cached) == 2 and "phase_lag_deg" in json.loads(cached[0].read_text())
     # As a robustness variant (no random search under its physics): claim 4 on 4a, said so.

@@ -341,7 +341,7 @@ def judge_grid(grid: dict, random: dict | None = None, control: bool = True) -> 
     return out
 
 
-def _markdown(judged: dict, trials: dict) -> str:
+def _markdown(judged: dict, trials: dict, swimming: dict, wave: dict) -> str:
     lines = [
         "# Claims 1-8 judged by docs/replication/RULES.md",
         "",
@@ -360,6 +360,27 @@ def _markdown(judged: dict, trials: dict) -> str:
             )
     if "scope" in judged.get("4", {}):
         lines += ["", f"Claim 4 is judged on {judged['4']['scope']}."]
+    lines += [
+        "",
+        "How the fish swim (RULES section 4; medians over the trials): the Strouhal number "
+        "St = f A / U (efficient swimmers cruise at 0.2-0.4), the stride in body lengths a "
+        "beat, and the wave's phase lag per adjacent joint pair (circular mean ± circular SD over "
+        "the trials that oscillate, degrees, positive from head to tail).",
+        "",
+        "| condition | Strouhal | stride | wave, per joint pair |",
+        "|---|---|---|---|",
+    ]
+    for key in sorted(swimming):
+        m, pairs = swimming[key], wave.get(key, [])
+        lags = "; ".join(
+            f"{p['pair']}: {p['mean_deg']:+.0f} ± {p['sd_deg']:.0f} ({p['n']} trials)"
+            if p["n"]
+            else f"{p['pair']}: none oscillates"
+            for p in pairs
+        )
+        lines.append(
+            f"| {_name(key)} | {m['strouhal']:.2f} | {m['stride_body_lengths']:.3f} | {lags} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -405,17 +426,19 @@ def write_verdicts(
         )
     judged = judge_grid(grid, load_random(controls), control=control)
     counts = {k: len(v) for k, v in grid.items()}
+    swimming = {k: swimming_medians(v) for k, v in sorted(grid.items())}
+    wave = {k: wave_phases(v) for k, v in sorted(grid.items())}
     atomic_json(
         dest / "rules.json",
         {
             "trials": {_name(k): v for k, v in counts.items()},
             "claims": judged,
-            "swimming": {_name(k): swimming_medians(v) for k, v in sorted(grid.items())},
-            "wave": {_name(k): wave_phases(v) for k, v in sorted(grid.items())},
+            "swimming": {_name(k): v for k, v in swimming.items()},
+            "wave": {_name(k): v for k, v in wave.items()},
         },
         indent=1,
     )
-    (dest / "rules.md").write_text(_markdown(judged, counts))
+    (dest / "rules.md").write_text(_markdown(judged, counts, swimming, wave))
     return [dest / "rules.json", dest / "rules.md"]
 
 
