@@ -164,7 +164,11 @@ def test_the_robustness_table_by_the_rules_marks_changes_and_says_what_is_not_me
     v = report.values(s)
     table = v["robust_rules_table"].splitlines()
     row = next(r for r in table if "robustness-rules-wmax24" in r)
-    assert "| 20 | **partly holds (not: 2c tail larger in rho1.2-j2, rho200-j2: none)** |" in row
+    assert (
+        "| 20 ([rules.md](docs/replication/robustness/wmax24/rules.md)) | **partly holds (not: "
+        in row
+    )
+    assert "**partly holds (not: 2c tail larger in rho1.2-j2, rho200-j2: none)** |" in row
     assert "| holds, on 4a |" in row and "| 1.40 | 0.160 | 1.25–1.40 |" in row
     base = next(r for r in table if "robustness-rules-default" in r)
     assert "**" not in base

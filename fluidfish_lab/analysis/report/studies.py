@@ -149,7 +149,7 @@ def _robustness(x: _Summaries, v: dict) -> None:
             row = _shared_torque_row(x, rob)
             if row:
                 rows.append(row[0])
-                complete[name] = (what, row[1], "docs/replication/sensitivity-torque")
+                complete[name] = (what, row[1], FIGURES[name])
             else:
                 pending.append(what)
             continue
@@ -179,6 +179,11 @@ def _robustness(x: _Summaries, v: dict) -> None:
     v["robust_claims"] = _robust_claims(complete, pending)
     v["robust_limits"] = _robust_limits(rob)
     _robust_rules(rob, v)
+
+
+#: Where a robustness row's figures are when not beside its rules.json: the shared torque's
+#: 3 and 5 joints are the sensitivity study's.
+FIGURES = {"tau0.02": "docs/replication/sensitivity-torque"}
 
 
 def _rules_cell(claim: dict | None) -> str:
@@ -219,6 +224,7 @@ def _robust_rules(rob: dict, v: dict) -> None:
             {
                 "what": what,
                 "made": f"make robustness-rules-{name}",
+                "folder": f"docs/replication/robustness/{name}",
                 "judged": True,
                 "trials": sum(rules["trials"].values()),
                 "cells": [(cells[k], changed(name, k, cells[k])) for k in "12345678"],
@@ -227,7 +233,7 @@ def _robust_rules(rob: dict, v: dict) -> None:
                 "st_range": (min(st), max(st)) if st else None,
             }
         )
-        judged[name] = (what, cells, f"docs/replication/robustness/{name}")
+        judged[name] = (what, cells, FIGURES.get(name, rows[-1]["folder"]))
     v["robust_rules_table"] = macro(TEMPLATE, "robust_rules", rows)
     v["robust_rules_claims"] = _robust_claims(judged, pending, "measured again")
 
