@@ -177,7 +177,7 @@ def test_the_robustness_table_by_the_rules_marks_changes_and_says_what_is_not_me
     claims = v["robust_rules_claims"].splitlines()
     one = next(c for c in claims if c.startswith("- **Claim 1**"))
     assert "changed under joint speed cap 24 rad/s (default 12): partly holds (not: 2c" in one
-    assert "the same under 1 of 1 measured again variants" in claims[1]  # claim 2: both "–"
+    assert "the same under 1 of 1 variants measured again" in claims[1]  # claim 2: both "–"
     assert "Not yet measured again, so not counted: " in claims[-1]
     # Before the default row is judged nothing can be compared.
     s["robustness"]["default"]["rules"] = None
