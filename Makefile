@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export VENV := $(abspath $(VENV))
 
-.PHONY: replication-controls replication-controls-report replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report replication-full-save optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
+.PHONY: robustness-map replication-controls replication-controls-report replication-sine-grid replication-rules test-busy replication-limits replication-limits-save replication-limits-report replication-full-save optimisers optimisers-ppo optimisers-save optimisers-report optimisers-pilot optimisers-ppo-rewards robustness-ellipsoid-gaits rl-setup setup lint test test-fast demo bench soak dask-worker robustness replication replication-full replication-full-report replication-pybullet-report replication-sensitivity replication-sensitivity-report replication-md clean clean-venv
 
 setup:
 	@bash tools/setup.sh
@@ -135,6 +135,7 @@ robustness-%: setup
 robustness-rules-default: setup
 	$(PY) tools/finished_trials.py restore docs/replication/full/trials runs/full-mujoco
 	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/robustness/default --trials 10 --variant
+	$(MAKE) robustness-map
 	$(PY) tools/finished_trials.py save runs/full-mujoco docs/replication/full/trials
 
 # The shared torque's row: the grid's fluids (its first 10 trials) with the sensitivity study's
@@ -143,12 +144,18 @@ robustness-rules-tau0.02: setup
 	$(PY) tools/finished_trials.py restore docs/replication/full/trials runs/full-mujoco
 	$(PY) tools/finished_trials.py restore docs/replication/sensitivity-torque/trials runs/sensitivity-torque
 	$(PY) -m fluidfish_lab.analysis.verdicts runs/full-mujoco docs/replication/robustness/tau0.02 --trials 10 --variant --replaced-by runs/sensitivity-torque
+	$(MAKE) robustness-map
 	$(PY) tools/finished_trials.py save runs/sensitivity-torque docs/replication/sensitivity-torque/trials
 
 robustness-rules-%: setup
 	$(PY) tools/finished_trials.py restore docs/replication/robustness/$*/trials runs/robust-$*
 	$(PY) -m fluidfish_lab.analysis.verdicts runs/robust-$* docs/replication/robustness/$* --variant
-	$(MAKE) robustness-save-$*
+	$(MAKE) robustness-save-$* robustness-map
+
+# The variants' verdicts by RULES.md in one picture: docs/replication/robustness/fig_rules.png
+# (and .csv), a row a variant, a column a claim.
+robustness-map: setup
+	$(PY) -m fluidfish_lab.analysis.robustness_map docs/replication/robustness
 
 # The finished trials of a variant, kept in the repository (tools/finished_trials.py: results,
 # not bags), so that a variant longer than one session continues in the next; run it while the

@@ -224,7 +224,7 @@ def _circ(deg: list) -> dict:
     return {"mean": mean, "sd": math.degrees(stats.circstd(x, high=math.pi, low=-math.pi))}
 
 
-_COLOURS = {
+VERDICT_COLOURS = {
     "holds": "#2e7d32",
     "partly holds": "#f9a825",
     "does not hold": "#9e9e9e",
@@ -265,7 +265,7 @@ def _phase_diagrams(judged: dict, dest: Path) -> list[Path]:
             [f"tau {t:g} N m" + (f", cap {w:g}" if title == "cap" else "") for t, w in rows],
         )
         fig.legend(
-            handles=[Patch(color=c, label=v) for v, c in _COLOURS.items()],
+            handles=[Patch(color=c, label=v) for v, c in VERDICT_COLOURS.items()],
             loc="lower center",
             ncol=4,
             fontsize=8,
@@ -300,7 +300,7 @@ def _claim_axis(ax, key: str, rows: list, cols: list, sel: list, judged: dict) -
             if cell is None:
                 continue
             v = _cell_verdict(judged, cell, key, tau, cap)
-            ax.add_patch(plt.Rectangle((j, i), 1, 1, color=_COLOURS[v], ec="white"))
+            ax.add_patch(plt.Rectangle((j, i), 1, 1, color=VERDICT_COLOURS[v], ec="white"))
             ax.text(
                 j + 0.5,
                 i + 0.5,
