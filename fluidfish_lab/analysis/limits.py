@@ -232,6 +232,18 @@ VERDICT_COLOURS = {
 }
 
 
+def verdict_legend(fig) -> None:
+    """The verdicts' colours as a legend under figure `fig` (every figure of verdicts)."""
+    from matplotlib.patches import Patch
+
+    fig.legend(
+        handles=[Patch(color=c, label=v) for v, c in VERDICT_COLOURS.items()],
+        loc="lower center",
+        ncol=4,
+        fontsize=8,
+    )
+
+
 def _figures(judged: dict, dest: Path) -> list[Path]:
     """The phase diagrams of the verdicts (torque x density; speed cap x torque) and the
     collapse on Pi."""
@@ -244,7 +256,6 @@ def _figures(judged: dict, dest: Path) -> list[Path]:
 def _phase_diagrams(judged: dict, dest: Path) -> list[Path]:
     """Claims 1-3's verdict in every cell, the cell's median distance written in it."""
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
 
     made = []
     cells = judged["cells"]
@@ -264,12 +275,7 @@ def _phase_diagrams(judged: dict, dest: Path) -> list[Path]:
             np.arange(len(rows)) + 0.5,
             [f"tau {t:g} N m" + (f", cap {w:g}" if title == "cap" else "") for t, w in rows],
         )
-        fig.legend(
-            handles=[Patch(color=c, label=v) for v, c in VERDICT_COLOURS.items()],
-            loc="lower center",
-            ncol=4,
-            fontsize=8,
-        )
+        verdict_legend(fig)
         fig.suptitle(
             "Verdicts per cell (RULES.md), median distance of the 10 trials; 2 joints, 250 x 30"
             + (", speed cap 12 rad/s" if title == "torque" else ""),

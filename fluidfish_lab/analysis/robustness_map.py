@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from ..grid import ROBUSTNESS
-from .limits import VERDICT_COLOURS
+from .limits import VERDICT_COLOURS, verdict_legend
 
 __all__ = ["load_verdicts", "write_map", "CLAIMS", "FIGURE", "TABLE"]
 
@@ -48,7 +48,6 @@ def write_map(folder: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
 
     folder = Path(folder)
     rows = load_verdicts(folder)
@@ -75,12 +74,7 @@ def write_map(folder: Path) -> list[Path]:
     ax.set_xticks([j + 0.5 for j in range(len(CLAIMS))], [f"claim {k}" for k in CLAIMS])
     ax.set_yticks([i + 0.5 for i in range(len(rows))], [label for _, label, _ in rows], fontsize=7)
     ax.tick_params(length=0)
-    fig.legend(
-        handles=[Patch(color=c, label=v) for v, c in VERDICT_COLOURS.items()],
-        loc="lower center",
-        ncol=4,
-        fontsize=8,
-    )
+    verdict_legend(fig)
     ax.set_title(
         "The paper's claims by RULES.md under each variant of the physics\n"
         "(10 trials x 250 x 30 a condition; claim 4 on part 4a)",
