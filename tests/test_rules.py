@@ -165,7 +165,7 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
     cached = sorted(out.glob("rho998.2-j2/trial-*/rules_measures.json"))
     assert len(cached) == 2 and "phase_lag_deg" in json.loads(cached[0].read_text())
     # As a robustness variant (no random search under its physics): claim 4 on 4a, said so.
-    write_verdicts(out, tmp_path / "variant", control=False)
+    write_verdicts(out, tmp_path / "variant", variant=True)
     four = json.loads((tmp_path / "variant" / "rules.json").read_text())["claims"]["4"]
     assert four["verdict"] in rules.VERDICTS and four["scope"].startswith("4a only")
     assert "Claim 4 is judged on 4a only" in (tmp_path / "variant" / "rules.md").read_text()
@@ -195,13 +195,13 @@ def test_the_grid_is_judged_claim_by_claim_from_its_genomes(tmp_path):
     plan = json.loads((out / "experiment.json").read_text())
     (topo / "experiment.json").write_text(json.dumps(plan | {"trials": 1}))
     shutil.copytree(out / "rho998.2-j3" / "trial-00", topo / "rho998.2-j3" / "trial-00")
-    write_verdicts(out, tmp_path / "merged", control=False, replaced_by=topo)
+    write_verdicts(out, tmp_path / "merged", variant=True, replaced_by=topo)
     merged = json.loads((tmp_path / "merged" / "rules.json").read_text())["trials"]
     assert merged["rho998.2-j3"] == 1 and merged["rho998.2-j5"] == merged["rho1.2-j2"] == 2
     # A condition short of its plan gets no verdict (RULES section 6): refused in one line.
     (topo / "experiment.json").write_text(json.dumps(plan))
     with pytest.raises(ValueError, match=r"^rho998.2-j3 in .* has 1 of its 2 trials") as e:
-        write_verdicts(out, tmp_path / "merged", control=False, replaced_by=topo)
+        write_verdicts(out, tmp_path / "merged", variant=True, replaced_by=topo)
     assert "\n" not in str(e.value)
 
 

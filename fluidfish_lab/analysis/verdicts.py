@@ -232,10 +232,10 @@ CLAIM4_4A_ONLY = (
 )
 
 
-def _claim4(grid: dict, random: dict | None, control: bool = True) -> dict | None:
-    """Claim 4: the best distance rises (4a) and evolution beats random search (4b). With
-    control=False (a robustness variant: no random search under its physics) the verdict is
-    4a's, and says so in `scope`."""
+def _claim4(grid: dict, random: dict | None, variant: bool = False) -> dict | None:
+    """Claim 4: the best distance rises (4a) and evolution beats random search (4b). In a
+    robustness variant (variant=True: no random search under its physics) the verdict is 4a's,
+    and says so in `scope`."""
     four = []
     for rho in (AIR, WATER):
         ts = grid.get((rho, 2), [])
@@ -256,7 +256,7 @@ def _claim4(grid: dict, random: dict | None, control: bool = True) -> dict | Non
         return None
     outcomes = rules.judge([t for *_, t in four])
     judged = _claim([(w, c, t, o) for (w, c, t), o in zip(four, outcomes)])
-    if not control:
+    if variant:
         judged["scope"] = CLAIM4_4A_ONLY
     elif not any(w.startswith("4b") for w, *_ in four):
         judged["verdict"] = (
@@ -321,15 +321,15 @@ def judge_literal(grid: dict) -> dict:
     return _density_claims(grid, two) if len(two) > 1 else {}
 
 
-def judge_grid(grid: dict, random: dict | None = None, control: bool = True) -> dict:
+def judge_grid(grid: dict, random: dict | None = None, variant: bool = False) -> dict:
     """Claims 1-8 by RULES.md: {claim: {"verdict", "parts": [...]}} (JSON-ready). `random`:
     the random search's final distances by density (load_random), claim 4b's control;
-    control=False: a grid without one of its own (claim 4 judged on 4a, _claim4)."""
+    variant=True: a robustness variant, without one of its own (claim 4 on 4a, _claim4)."""
     out: dict = {}
     two = [(rho, 2) for rho in DENSITIES if (rho, 2) in grid]
     if len(two) >= 2:
         out.update(_density_claims(grid, two))
-    four = _claim4(grid, random, control)
+    four = _claim4(grid, random, variant)
     if four is not None:
         out["4"] = four
     water = {n: grid.get((WATER, n), []) for n in (2, 3, 5)}
@@ -403,12 +403,12 @@ def write_verdicts(
     dest: Path,
     controls: Path | None = None,
     trials: int | None = None,
-    control: bool = True,
+    variant: bool = False,
     replaced_by: Path | None = None,
 ) -> list[Path]:
     """rules.json and rules.md of the grid in experiment folder `out` (and of the controls
     experiment in `controls`, if given: claim 4b), into `dest`; `trials`: the first so many of
-    each condition; control=False: a robustness variant, which has no random search of its own
+    each condition; variant=True: a robustness variant, which has no random search of its own
     (claim 4 judged on 4a alone); `replaced_by`: another experiment whose conditions replace the
     grid's of the same fluid and joints (the shared torque's row: the grid's fluids, the
     sensitivity study's topologies)."""
@@ -424,7 +424,7 @@ def write_verdicts(
         raise ValueError(
             f"{out} holds no finished trial with its best genome (best_genome.json) to judge"
         )
-    judged = judge_grid(grid, load_random(controls), control=control)
+    judged = judge_grid(grid, load_random(controls), variant=variant)
     counts = {k: len(v) for k, v in grid.items()}
     swimming = {k: swimming_medians(v) for k, v in sorted(grid.items())}
     wave = {k: wave_phases(v) for k, v in sorted(grid.items())}
@@ -488,7 +488,7 @@ def main(argv: list[str] | None = None) -> int:
             args.dest,
             controls,
             args.trials,
-            control=not args.variant,
+            variant=args.variant,
             replaced_by=args.replaced_by,
         )
     except ValueError as exc:
