@@ -422,7 +422,8 @@ def write_verdicts(
         grid |= other
     if not grid:
         raise ValueError(
-            f"{out} holds no finished trial with its best genome (best_genome.json) to judge"
+            f"{out} holds no finished trial with its best genome (best_genome.json) to judge: "
+            "trials kept without their genomes must be run again (make robustness-NAME)"
         )
     judged = judge_grid(grid, load_random(controls), variant=variant)
     counts = {k: len(v) for k, v in grid.items()}
