@@ -153,7 +153,7 @@ robustness-rules-%: setup
 	$(MAKE) robustness-save-$* robustness-map
 
 # The variants' verdicts by RULES.md in one picture: docs/replication/robustness/fig_rules.png
-# (and .csv), a row a variant, a column a claim.
+# (and .csv), a row a variant, a column a claim; fig_rules_parts.png (and .csv), a column a part.
 robustness-map: setup
 	$(PY) -m fluidfish_lab.analysis.robustness_map docs/replication/robustness
 
