@@ -442,3 +442,42 @@ def test_the_claims_templates_say_each_case_the_data_can_have():
     assert m("c1_gait_gain", [0.1, -0.2, 0.3]) == (
         "the evolved fish beat the best sine gait in 2 of 3 fluids"
     )
+
+
+def test_the_paper_beside_says_how_each_verdict_fares_under_the_other_physics(summaries):
+    """The paper-beside table's last column: per claim, the default row's verdict by RULES.md,
+    how many variants give the same, which give another, how many of the same fail in other
+    parts, and which are not yet measured."""
+    s = copy.deepcopy(summaries)
+
+    def judged(verdict, failing):
+        parts = [_part(p, c, "none") for p, c in failing] or [_part("1", "all", "holds")]
+        return {
+            "claims": {"5": {"verdict": verdict, "parts": parts}},
+            "swimming": {},
+            "trials": {},
+        }
+
+    for name in s["robustness"]:
+        s["robustness"][name]["rules"] = None
+    s["robustness"]["default"]["rules"] = judged("partly holds", [("5b", "water")])
+    s["robustness"]["wmax24"]["rules"] = judged("partly holds", [("5b", "water")])
+    s["robustness"]["hz120"]["rules"] = judged("partly holds", [("5a", "water")])  # other half
+    s["robustness"]["wmax6"]["rules"] = judged("holds", [])
+    row = next(r for r in report.values(s)["paper_beside"].splitlines() if r.startswith("| 5 |"))
+    last = row.rstrip(" |").rsplit(" | ", 1)[1]
+    assert last.startswith("partly holds: the same under 2 of 3; holds under joint speed cap 6")
+    assert "; 1 of the 2 fails in other parts or conditions" in last
+    assert "(not yet measured: MuJoCo's inertia-box fluid model, " in last
+    # Every variant measured and the same everywhere: no pending list, nothing moved.
+    for name in s["robustness"]:
+        s["robustness"][name]["rules"] = judged("partly holds", [("5b", "water")])
+    row = next(r for r in report.values(s)["paper_beside"].splitlines() if r.startswith("| 5 |"))
+    assert row.endswith(
+        f"| partly holds: the same under {len(s['robustness']) - 1} of "
+        f"{len(s['robustness']) - 1} |"
+    )
+    # Without the default row nothing is compared.
+    s["robustness"]["default"]["rules"] = None
+    row = next(r for r in report.values(s)["paper_beside"].splitlines() if r.startswith("| 5 |"))
+    assert row.endswith("| not yet measured |")

@@ -3,7 +3,7 @@ REPLICATION.md judged by RULES.md."""
 
 from __future__ import annotations
 
-from ...grid import cell
+from ...grid import ROBUSTNESS, cell
 from .common import WATER, _Summaries
 from .prose import render
 
@@ -74,6 +74,7 @@ def _paper_beside(x: "_Summaries", judged: dict | None, v: dict) -> None:
         for claim, *_ in PAPER_SENTENCES
     }
     claims = (judged or {}).get("claims", {})
+    variants = _under_the_variants(x.s.get("robustness") or {})
     rows = [
         {
             "claim": claim,
@@ -83,10 +84,65 @@ def _paper_beside(x: "_Summaries", judged: dict | None, v: dict) -> None:
             "numbers": numbers[claim],
             "older": v.get(f"c{claim}_verdict", "-"),
             "by_rules": claims.get(claim, {}).get("verdict", "not yet measured"),
+            "variants": variants.get(claim, "not yet measured"),
         }
         for claim, fig, says, measure in PAPER_SENTENCES
     ]
     v["paper_beside"] = render("paper_beside.md.j2", rows=rows)
+
+
+def _failing(claim: dict | None) -> set[tuple[str, str, str]]:
+    """A judged claim's parts that do not hold: (part, condition, outcome)."""
+    return {
+        (p["part"], p["condition"], p["outcome"])
+        for p in (claim or {}).get("parts", [])
+        if p["outcome"] != "holds"
+    }
+
+
+def _under_the_variants(rob: dict) -> dict[str, str]:
+    """Per claim, how its verdict by RULES.md under the default physics (the robustness
+    study's default row, 10 trials a condition) fares under the other variants measured again:
+    "the same under k of n", then each variant whose verdict differs, how many of the same
+    verdict fail in other parts or conditions, and those not yet measured. Empty while the
+    default row is not."""
+    judged = {
+        v.name: rob[v.name]["rules"]["claims"]
+        for v in ROBUSTNESS
+        if (rob.get(v.name) or {}).get("rules")
+    }
+    base = judged.pop("default", None)
+    if base is None:
+        return {}
+    labels = {v.name: v.label for v in ROBUSTNESS}
+    pending = [labels[v.name] for v in ROBUSTNESS if v.name != "default" and v.name not in judged]
+    out = {}
+    for claim, of_default in base.items():
+        differ = [
+            f"{c[claim]['verdict']} under {labels[name]}"
+            for name, c in judged.items()
+            if c.get(claim, {}).get("verdict") != of_default["verdict"]
+        ]
+        text = (
+            f"{of_default['verdict']}: the same under {len(judged) - len(differ)} of {len(judged)}"
+        )
+        text += "".join(f"; {d}" for d in differ)
+        moved = sum(
+            1
+            for c in judged.values()
+            if c.get(claim, {}).get("verdict") == of_default["verdict"]
+            and _failing(c.get(claim)) != _failing(of_default)
+        )
+        if moved:
+            same = len(judged) - len(differ)
+            text += (
+                f"; {moved} of the {same} {'fails' if moved == 1 else 'fail'} in other parts or"
+                " conditions (Robustness, below)"
+            )
+        if pending:
+            text += f" (not yet measured: {', '.join(pending)})"
+        out[claim] = text
+    return out
 
 
 def _by_the_rules(judged: dict | None, v: dict) -> None:
