@@ -69,12 +69,12 @@ def _part(part, condition, outcome):
 
 def test_a_joint_is_named_front_middle_or_tail_by_its_fish():
     col = robustness_map.part_column
-    assert col("3", "3 unbending faster, joint 1", "rho1.2-j2") == "3 unbending, front"
-    assert col("3", "3 unbending faster, joint 2", "rho1.2-j2") == "3 unbending, tail"
-    assert col("8", "3 unbending faster, joint 2", "rho998.2-j3") == "3 unbending, middle"
-    assert col("8", "3 unbending faster, joint 3", "rho998.2-j3") == "3 unbending, tail"
-    assert col("8", "3 unbending faster, joint 4", "rho998.2-j5") == "3 unbending, middle"
-    assert col("2", "2c tail larger", "rho1.2-j2") == "2c tail larger"
+    assert col("3 unbending faster, joint 1", "rho1.2-j2") == "3 unbending, front"
+    assert col("3 unbending faster, joint 2", "rho1.2-j2") == "3 unbending, tail"
+    assert col("3 unbending faster, joint 2", "rho998.2-j3") == "3 unbending, middle"
+    assert col("3 unbending faster, joint 3", "rho998.2-j3") == "3 unbending, tail"
+    assert col("3 unbending faster, joint 4", "rho998.2-j5") == "3 unbending, middle"
+    assert col("2c tail larger", "rho1.2-j2") == "2c tail larger"
 
 
 def test_a_parts_colour_follows_rules_section_5():

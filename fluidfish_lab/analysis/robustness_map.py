@@ -59,10 +59,11 @@ def load_verdicts(folder: Path) -> list[tuple[str, str, dict | None]]:
     return out
 
 
-def part_column(claim: str, part: str, condition: str) -> str:
-    """The parts map's column of a judged part: the part's own name, its joint named front or
-    tail ("3 unbending faster, joint 2" of a 2-joint fish is "3 unbending, tail"), and, in
-    claim 8, the joints between the end ones taken together ("3 unbending, middle")."""
+def part_column(part: str, condition: str) -> str:
+    """The parts map's column of a part judged in `condition`: the part's own name, its joint
+    named front or tail ("3 unbending faster, joint 2" of a 2-joint fish is "3 unbending,
+    tail"), and the joints between the end ones taken together ("3 unbending, middle", claim
+    8's 3- and 5-joint fish)."""
     m = re.fullmatch(r"3 unbending faster, joint (\d+)", part)
     if not m:
         return part
@@ -99,7 +100,7 @@ def load_parts(folder: Path) -> tuple[list[tuple[str, str]], list[tuple[str, str
         cells: dict[tuple[str, str], list[str]] = {}
         for claim, judged in json.loads(path.read_text())["claims"].items():
             for p in judged["parts"]:
-                key = (claim, part_column(claim, p["part"], p["condition"]))
+                key = (claim, part_column(p["part"], p["condition"]))
                 cells.setdefault(key, []).append(p["outcome"])
                 if key not in columns:
                     columns.append(key)
